@@ -1,0 +1,433 @@
+//! The streaming decoder: byte chunks split anywhere in, verified packets out.
+//!
+//! Feed it the link's receive buffers as [`Bytes`]; it calls back with each verified packet
+//! ([`Decoded`]) whose payload is a slice of the buffer it arrived in (no copy). A packet that
+//! straddles two buffers is joined into one new buffer, once, and counted in
+//! [`DecoderStats::joined`].
+//!
+//! Recovery rules, each counted in [`DecoderStats`]:
+//! - Where a header is expected but the bytes are not a valid header (magic, header CRC, version,
+//!   type, lengths): `bad_headers`, then scan forward for the next valid header (`resyncs`).
+//!   Candidates rejected while scanning are not counted again; their bytes are `bytes_skipped`.
+//! - A valid header whose payload CRC fails: if a valid header starts inside the packet's extent,
+//!   the packet was cut short (`truncated`) and decoding continues at that header; otherwise the
+//!   payload was corrupted (`bad_payload_crc`) and only that packet is dropped.
+//! - Input that ends inside a packet: `truncated`, at [`Decoder::finish`].
+//! - Link sequence numbers: `seq_missing` (not seen, net of late arrivals), `reordered` (arrived
+//!   after a later one), `duplicates` (dropped, not delivered), `seq_restarts`; per-camera
+//!   sequence numbers: `camera_seq_gaps`.
+//!
+//! Invariant: `bytes_in == bytes_delivered + bytes_skipped + buffered()`. The decoder holds at
+//! most one packet plus one header plus the last chunk fed, whatever the input.
+
+use alloc::collections::VecDeque;
+use alloc::vec;
+use alloc::vec::Vec;
+
+use bytes::{Buf, Bytes, BytesMut};
+
+use crate::seq::{SeqTracker, SeqVerdict};
+use crate::wire::stream::{HEADER_LEN, MAGIC, Packet, StreamRepr};
+
+/// A verified packet.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Decoded {
+    /// The parsed header.
+    pub header: StreamRepr,
+    /// The payload: a slice of the received buffer.
+    pub payload: Bytes,
+}
+
+/// Everything the decoder counted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DecoderStats {
+    /// Bytes fed.
+    pub bytes_in: u64,
+    /// Bytes of delivered packets (headers, payloads, trailers, padding).
+    pub bytes_delivered: u64,
+    /// Bytes discarded: garbage, bad and truncated packets, duplicates.
+    pub bytes_skipped: u64,
+    /// Packets delivered.
+    pub packets: u64,
+    /// Invalid headers where a header was expected.
+    pub bad_headers: u64,
+    /// Packets dropped for a bad payload CRC.
+    pub bad_payload_crc: u64,
+    /// Packets cut short.
+    pub truncated: u64,
+    /// Times the decoder found a valid header again after losing sync.
+    pub resyncs: u64,
+    /// Link sequence numbers skipped over and not (yet) filled by late packets.
+    pub seq_missing: u64,
+    /// Packets that arrived after a later one.
+    pub reordered: u64,
+    /// Packets with a sequence number already seen (dropped).
+    pub duplicates: u64,
+    /// Times the link sequence numbering jumped back beyond the window (sender restart).
+    pub seq_restarts: u64,
+    /// Per-camera sequence numbers skipped over.
+    pub camera_seq_gaps: u64,
+    /// Packets that straddled input chunks and were copied into one buffer.
+    pub joined: u64,
+}
+
+impl DecoderStats {
+    /// Problems of any kind (a clean stream has zero).
+    pub fn problems(&self) -> u64 {
+        self.bad_headers
+            + self.bad_payload_crc
+            + self.truncated
+            + self.seq_missing
+            + self.reordered
+            + self.duplicates
+            + self.seq_restarts
+            + self.camera_seq_gaps
+    }
+}
+
+/// Outcome of waiting for bytes.
+enum Step {
+    /// Progress was made; run the loop again.
+    Continue,
+    /// Nothing more can be done until more bytes arrive.
+    NeedMore,
+}
+
+/// The streaming decoder. See the module docs for its rules.
+#[derive(Debug)]
+pub struct Decoder {
+    chunks: VecDeque<Bytes>,
+    buffered: usize,
+    in_sync: bool,
+    link_seq: SeqTracker,
+    camera_next: Vec<Option<u32>>,
+    stats: DecoderStats,
+}
+
+impl Default for Decoder {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Decoder {
+    /// A decoder that expects a packet header as the first byte.
+    pub fn new() -> Self {
+        Self {
+            chunks: VecDeque::new(),
+            buffered: 0,
+            in_sync: true,
+            link_seq: SeqTracker::new(),
+            camera_next: vec![None; 256],
+            stats: DecoderStats::default(),
+        }
+    }
+
+    /// The counters so far.
+    pub fn stats(&self) -> &DecoderStats {
+        &self.stats
+    }
+
+    /// Bytes held while waiting for the rest of a packet.
+    pub fn buffered(&self) -> usize {
+        self.buffered
+    }
+
+    /// Feed one chunk; `on_packet` is called for each packet completed by it, in order.
+    pub fn feed(&mut self, chunk: Bytes, on_packet: &mut impl FnMut(Decoded)) {
+        self.stats.bytes_in += chunk.len() as u64;
+        if chunk.is_empty() {
+            return;
+        }
+        self.buffered += chunk.len();
+        self.chunks.push_back(chunk);
+        self.run(false, on_packet);
+    }
+
+    /// End of input: decode what can be, count a partial packet as truncated and drop it.
+    pub fn finish(&mut self, on_packet: &mut impl FnMut(Decoded)) {
+        self.run(true, on_packet);
+        if self.buffered > 0 {
+            self.skip(self.buffered);
+        }
+    }
+
+    fn run(&mut self, eof: bool, on_packet: &mut impl FnMut(Decoded)) {
+        loop {
+            let step = if self.in_sync { self.decode_at_head(eof, on_packet) } else { self.scan(eof) };
+            if let Step::NeedMore = step {
+                return;
+            }
+        }
+    }
+
+    /// In sync: a packet header should start at the first buffered byte.
+    fn decode_at_head(&mut self, eof: bool, on_packet: &mut impl FnMut(Decoded)) -> Step {
+        if self.buffered == 0 {
+            return Step::NeedMore;
+        }
+        let Some(head) = self.peek_header(0) else {
+            if eof {
+                self.stats.truncated += 1;
+                self.skip(self.buffered);
+            }
+            return Step::NeedMore;
+        };
+        let Ok(repr) = StreamRepr::parse(&Packet::new_unchecked(&head[..])) else {
+            self.stats.bad_headers += 1;
+            self.in_sync = false;
+            self.skip(1);
+            return Step::Continue;
+        };
+        let len = repr.packet_len();
+        if self.buffered < len {
+            if eof {
+                self.stats.truncated += 1;
+                self.skip(self.buffered);
+            }
+            return Step::NeedMore;
+        }
+        if self.make_contiguous(len) {
+            self.stats.joined += 1;
+        }
+        let front = &self.chunks[0];
+        if Packet::new_unchecked(&front[..len]).payload_crc_ok() {
+            self.deliver(repr, len, on_packet);
+            return Step::Continue;
+        }
+        match self.find_header_within(len, eof) {
+            Some(Some(at)) => {
+                self.stats.truncated += 1;
+                self.skip(at);
+            }
+            Some(None) => {
+                self.stats.bad_payload_crc += 1;
+                self.skip(len);
+            }
+            None => return Step::NeedMore,
+        }
+        Step::Continue
+    }
+
+    /// Out of sync: skip to the next valid header.
+    fn scan(&mut self, eof: bool) -> Step {
+        let Some(front) = self.chunks.front() else {
+            return Step::NeedMore;
+        };
+        match memchr::memmem::find(front, &MAGIC) {
+            Some(at) => {
+                self.skip(at);
+                match self.peek_header(0) {
+                    None if eof => {
+                        self.skip(self.buffered);
+                        Step::NeedMore
+                    }
+                    None => Step::NeedMore,
+                    Some(head) if header_ok(&head) => {
+                        self.in_sync = true;
+                        self.stats.resyncs += 1;
+                        Step::Continue
+                    }
+                    Some(_) => {
+                        self.skip(1);
+                        Step::Continue
+                    }
+                }
+            }
+            None => {
+                // Keep a tail that could be the start of a magic straddling into the next chunk.
+                let keep = front.len().min(MAGIC.len() - 1);
+                self.skip(front.len() - keep);
+                if keep == 0 {
+                    return Step::Continue;
+                }
+                if self.chunks.len() < 2 {
+                    if eof {
+                        self.skip(self.buffered);
+                    }
+                    return Step::NeedMore;
+                }
+                // The tail plus the next chunk's first bytes: does a magic straddle the boundary?
+                let mut window = [0u8; 2 * (MAGIC.len() - 1)];
+                let n = self.copy_out(0, &mut window);
+                match memchr::memmem::find(&window[..n], &MAGIC) {
+                    Some(at) if at < keep => {
+                        // Join the straddling candidate so the next scan finds it in one chunk.
+                        self.skip(at);
+                        self.make_contiguous(self.buffered.min(HEADER_LEN));
+                    }
+                    _ => self.skip(keep),
+                }
+                Step::Continue
+            }
+        }
+    }
+
+    /// A payload CRC failed for the packet of `len` bytes at the head: the first offset in
+    /// `1..len` where a valid header starts (`Some(Some)`), none (`Some(None)`), or `None` when
+    /// a candidate needs bytes that have not arrived.
+    fn find_header_within(&self, len: usize, eof: bool) -> Option<Option<usize>> {
+        let front = &self.chunks[0][..len];
+        let mut from = 1;
+        while let Some(rel) = memchr::memmem::find(&front[from..], &MAGIC) {
+            let at = from + rel;
+            match self.peek_header(at) {
+                Some(head) if header_ok(&head) => return Some(Some(at)),
+                Some(_) => {}
+                None if eof => {}
+                None => return None,
+            }
+            from = at + 1;
+        }
+        Some(None)
+    }
+
+    fn deliver(&mut self, header: StreamRepr, len: usize, on_packet: &mut impl FnMut(Decoded)) {
+        let verdict = self.link_seq.observe(header.link_seq);
+        match verdict {
+            SeqVerdict::InOrder { missing } => self.stats.seq_missing += u64::from(missing),
+            SeqVerdict::Late => {
+                self.stats.reordered += 1;
+                self.stats.seq_missing = self.stats.seq_missing.saturating_sub(1);
+            }
+            SeqVerdict::Duplicate => {
+                self.stats.duplicates += 1;
+                self.skip(len);
+                return;
+            }
+            SeqVerdict::Restart => self.stats.seq_restarts += 1,
+        }
+        let next = &mut self.camera_next[header.camera as usize];
+        if let Some(expected) = *next {
+            let ahead = header.camera_seq.wrapping_sub(expected) as i32;
+            if ahead > 0 {
+                self.stats.camera_seq_gaps += ahead as u64;
+            }
+            if ahead >= 0 {
+                *next = Some(header.camera_seq.wrapping_add(1));
+            }
+        } else {
+            *next = Some(header.camera_seq.wrapping_add(1));
+        }
+        let packet = self.take(len);
+        let start = HEADER_LEN;
+        let payload = packet.slice(start..start + header.payload_len as usize);
+        self.stats.packets += 1;
+        self.stats.bytes_delivered += len as u64;
+        on_packet(Decoded { header, payload });
+    }
+
+    /// Copy of the header-sized bytes at `offset`, if buffered.
+    fn peek_header(&self, offset: usize) -> Option<[u8; HEADER_LEN]> {
+        if self.buffered < offset + HEADER_LEN {
+            return None;
+        }
+        let mut head = [0u8; HEADER_LEN];
+        if let Some(front) = self.chunks.front()
+            && front.len() >= offset + HEADER_LEN
+        {
+            head.copy_from_slice(&front[offset..offset + HEADER_LEN]);
+            return Some(head);
+        }
+        let mut skip = offset;
+        let mut filled = 0;
+        for chunk in &self.chunks {
+            if skip >= chunk.len() {
+                skip -= chunk.len();
+                continue;
+            }
+            let part = &chunk[skip..];
+            skip = 0;
+            let n = part.len().min(HEADER_LEN - filled);
+            head[filled..filled + n].copy_from_slice(&part[..n]);
+            filled += n;
+            if filled == HEADER_LEN {
+                break;
+            }
+        }
+        Some(head)
+    }
+
+    /// Copy buffered bytes from `offset` into `out`; returns how many were available.
+    fn copy_out(&self, mut offset: usize, out: &mut [u8]) -> usize {
+        let mut filled = 0;
+        for chunk in &self.chunks {
+            if offset >= chunk.len() {
+                offset -= chunk.len();
+                continue;
+            }
+            let part = &chunk[offset..];
+            offset = 0;
+            let n = part.len().min(out.len() - filled);
+            out[filled..filled + n].copy_from_slice(&part[..n]);
+            filled += n;
+            if filled == out.len() {
+                break;
+            }
+        }
+        filled
+    }
+
+    /// Make the first `n` buffered bytes one chunk; true if that took a copy.
+    fn make_contiguous(&mut self, n: usize) -> bool {
+        match self.chunks.front() {
+            Some(front) if front.len() >= n => return false,
+            None => return false,
+            Some(_) => {}
+        }
+        let mut merged = BytesMut::with_capacity(n);
+        while merged.len() < n {
+            let need = n - merged.len();
+            let Some(front) = self.chunks.front_mut() else { break };
+            if front.len() <= need {
+                merged.extend_from_slice(front);
+                self.chunks.pop_front();
+            } else {
+                merged.extend_from_slice(&front.split_to(need));
+            }
+        }
+        self.chunks.push_front(merged.freeze());
+        true
+    }
+
+    /// Remove `n` bytes from the front, as one buffer (`n` must be within the front chunk).
+    fn take(&mut self, n: usize) -> Bytes {
+        self.buffered -= n;
+        let front = &mut self.chunks[0];
+        if front.len() == n {
+            self.chunks.pop_front().unwrap_or_default()
+        } else {
+            front.split_to(n)
+        }
+    }
+
+    /// Discard `n` bytes from the front.
+    fn skip(&mut self, mut n: usize) {
+        n = n.min(self.buffered);
+        self.buffered -= n;
+        self.stats.bytes_skipped += n as u64;
+        while n > 0 {
+            let Some(front) = self.chunks.front_mut() else { break };
+            if front.len() <= n {
+                n -= front.len();
+                self.chunks.pop_front();
+            } else {
+                front.advance(n);
+                n = 0;
+            }
+        }
+    }
+}
+
+fn header_ok(head: &[u8; HEADER_LEN]) -> bool {
+    StreamRepr::parse(&Packet::new_unchecked(&head[..])).is_ok()
+}
+
+/// Decode a whole byte slice at once (tests, replay of small recordings).
+pub fn decode_all(bytes: Bytes) -> (Vec<Decoded>, DecoderStats) {
+    let mut d = Decoder::new();
+    let mut out = Vec::new();
+    d.feed(bytes, &mut |p| out.push(p));
+    d.finish(&mut |p| out.push(p));
+    (out, *d.stats())
+}

@@ -1,0 +1,1 @@
+//! Links (placeholder while building).
