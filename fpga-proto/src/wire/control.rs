@@ -238,7 +238,7 @@ pub struct WriteRegisterEach {
     /// Register width in bytes: 1, 2 or 4.
     #[br(assert(matches!(width, 1 | 2 | 4)))]
     pub width: u8,
-    #[br(temp, assert(count >= 1 && count <= MAX_CAMERAS))]
+    #[br(temp, assert((1..=MAX_CAMERAS).contains(&count)))]
     #[bw(calc = values.len() as u8)]
     count: u8,
     /// One value per camera.
@@ -270,7 +270,7 @@ pub struct ModifyRegister {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct StreamConfig {
     /// Rows per stream packet (1..=1024).
-    #[br(assert(rows_per_packet >= 1 && rows_per_packet <= 1024))]
+    #[br(assert((1..=1024).contains(&rows_per_packet)))]
     pub rows_per_packet: u16,
     /// Wire pixel format ([`PixelFormat`](crate::wire::stream::PixelFormat) value).
     pub pixel_format: u8,
