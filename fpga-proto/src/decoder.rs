@@ -295,7 +295,11 @@ impl Decoder {
                 self.skip(len);
                 return;
             }
-            SeqVerdict::Restart => self.stats.seq_restarts += 1,
+            SeqVerdict::Restart => {
+                // The sender renumbers every camera too.
+                self.stats.seq_restarts += 1;
+                self.camera_next.fill(None);
+            }
         }
         let next = &mut self.camera_next[header.camera as usize];
         if let Some(expected) = *next {

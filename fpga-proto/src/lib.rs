@@ -107,6 +107,7 @@ pub mod control_codec;
 pub mod crc;
 pub mod decoder;
 pub mod seq;
+pub mod synth;
 pub mod wire;
 
 #[cfg(feature = "std")]
