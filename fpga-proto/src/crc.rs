@@ -23,6 +23,27 @@ pub fn crc32c(data: &[u8]) -> u32 {
     }
 }
 
+/// CRC-32C of the concatenation of `parts`, without joining them.
+#[inline]
+pub fn crc32c_parts(parts: &[&[u8]]) -> u32 {
+    #[cfg(feature = "std")]
+    {
+        let mut d = crc_fast::Digest::new(crc_fast::CrcAlgorithm::Crc32Iscsi);
+        for p in parts {
+            d.update(p);
+        }
+        d.finalize() as u32
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        let mut d = CASTAGNOLI.digest();
+        for p in parts {
+            d.update(p);
+        }
+        d.finalize()
+    }
+}
+
 /// CRC-32C of `data` through the table-driven `crc` crate (the reference implementation).
 pub fn crc32c_table(data: &[u8]) -> u32 {
     CASTAGNOLI.checksum(data)
@@ -48,6 +69,8 @@ mod tests {
                 if off + len <= data.len() {
                     let s = &data[off..off + len];
                     assert_eq!(crc32c(s), crc32c_table(s), "len {len} offset {off}");
+                    let (a, b) = s.split_at(len / 3);
+                    assert_eq!(crc32c_parts(&[a, b]), crc32c_table(s), "parts, len {len} offset {off}");
                 }
             }
         }

@@ -38,7 +38,8 @@
 //!  44     4  header CRC     CRC-32C of bytes 0..44
 //!  48     n  payload        rows: row count x row width x bytes per pixel, row-major;
 //!                           frame start: empty; frame end: 16 bytes, below
-//! 48+n    4  payload CRC    CRC-32C of the payload (of nothing: 0 for an empty payload)
+//! 48+n    4  payload CRC    CRC-32C of bytes 0..44 followed by the payload, so that a
+//!                           payload never passes under another packet's header
 //! 52+n    p  padding        zeros, so that the packet length is a multiple of 8
 //! ```
 //!
@@ -48,7 +49,8 @@
 //! Per camera frame the FPGA sends a frame start, the rows packets, and a frame end. The header
 //! CRC lets a decoder trust the length before the payload has arrived; the magic lets it find the
 //! next header by scanning after garbage or loss; the payload CRC tells corrupted pixels from a
-//! corrupted header, so that a flipped pixel bit costs one packet and nothing more. See
+//! corrupted header, so that a flipped pixel bit costs one packet and nothing more; it covers the
+//! header too, because loss can splice one packet's header onto the next one's payload. See
 //! [`decoder`] for the recovery rules.
 //!
 //! # Control channel (both directions)
@@ -66,7 +68,7 @@
 //!  14     2  body length    at most 2048
 //!  16     4  header CRC     CRC-32C of bytes 0..16
 //!  20     n  body           by opcode (below)
-//! 20+n    4  body CRC       CRC-32C of the body
+//! 20+n    4  body CRC       CRC-32C of bytes 0..16 followed by the body
 //! ```
 //!
 //! Targets (`Target`): `00 cc` one camera `cc`; `01` + u64 mask, a set (bit i = camera i);

@@ -2,7 +2,8 @@
 //!
 //! A frame is a 20-byte header with its own CRC ([`Frame`], a zero-copy view with [`field`]
 //! offsets), a body whose layout depends on the opcode (binrw structs below), and a CRC-32C over
-//! the body. [`RequestFrame`] and [`ResponseFrame`] parse and emit whole frames. The layout and
+//! header fields and the body (so a body never passes under another frame's header).
+//! [`RequestFrame`] and [`ResponseFrame`] parse and emit whole frames. The layout and
 //! the retry rules are documented in the crate root.
 
 use alloc::vec::Vec;
@@ -46,7 +47,7 @@ pub const MAGIC: [u8; 4] = *b"MCTL";
 pub const VERSION: u8 = 1;
 /// Header length in bytes.
 pub const HEADER_LEN: usize = field::BODY;
-/// Trailer (body CRC-32C) length in bytes.
+/// Trailer (CRC-32C over header fields and body) length in bytes.
 pub const TRAILER_LEN: usize = 4;
 /// Largest body a frame may carry.
 pub const MAX_BODY_LEN: usize = 2048;
@@ -697,7 +698,7 @@ impl<T: AsRef<[u8]>> Frame<T> {
     pub fn check(&self) -> Result<(), WireError> {
         self.check_header()?;
         self.check_len()?;
-        let computed = crc32c(self.body());
+        let computed = crate::crc::crc32c_parts(&[&self.b()[..field::HEADER_CRC.start], self.body()]);
         let stored = self.body_crc();
         if computed != stored {
             return Err(WireError::PayloadCrc { stored, computed });
@@ -733,8 +734,9 @@ fn emit_frame(head: Head, out: &mut Vec<u8>, body: impl FnOnce(&mut Cursor<&mut 
     put_u16(h, field::BODY_LEN, b.len() as u16);
     let crc = crc32c(&h[..field::HEADER_CRC.start]);
     put_u32(h, field::HEADER_CRC, crc);
+    let body_crc = crate::crc::crc32c_parts(&[&out[start..start + field::HEADER_CRC.start], &b]);
     out.extend_from_slice(&b);
-    out.extend_from_slice(&crc32c(&b).to_le_bytes());
+    out.extend_from_slice(&body_crc.to_le_bytes());
 }
 
 fn parse_frame(bytes: &[u8], expected: Kind) -> Result<(Head, &[u8]), ControlError> {

@@ -54,7 +54,7 @@ pub const MAGIC: [u8; 4] = *b"MCAM";
 pub const VERSION: u8 = 1;
 /// Header length in bytes.
 pub const HEADER_LEN: usize = field::PAYLOAD;
-/// Trailer (payload CRC-32C) length in bytes.
+/// Trailer (CRC-32C over header and payload) length in bytes.
 pub const TRAILER_LEN: usize = 4;
 /// Every packet starts and ends on this alignment (the FPGA's 64-bit datapath).
 pub const ALIGN: usize = 8;
@@ -334,9 +334,16 @@ impl<T: AsRef<[u8]>> Packet<T> {
     pub fn header_crc_ok(&self) -> bool {
         self.compute_header_crc() == self.header_crc()
     }
+    /// CRC-32C the trailer should hold: over the header fields (bytes 0..44) followed by the
+    /// payload, so that a payload never passes under another packet's header. (The header CRC
+    /// itself is left out: a message followed by its own CRC always has the same CRC, which
+    /// would make every header look alike to the trailer.)
+    pub fn compute_payload_crc(&self) -> u32 {
+        crate::crc::crc32c_parts(&[&self.b()[..field::HEADER_CRC.start], self.payload()])
+    }
     /// Whether the stored payload CRC matches.
     pub fn payload_crc_ok(&self) -> bool {
-        crc32c(self.payload()) == self.payload_crc()
+        self.compute_payload_crc() == self.payload_crc()
     }
 }
 
@@ -354,10 +361,11 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> Packet<T> {
         let crc = self.compute_header_crc();
         put_u32(self.bm(), field::HEADER_CRC, crc);
     }
-    /// Compute and store the payload CRC, and zero the padding.
+    /// Compute and store the payload CRC (after the header and payload are written), and zero
+    /// the padding.
     pub fn fill_trailer(&mut self) {
         let n = self.payload_len() as usize;
-        let crc = crc32c(self.payload());
+        let crc = self.compute_payload_crc();
         let at = field::PAYLOAD + n;
         let total = self.total_len();
         let b = self.bm();
