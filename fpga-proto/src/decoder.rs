@@ -154,7 +154,11 @@ impl Decoder {
 
     fn run(&mut self, eof: bool, on_packet: &mut impl FnMut(Decoded)) {
         loop {
-            let step = if self.in_sync { self.decode_at_head(eof, on_packet) } else { self.scan(eof) };
+            let step = if self.in_sync {
+                self.decode_at_head(eof, on_packet)
+            } else {
+                self.scan(eof)
+            };
             if let Step::NeedMore = step {
                 return;
             }
@@ -191,7 +195,8 @@ impl Decoder {
             self.stats.joined += 1;
         }
         let front = &self.chunks[0];
-        if Packet::new_unchecked(&front[..len]).payload_crc_ok() {
+        // `parse` verified the header CRC, so the trailer check starts from it.
+        if Packet::new_unchecked(&front[..len]).payload_crc_ok_after_header() {
             self.deliver(repr, len, on_packet);
             return Step::Continue;
         }
@@ -382,7 +387,9 @@ impl Decoder {
         let mut merged = BytesMut::with_capacity(n);
         while merged.len() < n {
             let need = n - merged.len();
-            let Some(front) = self.chunks.front_mut() else { break };
+            let Some(front) = self.chunks.front_mut() else {
+                break;
+            };
             if front.len() <= need {
                 merged.extend_from_slice(front);
                 self.chunks.pop_front();
@@ -411,7 +418,9 @@ impl Decoder {
         self.buffered -= n;
         self.stats.bytes_skipped += n as u64;
         while n > 0 {
-            let Some(front) = self.chunks.front_mut() else { break };
+            let Some(front) = self.chunks.front_mut() else {
+                break;
+            };
             if front.len() <= n {
                 n -= front.len();
                 self.chunks.pop_front();

@@ -38,7 +38,10 @@ impl Default for SeqTracker {
 impl SeqTracker {
     /// A tracker that has seen nothing.
     pub const fn new() -> Self {
-        Self { highest: None, seen: [0; WORDS] }
+        Self {
+            highest: None,
+            seen: [0; WORDS],
+        }
     }
 
     fn bit(&self, age: u32) -> bool {
@@ -142,9 +145,22 @@ mod tests {
         assert_eq!(t.observe(70), SeqVerdict::InOrder { missing: 69 });
         assert_eq!(t.observe(0), SeqVerdict::Duplicate);
         assert_eq!(t.observe(65), SeqVerdict::Late);
-        assert_eq!(t.observe(WINDOW + 5), SeqVerdict::InOrder { missing: WINDOW + 5 - 70 - 1 });
-        assert_eq!(t.observe(65), SeqVerdict::Duplicate, "still inside the window");
-        assert_eq!(t.observe(0), SeqVerdict::Restart, "1029 behind: outside the window");
+        assert_eq!(
+            t.observe(WINDOW + 5),
+            SeqVerdict::InOrder {
+                missing: WINDOW + 5 - 70 - 1
+            }
+        );
+        assert_eq!(
+            t.observe(65),
+            SeqVerdict::Duplicate,
+            "still inside the window"
+        );
+        assert_eq!(
+            t.observe(0),
+            SeqVerdict::Restart,
+            "1029 behind: outside the window"
+        );
         assert_eq!(t.observe(1), SeqVerdict::InOrder { missing: 0 });
     }
 }

@@ -6,7 +6,9 @@
 use alloc::vec::Vec;
 
 use crate::wire::WireError;
-use crate::wire::stream::{Flags, FrameEnd, FrameStatus, PacketType, PixelFormat, StreamRepr, encode_into};
+use crate::wire::stream::{
+    Flags, FrameEnd, FrameStatus, PacketType, PixelFormat, StreamRepr, encode_into,
+};
 
 /// Shape of a synthetic stream.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -30,7 +32,15 @@ pub struct SynthConfig {
 impl Default for SynthConfig {
     /// Six cameras of 256 x 64 RAW8, 8 rows per packet, 2 snapshots.
     fn default() -> Self {
-        Self { cameras: 6, width: 256, height: 64, rows_per_packet: 8, frames: 2, line_cycles: 4800, seed: 1 }
+        Self {
+            cameras: 6,
+            width: 256,
+            height: 64,
+            rows_per_packet: 8,
+            frames: 2,
+            line_cycles: 4800,
+            seed: 1,
+        }
     }
 }
 
@@ -56,8 +66,15 @@ pub struct SynthStream {
 
 /// Build the stream `config` describes.
 pub fn build(config: &SynthConfig) -> Result<SynthStream, WireError> {
-    if config.cameras == 0 || config.cameras > 64 || config.rows_per_packet == 0 || config.height == 0 {
-        return Err(WireError::Malformed { field: "synth config", value: u64::from(config.cameras) });
+    if config.cameras == 0
+        || config.cameras > 64
+        || config.rows_per_packet == 0
+        || config.height == 0
+    {
+        return Err(WireError::Malformed {
+            field: "synth config",
+            value: u64::from(config.cameras),
+        });
     }
     let mut rng = config.seed | 1;
     let mut next = move || {
@@ -70,7 +87,10 @@ pub fn build(config: &SynthConfig) -> Result<SynthStream, WireError> {
     let row_bytes = config.width as usize;
     let per_packet = config.rows_per_packet as usize * row_bytes;
     let mut pixels = Vec::with_capacity(per_packet);
-    let mut out = SynthStream { bytes: Vec::new(), packets: Vec::new() };
+    let mut out = SynthStream {
+        bytes: Vec::new(),
+        packets: Vec::new(),
+    };
     let mut link_seq = 0u32;
     let mut camera_seq = [0u32; 64];
     let frame_cycles = config.line_cycles * u64::from(config.height);
@@ -78,7 +98,14 @@ pub fn build(config: &SynthConfig) -> Result<SynthStream, WireError> {
         let offset = out.bytes.len();
         encode_into(&repr, payload, &mut out.bytes)?;
         let len = out.bytes.len() - offset;
-        out.packets.push(PacketSpan { offset, len, header: StreamRepr { payload_len: payload.len() as u32, ..repr } });
+        out.packets.push(PacketSpan {
+            offset,
+            len,
+            header: StreamRepr {
+                payload_len: payload.len() as u32,
+                ..repr
+            },
+        });
         Ok(())
     };
     for frame in 0..config.frames {
@@ -100,7 +127,11 @@ pub fn build(config: &SynthConfig) -> Result<SynthStream, WireError> {
         };
         for camera in 0..config.cameras {
             let c = camera as usize;
-            push(&mut out, base(camera, PacketType::FrameStart, link_seq, camera_seq[c]), &[])?;
+            push(
+                &mut out,
+                base(camera, PacketType::FrameStart, link_seq, camera_seq[c]),
+                &[],
+            )?;
             link_seq = link_seq.wrapping_add(1);
             camera_seq[c] = camera_seq[c].wrapping_add(1);
         }
@@ -130,9 +161,15 @@ pub fn build(config: &SynthConfig) -> Result<SynthStream, WireError> {
         }
         for camera in 0..config.cameras {
             let c = camera as usize;
-            let end = FrameEnd { status: FrameStatus::Complete, rows_sent: u32::from(config.height), rows_dropped: 0 };
-            let repr =
-                StreamRepr { timestamp: sof + frame_cycles, ..base(camera, PacketType::FrameEnd, link_seq, camera_seq[c]) };
+            let end = FrameEnd {
+                status: FrameStatus::Complete,
+                rows_sent: u32::from(config.height),
+                rows_dropped: 0,
+            };
+            let repr = StreamRepr {
+                timestamp: sof + frame_cycles,
+                ..base(camera, PacketType::FrameEnd, link_seq, camera_seq[c])
+            };
             push(&mut out, repr, &end.to_bytes())?;
             link_seq = link_seq.wrapping_add(1);
             camera_seq[c] = camera_seq[c].wrapping_add(1);

@@ -7,15 +7,26 @@ use fpga_proto::wire::stream::{PacketType, field};
 
 /// 2 snapshots of 3 cameras, 16 rows in packets of 4: 36 packets.
 fn stream() -> SynthStream {
-    synth::build(&SynthConfig { cameras: 3, width: 64, height: 16, rows_per_packet: 4, frames: 2, ..SynthConfig::default() })
-        .unwrap()
+    synth::build(&SynthConfig {
+        cameras: 3,
+        width: 64,
+        height: 16,
+        rows_per_packet: 4,
+        frames: 2,
+        ..SynthConfig::default()
+    })
+    .unwrap()
 }
 
 fn decode(bytes: Vec<u8>) -> (Vec<Decoded>, DecoderStats) {
     let total = bytes.len() as u64;
     let (packets, stats) = decoder::decode_all(Bytes::from(bytes));
     assert_eq!(stats.bytes_in, total);
-    assert_eq!(stats.bytes_in, stats.bytes_delivered + stats.bytes_skipped, "every byte is accounted for");
+    assert_eq!(
+        stats.bytes_in,
+        stats.bytes_delivered + stats.bytes_skipped,
+        "every byte is accounted for"
+    );
     assert_eq!(stats.packets, packets.len() as u64);
     (packets, stats)
 }
@@ -47,7 +58,10 @@ fn clean_stream_has_no_problems() {
     assert_eq!(without_bytes_in(stats), clean(&s, &all_but(&s, &[])));
     for (got, want) in packets.iter().zip(&s.packets) {
         assert_eq!(got.header, want.header);
-        assert_eq!(&got.payload[..], &s.bytes[want.offset + 48..want.offset + 48 + want.header.payload_len as usize]);
+        assert_eq!(
+            &got.payload[..],
+            &s.bytes[want.offset + 48..want.offset + 48 + want.header.payload_len as usize]
+        );
     }
 }
 
@@ -56,7 +70,12 @@ fn garbage_before_the_first_packet() {
     let s = stream();
     let garbage: Vec<u8> = (0..100u32).map(|i| (i * 37 % 251) as u8).collect();
     let (_, stats) = decode([garbage, s.bytes.clone()].concat());
-    let want = DecoderStats { bad_headers: 1, resyncs: 1, bytes_skipped: 100, ..clean(&s, &all_but(&s, &[])) };
+    let want = DecoderStats {
+        bad_headers: 1,
+        resyncs: 1,
+        bytes_skipped: 100,
+        ..clean(&s, &all_but(&s, &[]))
+    };
     assert_eq!(without_bytes_in(stats), want);
 }
 
@@ -66,7 +85,12 @@ fn garbage_between_packets() {
     let cut = s.packets[10].offset;
     let garbage = vec![0xA5u8; 333];
     let (_, stats) = decode([&s.bytes[..cut], &garbage, &s.bytes[cut..]].concat());
-    let want = DecoderStats { bad_headers: 1, resyncs: 1, bytes_skipped: 333, ..clean(&s, &all_but(&s, &[])) };
+    let want = DecoderStats {
+        bad_headers: 1,
+        resyncs: 1,
+        bytes_skipped: 333,
+        ..clean(&s, &all_but(&s, &[]))
+    };
     assert_eq!(without_bytes_in(stats), want);
 }
 
@@ -77,7 +101,12 @@ fn garbage_containing_a_false_magic() {
     let mut garbage = vec![0u8; 200];
     garbage[50..54].copy_from_slice(b"MCAM"); // a candidate whose header CRC cannot match
     let (_, stats) = decode([&s.bytes[..cut], &garbage, &s.bytes[cut..]].concat());
-    let want = DecoderStats { bad_headers: 1, resyncs: 1, bytes_skipped: 200, ..clean(&s, &all_but(&s, &[])) };
+    let want = DecoderStats {
+        bad_headers: 1,
+        resyncs: 1,
+        bytes_skipped: 200,
+        ..clean(&s, &all_but(&s, &[]))
+    };
     assert_eq!(without_bytes_in(stats), want);
 }
 
@@ -97,7 +126,11 @@ fn flipped_header_bit_costs_one_packet() {
         ..clean(&s, &all_but(&s, &[5]))
     };
     assert_eq!(without_bytes_in(stats), want);
-    assert!(packets.iter().all(|d| d.header.link_seq != p.header.link_seq));
+    assert!(
+        packets
+            .iter()
+            .all(|d| d.header.link_seq != p.header.link_seq)
+    );
 }
 
 #[test]
@@ -125,7 +158,10 @@ fn flipped_trailer_bit_is_a_payload_error() {
     let p = s.packets[8];
     bytes[p.offset + 48 + p.header.payload_len as usize] ^= 0x80;
     let (_, stats) = decode(bytes);
-    assert_eq!((stats.bad_payload_crc, stats.bad_headers, stats.packets), (1, 0, 35));
+    assert_eq!(
+        (stats.bad_payload_crc, stats.bad_headers, stats.packets),
+        (1, 0, 35)
+    );
 }
 
 #[test]
@@ -168,7 +204,11 @@ fn stream_ending_inside_a_packet() {
     let last = *s.packets.last().unwrap();
     let bytes = s.bytes[..last.offset + 30].to_vec();
     let (_, stats) = decode(bytes);
-    let want = DecoderStats { truncated: 1, bytes_skipped: 30, ..clean(&s, &all_but(&s, &[35])) };
+    let want = DecoderStats {
+        truncated: 1,
+        bytes_skipped: 30,
+        ..clean(&s, &all_but(&s, &[35]))
+    };
     assert_eq!(without_bytes_in(stats), want);
 }
 
@@ -179,9 +219,19 @@ fn duplicated_packet_is_dropped() {
     let dup = &s.bytes[p.offset..p.offset + p.len];
     let end = p.offset + p.len;
     let (packets, stats) = decode([&s.bytes[..end], dup, &s.bytes[end..]].concat());
-    let want = DecoderStats { duplicates: 1, bytes_skipped: p.len as u64, ..clean(&s, &all_but(&s, &[])) };
+    let want = DecoderStats {
+        duplicates: 1,
+        bytes_skipped: p.len as u64,
+        ..clean(&s, &all_but(&s, &[]))
+    };
     assert_eq!(without_bytes_in(stats), want);
-    assert_eq!(packets.iter().filter(|d| d.header.link_seq == p.header.link_seq).count(), 1);
+    assert_eq!(
+        packets
+            .iter()
+            .filter(|d| d.header.link_seq == p.header.link_seq)
+            .count(),
+        1
+    );
 }
 
 #[test]
@@ -196,7 +246,10 @@ fn reordered_packets_are_delivered_and_counted() {
     ]
     .concat();
     let (packets, stats) = decode(bytes);
-    let want = DecoderStats { reordered: 1, ..clean(&s, &all_but(&s, &[])) };
+    let want = DecoderStats {
+        reordered: 1,
+        ..clean(&s, &all_but(&s, &[]))
+    };
     assert_eq!(without_bytes_in(stats), want);
     assert_eq!(packets[11].header.link_seq, b.header.link_seq);
     assert_eq!(packets[12].header.link_seq, a.header.link_seq);
@@ -208,7 +261,11 @@ fn lost_packet_is_a_sequence_gap() {
     let p = s.packets[13];
     let bytes = [&s.bytes[..p.offset], &s.bytes[p.offset + p.len..]].concat();
     let (_, stats) = decode(bytes);
-    let want = DecoderStats { seq_missing: 1, camera_seq_gaps: 1, ..clean(&s, &all_but(&s, &[13])) };
+    let want = DecoderStats {
+        seq_missing: 1,
+        camera_seq_gaps: 1,
+        ..clean(&s, &all_but(&s, &[13]))
+    };
     assert_eq!(without_bytes_in(stats), want);
 }
 
@@ -222,19 +279,40 @@ fn header_with_valid_crc_but_impossible_length_is_a_bad_header() {
     let crc = fpga_proto::crc::crc32c(&h[..44]);
     h[field::HEADER_CRC].copy_from_slice(&crc.to_le_bytes());
     let (_, stats) = decode(bytes);
-    assert_eq!((stats.bad_headers, stats.resyncs, stats.packets), (1, 1, 35));
+    assert_eq!(
+        (stats.bad_headers, stats.resyncs, stats.packets),
+        (1, 1, 35)
+    );
 }
 
 #[test]
 fn sender_restart_is_counted() {
-    let shape = SynthConfig { cameras: 3, width: 64, height: 16, rows_per_packet: 4, ..SynthConfig::default() };
+    let shape = SynthConfig {
+        cameras: 3,
+        width: 64,
+        height: 16,
+        rows_per_packet: 4,
+        ..SynthConfig::default()
+    };
     // 80 snapshots take the link sequence number past the tracker's window...
-    let long = synth::build(&SynthConfig { frames: 80, ..shape }).unwrap();
+    let long = synth::build(&SynthConfig {
+        frames: 80,
+        ..shape
+    })
+    .unwrap();
     // ...then the FPGA restarts and numbers from zero again.
-    let restarted = synth::build(&SynthConfig { frames: 1, seed: 9, ..shape }).unwrap();
+    let restarted = synth::build(&SynthConfig {
+        frames: 1,
+        seed: 9,
+        ..shape
+    })
+    .unwrap();
     let (packets, stats) = decode([long.bytes, restarted.bytes].concat());
     assert_eq!(stats.seq_restarts, 1);
-    assert_eq!((stats.duplicates, stats.reordered, stats.seq_missing), (0, 0, 0));
+    assert_eq!(
+        (stats.duplicates, stats.reordered, stats.seq_missing),
+        (0, 0, 0)
+    );
     assert_eq!(packets.len(), 80 * 18 + 18);
 }
 
@@ -242,7 +320,9 @@ fn sender_restart_is_counted() {
 fn endless_garbage_holds_no_memory() {
     let mut d = fpga_proto::Decoder::new();
     let mut delivered = 0;
-    let chunk: Vec<u8> = (0..1024u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8).collect();
+    let chunk: Vec<u8> = (0..1024u32)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8)
+        .collect();
     for _ in 0..10_000 {
         d.feed(Bytes::copy_from_slice(&chunk), &mut |_| delivered += 1);
         assert!(d.buffered() < 48, "held {} bytes", d.buffered());
@@ -262,6 +342,12 @@ fn one_byte_chunks_decode_like_one_buffer() {
     }
     d.finish(&mut |p| got.push(p));
     assert_eq!(got, whole);
-    assert_eq!(DecoderStats { joined: 0, ..*d.stats() }, whole_stats);
+    assert_eq!(
+        DecoderStats {
+            joined: 0,
+            ..*d.stats()
+        },
+        whole_stats
+    );
     assert_eq!(d.stats().joined, 36, "every packet straddled chunks");
 }

@@ -6,8 +6,9 @@ use std::num::NonZeroU32;
 
 use bytes::Bytes;
 use fpga_proto::wire::control::{
-    CameraResult, CameraResults, CameraValue, DeviceStatus, ModifyRegister, Opcode, PingInfo, ReadRegister, Request,
-    ResponseBody, Status, StreamConfig, Target, TriggerConfig, TriggerMode, WriteRegister, WriteRegisterEach,
+    CameraResult, CameraResults, CameraValue, DeviceStatus, ModifyRegister, Opcode, PingInfo,
+    ReadRegister, Request, ResponseBody, Status, StreamConfig, Target, TriggerConfig, TriggerMode,
+    WriteRegister, WriteRegisterEach,
 };
 use fpga_proto::wire::stream::{
     Flags, FrameEnd, FrameStatus, Packet, PacketType, PixelFormat, StreamRepr, encode_into,
@@ -66,7 +67,11 @@ fn end_repr() -> StreamRepr {
 }
 
 fn frame_end() -> FrameEnd {
-    FrameEnd { status: FrameStatus::RowsDropped, rows_sent: 1530, rows_dropped: 6 }
+    FrameEnd {
+        status: FrameStatus::RowsDropped,
+        rows_sent: 1530,
+        rows_dropped: 6,
+    }
 }
 
 #[test]
@@ -74,14 +79,22 @@ fn rows_packet_parses() {
     let p = Packet::new_checked(&golden::ROWS[..]).unwrap();
     assert_eq!(StreamRepr::parse(&p).unwrap(), rows_repr());
     assert!(p.payload_crc_ok());
-    assert_eq!(p.payload(), &[0x10, 0x11, 0x12, 0x13, 0x14, 0x15, 0x16, 0x17]);
+    assert_eq!(
+        p.payload(),
+        &[0x10, 0x11, 0x12, 0x13, 0x14, 0x15, 0x16, 0x17]
+    );
     assert_eq!(p.total_len(), 64);
 }
 
 #[test]
 fn rows_packet_emits() {
     let mut out = Vec::new();
-    encode_into(&rows_repr(), &[0x10, 0x11, 0x12, 0x13, 0x14, 0x15, 0x16, 0x17], &mut out).unwrap();
+    encode_into(
+        &rows_repr(),
+        &[0x10, 0x11, 0x12, 0x13, 0x14, 0x15, 0x16, 0x17],
+        &mut out,
+    )
+    .unwrap();
     assert_eq!(out, golden::ROWS);
 }
 
@@ -106,11 +119,31 @@ fn frame_end_round_trips() {
 
 #[test]
 fn golden_stream_decodes_without_problems() {
-    let stream = [&golden::FRAME_START[..], &golden::ROWS[..], &golden::FRAME_END[..]].concat();
+    let stream = [
+        &golden::FRAME_START[..],
+        &golden::ROWS[..],
+        &golden::FRAME_END[..],
+    ]
+    .concat();
     let (packets, stats) = decoder::decode_all(Bytes::from(stream));
     let types: Vec<_> = packets.iter().map(|p| p.header.packet_type).collect();
-    assert_eq!(types, [PacketType::FrameStart, PacketType::Rows, PacketType::FrameEnd]);
-    assert_eq!((stats.bad_headers, stats.bad_payload_crc, stats.truncated, stats.duplicates), (0, 0, 0, 0));
+    assert_eq!(
+        types,
+        [
+            PacketType::FrameStart,
+            PacketType::Rows,
+            PacketType::FrameEnd
+        ]
+    );
+    assert_eq!(
+        (
+            stats.bad_headers,
+            stats.bad_payload_crc,
+            stats.truncated,
+            stats.duplicates
+        ),
+        (0, 0, 0, 0)
+    );
 }
 
 #[test]
@@ -138,12 +171,22 @@ fn id(n: u32) -> NonZeroU32 {
 fn requests() -> Vec<(&'static [u8], RequestFrame)> {
     let all54 = (1u64 << 54) - 1;
     vec![
-        (&golden::REQ_PING[..], RequestFrame { id: id(1), request: Request::Ping }),
+        (
+            &golden::REQ_PING[..],
+            RequestFrame {
+                id: id(1),
+                request: Request::Ping,
+            },
+        ),
         (
             &golden::REQ_READ[..],
             RequestFrame {
                 id: id(2),
-                request: Request::ReadRegister(ReadRegister { target: Target::One(7), addr: 0x0016, width: 2 }),
+                request: Request::ReadRegister(ReadRegister {
+                    target: Target::One(7),
+                    addr: 0x0016,
+                    width: 2,
+                }),
             },
         ),
         (
@@ -164,7 +207,16 @@ fn requests() -> Vec<(&'static [u8], RequestFrame)> {
                 request: Request::WriteRegisterEach(WriteRegisterEach {
                     addr: 0x0202,
                     width: 2,
-                    values: vec![CameraValue { camera: 0, value: 0x0100 }, CameraValue { camera: 1, value: 0x0101 }],
+                    values: vec![
+                        CameraValue {
+                            camera: 0,
+                            value: 0x0100,
+                        },
+                        CameraValue {
+                            camera: 1,
+                            value: 0x0101,
+                        },
+                    ],
                 }),
             },
         ),
@@ -181,28 +233,62 @@ fn requests() -> Vec<(&'static [u8], RequestFrame)> {
                 }),
             },
         ),
-        (&golden::REQ_START[..], RequestFrame { id: id(6), request: Request::StreamStart(Target::All) }),
+        (
+            &golden::REQ_START[..],
+            RequestFrame {
+                id: id(6),
+                request: Request::StreamStart(Target::All),
+            },
+        ),
         (
             &golden::REQ_STOP[..],
-            RequestFrame { id: id(7), request: Request::StreamStop(Target::Set(0x30_0000_0000_0003)) },
+            RequestFrame {
+                id: id(7),
+                request: Request::StreamStop(Target::Set(0x30_0000_0000_0003)),
+            },
         ),
         (
             &golden::REQ_CONFIGURE[..],
             RequestFrame {
                 id: id(8),
-                request: Request::ConfigureStream(StreamConfig { rows_per_packet: 16, pixel_format: 1, enabled: all54 }),
+                request: Request::ConfigureStream(StreamConfig {
+                    rows_per_packet: 16,
+                    pixel_format: 1,
+                    enabled: all54,
+                }),
             },
         ),
         (
             &golden::REQ_TRIGGER[..],
             RequestFrame {
                 id: id(9),
-                request: Request::SetTrigger(TriggerConfig { mode: TriggerMode::Software, delay_ns: 2500 }),
+                request: Request::SetTrigger(TriggerConfig {
+                    mode: TriggerMode::Software,
+                    delay_ns: 2500,
+                }),
             },
         ),
-        (&golden::REQ_SOFT_TRIGGER[..], RequestFrame { id: id(10), request: Request::SoftwareTrigger(Target::All) }),
-        (&golden::REQ_STATUS[..], RequestFrame { id: id(11), request: Request::GetStatus }),
-        (&golden::REQ_RESET[..], RequestFrame { id: id(12), request: Request::ResetCounters }),
+        (
+            &golden::REQ_SOFT_TRIGGER[..],
+            RequestFrame {
+                id: id(10),
+                request: Request::SoftwareTrigger(Target::All),
+            },
+        ),
+        (
+            &golden::REQ_STATUS[..],
+            RequestFrame {
+                id: id(11),
+                request: Request::GetStatus,
+            },
+        ),
+        (
+            &golden::REQ_RESET[..],
+            RequestFrame {
+                id: id(12),
+                request: Request::ResetCounters,
+            },
+        ),
     ]
 }
 
@@ -233,8 +319,16 @@ fn responses() -> Vec<(&'static [u8], ResponseFrame)> {
                 detail: 8,
                 body: ResponseBody::Cameras(CameraResults {
                     results: vec![
-                        CameraResult { camera: 7, status: Status::Ok as u8, value: 0x0214 },
-                        CameraResult { camera: 8, status: Status::Nack as u8, value: 0 },
+                        CameraResult {
+                            camera: 7,
+                            status: Status::Ok as u8,
+                            value: 0x0214,
+                        },
+                        CameraResult {
+                            camera: 8,
+                            status: Status::Nack as u8,
+                            value: 0,
+                        },
                     ],
                 }),
             },
@@ -276,7 +370,12 @@ fn responses() -> Vec<(&'static [u8], ResponseFrame)> {
 #[test]
 fn every_request_parses_and_emits_its_golden_bytes() {
     for (bytes, frame) in requests() {
-        assert_eq!(RequestFrame::parse(bytes).unwrap(), frame, "parse {:?}", frame.request.opcode());
+        assert_eq!(
+            RequestFrame::parse(bytes).unwrap(),
+            frame,
+            "parse {:?}",
+            frame.request.opcode()
+        );
         let mut out = Vec::new();
         frame.emit(&mut out).unwrap();
         assert_eq!(out, bytes, "emit {:?}", frame.request.opcode());
@@ -286,7 +385,12 @@ fn every_request_parses_and_emits_its_golden_bytes() {
 #[test]
 fn every_response_parses_and_emits_its_golden_bytes() {
     for (bytes, frame) in responses() {
-        assert_eq!(ResponseFrame::parse(bytes).unwrap(), frame, "parse {:?}", frame.opcode);
+        assert_eq!(
+            ResponseFrame::parse(bytes).unwrap(),
+            frame,
+            "parse {:?}",
+            frame.opcode
+        );
         let mut out = Vec::new();
         frame.emit(&mut out).unwrap();
         assert_eq!(out, bytes, "emit {:?}", frame.opcode);
@@ -296,5 +400,8 @@ fn every_response_parses_and_emits_its_golden_bytes() {
 #[test]
 fn a_request_is_not_a_response() {
     let err = ResponseFrame::parse(&golden::REQ_PING).unwrap_err();
-    assert!(err.to_string().contains("expected a Response frame"), "{err}");
+    assert!(
+        err.to_string().contains("expected a Response frame"),
+        "{err}"
+    );
 }

@@ -9,8 +9,8 @@ use fpga_proto::control_codec::ControlDecoder;
 use fpga_proto::decoder::{self, Decoded, Decoder};
 use fpga_proto::synth::{self, SynthConfig};
 use fpga_proto::wire::control::{
-    CameraValue, ModifyRegister, ReadRegister, Request, StreamConfig, Target, TriggerConfig, TriggerMode,
-    WriteRegister, WriteRegisterEach,
+    CameraValue, ModifyRegister, ReadRegister, Request, StreamConfig, Target, TriggerConfig,
+    TriggerMode, WriteRegister, WriteRegisterEach,
 };
 use fpga_proto::wire::stream::{Flags, Packet, PacketType, PixelFormat, StreamRepr, encode_into};
 use fpga_proto::{RequestFrame, StreamRepr as Repr};
@@ -18,34 +18,47 @@ use proptest::prelude::*;
 
 fn rows_header() -> impl Strategy<Value = (StreamRepr, Vec<u8>)> {
     (
-        (any::<u8>(), prop_oneof![Just(PixelFormat::Raw8), Just(PixelFormat::Raw10)], any::<u32>(), any::<u16>()),
+        (
+            any::<u8>(),
+            prop_oneof![Just(PixelFormat::Raw8), Just(PixelFormat::Raw10)],
+            any::<u32>(),
+            any::<u16>(),
+        ),
         (1u16..8, 1u16..64, any::<u16>(), any::<u64>()),
         (any::<u32>(), any::<u32>(), any::<u32>(), any::<u64>()),
     )
-        .prop_map(|((camera, fmt, frame_id, first_row), (rows, width, flags, ts), (ls, cs, dr, seed))| {
-            let n = rows as usize * width as usize * fmt.bytes_per_pixel();
-            let payload: Vec<u8> = (0..n).map(|i| (seed.wrapping_mul(i as u64 + 1) >> 7) as u8).collect();
-            let repr = Repr {
-                packet_type: PacketType::Rows,
-                camera,
-                pixel_format: fmt,
-                frame_id,
-                first_row,
-                row_count: rows,
-                row_width: width,
-                flags: Flags(flags),
-                payload_len: n as u32,
-                timestamp: ts,
-                link_seq: ls,
-                camera_seq: cs,
-                dropped_rows: dr,
-            };
-            (repr, payload)
-        })
+        .prop_map(
+            |((camera, fmt, frame_id, first_row), (rows, width, flags, ts), (ls, cs, dr, seed))| {
+                let n = rows as usize * width as usize * fmt.bytes_per_pixel();
+                let payload: Vec<u8> = (0..n)
+                    .map(|i| (seed.wrapping_mul(i as u64 + 1) >> 7) as u8)
+                    .collect();
+                let repr = Repr {
+                    packet_type: PacketType::Rows,
+                    camera,
+                    pixel_format: fmt,
+                    frame_id,
+                    first_row,
+                    row_count: rows,
+                    row_width: width,
+                    flags: Flags(flags),
+                    payload_len: n as u32,
+                    timestamp: ts,
+                    link_seq: ls,
+                    camera_seq: cs,
+                    dropped_rows: dr,
+                };
+                (repr, payload)
+            },
+        )
 }
 
 fn target() -> impl Strategy<Value = Target> {
-    prop_oneof![(0u8..64).prop_map(Target::One), any::<u64>().prop_map(Target::Set), Just(Target::All)]
+    prop_oneof![
+        (0u8..64).prop_map(Target::One),
+        any::<u64>().prop_map(Target::Set),
+        Just(Target::All)
+    ]
 }
 
 fn width() -> impl Strategy<Value = u8> {
@@ -57,27 +70,67 @@ fn request() -> impl Strategy<Value = Request> {
         Just(Request::Ping),
         Just(Request::GetStatus),
         Just(Request::ResetCounters),
-        (target(), any::<u16>(), width())
-            .prop_map(|(target, addr, width)| Request::ReadRegister(ReadRegister { target, addr, width })),
-        (target(), any::<u16>(), proptest::collection::vec(any::<u8>(), 1..=64))
-            .prop_map(|(target, addr, data)| Request::WriteRegister(WriteRegister { target, addr, data })),
-        (any::<u16>(), width(), proptest::collection::vec((0u8..64, any::<u32>()), 1..=64)).prop_map(
-            |(addr, width, v)| Request::WriteRegisterEach(WriteRegisterEach {
+        (target(), any::<u16>(), width()).prop_map(|(target, addr, width)| Request::ReadRegister(
+            ReadRegister {
+                target,
                 addr,
-                width,
-                values: v.into_iter().map(|(camera, value)| CameraValue { camera, value }).collect(),
-            })
+                width
+            }
+        )),
+        (
+            target(),
+            any::<u16>(),
+            proptest::collection::vec(any::<u8>(), 1..=64)
+        )
+            .prop_map(
+                |(target, addr, data)| Request::WriteRegister(WriteRegister { target, addr, data })
+            ),
+        (
+            any::<u16>(),
+            width(),
+            proptest::collection::vec((0u8..64, any::<u32>()), 1..=64)
+        )
+            .prop_map(
+                |(addr, width, v)| Request::WriteRegisterEach(WriteRegisterEach {
+                    addr,
+                    width,
+                    values: v
+                        .into_iter()
+                        .map(|(camera, value)| CameraValue { camera, value })
+                        .collect(),
+                })
+            ),
+        (target(), any::<u16>(), width(), any::<u32>(), any::<u32>()).prop_map(
+            |(target, addr, width, mask, value)| {
+                Request::ModifyRegister(ModifyRegister {
+                    target,
+                    addr,
+                    width,
+                    mask,
+                    value,
+                })
+            }
         ),
-        (target(), any::<u16>(), width(), any::<u32>(), any::<u32>()).prop_map(|(target, addr, width, mask, value)| {
-            Request::ModifyRegister(ModifyRegister { target, addr, width, mask, value })
-        }),
         target().prop_map(Request::StreamStart),
         target().prop_map(Request::StreamStop),
         target().prop_map(Request::SoftwareTrigger),
-        (1u16..=1024, any::<u8>(), any::<u64>()).prop_map(|(rows_per_packet, pixel_format, enabled)| {
-            Request::ConfigureStream(StreamConfig { rows_per_packet, pixel_format, enabled })
-        }),
-        (prop_oneof![Just(TriggerMode::FreeRun), Just(TriggerMode::Software), Just(TriggerMode::External)], any::<u32>())
+        (1u16..=1024, any::<u8>(), any::<u64>()).prop_map(
+            |(rows_per_packet, pixel_format, enabled)| {
+                Request::ConfigureStream(StreamConfig {
+                    rows_per_packet,
+                    pixel_format,
+                    enabled,
+                })
+            }
+        ),
+        (
+            prop_oneof![
+                Just(TriggerMode::FreeRun),
+                Just(TriggerMode::Software),
+                Just(TriggerMode::External)
+            ],
+            any::<u32>()
+        )
             .prop_map(|(mode, delay_ns)| Request::SetTrigger(TriggerConfig { mode, delay_ns })),
     ]
 }

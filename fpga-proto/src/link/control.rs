@@ -78,7 +78,10 @@ impl<T: LinkTx, R: LinkRx> ControlClient<T, R> {
 
     /// Counters so far.
     pub fn stats(&self) -> ClientStats {
-        ClientStats { framing: *self.decoder.stats(), ..self.stats }
+        ClientStats {
+            framing: *self.decoder.stats(),
+            ..self.stats
+        }
     }
 
     /// Give the link halves back.
@@ -99,7 +102,10 @@ impl<T: LinkTx, R: LinkRx> ControlClient<T, R> {
 
     /// Send `request` and wait for its response, resending on timeouts.
     pub fn request(&mut self, request: Request) -> Result<ResponseFrame, ClientError> {
-        let frame = RequestFrame { id: self.next_id(), request };
+        let frame = RequestFrame {
+            id: self.next_id(),
+            request,
+        };
         let mut bytes = Vec::new();
         frame.emit(&mut bytes).map_err(ClientError::Encode)?;
         self.stats.requests += 1;

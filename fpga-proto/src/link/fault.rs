@@ -40,7 +40,10 @@ pub struct FaultConfig {
 impl FaultConfig {
     /// No faults, with the given seed: set the rates you need on top.
     pub fn seeded(seed: u64) -> Self {
-        Self { seed, ..Self::default() }
+        Self {
+            seed,
+            ..Self::default()
+        }
     }
 
     fn check(&self) -> Result<(), LinkError> {
@@ -54,7 +57,9 @@ impl FaultConfig {
         ];
         for (name, p) in rates {
             if !(0.0..=1.0).contains(&p) {
-                return Err(LinkError::Config(format!("fault rate {name} = {p} is not a probability in [0, 1]")));
+                return Err(LinkError::Config(format!(
+                    "fault rate {name} = {p} is not a probability in [0, 1]"
+                )));
             }
         }
         Ok(())
@@ -99,7 +104,12 @@ impl FaultInjector {
     /// An injector with `config`'s rates and seed.
     pub fn new(config: FaultConfig) -> Result<Self, LinkError> {
         config.check()?;
-        Ok(Self { config, rng: ChaCha8Rng::seed_from_u64(config.seed), held: None, stats: FaultStats::default() })
+        Ok(Self {
+            config,
+            rng: ChaCha8Rng::seed_from_u64(config.seed),
+            held: None,
+            stats: FaultStats::default(),
+        })
     }
 
     /// What was done so far.
@@ -196,7 +206,11 @@ impl FaultInjector {
         }
         let u: f64 = self.rng.random::<f64>();
         let gap = (1.0 - u).ln() / (1.0 - ber).ln();
-        if gap.is_finite() && gap < u64::MAX as f64 { gap as u64 } else { u64::MAX }
+        if gap.is_finite() && gap < u64::MAX as f64 {
+            gap as u64
+        } else {
+            u64::MAX
+        }
     }
 }
 
@@ -213,7 +227,13 @@ pub struct FaultyRx<R> {
 impl<R: LinkRx> FaultyRx<R> {
     /// Wrap `inner`; stalls pass on `clock`.
     pub fn new(inner: R, config: FaultConfig, clock: Arc<dyn Clock>) -> Result<Self, LinkError> {
-        Ok(Self { inner, faults: FaultInjector::new(config)?, clock, ready: VecDeque::new(), stall_left: Duration::ZERO })
+        Ok(Self {
+            inner,
+            faults: FaultInjector::new(config)?,
+            clock,
+            ready: VecDeque::new(),
+            stall_left: Duration::ZERO,
+        })
     }
 
     /// What was done so far.
@@ -240,7 +260,10 @@ impl<R: LinkRx> LinkRx for FaultyRx<R> {
                 if self.stall_left > timeout {
                     self.clock.sleep(timeout);
                     self.stall_left -= timeout;
-                    return Err(LinkError::Timeout { after: timeout, done: 0 });
+                    return Err(LinkError::Timeout {
+                        after: timeout,
+                        done: 0,
+                    });
                 }
                 self.clock.sleep(self.stall_left);
                 self.stall_left = Duration::ZERO;
@@ -268,7 +291,11 @@ pub struct FaultyTx<T> {
 impl<T: LinkTx> FaultyTx<T> {
     /// Wrap `inner`; stalls pass on `clock`.
     pub fn new(inner: T, config: FaultConfig, clock: Arc<dyn Clock>) -> Result<Self, LinkError> {
-        Ok(Self { inner, faults: FaultInjector::new(config)?, clock })
+        Ok(Self {
+            inner,
+            faults: FaultInjector::new(config)?,
+            clock,
+        })
     }
 
     /// What was done so far.
@@ -314,7 +341,14 @@ mod tests {
 
     #[test]
     fn same_seed_same_faults() {
-        let cfg = FaultConfig { bit_error_rate: 1e-3, drop: 0.1, duplicate: 0.1, reorder: 0.1, truncate: 0.1, ..FaultConfig::seeded(7) };
+        let cfg = FaultConfig {
+            bit_error_rate: 1e-3,
+            drop: 0.1,
+            duplicate: 0.1,
+            reorder: 0.1,
+            truncate: 0.1,
+            ..FaultConfig::seeded(7)
+        };
         assert_eq!(run(cfg, buffers(50)), run(cfg, buffers(50)));
         let other = FaultConfig { seed: 8, ..cfg };
         assert_ne!(run(cfg, buffers(50)).0, run(other, buffers(50)).0);
@@ -322,32 +356,62 @@ mod tests {
 
     #[test]
     fn bit_error_rate_is_respected() {
-        let cfg = FaultConfig { bit_error_rate: 1e-4, ..FaultConfig::seeded(1) };
+        let cfg = FaultConfig {
+            bit_error_rate: 1e-4,
+            ..FaultConfig::seeded(1)
+        };
         let input: Vec<Bytes> = (0..100).map(|_| Bytes::from(vec![0u8; 12_500])).collect(); // 10 Mbit
         let (out, stats) = run(cfg, input);
-        let ones: u64 = out.iter().flat_map(|b| b.iter()).map(|b| u64::from(b.count_ones())).sum();
+        let ones: u64 = out
+            .iter()
+            .flat_map(|b| b.iter())
+            .map(|b| u64::from(b.count_ones()))
+            .sum();
         assert_eq!(ones, stats.bits_flipped);
-        assert!((800..1200).contains(&stats.bits_flipped), "expected ~1000 flips, got {}", stats.bits_flipped);
+        assert!(
+            (800..1200).contains(&stats.bits_flipped),
+            "expected ~1000 flips, got {}",
+            stats.bits_flipped
+        );
     }
 
     #[test]
     fn drop_duplicate_reorder_truncate_are_counted() {
-        let cfg = FaultConfig { drop: 0.2, duplicate: 0.2, reorder: 0.2, truncate: 0.2, ..FaultConfig::seeded(3) };
+        let cfg = FaultConfig {
+            drop: 0.2,
+            duplicate: 0.2,
+            reorder: 0.2,
+            truncate: 0.2,
+            ..FaultConfig::seeded(3)
+        };
         let (out, s) = run(cfg, buffers(200));
         let delivered_bytes: u64 = out.iter().map(|b| b.len() as u64).sum();
-        assert!(s.dropped > 0 && s.duplicated > 0 && s.reordered > 0 && s.truncated > 0, "{s:?}");
+        assert!(
+            s.dropped > 0 && s.duplicated > 0 && s.reordered > 0 && s.truncated > 0,
+            "{s:?}"
+        );
         // Every byte is accounted for: in minus dropped minus cut plus duplicated copies. Empty
         // truncations vanish, so compare with what the copies actually carried.
         let dup_extra: u64 = {
             let mut seen = std::collections::HashSet::new();
-            out.iter().filter(|b| !seen.insert((b.as_ptr(), b.len()))).map(|b| b.len() as u64).sum()
+            out.iter()
+                .filter(|b| !seen.insert((b.as_ptr(), b.len())))
+                .map(|b| b.len() as u64)
+                .sum()
         };
-        assert_eq!(delivered_bytes, 200 * 100 - s.dropped_bytes - s.truncated_bytes + dup_extra);
+        assert_eq!(
+            delivered_bytes,
+            200 * 100 - s.dropped_bytes - s.truncated_bytes + dup_extra
+        );
     }
 
     #[test]
     fn rates_outside_0_1_are_refused() {
-        let err = FaultInjector::new(FaultConfig { drop: 1.5, ..FaultConfig::default() }).unwrap_err();
+        let err = FaultInjector::new(FaultConfig {
+            drop: 1.5,
+            ..FaultConfig::default()
+        })
+        .unwrap_err();
         assert!(err.to_string().contains("drop"), "{err}");
     }
 }

@@ -29,7 +29,11 @@ pub struct PcieConfig {
 
 impl Default for PcieConfig {
     fn default() -> Self {
-        Self { ring: RingConfig::default(), payload_bytes_per_s: 5.25e9, max_lead: Duration::from_millis(1) }
+        Self {
+            ring: RingConfig::default(),
+            payload_bytes_per_s: 5.25e9,
+            max_lead: Duration::from_millis(1),
+        }
     }
 }
 
@@ -55,7 +59,16 @@ pub fn channel(config: PcieConfig, clock: Arc<dyn Clock>) -> Result<(PcieTx, Pci
         )));
     }
     let (tx, rx) = ring::channel(config.ring)?;
-    Ok((PcieTx { ring: tx, config, clock, wire_free_at: Duration::ZERO, stats: PcieStats::default() }, PcieRx { ring: rx }))
+    Ok((
+        PcieTx {
+            ring: tx,
+            config,
+            clock,
+            wire_free_at: Duration::ZERO,
+            stats: PcieStats::default(),
+        },
+        PcieRx { ring: rx },
+    ))
 }
 
 /// The card's sending half.
@@ -71,7 +84,10 @@ pub struct PcieTx {
 impl PcieTx {
     /// Wire and ring counters.
     pub fn stats(&self) -> PcieStats {
-        PcieStats { ring: self.ring.stats(), ..self.stats }
+        PcieStats {
+            ring: self.ring.stats(),
+            ..self.stats
+        }
     }
 
     /// Wire time for `n` bytes.
@@ -84,9 +100,14 @@ impl LinkTx for PcieTx {
     fn send(&mut self, bytes: &[u8], timeout: Duration) -> Result<(), LinkError> {
         let now = self.clock.now();
         let start = self.wire_free_at.max(now);
-        let wait = start.saturating_sub(now).saturating_sub(self.config.max_lead);
+        let wait = start
+            .saturating_sub(now)
+            .saturating_sub(self.config.max_lead);
         if wait > timeout {
-            return Err(LinkError::Timeout { after: timeout, done: 0 });
+            return Err(LinkError::Timeout {
+                after: timeout,
+                done: 0,
+            });
         }
         if !wait.is_zero() {
             self.clock.sleep(wait);
@@ -129,7 +150,11 @@ mod tests {
     fn pacing_follows_the_bandwidth_cap_exactly() {
         let clock = ManualClock::new();
         let config = PcieConfig {
-            ring: RingConfig { buffers: 1024, buffer_size: 1 << 20, overflow: Overflow::Backpressure },
+            ring: RingConfig {
+                buffers: 1024,
+                buffer_size: 1 << 20,
+                overflow: Overflow::Backpressure,
+            },
             payload_bytes_per_s: 1e9,
             max_lead: Duration::ZERO,
         };
@@ -150,7 +175,11 @@ mod tests {
     fn slow_host_overflows_the_ring_and_it_is_counted() {
         let clock = ManualClock::new();
         let config = PcieConfig {
-            ring: RingConfig { buffers: 4, buffer_size: 4096, overflow: Overflow::Overwrite },
+            ring: RingConfig {
+                buffers: 4,
+                buffer_size: 4096,
+                overflow: Overflow::Overwrite,
+            },
             ..PcieConfig::default()
         };
         let (mut tx, rx) = channel(config, Arc::new(clock)).unwrap();
@@ -163,8 +192,14 @@ mod tests {
 
     #[test]
     fn invalid_bandwidth_is_refused() {
-        let err = channel(PcieConfig { payload_bytes_per_s: 0.0, ..PcieConfig::default() }, Arc::new(ManualClock::new()))
-            .unwrap_err();
+        let err = channel(
+            PcieConfig {
+                payload_bytes_per_s: 0.0,
+                ..PcieConfig::default()
+            },
+            Arc::new(ManualClock::new()),
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("bandwidth"), "{err}");
     }
 }

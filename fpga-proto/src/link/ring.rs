@@ -39,7 +39,11 @@ pub struct RingConfig {
 impl Default for RingConfig {
     /// 64 slots of 4 MiB with backpressure.
     fn default() -> Self {
-        Self { buffers: 64, buffer_size: 4 << 20, overflow: Overflow::Backpressure }
+        Self {
+            buffers: 64,
+            buffer_size: 4 << 20,
+            overflow: Overflow::Backpressure,
+        }
     }
 }
 
@@ -103,7 +107,11 @@ pub fn channel(config: RingConfig) -> Result<(RingTx, RingRx), LinkError> {
     config.check()?;
     let shared = Arc::new(Shared::default());
     Ok((
-        RingTx { shared: shared.clone(), config, fill: BytesMut::with_capacity(config.buffer_size) },
+        RingTx {
+            shared: shared.clone(),
+            config,
+            fill: BytesMut::with_capacity(config.buffer_size),
+        },
         RingRx { shared },
     ))
 }
@@ -137,7 +145,12 @@ impl RingTx {
         self.push_fill(Instant::now() + timeout, timeout, true)
     }
 
-    fn push_fill(&mut self, deadline: Instant, timeout: Duration, even_empty: bool) -> Result<(), LinkError> {
+    fn push_fill(
+        &mut self,
+        deadline: Instant,
+        timeout: Duration,
+        even_empty: bool,
+    ) -> Result<(), LinkError> {
         if self.fill.is_empty() && !even_empty {
             return Ok(());
         }
@@ -156,10 +169,18 @@ impl RingTx {
                 Overflow::Backpressure => {
                     let now = Instant::now();
                     if now >= deadline {
-                        return Err(LinkError::Timeout { after: timeout, done: 0 });
+                        return Err(LinkError::Timeout {
+                            after: timeout,
+                            done: 0,
+                        });
                     }
                     st.stats.backpressure_waits += 1;
-                    st = self.shared.writable.wait_timeout(st, deadline - now).unwrap_or_else(|p| p.into_inner()).0;
+                    st = self
+                        .shared
+                        .writable
+                        .wait_timeout(st, deadline - now)
+                        .unwrap_or_else(|p| p.into_inner())
+                        .0;
                     if st.rx_closed {
                         return Err(LinkError::Closed);
                     }
@@ -188,10 +209,12 @@ impl LinkTx for RingTx {
             self.fill.extend_from_slice(&bytes[..n]);
             bytes = &bytes[n..];
             if self.fill.len() == self.config.buffer_size {
-                self.complete(deadline, timeout).map_err(|e| self.abandon(e, total - bytes.len()))?;
+                self.complete(deadline, timeout)
+                    .map_err(|e| self.abandon(e, total - bytes.len()))?;
             }
         }
-        self.complete(deadline, timeout).map_err(|e| self.abandon(e, total))
+        self.complete(deadline, timeout)
+            .map_err(|e| self.abandon(e, total))
     }
 }
 
@@ -254,9 +277,17 @@ impl LinkRx for RingRx {
             }
             let now = Instant::now();
             if now >= deadline {
-                return Err(LinkError::Timeout { after: timeout, done: 0 });
+                return Err(LinkError::Timeout {
+                    after: timeout,
+                    done: 0,
+                });
             }
-            st = self.shared.readable.wait_timeout(st, deadline - now).unwrap_or_else(|p| p.into_inner()).0;
+            st = self
+                .shared
+                .readable
+                .wait_timeout(st, deadline - now)
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
         }
     }
 }
@@ -276,8 +307,12 @@ mod tests {
 
     #[test]
     fn buffers_fill_and_complete_at_end_of_send() {
-        let (mut tx, mut rx) =
-            channel(RingConfig { buffers: 8, buffer_size: 10, overflow: Overflow::Backpressure }).unwrap();
+        let (mut tx, mut rx) = channel(RingConfig {
+            buffers: 8,
+            buffer_size: 10,
+            overflow: Overflow::Backpressure,
+        })
+        .unwrap();
         tx.send(&[1u8; 25], T).unwrap();
         let lens: Vec<usize> = (0..3).map(|_| rx.recv(T).unwrap().len()).collect();
         assert_eq!(lens, [10, 10, 5]);
@@ -288,8 +323,12 @@ mod tests {
 
     #[test]
     fn backpressure_times_out_and_reports_bytes_done() {
-        let (mut tx, _rx) =
-            channel(RingConfig { buffers: 2, buffer_size: 4, overflow: Overflow::Backpressure }).unwrap();
+        let (mut tx, _rx) = channel(RingConfig {
+            buffers: 2,
+            buffer_size: 4,
+            overflow: Overflow::Backpressure,
+        })
+        .unwrap();
         let err = tx.send(&[0u8; 12], Duration::from_millis(5)).unwrap_err();
         match err {
             LinkError::Timeout { done, .. } => assert_eq!(done, 8, "two slots of 4 bytes went in"),
@@ -300,8 +339,12 @@ mod tests {
 
     #[test]
     fn overwrite_drops_oldest_and_counts() {
-        let (mut tx, mut rx) =
-            channel(RingConfig { buffers: 2, buffer_size: 4, overflow: Overflow::Overwrite }).unwrap();
+        let (mut tx, mut rx) = channel(RingConfig {
+            buffers: 2,
+            buffer_size: 4,
+            overflow: Overflow::Overwrite,
+        })
+        .unwrap();
         for i in 0..5u8 {
             tx.send(&[i; 4], T).unwrap();
         }
@@ -323,17 +366,27 @@ mod tests {
 
     #[test]
     fn zero_sized_ring_is_refused() {
-        let err = channel(RingConfig { buffers: 0, buffer_size: 8, overflow: Overflow::Overwrite }).unwrap_err();
+        let err = channel(RingConfig {
+            buffers: 0,
+            buffer_size: 8,
+            overflow: Overflow::Overwrite,
+        })
+        .unwrap_err();
         assert!(err.to_string().contains("at least one buffer"), "{err}");
     }
 
     #[test]
     fn threads_stream_through_a_small_ring() {
-        let (mut tx, mut rx) =
-            channel(RingConfig { buffers: 3, buffer_size: 1000, overflow: Overflow::Backpressure }).unwrap();
+        let (mut tx, mut rx) = channel(RingConfig {
+            buffers: 3,
+            buffer_size: 1000,
+            overflow: Overflow::Backpressure,
+        })
+        .unwrap();
         let sender = std::thread::spawn(move || {
             for i in 0..200u32 {
-                tx.send(&i.to_le_bytes().repeat(300), Duration::from_secs(5)).unwrap();
+                tx.send(&i.to_le_bytes().repeat(300), Duration::from_secs(5))
+                    .unwrap();
             }
         });
         let mut got = Vec::new();
@@ -342,6 +395,10 @@ mod tests {
         }
         sender.join().unwrap();
         assert_eq!(got.len(), 200 * 1200);
-        assert!(got.chunks(1200).enumerate().all(|(i, c)| c[..4] == (i as u32).to_le_bytes()));
+        assert!(
+            got.chunks(1200)
+                .enumerate()
+                .all(|(i, c)| c[..4] == (i as u32).to_le_bytes())
+        );
     }
 }

@@ -19,21 +19,36 @@ pub fn connect(path: &Path) -> Result<(UnixTx, UnixRx), LinkError> {
         ErrorKind::NotFound | ErrorKind::ConnectionRefused => {
             LinkError::NoDevice(format!("nothing listens on {}: {source}", path.display()))
         }
-        _ => LinkError::Io { op: "connect", source },
+        _ => LinkError::Io {
+            op: "connect",
+            source,
+        },
     })?;
     split(stream)
 }
 
 /// Accept one connection on `listener`.
 pub fn accept(listener: &UnixListener) -> Result<(UnixTx, UnixRx), LinkError> {
-    let (stream, _) = listener.accept().map_err(|source| LinkError::Io { op: "accept", source })?;
+    let (stream, _) = listener.accept().map_err(|source| LinkError::Io {
+        op: "accept",
+        source,
+    })?;
     split(stream)
 }
 
 /// Split a connected socket into halves.
 pub fn split(stream: UnixStream) -> Result<(UnixTx, UnixRx), LinkError> {
-    let rx = stream.try_clone().map_err(|source| LinkError::Io { op: "clone socket", source })?;
-    Ok((UnixTx { stream }, UnixRx { stream: rx, buf: BytesMut::new() }))
+    let rx = stream.try_clone().map_err(|source| LinkError::Io {
+        op: "clone socket",
+        source,
+    })?;
+    Ok((
+        UnixTx { stream },
+        UnixRx {
+            stream: rx,
+            buf: BytesMut::new(),
+        },
+    ))
 }
 
 /// The sending half.
@@ -51,20 +66,33 @@ impl LinkTx for UnixTx {
     fn send(&mut self, bytes: &[u8], timeout: Duration) -> Result<(), LinkError> {
         self.stream
             .set_write_timeout(socket_timeout(timeout))
-            .map_err(|source| LinkError::Io { op: "set write timeout", source })?;
+            .map_err(|source| LinkError::Io {
+                op: "set write timeout",
+                source,
+            })?;
         let mut done = 0;
         while done < bytes.len() {
             match self.stream.write(&bytes[done..]) {
                 Ok(0) => return Err(LinkError::Closed),
                 Ok(n) => done += n,
                 Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
-                    return Err(LinkError::Timeout { after: timeout, done });
+                    return Err(LinkError::Timeout {
+                        after: timeout,
+                        done,
+                    });
                 }
                 Err(e) if e.kind() == ErrorKind::Interrupted => {}
-                Err(e) if matches!(e.kind(), ErrorKind::BrokenPipe | ErrorKind::ConnectionReset) => {
+                Err(e)
+                    if matches!(e.kind(), ErrorKind::BrokenPipe | ErrorKind::ConnectionReset) =>
+                {
                     return Err(LinkError::Closed);
                 }
-                Err(source) => return Err(LinkError::Io { op: "socket write", source }),
+                Err(source) => {
+                    return Err(LinkError::Io {
+                        op: "socket write",
+                        source,
+                    });
+                }
             }
         }
         Ok(())
@@ -83,7 +111,10 @@ impl LinkRx for UnixRx {
     fn recv(&mut self, timeout: Duration) -> Result<Bytes, LinkError> {
         self.stream
             .set_read_timeout(socket_timeout(timeout))
-            .map_err(|source| LinkError::Io { op: "set read timeout", source })?;
+            .map_err(|source| LinkError::Io {
+                op: "set read timeout",
+                source,
+            })?;
         if self.buf.len() < READ_SIZE / 16 {
             self.buf = BytesMut::zeroed(READ_SIZE);
         }
@@ -92,11 +123,19 @@ impl LinkRx for UnixRx {
                 Ok(0) => return Err(LinkError::Closed),
                 Ok(n) => return Ok(self.buf.split_to(n).freeze()),
                 Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
-                    return Err(LinkError::Timeout { after: timeout, done: 0 });
+                    return Err(LinkError::Timeout {
+                        after: timeout,
+                        done: 0,
+                    });
                 }
                 Err(e) if e.kind() == ErrorKind::Interrupted => {}
                 Err(e) if e.kind() == ErrorKind::ConnectionReset => return Err(LinkError::Closed),
-                Err(source) => return Err(LinkError::Io { op: "socket read", source }),
+                Err(source) => {
+                    return Err(LinkError::Io {
+                        op: "socket read",
+                        source,
+                    });
+                }
             }
         }
     }

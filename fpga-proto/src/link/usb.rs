@@ -33,21 +33,37 @@ pub struct UsbConfig {
 impl UsbConfig {
     /// Interface 0, endpoints 0x81 / 0x01, 1 MiB transfers.
     pub fn new(vid: u16, pid: u16) -> Self {
-        Self { vid, pid, interface: 0, endpoint_in: 0x81, endpoint_out: 0x01, transfer_size: 1 << 20 }
+        Self {
+            vid,
+            pid,
+            interface: 0,
+            endpoint_in: 0x81,
+            endpoint_out: 0x01,
+            transfer_size: 1 << 20,
+        }
     }
 }
 
 /// A libusb context, or the reason there is none.
 pub fn context() -> Result<Context, LinkError> {
-    Context::new().map_err(|source| LinkError::Usb { op: "initialise libusb (is there a USB stack?)", source })
+    Context::new().map_err(|source| LinkError::Usb {
+        op: "initialise libusb (is there a USB stack?)",
+        source,
+    })
 }
 
 /// Open the device and claim its interface; the halves share the handle.
 pub fn open(context: &Context, config: UsbConfig) -> Result<(UsbTx, UsbRx), LinkError> {
-    let devices = context.devices().map_err(|source| LinkError::Usb { op: "list devices", source })?;
+    let devices = context.devices().map_err(|source| LinkError::Usb {
+        op: "list devices",
+        source,
+    })?;
     let device = devices
         .iter()
-        .find(|d| d.device_descriptor().is_ok_and(|desc| desc.vendor_id() == config.vid && desc.product_id() == config.pid))
+        .find(|d| {
+            d.device_descriptor()
+                .is_ok_and(|desc| desc.vendor_id() == config.vid && desc.product_id() == config.pid)
+        })
         .ok_or_else(|| {
             LinkError::NoDevice(format!(
                 "no USB device {:04x}:{:04x} among the {} attached",
@@ -56,12 +72,26 @@ pub fn open(context: &Context, config: UsbConfig) -> Result<(UsbTx, UsbRx), Link
                 devices.len()
             ))
         })?;
-    let handle = device.open().map_err(|source| LinkError::Usb { op: "open device", source })?;
+    let handle = device.open().map_err(|source| LinkError::Usb {
+        op: "open device",
+        source,
+    })?;
     // Not every platform can detach kernel drivers; claiming tells whether it mattered.
     let _ = handle.set_auto_detach_kernel_driver(true);
-    handle.claim_interface(config.interface).map_err(|source| LinkError::Usb { op: "claim interface", source })?;
+    handle
+        .claim_interface(config.interface)
+        .map_err(|source| LinkError::Usb {
+            op: "claim interface",
+            source,
+        })?;
     let handle = Arc::new(handle);
-    Ok((UsbTx { handle: handle.clone(), config }, UsbRx { handle, config }))
+    Ok((
+        UsbTx {
+            handle: handle.clone(),
+            config,
+        },
+        UsbRx { handle, config },
+    ))
 }
 
 /// Bulk OUT half.
@@ -75,13 +105,24 @@ impl LinkTx for UsbTx {
     fn send(&mut self, mut bytes: &[u8], timeout: Duration) -> Result<(), LinkError> {
         let total = bytes.len();
         while !bytes.is_empty() {
-            match self.handle.write_bulk(self.config.endpoint_out, bytes, timeout) {
+            match self
+                .handle
+                .write_bulk(self.config.endpoint_out, bytes, timeout)
+            {
                 Ok(n) => bytes = &bytes[n..],
                 Err(rusb::Error::Timeout) => {
-                    return Err(LinkError::Timeout { after: timeout, done: total - bytes.len() });
+                    return Err(LinkError::Timeout {
+                        after: timeout,
+                        done: total - bytes.len(),
+                    });
                 }
                 Err(rusb::Error::NoDevice) => return Err(LinkError::Closed),
-                Err(source) => return Err(LinkError::Usb { op: "bulk write", source }),
+                Err(source) => {
+                    return Err(LinkError::Usb {
+                        op: "bulk write",
+                        source,
+                    });
+                }
             }
         }
         Ok(())
@@ -99,15 +140,28 @@ impl LinkRx for UsbRx {
     fn recv(&mut self, timeout: Duration) -> Result<Bytes, LinkError> {
         let mut buf = BytesMut::zeroed(self.config.transfer_size);
         loop {
-            match self.handle.read_bulk(self.config.endpoint_in, &mut buf, timeout) {
+            match self
+                .handle
+                .read_bulk(self.config.endpoint_in, &mut buf, timeout)
+            {
                 Ok(0) => continue, // a ZLP with nothing before it ends an empty transfer
                 Ok(n) => {
                     buf.truncate(n);
                     return Ok(buf.freeze());
                 }
-                Err(rusb::Error::Timeout) => return Err(LinkError::Timeout { after: timeout, done: 0 }),
+                Err(rusb::Error::Timeout) => {
+                    return Err(LinkError::Timeout {
+                        after: timeout,
+                        done: 0,
+                    });
+                }
                 Err(rusb::Error::NoDevice) => return Err(LinkError::Closed),
-                Err(source) => return Err(LinkError::Usb { op: "bulk read", source }),
+                Err(source) => {
+                    return Err(LinkError::Usb {
+                        op: "bulk read",
+                        source,
+                    });
+                }
             }
         }
     }
@@ -123,7 +177,10 @@ mod tests {
         let result = context().and_then(|ctx| open(&ctx, UsbConfig::new(0x1d50, 0x6a4d)));
         match result {
             Err(LinkError::NoDevice(msg)) => assert!(msg.contains("1d50:6a4d"), "{msg}"),
-            Err(LinkError::Usb { op, .. }) => assert!(op.contains("libusb"), "only the stack itself may be missing: {op}"),
+            Err(LinkError::Usb { op, .. }) => assert!(
+                op.contains("libusb"),
+                "only the stack itself may be missing: {op}"
+            ),
             Err(other) => panic!("unexpected error: {other}"),
             Ok(_) => panic!("a device 1d50:6a4d is attached to this machine?"),
         }

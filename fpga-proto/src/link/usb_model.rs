@@ -30,7 +30,12 @@ pub struct UsbModelConfig {
 
 impl Default for UsbModelConfig {
     fn default() -> Self {
-        Self { max_packet: 1024, transfer_size: 1 << 20, queued_packets: 4096, zero_length_packets: true }
+        Self {
+            max_packet: 1024,
+            transfer_size: 1 << 20,
+            queued_packets: 4096,
+            zero_length_packets: true,
+        }
     }
 }
 
@@ -51,17 +56,33 @@ pub struct UsbModelStats {
 
 /// Create a USB bulk link model.
 pub fn channel(config: UsbModelConfig) -> Result<(UsbModelTx, UsbModelRx), LinkError> {
-    if config.max_packet == 0 || config.transfer_size == 0 || !config.transfer_size.is_multiple_of(config.max_packet) {
+    if config.max_packet == 0
+        || config.transfer_size == 0
+        || !config.transfer_size.is_multiple_of(config.max_packet)
+    {
         return Err(LinkError::Config(format!(
             "USB transfer size {} must be a non-zero multiple of the packet size {}",
             config.transfer_size, config.max_packet
         )));
     }
-    let ring = RingConfig { buffers: config.queued_packets, buffer_size: config.max_packet, overflow: Overflow::Backpressure };
+    let ring = RingConfig {
+        buffers: config.queued_packets,
+        buffer_size: config.max_packet,
+        overflow: Overflow::Backpressure,
+    };
     let (tx, rx) = ring::channel(ring)?;
     Ok((
-        UsbModelTx { ring: tx, config, stats: UsbModelStats::default() },
-        UsbModelRx { ring: rx, config, partial: BytesMut::new(), stats: UsbModelStats::default() },
+        UsbModelTx {
+            ring: tx,
+            config,
+            stats: UsbModelStats::default(),
+        },
+        UsbModelRx {
+            ring: rx,
+            config,
+            partial: BytesMut::new(),
+            stats: UsbModelStats::default(),
+        },
     ))
 }
 
@@ -149,8 +170,13 @@ mod tests {
     const T: Duration = Duration::from_millis(50);
 
     fn model(transfer_size: usize) -> (UsbModelTx, UsbModelRx) {
-        channel(UsbModelConfig { max_packet: 1024, transfer_size, queued_packets: 64, zero_length_packets: true })
-            .unwrap()
+        channel(UsbModelConfig {
+            max_packet: 1024,
+            transfer_size,
+            queued_packets: 64,
+            zero_length_packets: true,
+        })
+        .unwrap()
     }
 
     #[test]
@@ -158,7 +184,14 @@ mod tests {
         let (mut tx, mut rx) = model(8192);
         tx.send(&[1u8; 2500], T).unwrap();
         assert_eq!(rx.recv(T).unwrap().len(), 2500);
-        assert_eq!(tx.stats(), UsbModelStats { packets: 3, short_packets: 1, ..UsbModelStats::default() });
+        assert_eq!(
+            tx.stats(),
+            UsbModelStats {
+                packets: 3,
+                short_packets: 1,
+                ..UsbModelStats::default()
+            }
+        );
     }
 
     #[test]
@@ -166,7 +199,11 @@ mod tests {
         let (mut tx, mut rx) = model(8192);
         tx.send(&[2u8; 2048], T).unwrap();
         tx.send(&[3u8; 100], T).unwrap();
-        assert_eq!(rx.recv(T).unwrap().len(), 2048, "the ZLP ended the first transfer");
+        assert_eq!(
+            rx.recv(T).unwrap().len(),
+            2048,
+            "the ZLP ended the first transfer"
+        );
         assert_eq!(rx.recv(T).unwrap().len(), 100);
         assert_eq!(tx.stats().zero_length_packets, 1);
     }
@@ -182,15 +219,28 @@ mod tests {
 
     #[test]
     fn without_zlps_a_boundary_transfer_waits_for_the_timeout() {
-        let (mut tx, mut rx) =
-            channel(UsbModelConfig { zero_length_packets: false, transfer_size: 8192, ..UsbModelConfig::default() })
-                .unwrap();
+        let (mut tx, mut rx) = channel(UsbModelConfig {
+            zero_length_packets: false,
+            transfer_size: 8192,
+            ..UsbModelConfig::default()
+        })
+        .unwrap();
         tx.send(&[5u8; 1024], T).unwrap();
-        assert_eq!(rx.recv(Duration::from_millis(5)).unwrap().len(), 1024, "partial transfer on timeout");
+        assert_eq!(
+            rx.recv(Duration::from_millis(5)).unwrap().len(),
+            1024,
+            "partial transfer on timeout"
+        );
     }
 
     #[test]
     fn transfer_size_must_be_packet_multiple() {
-        assert!(channel(UsbModelConfig { transfer_size: 1000, ..UsbModelConfig::default() }).is_err());
+        assert!(
+            channel(UsbModelConfig {
+                transfer_size: 1000,
+                ..UsbModelConfig::default()
+            })
+            .is_err()
+        );
     }
 }

@@ -424,11 +424,17 @@ impl Request {
     fn check(&self) -> Result<(), ControlError> {
         let too_many = |what, n: usize, max: usize| ControlError::TooMany { what, n, max };
         match self {
-            Self::WriteRegister(w) if w.data.is_empty() || w.data.len() > MAX_WRITE_LEN => {
-                Err(too_many("write data bytes (1 at least)", w.data.len(), MAX_WRITE_LEN))
-            }
-            Self::WriteRegisterEach(w) if w.values.is_empty() || w.values.len() > MAX_CAMERAS as usize => {
-                Err(too_many("per-camera values (1 at least)", w.values.len(), MAX_CAMERAS as usize))
+            Self::WriteRegister(w) if w.data.is_empty() || w.data.len() > MAX_WRITE_LEN => Err(
+                too_many("write data bytes (1 at least)", w.data.len(), MAX_WRITE_LEN),
+            ),
+            Self::WriteRegisterEach(w)
+                if w.values.is_empty() || w.values.len() > MAX_CAMERAS as usize =>
+            {
+                Err(too_many(
+                    "per-camera values (1 at least)",
+                    w.values.len(),
+                    MAX_CAMERAS as usize,
+                ))
             }
             _ => Ok(()),
         }
@@ -449,19 +455,28 @@ impl Request {
 
     fn read_body(opcode: Opcode, body: &[u8]) -> Result<Self, ControlError> {
         let mut c = Cursor::new(body);
-        let bad = |_| ControlError::BadBody { opcode, len: body.len() };
+        let bad = |_| ControlError::BadBody {
+            opcode,
+            len: body.len(),
+        };
         let r = match opcode {
             Opcode::Ping => Self::Ping,
             Opcode::GetStatus => Self::GetStatus,
             Opcode::ResetCounters => Self::ResetCounters,
             Opcode::ReadRegister => Self::ReadRegister(ReadRegister::read(&mut c).map_err(bad)?),
             Opcode::WriteRegister => Self::WriteRegister(WriteRegister::read(&mut c).map_err(bad)?),
-            Opcode::WriteRegisterEach => Self::WriteRegisterEach(WriteRegisterEach::read(&mut c).map_err(bad)?),
-            Opcode::ModifyRegister => Self::ModifyRegister(ModifyRegister::read(&mut c).map_err(bad)?),
+            Opcode::WriteRegisterEach => {
+                Self::WriteRegisterEach(WriteRegisterEach::read(&mut c).map_err(bad)?)
+            }
+            Opcode::ModifyRegister => {
+                Self::ModifyRegister(ModifyRegister::read(&mut c).map_err(bad)?)
+            }
             Opcode::StreamStart => Self::StreamStart(Target::read(&mut c).map_err(bad)?),
             Opcode::StreamStop => Self::StreamStop(Target::read(&mut c).map_err(bad)?),
             Opcode::SoftwareTrigger => Self::SoftwareTrigger(Target::read(&mut c).map_err(bad)?),
-            Opcode::ConfigureStream => Self::ConfigureStream(StreamConfig::read(&mut c).map_err(bad)?),
+            Opcode::ConfigureStream => {
+                Self::ConfigureStream(StreamConfig::read(&mut c).map_err(bad)?)
+            }
             Opcode::SetTrigger => Self::SetTrigger(TriggerConfig::read(&mut c).map_err(bad)?),
         };
         check_consumed(opcode, body, c.position())?;
@@ -497,7 +512,10 @@ impl ResponseBody {
             return Ok(Self::Empty);
         }
         let mut c = Cursor::new(body);
-        let bad = |_| ControlError::BadBody { opcode, len: body.len() };
+        let bad = |_| ControlError::BadBody {
+            opcode,
+            len: body.len(),
+        };
         let r = match opcode {
             Opcode::Ping => Self::Ping(PingInfo::read(&mut c).map_err(bad)?),
             Opcode::GetStatus => Self::Status(DeviceStatus::read(&mut c).map_err(bad)?),
@@ -509,7 +527,10 @@ impl ResponseBody {
             | Opcode::StreamStop
             | Opcode::SoftwareTrigger => Self::Cameras(CameraResults::read(&mut c).map_err(bad)?),
             Opcode::ConfigureStream | Opcode::SetTrigger | Opcode::ResetCounters => {
-                return Err(ControlError::BadBody { opcode, len: body.len() });
+                return Err(ControlError::BadBody {
+                    opcode,
+                    len: body.len(),
+                });
             }
         };
         check_consumed(opcode, body, c.position())?;
@@ -520,7 +541,10 @@ impl ResponseBody {
 fn check_consumed(opcode: Opcode, body: &[u8], pos: u64) -> Result<(), ControlError> {
     let used = usize::try_from(pos).unwrap_or(usize::MAX);
     if used != body.len() {
-        return Err(ControlError::TrailingBytes { opcode, extra: body.len().saturating_sub(used) });
+        return Err(ControlError::TrailingBytes {
+            opcode,
+            extra: body.len().saturating_sub(used),
+        });
     }
     Ok(())
 }
@@ -599,11 +623,17 @@ impl<T: AsRef<[u8]>> Frame<T> {
     pub fn check_len(&self) -> Result<(), WireError> {
         let have = self.buffer.as_ref().len();
         if have < HEADER_LEN {
-            return Err(WireError::Truncated { needed: HEADER_LEN, have });
+            return Err(WireError::Truncated {
+                needed: HEADER_LEN,
+                have,
+            });
         }
         let body_len = self.body_len() as usize;
         if body_len > MAX_BODY_LEN {
-            return Err(WireError::PayloadTooLong { len: body_len, max: MAX_BODY_LEN });
+            return Err(WireError::PayloadTooLong {
+                len: body_len,
+                max: MAX_BODY_LEN,
+            });
         }
         let needed = frame_len(body_len);
         if have < needed {
@@ -674,7 +704,10 @@ impl<T: AsRef<[u8]>> Frame<T> {
     pub fn check_header(&self) -> Result<(), WireError> {
         let have = self.b().len();
         if have < HEADER_LEN {
-            return Err(WireError::Truncated { needed: HEADER_LEN, have });
+            return Err(WireError::Truncated {
+                needed: HEADER_LEN,
+                have,
+            });
         }
         let found = self.magic();
         if found != MAGIC {
@@ -690,7 +723,10 @@ impl<T: AsRef<[u8]>> Frame<T> {
         }
         let len = self.body_len() as usize;
         if len > MAX_BODY_LEN {
-            return Err(WireError::PayloadTooLong { len, max: MAX_BODY_LEN });
+            return Err(WireError::PayloadTooLong {
+                len,
+                max: MAX_BODY_LEN,
+            });
         }
         Ok(())
     }
@@ -698,7 +734,8 @@ impl<T: AsRef<[u8]>> Frame<T> {
     pub fn check(&self) -> Result<(), WireError> {
         self.check_header()?;
         self.check_len()?;
-        let computed = crate::crc::crc32c_parts(&[&self.b()[..field::HEADER_CRC.start], self.body()]);
+        let computed =
+            crate::crc::crc32c_parts(&[&self.b()[..field::HEADER_CRC.start], self.body()]);
         let stored = self.body_crc();
         if computed != stored {
             return Err(WireError::PayloadCrc { stored, computed });
@@ -717,7 +754,11 @@ struct Head {
     detail: u8,
 }
 
-fn emit_frame(head: Head, out: &mut Vec<u8>, body: impl FnOnce(&mut Cursor<&mut Vec<u8>>) -> binrw::BinResult<()>) {
+fn emit_frame(
+    head: Head,
+    out: &mut Vec<u8>,
+    body: impl FnOnce(&mut Cursor<&mut Vec<u8>>) -> binrw::BinResult<()>,
+) {
     let mut b = Vec::with_capacity(64);
     // Writing into a Vec cannot fail; the body types' `calc` lengths are checked before this.
     let _ = body(&mut Cursor::new(&mut b));
@@ -743,14 +784,30 @@ fn parse_frame(bytes: &[u8], expected: Kind) -> Result<(Head, &[u8]), ControlErr
     let f = Frame::new_unchecked(bytes);
     f.check()?;
     if f.total_len() != bytes.len() {
-        return Err(WireError::PayloadMismatch { len: bytes.len(), expected: f.total_len() }.into());
+        return Err(WireError::PayloadMismatch {
+            len: bytes.len(),
+            expected: f.total_len(),
+        }
+        .into());
     }
     if f.kind() != expected as u8 {
-        return Err(ControlError::Kind { expected, found: f.kind() });
+        return Err(ControlError::Kind {
+            expected,
+            found: f.kind(),
+        });
     }
     let opcode = Opcode::from_u16(f.opcode()).ok_or(ControlError::UnknownOpcode(f.opcode()))?;
-    let head = Head { kind: expected, opcode, request_id: f.request_id(), status: f.status(), detail: f.detail() };
-    Ok((head, &bytes[field::BODY..field::BODY + f.body_len() as usize]))
+    let head = Head {
+        kind: expected,
+        opcode,
+        request_id: f.request_id(),
+        status: f.status(),
+        detail: f.detail(),
+    };
+    Ok((
+        head,
+        &bytes[field::BODY..field::BODY + f.body_len() as usize],
+    ))
 }
 
 /// A complete request: id and what is asked.
@@ -767,14 +824,22 @@ impl RequestFrame {
     pub fn parse(bytes: &[u8]) -> Result<Self, ControlError> {
         let (head, body) = parse_frame(bytes, Kind::Request)?;
         let id = NonZeroU32::new(head.request_id).ok_or(ControlError::ZeroRequestId)?;
-        Ok(Self { id, request: Request::read_body(head.opcode, body)? })
+        Ok(Self {
+            id,
+            request: Request::read_body(head.opcode, body)?,
+        })
     }
 
     /// Append the encoded frame to `out`.
     pub fn emit(&self, out: &mut Vec<u8>) -> Result<(), ControlError> {
         self.request.check()?;
-        let head =
-            Head { kind: Kind::Request, opcode: self.request.opcode(), request_id: self.id.get(), status: 0, detail: 0 };
+        let head = Head {
+            kind: Kind::Request,
+            opcode: self.request.opcode(),
+            request_id: self.id.get(),
+            status: 0,
+            detail: 0,
+        };
         emit_frame(head, out, |c| self.request.write_body(c));
         Ok(())
     }
@@ -800,8 +865,15 @@ impl ResponseFrame {
     pub fn parse(bytes: &[u8]) -> Result<Self, ControlError> {
         let (head, body) = parse_frame(bytes, Kind::Response)?;
         let id = NonZeroU32::new(head.request_id).ok_or(ControlError::ZeroRequestId)?;
-        let status = Status::from_u8(head.status).ok_or(ControlError::UnknownStatus(head.status))?;
-        Ok(Self { id, opcode: head.opcode, status, detail: head.detail, body: ResponseBody::read_body(head.opcode, body)? })
+        let status =
+            Status::from_u8(head.status).ok_or(ControlError::UnknownStatus(head.status))?;
+        Ok(Self {
+            id,
+            opcode: head.opcode,
+            status,
+            detail: head.detail,
+            body: ResponseBody::read_body(head.opcode, body)?,
+        })
     }
 
     /// Append the encoded frame to `out`.
@@ -809,7 +881,11 @@ impl ResponseFrame {
         if let ResponseBody::Cameras(c) = &self.body
             && c.results.len() > MAX_CAMERAS as usize
         {
-            return Err(ControlError::TooMany { what: "camera results", n: c.results.len(), max: MAX_CAMERAS as usize });
+            return Err(ControlError::TooMany {
+                what: "camera results",
+                n: c.results.len(),
+                max: MAX_CAMERAS as usize,
+            });
         }
         let head = Head {
             kind: Kind::Response,

@@ -57,7 +57,9 @@ pub enum WireError {
         max: usize,
     },
     /// A payload length that does not fit the packet's type and geometry.
-    #[error("payload length {len} does not match the {expected} bytes the header's type and geometry require")]
+    #[error(
+        "payload length {len} does not match the {expected} bytes the header's type and geometry require"
+    )]
     PayloadMismatch {
         /// Announced length.
         len: usize,

@@ -162,7 +162,10 @@ impl FrameStatus {
             1 => Ok(Self::RowsDropped),
             2 => Ok(Self::Overflow),
             3 => Ok(Self::Aborted),
-            other => Err(WireError::Malformed { field: "frame_end.status", value: other as u64 }),
+            other => Err(WireError::Malformed {
+                field: "frame_end.status",
+                value: other as u64,
+            }),
         }
     }
 }
@@ -183,7 +186,10 @@ impl FrameEnd {
     /// Parse the 16-byte payload.
     pub fn parse(payload: &[u8]) -> Result<Self, WireError> {
         if payload.len() != FRAME_END_LEN {
-            return Err(WireError::PayloadMismatch { len: payload.len(), expected: FRAME_END_LEN });
+            return Err(WireError::PayloadMismatch {
+                len: payload.len(),
+                expected: FRAME_END_LEN,
+            });
         }
         Ok(Self {
             status: FrameStatus::from_u8(payload[0])?,
@@ -225,11 +231,17 @@ impl<T: AsRef<[u8]>> Packet<T> {
     pub fn check_len(&self) -> Result<(), WireError> {
         let have = self.buffer.as_ref().len();
         if have < HEADER_LEN {
-            return Err(WireError::Truncated { needed: HEADER_LEN, have });
+            return Err(WireError::Truncated {
+                needed: HEADER_LEN,
+                have,
+            });
         }
         let payload_len = self.payload_len() as usize;
         if payload_len > MAX_PAYLOAD_LEN {
-            return Err(WireError::PayloadTooLong { len: payload_len, max: MAX_PAYLOAD_LEN });
+            return Err(WireError::PayloadTooLong {
+                len: payload_len,
+                max: MAX_PAYLOAD_LEN,
+            });
         }
         let needed = packet_len(payload_len);
         if have < needed {
@@ -339,11 +351,16 @@ impl<T: AsRef<[u8]>> Packet<T> {
     /// itself is left out: a message followed by its own CRC always has the same CRC, which
     /// would make every header look alike to the trailer.)
     pub fn compute_payload_crc(&self) -> u32 {
-        crate::crc::crc32c_parts(&[&self.b()[..field::HEADER_CRC.start], self.payload()])
+        crate::crc::crc32c_continue(self.compute_header_crc(), self.payload())
     }
     /// Whether the stored payload CRC matches.
     pub fn payload_crc_ok(&self) -> bool {
         self.compute_payload_crc() == self.payload_crc()
+    }
+    /// Whether the stored payload CRC matches, for a packet whose header CRC was already
+    /// verified (it is not computed again).
+    pub fn payload_crc_ok_after_header(&self) -> bool {
+        crate::crc::crc32c_continue(self.header_crc(), self.payload()) == self.payload_crc()
     }
 }
 
@@ -412,7 +429,10 @@ impl StreamRepr {
     pub fn parse<T: AsRef<[u8]>>(packet: &Packet<T>) -> Result<Self, WireError> {
         let have = packet.b().len();
         if have < HEADER_LEN {
-            return Err(WireError::Truncated { needed: HEADER_LEN, have });
+            return Err(WireError::Truncated {
+                needed: HEADER_LEN,
+                have,
+            });
         }
         let magic = packet.magic();
         if magic != MAGIC {
@@ -449,7 +469,9 @@ impl StreamRepr {
     pub fn expected_payload_len(&self) -> usize {
         match self.packet_type {
             PacketType::Rows => {
-                self.row_count as usize * self.row_width as usize * self.pixel_format.bytes_per_pixel()
+                self.row_count as usize
+                    * self.row_width as usize
+                    * self.pixel_format.bytes_per_pixel()
             }
             PacketType::FrameStart => 0,
             PacketType::FrameEnd => FRAME_END_LEN,
@@ -459,10 +481,16 @@ impl StreamRepr {
     fn check_payload_len(&self) -> Result<(), WireError> {
         let len = self.payload_len as usize;
         if len > MAX_PAYLOAD_LEN {
-            return Err(WireError::PayloadTooLong { len, max: MAX_PAYLOAD_LEN });
+            return Err(WireError::PayloadTooLong {
+                len,
+                max: MAX_PAYLOAD_LEN,
+            });
         }
         if self.packet_type == PacketType::Rows && self.row_count == 0 {
-            return Err(WireError::Malformed { field: "row_count", value: 0 });
+            return Err(WireError::Malformed {
+                field: "row_count",
+                value: 0,
+            });
         }
         let expected = self.expected_payload_len();
         if len != expected {
@@ -502,10 +530,16 @@ impl StreamRepr {
 /// Append a complete packet for `repr` carrying `payload` to `out` (the encoder the firmware's
 /// packetizer and the tests use). `repr.payload_len` is replaced by `payload.len()`, which must
 /// fit the type and geometry.
-pub fn encode_into(repr: &StreamRepr, payload: &[u8], out: &mut alloc::vec::Vec<u8>) -> Result<(), WireError> {
+pub fn encode_into(
+    repr: &StreamRepr,
+    payload: &[u8],
+    out: &mut alloc::vec::Vec<u8>,
+) -> Result<(), WireError> {
     let mut repr = *repr;
-    repr.payload_len = u32::try_from(payload.len())
-        .map_err(|_| WireError::PayloadTooLong { len: payload.len(), max: MAX_PAYLOAD_LEN })?;
+    repr.payload_len = u32::try_from(payload.len()).map_err(|_| WireError::PayloadTooLong {
+        len: payload.len(),
+        max: MAX_PAYLOAD_LEN,
+    })?;
     repr.check_payload_len()?;
     let start = out.len();
     out.resize(start + repr.packet_len(), 0);
