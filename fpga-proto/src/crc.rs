@@ -37,12 +37,17 @@ pub fn crc32c_parts(parts: &[&[u8]]) -> u32 {
     }
     #[cfg(not(feature = "std"))]
     {
-        let mut d = CASTAGNOLI.digest();
-        for p in parts {
-            d.update(p);
-        }
-        d.finalize()
+        crc32c_parts_table(parts)
     }
+}
+
+/// [`crc32c_parts`] through the table-driven `crc` crate.
+pub fn crc32c_parts_table(parts: &[&[u8]]) -> u32 {
+    let mut d = CASTAGNOLI.digest();
+    for p in parts {
+        d.update(p);
+    }
+    d.finalize()
 }
 
 /// CRC-32C of `A` followed by `data`, given `prev = crc32c(A)`: no need to read `A` again.
@@ -66,7 +71,8 @@ pub fn crc32c_continue(prev: u32, data: &[u8]) -> u32 {
 
 /// [`crc32c_continue`] through the table-driven `crc` crate.
 pub fn crc32c_continue_table(prev: u32, data: &[u8]) -> u32 {
-    let mut d = CASTAGNOLI.digest_with_initial(!prev);
+    // The `crc` crate takes the initial register unreflected; CRC-32C is a reflected algorithm.
+    let mut d = CASTAGNOLI.digest_with_initial((!prev).reverse_bits());
     d.update(data);
     d.finalize()
 }

@@ -39,6 +39,7 @@ pub struct Decoded {
 }
 
 /// Everything the decoder counted.
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct DecoderStats {
     /// Bytes fed.

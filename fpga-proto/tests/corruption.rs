@@ -1,5 +1,7 @@
 //! The decoder against each corruption class, with the exact counts the recovery rules predict.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
+
 use bytes::Bytes;
 use fpga_proto::decoder::{self, Decoded, DecoderStats};
 use fpga_proto::synth::{self, SynthConfig, SynthStream};

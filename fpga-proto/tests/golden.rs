@@ -2,6 +2,8 @@
 //! independent encoder (`fixtures/gen.py`, its own bitwise CRC-32C), both ways: parse the
 //! bytes, and emit them.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
+
 use std::num::NonZeroU32;
 
 use bytes::Bytes;

@@ -2,6 +2,8 @@
 //! request and a duplicated answer), the stream over a Unix socket, the PCIe and USB models and
 //! the fault injector feeding the decoder.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
+
 use std::sync::Arc;
 use std::thread;
 use std::time::{Duration, Instant};
@@ -15,8 +17,8 @@ use fpga_proto::link::ring::{Overflow, RingConfig};
 use fpga_proto::link::{LinkError, LinkRx, LinkTx, pcie, serial, unix, usb_model};
 use fpga_proto::synth::{self, SynthConfig, SynthStream};
 use fpga_proto::wire::control::{
-    CameraResult, CameraResults, Opcode, PingInfo, ReadRegister, Request, ResponseBody, Status, Target,
-    WriteRegister,
+    CameraResult, CameraResults, Opcode, PingInfo, ReadRegister, Request, ResponseBody, Status,
+    Target, WriteRegister,
 };
 use fpga_proto::{RequestFrame, ResponseFrame};
 
@@ -34,7 +36,14 @@ fn answer(req: &RequestFrame) -> ResponseFrame {
     };
     let results = |t: &Target, value: u32| {
         ResponseBody::Cameras(CameraResults {
-            results: cameras(t).into_iter().map(|camera| CameraResult { camera, status: 0, value }).collect(),
+            results: cameras(t)
+                .into_iter()
+                .map(|camera| CameraResult {
+                    camera,
+                    status: 0,
+                    value,
+                })
+                .collect(),
         })
     };
     let body = match &req.request {
@@ -50,7 +59,13 @@ fn answer(req: &RequestFrame) -> ResponseFrame {
         Request::StreamStart(t) | Request::StreamStop(t) => results(t, 0),
         _ => ResponseBody::Empty,
     };
-    ResponseFrame { id: req.id, opcode: req.request.opcode(), status: Status::Ok, detail: 0, body }
+    ResponseFrame {
+        id: req.id,
+        opcode: req.request.opcode(),
+        status: Status::Ok,
+        detail: 0,
+        body,
+    }
 }
 
 /// Serve control requests on a link until it closes. Before each answer it writes line noise;
@@ -93,29 +108,65 @@ fn control_round_trips_over_a_pty_pair() {
     let mut client = ControlClient::new(tx, rx, Duration::from_millis(300), 3);
 
     let ping = client.request(Request::Ping).unwrap();
-    assert_eq!((ping.id.get(), ping.opcode, ping.status), (1, Opcode::Ping, Status::Ok));
-    assert!(matches!(ping.body, ResponseBody::Ping(PingInfo { camera_slots: 54, present: 0x3F, .. })));
+    assert_eq!(
+        (ping.id.get(), ping.opcode, ping.status),
+        (1, Opcode::Ping, Status::Ok)
+    );
+    assert!(matches!(
+        ping.body,
+        ResponseBody::Ping(PingInfo {
+            camera_slots: 54,
+            present: 0x3F,
+            ..
+        })
+    ));
 
     let read = client
-        .request(Request::ReadRegister(ReadRegister { target: Target::Set(0b101), addr: 0x0016, width: 2 }))
+        .request(Request::ReadRegister(ReadRegister {
+            target: Target::Set(0b101),
+            addr: 0x0016,
+            width: 2,
+        }))
         .unwrap();
-    let ResponseBody::Cameras(c) = read.body else { panic!("cameras expected") };
-    assert_eq!(c.results.iter().map(|r| (r.camera, r.value)).collect::<Vec<_>>(), [(0, 0x0214), (2, 0x0214)]);
+    let ResponseBody::Cameras(c) = read.body else {
+        panic!("cameras expected")
+    };
+    assert_eq!(
+        c.results
+            .iter()
+            .map(|r| (r.camera, r.value))
+            .collect::<Vec<_>>(),
+        [(0, 0x0214), (2, 0x0214)]
+    );
 
     // Request 3 is lost once: the client resends it with the same id and gets its answer.
     let write = client
-        .request(Request::WriteRegister(WriteRegister { target: Target::All, addr: 0x0100, data: vec![1] }))
+        .request(Request::WriteRegister(WriteRegister {
+            target: Target::All,
+            addr: 0x0100,
+            data: vec![1],
+        }))
         .unwrap();
     assert_eq!(write.id.get(), 3);
     assert_eq!(client.stats().retries, 1);
 
     // Request 4 is answered twice: the second copy is recognised as stale at request 5.
-    assert_eq!(client.request(Request::StreamStart(Target::All)).unwrap().id.get(), 4);
+    assert_eq!(
+        client
+            .request(Request::StreamStart(Target::All))
+            .unwrap()
+            .id
+            .get(),
+        4
+    );
     assert_eq!(client.request(Request::GetStatus).unwrap().id.get(), 5);
     let stats = client.stats();
     assert_eq!(stats.stale_responses, 1);
     assert_eq!(stats.requests, 5);
-    assert!(stats.framing.bytes_skipped > 0, "the line noise was skipped");
+    assert!(
+        stats.framing.bytes_skipped > 0,
+        "the line noise was skipped"
+    );
 
     drop(client);
     assert_eq!(server.join().unwrap(), 5);
@@ -127,18 +178,30 @@ fn unanswered_request_names_what_was_asked() {
     let (tx, rx) = serial::split(host).unwrap();
     let mut client = ControlClient::new(tx, rx, Duration::from_millis(20), 2);
     let err = client.request(Request::GetStatus).unwrap_err().to_string();
-    assert!(err.contains("GetStatus") && err.contains("2 attempts"), "{err}");
+    assert!(
+        err.contains("GetStatus") && err.contains("2 attempts"),
+        "{err}"
+    );
 }
 
 #[test]
 fn serial_open_of_a_missing_device_is_a_clear_error() {
-    let err = serial::open("/dev/does-not-exist-mcam", 115_200).unwrap_err().to_string();
+    let err = serial::open("/dev/does-not-exist-mcam", 115_200)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("serial port open"), "{err}");
 }
 
 fn small_stream() -> SynthStream {
-    synth::build(&SynthConfig { cameras: 6, width: 512, height: 64, rows_per_packet: 8, frames: 3, ..SynthConfig::default() })
-        .unwrap()
+    synth::build(&SynthConfig {
+        cameras: 6,
+        width: 512,
+        height: 64,
+        rows_per_packet: 8,
+        frames: 3,
+        ..SynthConfig::default()
+    })
+    .unwrap()
 }
 
 fn decode_link(rx: &mut impl LinkRx, timeout: Duration) -> (usize, fpga_proto::DecoderStats) {
@@ -188,7 +251,11 @@ fn unix_connect_without_a_listener_is_no_device() {
 fn pcie_model_carries_a_stream_and_counts_ring_overflow() {
     let s = small_stream();
     // A host that keeps up: every packet arrives.
-    let (mut tx, mut rx) = pcie::channel(pcie::PcieConfig::default(), Arc::new(SystemClock::new(Instant::now()))).unwrap();
+    let (mut tx, mut rx) = pcie::channel(
+        pcie::PcieConfig::default(),
+        Arc::new(SystemClock::new(Instant::now())),
+    )
+    .unwrap();
     let bytes = s.bytes.clone();
     let sender = thread::spawn(move || {
         for piece in bytes.chunks(64 * 1024) {
@@ -201,9 +268,19 @@ fn pcie_model_carries_a_stream_and_counts_ring_overflow() {
 
     // A host that reads nothing until the end, with a ring in overwrite mode: the loss is
     // counted by the ring, and the decoder never takes the torn edge for good data.
-    let ring = RingConfig { buffers: 4, buffer_size: 16 * 1024, overflow: Overflow::Overwrite };
-    let (mut tx, mut rx) =
-        pcie::channel(pcie::PcieConfig { ring, ..pcie::PcieConfig::default() }, Arc::new(ManualClock::new())).unwrap();
+    let ring = RingConfig {
+        buffers: 4,
+        buffer_size: 16 * 1024,
+        overflow: Overflow::Overwrite,
+    };
+    let (mut tx, mut rx) = pcie::channel(
+        pcie::PcieConfig {
+            ring,
+            ..pcie::PcieConfig::default()
+        },
+        Arc::new(ManualClock::new()),
+    )
+    .unwrap();
     for piece in s.bytes.chunks(16 * 1024) {
         tx.send(piece, T).unwrap();
     }
@@ -231,7 +308,13 @@ fn usb_model_carries_a_stream() {
     let (n, stats) = decode_link(&mut rx, Duration::from_millis(500));
     let usb = sender.join().unwrap();
     assert_eq!((n, stats.problems()), (s.packets.len(), 0));
-    assert_eq!(usb.packets, s.bytes.chunks(3000).map(|c| c.len().div_ceil(1024) as u64).sum::<u64>());
+    assert_eq!(
+        usb.packets,
+        s.bytes
+            .chunks(3000)
+            .map(|c| c.len().div_ceil(1024) as u64)
+            .sum::<u64>()
+    );
 }
 
 #[test]
@@ -239,7 +322,11 @@ fn faulty_link_never_delivers_corrupted_packets() {
     let s = small_stream();
     let (mut tx, rx) = pcie::channel(
         pcie::PcieConfig {
-            ring: RingConfig { buffers: 1024, buffer_size: 2048, overflow: Overflow::Backpressure },
+            ring: RingConfig {
+                buffers: 1024,
+                buffer_size: 2048,
+                overflow: Overflow::Backpressure,
+            },
             ..pcie::PcieConfig::default()
         },
         Arc::new(ManualClock::new()),
@@ -263,7 +350,14 @@ fn faulty_link_never_delivers_corrupted_packets() {
     }
     d.finish(&mut |p| got.push(p));
     let f = rx.stats();
-    assert!(f.bits_flipped > 0 && f.dropped > 0 && f.duplicated > 0 && f.reordered > 0 && f.truncated > 0, "{f:?}");
+    assert!(
+        f.bits_flipped > 0
+            && f.dropped > 0
+            && f.duplicated > 0
+            && f.reordered > 0
+            && f.truncated > 0,
+        "{f:?}"
+    );
     let stats = d.stats();
     assert!(stats.bad_payload_crc + stats.bad_headers + stats.truncated > 0);
     assert!(stats.seq_missing > 0, "{stats:?}");
@@ -272,14 +366,25 @@ fn faulty_link_never_delivers_corrupted_packets() {
     seqs.dedup();
     assert_eq!(seqs.len(), got.len(), "no packet delivered twice");
     for p in &got {
-        let sent = s.packets.iter().find(|o| o.header == p.header).expect("only sent headers");
-        assert_eq!(&p.payload[..], &s.bytes[sent.offset + 48..sent.offset + 48 + sent.header.payload_len as usize]);
+        let sent = s
+            .packets
+            .iter()
+            .find(|o| o.header == p.header)
+            .expect("only sent headers");
+        assert_eq!(
+            &p.payload[..],
+            &s.bytes[sent.offset + 48..sent.offset + 48 + sent.header.payload_len as usize]
+        );
     }
     // Same seed, same faults, same counts.
     let again = {
         let (mut tx, rx) = pcie::channel(
             pcie::PcieConfig {
-                ring: RingConfig { buffers: 1024, buffer_size: 2048, overflow: Overflow::Backpressure },
+                ring: RingConfig {
+                    buffers: 1024,
+                    buffer_size: 2048,
+                    overflow: Overflow::Backpressure,
+                },
                 ..pcie::PcieConfig::default()
             },
             Arc::new(ManualClock::new()),
@@ -300,16 +405,25 @@ fn faulty_link_never_delivers_corrupted_packets() {
 
 #[test]
 fn stalls_time_out_on_a_manual_clock_and_lose_nothing() {
-    let (mut tx, rx) = pcie::channel(pcie::PcieConfig::default(), Arc::new(ManualClock::new())).unwrap();
+    let (mut tx, rx) =
+        pcie::channel(pcie::PcieConfig::default(), Arc::new(ManualClock::new())).unwrap();
     tx.send(&small_stream().bytes, T).unwrap();
     drop(tx);
     let clock = ManualClock::new();
-    let faults = FaultConfig { stall: 1.0, stall_for: Duration::from_millis(30), ..FaultConfig::seeded(2) };
+    let faults = FaultConfig {
+        stall: 1.0,
+        stall_for: Duration::from_millis(30),
+        ..FaultConfig::seeded(2)
+    };
     let mut rx = FaultyRx::new(rx, faults, Arc::new(clock.clone())).unwrap();
     let err = rx.recv(Duration::from_millis(20)).unwrap_err();
     assert!(err.is_timeout());
     assert_eq!(clock.now(), Duration::from_millis(20));
     let b = rx.recv(Duration::from_millis(20)).unwrap();
-    assert_eq!(clock.now(), Duration::from_millis(30), "the rest of the stall, then data");
+    assert_eq!(
+        clock.now(),
+        Duration::from_millis(30),
+        "the rest of the stall, then data"
+    );
     assert!(!b.is_empty());
 }

@@ -2,6 +2,8 @@
 //! same; corrupted streams never deliver a packet that was not sent, and never lose track of a
 //! byte.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
+
 use std::num::NonZeroU32;
 
 use bytes::Bytes;

@@ -36,6 +36,7 @@ pub enum ClientError {
 }
 
 /// Client counters.
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct ClientStats {
     /// Requests made.

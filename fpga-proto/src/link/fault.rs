@@ -67,6 +67,7 @@ impl FaultConfig {
 }
 
 /// What the injector did.
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct FaultStats {
     /// Buffers that went in.

@@ -60,6 +60,7 @@ impl RingConfig {
 }
 
 /// Ring counters.
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RingStats {
     /// Buffers completed by the sender.

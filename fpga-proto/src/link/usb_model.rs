@@ -40,6 +40,7 @@ impl Default for UsbModelConfig {
 }
 
 /// Packet and transfer counters.
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct UsbModelStats {
     /// Bulk packets the device sent, ZLPs included.

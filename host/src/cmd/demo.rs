@@ -1,0 +1,105 @@
+//! `mcam demo`: the end-to-end demonstration. For now: a synthetic 54-camera snapshot stream
+//! over the PCIe link model into the host decoder, with optional link faults.
+
+use anyhow::{Context, bail};
+use fpga_proto::link::fault::FaultConfig;
+use fpga_proto::synth::SynthConfig;
+use host::demo::{self, DemoConfig, DemoReport};
+
+/// Options of `mcam demo`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Cameras in the simulated array (1-54).
+    #[arg(long, default_value_t = 54)]
+    cameras: u8,
+    /// Snapshots to stream.
+    #[arg(long, default_value_t = 4)]
+    frames: u32,
+    /// Pixels per row.
+    #[arg(long, default_value_t = 1024)]
+    width: u16,
+    /// Rows per camera frame.
+    #[arg(long, default_value_t = 384)]
+    height: u16,
+    /// Bit error rate to inject on the link (0 for a clean link).
+    #[arg(long, default_value_t = 0.0)]
+    bit_error_rate: f64,
+    /// Seed of the pixel pattern and of the faults.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Run the demonstration and print its report.
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    if !(1..=54).contains(&args.cameras) {
+        bail!("--cameras must be between 1 and 54, got {}", args.cameras);
+    }
+    if !(0.0..1.0).contains(&args.bit_error_rate) {
+        bail!(
+            "--bit-error-rate must be in [0, 1), got {}",
+            args.bit_error_rate
+        );
+    }
+    let config = DemoConfig {
+        stream: SynthConfig {
+            cameras: args.cameras,
+            width: args.width,
+            height: args.height,
+            rows_per_packet: 16,
+            frames: args.frames,
+            line_cycles: 2400,
+            seed: args.seed,
+        },
+        faults: (args.bit_error_rate > 0.0).then(|| FaultConfig {
+            bit_error_rate: args.bit_error_rate,
+            ..FaultConfig::seeded(args.seed)
+        }),
+        link_bytes_per_s: 5.25e9,
+        dma_buffer: 256 * 1024,
+    };
+    let report = demo::run(&config).context("demo over the PCIe link model failed")?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_report(&report);
+    }
+    Ok(())
+}
+
+fn print_report(r: &DemoReport) {
+    let d = &r.decoder;
+    println!(
+        "MCAM link demo: {} cameras x {} snapshots over the PCIe link model",
+        r.cameras, r.snapshots
+    );
+    println!("  bytes on the link     {:>12}", r.bytes);
+    println!(
+        "  decoded at            {:>12.2} GB/s (wall time, both ends on this machine)",
+        r.bytes_per_s / 1e9
+    );
+    println!(
+        "  camera frames         {:>12} complete, {} incomplete",
+        r.frames_complete, r.frames_incomplete
+    );
+    println!("  packets delivered     {:>12}", d.packets);
+    println!(
+        "  problems              {:>12} (bad headers {}, bad payload CRC {}, truncated {}, missing {}, duplicates {}, reordered {})",
+        d.problems(),
+        d.bad_headers,
+        d.bad_payload_crc,
+        d.truncated,
+        d.seq_missing,
+        d.duplicates,
+        d.reordered
+    );
+    if let Some(f) = &r.faults {
+        println!(
+            "  injected bit flips    {:>12} in {} buffers",
+            f.bits_flipped, f.buffers_corrupted
+        );
+    }
+    println!("  ring overflows        {:>12}", r.ring.buffers_overwritten);
+}

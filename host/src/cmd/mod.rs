@@ -1,0 +1,26 @@
+//! The `mcam` verbs, one file each.
+
+mod demo;
+
+use clap::{Parser, Subcommand};
+
+/// Control, acquisition and 3D reconstruction for the MCAM / 3D-RAPID multi-camera microscope.
+#[derive(Debug, Parser)]
+#[command(name = "mcam", version, about, propagate_version = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the end-to-end demonstration on the simulated instrument.
+    Demo(demo::Args),
+}
+
+/// Run the verb the arguments name.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Demo(args) => demo::run(&args),
+    }
+}

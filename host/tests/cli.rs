@@ -1,0 +1,89 @@
+//! The `mcam` command as scripts use it: exit codes, one-line errors, JSON output.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
+
+use std::process::Command;
+
+fn mcam(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_mcam"))
+        .args(args)
+        .output()
+        .expect("mcam runs")
+}
+
+#[test]
+fn version_and_help() {
+    let out = mcam(&["--version"]);
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).starts_with("mcam "));
+    let out = mcam(&["demo", "--help"]);
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("--bit-error-rate"));
+}
+
+#[test]
+fn demo_json_reports_complete_frames_on_a_clean_link() {
+    let out = mcam(&[
+        "demo",
+        "--cameras",
+        "6",
+        "--frames",
+        "2",
+        "--width",
+        "256",
+        "--height",
+        "64",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(v["frames_complete"], 12);
+    assert_eq!(v["frames_incomplete"], 0);
+    assert_eq!(v["decoder"]["bad_payload_crc"], 0);
+}
+
+#[test]
+fn demo_with_link_faults_marks_damaged_frames_incomplete() {
+    let out = mcam(&[
+        "demo",
+        "--cameras",
+        "6",
+        "--frames",
+        "4",
+        "--width",
+        "512",
+        "--height",
+        "128",
+        "--bit-error-rate",
+        "2e-6",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let incomplete = v["frames_incomplete"].as_u64().unwrap();
+    let complete = v["frames_complete"].as_u64().unwrap();
+    assert_eq!(complete + incomplete, 24);
+    assert!(incomplete > 0, "bit errors must cost frames: {v}");
+    let lost = v["decoder"]["bad_payload_crc"].as_u64().unwrap()
+        + v["decoder"]["bad_headers"].as_u64().unwrap();
+    assert!(lost > 0);
+}
+
+#[test]
+fn bad_arguments_fail_with_one_line() {
+    let out = mcam(&["demo", "--cameras", "0"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("--cameras"), "{err}");
+    let out = mcam(&["demo", "--frames", "many"]);
+    assert!(!out.status.success());
+}
