@@ -1,4 +1,4 @@
-//! A PCIe card-to-host link model: the DMA [`ring`](super::ring) behind a wire with a payload
+//! A PCIe card-to-host link model: the DMA [`ring`] behind a wire with a payload
 //! bandwidth cap (default 5.25 GB/s, a PCIe Gen3 x8 link after TLP overhead).
 //!
 //! Each send occupies the wire for `bytes / payload_bytes_per_s` on the model's [`Clock`]; the

@@ -44,11 +44,13 @@ impl UsbConfig {
     }
 }
 
-/// A libusb context, or the reason there is none.
+/// A libusb context, or the reason there is none. A machine without a USB stack (no
+/// `/dev/bus/usb`, as in most containers) has no device to open: that is a [`LinkError::NoDevice`].
 pub fn context() -> Result<Context, LinkError> {
-    Context::new().map_err(|source| LinkError::Usb {
-        op: "initialise libusb (is there a USB stack?)",
-        source,
+    Context::new().map_err(|e| {
+        LinkError::NoDevice(format!(
+            "no USB stack on this machine: libusb could not start ({e}); is /dev/bus/usb there?"
+        ))
     })
 }
 
@@ -175,13 +177,17 @@ mod tests {
     #[test]
     fn missing_device_is_a_clear_error() {
         let result = context().and_then(|ctx| open(&ctx, UsbConfig::new(0x1d50, 0x6a4d)));
+        if let Err(e) = &result {
+            eprintln!("as a user sees it: {e}");
+        }
         match result {
-            Err(LinkError::NoDevice(msg)) => assert!(msg.contains("1d50:6a4d"), "{msg}"),
-            Err(LinkError::Usb { op, .. }) => assert!(
-                op.contains("libusb"),
-                "only the stack itself may be missing: {op}"
-            ),
-            Err(other) => panic!("unexpected error: {other}"),
+            Err(LinkError::NoDevice(msg)) => {
+                assert!(
+                    msg.contains("1d50:6a4d") || msg.contains("no USB stack"),
+                    "{msg}"
+                );
+            }
+            Err(other) => panic!("expected a no-device error, got: {other}"),
             Ok(_) => panic!("a device 1d50:6a4d is attached to this machine?"),
         }
     }
