@@ -339,22 +339,7 @@ impl Decoder {
             head.copy_from_slice(&front[offset..offset + HEADER_LEN]);
             return Some(head);
         }
-        let mut skip = offset;
-        let mut filled = 0;
-        for chunk in &self.chunks {
-            if skip >= chunk.len() {
-                skip -= chunk.len();
-                continue;
-            }
-            let part = &chunk[skip..];
-            skip = 0;
-            let n = part.len().min(HEADER_LEN - filled);
-            head[filled..filled + n].copy_from_slice(&part[..n]);
-            filled += n;
-            if filled == HEADER_LEN {
-                break;
-            }
-        }
+        self.copy_out(offset, &mut head);
         Some(head)
     }
 

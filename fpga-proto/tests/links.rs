@@ -12,7 +12,7 @@ use fpga_proto::Decoder;
 use fpga_proto::control_codec::ControlDecoder;
 use fpga_proto::link::clock::{Clock, ManualClock, SystemClock};
 use fpga_proto::link::control::ControlClient;
-use fpga_proto::link::fault::{FaultConfig, FaultyRx};
+use fpga_proto::link::fault::{FaultConfig, FaultStats, FaultyRx};
 use fpga_proto::link::ring::{Overflow, RingConfig};
 use fpga_proto::link::{LinkError, LinkRx, LinkTx, pcie, serial, unix, usb_model};
 use fpga_proto::synth::{self, SynthConfig, SynthStream};
@@ -317,23 +317,40 @@ fn usb_model_carries_a_stream() {
     );
 }
 
+/// Send `s` through a PCIe model of 2 KiB DMA buffers and a fault injector; decode it all.
+fn through_faults(
+    s: &SynthStream,
+    faults: FaultConfig,
+) -> (
+    Vec<fpga_proto::Decoded>,
+    fpga_proto::DecoderStats,
+    FaultStats,
+) {
+    let ring = RingConfig {
+        buffers: 1024,
+        buffer_size: 2048,
+        overflow: Overflow::Backpressure,
+    };
+    let config = pcie::PcieConfig {
+        ring,
+        ..pcie::PcieConfig::default()
+    };
+    let (mut tx, rx) = pcie::channel(config, Arc::new(ManualClock::new())).unwrap();
+    tx.send(&s.bytes, T).unwrap();
+    drop(tx);
+    let mut rx = FaultyRx::new(rx, faults, Arc::new(ManualClock::new())).unwrap();
+    let mut d = Decoder::new();
+    let mut got = Vec::new();
+    while let Ok(b) = rx.recv(Duration::from_millis(10)) {
+        d.feed(b, &mut |p| got.push(p));
+    }
+    d.finish(&mut |p| got.push(p));
+    (got, *d.stats(), rx.stats())
+}
+
 #[test]
 fn faulty_link_never_delivers_corrupted_packets() {
     let s = small_stream();
-    let (mut tx, rx) = pcie::channel(
-        pcie::PcieConfig {
-            ring: RingConfig {
-                buffers: 1024,
-                buffer_size: 2048,
-                overflow: Overflow::Backpressure,
-            },
-            ..pcie::PcieConfig::default()
-        },
-        Arc::new(ManualClock::new()),
-    )
-    .unwrap();
-    tx.send(&s.bytes, T).unwrap();
-    drop(tx);
     let faults = FaultConfig {
         bit_error_rate: 2e-6,
         drop: 0.03,
@@ -342,14 +359,7 @@ fn faulty_link_never_delivers_corrupted_packets() {
         truncate: 0.03,
         ..FaultConfig::seeded(11)
     };
-    let mut rx = FaultyRx::new(rx, faults, Arc::new(ManualClock::new())).unwrap();
-    let mut d = Decoder::new();
-    let mut got = Vec::new();
-    while let Ok(b) = rx.recv(Duration::from_millis(10)) {
-        d.feed(b, &mut |p| got.push(p));
-    }
-    d.finish(&mut |p| got.push(p));
-    let f = rx.stats();
+    let (got, stats, f) = through_faults(&s, faults);
     assert!(
         f.bits_flipped > 0
             && f.dropped > 0
@@ -358,7 +368,6 @@ fn faulty_link_never_delivers_corrupted_packets() {
             && f.truncated > 0,
         "{f:?}"
     );
-    let stats = d.stats();
     assert!(stats.bad_payload_crc + stats.bad_headers + stats.truncated > 0);
     assert!(stats.seq_missing > 0, "{stats:?}");
     let mut seqs: Vec<u32> = got.iter().map(|p| p.header.link_seq).collect();
@@ -371,36 +380,15 @@ fn faulty_link_never_delivers_corrupted_packets() {
             .iter()
             .find(|o| o.header == p.header)
             .expect("only sent headers");
+        let start = sent.offset + 48;
         assert_eq!(
             &p.payload[..],
-            &s.bytes[sent.offset + 48..sent.offset + 48 + sent.header.payload_len as usize]
+            &s.bytes[start..start + sent.header.payload_len as usize]
         );
     }
     // Same seed, same faults, same counts.
-    let again = {
-        let (mut tx, rx) = pcie::channel(
-            pcie::PcieConfig {
-                ring: RingConfig {
-                    buffers: 1024,
-                    buffer_size: 2048,
-                    overflow: Overflow::Backpressure,
-                },
-                ..pcie::PcieConfig::default()
-            },
-            Arc::new(ManualClock::new()),
-        )
-        .unwrap();
-        tx.send(&s.bytes, T).unwrap();
-        drop(tx);
-        let mut rx = FaultyRx::new(rx, faults, Arc::new(ManualClock::new())).unwrap();
-        let mut d = Decoder::new();
-        while let Ok(b) = rx.recv(Duration::from_millis(10)) {
-            d.feed(b, &mut |_| ());
-        }
-        d.finish(&mut |_| ());
-        *d.stats()
-    };
-    assert_eq!(again, *stats);
+    let (_, again, f_again) = through_faults(&s, faults);
+    assert_eq!((again, f_again), (stats, f));
 }
 
 #[test]
