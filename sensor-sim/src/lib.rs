@@ -1,4 +1,22 @@
-//! One simulated MIPI CCS image sensor, the MCAM array geometry, optics and scenes.
+//! One simulated MIPI CCS image sensor, modelled on the Sony IMX214 that the MCAM's cameras are
+//! like, and (as it grows) the MCAM array geometry, optics and scenes.
 //!
-//! Not built yet: the register file, CCI target, timing engine and pixel pipeline arrive with the
-//! simulator issue. The crate exists so that the workspace has its final shape.
+//! - [`regs`]: the register file over the shared register map ([`ccs`]).
+//! - [`cci`]: I2C bus timing at the bit level (100 kHz, 9 clocks a byte, START/STOP, bus free).
+//! - [`clock`]: the CCS clock tree, exact rational pixel clock.
+//! - [`readout`] and [`timing`]: what a frame reads and how long it takes, limits clamped.
+//! - [`sensor`]: the CCI target and timing engine; [`replay`]: register sequences from files.
+//!
+//! Time is always passed in ([`time::SimTime`], picoseconds); there is no global clock.
+
+pub mod cci;
+pub mod clock;
+pub mod readout;
+pub mod regs;
+pub mod replay;
+pub mod sensor;
+pub mod time;
+pub mod timing;
+
+pub use sensor::{Event, Frame, Op, RowTiming, Sensor, SensorConfig};
+pub use time::SimTime;
