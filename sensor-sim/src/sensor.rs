@@ -109,10 +109,15 @@ impl Frame {
         self.start_cycle + self.timing.frame_cycles()
     }
 
+    /// Readout cycle of output row `row`.
+    pub fn row_readout_cycle(&self, row: u16) -> u64 {
+        let line = u64::from(self.timing.readout.line_of_row(row));
+        self.start_cycle + line * u64::from(self.timing.line_length_pck)
+    }
+
     /// Timing of output row `row`.
     pub fn row(&self, row: u16) -> RowTiming {
-        let line = u64::from(self.timing.readout.line_of_row(row));
-        let readout_cycle = self.start_cycle + line * u64::from(self.timing.line_length_pck);
+        let readout_cycle = self.row_readout_cycle(row);
         let exposure_start_cycle = readout_cycle.saturating_sub(self.exposure_cycles);
         RowTiming {
             frame: self.index,
@@ -473,7 +478,8 @@ impl Sensor {
         )
     }
 
-    /// Run the engine up to `t`, queueing events.
+    /// Run the engine up to `t`, queueing events. Comparisons are in whole cycles: an event at
+    /// cycle `c` is due by `t` when `c <= cycles_in(t - anchor)`.
     fn advance(&mut self, t: SimTime) {
         if t <= self.now {
             return;
@@ -483,8 +489,7 @@ impl Sensor {
                 State::Standby => break,
                 State::Starting { anchor, clock } => {
                     let (anchor, clock) = (*anchor, *clock);
-                    let sof = anchor + clock.span_of_ceil(limits::STREAM_ON_DELAY_PCK);
-                    if sof > t {
+                    if t < anchor || clock.cycles_in(t - anchor) < limits::STREAM_ON_DELAY_PCK {
                         break;
                     }
                     let (frame, next) =
@@ -493,51 +498,51 @@ impl Sensor {
                 }
                 State::Streaming(s) => {
                     let f = s.frame.clone();
+                    let now_cycle = f.clock.cycles_in(t.saturating_since(f.anchor));
                     if !s.started {
                         s.started = true;
                         self.pending.push_back(Event::FrameStart(f));
                         continue;
                     }
-                    if s.next_row < f.timing.readout.height {
-                        let row = f.row(s.next_row);
-                        if row.readout > t {
+                    let height = f.timing.readout.height;
+                    if s.next_row < height {
+                        let due = |row: u16| f.row_readout_cycle(row) <= now_cycle;
+                        if !due(s.next_row) {
                             break;
                         }
                         if self.config.emit_rows {
-                            self.pending.push_back(Event::Row(row));
-                        }
-                        s.next_row += 1;
-                        if !self.config.emit_rows {
-                            // Rows are not events: jump to the last row due by `t`.
-                            while s.next_row < f.timing.readout.height
-                                && f.row(s.next_row).readout <= t
-                            {
-                                s.next_row += 1;
+                            self.pending.push_back(Event::Row(f.row(s.next_row)));
+                            s.next_row += 1;
+                        } else {
+                            // Rows are not events here: skip to the first row not yet due.
+                            let (mut lo, mut hi) = (s.next_row, height);
+                            while lo < hi {
+                                let mid = lo + (hi - lo) / 2;
+                                if due(mid) { lo = mid + 1 } else { hi = mid }
                             }
+                            s.next_row = lo;
                         }
                         continue;
                     }
                     if !s.ended {
-                        let end = f.time_of(f.end_cycle());
-                        if end > t {
+                        if f.end_cycle() > now_cycle {
                             break;
                         }
                         s.ended = true;
                         self.stats.frames += 1;
                         let count = (self.regs.get(reg::FRAME_COUNT) + 1) & 0xFF;
                         self.regs.set(reg::FRAME_COUNT, count);
-                        self.pending.push_back(Event::FrameEnd {
-                            frame: f.index,
-                            at: end,
-                        });
+                        let at = f.time_of(f.end_cycle());
+                        self.pending
+                            .push_back(Event::FrameEnd { frame: f.index, at });
                         if s.stop_requested {
                             self.state = State::Standby;
-                            self.pending.push_back(Event::Stopped { at: end });
+                            self.pending.push_back(Event::Stopped { at });
                         }
                         continue;
                     }
                     let next_start = f.next_start_cycle();
-                    if f.time_of(next_start) > t {
+                    if next_start > now_cycle {
                         break;
                     }
                     let prev = s.next_exposure;
