@@ -11,9 +11,11 @@
 
 pub mod cci;
 pub mod clock;
+pub mod optics;
 pub mod readout;
 pub mod regs;
 pub mod replay;
+pub mod scene;
 pub mod sensor;
 pub mod time;
 pub mod timing;

@@ -1,0 +1,423 @@
+//! The MCAM array's geometry and optics: 9 x 6 cameras at 13.5 mm pitch, finite-conjugate
+//! lenses (f = 26.23 mm, M ~ 0.115, so one 1.1 um sensor pixel sees 9.6 um of the object), with
+//! seeded per-camera pose errors and radial distortion that stay fixed for a given seed, as a
+//! physical instrument's do.
+//!
+//! Coordinates: object space in millimetres, origin at the array's centre on the focal plane,
+//! `x` along the sensors' long axis (the 6-camera direction), `y` along their short axis (the
+//! 9-camera direction), heights `h` above the focal plane toward the cameras. Array pixel
+//! coordinates `(px, py)` run over the full 4208 x 3120 array, column and row, and increase with
+//! object `x` and `y` (the readout is mounted so that images are upright).
+//!
+//! Projection is a thin-lens pinhole: object distance `u = f (1 + 1/M)`, image distance
+//! `v = f (1 + M)`. A point at height `h` is imaged with magnification `v / (u - h)`, so two
+//! cameras `p` apart see it displaced by the paper's parallax `dx = h p M / (f (M + 1) - h M)`
+//! (object-plane units) without that formula being coded anywhere.
+
+use ccs::limits::{PIXEL_ARRAY_HEIGHT, PIXEL_ARRAY_WIDTH};
+
+/// Effective focal length, mm.
+pub const FOCAL_MM: f64 = 26.23;
+/// Linear magnification: 1.1 um / 9.6 um.
+pub const MAGNIFICATION: f64 = 1.1 / 9.6;
+/// Sensor pixel pitch, mm.
+pub const PIXEL_PITCH_MM: f64 = 0.0011;
+/// Camera pitch, mm.
+pub const CAMERA_PITCH_MM: f64 = 13.5;
+/// Depth of field (2 z_R, where the blur has grown by sqrt 2), mm.
+pub const DEPTH_OF_FIELD_MM: f64 = 9.4;
+/// In-focus blur of the lens, object space, standard deviation in mm (a Gaussian PSF whose
+/// full-pitch resolution is ~25 um).
+pub const PSF_SIGMA_MM: f64 = 0.008;
+
+/// Object distance, lens to focal plane, mm.
+pub fn object_distance() -> f64 {
+    FOCAL_MM * (1.0 + 1.0 / MAGNIFICATION)
+}
+
+/// Image distance, lens to sensor, mm.
+pub fn image_distance() -> f64 {
+    FOCAL_MM * (1.0 + MAGNIFICATION)
+}
+
+/// Object-space blur (standard deviation, mm) of a point at height `h`: the lens PSF growing
+/// as `sqrt(1 + (h / z_R)^2)` away from focus (the paper's depth-of-field fit).
+pub fn blur_sigma_mm(h: f64) -> f64 {
+    let z_r = DEPTH_OF_FIELD_MM / 2.0;
+    PSF_SIGMA_MM * (1.0 + (h / z_r).powi(2)).sqrt()
+}
+
+/// How a camera deviates from its nominal mounting.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Pose {
+    /// Lateral offset, mm.
+    pub dx: f64,
+    /// Lateral offset, mm.
+    pub dy: f64,
+    /// Axial offset (toward the object is negative), mm.
+    pub dz: f64,
+    /// Rotation about the optical axis, radians.
+    pub roll: f64,
+    /// Tilt about the y axis, radians.
+    pub pitch: f64,
+    /// Tilt about the x axis, radians.
+    pub yaw: f64,
+}
+
+/// One camera of the array.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    /// Grid row (0 at the top, along y).
+    pub row: usize,
+    /// Grid column (along x).
+    pub col: usize,
+    /// Nominal optical axis position, mm.
+    pub center: [f64; 2],
+    /// Mounting error.
+    pub pose: Pose,
+    /// Radial distortion coefficients on normalized image coordinates.
+    pub k1: f64,
+    /// Fourth-order radial distortion.
+    pub k2: f64,
+    /// Relative sensitivity (photo-response), about 1.
+    pub gain: f64,
+    /// World-from-camera rotation, row-major.
+    rot: [[f64; 3]; 3],
+}
+
+/// Seeded random numbers for the array (splitmix64: stable across versions and platforms).
+#[derive(Debug, Clone)]
+pub struct Rng(u64);
+
+impl Rng {
+    /// A generator from a seed.
+    pub fn new(seed: u64) -> Self {
+        Self(seed ^ 0x9E37_79B9_7F4A_7C15)
+    }
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        mix(self.0)
+    }
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    /// Standard normal.
+    pub fn normal(&mut self) -> f64 {
+        let u1 = self.uniform().max(1e-300);
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+/// The splitmix64 finalizer: a good 64-bit hash.
+pub fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl Camera {
+    /// A camera at a nominal position with a pose error and distortion.
+    pub fn new(
+        row: usize,
+        col: usize,
+        center: [f64; 2],
+        pose: Pose,
+        k1: f64,
+        k2: f64,
+        gain: f64,
+    ) -> Self {
+        let (sr, cr) = pose.roll.sin_cos();
+        let (sp, cp) = pose.pitch.sin_cos();
+        let (sy, cy) = pose.yaw.sin_cos();
+        // R = Rz(roll) * Ry(pitch) * Rx(yaw).
+        let rot = [
+            [cr * cp, cr * sp * sy - sr * cy, cr * sp * cy + sr * sy],
+            [sr * cp, sr * sp * sy + cr * cy, sr * sp * cy - cr * sy],
+            [-sp, cp * sy, cp * cy],
+        ];
+        Self {
+            row,
+            col,
+            center,
+            pose,
+            k1,
+            k2,
+            gain,
+            rot,
+        }
+    }
+
+    /// The lens centre in object space.
+    pub fn lens_position(&self) -> [f64; 3] {
+        [
+            self.center[0] + self.pose.dx,
+            self.center[1] + self.pose.dy,
+            object_distance() + self.pose.dz,
+        ]
+    }
+
+    fn distort_factor(&self, r2: f64) -> f64 {
+        1.0 + self.k1 * r2 + self.k2 * r2 * r2
+    }
+
+    /// The object point on the surface `height(x, y)` that array pixel `(px, py)` (its centre at
+    /// `+0.5`) sees: returns `(x, y, h)`.
+    pub fn pixel_to_object(&self, px: f64, py: f64, height: &impl Fn(f64, f64) -> f64) -> [f64; 3] {
+        let v = image_distance();
+        let xd = (px - f64::from(PIXEL_ARRAY_WIDTH) / 2.0) * PIXEL_PITCH_MM / v;
+        let yd = (py - f64::from(PIXEL_ARRAY_HEIGHT) / 2.0) * PIXEL_PITCH_MM / v;
+        // Undistort: the ideal normalized point that the lens maps to (xd, yd).
+        let (mut xn, mut yn) = (xd, yd);
+        for _ in 0..4 {
+            let f = self.distort_factor(xn * xn + yn * yn);
+            xn = xd / f;
+            yn = yd / f;
+        }
+        let r = &self.rot;
+        let d = [
+            r[0][0] * xn + r[0][1] * yn - r[0][2],
+            r[1][0] * xn + r[1][1] * yn - r[1][2],
+            r[2][0] * xn + r[2][1] * yn - r[2][2],
+        ];
+        let c = self.lens_position();
+        let mut h = 0.0;
+        let mut p = [0.0; 3];
+        for _ in 0..4 {
+            let t = (c[2] - h) / -d[2];
+            p = [c[0] + t * d[0], c[1] + t * d[1], h];
+            let nh = height(p[0], p[1]);
+            if (nh - h).abs() < 1e-6 {
+                break;
+            }
+            h = nh;
+        }
+        p[2] = h;
+        p
+    }
+
+    /// Where the object point `(x, y, h)` is imaged, in array pixel coordinates.
+    pub fn object_to_pixel(&self, p: [f64; 3]) -> [f64; 2] {
+        let c = self.lens_position();
+        let w = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+        let r = &self.rot;
+        // Camera frame = R^T w.
+        let q = [
+            r[0][0] * w[0] + r[1][0] * w[1] + r[2][0] * w[2],
+            r[0][1] * w[0] + r[1][1] * w[1] + r[2][1] * w[2],
+            r[0][2] * w[0] + r[1][2] * w[1] + r[2][2] * w[2],
+        ];
+        let (xn, yn) = (q[0] / -q[2], q[1] / -q[2]);
+        let f = self.distort_factor(xn * xn + yn * yn);
+        let v = image_distance();
+        [
+            xn * f * v / PIXEL_PITCH_MM + f64::from(PIXEL_ARRAY_WIDTH) / 2.0,
+            yn * f * v / PIXEL_PITCH_MM + f64::from(PIXEL_ARRAY_HEIGHT) / 2.0,
+        ]
+    }
+
+    /// Relative illumination at array pixel `(px, py)`: cos^4-like vignetting of the lens.
+    pub fn vignetting(&self, px: f64, py: f64) -> f64 {
+        let v = image_distance();
+        let x = (px - f64::from(PIXEL_ARRAY_WIDTH) / 2.0) * PIXEL_PITCH_MM / v;
+        let y = (py - f64::from(PIXEL_ARRAY_HEIGHT) / 2.0) * PIXEL_PITCH_MM / v;
+        // Chief-ray angle of a few degrees at the corners; a stronger natural falloff than
+        // cos^4 alone, as small lenses show (about 25 % at the corners).
+        let r2 = (x * x + y * y) / 0.0064;
+        1.0 / (1.0 + 0.35 * r2).powi(2)
+    }
+}
+
+/// How to lay out and perturb an array.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArrayConfig {
+    /// Camera rows (9 on the MCAM).
+    pub rows: usize,
+    /// Camera columns (6 on the MCAM).
+    pub cols: usize,
+    /// Seed of the pose errors: the same seed is the same instrument.
+    pub seed: u64,
+    /// Standard deviation of lateral mounting errors, mm.
+    pub lateral_sigma_mm: f64,
+    /// Standard deviation of axial mounting errors, mm.
+    pub axial_sigma_mm: f64,
+    /// Standard deviation of the rotation about the optical axis, radians.
+    pub roll_sigma: f64,
+    /// Standard deviation of the tilts, radians.
+    pub tilt_sigma: f64,
+    /// Standard deviation of the radial distortion k1.
+    pub k1_sigma: f64,
+    /// If set, horizontally adjacent cameras are offset by exactly this many sensor rows
+    /// vertically, alternating up and down (the paper's worst case is 100 at 1x).
+    pub worst_case_misalignment_rows: Option<f64>,
+}
+
+impl Default for ArrayConfig {
+    fn default() -> Self {
+        Self {
+            rows: 9,
+            cols: 6,
+            seed: 1,
+            lateral_sigma_mm: 0.1,
+            axial_sigma_mm: 0.2,
+            roll_sigma: 0.004,
+            tilt_sigma: 0.002,
+            k1_sigma: 0.3,
+            worst_case_misalignment_rows: None,
+        }
+    }
+}
+
+/// The array: its cameras, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Array {
+    /// Configuration it was built from.
+    pub config: ArrayConfig,
+    /// Cameras, `row * cols + col`.
+    pub cameras: Vec<Camera>,
+}
+
+impl Array {
+    /// Build the array; the same config (seed) always gives the same cameras.
+    pub fn new(config: ArrayConfig) -> Self {
+        let mut rng = Rng::new(config.seed);
+        let mut cameras = Vec::with_capacity(config.rows * config.cols);
+        for row in 0..config.rows {
+            for col in 0..config.cols {
+                let center = [
+                    (col as f64 - (config.cols as f64 - 1.0) / 2.0) * CAMERA_PITCH_MM,
+                    (row as f64 - (config.rows as f64 - 1.0) / 2.0) * CAMERA_PITCH_MM,
+                ];
+                let mut pose = Pose {
+                    dx: rng.normal() * config.lateral_sigma_mm,
+                    dy: rng.normal() * config.lateral_sigma_mm,
+                    dz: rng.normal() * config.axial_sigma_mm,
+                    roll: rng.normal() * config.roll_sigma,
+                    pitch: rng.normal() * config.tilt_sigma,
+                    yaw: rng.normal() * config.tilt_sigma,
+                };
+                let k1 = rng.normal() * config.k1_sigma;
+                let k2 = rng.normal() * config.k1_sigma * 0.1;
+                let gain = 1.0 + rng.normal() * 0.03;
+                if let Some(rows) = config.worst_case_misalignment_rows {
+                    // Object-space offset of half the misalignment, up or down by column.
+                    let half = rows / 2.0 * PIXEL_PITCH_MM / MAGNIFICATION;
+                    pose = Pose {
+                        dy: if col % 2 == 0 { half } else { -half },
+                        roll: 0.0,
+                        pitch: 0.0,
+                        yaw: 0.0,
+                        ..pose
+                    };
+                }
+                cameras.push(Camera::new(row, col, center, pose, k1, k2, gain));
+            }
+        }
+        Self { config, cameras }
+    }
+
+    /// The camera at grid `(row, col)`.
+    pub fn camera(&self, row: usize, col: usize) -> Option<&Camera> {
+        (row < self.config.rows && col < self.config.cols)
+            .then(|| &self.cameras[row * self.config.cols + col])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ideal(row: usize, col: usize, center: [f64; 2]) -> Camera {
+        Camera::new(row, col, center, Pose::default(), 0.0, 0.0, 1.0)
+    }
+
+    #[test]
+    fn lens_equation_and_pixel_footprint() {
+        let u = object_distance();
+        let v = image_distance();
+        assert!((1.0 / u + 1.0 / v - 1.0 / FOCAL_MM).abs() < 1e-12);
+        assert!((v / u - MAGNIFICATION).abs() < 1e-12);
+        let cam = ideal(0, 0, [0.0, 0.0]);
+        let flat = |_: f64, _: f64| 0.0;
+        let a = cam.pixel_to_object(2104.0, 1560.0, &flat);
+        let b = cam.pixel_to_object(2105.0, 1560.0, &flat);
+        assert!(
+            (b[0] - a[0] - 0.0096).abs() < 1e-9,
+            "9.6 um per pixel: {}",
+            b[0] - a[0]
+        );
+    }
+
+    #[test]
+    fn parallax_matches_the_papers_formula() {
+        // Two cameras one pitch apart see a point at height h displaced by
+        // dx = h p M / (f (M + 1) - h M) (object-plane units, Supplementary S5).
+        let left = ideal(0, 0, [-CAMERA_PITCH_MM / 2.0, 0.0]);
+        let right = ideal(0, 1, [CAMERA_PITCH_MM / 2.0, 0.0]);
+        for h in [0.1, 1.0, 1.4, 2.3] {
+            let shift = |p: [f64; 3]| right.object_to_pixel(p)[0] - left.object_to_pixel(p)[0];
+            let parallax_px = shift([0.3, 0.2, h]) - shift([0.3, 0.2, 0.0]);
+            let dx_mm = parallax_px.abs() * PIXEL_PITCH_MM / MAGNIFICATION;
+            let m = MAGNIFICATION;
+            let paper = h * CAMERA_PITCH_MM * m / (FOCAL_MM * (m + 1.0) - h * m);
+            assert!(
+                (dx_mm - paper).abs() < 1e-9 * paper.max(1.0),
+                "h {h}: {dx_mm} vs {paper}"
+            );
+        }
+    }
+
+    #[test]
+    fn projection_round_trips_with_pose_and_distortion() {
+        let array = Array::new(ArrayConfig {
+            rows: 2,
+            cols: 3,
+            ..ArrayConfig::default()
+        });
+        let step = |x: f64, _: f64| if x > 0.0 { 1.2 } else { 0.0 };
+        for cam in &array.cameras {
+            for (px, py) in [(100.0, 200.0), (2104.0, 1560.0), (4000.0, 3000.0)] {
+                let p = cam.pixel_to_object(px, py, &step);
+                let back = cam.object_to_pixel(p);
+                assert!(
+                    (back[0] - px).abs() < 1e-6 && (back[1] - py).abs() < 1e-6,
+                    "{back:?} vs {px},{py}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn same_seed_same_instrument() {
+        let a = Array::new(ArrayConfig::default());
+        assert_eq!(a, Array::new(ArrayConfig::default()));
+        assert_ne!(
+            a,
+            Array::new(ArrayConfig {
+                seed: 2,
+                ..ArrayConfig::default()
+            })
+        );
+        assert_eq!(a.cameras.len(), 54);
+    }
+
+    #[test]
+    fn worst_case_misalignment_is_100_rows_between_neighbours() {
+        let array = Array::new(ArrayConfig {
+            worst_case_misalignment_rows: Some(100.0),
+            ..ArrayConfig::default()
+        });
+        let (a, b) = (array.camera(4, 2).unwrap(), array.camera(4, 3).unwrap());
+        // A point in the overlap of the two fields of view.
+        let p = [(a.center[0] + b.center[0]) / 2.0, a.center[1], 0.0];
+        let rows = b.object_to_pixel(p)[1] - a.object_to_pixel(p)[1];
+        assert!((rows.abs() - 100.0).abs() < 0.5, "{rows}");
+    }
+
+    #[test]
+    fn blur_grows_by_sqrt2_at_the_edge_of_the_depth_of_field() {
+        assert!((blur_sigma_mm(4.7) / blur_sigma_mm(0.0) - 2f64.sqrt()).abs() < 1e-12);
+    }
+}

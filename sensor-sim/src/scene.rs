@@ -1,0 +1,622 @@
+//! Scenes: what the array looks at, with its ground truth, described in TOML.
+//!
+//! ```toml
+//! name = "gauge-blocks"
+//! seed = 7                      # pattern and motion seed
+//!
+//! [surface]                     # the flat target on the focal plane (height 0)
+//! pattern = "noise"             # "noise" (random speckle, for registration) or "uniform"
+//! feature_mm = 0.08             # size of the finest pattern features
+//! contrast = 0.8                # 0..1
+//! brightness = 0.55             # mean reflectance (or transmittance)
+//!
+//! [illumination]
+//! mode = "reflection"           # or "transmission" (light from below, organisms dark)
+//! level = 1.0                   # 1.0: brightness 0.5 fills half the well at 20 ms
+//! falloff = 0.15                # illumination drop at 60 mm from the centre (uneven lighting)
+//!
+//! [[blocks]]                    # gauge blocks: raised rectangles, patterned on top
+//! center_mm = [-20.0, 0.0]
+//! size_mm = [9.0, 9.0]
+//! height_mm = 1.000
+//!
+//! [water]                       # optional: an arena filled to this depth (zebrafish)
+//! depth_mm = 2.3
+//!
+//! [[organisms]]                 # optional: moving animals
+//! kind = "zebrafish"            # "zebrafish", "fly" or "ant"
+//! start_mm = [0.0, 5.0]         # body centre at t = 0
+//! heading_deg = 30.0            # direction of travel at t = 0 (0 = +x)
+//! speed_mm_s = 8.0
+//! turn_deg_s = 20.0             # constant turning rate
+//! length_mm = 4.0
+//! width_mm = 0.8
+//! thickness_mm = 0.6
+//! start_height_mm = 0.3         # height of the body's underside at t = 0
+//! rise_mm_s = 0.5               # zebrafish rise toward the surface (to depth - thickness)
+//! ```
+//!
+//! Everything has a default except `name`; unknown keys are errors. Ground truth: [`Scene::height`]
+//! (top surface height at a point and time, mm), [`Scene::organisms_at`] (each organism's position,
+//! heading and height over time), [`Scene::height_map`] (a sampled grid).
+
+use serde::Deserialize;
+
+use crate::optics::mix;
+
+/// The built-in scenes, by name.
+pub const PRESETS: &[(&str, &str)] = &[
+    (
+        "calibration-target",
+        include_str!("../scenes/calibration-target.toml"),
+    ),
+    ("gauge-blocks", include_str!("../scenes/gauge-blocks.toml")),
+    ("zebrafish", include_str!("../scenes/zebrafish.toml")),
+    ("flies", include_str!("../scenes/flies.toml")),
+    ("ants", include_str!("../scenes/ants.toml")),
+];
+
+/// Why a scene could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// Not valid TOML, or not this format.
+    #[error("scene {source_name}: {message}")]
+    Parse {
+        /// File name or preset.
+        source_name: String,
+        /// The parser's message (it names the line and key).
+        message: String,
+    },
+    /// A value out of range.
+    #[error("scene {source_name}: {message}")]
+    Invalid {
+        /// File name or preset.
+        source_name: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// Neither a preset nor a readable file.
+    #[error(
+        "no scene preset or file named `{0}` (presets: calibration-target, gauge-blocks, zebrafish, flies, ants)"
+    )]
+    NotFound(String),
+}
+
+/// Target pattern.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pattern {
+    /// Random multi-scale speckle.
+    #[default]
+    Noise,
+    /// Plain.
+    Uniform,
+}
+
+/// The flat target.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Surface {
+    /// Pattern.
+    pub pattern: Pattern,
+    /// Finest feature size, mm.
+    pub feature_mm: f64,
+    /// Pattern contrast, 0..1.
+    pub contrast: f64,
+    /// Mean reflectance or transmittance.
+    pub brightness: f64,
+}
+
+impl Default for Surface {
+    fn default() -> Self {
+        Self {
+            pattern: Pattern::Noise,
+            feature_mm: 0.08,
+            contrast: 0.8,
+            brightness: 0.55,
+        }
+    }
+}
+
+/// Lighting geometry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum LightMode {
+    /// Light from above; the target and animals reflect.
+    #[default]
+    Reflection,
+    /// Light from below through the arena; animals absorb.
+    Transmission,
+}
+
+/// Illumination.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Illumination {
+    /// Reflection or transmission.
+    pub mode: LightMode,
+    /// Overall level.
+    pub level: f64,
+    /// Fractional drop at 60 mm from the centre.
+    pub falloff: f64,
+}
+
+impl Default for Illumination {
+    fn default() -> Self {
+        Self {
+            mode: LightMode::Reflection,
+            level: 1.0,
+            falloff: 0.15,
+        }
+    }
+}
+
+/// A gauge block.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Block {
+    /// Centre, mm.
+    pub center_mm: [f64; 2],
+    /// Width and depth, mm.
+    pub size_mm: [f64; 2],
+    /// Height, mm.
+    pub height_mm: f64,
+}
+
+/// An arena filled with water.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Water {
+    /// Water depth, mm.
+    pub depth_mm: f64,
+}
+
+/// Kind of animal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OrganismKind {
+    /// Zebrafish larva, swimming.
+    Zebrafish,
+    /// Fruit fly, walking.
+    Fly,
+    /// Ant, walking.
+    Ant,
+}
+
+/// One animal and its motion.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Organism {
+    /// Kind.
+    pub kind: OrganismKind,
+    /// Body centre at t = 0, mm.
+    pub start_mm: [f64; 2],
+    /// Direction of travel at t = 0, degrees from +x.
+    #[serde(default)]
+    pub heading_deg: f64,
+    /// Speed, mm/s.
+    #[serde(default)]
+    pub speed_mm_s: f64,
+    /// Turning rate, degrees/s.
+    #[serde(default)]
+    pub turn_deg_s: f64,
+    /// Body length, mm.
+    pub length_mm: f64,
+    /// Body width, mm.
+    pub width_mm: f64,
+    /// Body thickness, mm.
+    pub thickness_mm: f64,
+    /// Underside height at t = 0, mm.
+    #[serde(default)]
+    pub start_height_mm: f64,
+    /// Rise rate, mm/s (zebrafish toward the surface).
+    #[serde(default)]
+    pub rise_mm_s: f64,
+}
+
+/// Where an organism is at some time: the ground truth of tracking.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct OrganismState {
+    /// Kind.
+    pub kind: OrganismKind,
+    /// Body centre, mm.
+    pub position_mm: [f64; 2],
+    /// Heading, radians from +x.
+    pub heading_rad: f64,
+    /// Underside height, mm.
+    pub height_mm: f64,
+    /// Top of the body, mm.
+    pub top_mm: f64,
+}
+
+/// A scene.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Name.
+    pub name: String,
+    /// Seed of the pattern.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// Target.
+    #[serde(default)]
+    pub surface: Surface,
+    /// Lighting.
+    #[serde(default)]
+    pub illumination: Illumination,
+    /// Gauge blocks.
+    #[serde(default)]
+    pub blocks: Vec<Block>,
+    /// Water.
+    #[serde(default)]
+    pub water: Option<Water>,
+    /// Animals.
+    #[serde(default)]
+    pub organisms: Vec<Organism>,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+impl Scene {
+    /// Parse a scene from TOML text; `source_name` names it in errors.
+    pub fn from_toml(text: &str, source_name: &str) -> Result<Self, SceneError> {
+        let scene: Self = toml::from_str(text).map_err(|e| SceneError::Parse {
+            source_name: source_name.to_string(),
+            message: e.to_string(),
+        })?;
+        scene.validate(source_name)?;
+        Ok(scene)
+    }
+
+    /// A preset by name, or a TOML file by path.
+    pub fn load(name_or_path: &str) -> Result<Self, SceneError> {
+        if let Some((_, text)) = PRESETS.iter().find(|(n, _)| *n == name_or_path) {
+            return Self::from_toml(text, name_or_path);
+        }
+        let text = std::fs::read_to_string(name_or_path)
+            .map_err(|_| SceneError::NotFound(name_or_path.to_string()))?;
+        Self::from_toml(&text, name_or_path)
+    }
+
+    fn validate(&self, source_name: &str) -> Result<(), SceneError> {
+        let bad = |message: String| {
+            Err(SceneError::Invalid {
+                source_name: source_name.to_string(),
+                message,
+            })
+        };
+        let s = &self.surface;
+        if !(s.feature_mm > 0.0 && s.feature_mm.is_finite()) {
+            return bad(format!(
+                "surface.feature_mm must be positive, got {}",
+                s.feature_mm
+            ));
+        }
+        if !(0.0..=1.0).contains(&s.contrast) || !(0.0..=1.0).contains(&s.brightness) {
+            return bad("surface.contrast and surface.brightness must be within 0..1".into());
+        }
+        if !(self.illumination.level >= 0.0 && self.illumination.level.is_finite()) {
+            return bad(format!(
+                "illumination.level must be >= 0, got {}",
+                self.illumination.level
+            ));
+        }
+        for (i, b) in self.blocks.iter().enumerate() {
+            if !(b.size_mm[0] > 0.0
+                && b.size_mm[1] > 0.0
+                && b.height_mm >= 0.0
+                && b.height_mm < 20.0)
+            {
+                return bad(format!(
+                    "blocks[{i}]: size must be positive and height within 0..20 mm"
+                ));
+            }
+        }
+        for (i, o) in self.organisms.iter().enumerate() {
+            if !(o.length_mm > 0.0 && o.width_mm > 0.0 && o.thickness_mm > 0.0) {
+                return bad(format!(
+                    "organisms[{i}]: length, width and thickness must be positive"
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Each organism's state at time `t` (seconds).
+    pub fn organisms_at(&self, t: f64) -> Vec<OrganismState> {
+        self.organisms
+            .iter()
+            .map(|o| organism_state(o, self.water.as_ref(), t))
+            .collect()
+    }
+
+    /// Top-surface height at `(x, y)` and time `t`, mm: the ground truth height map.
+    pub fn height(&self, x: f64, y: f64, t: f64) -> f64 {
+        let mut h = self.block_height(x, y);
+        for o in &self.organisms {
+            let st = organism_state(o, self.water.as_ref(), t);
+            if let Some((top, _)) = body_at(o, &st, x, y) {
+                h = h.max(top);
+            }
+        }
+        h
+    }
+
+    /// Height of the static scene (blocks only).
+    pub fn block_height(&self, x: f64, y: f64) -> f64 {
+        self.blocks
+            .iter()
+            .filter(|b| {
+                (x - b.center_mm[0]).abs() <= b.size_mm[0] / 2.0
+                    && (y - b.center_mm[1]).abs() <= b.size_mm[1] / 2.0
+            })
+            .map(|b| b.height_mm)
+            .fold(0.0, f64::max)
+    }
+
+    /// Sampled height map over `[x0, x0 + nx step) x [y0, y0 + ny step)` at time `t`.
+    pub fn height_map(
+        &self,
+        origin: [f64; 2],
+        step_mm: f64,
+        nx: usize,
+        ny: usize,
+        t: f64,
+    ) -> Vec<f32> {
+        let mut out = Vec::with_capacity(nx * ny);
+        for j in 0..ny {
+            for i in 0..nx {
+                out.push(self.height(
+                    origin[0] + i as f64 * step_mm,
+                    origin[1] + j as f64 * step_mm,
+                    t,
+                ) as f32);
+            }
+        }
+        out
+    }
+
+    /// Light reaching the sensor from object point `(x, y)` at height `h` and time `t`, RGB
+    /// in units of the illumination (0..~1), seen through a blur of `sigma_mm`.
+    pub fn radiance(&self, x: f64, y: f64, h: f64, t: f64, sigma_mm: f64) -> [f64; 3] {
+        let ill = &self.illumination;
+        let r2 = (x * x + y * y) / (60.0 * 60.0);
+        let light = ill.level * (1.0 - ill.falloff * r2).max(0.0);
+        let on_block = h > 0.0 && (self.block_height(x, y) - h).abs() < 1e-9;
+        let seed = if on_block {
+            self.seed ^ 0xB10C
+        } else {
+            self.seed
+        };
+        let base = self.pattern(x, y, sigma_mm, seed);
+        let mut rgb = [base * 1.02, base, base * 0.96];
+        for o in &self.organisms {
+            let st = organism_state(o, self.water.as_ref(), t);
+            if let Some((top, local)) = body_at(o, &st, x, y) {
+                if top + 1e-9 < h {
+                    continue; // Something above it (not possible with one layer, but cheap).
+                }
+                let body = organism_colour(
+                    o.kind,
+                    ill.mode,
+                    local,
+                    self.pattern(x, y, sigma_mm, self.seed ^ 0x0A61),
+                );
+                let edge = (1.0 - local.2).clamp(0.0, 1.0);
+                // Soft edges over the blur width: blend toward the body colour.
+                let w = ((edge * o.width_mm / 2.0) / sigma_mm.max(1e-4)).clamp(0.0, 1.0);
+                for c in 0..3 {
+                    rgb[c] = match ill.mode {
+                        LightMode::Transmission => rgb[c] * (1.0 - w + w * body[c]),
+                        LightMode::Reflection => rgb[c] * (1.0 - w) + w * body[c],
+                    };
+                }
+            }
+        }
+        rgb.map(|c| c * light)
+    }
+
+    /// The target pattern, blurred by `sigma_mm` (each octave attenuated by the Gaussian's
+    /// transfer function, so blur costs nothing to render).
+    fn pattern(&self, x: f64, y: f64, sigma_mm: f64, seed: u64) -> f64 {
+        let s = &self.surface;
+        if s.pattern == Pattern::Uniform {
+            return s.brightness;
+        }
+        let mut v = 0.0;
+        let mut norm = 0.0;
+        for k in 0..5 {
+            let size = s.feature_mm * f64::from(1u32 << k);
+            let f = 1.0 / (2.0 * size);
+            let mtf = (-2.0 * std::f64::consts::PI.powi(2) * sigma_mm * sigma_mm * f * f).exp();
+            let amp = 1.0 / (1.0 + 0.35 * k as f64);
+            v += amp * mtf * value_noise(x / size, y / size, seed.wrapping_add(k));
+            norm += amp;
+        }
+        (s.brightness + s.contrast * 0.5 * 1.6 * v / norm).clamp(0.02, 1.0)
+    }
+}
+
+/// Smooth value noise in [-1, 1] on a unit lattice.
+fn value_noise(x: f64, y: f64, seed: u64) -> f64 {
+    let (xf, yf) = (x.floor(), y.floor());
+    let (tx, ty) = (x - xf, y - yf);
+    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
+    let (ix, iy) = (xf as i64, yf as i64);
+    let corner = |dx: i64, dy: i64| {
+        let h = mix(seed
+            ^ ((ix + dx) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ ((iy + dy) as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F));
+        (h >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    };
+    let a = corner(0, 0) + sx * (corner(1, 0) - corner(0, 0));
+    let b = corner(0, 1) + sx * (corner(1, 1) - corner(0, 1));
+    a + sy * (b - a)
+}
+
+fn organism_state(o: &Organism, water: Option<&Water>, t: f64) -> OrganismState {
+    let theta0 = o.heading_deg.to_radians();
+    let omega = o.turn_deg_s.to_radians();
+    let (dx, dy) = if omega.abs() < 1e-9 {
+        (
+            o.speed_mm_s * t * theta0.cos(),
+            o.speed_mm_s * t * theta0.sin(),
+        )
+    } else {
+        let r = o.speed_mm_s / omega;
+        (
+            r * ((theta0 + omega * t).sin() - theta0.sin()),
+            -r * ((theta0 + omega * t).cos() - theta0.cos()),
+        )
+    };
+    let ceiling = water.map_or(f64::INFINITY, |w| w.depth_mm - o.thickness_mm);
+    let height = (o.start_height_mm + o.rise_mm_s * t).clamp(0.0, ceiling.max(0.0));
+    OrganismState {
+        kind: o.kind,
+        position_mm: [o.start_mm[0] + dx, o.start_mm[1] + dy],
+        heading_rad: theta0 + omega * t,
+        height_mm: height,
+        top_mm: height + o.thickness_mm,
+    }
+}
+
+/// If `(x, y)` is on the body: its top height there and the body-frame point
+/// `(along, across, rho)` (rho = 0 on the axis, 1 at the outline).
+fn body_at(o: &Organism, st: &OrganismState, x: f64, y: f64) -> Option<(f64, (f64, f64, f64))> {
+    let (s, c) = st.heading_rad.sin_cos();
+    let (rx, ry) = (x - st.position_mm[0], y - st.position_mm[1]);
+    if rx.abs().max(ry.abs()) > o.length_mm {
+        return None;
+    }
+    let along = (rx * c + ry * s) / (o.length_mm / 2.0);
+    let across = (-rx * s + ry * c) / (o.width_mm / 2.0);
+    // Body plan: tapering toward the tail for fish, three segments for ants, a plain
+    // ellipsoid (with wings) for flies.
+    let half_width = match o.kind {
+        OrganismKind::Zebrafish => (1.0 - along.powi(2)).max(0.0).sqrt() * (0.75 + 0.25 * along),
+        OrganismKind::Ant => {
+            let seg = |centre: f64, len: f64, w: f64| {
+                (w * (1.0 - ((along - centre) / len).powi(2)).max(0.0).sqrt()).max(0.0)
+            };
+            seg(0.7, 0.3, 0.8)
+                .max(seg(0.15, 0.3, 0.55))
+                .max(seg(-0.5, 0.5, 1.0))
+        }
+        OrganismKind::Fly => (1.0 - along.powi(2)).max(0.0).sqrt(),
+    };
+    if along.abs() > 1.0 || half_width <= 0.0 || across.abs() > half_width {
+        return None;
+    }
+    let rho = (across / half_width).abs();
+    let top = st.height_mm
+        + o.thickness_mm
+            * (0.5 + 0.5 * (1.0 - rho * rho).max(0.0).sqrt())
+            * half_width.min(1.0).max(0.3);
+    Some((top, (along, across, rho)))
+}
+
+/// Body colour (reflectance, or transmittance in transmission mode).
+fn organism_colour(
+    kind: OrganismKind,
+    mode: LightMode,
+    (along, across, _): (f64, f64, f64),
+    texture: f64,
+) -> [f64; 3] {
+    let t = 0.85 + 0.3 * (texture - 0.5);
+    match (kind, mode) {
+        (OrganismKind::Zebrafish, _) => {
+            // Eyes: two dark spots near the head; pigment stripes along the body.
+            let eye = ((along - 0.7).powi(2) + (across.abs() - 0.45).powi(2)) < 0.03;
+            if eye {
+                [0.05, 0.05, 0.06]
+            } else {
+                let stripe = if (across.abs() - 0.5).abs() < 0.08 {
+                    0.6
+                } else {
+                    1.0
+                };
+                [0.45 * stripe * t, 0.42 * stripe * t, 0.38 * stripe * t]
+            }
+        }
+        (OrganismKind::Ant, _) => [0.12 * t, 0.08 * t, 0.05 * t],
+        (OrganismKind::Fly, _) => {
+            let eye = along > 0.75 && across.abs() > 0.3;
+            if eye {
+                [0.55, 0.08, 0.05]
+            } else {
+                [0.25 * t, 0.22 * t, 0.18 * t]
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_preset_loads() {
+        for (name, _) in PRESETS {
+            let s = Scene::load(name).unwrap();
+            assert_eq!(&s.name, name);
+        }
+    }
+
+    #[test]
+    fn gauge_blocks_have_the_papers_heights() {
+        let s = Scene::load("gauge-blocks").unwrap();
+        let heights: Vec<f64> = s.blocks.iter().map(|b| b.height_mm).collect();
+        assert_eq!(heights, [1.000, 1.020, 1.050, 1.100, 1.200, 1.400]);
+        for b in &s.blocks {
+            assert_eq!(s.height(b.center_mm[0], b.center_mm[1], 0.0), b.height_mm);
+        }
+        assert_eq!(s.height(1000.0, 1000.0, 0.0), 0.0);
+    }
+
+    #[test]
+    fn errors_name_the_problem() {
+        let e = Scene::from_toml("name = \"x\"\n[surface]\nfeature = 1.0\n", "test.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("test.toml") && e.contains("feature"), "{e}");
+        let e = Scene::from_toml("name = \"x\"\n[surface]\nfeature_mm = -1.0\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("feature_mm must be positive"), "{e}");
+        let e = Scene::load("no-such-scene").unwrap_err().to_string();
+        assert!(e.contains("presets"), "{e}");
+    }
+
+    #[test]
+    fn zebrafish_swim_and_rise_to_the_surface() {
+        let s = Scene::load("zebrafish").unwrap();
+        let a = s.organisms_at(0.0);
+        let b = s.organisms_at(10.0);
+        let depth = s.water.as_ref().unwrap().depth_mm;
+        for (x, y) in a.iter().zip(&b) {
+            let moved = ((y.position_mm[0] - x.position_mm[0]).powi(2)
+                + (y.position_mm[1] - x.position_mm[1]).powi(2))
+            .sqrt();
+            assert!(moved > 1.0, "{moved}");
+            assert!(y.height_mm >= x.height_mm && y.top_mm <= depth + 1e-9);
+        }
+        // The height map sees the fish.
+        let f = a[0];
+        assert!(s.height(f.position_mm[0], f.position_mm[1], 0.0) > f.height_mm);
+    }
+
+    #[test]
+    fn blur_reduces_pattern_contrast() {
+        let s = Scene::load("calibration-target").unwrap();
+        let spread = |sigma: f64| {
+            let v: Vec<f64> = (0..2000)
+                .map(|i| s.radiance(i as f64 * 0.013, 0.0, 0.0, 0.0, sigma)[1])
+                .collect();
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+        };
+        assert!(spread(0.2) < 0.5 * spread(0.005));
+    }
+}
