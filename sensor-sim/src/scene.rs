@@ -15,7 +15,7 @@
 //! level = 1.0                   # 1.0: brightness 0.5 fills half the well at 20 ms
 //! falloff = 0.15                # illumination drop at 60 mm from the centre (uneven lighting)
 //!
-//! [[blocks]]                    # gauge blocks: raised rectangles, patterned on top
+//! [[blocks]]                    # gauge blocks: raised rectangles, patterned on top, 25 % brighter
 //! center_mm = [-20.0, 0.0]
 //! size_mm = [9.0, 9.0]
 //! height_mm = 1.000
@@ -385,19 +385,18 @@ impl Scene {
         let r2 = (x * x + y * y) / (60.0 * 60.0);
         let light = ill.level * (1.0 - ill.falloff * r2).max(0.0);
         let on_block = h > 0.0 && (self.block_height(x, y) - h).abs() < 1e-9;
-        let seed = if on_block {
-            self.seed ^ 0xB10C
+        // Block tops carry their own pattern, a little brighter than the target (as the paper's
+        // blocks stand out from their background).
+        let (seed, lift) = if on_block {
+            (self.seed ^ 0xB10C, 1.25)
         } else {
-            self.seed
+            (self.seed, 1.0)
         };
-        let base = self.pattern(x, y, sigma_mm, seed);
+        let base = (self.pattern(x, y, sigma_mm, seed) * lift).min(1.0);
         let mut rgb = [base * 1.02, base, base * 0.96];
         for o in &self.organisms {
             let st = organism_state(o, self.water.as_ref(), t);
-            if let Some((top, local)) = body_at(o, &st, x, y) {
-                if top + 1e-9 < h {
-                    continue; // Something above it (not possible with one layer, but cheap).
-                }
+            if let Some((_, local)) = body_at(o, &st, x, y) {
                 let body = organism_colour(
                     o.kind,
                     ill.mode,
@@ -495,7 +494,11 @@ fn body_at(o: &Organism, st: &OrganismState, x: f64, y: f64) -> Option<(f64, (f6
     // Body plan: tapering toward the tail for fish, three segments for ants, a plain
     // ellipsoid (with wings) for flies.
     let half_width = match o.kind {
-        OrganismKind::Zebrafish => (1.0 - along.powi(2)).max(0.0).sqrt() * (0.75 + 0.25 * along),
+        // A wide head (eyes, yolk) and a tail tapering to a quarter of the head's width.
+        OrganismKind::Zebrafish if along > 0.3 => {
+            (1.0 - ((along - 0.3) / 0.7).powi(2)).max(0.0).sqrt()
+        }
+        OrganismKind::Zebrafish => 0.25 + 0.75 * (along + 1.0) / 1.3,
         OrganismKind::Ant => {
             let seg = |centre: f64, len: f64, w: f64| {
                 (w * (1.0 - ((along - centre) / len).powi(2)).max(0.0).sqrt()).max(0.0)
@@ -528,25 +531,29 @@ fn organism_colour(
     match (kind, mode) {
         (OrganismKind::Zebrafish, _) => {
             // Eyes: two dark spots near the head; pigment stripes along the body.
-            let eye = ((along - 0.7).powi(2) + (across.abs() - 0.45).powi(2)) < 0.03;
+            let eye = ((along - 0.72).powi(2) + (across.abs() - 0.5).powi(2)) < 0.05;
             if eye {
-                [0.05, 0.05, 0.06]
+                [0.04, 0.04, 0.05]
             } else {
-                let stripe = if (across.abs() - 0.5).abs() < 0.08 {
-                    0.6
+                let stripe = if (across.abs() - 0.55).abs() < 0.12 {
+                    0.55
                 } else {
                     1.0
                 };
-                [0.45 * stripe * t, 0.42 * stripe * t, 0.38 * stripe * t]
+                [0.32 * stripe * t, 0.3 * stripe * t, 0.27 * stripe * t]
             }
         }
         (OrganismKind::Ant, _) => [0.12 * t, 0.08 * t, 0.05 * t],
         (OrganismKind::Fly, _) => {
-            let eye = along > 0.75 && across.abs() > 0.3;
+            // Large red compound eyes on the head; folded wings lighter over the abdomen.
+            let eye = along > 0.55 && across.abs() > 0.35;
+            let wing = along < 0.1 && across.abs() < 0.8;
             if eye {
-                [0.55, 0.08, 0.05]
+                [0.6, 0.1, 0.06]
+            } else if wing {
+                [0.5 * t, 0.48 * t, 0.45 * t]
             } else {
-                [0.25 * t, 0.22 * t, 0.18 * t]
+                [0.22 * t, 0.19 * t, 0.15 * t]
             }
         }
     }

@@ -1,14 +1,19 @@
 //! `sensor-sim`: the simulated sensor from the command line.
 //!
 //! `sensor-sim replay --regs FILE [--run-ms N] [--json]` applies a register sequence over the
-//! simulated bus and prints the resulting state.
+//! simulated bus and prints the resulting state. `sensor-sim render --scene NAME|FILE --camera
+//! ROW,COL [--mode ...] --out FILE.png` renders one camera's view for a person to look at.
 
 use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use sensor_sim::modes;
+use sensor_sim::optics::{Array, ArrayConfig};
+use sensor_sim::pixels::{PixelModel, Renderer, debayer};
 use sensor_sim::replay::{self, ReplayReport};
-use sensor_sim::{SensorConfig, SimTime};
+use sensor_sim::scene::Scene;
+use sensor_sim::{Sensor, SensorConfig, SimTime};
 
 /// A cycle-accurate simulated MIPI CCS image sensor (IMX214-like).
 #[derive(Debug, Parser)]
@@ -35,6 +40,39 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Render one camera's view of a scene, debayered, to a PNG for a person to look at.
+    Render {
+        /// A preset (calibration-target, gauge-blocks, zebrafish, flies, ants) or a TOML file.
+        #[arg(long)]
+        scene: String,
+        /// Camera grid position `ROW,COL` (0-based; the array is 9 x 6).
+        #[arg(long, value_parser = parse_camera)]
+        camera: (usize, usize),
+        /// Sensor mode: 15fps, 60fps, 230fps or full.
+        #[arg(long, default_value = "60fps")]
+        mode: String,
+        /// Which frame after stream-on (frame 0 is partly integrated before streaming).
+        #[arg(long, default_value_t = 1)]
+        frame: u64,
+        /// Instrument seed (pose errors, distortion, noise).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output PNG.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
+}
+
+fn parse_camera(s: &str) -> Result<(usize, usize), String> {
+    let (r, c) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected ROW,COL, got `{s}`"))?;
+    let n = |v: &str| {
+        v.trim()
+            .parse::<usize>()
+            .map_err(|_| format!("`{v}` is not a camera index"))
+    };
+    Ok((n(r)?, n(c)?))
 }
 
 fn main() -> ExitCode {
@@ -70,7 +108,73 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Render {
+            scene,
+            camera,
+            mode,
+            frame,
+            seed,
+            out,
+        } => render(&scene, camera, &mode, frame, seed, &out),
     }
+}
+
+fn render(
+    scene: &str,
+    (row, col): (usize, usize),
+    mode: &str,
+    frame: u64,
+    seed: u64,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    let scene = Scene::load(scene)?;
+    let array = Array::new(ArrayConfig {
+        seed,
+        ..ArrayConfig::default()
+    });
+    let cam = array.camera(row, col).with_context(|| {
+        format!(
+            "no camera {row},{col}: the array is {} x {}",
+            array.config.rows, array.config.cols
+        )
+    })?;
+    let table = modes::preset(mode).with_context(|| {
+        format!(
+            "unknown mode `{mode}` (modes: {})",
+            modes::PRESETS.join(", ")
+        )
+    })?;
+    let renderer = Renderer {
+        scene: &scene,
+        camera: cam,
+        model: PixelModel {
+            seed,
+            ..PixelModel::default()
+        },
+        camera_index: (row * array.config.cols + col) as u64,
+    };
+    let mut sensor = Sensor::new(SensorConfig::default());
+    let raw = modes::capture(&mut sensor, &table, frame, &renderer)?;
+    let max = if raw.bits == 8 { 255 } else { 1023 };
+    let rgb = debayer(&raw.data, raw.width, raw.height, max);
+    let file =
+        std::fs::File::create(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut enc = png::Encoder::new(
+        std::io::BufWriter::new(file),
+        raw.width as u32,
+        raw.height as u32,
+    );
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.write_header()?.write_image_data(&rgb)?;
+    eprintln!(
+        "{}: camera {row},{col}, {mode}, frame {frame}: {} x {}, exposure {:.2} ms",
+        out.display(),
+        raw.width,
+        raw.height,
+        raw.frame.clock.seconds(raw.frame.exposure_cycles) * 1e3
+    );
+    Ok(())
 }
 
 fn print_report(r: &ReplayReport) {

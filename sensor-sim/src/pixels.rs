@@ -1,0 +1,171 @@
+//! The pixel pipeline: from the scene's light at each output pixel's footprint to the digital
+//! numbers the sensor puts on the link.
+//!
+//! For output pixel `(col, row)` of a frame: the array pixel block it reads (binning and
+//! skipping from the frame's [`Readout`](crate::readout::Readout)) is projected through the
+//! camera onto the scene's surface at the time of the row's exposure (its middle: each row at
+//! its own time, so moving animals show real rolling-shutter skew); the scene's light is blurred
+//! by the lens PSF at that height (depth of field) and the pixel footprint; vignetting, the
+//! camera's sensitivity and the Bayer filter (RGGB on even array rows and columns) select and
+//! scale it; it becomes electrons in proportion to the integration time (binned pixels sum
+//! their charge, so their shot noise is that of the sum), gets photon shot noise and read noise,
+//! analogue gain, a dark offset, a 10-bit ADC (the binned sum at the single-pixel scale),
+//! digital gain, and is sent as 10 or 8 bits as `csi_data_format` says.
+//!
+//! Noise is a hash of (seed, camera, frame, row, column): deterministic, independent per pixel,
+//! and the same whatever order rows are rendered in.
+
+use crate::optics::{Camera, PIXEL_PITCH_MM, Rng, blur_sigma_mm, mix};
+use crate::scene::Scene;
+use crate::sensor::{Frame, RowTiming};
+
+/// Electrical properties of the pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PixelModel {
+    /// Full-well capacity, electrons.
+    pub full_well_e: f64,
+    /// Read noise, electrons RMS.
+    pub read_noise_e: f64,
+    /// Black level, 10-bit DN.
+    pub dark_offset_dn: f64,
+    /// Electrons per millisecond from light of radiance 1.0 at illumination level 1.
+    pub electrons_per_ms: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+    /// Noise off (for tests that compare geometry).
+    pub noiseless: bool,
+}
+
+impl Default for PixelModel {
+    /// 6000 e- full well, 2.5 e- read noise, black level 64 DN; radiance 0.5 at 20 ms fills half
+    /// the well.
+    fn default() -> Self {
+        Self {
+            full_well_e: 6000.0,
+            read_noise_e: 2.5,
+            dark_offset_dn: 64.0,
+            electrons_per_ms: 300.0,
+            seed: 1,
+            noiseless: false,
+        }
+    }
+}
+
+/// Renders rows of one camera.
+#[derive(Debug)]
+pub struct Renderer<'a> {
+    /// The scene.
+    pub scene: &'a Scene,
+    /// The camera (pose, distortion, sensitivity).
+    pub camera: &'a Camera,
+    /// Pixel electronics.
+    pub model: PixelModel,
+    /// Index of the camera in the array (for the noise).
+    pub camera_index: u64,
+}
+
+/// Analogue gain of an IMX214-style gain code: 512 / (512 - code).
+pub fn analogue_gain(code: u32) -> f64 {
+    512.0 / (512.0 - f64::from(code.min(480)))
+}
+
+impl Renderer<'_> {
+    /// Render output row `row` of `frame` into `out` (one value per output pixel, 10-bit or
+    /// 8-bit as the frame's data format says).
+    pub fn render_row(&self, frame: &Frame, row: &RowTiming, out: &mut [u16]) {
+        let ro = &frame.timing.readout;
+        let width = usize::from(ro.width).min(out.len());
+        let exposure_s = frame.clock.seconds(frame.exposure_cycles);
+        let t = (row.exposure_start.as_secs_f64() + row.readout.as_secs_f64()) / 2.0;
+        let step_x = f64::from(ro.bin_x * ro.skip_x) * f64::from(ro.scale_m_x) / 16.0;
+        let step_y = f64::from(ro.bin_y * ro.skip_y) * f64::from(ro.scale_m_y) / 16.0;
+        // Binned pixels sum the light of bin_x x bin_y array pixels.
+        let binned = f64::from(ro.bin_x * ro.bin_y);
+        let footprint_mm = step_x.max(step_y) * PIXEL_PITCH_MM / crate::optics::MAGNIFICATION;
+        let py = f64::from(row.array_row) + step_y / 2.0;
+        let gain = analogue_gain(frame.timing.analogue_gain);
+        let dn_per_e = (1023.0 - self.model.dark_offset_dn) / self.model.full_well_e;
+        let height = |x: f64, y: f64| self.scene.height(x, y, t);
+        let array_row_parity = (row.array_row / u32::from(ro.bin_y.max(1))) % 2;
+        for (col, slot) in out[..width].iter_mut().enumerate() {
+            let col = col as u16;
+            let px = f64::from(ro.array_col(col)) + step_x / 2.0;
+            let p = self.camera.pixel_to_object(px, py, &height);
+            let sigma = (blur_sigma_mm(p[2]).powi(2) + footprint_mm.powi(2) / 12.0).sqrt();
+            let rgb = self.scene.radiance(p[0], p[1], p[2], t, sigma);
+            // Bayer RGGB on the (binned) output grid.
+            let parity_x = (ro.array_col(col) / u32::from(ro.bin_x.max(1))) % 2;
+            let channel = match (array_row_parity, parity_x) {
+                (0, 0) => 0,
+                (1, 1) => 2,
+                _ => 1,
+            };
+            let light = rgb[channel] * self.camera.vignetting(px, py) * self.camera.gain;
+            let mut e = light * self.model.electrons_per_ms * exposure_s * 1e3 * binned;
+            if !self.model.noiseless {
+                let mut rng = Rng::new(mix(self.model.seed
+                    ^ self.camera_index.wrapping_mul(0x1000_0000_01B3)
+                    ^ row.frame.wrapping_mul(0x9E37_79B9)
+                    ^ u64::from(row.row) << 20
+                    ^ u64::from(col)));
+                e += rng.normal() * e.max(0.0).sqrt() + rng.normal() * self.model.read_noise_e;
+            }
+            let e = e.clamp(0.0, self.model.full_well_e * binned);
+            // The binned sum is digitized at the single-pixel scale (an averaged output), so
+            // levels compare across modes; the gain registers make up for shorter exposures.
+            let dn = (self.model.dark_offset_dn + e * dn_per_e * gain / binned)
+                * f64::from(frame.timing.digital_gain[channel.min(2)])
+                / 256.0;
+            let dn10 = dn.round().clamp(0.0, 1023.0) as u16;
+            *slot = if frame.timing.link_bits == 8 {
+                dn10 >> 2
+            } else {
+                dn10
+            };
+        }
+    }
+}
+
+/// Bilinear demosaic of an RGGB Bayer image (values up to `max`) to 8-bit RGB.
+pub fn debayer(raw: &[u16], width: usize, height: usize, max: u16) -> Vec<u8> {
+    let at = |x: isize, y: isize| -> f64 {
+        let x = x.clamp(0, width as isize - 1) as usize;
+        let y = y.clamp(0, height as isize - 1) as usize;
+        f64::from(raw[y * width + x])
+    };
+    let scale = 255.0 / f64::from(max.max(1));
+    let mut out = vec![0u8; width * height * 3];
+    for y in 0..height as isize {
+        for x in 0..width as isize {
+            let (r, g, b) = match (y % 2, x % 2) {
+                (0, 0) => (
+                    at(x, y),
+                    (at(x - 1, y) + at(x + 1, y) + at(x, y - 1) + at(x, y + 1)) / 4.0,
+                    (at(x - 1, y - 1) + at(x + 1, y - 1) + at(x - 1, y + 1) + at(x + 1, y + 1))
+                        / 4.0,
+                ),
+                (1, 1) => (
+                    (at(x - 1, y - 1) + at(x + 1, y - 1) + at(x - 1, y + 1) + at(x + 1, y + 1))
+                        / 4.0,
+                    (at(x - 1, y) + at(x + 1, y) + at(x, y - 1) + at(x, y + 1)) / 4.0,
+                    at(x, y),
+                ),
+                (0, _) => (
+                    (at(x - 1, y) + at(x + 1, y)) / 2.0,
+                    at(x, y),
+                    (at(x, y - 1) + at(x, y + 1)) / 2.0,
+                ),
+                _ => (
+                    (at(x, y - 1) + at(x, y + 1)) / 2.0,
+                    at(x, y),
+                    (at(x - 1, y) + at(x + 1, y)) / 2.0,
+                ),
+            };
+            let i = (y as usize * width + x as usize) * 3;
+            out[i] = (r * scale).round().clamp(0.0, 255.0) as u8;
+            out[i + 1] = (g * scale).round().clamp(0.0, 255.0) as u8;
+            out[i + 2] = (b * scale).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    out
+}
