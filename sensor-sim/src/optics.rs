@@ -226,7 +226,7 @@ impl Camera {
         // Chief-ray angle of a few degrees at the corners; a stronger natural falloff than
         // cos^4 alone, as small lenses show (about 25 % at the corners).
         let r2 = (x * x + y * y) / 0.0064;
-        1.0 / (1.0 + 0.35 * r2).powi(2)
+        1.0 / (1.0 + 0.15 * r2).powi(2)
     }
 }
 
