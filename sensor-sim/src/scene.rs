@@ -516,7 +516,7 @@ fn body_at(o: &Organism, st: &OrganismState, x: f64, y: f64) -> Option<(f64, (f6
     let top = st.height_mm
         + o.thickness_mm
             * (0.5 + 0.5 * (1.0 - rho * rho).max(0.0).sqrt())
-            * half_width.min(1.0).max(0.3);
+            * half_width.clamp(0.3, 1.0);
     Some((top, (along, across, rho)))
 }
 
