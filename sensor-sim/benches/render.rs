@@ -18,8 +18,15 @@ fn bench(c: &mut Criterion) {
     let cam = array.camera(4, 2).unwrap();
     // One frame's timing from the real engine.
     let mut sensor = Sensor::new(SensorConfig::default());
-    let t = modes::program(&mut sensor, SimTime::ZERO, &modes::preset("230fps").unwrap()).unwrap();
-    sensor.write_registers(t, ccs::reg::MODE_SELECT.addr, &[1]).unwrap();
+    let t = modes::program(
+        &mut sensor,
+        SimTime::ZERO,
+        &modes::preset("230fps").unwrap(),
+    )
+    .unwrap();
+    sensor
+        .write_registers(t, ccs::reg::MODE_SELECT.addr, &[1])
+        .unwrap();
     let frame = sensor
         .run_until(t + SimTime::from_ms(20))
         .into_iter()
@@ -28,14 +35,22 @@ fn bench(c: &mut Criterion) {
             _ => None,
         })
         .unwrap();
-    let (w, h) = (usize::from(frame.timing.readout.width), usize::from(frame.timing.readout.height));
+    let (w, h) = (
+        usize::from(frame.timing.readout.width),
+        usize::from(frame.timing.readout.height),
+    );
     let mut group = c.benchmark_group("render");
     group.sample_size(10);
     group.measurement_time(Duration::from_secs(6));
     group.throughput(Throughput::Elements((w * h) as u64));
     for name in ["calibration-target", "gauge-blocks", "ants"] {
         let scene = Scene::load(name).unwrap();
-        let renderer = Renderer { scene: &scene, camera: cam, model: PixelModel::default(), camera_index: 14 };
+        let renderer = Renderer {
+            scene: &scene,
+            camera: cam,
+            model: PixelModel::default(),
+            camera_index: 14,
+        };
         let mut out = vec![0u16; w * h];
         group.bench_function(name, |b| {
             b.iter(|| {

@@ -87,6 +87,10 @@ impl Renderer<'_> {
         let dn_per_e = (1023.0 - self.model.dark_offset_dn) / self.model.full_well_e;
         let height = |x: f64, y: f64| self.scene.height(x, y, t);
         let array_row_parity = (row.array_row / u32::from(ro.bin_y.max(1))) % 2;
+        if frame.timing.test_pattern != u32::from(ccs::test_pattern::NONE) {
+            test_pattern(frame, row, &mut out[..width]);
+            return;
+        }
         for (col, slot) in out[..width].iter_mut().enumerate() {
             let col = col as u16;
             let px = f64::from(ro.array_col(col)) + step_x / 2.0;
@@ -123,6 +127,43 @@ impl Renderer<'_> {
                 dn10
             };
         }
+    }
+}
+
+/// The sensor's test patterns (`test_pattern_mode`): solid mid-grey, eight vertical colour
+/// bars (white, yellow, cyan, green, magenta, red, blue, black, on the Bayer grid), or a
+/// pseudo-random pattern (PN9 stands in for any other code). No light, no noise.
+fn test_pattern(frame: &Frame, row: &RowTiming, out: &mut [u16]) {
+    const BARS: [[u16; 3]; 8] = [
+        [1, 1, 1],
+        [1, 1, 0],
+        [0, 1, 1],
+        [0, 1, 0],
+        [1, 0, 1],
+        [1, 0, 0],
+        [0, 0, 1],
+        [0, 0, 0],
+    ];
+    let width = out.len().max(1);
+    let mode = frame.timing.test_pattern;
+    let full: u16 = if frame.timing.link_bits == 8 {
+        255
+    } else {
+        1023
+    };
+    for (col, slot) in out.iter_mut().enumerate() {
+        let channel = match (row.row % 2, col % 2) {
+            (0, 0) => 0,
+            (1, 1) => 2,
+            _ => 1,
+        };
+        *slot = match mode {
+            m if m == u32::from(ccs::test_pattern::SOLID) => full / 2,
+            m if m == u32::from(ccs::test_pattern::COLOUR_BARS) => {
+                BARS[col * 8 / width][channel] * full
+            }
+            _ => (mix(u64::from(row.row) << 32 | col as u64 ^ row.frame << 48) as u16) & full,
+        };
     }
 }
 

@@ -7,6 +7,7 @@
 //! crop (in binned pixels), scaler (`scale_m / 16`, horizontal or both), output window
 //! (`x/y_output_size`, taken from the top-left of what is left). One readout line reads one
 //! binned row; a vertical scale of `s` makes an output row from every `s` readout lines.
+//! `image_orientation` mirrors the column order and flips the row order within the window.
 
 use ccs::{limits, reg};
 
@@ -58,6 +59,10 @@ pub struct Readout {
     pub line_pixels: u16,
     /// Readout lines in a frame (binned rows spanned by the output, scaler included).
     pub lines: u16,
+    /// `image_orientation` bit 0: columns read right to left.
+    pub mirror: bool,
+    /// `image_orientation` bit 1: rows read bottom to top.
+    pub flip: bool,
 }
 
 impl Readout {
@@ -70,13 +75,26 @@ impl Readout {
     /// Array row (top-left, before binning) where output row `row` starts.
     pub fn array_row(&self, row: u16) -> u32 {
         let binned = u32::from(self.crop_y) + u32::from(row) * u32::from(self.scale_m_y) / 16;
-        u32::from(self.y_start) + binned * u32::from(self.bin_y) * u32::from(self.skip_y)
+        let step = u32::from(self.bin_y) * u32::from(self.skip_y);
+        if self.flip {
+            // From the bottom of the window: the last block of `step` rows comes first.
+            let last = u32::from(self.y_start) + u32::from(self.y_span) - step;
+            last.saturating_sub(binned * step)
+        } else {
+            u32::from(self.y_start) + binned * step
+        }
     }
 
     /// Array column where output pixel `col` starts.
     pub fn array_col(&self, col: u16) -> u32 {
         let binned = u32::from(self.crop_x) + u32::from(col) * u32::from(self.scale_m_x) / 16;
-        u32::from(self.x_start) + binned * u32::from(self.bin_x) * u32::from(self.skip_x)
+        let step = u32::from(self.bin_x) * u32::from(self.skip_x);
+        if self.mirror {
+            let last = u32::from(self.x_start) + u32::from(self.x_span) - step;
+            last.saturating_sub(binned * step)
+        } else {
+            u32::from(self.x_start) + binned * step
+        }
     }
 
     /// Compute the geometry from the registers, clamping what is impossible.
@@ -191,6 +209,8 @@ impl Readout {
             height: height as u16,
             line_pixels: binned_w as u16,
             lines: 0,
+            mirror: r.get(reg::IMAGE_ORIENTATION) & 1 == 1,
+            flip: r.get(reg::IMAGE_ORIENTATION) & 2 == 2,
         };
         g.lines = (g.line_of_row(g.height - 1) + 1) as u16;
         g

@@ -5,7 +5,10 @@
 use std::process::Command;
 
 fn sensor_sim(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_sensor-sim")).args(args).output().expect("sensor-sim runs")
+    Command::new(env!("CARGO_BIN_EXE_sensor-sim"))
+        .args(args)
+        .output()
+        .expect("sensor-sim runs")
 }
 
 fn fixture(name: &str) -> String {
@@ -14,8 +17,17 @@ fn fixture(name: &str) -> String {
 
 #[test]
 fn replay_json_has_the_documented_keys() {
-    let out = sensor_sim(&["replay", "--regs", &fixture("imx214_4096x2304.regs"), "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = sensor_sim(&[
+        "replay",
+        "--regs",
+        &fixture("imx214_4096x2304.regs"),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     for key in [
         "pixel_rate_hz",
@@ -60,16 +72,46 @@ fn render_writes_a_png_of_the_mode_size() {
     let dir = std::env::temp_dir().join(format!("sensor-sim-render-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let png = dir.join("ants.png");
-    let out = sensor_sim(&["render", "--scene", "ants", "--camera", "4,2", "--mode", "230fps", "--out", png.to_str().unwrap()]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = sensor_sim(&[
+        "render",
+        "--scene",
+        "ants",
+        "--camera",
+        "4,2",
+        "--mode",
+        "230fps",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()));
     let reader = decoder.read_info().unwrap();
     assert_eq!((reader.info().width, reader.info().height), (1024, 384));
-    let err = String::from_utf8_lossy(&sensor_sim(&["render", "--scene", "ants", "--camera", "9,0", "--out", "x.png"]).stderr)
-        .to_string();
-    assert!(err.contains("no camera 9,0") && err.contains("9 x 6"), "{err}");
-    let err = String::from_utf8_lossy(&sensor_sim(&["render", "--scene", "nope", "--camera", "0,0", "--out", "x.png"]).stderr)
-        .to_string();
-    assert!(err.contains("no scene preset or file named `nope`"), "{err}");
+    let err = String::from_utf8_lossy(
+        &sensor_sim(&[
+            "render", "--scene", "ants", "--camera", "9,0", "--out", "x.png",
+        ])
+        .stderr,
+    )
+    .to_string();
+    assert!(
+        err.contains("no camera 9,0") && err.contains("9 x 6"),
+        "{err}"
+    );
+    let err = String::from_utf8_lossy(
+        &sensor_sim(&[
+            "render", "--scene", "nope", "--camera", "0,0", "--out", "x.png",
+        ])
+        .stderr,
+    )
+    .to_string();
+    assert!(
+        err.contains("no scene preset or file named `nope`"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -218,3 +218,44 @@ fn a_moving_animal_shows_rolling_shutter_skew() {
         "measured {measured} px, expected {expected} px"
     );
 }
+
+#[test]
+fn test_patterns_replace_the_image() {
+    let scene = Scene::load("calibration-target").unwrap();
+    let cam = ideal_camera();
+    let mut w = window();
+    w.push((
+        reg::TEST_PATTERN_MODE,
+        u32::from(ccs::test_pattern::COLOUR_BARS),
+    ));
+    let f = capture(&scene, &cam, PixelModel::default(), &w);
+    // Bar 0 is white, bar 7 black, on every row; bar 5 is red: R full, G and B zero.
+    let px = |x: usize, y: usize| f.data[y * f.width + x];
+    assert_eq!((px(0, 0), px(1, 0), px(1, 1)), (1023, 1023, 1023));
+    assert_eq!((px(250, 0), px(251, 1)), (0, 0));
+    let red = 5 * 256 / 8;
+    assert_eq!((px(red, 0), px(red + 1, 0), px(red + 1, 1)), (1023, 0, 0));
+    w.push((reg::TEST_PATTERN_MODE, u32::from(ccs::test_pattern::SOLID)));
+    let f = capture(&scene, &cam, PixelModel::default(), &w);
+    assert!(f.data.iter().all(|&v| v == 511));
+}
+
+#[test]
+fn mirror_and_flip_reverse_the_readout_order() {
+    let scene = Scene::load("calibration-target").unwrap();
+    let cam = ideal_camera();
+    let model = PixelModel {
+        noiseless: true,
+        ..PixelModel::default()
+    };
+    let plain = capture(&scene, &cam, model, &window());
+    let mut w = window();
+    w.push((reg::IMAGE_ORIENTATION, 3));
+    let turned = capture(&scene, &cam, model, &w);
+    // Same pixels, read in the opposite order (the Bayer phase moves with them, so compare the
+    // scene positions via the readout geometry rather than the values' colours).
+    let ro = turned.frame.timing.readout;
+    assert_eq!(ro.array_col(0), plain.frame.timing.readout.array_col(255));
+    assert_eq!(ro.array_row(0), plain.frame.timing.readout.array_row(63));
+    assert_eq!(turned.frame.row(0).array_row, plain.frame.row(63).array_row);
+}
