@@ -370,6 +370,39 @@ mod tests {
     }
 
     #[test]
+    fn orthorectification_recovers_height_as_the_papers_eq_2() {
+        // h = f |r_rectify| / |r_obj - r_vanish| (1 + 1/M): r_obj where a raised point is imaged,
+        // r_rectify its displacement from where the same (x, y) on the floor is imaged, r_vanish
+        // the image of the point below the lens.
+        let cam = ideal(0, 0, [0.0, 0.0]);
+        let vanish = cam.object_to_pixel([0.0, 0.0, 0.0]);
+        for (x, y, h) in [(5.0, 2.0, 1.0), (-12.0, 4.0, 1.4), (3.0, -6.0, 0.2)] {
+            let obj = cam.object_to_pixel([x, y, h]);
+            let flat = cam.object_to_pixel([x, y, 0.0]);
+            let norm =
+                |a: [f64; 2], b: [f64; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+            let h_eq2 =
+                FOCAL_MM * norm(obj, flat) / norm(obj, vanish) * (1.0 + 1.0 / MAGNIFICATION);
+            assert!((h_eq2 - h).abs() < 1e-9, "{h_eq2} vs {h}");
+        }
+    }
+
+    #[test]
+    fn horizontal_neighbours_overlap_two_thirds_at_1x() {
+        // The 4096-column crop sees 39.3 mm along x; cameras are 13.5 mm apart: 66 % overlap.
+        let cam = ideal(0, 0, [0.0, 0.0]);
+        let flat = |_: f64, _: f64| 0.0;
+        let left = cam.pixel_to_object(56.0, 1560.0, &flat)[0];
+        let right = cam.pixel_to_object(56.0 + 4096.0, 1560.0, &flat)[0];
+        let overlap = 1.0 - CAMERA_PITCH_MM / (right - left);
+        assert!((overlap - 0.657).abs() < 0.005, "{overlap}");
+        // Vertically the 1536-row crop sees 14.7 mm: neighbours barely overlap.
+        let top = cam.pixel_to_object(2104.0, 792.0, &flat)[1];
+        let bottom = cam.pixel_to_object(2104.0, 792.0 + 1536.0, &flat)[1];
+        assert!((bottom - top) > CAMERA_PITCH_MM && (bottom - top) < CAMERA_PITCH_MM * 1.1);
+    }
+
+    #[test]
     fn projection_round_trips_with_pose_and_distortion() {
         let array = Array::new(ArrayConfig {
             rows: 2,
