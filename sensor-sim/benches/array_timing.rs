@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use ccs::reg;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use sensor_sim::{Sensor, SensorConfig, SimTime, cci};
+use sensor_sim::{Sensor, SensorConfig, SimTime, modes};
 
 fn array(emit_rows: bool) -> (Vec<Sensor>, SimTime) {
     let mut sensors = Vec::new();
@@ -20,22 +20,7 @@ fn array(emit_rows: bool) -> (Vec<Sensor>, SimTime) {
             emit_rows,
             ..SensorConfig::default()
         });
-        let mut t = SimTime::ZERO;
-        for (r, v) in [
-            (reg::X_ADDR_START, 56u16),
-            (reg::X_ADDR_END, 56 + 4095),
-            (reg::Y_ADDR_START, 792),
-            (reg::Y_ADDR_END, 792 + 1535),
-            (reg::X_OUTPUT_SIZE, 4096),
-            (reg::Y_OUTPUT_SIZE, 1536),
-            (reg::DIGITAL_CROP_IMAGE_WIDTH, 4096),
-            (reg::DIGITAL_CROP_IMAGE_HEIGHT, 1536),
-            (reg::LINE_LENGTH_PCK, 4608),
-            (reg::FRAME_LENGTH_LINES, 3333),
-            (reg::COARSE_INTEGRATION_TIME, 1000),
-        ] {
-            t = s.write_registers(t, r.addr, &v.to_be_bytes()).unwrap() + cci::BUS_FREE;
-        }
+        let t = modes::program(&mut s, SimTime::ZERO, &modes::preset("15fps").unwrap()).unwrap();
         s.write_registers(t, reg::MODE_SELECT.addr, &[1]).unwrap();
         start = t;
         sensors.push(s);

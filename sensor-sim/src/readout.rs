@@ -24,6 +24,18 @@ pub struct Clamp {
     pub used: u32,
 }
 
+/// Record `used` in place of `written` for `register` if they differ; returns `used`.
+pub fn clamped(clamps: &mut Vec<Clamp>, register: &'static str, written: u32, used: u32) -> u32 {
+    if written != used {
+        clamps.push(Clamp {
+            register,
+            written,
+            used,
+        });
+    }
+    used
+}
+
 /// The readout geometry of one frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Readout {
@@ -99,16 +111,7 @@ impl Readout {
 
     /// Compute the geometry from the registers, clamping what is impossible.
     pub fn from_registers(r: &RegisterFile, clamps: &mut Vec<Clamp>) -> Self {
-        let mut clamp = |register: &'static str, written: u32, used: u32| {
-            if written != used {
-                clamps.push(Clamp {
-                    register,
-                    written,
-                    used,
-                });
-            }
-            used
-        };
+        let mut clamp = |register, written, used| clamped(clamps, register, written, used);
         let (w, h) = (
             u32::from(limits::PIXEL_ARRAY_WIDTH),
             u32::from(limits::PIXEL_ARRAY_HEIGHT),

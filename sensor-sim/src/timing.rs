@@ -12,7 +12,7 @@
 
 use ccs::{limits, reg};
 
-use crate::readout::{Clamp, Readout};
+use crate::readout::{Clamp, Readout, clamped};
 use crate::regs::RegisterFile;
 
 /// The settings of one frame.
@@ -47,16 +47,7 @@ impl FrameTiming {
     pub fn from_registers(r: &RegisterFile) -> Self {
         let mut clamps = Vec::new();
         let readout = Readout::from_registers(r, &mut clamps);
-        let mut clamp = |register: &'static str, written: u32, used: u32| {
-            if written != used {
-                clamps.push(Clamp {
-                    register,
-                    written,
-                    used,
-                });
-            }
-            used
-        };
+        let mut clamp = |register, written, used| clamped(&mut clamps, register, written, used);
         let min_llp = u32::from(limits::MIN_LINE_LENGTH_PCK)
             .max(u32::from(readout.line_pixels) + u32::from(limits::MIN_LINE_BLANKING_PCK));
         let llp_w = r.get(reg::LINE_LENGTH_PCK);

@@ -5,6 +5,7 @@
 
 use ccs::reg;
 use sensor_sim::cci;
+use sensor_sim::modes;
 use sensor_sim::replay;
 use sensor_sim::sensor::{Event, Frame, I2cError, Op, Sensor, SensorConfig};
 use sensor_sim::time::SimTime;
@@ -19,26 +20,10 @@ fn write8(s: &mut Sensor, t: SimTime, r: ccs::Register, v: u8) -> SimTime {
     s.write_registers(t, r.addr, &[v]).unwrap() + cci::BUS_FREE
 }
 
-/// The MCAM 1x mode: 4096 x 1536 crop, 20 us lines (4608 pck at 230.4 MHz), 3333-line frames
-/// (15.0 fps), 1000-line (20 ms) exposure; `y_shift` moves the crop down (misalignment).
-fn program_1x(s: &mut Sensor, mut t: SimTime, y_shift: u16) -> SimTime {
-    let y0 = 792 + y_shift;
-    for (r, v) in [
-        (reg::X_ADDR_START, 56),
-        (reg::X_ADDR_END, 56 + 4095),
-        (reg::Y_ADDR_START, y0),
-        (reg::Y_ADDR_END, y0 + 1535),
-        (reg::X_OUTPUT_SIZE, 4096),
-        (reg::Y_OUTPUT_SIZE, 1536),
-        (reg::DIGITAL_CROP_IMAGE_WIDTH, 4096),
-        (reg::DIGITAL_CROP_IMAGE_HEIGHT, 1536),
-        (reg::LINE_LENGTH_PCK, 4608),
-        (reg::FRAME_LENGTH_LINES, 3333),
-        (reg::COARSE_INTEGRATION_TIME, 1000),
-    ] {
-        t = write16(s, t, r, v);
-    }
-    t
+/// The MCAM 1x mode (`15fps` preset): 4096 x 1536 crop, 20 us lines (4608 pck at 230.4 MHz),
+/// 3333-line frames (15.0 fps), 1000-line (20 ms) integration. Returns when the bus is free.
+fn program_1x(s: &mut Sensor, t: SimTime) -> SimTime {
+    modes::program(s, t, &modes::preset("15fps").unwrap()).unwrap()
 }
 
 fn frames(events: &[Event]) -> Vec<Arc<Frame>> {
@@ -54,7 +39,7 @@ fn frames(events: &[Event]) -> Vec<Arc<Frame>> {
 #[test]
 fn frames_start_at_hand_computed_cycles() {
     let mut s = Sensor::new(SensorConfig::default());
-    let t = program_1x(&mut s, SimTime::ZERO, 0);
+    let t = program_1x(&mut s, SimTime::ZERO);
     // The stream-on write starts at `t`; its data byte (the 4th byte) is acknowledged at
     // t + 5 us + 4 x 90 us.
     let ack = t + SimTime::from_us(5 + 4 * 90);
@@ -157,7 +142,7 @@ fn low_byte_only_writes_work() {
 /// Stream, then return the sensor and the time its first frame started.
 fn streaming_1x() -> (Sensor, SimTime) {
     let mut s = Sensor::new(SensorConfig::default());
-    let t = program_1x(&mut s, SimTime::ZERO, 0);
+    let t = program_1x(&mut s, SimTime::ZERO);
     write8(&mut s, t, reg::MODE_SELECT, 1);
     let f = frames(&s.run_until(t + SimTime::from_ms(1)));
     (s, f[0].start())
@@ -265,7 +250,7 @@ fn software_reset_restores_defaults_and_stops() {
 #[test]
 fn impossible_settings_are_clamped_and_reported() {
     let mut s = Sensor::new(SensorConfig::default());
-    let t = program_1x(&mut s, SimTime::ZERO, 0);
+    let t = program_1x(&mut s, SimTime::ZERO);
     write16(&mut s, t, reg::LINE_LENGTH_PCK, 1000);
     let timing = s.next_timing();
     assert_eq!(timing.line_length_pck, 4096 + 160);
@@ -278,7 +263,7 @@ fn emitted_rows_match_the_frame_formula() {
         emit_rows: true,
         ..SensorConfig::default()
     });
-    let t = program_1x(&mut s, SimTime::ZERO, 0);
+    let t = program_1x(&mut s, SimTime::ZERO);
     write8(&mut s, t, reg::MODE_SELECT, 1);
     let events = s.run_until(t + SimTime::from_ms(80));
     let f = frames(&events)[0].clone();
@@ -345,8 +330,8 @@ fn rolling_shutter_overlap_of_neighbours_at_1x_is_90_percent() {
     // bus; both stream-on writes end on the same SCL edge (the firmware's parallel master).
     let mut a = Sensor::new(SensorConfig::default());
     let mut b = Sensor::new(SensorConfig::default());
-    let t = program_1x(&mut a, SimTime::ZERO, 0);
-    assert_eq!(program_1x(&mut b, SimTime::ZERO, 0), t);
+    let t = program_1x(&mut a, SimTime::ZERO);
+    assert_eq!(program_1x(&mut b, SimTime::ZERO), t);
     write8(&mut a, t, reg::MODE_SELECT, 1);
     write8(&mut b, t, reg::MODE_SELECT, 1);
     let fa = frames(&a.run_until(t + SimTime::from_ms(200)));
