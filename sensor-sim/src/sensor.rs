@@ -39,6 +39,8 @@ pub struct SensorConfig {
     /// Emit a [`Event::Row`] for every row (for pixel rendering); otherwise only frame events,
     /// from which every row's timing is computed exactly ([`Frame::row`]).
     pub emit_rows: bool,
+    /// The model id the sensor reports (a wrong part is a fault the firmware must catch).
+    pub model_id: u16,
 }
 
 impl Default for SensorConfig {
@@ -47,6 +49,7 @@ impl Default for SensorConfig {
             i2c_address: ccs::DEFAULT_I2C_ADDRESS,
             extclk_hz: 24_000_000,
             emit_rows: false,
+            model_id: ccs::MODEL_ID_VALUE,
         }
     }
 }
@@ -241,9 +244,12 @@ pub struct Sensor {
 impl Sensor {
     /// A sensor in standby, registers at their defaults.
     pub fn new(config: SensorConfig) -> Self {
+        let mut regs = RegisterFile::new();
+        regs.set(reg::MODEL_ID, u32::from(config.model_id));
+        regs.set(reg::SENSOR_MODEL_ID, u32::from(config.model_id));
         Self {
             config,
-            regs: RegisterFile::new(),
+            regs,
             state: State::Standby,
             pending: VecDeque::new(),
             now: SimTime::ZERO,
@@ -406,6 +412,8 @@ impl Sensor {
             self.mode_select(t, value & 1 == 1);
         } else if addr == reg::SOFTWARE_RESET.addr && value & 1 == 1 {
             self.regs.reset();
+            self.regs.set(reg::MODEL_ID, u32::from(self.config.model_id));
+            self.regs.set(reg::SENSOR_MODEL_ID, u32::from(self.config.model_id));
             if self.is_streaming() {
                 self.pending.push_back(Event::Stopped { at: t });
             }
