@@ -1,5 +1,25 @@
-//! The FPGA-side logic on `embedded-hal` 1.0: sensor bring-up, parallel I2C masters, the row
-//! aggregator and packetizer, and the command server.
+//! The FPGA-side logic of the MCAM, written once against `embedded-hal` 1.0 so the same code
+//! drives simulated buses here and real ones on a Linux board beside the FPGA.
 //!
-//! Not built yet: it arrives with the firmware issue. The crate exists so that the workspace has
-//! its final shape.
+//! - [`driver`]: one sensor behind any `I2c` bus (power-up, identity, tables, grouped exposure
+//!   and gain, streaming), typed errors, `destroy()`.
+//! - [`parallel`]: the lockstep master over one bus per sensor; [`bringup`]: the whole array
+//!   through it, with per-camera faults and masking.
+//! - `sim` (with `std`): `embedded-hal` peripherals and the parallel master backed by `sensor-sim`
+//!   targets, advancing simulated time by the exact bus timing; `linux` (with `std`, on Linux):
+//!   the real buses through `linux-embedded-hal`.
+//!
+//! The core is `no_std` + `alloc`; the default `std` feature adds the peripherals.
+
+#![cfg_attr(not(feature = "std"), no_std)]
+
+extern crate alloc;
+
+pub mod bringup;
+pub mod driver;
+pub mod parallel;
+
+#[cfg(all(feature = "std", target_os = "linux"))]
+pub mod linux;
+#[cfg(feature = "std")]
+pub mod sim;

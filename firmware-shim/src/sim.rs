@@ -1,0 +1,266 @@
+//! Simulated peripherals backed by `sensor-sim`: the parallel master over one simulated bus per
+//! sensor ([`SimArray`]), and `embedded-hal` `I2c` and `DelayNs` for one bus ([`SimBus`],
+//! [`SimDelay`]) sharing the array's simulated time.
+//!
+//! Time advances by the exact bus timing of `sensor-sim`'s CCI model: a lockstep transaction
+//! starts on every selected bus at the array's current time, and the next one may start when
+//! the longest has ended and the bus-free time has passed. Faults are injected per bus: a missing
+//! sensor, one that stops acknowledging at a register, and SDA held low (cleared by the
+//! nine-clock recovery).
+
+use std::cell::RefCell;
+use std::rc::Rc;
+
+use embedded_hal::i2c::{ErrorKind, ErrorType, NoAcknowledgeSource, Operation};
+use sensor_sim::sensor::{Event, I2cError, Op};
+use sensor_sim::{Sensor, SensorConfig, SimTime, cci};
+
+use crate::parallel::{Lockstep, ParallelI2c, bits};
+
+/// One bus of the simulated array.
+#[derive(Debug)]
+pub struct Slot {
+    /// The sensor on it, or none (a missing camera).
+    pub sensor: Option<Sensor>,
+    /// SDA is held low: every transaction fails until a recovery.
+    pub sda_stuck: bool,
+    /// The sensor stops acknowledging when a write reaches this register index.
+    pub nack_at: Option<u16>,
+}
+
+/// Bus counters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SimStats {
+    /// Lockstep transactions run.
+    pub transactions: u64,
+    /// Recoveries run.
+    pub recoveries: u64,
+}
+
+/// The array's buses and their sensors, on one simulated clock.
+#[derive(Debug)]
+pub struct SimArray {
+    slots: Vec<Slot>,
+    now: SimTime,
+    stats: SimStats,
+}
+
+impl SimArray {
+    /// `n` sensors, each on its own bus, with the same configuration.
+    pub fn new(n: usize, config: SensorConfig) -> Self {
+        let slots =
+            (0..n.min(64)).map(|_| Slot { sensor: Some(Sensor::new(config)), sda_stuck: false, nack_at: None }).collect();
+        Self { slots, now: SimTime::ZERO, stats: SimStats::default() }
+    }
+
+    /// Simulated time now (when the next transaction may start).
+    pub fn now(&self) -> SimTime {
+        self.now
+    }
+
+    /// Let time pass (a delay).
+    pub fn wait(&mut self, d: SimTime) {
+        self.now += d;
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> SimStats {
+        self.stats
+    }
+
+    /// Bus `i`.
+    pub fn slot(&self, i: usize) -> Option<&Slot> {
+        self.slots.get(i)
+    }
+
+    /// Bus `i`, for fault injection.
+    pub fn slot_mut(&mut self, i: usize) -> Option<&mut Slot> {
+        self.slots.get_mut(i)
+    }
+
+    /// The sensor on bus `i`, if there is one.
+    pub fn sensor(&self, i: usize) -> Option<&Sensor> {
+        self.slots.get(i).and_then(|s| s.sensor.as_ref())
+    }
+
+    /// Run every sensor up to `t`; events tagged with their bus.
+    pub fn run_until(&mut self, t: SimTime) -> Vec<(usize, Event)> {
+        let mut out = Vec::new();
+        for (i, slot) in self.slots.iter_mut().enumerate() {
+            if let Some(s) = slot.sensor.as_mut() {
+                out.extend(s.run_until(t).into_iter().map(|e| (i, e)));
+            }
+        }
+        out
+    }
+
+    /// Run one transaction on bus `i` starting at `start`; returns whether it succeeded and when
+    /// the master's STOP completed.
+    fn run_on(&mut self, i: usize, start: SimTime, address: u8, ops: &mut [Op<'_>]) -> (Outcome, SimTime) {
+        let Some(slot) = self.slots.get_mut(i) else {
+            return (Outcome::Fault, start);
+        };
+        if slot.sda_stuck {
+            // The master sees SDA low at START: it cannot take the bus.
+            return (Outcome::Fault, start + cci::START);
+        }
+        let writes_nack_register = slot.nack_at.is_some_and(|r| {
+            ops.iter().any(|op| matches!(op, Op::Write(b) if b.len() >= 2 && u16::from_be_bytes([b[0], b[1]]) == r))
+        });
+        let Some(sensor) = slot.sensor.as_mut() else {
+            // Nobody acknowledges the address byte.
+            return (Outcome::Nack, start + cci::START + cci::BYTE + cci::STOP);
+        };
+        if writes_nack_register {
+            // The sensor acknowledges its address and the index, then not the data byte.
+            return (Outcome::Nack, start + cci::START + SimTime(4 * cci::BYTE.as_ps()) + cci::STOP);
+        }
+        match sensor.transaction(start, address, ops) {
+            Ok(end) => (Outcome::Ack, end),
+            Err(I2cError::Nack { end, .. }) => (Outcome::Nack, end),
+        }
+    }
+
+    fn lockstep(&mut self, mask: u64, mut each: impl FnMut(&mut Self, usize, SimTime) -> (Outcome, SimTime)) -> Lockstep {
+        let start = self.now;
+        let mut result = Lockstep::default();
+        let mut end = start;
+        let n = self.slots.len();
+        for i in bits(mask).filter(|&i| i < n) {
+            let (outcome, e) = each(self, i, start);
+            end = end.max(e);
+            let bit = 1u64 << i;
+            match outcome {
+                Outcome::Ack => result.acked |= bit,
+                Outcome::Nack => result.nacked |= bit,
+                Outcome::Fault => result.faulted |= bit,
+            }
+        }
+        self.stats.transactions += 1;
+        self.now = end + cci::BUS_FREE;
+        result
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Outcome {
+    Ack,
+    Nack,
+    Fault,
+}
+
+impl ParallelI2c for SimArray {
+    fn buses(&self) -> usize {
+        self.slots.len()
+    }
+
+    fn write_all(&mut self, mask: u64, address: u8, bytes: &[u8]) -> Lockstep {
+        self.lockstep(mask, |a, i, start| a.run_on(i, start, address, &mut [Op::Write(bytes)]))
+    }
+
+    fn write_each(&mut self, address: u8, writes: &[(u8, &[u8])]) -> Lockstep {
+        let mask = writes.iter().fold(0u64, |m, (c, _)| m | 1 << c);
+        self.lockstep(mask, |a, i, start| {
+            let bytes = writes.iter().find(|(c, _)| usize::from(*c) == i).map_or(&[][..], |(_, b)| *b);
+            a.run_on(i, start, address, &mut [Op::Write(bytes)])
+        })
+    }
+
+    fn read_all(&mut self, mask: u64, address: u8, index: u16, len: usize, out: &mut [[u8; 4]]) -> Lockstep {
+        let len = len.clamp(1, 4);
+        let idx = index.to_be_bytes();
+        self.lockstep(mask, |a, i, start| {
+            let mut buf = [0u8; 4];
+            let r = a.run_on(i, start, address, &mut [Op::Write(&idx), Op::Read(&mut buf[..len])]);
+            if let Some(slot) = out.get_mut(i) {
+                *slot = buf;
+            }
+            r
+        })
+    }
+
+    fn recover(&mut self, bus: usize) -> bool {
+        self.stats.recoveries += 1;
+        // Nine clocks with SDA released, then a STOP and the bus-free time.
+        self.now += SimTime(9 * cci::SCL_PERIOD.as_ps()) + cci::STOP + cci::BUS_FREE;
+        match self.slots.get_mut(bus) {
+            Some(slot) => {
+                slot.sda_stuck = false;
+                true
+            }
+            None => false,
+        }
+    }
+}
+
+/// A simulated array shared by the single-bus peripherals.
+pub type SharedArray = Rc<RefCell<SimArray>>;
+
+/// Error of a simulated bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SimI2cError(pub ErrorKind);
+
+impl embedded_hal::i2c::Error for SimI2cError {
+    fn kind(&self) -> ErrorKind {
+        self.0
+    }
+}
+
+/// `embedded_hal::i2c::I2c` on one bus of a simulated array.
+#[derive(Debug, Clone)]
+pub struct SimBus {
+    array: SharedArray,
+    bus: usize,
+}
+
+impl SimBus {
+    /// Bus `bus` of `array`.
+    pub fn new(array: SharedArray, bus: usize) -> Self {
+        Self { array, bus }
+    }
+}
+
+impl ErrorType for SimBus {
+    type Error = SimI2cError;
+}
+
+impl embedded_hal::i2c::I2c for SimBus {
+    fn transaction(&mut self, address: u8, operations: &mut [Operation<'_>]) -> Result<(), Self::Error> {
+        let mut ops: Vec<Op<'_>> = operations
+            .iter_mut()
+            .map(|op| match op {
+                Operation::Write(b) => Op::Write(b),
+                Operation::Read(b) => Op::Read(b),
+            })
+            .collect();
+        let mut array = self.array.borrow_mut();
+        let start = array.now;
+        let (outcome, end) = array.run_on(self.bus, start, address, &mut ops);
+        array.now = end + cci::BUS_FREE;
+        array.stats.transactions += 1;
+        match outcome {
+            Outcome::Ack => Ok(()),
+            Outcome::Nack => Err(SimI2cError(ErrorKind::NoAcknowledge(NoAcknowledgeSource::Unknown))),
+            Outcome::Fault => Err(SimI2cError(ErrorKind::Bus)),
+        }
+    }
+}
+
+/// `embedded_hal::delay::DelayNs` that advances the array's simulated time.
+#[derive(Debug, Clone)]
+pub struct SimDelay {
+    array: SharedArray,
+}
+
+impl SimDelay {
+    /// A delay on `array`'s clock.
+    pub fn new(array: SharedArray) -> Self {
+        Self { array }
+    }
+}
+
+impl embedded_hal::delay::DelayNs for SimDelay {
+    fn delay_ns(&mut self, ns: u32) {
+        self.array.borrow_mut().wait(SimTime::from_ns(u64::from(ns)));
+    }
+}
