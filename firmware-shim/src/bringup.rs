@@ -71,7 +71,13 @@ impl<P: ParallelI2c> ArrayController<P> {
     /// A controller for the cameras in `mask`, each at 7-bit `address` on its own bus.
     pub fn new(bus: P, mask: u64, address: u8, policy: FaultPolicy) -> Self {
         let all = crate::parallel::first(bus.buses());
-        Self { bus, address, active: mask & all, policy, faults: Vec::new() }
+        Self {
+            bus,
+            address,
+            active: mask & all,
+            policy,
+            faults: Vec::new(),
+        }
     }
 
     /// Cameras still in use.
@@ -105,7 +111,11 @@ impl<P: ParallelI2c> ArrayController<P> {
     }
 
     /// Recover stuck buses once; those still stuck fail.
-    fn settle(&mut self, result: Lockstep, on_nack: impl Fn() -> CameraFault) -> Result<u64, BringUpError> {
+    fn settle(
+        &mut self,
+        result: Lockstep,
+        on_nack: impl Fn() -> CameraFault,
+    ) -> Result<u64, BringUpError> {
         let mut retry = 0;
         for b in bits(result.faulted) {
             if self.bus.recover(b) {
@@ -125,7 +135,9 @@ impl<P: ParallelI2c> ArrayController<P> {
         let mut out = [[0u8; 4]; 64];
         let mut mask = self.active;
         for _attempt in 0..2 {
-            let r = self.bus.read_all(mask, self.address, reg::SENSOR_MODEL_ID.addr, 2, &mut out);
+            let r = self
+                .bus
+                .read_all(mask, self.address, reg::SENSOR_MODEL_ID.addr, 2, &mut out);
             let retry = self.settle(r, || CameraFault::Missing)?;
             for b in bits(r.acked) {
                 let found = u16::from_be_bytes([out[b][0], out[b][1]]);
@@ -150,7 +162,9 @@ impl<P: ParallelI2c> ArrayController<P> {
         let mut mask = self.active;
         for _attempt in 0..2 {
             let r = self.bus.write_all(mask, self.address, &buf[..2 + n]);
-            mask = self.settle(r, || CameraFault::Nack { register: register.addr })?;
+            mask = self.settle(r, || CameraFault::Nack {
+                register: register.addr,
+            })?;
             if mask == 0 {
                 break;
             }
@@ -170,19 +184,34 @@ impl<P: ParallelI2c> ArrayController<P> {
     pub fn verify(&mut self, register: Register, value: u32) -> Result<(), BringUpError> {
         let mut out = [[0u8; 4]; 64];
         let n = register.width as usize;
-        let r = self.bus.read_all(self.active, self.address, register.addr, n, &mut out);
-        self.settle(r, || CameraFault::Nack { register: register.addr })?;
+        let r = self
+            .bus
+            .read_all(self.active, self.address, register.addr, n, &mut out);
+        self.settle(r, || CameraFault::Nack {
+            register: register.addr,
+        })?;
         for b in bits(r.acked) {
             let read = register.from_bytes(&out[b][..n]);
             if read != value {
-                self.fail(b, CameraFault::Verify { register: register.addr, wrote: value, read })?;
+                self.fail(
+                    b,
+                    CameraFault::Verify {
+                        register: register.addr,
+                        wrote: value,
+                        read,
+                    },
+                )?;
             }
         }
         Ok(())
     }
 
     /// A different value per camera (e.g. per-camera exposure), in lockstep.
-    pub fn write_each(&mut self, register: Register, values: &[(u8, u32)]) -> Result<(), BringUpError> {
+    pub fn write_each(
+        &mut self,
+        register: Register,
+        values: &[(u8, u32)],
+    ) -> Result<(), BringUpError> {
         let n = register.width as usize;
         let mut bufs: Vec<(u8, [u8; 6])> = Vec::with_capacity(values.len());
         for &(camera, value) in values.iter().filter(|(c, _)| self.active >> c & 1 == 1) {
@@ -194,7 +223,9 @@ impl<P: ParallelI2c> ArrayController<P> {
         }
         let writes: Vec<(u8, &[u8])> = bufs.iter().map(|(c, b)| (*c, &b[..2 + n])).collect();
         let r = self.bus.write_each(self.address, &writes);
-        self.settle(r, || CameraFault::Nack { register: register.addr })?;
+        self.settle(r, || CameraFault::Nack {
+            register: register.addr,
+        })?;
         Ok(())
     }
 

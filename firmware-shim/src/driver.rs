@@ -72,7 +72,9 @@ impl<E> Error<E> {
     /// The register this error concerns, if any.
     pub fn register(&self) -> Option<u16> {
         match self {
-            Self::Nack { register, .. } | Self::Bus { register, .. } | Self::Verify { register, .. } => Some(*register),
+            Self::Nack { register, .. }
+            | Self::Bus { register, .. }
+            | Self::Verify { register, .. } => Some(*register),
             Self::WrongModel { .. } => Some(reg::SENSOR_MODEL_ID.addr),
             Self::Pin => None,
         }
@@ -86,7 +88,10 @@ fn name_of(register: u16) -> &'static str {
 /// Map a bus error at `register` to a driver error.
 pub fn classify<E: embedded_hal::i2c::Error>(register: u16, error: E) -> Error<E> {
     match error.kind() {
-        ErrorKind::NoAcknowledge(_) => Error::Nack { register, name: name_of(register) },
+        ErrorKind::NoAcknowledge(_) => Error::Nack {
+            register,
+            name: name_of(register),
+        },
         _ => Error::Bus { register, error },
     }
 }
@@ -102,7 +107,11 @@ pub struct Sensor<I2C, D> {
 impl<I2C: I2c, D: DelayNs> Sensor<I2C, D> {
     /// A driver for the sensor at 7-bit `address` (usually [`ccs::DEFAULT_I2C_ADDRESS`]).
     pub fn new(i2c: I2C, delay: D, address: u8) -> Self {
-        Self { i2c, delay, address }
+        Self {
+            i2c,
+            delay,
+            address,
+        }
     }
 
     /// Give the bus and delay back.
@@ -123,7 +132,10 @@ impl<I2C: I2c, D: DelayNs> Sensor<I2C, D> {
     pub fn identify(&mut self) -> Result<u16, Error<I2C::Error>> {
         let found = self.read(reg::SENSOR_MODEL_ID)? as u16;
         if found != ccs::MODEL_ID_VALUE {
-            return Err(Error::WrongModel { found, expected: ccs::MODEL_ID_VALUE });
+            return Err(Error::WrongModel {
+                found,
+                expected: ccs::MODEL_ID_VALUE,
+            });
         }
         Ok(found)
     }
@@ -141,7 +153,9 @@ impl<I2C: I2c, D: DelayNs> Sensor<I2C, D> {
         let mut buf = [0u8; 6];
         buf[..2].copy_from_slice(&register.addr.to_be_bytes());
         buf[2..2 + n].copy_from_slice(&bytes[..n]);
-        self.i2c.write(self.address, &buf[..2 + n]).map_err(|e| classify(register.addr, e))
+        self.i2c
+            .write(self.address, &buf[..2 + n])
+            .map_err(|e| classify(register.addr, e))
     }
 
     /// Read one register.
@@ -155,14 +169,27 @@ impl<I2C: I2c, D: DelayNs> Sensor<I2C, D> {
     }
 
     /// Write a table in order; with `verify`, read each writable register back.
-    pub fn write_table(&mut self, table: &[(Register, u32)], verify: bool) -> Result<(), Error<I2C::Error>> {
+    pub fn write_table(
+        &mut self,
+        table: &[(Register, u32)],
+        verify: bool,
+    ) -> Result<(), Error<I2C::Error>> {
         for &(register, value) in table {
             self.write(register, value)?;
             if verify && register.access == ccs::Access::ReadWrite {
                 let read = self.read(register)?;
-                let mask = if register.width >= 4 { u32::MAX } else { (1u32 << (8 * register.width)) - 1 };
+                let mask = if register.width >= 4 {
+                    u32::MAX
+                } else {
+                    (1u32 << (8 * register.width)) - 1
+                };
                 if read != value & mask {
-                    return Err(Error::Verify { register: register.addr, name: register.name, wrote: value & mask, read });
+                    return Err(Error::Verify {
+                        register: register.addr,
+                        name: register.name,
+                        wrote: value & mask,
+                        read,
+                    });
                 }
             }
         }
@@ -170,7 +197,11 @@ impl<I2C: I2c, D: DelayNs> Sensor<I2C, D> {
     }
 
     /// New integration time (lines) and analogue gain code, applied together (grouped hold).
-    pub fn set_exposure_and_gain(&mut self, coarse_lines: u16, gain_code: u16) -> Result<(), Error<I2C::Error>> {
+    pub fn set_exposure_and_gain(
+        &mut self,
+        coarse_lines: u16,
+        gain_code: u16,
+    ) -> Result<(), Error<I2C::Error>> {
         self.write(reg::GROUPED_PARAMETER_HOLD, 1)?;
         self.write(reg::COARSE_INTEGRATION_TIME, u32::from(coarse_lines))?;
         self.write(reg::ANALOGUE_GAIN_CODE_GLOBAL, u32::from(gain_code))?;

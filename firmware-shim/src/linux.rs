@@ -4,15 +4,17 @@
 
 use std::path::Path;
 
+use linux_embedded_hal::CdevPin;
 use linux_embedded_hal::I2cdev;
 use linux_embedded_hal::gpio_cdev::{Chip, LineRequestFlags};
-use linux_embedded_hal::CdevPin;
 
 /// Why a device could not be opened.
 #[derive(Debug, thiserror::Error)]
 pub enum OpenError {
     /// The device node does not exist.
-    #[error("no such device {0} (is the i2c-dev / gpio driver loaded, and is this the instrument's board?)")]
+    #[error(
+        "no such device {0} (is the i2c-dev / gpio driver loaded, and is this the instrument's board?)"
+    )]
     Missing(String),
     /// It exists but could not be opened.
     #[error("cannot open {path}: {message}")]
@@ -29,7 +31,10 @@ pub fn open_i2c(path: &str) -> Result<I2cdev, OpenError> {
     if !Path::new(path).exists() {
         return Err(OpenError::Missing(path.to_string()));
     }
-    I2cdev::new(path).map_err(|e| OpenError::Open { path: path.to_string(), message: e.to_string() })
+    I2cdev::new(path).map_err(|e| OpenError::Open {
+        path: path.to_string(),
+        message: e.to_string(),
+    })
 }
 
 /// Open GPIO line `line` of chip `chip` (e.g. `/dev/gpiochip0`) as an output, initially high
@@ -38,7 +43,10 @@ pub fn open_output_pin(chip: &str, line: u32, label: &str) -> Result<CdevPin, Op
     if !Path::new(chip).exists() {
         return Err(OpenError::Missing(chip.to_string()));
     }
-    let err = |e: &dyn std::fmt::Display| OpenError::Open { path: chip.to_string(), message: e.to_string() };
+    let err = |e: &dyn std::fmt::Display| OpenError::Open {
+        path: chip.to_string(),
+        message: e.to_string(),
+    };
     let mut c = Chip::new(chip).map_err(|e| err(&e))?;
     let handle = c
         .get_line(line)
@@ -54,8 +62,13 @@ mod tests {
     #[test]
     fn missing_devices_are_named() {
         let e = open_i2c("/dev/i2c-mcam-none").unwrap_err().to_string();
-        assert!(e.contains("/dev/i2c-mcam-none") && e.contains("no such device"), "{e}");
-        let e = open_output_pin("/dev/gpiochip-mcam-none", 3, "xclr").unwrap_err().to_string();
+        assert!(
+            e.contains("/dev/i2c-mcam-none") && e.contains("no such device"),
+            "{e}"
+        );
+        let e = open_output_pin("/dev/gpiochip-mcam-none", 3, "xclr")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("/dev/gpiochip-mcam-none"), "{e}");
     }
 }

@@ -37,7 +37,14 @@ pub trait ParallelI2c {
     fn write_each(&mut self, address: u8, writes: &[(u8, &[u8])]) -> Lockstep;
 
     /// Read `len` (1..=4) bytes from register `index` on every bus in `mask` into `out[bus]`.
-    fn read_all(&mut self, mask: u64, address: u8, index: u16, len: usize, out: &mut [[u8; 4]]) -> Lockstep;
+    fn read_all(
+        &mut self,
+        mask: u64,
+        address: u8,
+        index: u16,
+        len: usize,
+        out: &mut [[u8; 4]],
+    ) -> Lockstep;
 
     /// The standard bus recovery on `bus`: nine SCL clocks with SDA released (a target holding
     /// SDA low finishes its byte and lets go), then a STOP. Returns whether SDA is free after.

@@ -24,6 +24,8 @@ pub struct Slot {
     pub sensor: Option<Sensor>,
     /// SDA is held low: every transaction fails until a recovery.
     pub sda_stuck: bool,
+    /// SDA is shorted low: recovery does not help.
+    pub sda_shorted: bool,
     /// The sensor stops acknowledging when a write reaches this register index.
     pub nack_at: Option<u16>,
 }
@@ -48,9 +50,19 @@ pub struct SimArray {
 impl SimArray {
     /// `n` sensors, each on its own bus, with the same configuration.
     pub fn new(n: usize, config: SensorConfig) -> Self {
-        let slots =
-            (0..n.min(64)).map(|_| Slot { sensor: Some(Sensor::new(config)), sda_stuck: false, nack_at: None }).collect();
-        Self { slots, now: SimTime::ZERO, stats: SimStats::default() }
+        let slots = (0..n.min(64))
+            .map(|_| Slot {
+                sensor: Some(Sensor::new(config)),
+                sda_stuck: false,
+                sda_shorted: false,
+                nack_at: None,
+            })
+            .collect();
+        Self {
+            slots,
+            now: SimTime::ZERO,
+            stats: SimStats::default(),
+        }
     }
 
     /// Simulated time now (when the next transaction may start).
@@ -96,11 +108,17 @@ impl SimArray {
 
     /// Run one transaction on bus `i` starting at `start`; returns whether it succeeded and when
     /// the master's STOP completed.
-    fn run_on(&mut self, i: usize, start: SimTime, address: u8, ops: &mut [Op<'_>]) -> (Outcome, SimTime) {
+    fn run_on(
+        &mut self,
+        i: usize,
+        start: SimTime,
+        address: u8,
+        ops: &mut [Op<'_>],
+    ) -> (Outcome, SimTime) {
         let Some(slot) = self.slots.get_mut(i) else {
             return (Outcome::Fault, start);
         };
-        if slot.sda_stuck {
+        if slot.sda_stuck || slot.sda_shorted {
             // The master sees SDA low at START: it cannot take the bus.
             return (Outcome::Fault, start + cci::START);
         }
@@ -113,7 +131,10 @@ impl SimArray {
         };
         if writes_nack_register {
             // The sensor acknowledges its address and the index, then not the data byte.
-            return (Outcome::Nack, start + cci::START + SimTime(4 * cci::BYTE.as_ps()) + cci::STOP);
+            return (
+                Outcome::Nack,
+                start + cci::START + SimTime(4 * cci::BYTE.as_ps()) + cci::STOP,
+            );
         }
         match sensor.transaction(start, address, ops) {
             Ok(end) => (Outcome::Ack, end),
@@ -121,7 +142,11 @@ impl SimArray {
         }
     }
 
-    fn lockstep(&mut self, mask: u64, mut each: impl FnMut(&mut Self, usize, SimTime) -> (Outcome, SimTime)) -> Lockstep {
+    fn lockstep(
+        &mut self,
+        mask: u64,
+        mut each: impl FnMut(&mut Self, usize, SimTime) -> (Outcome, SimTime),
+    ) -> Lockstep {
         let start = self.now;
         let mut result = Lockstep::default();
         let mut end = start;
@@ -155,23 +180,40 @@ impl ParallelI2c for SimArray {
     }
 
     fn write_all(&mut self, mask: u64, address: u8, bytes: &[u8]) -> Lockstep {
-        self.lockstep(mask, |a, i, start| a.run_on(i, start, address, &mut [Op::Write(bytes)]))
+        self.lockstep(mask, |a, i, start| {
+            a.run_on(i, start, address, &mut [Op::Write(bytes)])
+        })
     }
 
     fn write_each(&mut self, address: u8, writes: &[(u8, &[u8])]) -> Lockstep {
         let mask = writes.iter().fold(0u64, |m, (c, _)| m | 1 << c);
         self.lockstep(mask, |a, i, start| {
-            let bytes = writes.iter().find(|(c, _)| usize::from(*c) == i).map_or(&[][..], |(_, b)| *b);
+            let bytes = writes
+                .iter()
+                .find(|(c, _)| usize::from(*c) == i)
+                .map_or(&[][..], |(_, b)| *b);
             a.run_on(i, start, address, &mut [Op::Write(bytes)])
         })
     }
 
-    fn read_all(&mut self, mask: u64, address: u8, index: u16, len: usize, out: &mut [[u8; 4]]) -> Lockstep {
+    fn read_all(
+        &mut self,
+        mask: u64,
+        address: u8,
+        index: u16,
+        len: usize,
+        out: &mut [[u8; 4]],
+    ) -> Lockstep {
         let len = len.clamp(1, 4);
         let idx = index.to_be_bytes();
         self.lockstep(mask, |a, i, start| {
             let mut buf = [0u8; 4];
-            let r = a.run_on(i, start, address, &mut [Op::Write(&idx), Op::Read(&mut buf[..len])]);
+            let r = a.run_on(
+                i,
+                start,
+                address,
+                &mut [Op::Write(&idx), Op::Read(&mut buf[..len])],
+            );
             if let Some(slot) = out.get_mut(i) {
                 *slot = buf;
             }
@@ -186,7 +228,7 @@ impl ParallelI2c for SimArray {
         match self.slots.get_mut(bus) {
             Some(slot) => {
                 slot.sda_stuck = false;
-                true
+                !slot.sda_shorted
             }
             None => false,
         }
@@ -225,7 +267,11 @@ impl ErrorType for SimBus {
 }
 
 impl embedded_hal::i2c::I2c for SimBus {
-    fn transaction(&mut self, address: u8, operations: &mut [Operation<'_>]) -> Result<(), Self::Error> {
+    fn transaction(
+        &mut self,
+        address: u8,
+        operations: &mut [Operation<'_>],
+    ) -> Result<(), Self::Error> {
         let mut ops: Vec<Op<'_>> = operations
             .iter_mut()
             .map(|op| match op {
@@ -240,7 +286,9 @@ impl embedded_hal::i2c::I2c for SimBus {
         array.stats.transactions += 1;
         match outcome {
             Outcome::Ack => Ok(()),
-            Outcome::Nack => Err(SimI2cError(ErrorKind::NoAcknowledge(NoAcknowledgeSource::Unknown))),
+            Outcome::Nack => Err(SimI2cError(ErrorKind::NoAcknowledge(
+                NoAcknowledgeSource::Unknown,
+            ))),
             Outcome::Fault => Err(SimI2cError(ErrorKind::Bus)),
         }
     }
@@ -261,6 +309,8 @@ impl SimDelay {
 
 impl embedded_hal::delay::DelayNs for SimDelay {
     fn delay_ns(&mut self, ns: u32) {
-        self.array.borrow_mut().wait(SimTime::from_ns(u64::from(ns)));
+        self.array
+            .borrow_mut()
+            .wait(SimTime::from_ns(u64::from(ns)));
     }
 }

@@ -26,7 +26,13 @@ fn a_wrong_part_is_named() {
     let mut bus = I2cMock::new(&[I2c::write_read(A, vec![0x00, 0x16], vec![0x02, 0x19])]);
     let mut s = Sensor::new(bus.clone(), NoopDelay::new(), A);
     let e = s.identify().unwrap_err();
-    assert_eq!(e, Error::WrongModel { found: 0x0219, expected: 0x0214 });
+    assert_eq!(
+        e,
+        Error::WrongModel {
+            found: 0x0219,
+            expected: 0x0214
+        }
+    );
     assert!(e.to_string().contains("0x0219"), "{e}");
     bus.done();
 }
@@ -37,13 +43,27 @@ fn nack_names_the_register() {
     let mut bus = I2cMock::new(&[I2c::write(A, vec![0x03, 0x40, 0x0D, 0x05]).with_error(nack)]);
     let mut s = Sensor::new(bus.clone(), NoopDelay::new(), A);
     let e = s.write(reg::FRAME_LENGTH_LINES, 3333).unwrap_err();
-    assert_eq!(e, Error::Nack { register: 0x0340, name: "frame_length_lines" });
+    assert_eq!(
+        e,
+        Error::Nack {
+            register: 0x0340,
+            name: "frame_length_lines"
+        }
+    );
     assert_eq!(e.register(), Some(0x0340));
     bus.done();
     // Other bus errors are carried through with the register.
-    let mut bus = I2cMock::new(&[I2c::write(A, vec![0x01, 0x00, 0x01]).with_error(ErrorKind::ArbitrationLoss)]);
+    let mut bus = I2cMock::new(&[
+        I2c::write(A, vec![0x01, 0x00, 0x01]).with_error(ErrorKind::ArbitrationLoss)
+    ]);
     let mut s = Sensor::new(bus.clone(), NoopDelay::new(), A);
-    assert!(matches!(s.stream_on().unwrap_err(), Error::Bus { register: 0x0100, .. }));
+    assert!(matches!(
+        s.stream_on().unwrap_err(),
+        Error::Bus {
+            register: 0x0100,
+            ..
+        }
+    ));
     bus.done();
 }
 
@@ -58,7 +78,15 @@ fn table_writes_big_endian_and_verifies() {
     ]);
     let mut s = Sensor::new(bus.clone(), NoopDelay::new(), A);
     let e = s.write_table(&table, true).unwrap_err();
-    assert_eq!(e, Error::Verify { register: 0x0900, name: "binning_mode", wrote: 1, read: 0 });
+    assert_eq!(
+        e,
+        Error::Verify {
+            register: 0x0900,
+            name: "binning_mode",
+            wrote: 1,
+            read: 0
+        }
+    );
     bus.done();
 }
 
@@ -78,8 +106,15 @@ fn exposure_and_gain_go_in_one_grouped_hold() {
 #[test]
 fn power_up_drives_xclr_with_the_delays_then_resets() {
     let mut xclr = PinMock::new(&[Pin::set(State::Low), Pin::set(State::High)]);
-    let delay = CheckedDelay::new(&[Delay::delay_us(1_000), Delay::delay_us(2_000), Delay::delay_us(1_000)]);
-    let bus = I2cMock::new(&[I2c::write(A, vec![0x01, 0x03, 0x01]), I2c::write(A, vec![0x01, 0x00, 0x00])]);
+    let delay = CheckedDelay::new(&[
+        Delay::delay_us(1_000),
+        Delay::delay_us(2_000),
+        Delay::delay_us(1_000),
+    ]);
+    let bus = I2cMock::new(&[
+        I2c::write(A, vec![0x01, 0x03, 0x01]),
+        I2c::write(A, vec![0x01, 0x00, 0x00]),
+    ]);
     let mut s = Sensor::new(bus, delay, A);
     s.power_up(&mut xclr).unwrap();
     s.software_reset().unwrap();

@@ -412,8 +412,10 @@ impl Sensor {
             self.mode_select(t, value & 1 == 1);
         } else if addr == reg::SOFTWARE_RESET.addr && value & 1 == 1 {
             self.regs.reset();
-            self.regs.set(reg::MODEL_ID, u32::from(self.config.model_id));
-            self.regs.set(reg::SENSOR_MODEL_ID, u32::from(self.config.model_id));
+            self.regs
+                .set(reg::MODEL_ID, u32::from(self.config.model_id));
+            self.regs
+                .set(reg::SENSOR_MODEL_ID, u32::from(self.config.model_id));
             if self.is_streaming() {
                 self.pending.push_back(Event::Stopped { at: t });
             }
