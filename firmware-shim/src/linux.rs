@@ -61,14 +61,17 @@ mod tests {
 
     #[test]
     fn missing_devices_are_named() {
-        let e = open_i2c("/dev/i2c-mcam-none").unwrap_err().to_string();
+        let Err(e) = open_i2c("/dev/i2c-mcam-none") else {
+            panic!("opened a bus that does not exist")
+        };
+        let e = e.to_string();
         assert!(
             e.contains("/dev/i2c-mcam-none") && e.contains("no such device"),
             "{e}"
         );
-        let e = open_output_pin("/dev/gpiochip-mcam-none", 3, "xclr")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("/dev/gpiochip-mcam-none"), "{e}");
+        let Err(e) = open_output_pin("/dev/gpiochip-mcam-none", 3, "xclr") else {
+            panic!("opened a missing chip")
+        };
+        assert!(e.to_string().contains("/dev/gpiochip-mcam-none"), "{e}");
     }
 }
