@@ -5,6 +5,8 @@
 //!   and gain, streaming), typed errors, `destroy()`.
 //! - [`parallel`]: the lockstep master over one bus per sensor; [`bringup`]: the whole array
 //!   through it, with per-camera faults and masking.
+//! - [`packetizer`]: per-camera row FIFOs and the round-robin arbiter onto the link, as
+//!   `fpga-proto` stream packets; overflow counted, never hidden.
 //! - `sim` (with `std`): `embedded-hal` peripherals and the parallel master backed by `sensor-sim`
 //!   targets, advancing simulated time by the exact bus timing; `linux` (with `std`, on Linux):
 //!   the real buses through `linux-embedded-hal`.
@@ -17,6 +19,7 @@ extern crate alloc;
 
 pub mod bringup;
 pub mod driver;
+pub mod packetizer;
 pub mod parallel;
 
 #[cfg(all(feature = "std", target_os = "linux"))]
