@@ -7,6 +7,8 @@
 //!   through it, with per-camera faults and masking.
 //! - [`packetizer`]: per-camera row FIFOs and the round-robin arbiter onto the link, as
 //!   `fpga-proto` stream packets; overflow counted, never hidden.
+//! - [`server`]: the command server for `fpga-proto` control requests (ids, status codes,
+//!   per-camera results, a cache that makes repeats safe); `service` (with `std`) runs it on a link.
 //! - `sim` (with `std`): `embedded-hal` peripherals and the parallel master backed by `sensor-sim`
 //!   targets, advancing simulated time by the exact bus timing; `linux` (with `std`, on Linux):
 //!   the real buses through `linux-embedded-hal`.
@@ -21,8 +23,11 @@ pub mod bringup;
 pub mod driver;
 pub mod packetizer;
 pub mod parallel;
+pub mod server;
 
 #[cfg(all(feature = "std", target_os = "linux"))]
 pub mod linux;
+#[cfg(feature = "std")]
+pub mod service;
 #[cfg(feature = "std")]
 pub mod sim;
