@@ -25,6 +25,8 @@ pub mod packetizer;
 pub mod parallel;
 pub mod server;
 
+#[cfg(feature = "std")]
+pub mod instrument;
 #[cfg(all(feature = "std", target_os = "linux"))]
 pub mod linux;
 #[cfg(feature = "std")]

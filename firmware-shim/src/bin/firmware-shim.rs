@@ -1,0 +1,158 @@
+//! `firmware-shim`: the firmware with a simulated sensor array, in its own process, so the host
+//! can be tested against a separate process exactly as against hardware.
+//!
+//! Control requests are served on a pseudo-terminal (`--control pty`, the default; the path the
+//! host opens is printed) or a Unix socket (`--control unix:PATH`); the stream goes out on a Unix
+//! socket (`--stream unix:PATH`). It prints `control: ...` and `stream: ...` lines on stdout,
+//! then runs until the control link closes.
+
+use std::io::Write;
+use std::os::unix::net::UnixListener;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use firmware_shim::instrument::{Instrument, InstrumentConfig, Pixels};
+use fpga_proto::link::{LinkError, LinkRx, LinkTx, serial, unix};
+use sensor_sim::SimTime;
+use sensor_sim::scene::Scene;
+
+/// The MCAM firmware on a simulated array.
+#[derive(Debug, Parser)]
+#[command(name = "firmware-shim", version, about)]
+struct Cli {
+    /// Camera grid `ROWSxCOLS` (at most 9x6).
+    #[arg(long, default_value = "2x3", value_parser = parse_grid)]
+    cameras: (usize, usize),
+    /// Scene preset or TOML file.
+    #[arg(long, default_value = "calibration-target")]
+    scene: String,
+    /// Sensor mode programmed at bring-up.
+    #[arg(long, default_value = "230fps")]
+    mode: String,
+    /// Pixels: `scene` (rendered) or `pattern` (cheap, for link tests).
+    #[arg(long, default_value = "scene")]
+    pixels: String,
+    /// Instrument seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Control link: `pty` or `unix:PATH`.
+    #[arg(long, default_value = "pty")]
+    control: String,
+    /// Stream link: `unix:PATH`.
+    #[arg(long)]
+    stream: String,
+    /// Link payload rate, MB/s.
+    #[arg(long, default_value_t = 5250)]
+    link_mbps: u64,
+    /// FIFO depth per camera, rows.
+    #[arg(long, default_value_t = 256)]
+    fifo_rows: usize,
+}
+
+fn parse_grid(s: &str) -> Result<(usize, usize), String> {
+    let (r, c) = s
+        .split_once('x')
+        .ok_or_else(|| format!("expected ROWSxCOLS, got `{s}`"))?;
+    let n = |v: &str| {
+        v.parse::<usize>()
+            .map_err(|_| format!("`{v}` is not a number of cameras"))
+    };
+    Ok((n(r)?, n(c)?))
+}
+
+fn unix_path(spec: &str, what: &str) -> anyhow::Result<PathBuf> {
+    match spec.strip_prefix("unix:") {
+        Some(p) if !p.is_empty() => Ok(PathBuf::from(p)),
+        _ => bail!("--{what} must be unix:PATH, got `{spec}`"),
+    }
+}
+
+fn listen(path: &PathBuf) -> anyhow::Result<UnixListener> {
+    let _ = std::fs::remove_file(path);
+    let l =
+        UnixListener::bind(path).with_context(|| format!("cannot listen on {}", path.display()))?;
+    l.set_nonblocking(true)?;
+    Ok(l)
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("firmware-shim: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    let pixels = match cli.pixels.as_str() {
+        "scene" => Pixels::Scene,
+        "pattern" => Pixels::Pattern,
+        other => bail!("--pixels must be scene or pattern, got `{other}`"),
+    };
+    let scene = Scene::load(&cli.scene)?;
+    let mut inst = Instrument::new(InstrumentConfig {
+        rows: cli.cameras.0,
+        cols: cli.cameras.1,
+        scene,
+        mode: cli.mode.clone(),
+        pixels,
+        seed: cli.seed,
+        link_bytes_per_s: cli.link_mbps * 1_000_000,
+        fifo_rows: cli.fifo_rows,
+    })?;
+    let stream_path = unix_path(&cli.stream, "stream")?;
+    let stream_listener = listen(&stream_path)?;
+    let mut out = std::io::stdout();
+    // With a pty, the host's end stays open here too, so the terminal exists until we exit.
+    let mut _host_end = None;
+    let (mut ctl_tx, mut ctl_rx): (Box<dyn LinkTx>, Box<dyn LinkRx>) = if cli.control == "pty" {
+        let (ours, theirs) = serial::pty_pair()?;
+        let name = serialport::SerialPort::name(&theirs).unwrap_or_default();
+        writeln!(out, "control: {name}")?;
+        _host_end = Some(theirs);
+        let (tx, rx) = serial::split(ours)?;
+        (Box::new(tx), Box::new(rx))
+    } else {
+        let path = unix_path(&cli.control, "control")?;
+        let l = listen(&path)?;
+        writeln!(out, "control: unix:{}", path.display())?;
+        writeln!(out, "stream: unix:{}", stream_path.display())?;
+        out.flush()?;
+        l.set_nonblocking(false)?;
+        let (tx, rx) = unix::accept(&l)?;
+        (Box::new(tx), Box::new(rx))
+    };
+    if cli.control == "pty" {
+        writeln!(out, "stream: unix:{}", stream_path.display())?;
+    }
+    out.flush()?;
+    let mut stream: Option<Box<dyn LinkTx>> = None;
+    loop {
+        if stream.is_none()
+            && let Ok((s, _)) = stream_listener.accept()
+        {
+            s.set_nonblocking(false)?;
+            let (tx, _rx) = unix::split(s)?;
+            stream = Some(Box::new(tx));
+        }
+        match ctl_rx.recv(Duration::from_millis(1)) {
+            Ok(b) => inst.control(&b, &mut ctl_tx)?,
+            Err(LinkError::Timeout { .. }) => {}
+            Err(LinkError::Closed) => return Ok(()),
+            Err(e) => return Err(e.into()),
+        }
+        let bytes = inst.step(SimTime::from_us(500));
+        if let Some(s) = stream.as_mut()
+            && !bytes.is_empty()
+            && let Err(e) = s.send(&bytes, Duration::from_secs(10))
+        {
+            eprintln!("firmware-shim: stream client gone ({e}); waiting for another");
+            stream = None;
+        }
+    }
+}

@@ -1,0 +1,125 @@
+//! The `firmware-shim` binary as a separate process, driven as the host drives hardware:
+//! control over a Unix socket, the stream over another.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fpga_proto::decoder::Decoder;
+use fpga_proto::link::control::ControlClient;
+use fpga_proto::link::{LinkRx, unix};
+use fpga_proto::wire::control::{Request, ResponseBody, Status, Target};
+use fpga_proto::wire::stream::{FrameEnd, FrameStatus, PacketType};
+
+#[test]
+fn host_drives_a_separate_firmware_process() {
+    let dir = std::env::temp_dir().join(format!("fw-shim-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let ctl = dir.join("ctl.sock");
+    let stream = dir.join("stream.sock");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_firmware-shim"))
+        .args([
+            "--cameras",
+            "2x3",
+            "--mode",
+            "230fps",
+            "--pixels",
+            "pattern",
+        ])
+        .arg("--control")
+        .arg(format!("unix:{}", ctl.display()))
+        .arg("--stream")
+        .arg(format!("unix:{}", stream.display()))
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    assert!(lines.next().unwrap().unwrap().starts_with("control: unix:"));
+    assert!(lines.next().unwrap().unwrap().starts_with("stream: unix:"));
+
+    let (tx, rx) = unix::connect(&ctl).unwrap();
+    let mut client = ControlClient::new(tx, rx, Duration::from_secs(5), 2);
+    let ResponseBody::Ping(p) = client.request(Request::Ping).unwrap().body else {
+        panic!()
+    };
+    assert_eq!(p.present, 0b11_1111);
+    let (_stx, mut srx) = unix::connect(&stream).unwrap();
+    assert_eq!(
+        client
+            .request(Request::StreamStart(Target::All))
+            .unwrap()
+            .status,
+        Status::Ok
+    );
+
+    let mut decoder = Decoder::new();
+    let mut starts: std::collections::BTreeMap<u32, Vec<u64>> = Default::default();
+    let mut ends = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while ends.len() < 6 * 4 && Instant::now() < deadline {
+        let Ok(b) = srx.recv(Duration::from_millis(200)) else {
+            continue;
+        };
+        decoder.feed(b, &mut |p| match p.header.packet_type {
+            PacketType::FrameStart => starts
+                .entry(p.header.frame_id)
+                .or_default()
+                .push(p.header.timestamp),
+            PacketType::FrameEnd => ends.push(FrameEnd::parse(&p.payload).unwrap()),
+            PacketType::Rows => {}
+        });
+    }
+    assert!(ends.len() >= 24, "only {} frames ended", ends.len());
+    assert!(
+        ends.iter()
+            .all(|e| e.status == FrameStatus::Complete && e.rows_sent == 384)
+    );
+    assert_eq!(decoder.stats().problems(), 0);
+    // All six cameras start each frame on the same pixel-clock cycle.
+    for (frame, ts) in &starts {
+        if ts.len() == 6 {
+            assert!(ts.iter().all(|&t| t == ts[0]), "frame {frame}: {ts:?}");
+        }
+    }
+    let ResponseBody::Status(st) = client.request(Request::GetStatus).unwrap().body else {
+        panic!()
+    };
+    assert_eq!(st.streaming, 0b11_1111);
+    assert!(st.packets_sent > 0);
+    assert_eq!(
+        client
+            .request(Request::StreamStop(Target::All))
+            .unwrap()
+            .status,
+        Status::Ok
+    );
+    // Hang up the stream, then the control link: the firmware exits.
+    drop(srx);
+    drop(_stx);
+    drop(client);
+    let status = child.wait().unwrap();
+    assert!(status.success());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_options_fail_with_one_line() {
+    let out = Command::new(env!("CARGO_BIN_EXE_firmware-shim"))
+        .args(["--stream", "tcp:1234"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--stream must be unix:PATH"), "{err}");
+    let out = Command::new(env!("CARGO_BIN_EXE_firmware-shim"))
+        .args(["--stream", "unix:/tmp/x.sock", "--cameras", "10x6"])
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("does not fit"),
+        "{:?}",
+        out
+    );
+}
