@@ -13,7 +13,7 @@ use std::sync::Arc;
 
 use sensor_sim::{Event, Frame, SensorConfig, SimTime, modes};
 
-use crate::bringup::{ArrayController, BringUpError, FaultPolicy};
+use crate::bringup::{ArrayController, BringUpError, CameraFault, FaultPolicy};
 use crate::packetizer::{Packetizer, PacketizerConfig};
 use crate::parallel::first;
 use crate::server::CommandServer;
@@ -47,6 +47,10 @@ pub struct InstrumentConfig {
     pub link_bytes_per_s: u64,
     /// FIFO depth per camera, rows.
     pub fifo_rows: usize,
+    /// What a camera failing at bring-up does: stop everything, or leave it out.
+    pub on_fault: FaultPolicy,
+    /// Fault injection: no sensor on this bus.
+    pub missing: Option<usize>,
 }
 
 /// Why the instrument could not start.
@@ -59,7 +63,7 @@ pub enum InstrumentError {
     #[error("a {0} x {1} array does not fit the 9 x 6 MCAM")]
     Grid(usize, usize),
     /// Bring-up failed.
-    #[error("bring-up: {0}")]
+    #[error("bring-up")]
     BringUp(#[from] BringUpError),
     /// The link failed.
     #[error(transparent)]
@@ -80,6 +84,7 @@ pub struct Instrument {
     now: SimTime,
     /// The frame each camera is reading out, from the event stream.
     frames: Vec<Option<Arc<Frame>>>,
+    faults: Vec<(u8, CameraFault)>,
 }
 
 impl Instrument {
@@ -92,24 +97,24 @@ impl Instrument {
         let table = modes::preset(&config.mode)
             .ok_or_else(|| InstrumentError::Mode(config.mode.clone()))?;
         let n = config.rows * config.cols;
-        let sensors = SimArray::new(
+        let mut sensors = SimArray::new(
             n,
             SensorConfig {
                 emit_rows: true,
                 ..SensorConfig::default()
             },
         );
-        let mut c = ArrayController::new(
-            sensors,
-            first(n),
-            ccs::DEFAULT_I2C_ADDRESS,
-            FaultPolicy::MaskOut,
-        );
+        if let Some(slot) = config.missing.and_then(|m| sensors.slot_mut(m)) {
+            slot.sensor = None;
+        }
+        let mut c =
+            ArrayController::new(sensors, first(n), ccs::DEFAULT_I2C_ADDRESS, config.on_fault);
         c.identify()?;
         c.write(ccs::reg::SOFTWARE_RESET, 1)?;
         c.write_table(&table)?;
         let present = c.active();
         let failed = first(n) & !present;
+        let faults = c.faults().to_vec();
         let mut bus = c.destroy();
         let now = bus.now();
         bus.run_until(now);
@@ -136,12 +141,23 @@ impl Instrument {
             control: ControlDecoder::new(),
             now,
             frames: vec![None; n],
+            faults,
         })
     }
 
     /// The command server (and through it the simulated buses).
     pub fn server(&mut self) -> &mut CommandServer<SimArray> {
         &mut self.server
+    }
+
+    /// Cameras that failed at bring-up and were left out.
+    pub fn failed(&self) -> u64 {
+        self.faults.iter().fold(0, |m, (c, _)| m | 1 << c)
+    }
+
+    /// The bring-up faults, per camera.
+    pub fn faults(&self) -> &[(u8, CameraFault)] {
+        &self.faults
     }
 
     /// Simulated time.

@@ -28,6 +28,8 @@ pub struct Slot {
     pub sda_shorted: bool,
     /// The sensor stops acknowledging when a write reaches this register index.
     pub nack_at: Option<u16>,
+    /// XCLR is low: the sensor is held in reset and answers nothing.
+    pub in_reset: bool,
 }
 
 /// Bus counters.
@@ -56,6 +58,7 @@ impl SimArray {
                 sda_stuck: false,
                 sda_shorted: false,
                 nack_at: None,
+                in_reset: false,
             })
             .collect();
         Self {
@@ -125,7 +128,7 @@ impl SimArray {
         let writes_nack_register = slot.nack_at.is_some_and(|r| {
             ops.iter().any(|op| matches!(op, Op::Write(b) if b.len() >= 2 && u16::from_be_bytes([b[0], b[1]]) == r))
         });
-        let Some(sensor) = slot.sensor.as_mut() else {
+        let Some(sensor) = slot.sensor.as_mut().filter(|_| !slot.in_reset) else {
             // Nobody acknowledges the address byte.
             return (Outcome::Nack, start + cci::START + cci::BYTE + cci::STOP);
         };
@@ -291,6 +294,46 @@ impl embedded_hal::i2c::I2c for SimBus {
             ))),
             Outcome::Fault => Err(SimI2cError(ErrorKind::Bus)),
         }
+    }
+}
+
+/// `embedded_hal::digital::OutputPin` on a sensor's XCLR (reset, active low) line: low holds
+/// the sensor in reset (it answers nothing and loses its registers), high releases it.
+#[derive(Debug, Clone)]
+pub struct SimXclr {
+    array: SharedArray,
+    bus: usize,
+}
+
+impl SimXclr {
+    /// The XCLR line of the sensor on bus `bus`.
+    pub fn new(array: SharedArray, bus: usize) -> Self {
+        Self { array, bus }
+    }
+}
+
+impl embedded_hal::digital::ErrorType for SimXclr {
+    type Error = core::convert::Infallible;
+}
+
+impl embedded_hal::digital::OutputPin for SimXclr {
+    fn set_low(&mut self) -> Result<(), Self::Error> {
+        let mut a = self.array.borrow_mut();
+        if let Some(slot) = a.slots.get_mut(self.bus) {
+            slot.in_reset = true;
+            // Power-on state again: a fresh sensor with the same wiring.
+            if let Some(s) = slot.sensor.as_mut() {
+                *s = Sensor::new(s.config());
+            }
+        }
+        Ok(())
+    }
+
+    fn set_high(&mut self) -> Result<(), Self::Error> {
+        if let Some(slot) = self.array.borrow_mut().slots.get_mut(self.bus) {
+            slot.in_reset = false;
+        }
+        Ok(())
     }
 }
 

@@ -105,6 +105,26 @@ fn host_drives_a_separate_firmware_process() {
 }
 
 #[test]
+fn a_missing_camera_is_reported_or_aborts_as_asked() {
+    let out = Command::new(env!("CARGO_BIN_EXE_firmware-shim"))
+        .args([
+            "--stream",
+            "unix:/tmp/fw-shim-abort.sock",
+            "--missing",
+            "2",
+            "--on-fault",
+            "abort",
+            "--control",
+            "unix:/tmp/fw-shim-abort-ctl.sock",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bring-up: camera 2: Missing"), "{err}");
+}
+
+#[test]
 fn bad_options_fail_with_one_line() {
     let out = Command::new(env!("CARGO_BIN_EXE_firmware-shim"))
         .args(["--stream", "tcp:1234"])

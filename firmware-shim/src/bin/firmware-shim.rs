@@ -14,6 +14,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::Parser;
+use firmware_shim::bringup::FaultPolicy;
 use firmware_shim::instrument::{Instrument, InstrumentConfig, Pixels};
 use fpga_proto::link::{LinkError, LinkRx, LinkTx, serial, unix};
 use sensor_sim::SimTime;
@@ -50,6 +51,12 @@ struct Cli {
     /// FIFO depth per camera, rows.
     #[arg(long, default_value_t = 256)]
     fifo_rows: usize,
+    /// A camera that fails at bring-up: `mask` (report it, carry on without it) or `abort`.
+    #[arg(long, default_value = "mask")]
+    on_fault: String,
+    /// Simulate a missing camera at this index (fault injection).
+    #[arg(long)]
+    missing: Option<usize>,
 }
 
 fn parse_grid(s: &str) -> Result<(usize, usize), String> {
@@ -94,6 +101,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         "pattern" => Pixels::Pattern,
         other => bail!("--pixels must be scene or pattern, got `{other}`"),
     };
+    let on_fault = match cli.on_fault.as_str() {
+        "mask" => FaultPolicy::MaskOut,
+        "abort" => FaultPolicy::Abort,
+        other => bail!("--on-fault must be mask or abort, got `{other}`"),
+    };
     let scene = Scene::load(&cli.scene)?;
     let mut inst = Instrument::new(InstrumentConfig {
         rows: cli.cameras.0,
@@ -104,7 +116,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         seed: cli.seed,
         link_bytes_per_s: cli.link_mbps * 1_000_000,
         fifo_rows: cli.fifo_rows,
+        on_fault,
+        missing: cli.missing,
     })?;
+    let failed = inst.failed();
+    if failed != 0 {
+        eprintln!(
+            "firmware-shim: cameras left out after bring-up faults: {:?}",
+            inst.faults()
+        );
+    }
     let stream_path = unix_path(&cli.stream, "stream")?;
     let stream_listener = listen(&stream_path)?;
     let mut out = std::io::stdout();
