@@ -10,7 +10,8 @@
 //! - tables: one CCI write per register (big-endian, auto-increment), optionally read back;
 //! - exposure and gain: written between `grouped_parameter_hold = 1` and `= 0`, so that they
 //!   take effect in the same frame;
-//! - streaming: `mode_select` 1 / 0.
+//! - streaming: `mode_select` 1 / 0; [`Sensor::wait_first_frame`] polls `frame_count` to
+//!   confirm frames are coming.
 
 use ccs::{Register, reg};
 use embedded_hal::delay::DelayNs;
@@ -66,6 +67,16 @@ pub enum Error<E> {
     /// The reset pin could not be driven.
     #[error("reset pin failed")]
     Pin,
+    /// The sensor did not get there in time (e.g. no frame after stream-on).
+    #[error("timed out after {waited_ms} ms waiting on register {register:#06x} ({name})")]
+    Timeout {
+        /// Register polled.
+        register: u16,
+        /// Its name.
+        name: &'static str,
+        /// How long we waited.
+        waited_ms: u32,
+    },
 }
 
 impl<E> Error<E> {
@@ -76,6 +87,7 @@ impl<E> Error<E> {
             | Self::Bus { register, .. }
             | Self::Verify { register, .. } => Some(*register),
             Self::WrongModel { .. } => Some(reg::SENSOR_MODEL_ID.addr),
+            Self::Timeout { register, .. } => Some(*register),
             Self::Pin => None,
         }
     }
@@ -211,6 +223,22 @@ impl<I2C: I2c, D: DelayNs> Sensor<I2C, D> {
     /// Start streaming.
     pub fn stream_on(&mut self) -> Result<(), Error<I2C::Error>> {
         self.write(reg::MODE_SELECT, u32::from(ccs::mode::STREAMING))
+    }
+
+    /// Wait until the sensor has output a frame (`frame_count` leaves its reset value 0xFF),
+    /// polling every millisecond for at most `max_ms`.
+    pub fn wait_first_frame(&mut self, max_ms: u32) -> Result<(), Error<I2C::Error>> {
+        for _ in 0..=max_ms {
+            if self.read(reg::FRAME_COUNT)? != 0xFF {
+                return Ok(());
+            }
+            self.delay.delay_ms(1);
+        }
+        Err(Error::Timeout {
+            register: reg::FRAME_COUNT.addr,
+            name: reg::FRAME_COUNT.name,
+            waited_ms: max_ms,
+        })
     }
 
     /// Stop streaming (at the end of the current frame).

@@ -32,6 +32,14 @@ fn bring_up_one_sensor_through_embedded_hal() {
         .unwrap();
     d.set_exposure_and_gain(400, 256).unwrap();
     d.stream_on().unwrap();
+    let on = array.borrow().now();
+    d.wait_first_frame(100).unwrap();
+    // 60fps frames are 1666 lines x 10 us: the first ends ~7.7 ms (768 lines) after its start.
+    let waited = array.borrow().now() - on;
+    assert!(
+        waited > SimTime::from_ms(7) && waited < SimTime::from_ms(10),
+        "{waited}"
+    );
     let now = array.borrow().now();
     let events = array.borrow_mut().run_until(now + SimTime::from_ms(60));
     let frames: Vec<_> = events
@@ -46,8 +54,8 @@ fn bring_up_one_sensor_through_embedded_hal() {
         .collect();
     assert!(frames.len() >= 3);
     // The grouped exposure write before stream-on applies from the first frame.
-    assert_eq!(frames[1].timing.coarse, 400);
-    assert_eq!(frames[1].timing.analogue_gain, 256);
+    assert_eq!(frames[0].timing.coarse, 400);
+    assert_eq!(frames[0].timing.analogue_gain, 256);
     assert_eq!(
         array
             .borrow()
@@ -78,4 +86,28 @@ fn held_in_reset_the_sensor_does_not_answer() {
     ));
     embedded_hal::digital::OutputPin::set_high(&mut xclr).unwrap();
     assert_eq!(d.identify().unwrap(), 0x0214);
+}
+
+#[test]
+fn no_frames_is_a_timeout_naming_frame_count() {
+    let array = Rc::new(RefCell::new(SimArray::new(1, SensorConfig::default())));
+    let mut d = Driver::new(
+        SimBus::new(array.clone(), 0),
+        SimDelay::new(array.clone()),
+        0x10,
+    );
+    // Never started: frame_count stays 0xFF.
+    let e = d.wait_first_frame(20).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::Timeout {
+                register: 0x0005,
+                waited_ms: 20,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("frame_count"));
 }
