@@ -4,7 +4,8 @@
 //! Control requests are served on a pseudo-terminal (`--control pty`, the default; the path the
 //! host opens is printed) or a Unix socket (`--control unix:PATH`); the stream goes out on a Unix
 //! socket (`--stream unix:PATH`). It prints `control: ...` and `stream: ...` lines on stdout,
-//! then runs until the control link closes.
+//! then runs: with a Unix control socket until the host closes it; with a pty (whose host end it
+//! keeps open, so that the terminal exists before the host opens it) until it is stopped.
 
 use std::io::Write;
 use std::os::unix::net::UnixListener;
