@@ -90,7 +90,7 @@ impl Readout {
         let step = u32::from(self.bin_y) * u32::from(self.skip_y);
         if self.flip {
             // From the bottom of the window: the last block of `step` rows comes first.
-            let last = u32::from(self.y_start) + u32::from(self.y_span) - step;
+            let last = (u32::from(self.y_start) + u32::from(self.y_span)).saturating_sub(step);
             last.saturating_sub(binned * step)
         } else {
             u32::from(self.y_start) + binned * step
@@ -102,7 +102,7 @@ impl Readout {
         let binned = u32::from(self.crop_x) + u32::from(col) * u32::from(self.scale_m_x) / 16;
         let step = u32::from(self.bin_x) * u32::from(self.skip_x);
         if self.mirror {
-            let last = u32::from(self.x_start) + u32::from(self.x_span) - step;
+            let last = (u32::from(self.x_start) + u32::from(self.x_span)).saturating_sub(step);
             last.saturating_sub(binned * step)
         } else {
             u32::from(self.x_start) + binned * step
@@ -145,8 +145,9 @@ impl Readout {
         } else {
             (1, 1)
         };
-        let binned_w = (x1 - x0 + 1) / (skip_x * bin_x);
-        let binned_h = (y1 - y0 + 1) / (skip_y * bin_y);
+        // A window narrower than one binning/skipping step still reads one (partial) block.
+        let binned_w = ((x1 - x0 + 1) / (skip_x * bin_x)).max(1);
+        let binned_h = ((y1 - y0 + 1) / (skip_y * bin_y)).max(1);
         let cx = clamp(
             "digital_crop_x_offset",
             r.get(reg::DIGITAL_CROP_X_OFFSET),
