@@ -183,6 +183,9 @@ impl Instrument {
     /// Run the sensors `step` further, render their rows and packetize them; returns the bytes
     /// for the stream link.
     pub fn step(&mut self, step: SimTime) -> Vec<u8> {
+        // The host may have changed the packetizer settings (only while not streaming).
+        let rows = self.server.stream_config().rows_per_packet;
+        self.packetizer.set_rows_per_packet(rows);
         // Register writes from the server have moved the bus clock on; never run behind it.
         let bus_now = self.server.bus().now();
         let t = (self.now + step).max(bus_now);

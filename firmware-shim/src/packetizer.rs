@@ -117,6 +117,11 @@ impl Packetizer {
         self.stats
     }
 
+    /// Rows per packet from now on (the host's `ConfigureStream`).
+    pub fn set_rows_per_packet(&mut self, rows: u16) {
+        self.config.rows_per_packet = rows.max(1);
+    }
+
     /// Take the bytes put on the link so far.
     pub fn take_output(&mut self) -> Vec<u8> {
         core::mem::take(&mut self.out)
@@ -324,8 +329,14 @@ impl Packetizer {
                 let width = pixels.len();
                 let mut payload = pixels;
                 let mut count = 1u16;
-                // Consecutive rows of the same frame, up to a packet's worth.
-                while count < self.config.rows_per_packet {
+                // Consecutive rows of the same frame, up to a packet's worth and never more than
+                // one packet's payload can hold.
+                let fit = (fpga_proto::wire::stream::MAX_PAYLOAD_LEN / width.max(1)).max(1);
+                let most = self
+                    .config
+                    .rows_per_packet
+                    .min(u16::try_from(fit).unwrap_or(u16::MAX));
+                while count < most {
                     match self.cameras[cam].queue.front() {
                         Some(Item::Row {
                             frame: f,

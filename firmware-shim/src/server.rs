@@ -211,7 +211,7 @@ impl<P: ParallelI2c> CommandServer<P> {
                     usize::from(width),
                     &mut out,
                 );
-                self.results(mask, r, |cam| {
+                self.results(mask, self.present, r, |cam| {
                     out[cam][..usize::from(width)]
                         .iter()
                         .fold(0u32, |acc, &b| (acc << 8) | u32::from(b))
@@ -226,7 +226,8 @@ impl<P: ParallelI2c> CommandServer<P> {
                 let r = self
                     .bus
                     .write_all(mask & self.present, self.address, &bytes);
-                self.results(mask, r, |_| 0)
+                self.note_state_writes(addr, &data, r.acked);
+                self.results(mask, self.present, r, |_| 0)
                     .map_or_else(|(s, d, b)| done(s, d, b), |b| done(Status::Ok, 0, b))
             }
             Request::WriteRegisterEach(WriteRegisterEach {
@@ -235,8 +236,12 @@ impl<P: ParallelI2c> CommandServer<P> {
                 values,
             }) => {
                 let mask = values.iter().fold(0u64, |m, v| m | 1 << (v.camera & 63));
+                if mask.count_ones() as usize != values.len() {
+                    // Two values for one camera: which one was meant is unknowable.
+                    return done(Status::InvalidValue, 0, ResponseBody::Empty);
+                }
                 let r = self.write_values(addr, width, values.iter().map(|v| (v.camera, v.value)));
-                self.results(mask, r, |_| 0)
+                self.results(mask, self.present, r, |_| 0)
                     .map_or_else(|(s, d, b)| done(s, d, b), |b| done(Status::Ok, 0, b))
             }
             Request::ModifyRegister(ModifyRegister {
@@ -260,7 +265,12 @@ impl<P: ParallelI2c> CommandServer<P> {
                         let old = out[cam][..usize::from(width)]
                             .iter()
                             .fold(0u32, |acc, &b| (acc << 8) | u32::from(b));
-                        (cam as u8, (old & !bits_mask) | (value & bits_mask))
+                        let full = if width >= 4 {
+                            u32::MAX
+                        } else {
+                            (1u32 << (8 * u32::from(width))) - 1
+                        };
+                        (cam as u8, ((old & !bits_mask) | (value & bits_mask)) & full)
                     })
                     .collect();
                 let w = self.write_values(addr, width, new.iter().copied());
@@ -269,7 +279,7 @@ impl<P: ParallelI2c> CommandServer<P> {
                     nacked: r.nacked | w.nacked,
                     faulted: r.faulted | w.faulted,
                 };
-                self.results(mask, merged, |cam| {
+                self.results(mask, self.present, merged, |cam| {
                     new.iter()
                         .find(|(c, _)| usize::from(*c) == cam)
                         .map_or(0, |v| v.1)
@@ -278,15 +288,15 @@ impl<P: ParallelI2c> CommandServer<P> {
             }
             Request::StreamStart(target) | Request::StreamStop(target) => {
                 let on = opcode == Opcode::StreamStart;
-                // Cameras that `ConfigureStream` disabled are left alone by a start; the rest of
-                // the target is answered camera by camera (missing ones as NoSuchCamera).
+                // Cameras that `ConfigureStream` disabled are left alone by a start and answered,
+                // like missing ones, as NoSuchCamera; the rest camera by camera.
                 let disabled = if on {
                     self.present & !self.stream.enabled
                 } else {
                     0
                 };
-                let mask = self.mask(target) & !disabled;
-                let wanted = mask & self.present;
+                let mask = self.mask(target);
+                let wanted = mask & self.present & !disabled;
                 let byte = if on {
                     ccs::mode::STREAMING
                 } else {
@@ -315,12 +325,17 @@ impl<P: ParallelI2c> CommandServer<P> {
                     acked: r.acked | (wanted & !todo),
                     ..r
                 };
-                self.results(mask, all, |_| 0)
+                self.results(mask, self.present & !disabled, all, |_| 0)
                     .map_or_else(|(s, d, b)| done(s, d, b), |b| done(Status::Ok, 0, b))
             }
             Request::ConfigureStream(cfg) => {
-                if PixelFormat::from_u8(cfg.pixel_format).is_err() {
-                    return done(Status::InvalidValue, 0, ResponseBody::Empty);
+                match PixelFormat::from_u8(cfg.pixel_format) {
+                    Err(_) => return done(Status::InvalidValue, 0, ResponseBody::Empty),
+                    // The link carries 8-bit pixels (the sensors' csi_data_format 0x0A08).
+                    Ok(PixelFormat::Raw10) => {
+                        return done(Status::NotImplemented, 0, ResponseBody::Empty);
+                    }
+                    Ok(PixelFormat::Raw8) => {}
                 }
                 if self.streaming != 0 {
                     return done(Status::Busy, 0, ResponseBody::Empty);
@@ -362,6 +377,26 @@ impl<P: ParallelI2c> CommandServer<P> {
         }
     }
 
+    /// A plain register write that covers `mode_select` or `software_reset` changes what is
+    /// streaming; keep track so later stream requests stay truthful.
+    fn note_state_writes(&mut self, addr: u16, data: &[u8], acked: u64) {
+        let byte_at = |reg: u16| {
+            reg.checked_sub(addr)
+                .and_then(|i| data.get(usize::from(i)))
+                .copied()
+        };
+        if let Some(v) = byte_at(ccs::reg::MODE_SELECT.addr) {
+            if v & 1 == 1 {
+                self.streaming |= acked;
+            } else {
+                self.streaming &= !acked;
+            }
+        }
+        if byte_at(ccs::reg::SOFTWARE_RESET.addr).is_some_and(|v| v & 1 == 1) {
+            self.streaming &= !acked;
+        }
+    }
+
     fn write_values(
         &mut self,
         addr: u16,
@@ -370,7 +405,7 @@ impl<P: ParallelI2c> CommandServer<P> {
     ) -> Lockstep {
         let w = usize::from(width.clamp(1, 4));
         let bufs: Vec<(u8, [u8; 6])> = values
-            .filter(|(c, _)| self.present >> (c & 63) & 1 == 1)
+            .filter(|(c, _)| *c < 64 && self.present >> c & 1 == 1)
             .map(|(c, v)| {
                 let mut b = [0u8; 6];
                 b[..2].copy_from_slice(&addr.to_be_bytes());
@@ -382,11 +417,13 @@ impl<P: ParallelI2c> CommandServer<P> {
         self.bus.write_each(self.address, &writes)
     }
 
-    /// Per-camera results for the cameras in `mask`; the first failure becomes the request's
-    /// status (`Err`), with its camera in the detail.
+    /// Per-camera results for the cameras in `mask` (those not in `available` are
+    /// NoSuchCamera); the first failure becomes the request's status (`Err`), with its camera in
+    /// the detail.
     fn results(
         &mut self,
         mask: u64,
+        available: u64,
         r: Lockstep,
         value: impl Fn(usize) -> u32,
     ) -> Result<ResponseBody, (Status, u8, ResponseBody)> {
@@ -394,7 +431,7 @@ impl<P: ParallelI2c> CommandServer<P> {
         let mut results = Vec::new();
         for cam in bits(mask) {
             let bit = 1u64 << cam;
-            let status = if self.present & bit == 0 {
+            let status = if available & bit == 0 {
                 Status::NoSuchCamera
             } else if r.nacked & bit != 0 {
                 Status::Nack

@@ -125,8 +125,15 @@ impl SimArray {
             // The master sees SDA low at START: it cannot take the bus.
             return (Outcome::Fault, start + cci::START);
         }
+        // Only data bytes reach a register: a write whose data spans `nack_at` (the index
+        // write before a read carries none).
         let writes_nack_register = slot.nack_at.is_some_and(|r| {
-            ops.iter().any(|op| matches!(op, Op::Write(b) if b.len() >= 2 && u16::from_be_bytes([b[0], b[1]]) == r))
+            ops.iter().any(|op| {
+                matches!(op, Op::Write(b) if b.len() > 2 && {
+                    let start = u16::from_be_bytes([b[0], b[1]]);
+                    r.wrapping_sub(start) < (b.len() - 2) as u16
+                })
+            })
         });
         let Some(sensor) = slot.sensor.as_mut().filter(|_| !slot.in_reset) else {
             // Nobody acknowledges the address byte.

@@ -322,3 +322,76 @@ fn the_hosts_client_drives_the_firmware_over_a_pty() {
     let (served, streaming, _, _) = firmware.join().unwrap();
     assert_eq!((served, streaming), (3, 0b1111));
 }
+
+#[test]
+fn state_changes_through_plain_writes_are_tracked() {
+    let mut s = server();
+    // Streaming started by writing mode_select directly, then stopped by a software reset.
+    let on = WriteRegister {
+        target: Target::Set(0b11),
+        addr: 0x0100,
+        data: vec![1],
+    };
+    assert_eq!(
+        ask(&mut s, 1, Request::WriteRegister(on)).status,
+        Status::Ok
+    );
+    assert_eq!(s.streaming(), 0b11);
+    let reset = WriteRegister {
+        target: Target::One(0),
+        addr: 0x0103,
+        data: vec![1],
+    };
+    assert_eq!(
+        ask(&mut s, 2, Request::WriteRegister(reset)).status,
+        Status::Ok
+    );
+    assert_eq!(s.streaming(), 0b10);
+    // Two values for one camera are refused; so is a 10-bit link.
+    let dup = vec![
+        CameraValue {
+            camera: 1,
+            value: 5,
+        },
+        CameraValue {
+            camera: 1,
+            value: 6,
+        },
+    ];
+    let r = ask(
+        &mut s,
+        3,
+        Request::WriteRegisterEach(WriteRegisterEach {
+            addr: 0x0202,
+            width: 2,
+            values: dup,
+        }),
+    );
+    assert_eq!(r.status, Status::InvalidValue);
+    assert_eq!(
+        ask(&mut s, 4, Request::StreamStop(Target::All)).status,
+        Status::Ok
+    );
+    let cfg = StreamConfig {
+        rows_per_packet: 16,
+        pixel_format: 2,
+        enabled: 0b11,
+    };
+    assert_eq!(
+        ask(&mut s, 5, Request::ConfigureStream(cfg)).status,
+        Status::NotImplemented
+    );
+    // Cameras disabled by ConfigureStream are answered as unavailable by a start.
+    let cfg = StreamConfig {
+        rows_per_packet: 16,
+        pixel_format: 1,
+        enabled: 0b01,
+    };
+    assert_eq!(
+        ask(&mut s, 6, Request::ConfigureStream(cfg)).status,
+        Status::Ok
+    );
+    let r = ask(&mut s, 7, Request::StreamStart(Target::Set(0b11)));
+    assert_eq!((r.status, r.detail), (Status::NoSuchCamera, 1));
+    assert_eq!(s.streaming(), 0b01);
+}

@@ -136,12 +136,15 @@ impl Readout {
             r.get(reg::Y_ADDR_END),
             r.get(reg::Y_ADDR_END).clamp(y0, h - 1),
         );
-        let skip = |even: u32, odd: u32| ((even + odd) / 2).clamp(1, 8);
-        let skip_x = skip(r.get(reg::X_EVEN_INC), r.get(reg::X_ODD_INC));
-        let skip_y = skip(r.get(reg::Y_EVEN_INC), r.get(reg::Y_ODD_INC));
+        let skip_x_w = (r.get(reg::X_EVEN_INC) + r.get(reg::X_ODD_INC)) / 2;
+        let skip_y_w = (r.get(reg::Y_EVEN_INC) + r.get(reg::Y_ODD_INC)) / 2;
+        let skip_x = clamp("x_odd_inc", skip_x_w, skip_x_w.clamp(1, 8));
+        let skip_y = clamp("y_odd_inc", skip_y_w, skip_y_w.clamp(1, 8));
         let (bin_x, bin_y) = if r.get(reg::BINNING_MODE) & 1 == 1 {
             let t = r.get(reg::BINNING_TYPE);
-            ((t >> 4).clamp(1, 4), (t & 0xF).clamp(1, 4))
+            let bx = clamp("binning_type", t >> 4, (t >> 4).clamp(1, 4));
+            let by = clamp("binning_type", t & 0xF, (t & 0xF).clamp(1, 4));
+            (bx, by)
         } else {
             (1, 1)
         };
@@ -169,16 +172,22 @@ impl Readout {
             r.get(reg::DIGITAL_CROP_IMAGE_HEIGHT)
                 .clamp(1, binned_h - cy),
         );
-        let mode = r.get(reg::SCALING_MODE);
-        let m = clamp(
-            "scale_m",
-            r.get(reg::SCALE_M),
-            if mode == 0 {
-                16
-            } else {
-                r.get(reg::SCALE_M).clamp(16, 255)
-            },
-        );
+        let mode_w = r.get(reg::SCALING_MODE);
+        let mode = clamp("scaling_mode", mode_w, mode_w.min(2));
+        // Ignored without scaling; with it, at least 16 (no upscaling) and at most what leaves
+        // one output pixel.
+        let m = if mode == 0 {
+            16
+        } else {
+            let most = (16 * cw)
+                .min(if mode == 2 { 16 * ch } else { u32::MAX })
+                .clamp(16, 255);
+            clamp(
+                "scale_m",
+                r.get(reg::SCALE_M),
+                r.get(reg::SCALE_M).clamp(16, most),
+            )
+        };
         let (mx, my) = match mode {
             0 => (16, 16),
             1 => (m, 16),

@@ -470,6 +470,7 @@ impl Sensor {
         let max_coarse =
             timing.frame_length_lines - u32::from(limits::COARSE_INTEGRATION_TIME_MAX_MARGIN);
         let coarse = coarse.min(max_coarse);
+        let fine = fine.min(timing.line_length_pck - 1);
         let exposure_cycles =
             u64::from(coarse) * u64::from(timing.line_length_pck) + u64::from(fine);
         let mut timing = timing;
