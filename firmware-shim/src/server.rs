@@ -212,9 +212,7 @@ impl<P: ParallelI2c> CommandServer<P> {
                     &mut out,
                 );
                 self.results(mask, self.present, r, |cam| {
-                    out[cam][..usize::from(width)]
-                        .iter()
-                        .fold(0u32, |acc, &b| (acc << 8) | u32::from(b))
+                    big_endian(&out[cam][..usize::from(width)])
                 })
                 .map_or_else(|(s, d, b)| done(s, d, b), |b| done(Status::Ok, 0, b))
             }
@@ -262,9 +260,7 @@ impl<P: ParallelI2c> CommandServer<P> {
                 );
                 let new: Vec<(u8, u32)> = bits(r.acked)
                     .map(|cam| {
-                        let old = out[cam][..usize::from(width)]
-                            .iter()
-                            .fold(0u32, |acc, &b| (acc << 8) | u32::from(b));
+                        let old = big_endian(&out[cam][..usize::from(width)]);
                         let full = if width >= 4 {
                             u32::MAX
                         } else {
@@ -457,6 +453,11 @@ impl<P: ParallelI2c> CommandServer<P> {
             Some((status, camera)) => Err((status, camera, body)),
         }
     }
+}
+
+/// The value of a register's big-endian bytes.
+fn big_endian(bytes: &[u8]) -> u32 {
+    bytes.iter().fold(0u32, |acc, &b| (acc << 8) | u32::from(b))
 }
 
 fn encode(r: &ResponseFrame) -> Option<Vec<u8>> {

@@ -105,6 +105,8 @@
 
 extern crate alloc;
 
+#[cfg(feature = "proptest")]
+pub mod arbitrary;
 pub mod control_codec;
 pub mod crc;
 pub mod decoder;

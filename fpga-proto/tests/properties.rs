@@ -10,10 +10,6 @@ use bytes::Bytes;
 use fpga_proto::control_codec::ControlDecoder;
 use fpga_proto::decoder::{self, Decoded, Decoder};
 use fpga_proto::synth::{self, SynthConfig};
-use fpga_proto::wire::control::{
-    CameraValue, ModifyRegister, ReadRegister, Request, StreamConfig, Target, TriggerConfig,
-    TriggerMode, WriteRegister, WriteRegisterEach,
-};
 use fpga_proto::wire::stream::{Flags, Packet, PacketType, PixelFormat, StreamRepr, encode_into};
 use fpga_proto::{RequestFrame, StreamRepr as Repr};
 use proptest::prelude::*;
@@ -53,88 +49,6 @@ fn rows_header() -> impl Strategy<Value = (StreamRepr, Vec<u8>)> {
                 (repr, payload)
             },
         )
-}
-
-fn target() -> impl Strategy<Value = Target> {
-    prop_oneof![
-        (0u8..64).prop_map(Target::One),
-        any::<u64>().prop_map(Target::Set),
-        Just(Target::All)
-    ]
-}
-
-fn width() -> impl Strategy<Value = u8> {
-    prop_oneof![Just(1u8), Just(2), Just(4)]
-}
-
-fn request() -> impl Strategy<Value = Request> {
-    prop_oneof![
-        Just(Request::Ping),
-        Just(Request::GetStatus),
-        Just(Request::ResetCounters),
-        (target(), any::<u16>(), width()).prop_map(|(target, addr, width)| Request::ReadRegister(
-            ReadRegister {
-                target,
-                addr,
-                width
-            }
-        )),
-        (
-            target(),
-            any::<u16>(),
-            proptest::collection::vec(any::<u8>(), 1..=64)
-        )
-            .prop_map(
-                |(target, addr, data)| Request::WriteRegister(WriteRegister { target, addr, data })
-            ),
-        (
-            any::<u16>(),
-            width(),
-            proptest::collection::vec((0u8..64, any::<u32>()), 1..=64)
-        )
-            .prop_map(
-                |(addr, width, v)| Request::WriteRegisterEach(WriteRegisterEach {
-                    addr,
-                    width,
-                    values: v
-                        .into_iter()
-                        .map(|(camera, value)| CameraValue { camera, value })
-                        .collect(),
-                })
-            ),
-        (target(), any::<u16>(), width(), any::<u32>(), any::<u32>()).prop_map(
-            |(target, addr, width, mask, value)| {
-                Request::ModifyRegister(ModifyRegister {
-                    target,
-                    addr,
-                    width,
-                    mask,
-                    value,
-                })
-            }
-        ),
-        target().prop_map(Request::StreamStart),
-        target().prop_map(Request::StreamStop),
-        target().prop_map(Request::SoftwareTrigger),
-        (1u16..=1024, any::<u8>(), any::<u64>()).prop_map(
-            |(rows_per_packet, pixel_format, enabled)| {
-                Request::ConfigureStream(StreamConfig {
-                    rows_per_packet,
-                    pixel_format,
-                    enabled,
-                })
-            }
-        ),
-        (
-            prop_oneof![
-                Just(TriggerMode::FreeRun),
-                Just(TriggerMode::Software),
-                Just(TriggerMode::External)
-            ],
-            any::<u32>()
-        )
-            .prop_map(|(mode, delay_ns)| Request::SetTrigger(TriggerConfig { mode, delay_ns })),
-    ]
 }
 
 fn small_stream() -> impl Strategy<Value = SynthConfig> {
@@ -178,7 +92,7 @@ proptest! {
     }
 
     #[test]
-    fn requests_round_trip(request in request(), id in 1u32..) {
+    fn requests_round_trip(request in fpga_proto::arbitrary::request(), id in 1u32..) {
         let frame = RequestFrame { id: NonZeroU32::new(id).unwrap(), request };
         let mut buf = Vec::new();
         frame.emit(&mut buf).unwrap();
@@ -229,7 +143,7 @@ proptest! {
 
     #[test]
     fn control_frames_survive_noise_and_any_split(
-        requests in proptest::collection::vec(request(), 1..6),
+        requests in proptest::collection::vec(fpga_proto::arbitrary::request(), 1..6),
         noise in proptest::collection::vec(any::<u8>(), 0..64),
         cuts in proptest::collection::vec(any::<usize>(), 0..20),
     ) {
