@@ -38,6 +38,9 @@ pub struct ParseError {
     pub reason: &'static str,
 }
 
+/// Longest `wait_ms` a sequence may ask for.
+pub const MAX_WAIT_MS: u64 = 3_600_000;
+
 fn number(s: &str) -> Option<u64> {
     match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
         Some(hex) => u64::from_str_radix(hex, 16).ok(),
@@ -60,9 +63,14 @@ pub fn parse(text: &str) -> Result<Vec<Step>, ParseError> {
         };
         let words: Vec<&str> = content.split_whitespace().collect();
         let step = match words.as_slice() {
-            ["wait_ms", n] => Step::WaitMs(
-                number(n).ok_or_else(|| err("wait_ms needs a whole number of milliseconds"))?,
-            ),
+            ["wait_ms", n] => {
+                let ms =
+                    number(n).ok_or_else(|| err("wait_ms needs a whole number of milliseconds"))?;
+                if ms > MAX_WAIT_MS {
+                    return Err(err("wait_ms is over an hour"));
+                }
+                Step::WaitMs(ms)
+            }
             [addr, value] => {
                 let addr = number(addr).ok_or_else(|| err("register address is not a number"))?;
                 let value = number(value).ok_or_else(|| err("value is not a number"))?;
@@ -225,6 +233,8 @@ mod tests {
         assert!(e.to_string().starts_with("line 1: expected"), "{e}");
         let e = parse("wait_ms soon\n").unwrap_err();
         assert!(e.to_string().contains("wait_ms"), "{e}");
+        let e = parse("wait_ms 99999999999999999\n").unwrap_err();
+        assert!(e.to_string().contains("over an hour"), "{e}");
         let e = parse("0x10000 0x00\n").unwrap_err();
         assert!(e.to_string().contains("0xFFFF"), "{e}");
     }

@@ -15,17 +15,17 @@ pub const PS_PER_S: u64 = 1_000_000_000_000;
 impl SimTime {
     /// Time zero.
     pub const ZERO: Self = Self(0);
-    /// From microseconds.
+    /// From microseconds (saturating at the end of time, ~213 days).
     pub const fn from_us(us: u64) -> Self {
-        Self(us * 1_000_000)
+        Self(us.saturating_mul(1_000_000))
     }
-    /// From milliseconds.
+    /// From milliseconds (saturating).
     pub const fn from_ms(ms: u64) -> Self {
-        Self(ms * 1_000_000_000)
+        Self(ms.saturating_mul(1_000_000_000))
     }
-    /// From nanoseconds.
+    /// From nanoseconds (saturating).
     pub const fn from_ns(ns: u64) -> Self {
-        Self(ns * 1_000)
+        Self(ns.saturating_mul(1_000))
     }
     /// Picoseconds.
     pub const fn as_ps(self) -> u64 {
@@ -41,23 +41,24 @@ impl SimTime {
     }
 }
 
+/// Time arithmetic saturates: simulated time cannot overflow or run backwards.
 impl Add for SimTime {
     type Output = Self;
     fn add(self, rhs: Self) -> Self {
-        Self(self.0 + rhs.0)
+        Self(self.0.saturating_add(rhs.0))
     }
 }
 
 impl AddAssign for SimTime {
     fn add_assign(&mut self, rhs: Self) {
-        self.0 += rhs.0;
+        self.0 = self.0.saturating_add(rhs.0);
     }
 }
 
 impl Sub for SimTime {
     type Output = Self;
     fn sub(self, rhs: Self) -> Self {
-        Self(self.0 - rhs.0)
+        Self(self.0.saturating_sub(rhs.0))
     }
 }
 

@@ -30,8 +30,9 @@ enum Command {
         /// The sequence: `0xADDR 0xVALUE` per line, `wait_ms N`, `#` comments.
         #[arg(long)]
         regs: std::path::PathBuf,
-        /// Let the sensor run this many milliseconds after the sequence (to count frames).
-        #[arg(long, default_value_t = 0)]
+        /// Let the sensor run this many milliseconds after the sequence (to count frames; at
+        /// most 600000).
+        #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=600_000))]
         run_ms: u64,
         /// 7-bit I2C address of the sensor.
         #[arg(long, default_value_t = ccs::DEFAULT_I2C_ADDRESS)]
