@@ -37,6 +37,23 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     if !(1..=54).contains(&args.cameras) {
         bail!("--cameras must be between 1 and 54, got {}", args.cameras);
     }
+    let bytes = u64::from(args.cameras)
+        * u64::from(args.width)
+        * u64::from(args.height)
+        * u64::from(args.frames);
+    if bytes > 2 << 30 {
+        bail!(
+            "{} snapshots of {} x {} x {} pixels is {:.1} GB, more than the 2 GB the demo holds in memory",
+            args.frames,
+            args.cameras,
+            args.width,
+            args.height,
+            bytes as f64 / 1e9
+        );
+    }
+    if args.width == 0 || args.height == 0 || args.frames == 0 {
+        bail!("--width, --height and --frames must be at least 1");
+    }
     if !(0.0..1.0).contains(&args.bit_error_rate) {
         bail!(
             "--bit-error-rate must be in [0, 1), got {}",
