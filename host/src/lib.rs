@@ -1,6 +1,9 @@
 //! The MCAM host library: everything the `mcam` command does, callable from scripts and tests.
 //!
-//! So far it holds the link demonstration ([`demo`]); mode planning, device control,
-//! acquisition, storage, scripting and reconstruction join it as they are built.
+//! So far it holds the demonstrations: [`sim_demo`], the simulated instrument end to end
+//! (firmware, sensors, scene, stream, frame assembly, previews), and [`demo`], synthetic
+//! snapshots over the link models with fault injection. Mode planning, device control,
+//! acquisition, storage, scripting and reconstruction join them as they are built.
 
 pub mod demo;
+pub mod sim_demo;

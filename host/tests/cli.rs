@@ -25,6 +25,7 @@ fn version_and_help() {
 fn demo_json_reports_complete_frames_on_a_clean_link() {
     let out = mcam(&[
         "demo",
+        "--synthetic",
         "--cameras",
         "6",
         "--frames",
@@ -50,6 +51,7 @@ fn demo_json_reports_complete_frames_on_a_clean_link() {
 fn demo_with_link_faults_marks_damaged_frames_incomplete() {
     let out = mcam(&[
         "demo",
+        "--synthetic",
         "--cameras",
         "6",
         "--frames",
@@ -79,11 +81,48 @@ fn demo_with_link_faults_marks_damaged_frames_incomplete() {
 
 #[test]
 fn bad_arguments_fail_with_one_line() {
-    let out = mcam(&["demo", "--cameras", "0"]);
+    let out = mcam(&["demo", "--synthetic", "--cameras", "0"]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("--cameras"), "{err}");
     let out = mcam(&["demo", "--frames", "many"]);
     assert!(!out.status.success());
+    let out = mcam(&["demo", "--grid", "10x6", "--out", "/tmp/mcam-demo-bad"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("does not fit"));
+    assert!(!out.status.success());
+}
+
+#[test]
+fn demo_runs_the_simulated_instrument_and_writes_previews() {
+    let dir = std::env::temp_dir().join(format!("mcam-demo-{}", std::process::id()));
+    let out = mcam(&[
+        "demo",
+        "--grid",
+        "1x2",
+        "--snapshots",
+        "1",
+        "--json",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(v["cameras"], 2);
+    assert_eq!(v["frames_incomplete"], 0, "{v}");
+    assert!(v["frames_complete"].as_u64().unwrap() >= 4, "{v}");
+    assert_eq!(v["start_skew_s"], 0.0);
+    assert_eq!(v["decoder"]["bad_payload_crc"], 0);
+    for p in ["camera-0-0.png", "camera-0-1.png"] {
+        let decoder = png::Decoder::new(std::io::BufReader::new(
+            std::fs::File::open(dir.join(p)).unwrap(),
+        ));
+        let info = decoder.read_info().unwrap();
+        assert_eq!((info.info().width, info.info().height), (1024, 384));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }

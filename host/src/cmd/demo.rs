@@ -1,5 +1,7 @@
-//! `mcam demo`: the end-to-end demonstration. For now: a synthetic 54-camera snapshot stream
-//! over the PCIe link model into the host decoder, with optional link faults.
+//! `mcam demo`: the end-to-end demonstration. By default the simulated instrument: firmware,
+//! sensors and a scene in-process, streaming started by a control request, every camera frame
+//! assembled and checked, PNG previews written. With `--synthetic`: synthetic 54-camera
+//! snapshots over the PCIe link model, with optional link faults.
 
 use anyhow::{Context, bail};
 use fpga_proto::link::fault::FaultConfig;
@@ -9,7 +11,25 @@ use host::demo::{self, DemoConfig, DemoReport};
 /// Options of `mcam demo`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Cameras in the simulated array (1-54).
+    /// Run the synthetic link demonstration instead of the simulated instrument.
+    #[arg(long)]
+    synthetic: bool,
+    /// Scene (preset or TOML file) for the simulated instrument.
+    #[arg(long, default_value = "gauge-blocks")]
+    scene: String,
+    /// Camera grid `ROWSxCOLS` of the simulated instrument (at most 9x6).
+    #[arg(long, default_value = "2x3", value_parser = parse_grid)]
+    grid: (usize, usize),
+    /// Sensor mode of the simulated instrument.
+    #[arg(long, default_value = "230fps")]
+    mode: String,
+    /// Snapshots after the first to capture.
+    #[arg(long, default_value_t = 2)]
+    snapshots: u32,
+    /// Directory for the PNG previews.
+    #[arg(long, default_value = "demo-out")]
+    out: std::path::PathBuf,
+    /// Cameras in the synthetic array (1-54).
     #[arg(long, default_value_t = 54)]
     cameras: u8,
     /// Snapshots to stream.
@@ -32,8 +52,56 @@ pub struct Args {
     json: bool,
 }
 
+fn parse_grid(s: &str) -> Result<(usize, usize), String> {
+    let (r, c) = s
+        .split_once('x')
+        .ok_or_else(|| format!("expected ROWSxCOLS, got `{s}`"))?;
+    let n = |v: &str| {
+        v.parse::<usize>()
+            .map_err(|_| format!("`{v}` is not a number of cameras"))
+    };
+    Ok((n(r)?, n(c)?))
+}
+
 /// Run the demonstration and print its report.
 pub fn run(args: &Args) -> anyhow::Result<()> {
+    if args.synthetic {
+        return run_synthetic(args);
+    }
+    let scene = sensor_sim::scene::Scene::load(&args.scene)?;
+    let config = host::sim_demo::SimDemoConfig {
+        rows: args.grid.0,
+        cols: args.grid.1,
+        scene,
+        mode: args.mode.clone(),
+        snapshots: args.snapshots,
+        out: Some(args.out.clone()),
+        seed: args.seed,
+    };
+    let r = host::sim_demo::run(&config).context("demo on the simulated instrument failed")?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    println!(
+        "MCAM demo: {} cameras ({}x{}), {}, scene {}",
+        r.cameras, args.grid.0, args.grid.1, args.mode, args.scene
+    );
+    println!("  simulated time        {:>12.3} ms", r.simulated_s * 1e3);
+    println!("  bytes on the link     {:>12}", r.bytes);
+    println!(
+        "  camera frames         {:>12} complete, {} incomplete",
+        r.frames_complete, r.frames_incomplete
+    );
+    println!("  start skew            {:>12.3} us", r.start_skew_s * 1e6);
+    println!("  link problems         {:>12}", r.decoder.problems());
+    for p in &r.previews {
+        println!("  preview               {}", p.display());
+    }
+    Ok(())
+}
+
+fn run_synthetic(args: &Args) -> anyhow::Result<()> {
     if !(1..=54).contains(&args.cameras) {
         bail!("--cameras must be between 1 and 54, got {}", args.cameras);
     }
