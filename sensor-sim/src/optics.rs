@@ -270,6 +270,19 @@ impl Default for ArrayConfig {
     }
 }
 
+/// Parse a camera grid written `ROWSxCOLS` (e.g. `2x3`), as the command lines take it.
+pub fn parse_grid(s: &str) -> Result<(usize, usize), String> {
+    let (r, c) = s
+        .split_once('x')
+        .ok_or_else(|| format!("expected ROWSxCOLS, got `{s}`"))?;
+    let n = |v: &str| {
+        v.trim()
+            .parse::<usize>()
+            .map_err(|_| format!("`{v}` is not a number of cameras"))
+    };
+    Ok((n(r)?, n(c)?))
+}
+
 /// The array: its cameras, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Array {

@@ -26,7 +26,7 @@ use sensor_sim::scene::Scene;
 #[command(name = "firmware-shim", version, about)]
 struct Cli {
     /// Camera grid `ROWSxCOLS` (at most 9x6).
-    #[arg(long, default_value = "2x3", value_parser = parse_grid)]
+    #[arg(long, default_value = "2x3", value_parser = sensor_sim::optics::parse_grid)]
     cameras: (usize, usize),
     /// Scene preset or TOML file.
     #[arg(long, default_value = "calibration-target")]
@@ -58,17 +58,6 @@ struct Cli {
     /// Simulate a missing camera at this index (fault injection).
     #[arg(long)]
     missing: Option<usize>,
-}
-
-fn parse_grid(s: &str) -> Result<(usize, usize), String> {
-    let (r, c) = s
-        .split_once('x')
-        .ok_or_else(|| format!("expected ROWSxCOLS, got `{s}`"))?;
-    let n = |v: &str| {
-        v.parse::<usize>()
-            .map_err(|_| format!("`{v}` is not a number of cameras"))
-    };
-    Ok((n(r)?, n(c)?))
 }
 
 fn unix_path(spec: &str, what: &str) -> anyhow::Result<PathBuf> {

@@ -18,7 +18,7 @@ pub struct Args {
     #[arg(long, default_value = "gauge-blocks")]
     scene: String,
     /// Camera grid `ROWSxCOLS` of the simulated instrument (at most 9x6).
-    #[arg(long, default_value = "2x3", value_parser = parse_grid)]
+    #[arg(long, default_value = "2x3", value_parser = sensor_sim::optics::parse_grid)]
     grid: (usize, usize),
     /// Sensor mode of the simulated instrument.
     #[arg(long, default_value = "230fps")]
@@ -50,17 +50,6 @@ pub struct Args {
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
-}
-
-fn parse_grid(s: &str) -> Result<(usize, usize), String> {
-    let (r, c) = s
-        .split_once('x')
-        .ok_or_else(|| format!("expected ROWSxCOLS, got `{s}`"))?;
-    let n = |v: &str| {
-        v.parse::<usize>()
-            .map_err(|_| format!("`{v}` is not a number of cameras"))
-    };
-    Ok((n(r)?, n(c)?))
 }
 
 /// Run the demonstration and print its report.
