@@ -191,7 +191,9 @@ impl Instrument {
         let t = (self.now + step).max(bus_now);
         let mut events = self.server.bus().run_until(t);
         events.sort_by_key(|(_, e)| e.time());
+        // Reused across rows: no allocation per row on the streaming path.
         let mut row_buf = Vec::new();
+        let mut raw: Vec<u16> = Vec::new();
         for (cam, event) in events {
             let c = cam as u8;
             match event {
@@ -218,7 +220,8 @@ impl Instrument {
                             (0..width).map(|x| (cam * 31 + usize::from(r.row) * 7 + x) as u8),
                         ),
                         Pixels::Scene => {
-                            let mut raw = vec![0u16; width];
+                            raw.clear();
+                            raw.resize(width, 0);
                             let renderer = Renderer {
                                 scene: &self.scene,
                                 camera: &self.geometry.cameras[cam],

@@ -14,7 +14,7 @@ use alloc::collections::VecDeque;
 use alloc::vec::Vec;
 
 use fpga_proto::wire::stream::{
-    Flags, FrameEnd, FrameStatus, PacketType, PixelFormat, StreamRepr, encode_into, packet_len,
+    Flags, FrameEnd, FrameStatus, PacketType, PixelFormat, StreamRepr, encode_into,
 };
 
 /// Packetizer settings.
@@ -386,9 +386,4 @@ impl Packetizer {
         // sends nothing rather than a malformed packet.
         let _ = encode_into(header, payload, &mut self.out);
     }
-}
-
-/// Wire length of a rows packet of `rows` rows of `width` RAW8 pixels.
-pub fn rows_packet_len(rows: u16, width: u16) -> usize {
-    packet_len(usize::from(rows) * usize::from(width))
 }

@@ -203,18 +203,9 @@ impl<P: ParallelI2c> CommandServer<P> {
                 width,
             }) => {
                 let mask = self.mask(target);
-                let mut out = [[0u8; 4]; 64];
-                let r = self.bus.read_all(
-                    mask & self.present,
-                    self.address,
-                    addr,
-                    usize::from(width),
-                    &mut out,
-                );
-                self.results(mask, self.present, r, |cam| {
-                    big_endian(&out[cam][..usize::from(width)])
-                })
-                .map_or_else(|(s, d, b)| done(s, d, b), |b| done(Status::Ok, 0, b))
+                let (r, values) = self.read_values(mask, addr, width);
+                self.results(mask, self.present, r, |cam| values[cam])
+                    .map_or_else(|(s, d, b)| done(s, d, b), |b| done(Status::Ok, 0, b))
             }
             Request::WriteRegister(WriteRegister { target, addr, data }) => {
                 let mask = self.mask(target);
@@ -250,17 +241,10 @@ impl<P: ParallelI2c> CommandServer<P> {
                 value,
             }) => {
                 let mask = self.mask(target);
-                let mut out = [[0u8; 4]; 64];
-                let r = self.bus.read_all(
-                    mask & self.present,
-                    self.address,
-                    addr,
-                    usize::from(width),
-                    &mut out,
-                );
+                let (r, values) = self.read_values(mask, addr, width);
                 let new: Vec<(u8, u32)> = bits(r.acked)
                     .map(|cam| {
-                        let old = big_endian(&out[cam][..usize::from(width)]);
+                        let old = values[cam];
                         let full = if width >= 4 {
                             u32::MAX
                         } else {
@@ -371,6 +355,16 @@ impl<P: ParallelI2c> CommandServer<P> {
                 done(Status::Ok, 0, ResponseBody::Empty)
             }
         }
+    }
+
+    /// Read a `width`-byte register from the present cameras in `mask`, values by camera.
+    fn read_values(&mut self, mask: u64, addr: u16, width: u8) -> (Lockstep, [u32; 64]) {
+        let w = usize::from(width.clamp(1, 4));
+        let mut out = [[0u8; 4]; 64];
+        let r = self
+            .bus
+            .read_all(mask & self.present, self.address, addr, w, &mut out);
+        (r, out.map(|b| big_endian(&b[..w])))
     }
 
     /// A plain register write that covers `mode_select` or `software_reset` changes what is

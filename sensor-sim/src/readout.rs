@@ -36,6 +36,29 @@ pub fn clamped(clamps: &mut Vec<Clamp>, register: &'static str, written: u32, us
     used
 }
 
+/// First array line (row or column) that output index `i` reads along one axis: past the digital
+/// crop, scaled, in blocks of `step` (binning x skipping) from the window's start, or from its end
+/// when the axis is `reversed` (mirror / flip).
+fn axis_start(
+    start: u16,
+    span: u16,
+    crop: u16,
+    i: u16,
+    scale_m: u16,
+    step: u16,
+    reversed: bool,
+) -> u32 {
+    let binned = u32::from(crop) + u32::from(i) * u32::from(scale_m) / 16;
+    let step = u32::from(step);
+    if reversed {
+        // The last block of the window comes first.
+        let last = (u32::from(start) + u32::from(span)).saturating_sub(step);
+        last.saturating_sub(binned * step)
+    } else {
+        u32::from(start) + binned * step
+    }
+}
+
 /// The readout geometry of one frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Readout {
@@ -86,27 +109,28 @@ impl Readout {
 
     /// Array row (top-left, before binning) where output row `row` starts.
     pub fn array_row(&self, row: u16) -> u32 {
-        let binned = u32::from(self.crop_y) + u32::from(row) * u32::from(self.scale_m_y) / 16;
-        let step = u32::from(self.bin_y) * u32::from(self.skip_y);
-        if self.flip {
-            // From the bottom of the window: the last block of `step` rows comes first.
-            let last = (u32::from(self.y_start) + u32::from(self.y_span)).saturating_sub(step);
-            last.saturating_sub(binned * step)
-        } else {
-            u32::from(self.y_start) + binned * step
-        }
+        axis_start(
+            self.y_start,
+            self.y_span,
+            self.crop_y,
+            row,
+            self.scale_m_y,
+            self.bin_y * self.skip_y,
+            self.flip,
+        )
     }
 
     /// Array column where output pixel `col` starts.
     pub fn array_col(&self, col: u16) -> u32 {
-        let binned = u32::from(self.crop_x) + u32::from(col) * u32::from(self.scale_m_x) / 16;
-        let step = u32::from(self.bin_x) * u32::from(self.skip_x);
-        if self.mirror {
-            let last = (u32::from(self.x_start) + u32::from(self.x_span)).saturating_sub(step);
-            last.saturating_sub(binned * step)
-        } else {
-            u32::from(self.x_start) + binned * step
-        }
+        axis_start(
+            self.x_start,
+            self.x_span,
+            self.crop_x,
+            col,
+            self.scale_m_x,
+            self.bin_x * self.skip_x,
+            self.mirror,
+        )
     }
 
     /// Compute the geometry from the registers, clamping what is impossible.
