@@ -6,4 +6,5 @@
 //! acquisition, storage, scripting and reconstruction join them as they are built.
 
 pub mod demo;
+pub mod plan;
 pub mod sim_demo;

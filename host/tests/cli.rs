@@ -126,3 +126,98 @@ fn demo_runs_the_simulated_instrument_and_writes_previews() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn modes_json_has_the_table_keys() {
+    let out = mcam(&["modes", "--json"]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = v.as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["15fps", "60fps", "230fps", "full"]);
+    for key in [
+        "name",
+        "downsample",
+        "width",
+        "height",
+        "fps",
+        "exposure_s",
+        "line_time_s",
+        "sensor_limited_fps",
+        "link_limited_fps",
+        "exposure_overlap",
+        "raw_pixel_rate",
+        "composite_width",
+        "composite_height",
+    ] {
+        assert!(rows.iter().all(|r| r.get(key).is_some()), "{key}");
+    }
+    assert!((rows[0]["exposure_s"].as_f64().unwrap() - 0.02).abs() < 1e-9);
+    // The table form names every preset.
+    let out = mcam(&["modes"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(names.iter().all(|n| text.contains(n)));
+}
+
+#[test]
+fn plan_json_adds_registers_and_i2c_time() {
+    let out = mcam(&["plan", "--mode", "230fps", "--json"]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let regs = v["registers"].as_array().unwrap();
+    let fll = regs.iter().find(|r| r["addr"] == 0x0340).unwrap();
+    assert_eq!(fll["value"], 434);
+    assert!(v["i2c_time_s"].as_f64().unwrap() > 0.008);
+    // A custom mode from options.
+    let out = mcam(&[
+        "plan",
+        "--crop",
+        "2048x1024",
+        "--downsample",
+        "2",
+        "--fps",
+        "max",
+        "--plan-cameras",
+        "3x3",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        (v["width"].as_u64(), v["height"].as_u64()),
+        (Some(1024), Some(512))
+    );
+    assert_eq!(v["cameras"], 9);
+}
+
+#[test]
+fn impossible_plans_fail_with_one_line_naming_the_constraint() {
+    for (args, needle) in [
+        (
+            &["plan", "--mode", "15fps", "--fps", "30"][..],
+            "link limit",
+        ),
+        (
+            &["plan", "--mode", "230fps", "--exposure-ms", "10"][..],
+            "longer than the frame",
+        ),
+        (
+            &["plan", "--crop", "9000x100"][..],
+            "leaves the 4208x3120 pixel array",
+        ),
+        (&["plan", "--mode", "120fps"][..], "unknown mode"),
+        (&["plan", "--fps", "fast"][..], "neither a number nor `max`"),
+        (&["plan"][..], "give --mode"),
+    ] {
+        let out = mcam(args);
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(out.stdout.is_empty());
+    }
+}

@@ -1,6 +1,9 @@
 //! The `mcam` verbs, one file each.
 
 mod demo;
+mod mode_args;
+mod modes;
+mod plan;
 
 use clap::{Parser, Subcommand};
 
@@ -16,11 +19,17 @@ pub struct Cli {
 enum Command {
     /// Run the end-to-end demonstration on the simulated instrument.
     Demo(demo::Args),
+    /// Print the preset modes (the paper's Table 1) as a table or JSON.
+    Modes(modes::ModesArgs),
+    /// Plan a preset or custom mode: timing, register values, I2C time.
+    Plan(plan::PlanArgs),
 }
 
 /// Run the verb the arguments name.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Demo(args) => demo::run(&args),
+        Command::Modes(args) => modes::run(&args),
+        Command::Plan(args) => plan::run(&args),
     }
 }

@@ -1,0 +1,614 @@
+//! Mode planning: from a [`ModeRequest`] (a preset of the paper's Table 1, or custom) to a
+//! [`Plan`]: the CCS register values every sensor gets, the I2C bus time to apply them, and the
+//! timing table (frame rate, exposure, line time, pixel rates, composite size).
+//!
+//! The rules, in order:
+//! - The line is the sensor's minimum for the output width (`width + min_line_blanking_pck`,
+//!   at least `min_line_length_pck`) unless the request names one; the frame is at least the
+//!   output lines plus `min_frame_blanking_lines`.
+//! - Frame rate = min(sensor limit `pixel_rate / (line_length_pck x min frame_length_lines)`,
+//!   link limit `link capacity / bytes per snapshot` with every packet's header, CRC and
+//!   padding counted). A requested rate above either is refused; `frame_length_lines` is the
+//!   longest frame still at or above the requested rate, never above the limits.
+//! - Exposure (the rolling-shutter calculation): skew = misalignment rows x line time + start
+//!   skew; exposure >= skew / (1 - overlap), rounded up to whole lines, and at most the frame
+//!   less the sensor's margin. With `Rate::Max` a long automatic exposure lengthens the frame.
+//! - Everything is checked before a register value exists: a refused request writes nothing.
+
+mod request;
+
+pub use request::{
+    Crop, DEFAULT_LINK_BYTES_PER_S, DEFAULT_OVERLAP, DEFAULT_ROWS_PER_PACKET, DEFAULT_START_SKEW_S,
+    Exposure, MISALIGNMENT_ROWS_1X, ModeRequest, PIXEL_RATE_HZ, PRESETS, Rate,
+};
+
+use ccs::{Register, limits, reg};
+use fpga_proto::wire::stream::{FRAME_END_LEN, packet_len};
+use sensor_sim::cci;
+use sensor_sim::optics::{CAMERA_PITCH_MM, MAGNIFICATION, PIXEL_PITCH_MM};
+use serde::Serialize;
+
+/// Why a request cannot be planned. Each names the constraint and its numbers.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    /// Unknown preset.
+    #[error("unknown mode `{0}` (presets: 15fps, 60fps, 230fps, full)")]
+    UnknownMode(String),
+    /// A request field is out of its range.
+    #[error("{field} = {value} is out of range: {allowed}")]
+    Range {
+        /// Which field.
+        field: &'static str,
+        /// What was asked.
+        value: String,
+        /// What is allowed.
+        allowed: String,
+    },
+    /// The crop leaves the pixel array.
+    #[error(
+        "crop {width}x{height} at ({x}, {y}) leaves the {array_w}x{array_h} pixel array (ends at column {x_end}, row {y_end})"
+    )]
+    CropOutside {
+        /// First column.
+        x: u32,
+        /// First row.
+        y: u32,
+        /// Columns.
+        width: u32,
+        /// Rows.
+        height: u32,
+        /// Array width.
+        array_w: u32,
+        /// Array height.
+        array_h: u32,
+        /// Last column + 1.
+        x_end: u64,
+        /// Last row + 1.
+        y_end: u64,
+    },
+    /// The requested line is shorter than the sensor allows.
+    #[error(
+        "line_length_pck {asked} is below the sensor's minimum {min} for a {width}-pixel line ({blanking} pixel clocks of blanking, at least {floor})"
+    )]
+    LineTooShort {
+        /// Asked.
+        asked: u32,
+        /// Least allowed.
+        min: u32,
+        /// Output width.
+        width: u32,
+        /// Least horizontal blanking.
+        blanking: u32,
+        /// Least line length.
+        floor: u32,
+    },
+    /// The requested rate is above the sensor limit.
+    #[error(
+        "{asked:.3} fps exceeds the sensor limit of {limit:.3} fps ({lines} lines of {line_us:.3} us)"
+    )]
+    SensorLimit {
+        /// Asked.
+        asked: f64,
+        /// Limit.
+        limit: f64,
+        /// Least frame length, lines.
+        lines: u32,
+        /// Line time, us.
+        line_us: f64,
+    },
+    /// The requested rate is above the link limit.
+    #[error(
+        "{asked:.3} fps exceeds the link limit of {limit:.3} fps ({bytes} bytes per snapshot over {link_gb_s:.3} GB/s)"
+    )]
+    LinkLimit {
+        /// Asked.
+        asked: f64,
+        /// Limit.
+        limit: f64,
+        /// Bytes per snapshot.
+        bytes: u64,
+        /// Link capacity, GB/s.
+        link_gb_s: f64,
+    },
+    /// The requested rate is below what the frame length register can reach.
+    #[error(
+        "{asked:.4} fps is below the slowest this line allows ({slowest:.4} fps at frame_length_lines {max_lines})"
+    )]
+    TooSlow {
+        /// Asked.
+        asked: f64,
+        /// Slowest possible.
+        slowest: f64,
+        /// Largest frame length.
+        max_lines: u32,
+    },
+    /// The exposure does not fit the frame.
+    #[error(
+        "exposure of {lines} lines ({exposure_ms:.3} ms) is longer than the frame allows: {frame_lines} lines less the margin of {margin} = {max_lines} lines ({max_ms:.3} ms)"
+    )]
+    ExposureTooLong {
+        /// Exposure, lines.
+        lines: u32,
+        /// Exposure, ms.
+        exposure_ms: f64,
+        /// Frame length, lines.
+        frame_lines: u32,
+        /// Sensor margin, lines.
+        margin: u32,
+        /// Most exposure lines.
+        max_lines: u32,
+        /// Most exposure, ms.
+        max_ms: f64,
+    },
+    /// The exposure misses the required overlap.
+    #[error(
+        "exposure {exposure_ms:.3} ms gives {overlap_pct:.2} % exposure overlap, below the required {required_pct:.2} %: the rolling-shutter skew of {skew_us:.1} us needs at least {needed_ms:.3} ms"
+    )]
+    OverlapMissed {
+        /// Exposure, ms.
+        exposure_ms: f64,
+        /// Overlap it gives, percent.
+        overlap_pct: f64,
+        /// Required, percent.
+        required_pct: f64,
+        /// Skew, us.
+        skew_us: f64,
+        /// Least exposure, ms.
+        needed_ms: f64,
+    },
+}
+
+/// One register write of a plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct RegisterWrite {
+    /// CCS address.
+    pub addr: u16,
+    /// Value.
+    pub value: u32,
+    /// Register width, bytes.
+    pub width: u8,
+    /// CCS name.
+    pub name: &'static str,
+}
+
+/// What limits the frame rate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Limit {
+    /// The requested rate is below both limits.
+    Request,
+    /// The sensor's line and frame timing.
+    Sensor,
+    /// The link's payload capacity.
+    Link,
+    /// A long automatic exposure lengthened the frame.
+    Exposure,
+}
+
+/// A planned mode: the timing table, and the registers that make it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Plan {
+    /// Mode name.
+    pub name: String,
+    /// Downsampling factor.
+    pub downsample: u32,
+    /// Output pixels per row.
+    pub width: u32,
+    /// Output rows.
+    pub height: u32,
+    /// Readout window.
+    pub crop: Crop,
+    /// Frames per second.
+    pub fps: f64,
+    /// Exposure, seconds.
+    pub exposure_s: f64,
+    /// Exposure, lines.
+    pub exposure_lines: u32,
+    /// Line time, seconds.
+    pub line_time_s: f64,
+    /// Line length, pixel clocks.
+    pub line_length_pck: u32,
+    /// Frame length, lines.
+    pub frame_length_lines: u32,
+    /// The sensor's frame rate limit.
+    pub sensor_limited_fps: f64,
+    /// The link's frame rate limit.
+    pub link_limited_fps: f64,
+    /// What set the rate.
+    pub limited_by: Limit,
+    /// Overlap of neighbouring cameras' exposure windows.
+    pub exposure_overlap: f64,
+    /// The overlap that was required.
+    pub required_overlap: f64,
+    /// Rolling-shutter skew between corresponding rows of neighbours, seconds.
+    pub skew_s: f64,
+    /// Least exposure meeting the overlap, seconds.
+    pub required_exposure_s: f64,
+    /// Analogue gain.
+    pub gain: f64,
+    /// Cameras.
+    pub cameras: usize,
+    /// Camera grid, rows x columns.
+    pub grid: (usize, usize),
+    /// Raw pixels per second, all cameras.
+    pub raw_pixel_rate: f64,
+    /// Bytes on the link per snapshot (all cameras, with protocol overhead).
+    pub bytes_per_snapshot: u64,
+    /// Link bytes per second at this rate.
+    pub link_bytes_per_s_used: f64,
+    /// Link capacity, bytes per second.
+    pub link_bytes_per_s: f64,
+    /// Rows per stream packet.
+    pub rows_per_packet: u16,
+    /// Object-side pixel, micrometres.
+    pub object_pixel_um: f64,
+    /// Composite width (the sensors' long axis), pixels.
+    pub composite_width: u32,
+    /// Composite height (the 9-camera direction), pixels.
+    pub composite_height: u32,
+    /// Register writes, in order (stream on is not part of a plan).
+    pub registers: Vec<RegisterWrite>,
+    /// I2C bus time to write them (all buses in lockstep), seconds.
+    pub i2c_time_s: f64,
+}
+
+fn range(field: &'static str, value: impl ToString, allowed: &str) -> PlanError {
+    PlanError::Range {
+        field,
+        value: value.to_string(),
+        allowed: allowed.to_string(),
+    }
+}
+
+/// Bytes one camera frame takes on the link: frame start, row packets, frame end.
+pub fn bytes_per_camera_frame(width: u32, height: u32, rows_per_packet: u16) -> u64 {
+    let rpp = u32::from(rows_per_packet.max(1));
+    let full = height / rpp;
+    let rest = height % rpp;
+    let row_bytes = |rows: u32| packet_len((rows * width) as usize) as u64;
+    let mut total = u64::from(full) * row_bytes(rpp);
+    if rest > 0 {
+        total += row_bytes(rest);
+    }
+    total + packet_len(0) as u64 + packet_len(FRAME_END_LEN) as u64
+}
+
+/// The plan of a preset.
+pub fn preset(name: &str) -> Result<Plan, PlanError> {
+    let request = ModeRequest::preset(name).ok_or_else(|| PlanError::UnknownMode(name.into()))?;
+    plan(&request)
+}
+
+/// Plan `req`, or say which constraint it violates.
+pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
+    let array_w = u32::from(limits::PIXEL_ARRAY_WIDTH);
+    let array_h = u32::from(limits::PIXEL_ARRAY_HEIGHT);
+    let ds = req.downsample;
+    if ![1, 2, 4].contains(&ds) {
+        return Err(range("downsample", ds, "1, 2 or 4"));
+    }
+    let c = req.crop;
+    if c.width == 0 || c.height == 0 {
+        return Err(range(
+            "crop",
+            format!("{}x{}", c.width, c.height),
+            "a non-empty window",
+        ));
+    }
+    let (x_end, y_end) = (
+        u64::from(c.x) + u64::from(c.width),
+        u64::from(c.y) + u64::from(c.height),
+    );
+    if x_end > u64::from(array_w) || y_end > u64::from(array_h) {
+        return Err(PlanError::CropOutside {
+            x: c.x,
+            y: c.y,
+            width: c.width,
+            height: c.height,
+            array_w,
+            array_h,
+            x_end,
+            y_end,
+        });
+    }
+    if !c.x.is_multiple_of(2) || !c.y.is_multiple_of(2) {
+        return Err(range(
+            "crop start",
+            format!("({}, {})", c.x, c.y),
+            "even column and row (the Bayer phase)",
+        ));
+    }
+    let step = 2 * ds;
+    if !c.width.is_multiple_of(step) || !c.height.is_multiple_of(step) {
+        return Err(range(
+            "crop size",
+            format!("{}x{}", c.width, c.height),
+            &format!("multiples of {step} at {ds}x downsampling"),
+        ));
+    }
+    if !(0.0..1.0).contains(&req.overlap) {
+        return Err(range("overlap", req.overlap, "0 <= overlap < 1"));
+    }
+    let (rows, cols) = req.grid;
+    if rows == 0 || cols == 0 || rows > 9 || cols > 6 {
+        return Err(range(
+            "cameras",
+            format!("{rows}x{cols}"),
+            "1x1 to 9x6 (the MCAM grid)",
+        ));
+    }
+    if !(req.link_bytes_per_s.is_finite() && req.link_bytes_per_s > 0.0) {
+        return Err(range(
+            "link capacity",
+            req.link_bytes_per_s,
+            "a positive byte rate",
+        ));
+    }
+    if !(req.start_skew_s.is_finite() && (0.0..=0.001).contains(&req.start_skew_s)) {
+        return Err(range("start skew", req.start_skew_s, "0 to 1 ms"));
+    }
+    if let Some(m) = req.misalignment_rows
+        && !(m.is_finite() && (0.0..=1_000.0).contains(&m))
+    {
+        return Err(range("misalignment rows", m, "0 to 1000"));
+    }
+    if !(req.gain.is_finite() && (1.0..=16.0).contains(&req.gain)) {
+        return Err(range("gain", req.gain, "1 to 16"));
+    }
+    if !(1..=1024).contains(&req.rows_per_packet) {
+        return Err(range("rows per packet", req.rows_per_packet, "1 to 1024"));
+    }
+
+    let width = c.width / ds;
+    let height = c.height / ds;
+    let blanking = u32::from(limits::MIN_LINE_BLANKING_PCK);
+    let floor = u32::from(limits::MIN_LINE_LENGTH_PCK);
+    let min_llp = floor.max(width + blanking);
+    let llp = req.line_length_pck.unwrap_or(min_llp);
+    if llp < min_llp {
+        return Err(PlanError::LineTooShort {
+            asked: llp,
+            min: min_llp,
+            width,
+            blanking,
+            floor,
+        });
+    }
+    if llp > u32::from(limits::MAX_LINE_LENGTH_PCK) {
+        return Err(range(
+            "line_length_pck",
+            llp,
+            &format!("at most {}", limits::MAX_LINE_LENGTH_PCK),
+        ));
+    }
+    let line_time = f64::from(llp) / PIXEL_RATE_HZ;
+    let min_fll = (height + u32::from(limits::MIN_FRAME_BLANKING_LINES))
+        .max(u32::from(limits::MIN_FRAME_LENGTH_LINES));
+    let max_fll = u32::from(limits::MAX_FRAME_LENGTH_LINES);
+    let fps_of = |fll: u32| PIXEL_RATE_HZ / (f64::from(llp) * f64::from(fll));
+    let sensor_limited_fps = fps_of(min_fll);
+    let cameras = req.cameras();
+    let bytes_per_snapshot =
+        cameras as u64 * bytes_per_camera_frame(width, height, req.rows_per_packet);
+    let link_limited_fps = req.link_bytes_per_s / bytes_per_snapshot as f64;
+    let max_fps = sensor_limited_fps.min(link_limited_fps);
+    // The longest frame whose rate is still within the limits.
+    let fll_for = |fps: f64| -> u32 {
+        let exact = PIXEL_RATE_HZ / (f64::from(llp) * fps);
+        let mut fll = exact.ceil().max(f64::from(min_fll)).min(f64::from(max_fll)) as u32;
+        while fll < max_fll && fps_of(fll) > max_fps * (1.0 + 1e-12) {
+            fll += 1;
+        }
+        fll
+    };
+    let (mut fll, mut limited_by) = match req.rate {
+        Rate::Max => (
+            fll_for(max_fps),
+            if sensor_limited_fps <= link_limited_fps {
+                Limit::Sensor
+            } else {
+                Limit::Link
+            },
+        ),
+        Rate::Fps(asked) => {
+            if !(asked.is_finite() && asked > 0.0) {
+                return Err(range("frame rate", asked, "a positive number of fps"));
+            }
+            // Small tolerance: "15 fps" is met by 14.999..., refused only when truly over.
+            let tol = 1.0 + 1e-9;
+            if asked > sensor_limited_fps * tol && sensor_limited_fps <= link_limited_fps {
+                return Err(PlanError::SensorLimit {
+                    asked,
+                    limit: sensor_limited_fps,
+                    lines: min_fll,
+                    line_us: line_time * 1e6,
+                });
+            }
+            if asked > link_limited_fps * tol {
+                return Err(PlanError::LinkLimit {
+                    asked,
+                    limit: link_limited_fps,
+                    bytes: bytes_per_snapshot,
+                    link_gb_s: req.link_bytes_per_s / 1e9,
+                });
+            }
+            if asked < fps_of(max_fll) {
+                return Err(PlanError::TooSlow {
+                    asked,
+                    slowest: fps_of(max_fll),
+                    max_lines: max_fll,
+                });
+            }
+            // Nearest frame length at or above the requested rate (floor of the exact
+            // length), unless that would pass a limit.
+            let exact = PIXEL_RATE_HZ / (f64::from(llp) * asked);
+            let mut fll = ((exact + 1e-9).floor() as u32).clamp(min_fll, max_fll);
+            while fll < max_fll && fps_of(fll) > max_fps * (1.0 + 1e-12) {
+                fll += 1;
+            }
+            (fll, Limit::Request)
+        }
+    };
+
+    // The rolling-shutter calculation.
+    let misalignment = req
+        .misalignment_rows
+        .unwrap_or(MISALIGNMENT_ROWS_1X / f64::from(ds));
+    let skew = misalignment * line_time + req.start_skew_s;
+    let required = skew / (1.0 - req.overlap);
+    let lines_of = |s: f64| (s / line_time - 1e-9).ceil().max(1.0) as u32;
+    let auto_lines = lines_of(required);
+    let exposure_lines = match req.exposure {
+        Exposure::Auto => auto_lines,
+        Exposure::Seconds(s) | Exposure::Preferred(s) => {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(range("exposure", s, "a positive number of seconds"));
+            }
+            let lines = ((s / line_time).round() as u32).max(1);
+            let given = f64::from(lines) * line_time;
+            if given + 1e-15 >= required {
+                lines
+            } else if matches!(req.exposure, Exposure::Preferred(_)) {
+                auto_lines
+            } else {
+                return Err(PlanError::OverlapMissed {
+                    exposure_ms: given * 1e3,
+                    overlap_pct: 100.0 * (1.0 - skew / given).max(0.0),
+                    required_pct: 100.0 * req.overlap,
+                    skew_us: skew * 1e6,
+                    needed_ms: f64::from(auto_lines) * line_time * 1e3,
+                });
+            }
+        }
+    };
+    let margin = u32::from(limits::COARSE_INTEGRATION_TIME_MAX_MARGIN);
+    if exposure_lines + margin > fll {
+        let lengthen = matches!(req.rate, Rate::Max)
+            && !matches!(req.exposure, Exposure::Seconds(_))
+            && exposure_lines + margin <= max_fll;
+        if lengthen {
+            fll = exposure_lines + margin;
+            limited_by = Limit::Exposure;
+        } else {
+            let max_lines = fll.saturating_sub(margin);
+            return Err(PlanError::ExposureTooLong {
+                lines: exposure_lines,
+                exposure_ms: f64::from(exposure_lines) * line_time * 1e3,
+                frame_lines: fll,
+                margin,
+                max_lines,
+                max_ms: f64::from(max_lines) * line_time * 1e3,
+            });
+        }
+    }
+    let fps = fps_of(fll);
+    let exposure_s = f64::from(exposure_lines) * line_time;
+    let gain_code = (512.0 - 512.0 / req.gain).round() as u32;
+    let registers = registers(req, width, height, llp, fll, exposure_lines, gain_code);
+    let i2c_ps: u64 = registers
+        .iter()
+        .map(|r| cci::write_duration(2 + u64::from(r.width)).0 + cci::BUS_FREE.0)
+        .sum();
+    let object_pixel_mm = f64::from(ds) * PIXEL_PITCH_MM / MAGNIFICATION;
+    let span = |n: usize| (n.saturating_sub(1)) as f64 * CAMERA_PITCH_MM / object_pixel_mm;
+    Ok(Plan {
+        name: req.name.clone(),
+        downsample: ds,
+        width,
+        height,
+        crop: c,
+        fps,
+        exposure_s,
+        exposure_lines,
+        line_time_s: line_time,
+        line_length_pck: llp,
+        frame_length_lines: fll,
+        sensor_limited_fps,
+        link_limited_fps,
+        limited_by,
+        exposure_overlap: (1.0 - skew / exposure_s).max(0.0),
+        required_overlap: req.overlap,
+        skew_s: skew,
+        required_exposure_s: required,
+        gain: 512.0 / (512.0 - f64::from(gain_code)),
+        cameras,
+        grid: req.grid,
+        raw_pixel_rate: cameras as f64 * f64::from(width) * f64::from(height) * fps,
+        bytes_per_snapshot,
+        link_bytes_per_s_used: bytes_per_snapshot as f64 * fps,
+        link_bytes_per_s: req.link_bytes_per_s,
+        rows_per_packet: req.rows_per_packet,
+        object_pixel_um: object_pixel_mm * 1e3,
+        composite_width: (span(cols) + f64::from(width)).round() as u32,
+        composite_height: (span(rows) + f64::from(height)).round() as u32,
+        registers,
+        i2c_time_s: i2c_ps as f64 * 1e-12,
+    })
+}
+
+fn registers(
+    req: &ModeRequest,
+    width: u32,
+    height: u32,
+    llp: u32,
+    fll: u32,
+    coarse: u32,
+    gain_code: u32,
+) -> Vec<RegisterWrite> {
+    let c = req.crop;
+    let mut table: Vec<(Register, u32)> = vec![(
+        reg::CSI_DATA_FORMAT,
+        u32::from(ccs::data_format::RAW10_TO_8),
+    )];
+    match req.downsample {
+        1 => table.extend([
+            (reg::BINNING_MODE, 0),
+            (reg::X_ODD_INC, 1),
+            (reg::Y_ODD_INC, 1),
+        ]),
+        ds => table.extend([
+            (reg::BINNING_MODE, 1),
+            (reg::BINNING_TYPE, u32::from(ccs::binning::X2)),
+            (reg::BINNING_WEIGHTING, 1),
+            (reg::X_ODD_INC, if ds == 4 { 3 } else { 1 }),
+            (reg::Y_ODD_INC, if ds == 4 { 3 } else { 1 }),
+        ]),
+    }
+    table.extend([
+        (reg::X_ADDR_START, c.x),
+        (reg::X_ADDR_END, c.x + c.width - 1),
+        (reg::Y_ADDR_START, c.y),
+        (reg::Y_ADDR_END, c.y + c.height - 1),
+        (reg::X_OUTPUT_SIZE, width),
+        (reg::Y_OUTPUT_SIZE, height),
+        (reg::DIGITAL_CROP_IMAGE_WIDTH, width),
+        (reg::DIGITAL_CROP_IMAGE_HEIGHT, height),
+        (reg::LINE_LENGTH_PCK, llp),
+        (reg::FRAME_LENGTH_LINES, fll),
+        (reg::COARSE_INTEGRATION_TIME, coarse),
+        (reg::ANALOGUE_GAIN_CODE_GLOBAL, gain_code),
+    ]);
+    table
+        .into_iter()
+        .map(|(r, value)| RegisterWrite {
+            addr: r.addr,
+            value,
+            width: r.width,
+            name: r.name,
+        })
+        .collect()
+}
+
+impl Plan {
+    /// The register writes as `(Register, value)` pairs of the shared CCS map.
+    pub fn table(&self) -> Vec<(Register, u32)> {
+        self.registers
+            .iter()
+            .filter_map(|w| {
+                ccs::lookup(w.addr)
+                    .filter(|r| r.addr == w.addr)
+                    .map(|r| (*r, w.value))
+            })
+            .collect()
+    }
+}
