@@ -5,6 +5,9 @@
 //! snapshots over the link models with fault injection. Mode planning, device control,
 //! acquisition, storage, scripting and reconstruction join them as they are built.
 
+pub mod acquire;
 pub mod demo;
+pub mod device;
 pub mod plan;
 pub mod sim_demo;
+pub mod store;

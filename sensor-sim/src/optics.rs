@@ -48,7 +48,7 @@ pub fn blur_sigma_mm(h: f64) -> f64 {
 }
 
 /// How a camera deviates from its nominal mounting.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct Pose {
     /// Lateral offset, mm.
     pub dx: f64,

@@ -83,7 +83,7 @@ pub enum SceneError {
 }
 
 /// Target pattern.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Pattern {
     /// Random multi-scale speckle.
@@ -94,7 +94,7 @@ pub enum Pattern {
 }
 
 /// The flat target.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Surface {
     /// Pattern.
@@ -119,7 +119,7 @@ impl Default for Surface {
 }
 
 /// Lighting geometry.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum LightMode {
     /// Light from above; the target and animals reflect.
@@ -130,7 +130,7 @@ pub enum LightMode {
 }
 
 /// Illumination.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Illumination {
     /// Reflection or transmission.
@@ -152,7 +152,7 @@ impl Default for Illumination {
 }
 
 /// A gauge block.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Block {
     /// Centre, mm.
@@ -164,7 +164,7 @@ pub struct Block {
 }
 
 /// An arena filled with water.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Water {
     /// Water depth, mm.
@@ -184,7 +184,7 @@ pub enum OrganismKind {
 }
 
 /// One animal and its motion.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Organism {
     /// Kind.
@@ -230,7 +230,7 @@ pub struct OrganismState {
 }
 
 /// A scene.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scene {
     /// Name.

@@ -224,6 +224,10 @@ pub struct Plan {
     pub skew_s: f64,
     /// Least exposure meeting the overlap, seconds.
     pub required_exposure_s: f64,
+    /// Misalignment of corresponding rows assumed, output rows.
+    pub misalignment_rows: f64,
+    /// Cross-sensor start skew assumed, seconds.
+    pub start_skew_s: f64,
     /// Analogue gain.
     pub gain: f64,
     /// Cameras.
@@ -530,6 +534,8 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
         required_overlap: req.overlap,
         skew_s: skew,
         required_exposure_s: required,
+        misalignment_rows: misalignment,
+        start_skew_s: req.start_skew_s,
         gain: 512.0 / (512.0 - f64::from(gain_code)),
         cameras,
         grid: req.grid,

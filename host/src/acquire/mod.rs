@@ -1,0 +1,185 @@
+//! Acquisition: a running instrument (or a raw link recording) through the pipeline into a
+//! sink, with the account of what arrived.
+//!
+//! - [`frame`]: camera-frame and snapshot assembly, completeness and defects.
+//! - [`pipeline`]: the tokio stages and their queues, sinks, counters.
+//! - [`acquire`] and [`replay`] here: the two ways in.
+
+pub mod frame;
+pub mod pipeline;
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use bytes::Bytes;
+use fpga_proto::link::clock::{Clock, SystemClock};
+use fpga_proto::link::{LinkError, LinkRx};
+
+use crate::device::{DeviceError, Mcam};
+pub use frame::{CameraFrame, Defects, Snapshot};
+pub use pipeline::{
+    AcquireError, AcquireStats, MemorySink, NullSink, Outcome, PipelineConfig, SinkError,
+    SnapshotSink,
+};
+
+/// Options of an acquisition.
+#[derive(Debug, Clone, Default)]
+pub struct AcquireOptions {
+    /// Write the raw link bytes here.
+    pub record_raw: Option<PathBuf>,
+    /// Show a progress bar.
+    pub progress: bool,
+    /// Stop cleanly on Ctrl-C.
+    pub ctrl_c: bool,
+    /// The host clock for frame timestamps (`None`: the system clock from now).
+    pub clock: Option<Arc<dyn Clock>>,
+}
+
+fn clock_or_now(c: &Option<Arc<dyn Clock>>) -> Arc<dyn Clock> {
+    c.clone()
+        .unwrap_or_else(|| Arc::new(SystemClock::new(std::time::Instant::now())))
+}
+
+/// Why an acquisition failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// Device control failed.
+    #[error(transparent)]
+    Device(#[from] DeviceError),
+    /// The pipeline failed (the store holds what arrived before).
+    #[error(transparent)]
+    Acquire(#[from] AcquireError),
+    /// A raw recording could not be read.
+    #[error("cannot read {path}: {message}")]
+    Read {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+}
+
+/// Seconds of link silence after which a running acquisition gives up (the simulator
+/// rendering scene pixels delivers a few snapshots per second on a small array).
+const IDLE_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// Acquire `snapshots` snapshots in the applied mode into `sink`; the stop flag ends it early
+/// (the sink is finished either way).
+pub fn acquire(
+    mcam: &mut Mcam,
+    snapshots: u64,
+    sink: Box<dyn SnapshotSink>,
+    options: &AcquireOptions,
+    stop: Arc<AtomicBool>,
+) -> Result<AcquireStats, RunError> {
+    let plan = mcam.plan().cloned().ok_or(DeviceError::NoPlan)?;
+    let link = mcam.take_stream()?;
+    let config = PipelineConfig {
+        cameras: plan.cameras,
+        expected: mcam.present(),
+        size: Some((plan.width as u16, plan.height as u16)),
+        snapshots: Some(snapshots),
+        idle_timeout: Some(IDLE_TIMEOUT),
+        record_raw: options.record_raw.clone(),
+        progress: options.progress,
+        ctrl_c: options.ctrl_c,
+    };
+    if let Err(e) = mcam.start() {
+        mcam.return_stream(link);
+        return Err(e.into());
+    }
+    tracing::info!(mode = %plan.name, snapshots, "acquiring");
+    let out = pipeline::run(link, sink, config, stop, clock_or_now(&options.clock));
+    mcam.return_stream(out.link);
+    let stopped = mcam.stop();
+    out.result?;
+    stopped?;
+    tracing::info!(
+        complete = out.stats.frames_complete,
+        incomplete = out.stats.frames_incomplete,
+        "acquired"
+    );
+    Ok(out.stats)
+}
+
+/// A raw link recording read as a link: chunks of the file, then `Closed`.
+#[derive(Debug)]
+pub struct FileRx {
+    file: std::fs::File,
+    chunk: usize,
+}
+
+impl FileRx {
+    /// Open `path`, reading `chunk` bytes at a time.
+    pub fn open(path: &Path, chunk: usize) -> std::io::Result<Self> {
+        Ok(Self {
+            file: std::fs::File::open(path)?,
+            chunk: chunk.max(1),
+        })
+    }
+}
+
+impl LinkRx for FileRx {
+    fn recv(&mut self, _timeout: Duration) -> Result<Bytes, LinkError> {
+        let mut buf = vec![0u8; self.chunk];
+        let n = self.file.read(&mut buf).map_err(|source| LinkError::Io {
+            op: "read recording",
+            source,
+        })?;
+        if n == 0 {
+            return Err(LinkError::Closed);
+        }
+        buf.truncate(n);
+        Ok(Bytes::from(buf))
+    }
+}
+
+/// What a replay needs to know about the recording.
+#[derive(Debug, Clone)]
+pub struct ReplayConfig {
+    /// Camera slots.
+    pub cameras: usize,
+    /// Cameras expected (bit per camera); `None`: all slots.
+    pub expected: Option<u64>,
+    /// Frame size, if known (used for frames whose start record was lost).
+    pub size: Option<(u16, u16)>,
+    /// Stop after this many snapshots.
+    pub snapshots: Option<u64>,
+}
+
+/// Rebuild the frames of a raw link recording offline into `sink`.
+pub fn replay(
+    path: &Path,
+    config: &ReplayConfig,
+    sink: Box<dyn SnapshotSink>,
+    clock: Arc<dyn Clock>,
+) -> Result<AcquireStats, RunError> {
+    let link = FileRx::open(path, 1 << 20).map_err(|e| RunError::Read {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let expected = config
+        .expected
+        .unwrap_or(if config.cameras >= 64 { u64::MAX } else { (1u64 << config.cameras) - 1 });
+    let out = pipeline::run(
+        Box::new(link),
+        sink,
+        PipelineConfig {
+            cameras: config.cameras,
+            expected,
+            size: config.size,
+            snapshots: config.snapshots,
+            idle_timeout: None,
+            record_raw: None,
+            progress: false,
+            ctrl_c: false,
+        },
+        Arc::new(AtomicBool::new(false)),
+        clock,
+    );
+    out.result?;
+    Ok(out.stats)
+}

@@ -1,0 +1,402 @@
+//! The acquisition pipeline on tokio: link reader -> decoder -> frame and snapshot assembly
+//! -> sink, with bounded queues between the stages.
+//!
+//! Queue policy: both queues (received buffers, 64 deep; snapshots, 8 deep) apply
+//! backpressure. A slow sink slows the decoder, which slows the reader, which leaves data in
+//! the link: the in-process ring and the sockets hold it, and a board's DMA ring overflows
+//! and says so in its own counters (`fifo_overflows`, `rows_dropped`) and in the frames it
+//! marks. Nothing is dropped silently on the host.
+//!
+//! The pipeline ends when the requested number of snapshots has been released, when the link
+//! closes (a replayed file ends), after the link has been quiet for the idle timeout, or when
+//! the stop flag (Ctrl-C) is raised; then whatever is still open is released, marked, and the
+//! sink is finished.
+
+use std::io::Write;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use bytes::Bytes;
+use fpga_proto::decoder::{Decoder, DecoderStats};
+use fpga_proto::link::clock::Clock;
+use fpga_proto::link::{LinkError, LinkRx};
+use serde::Serialize;
+use tokio::sync::mpsc;
+
+use super::frame::{AssemblyStats, Assembler, Snapshot};
+use crate::plan::PIXEL_RATE_HZ;
+
+/// Where snapshots go.
+pub trait SnapshotSink: Send {
+    /// Take one snapshot (its index in this acquisition is `index`).
+    fn write(&mut self, index: u64, snapshot: &Snapshot) -> Result<(), SinkError>;
+    /// The acquisition is over; `stats` is its final account.
+    fn finish(&mut self, stats: &AcquireStats) -> Result<(), SinkError>;
+}
+
+/// A sink failed.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct SinkError(pub String);
+
+/// A sink that keeps nothing (benchmarks, link tests).
+#[derive(Debug, Default)]
+pub struct NullSink;
+
+impl SnapshotSink for NullSink {
+    fn write(&mut self, _: u64, _: &Snapshot) -> Result<(), SinkError> {
+        Ok(())
+    }
+    fn finish(&mut self, _: &AcquireStats) -> Result<(), SinkError> {
+        Ok(())
+    }
+}
+
+/// A sink that keeps every snapshot in memory (tests, scripts on small arrays); clone it to
+/// keep a handle on what it collects.
+#[derive(Debug, Default, Clone)]
+pub struct MemorySink {
+    /// The snapshots, in order.
+    pub snapshots: Arc<std::sync::Mutex<Vec<Snapshot>>>,
+}
+
+impl MemorySink {
+    /// The snapshots collected so far.
+    pub fn take(&self) -> Vec<Snapshot> {
+        std::mem::take(&mut *self.snapshots.lock().unwrap_or_else(|p| p.into_inner()))
+    }
+}
+
+impl SnapshotSink for MemorySink {
+    fn write(&mut self, _: u64, s: &Snapshot) -> Result<(), SinkError> {
+        self.snapshots
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(s.clone());
+        Ok(())
+    }
+    fn finish(&mut self, _: &AcquireStats) -> Result<(), SinkError> {
+        Ok(())
+    }
+}
+
+/// How to run.
+#[derive(Debug, Clone)]
+pub struct PipelineConfig {
+    /// Camera slots.
+    pub cameras: usize,
+    /// Cameras expected to stream (bit per camera).
+    pub expected: u64,
+    /// Planned frame size `(width, height)`.
+    pub size: Option<(u16, u16)>,
+    /// Stop after this many snapshots.
+    pub snapshots: Option<u64>,
+    /// End when the link has been quiet this long (`None`: wait for it to close).
+    pub idle_timeout: Option<Duration>,
+    /// Write every byte fed to the decoder here.
+    pub record_raw: Option<std::path::PathBuf>,
+    /// Show a progress bar on the terminal.
+    pub progress: bool,
+    /// Stop cleanly on Ctrl-C.
+    pub ctrl_c: bool,
+}
+
+/// The account of an acquisition.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct AcquireStats {
+    /// Camera frames that arrived whole and verified.
+    pub frames_complete: u64,
+    /// Camera frames delivered marked incomplete.
+    pub frames_incomplete: u64,
+    /// Camera frames that never arrived (expected camera absent from a snapshot).
+    pub frames_dropped: u64,
+    /// Snapshots released.
+    pub snapshots: u64,
+    /// Snapshots with every camera complete.
+    pub snapshots_complete: u64,
+    /// Bytes received from the link.
+    pub bytes: u64,
+    /// Pixels of complete frames per second of acquisition, in billions.
+    pub gigapixels_per_s: f64,
+    /// Largest spread of the cameras' frame-start timestamps within one snapshot, seconds.
+    pub start_skew_s: f64,
+    /// Host seconds from start to finish.
+    pub elapsed_s: f64,
+    /// Stopped by the stop flag (Ctrl-C) rather than by count or end of stream.
+    pub interrupted: bool,
+    /// Rows missing from incomplete frames.
+    pub rows_missing: u64,
+    /// Decoder counters.
+    pub decoder: DecoderStats,
+    /// Assembly counters.
+    pub assembly: AssemblyStats,
+}
+
+/// Why the pipeline failed (what was captured up to then is in the sink).
+#[derive(Debug, thiserror::Error)]
+pub enum AcquireError {
+    /// The link failed.
+    #[error("stream link: {0}")]
+    Link(LinkError),
+    /// The sink failed.
+    #[error("storage: {0}")]
+    Sink(#[from] SinkError),
+    /// The raw recording could not be written.
+    #[error("raw recording {path}: {message}")]
+    Record {
+        /// File.
+        path: std::path::PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// The runtime could not start or a stage panicked.
+    #[error("pipeline: {0}")]
+    Runtime(String),
+}
+
+/// What a pipeline run gives back, whatever happened: its account, the link, and how it ended
+/// (what was captured before an error is in the sink, which has been finished).
+pub struct Outcome {
+    /// The account.
+    pub stats: AcquireStats,
+    /// The link, for the next acquisition.
+    pub link: Box<dyn LinkRx>,
+    /// `Err` if a stage failed.
+    pub result: Result<(), AcquireError>,
+}
+
+fn account(stats: &mut AcquireStats, s: &Snapshot, width_height: &mut u64) {
+    stats.snapshots += 1;
+    stats.frames_dropped += s.missing_cameras.len() as u64;
+    for f in s.frames.iter().flatten() {
+        if f.is_complete() {
+            stats.frames_complete += 1;
+            *width_height += u64::from(f.width) * u64::from(f.height);
+        } else {
+            stats.frames_incomplete += 1;
+            stats.rows_missing += f
+                .defects()
+                .missing_rows
+                .iter()
+                .map(|r| u64::from(r.end - r.start))
+                .sum::<u64>();
+        }
+    }
+    if s.is_complete() {
+        stats.snapshots_complete += 1;
+    }
+    stats.start_skew_s = stats
+        .start_skew_s
+        .max(s.start_spread_cycles() as f64 / PIXEL_RATE_HZ);
+}
+
+/// Run the pipeline on `link` into `sink` until it ends (see the module docs).
+pub fn run(
+    link: Box<dyn LinkRx>,
+    sink: Box<dyn SnapshotSink>,
+    config: PipelineConfig,
+    stop: Arc<AtomicBool>,
+    clock: Arc<dyn Clock>,
+) -> Outcome {
+    match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt.block_on(pipeline(link, sink, config, stop, clock)),
+        Err(e) => Outcome {
+            stats: AcquireStats::default(),
+            link,
+            result: Err(AcquireError::Runtime(e.to_string())),
+        },
+    }
+}
+
+async fn pipeline(
+    mut link: Box<dyn LinkRx>,
+    mut sink: Box<dyn SnapshotSink>,
+    config: PipelineConfig,
+    stop: Arc<AtomicBool>,
+    clock: Arc<dyn Clock>,
+) -> Outcome {
+    let mut recorder = match &config.record_raw {
+        Some(path) => match std::fs::File::create(path) {
+            Ok(f) => Some((path.clone(), std::io::BufWriter::new(f))),
+            Err(e) => {
+                return Outcome {
+                    stats: AcquireStats::default(),
+                    link,
+                    result: Err(AcquireError::Record {
+                        path: path.clone(),
+                        message: e.to_string(),
+                    }),
+                };
+            }
+        },
+        None => None,
+    };
+    let t0 = clock.now();
+    let ns = {
+        let clock = clock.clone();
+        move || clock.now().saturating_sub(t0).as_nanos() as u64
+    };
+    let (raw_tx, mut raw_rx) = mpsc::channel::<Bytes>(64);
+    let (snap_tx, mut snap_rx) = mpsc::channel::<(u64, Snapshot)>(8);
+    if config.ctrl_c {
+        let flag = stop.clone();
+        tokio::spawn(async move {
+            if tokio::signal::ctrl_c().await.is_ok() {
+                tracing::warn!("interrupted: stopping and finalizing the store");
+                flag.store(true, Ordering::Relaxed);
+            }
+        });
+    }
+    // Stage 1: the link (blocking reads) into the buffer queue.
+    let reader_stop = stop.clone();
+    let idle = config.idle_timeout;
+    let reader = tokio::task::spawn_blocking(move || {
+        let poll = Duration::from_millis(20);
+        let mut quiet = Duration::ZERO;
+        let result = loop {
+            if reader_stop.load(Ordering::Relaxed) {
+                break Ok(());
+            }
+            match link.recv(poll) {
+                Ok(b) => {
+                    quiet = Duration::ZERO;
+                    if raw_tx.blocking_send(b).is_err() {
+                        break Ok(()); // the decoder has all it wants
+                    }
+                }
+                Err(LinkError::Timeout { .. }) => {
+                    quiet += poll;
+                    if idle.is_some_and(|i| quiet >= i) {
+                        break Ok(());
+                    }
+                }
+                Err(LinkError::Closed) => break Ok(()),
+                Err(e) => break Err(e),
+            }
+        };
+        (link, result)
+    });
+    // Stage 3: the sink (blocking writes), with the progress bar.
+    let progress = if config.progress {
+        let bar = indicatif::ProgressBar::new(config.snapshots.unwrap_or(0));
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} {pos}/{len} snapshots [{elapsed_precise}] {per_sec} {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let bar = progress.clone();
+    let writer = tokio::task::spawn_blocking(move || {
+        let mut result = Ok(());
+        let mut incomplete = 0u64;
+        while let Some((i, s)) = snap_rx.blocking_recv() {
+            if !s.is_complete() {
+                incomplete += 1;
+            }
+            if result.is_ok() {
+                result = sink.write(i, &s);
+            }
+            bar.inc(1);
+            bar.set_message(format!("{incomplete} incomplete"));
+        }
+        (sink, result)
+    });
+    // Stage 2 (here): decode and assemble.
+    let mut decoder = Decoder::new();
+    let mut assembler = Assembler::new(config.cameras, config.expected, config.size);
+    let mut stats = AcquireStats::default();
+    let mut pixels = 0u64;
+    let mut released = 0u64;
+    let want = config.snapshots.unwrap_or(u64::MAX);
+    let mut record_error = None;
+    'feed: while let Some(b) = raw_rx.recv().await {
+        stats.bytes += b.len() as u64;
+        if let Some((path, w)) = recorder.as_mut()
+            && let Err(e) = tokio::task::block_in_place(|| w.write_all(&b))
+        {
+            record_error = Some(AcquireError::Record {
+                path: path.clone(),
+                message: e.to_string(),
+            });
+            break;
+        }
+        decoder.feed(b, &mut |p| assembler.push(p, ns()));
+        while let Some(s) = assembler.pop() {
+            account(&mut stats, &s, &mut pixels);
+            if snap_tx.send((released, s)).await.is_err() {
+                break 'feed;
+            }
+            released += 1;
+            if released >= want {
+                break 'feed;
+            }
+        }
+    }
+    // Stop the reader (it sees the closed queue or the flag) before finishing.
+    drop(raw_rx);
+    stats.interrupted = stop.load(Ordering::Relaxed);
+    if released < want {
+        decoder.finish(&mut |p| assembler.push(p, ns()));
+        assembler.finish();
+        while let Some(s) = assembler.pop() {
+            if released >= want {
+                break;
+            }
+            account(&mut stats, &s, &mut pixels);
+            if snap_tx.send((released, s)).await.is_err() {
+                break;
+            }
+            released += 1;
+        }
+    }
+    drop(snap_tx);
+    if let Some((path, mut w)) = recorder
+        && let Err(e) = w.flush()
+        && record_error.is_none()
+    {
+        record_error = Some(AcquireError::Record {
+            path,
+            message: e.to_string(),
+        });
+    }
+    stats.decoder = *decoder.stats();
+    stats.assembly = assembler.stats();
+    let elapsed = clock.now().saturating_sub(t0).as_secs_f64();
+    stats.elapsed_s = elapsed;
+    stats.gigapixels_per_s = if elapsed > 0.0 {
+        pixels as f64 / elapsed / 1e9
+    } else {
+        0.0
+    };
+    // Neither stage can panic on data; a join error means a bug, and loses the link.
+    let (link, read) = match reader.await {
+        Ok(r) => r,
+        Err(e) => panic!("the link reader failed: {e}"),
+    };
+    let (mut sink, wrote) = match writer.await {
+        Ok(r) => r,
+        Err(e) => panic!("the sink stage failed: {e}"),
+    };
+    progress.finish_and_clear();
+    // The sink is finished whatever went wrong, so the store is consistent.
+    let finished = sink.finish(&stats);
+    let result = wrote
+        .and(finished)
+        .map_err(AcquireError::from)
+        .and(record_error.map_or(Ok(()), Err))
+        .and(read.map_err(AcquireError::Link));
+    Outcome {
+        stats,
+        link,
+        result,
+    }
+}

@@ -1,0 +1,458 @@
+//! Device control: the [`Mcam`] handle, opened from an address ([`Uri`]), with one API for the
+//! simulated instrument, a `firmware-shim` process, a serial control line and a USB board:
+//! identify the sensors, apply a [`Plan`], set exposure and gain, start, stop, read counters,
+//! and hand the stream link to the acquisition pipeline.
+
+mod sim;
+pub mod uri;
+
+use std::time::Duration;
+
+use fpga_proto::link::control::{ClientError, ControlClient};
+use fpga_proto::link::{LinkError, LinkRx, LinkTx, serial, unix, usb};
+use fpga_proto::wire::control::{
+    DeviceStatus, Request, ResponseBody, ResponseFrame, Status, StreamConfig, Target,
+    WriteRegister,
+};
+use fpga_proto::wire::stream::PixelFormat;
+use sensor_sim::optics::{Array, ArrayConfig};
+use sensor_sim::scene::Scene;
+use serde::Serialize;
+
+use crate::plan::{self, Exposure, ModeRequest, Plan, PlanError};
+pub use uri::{SimSpec, Uri, UriError};
+
+/// Why a device operation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum DeviceError {
+    /// The address is malformed.
+    #[error(transparent)]
+    Uri(#[from] UriError),
+    /// A link could not be opened or failed.
+    #[error("link: {0}")]
+    Link(#[from] LinkError),
+    /// The control client got no usable answer.
+    #[error(transparent)]
+    Control(#[from] ClientError),
+    /// The firmware refused a request.
+    #[error("the instrument answered {opcode} with {status:?}{}", camera_note(*status, *detail))]
+    Refused {
+        /// What was asked.
+        opcode: &'static str,
+        /// The answer.
+        status: Status,
+        /// Its detail byte (the camera of a NACK).
+        detail: u8,
+    },
+    /// The answer had an unexpected body.
+    #[error("unexpected answer to {0}")]
+    Unexpected(&'static str),
+    /// The simulated instrument could not be built.
+    #[error("simulated instrument: {0}")]
+    Sim(String),
+    /// The grid behind the link is unknown or inconsistent.
+    #[error("{0}")]
+    Grid(String),
+    /// A plan was refused.
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    /// Something needs a plan first.
+    #[error("no mode applied yet: apply a plan first")]
+    NoPlan,
+    /// The stream link is in use by an acquisition.
+    #[error("the stream link is in use")]
+    StreamBusy,
+}
+
+fn camera_note(status: Status, detail: u8) -> String {
+    if status == Status::Nack {
+        format!(" (camera {detail})")
+    } else {
+        String::new()
+    }
+}
+
+/// What the instrument says about itself.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Identity {
+    /// The address it was opened with.
+    pub uri: String,
+    /// Camera slots the firmware drives.
+    pub slots: u8,
+    /// Cameras present and streaming-capable.
+    pub present: u64,
+    /// Firmware version.
+    pub firmware: [u16; 3],
+    /// Model id read from each present camera, `(camera, model_id)`.
+    pub models: Vec<(u8, u32)>,
+    /// Camera grid, rows x columns.
+    pub grid: (usize, usize),
+}
+
+/// What a simulated instrument is looking at: the ground truth a store keeps.
+#[derive(Debug, Clone)]
+pub struct SimTruth {
+    /// The scene.
+    pub scene: Scene,
+    /// The instrument's geometry (fixed by the seed).
+    pub geometry: Array,
+    /// The seed.
+    pub seed: u64,
+}
+
+type Client = ControlClient<Box<dyn LinkTx>, Box<dyn LinkRx>>;
+
+/// An open instrument.
+pub struct Mcam {
+    uri: String,
+    client: Client,
+    stream: Option<Box<dyn LinkRx>>,
+    grid: (usize, usize),
+    slots: u8,
+    present: u64,
+    firmware: [u16; 3],
+    plan: Option<Plan>,
+    truth: Option<SimTruth>,
+    // Dropped last: stops the simulator thread after the links are gone.
+    _sim: Option<sim::SimInstrument>,
+}
+
+impl std::fmt::Debug for Mcam {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Mcam")
+            .field("uri", &self.uri)
+            .field("grid", &self.grid)
+            .field("present", &format_args!("{:#x}", self.present))
+            .finish_non_exhaustive()
+    }
+}
+
+/// Control timeout per attempt, and attempts.
+const CONTROL_TIMEOUT: Duration = Duration::from_millis(500);
+const CONTROL_ATTEMPTS: u32 = 4;
+
+impl Mcam {
+    /// Open the instrument at `uri` and ask who it is.
+    pub fn open(uri: &str) -> Result<Self, DeviceError> {
+        let parsed = Uri::parse(uri)?;
+        let (tx, rx, stream, grid, sim, truth): (
+            Box<dyn LinkTx>,
+            Box<dyn LinkRx>,
+            Box<dyn LinkRx>,
+            Option<(usize, usize)>,
+            Option<sim::SimInstrument>,
+            Option<SimTruth>,
+        ) = match &parsed {
+            Uri::Sim(spec) => {
+                let (instrument, links, scene) = sim::SimInstrument::start(spec)?;
+                let geometry = Array::new(ArrayConfig {
+                    rows: spec.grid.0,
+                    cols: spec.grid.1,
+                    seed: spec.seed,
+                    ..ArrayConfig::default()
+                });
+                (
+                    Box::new(links.control_tx),
+                    Box::new(links.control_rx),
+                    Box::new(links.stream_rx),
+                    Some(spec.grid),
+                    Some(instrument),
+                    Some(SimTruth {
+                        scene,
+                        geometry,
+                        seed: spec.seed,
+                    }),
+                )
+            }
+            Uri::Unix {
+                control,
+                stream,
+                grid,
+            } => {
+                let (tx, rx) = unix::connect(control)?;
+                let (_stx, srx) = unix::connect(stream)?;
+                (Box::new(tx), Box::new(rx), Box::new(srx), *grid, None, None)
+            }
+            Uri::Serial {
+                device,
+                baud,
+                stream,
+                grid,
+            } => {
+                let (tx, rx) = serial::open(device, *baud)?;
+                let (_stx, srx) = unix::connect(stream)?;
+                (Box::new(tx), Box::new(rx), Box::new(srx), *grid, None, None)
+            }
+            Uri::Usb { vid, pid, grid } => {
+                let ctx = usb::context()?;
+                let (tx, rx) = usb::open(&ctx, usb::UsbConfig::new(*vid, *pid))?;
+                let (_stx, srx) = usb::open(
+                    &ctx,
+                    usb::UsbConfig {
+                        endpoint_in: 0x82,
+                        endpoint_out: 0x02,
+                        ..usb::UsbConfig::new(*vid, *pid)
+                    },
+                )?;
+                (Box::new(tx), Box::new(rx), Box::new(srx), *grid, None, None)
+            }
+        };
+        let mut client = ControlClient::new(tx, rx, CONTROL_TIMEOUT, CONTROL_ATTEMPTS);
+        let ping = ask(&mut client, Request::Ping, "Ping")?;
+        let ResponseBody::Ping(info) = ping.body else {
+            return Err(DeviceError::Unexpected("Ping"));
+        };
+        let grid = match grid {
+            Some(g) => g,
+            None if info.camera_slots == 54 => (9, 6),
+            None => {
+                return Err(DeviceError::Grid(format!(
+                    "the instrument drives {} camera slots; say how they are arranged with cameras=RxC in the address",
+                    info.camera_slots
+                )));
+            }
+        };
+        if grid.0 * grid.1 != usize::from(info.camera_slots) {
+            return Err(DeviceError::Grid(format!(
+                "a {}x{} grid is {} cameras but the instrument drives {} slots",
+                grid.0,
+                grid.1,
+                grid.0 * grid.1,
+                info.camera_slots
+            )));
+        }
+        Ok(Self {
+            uri: uri.to_string(),
+            client,
+            stream: Some(stream),
+            grid,
+            slots: info.camera_slots,
+            present: info.present,
+            firmware: info.firmware,
+            plan: None,
+            truth,
+            _sim: sim,
+        })
+    }
+
+    /// The address this was opened with.
+    pub fn uri(&self) -> &str {
+        &self.uri
+    }
+
+    /// Camera grid.
+    pub fn grid(&self) -> (usize, usize) {
+        self.grid
+    }
+
+    /// Cameras present (bit per camera).
+    pub fn present(&self) -> u64 {
+        self.present
+    }
+
+    /// The plan applied last.
+    pub fn plan(&self) -> Option<&Plan> {
+        self.plan.as_ref()
+    }
+
+    /// Ground truth, for a simulated instrument.
+    pub fn truth(&self) -> Option<&SimTruth> {
+        self.truth.as_ref()
+    }
+
+    /// Ping and read every present sensor's model id.
+    pub fn identify(&mut self) -> Result<Identity, DeviceError> {
+        let r = ask(
+            &mut self.client,
+            Request::ReadRegister(fpga_proto::wire::control::ReadRegister {
+                target: Target::All,
+                addr: ccs::reg::SENSOR_MODEL_ID.addr,
+                width: ccs::reg::SENSOR_MODEL_ID.width,
+            }),
+            "ReadRegister",
+        )?;
+        let ResponseBody::Cameras(c) = r.body else {
+            return Err(DeviceError::Unexpected("ReadRegister"));
+        };
+        Ok(Identity {
+            uri: self.uri.clone(),
+            slots: self.slots,
+            present: self.present,
+            firmware: self.firmware,
+            models: c
+                .results
+                .iter()
+                .filter(|r| r.status == Status::Ok as u8)
+                .map(|r| (r.camera, r.value))
+                .collect(),
+            grid: self.grid,
+        })
+    }
+
+    /// Plan `request` for this instrument's grid (the request's grid is replaced).
+    pub fn plan_for(&self, request: &ModeRequest) -> Result<Plan, DeviceError> {
+        let mut r = request.clone();
+        r.grid = self.grid;
+        Ok(plan::plan(&r)?)
+    }
+
+    /// Apply a plan: stop streaming, configure the packetizer, write every register to every
+    /// present sensor (lockstep). The plan must be for this grid.
+    pub fn apply(&mut self, plan: &Plan) -> Result<(), DeviceError> {
+        if plan.grid != self.grid {
+            return Err(DeviceError::Grid(format!(
+                "the plan is for a {}x{} grid, the instrument is {}x{}",
+                plan.grid.0, plan.grid.1, self.grid.0, self.grid.1
+            )));
+        }
+        self.stop()?;
+        ask(
+            &mut self.client,
+            Request::ConfigureStream(StreamConfig {
+                rows_per_packet: plan.rows_per_packet,
+                pixel_format: PixelFormat::Raw8 as u8,
+                enabled: self.present,
+            }),
+            "ConfigureStream",
+        )?;
+        for w in &plan.registers {
+            self.write(w.addr, w.width, w.value)?;
+        }
+        self.plan = Some(plan.clone());
+        Ok(())
+    }
+
+    fn write(&mut self, addr: u16, width: u8, value: u32) -> Result<(), DeviceError> {
+        let bytes = value.to_be_bytes();
+        let data = bytes[4 - usize::from(width.clamp(1, 4))..].to_vec();
+        ask(
+            &mut self.client,
+            Request::WriteRegister(WriteRegister {
+                target: Target::All,
+                addr,
+                data,
+            }),
+            "WriteRegister",
+        )?;
+        Ok(())
+    }
+
+    /// Change the exposure of the applied mode (checked by re-planning: it must fit the frame
+    /// and meet the overlap). Returns the new plan.
+    pub fn set_exposure(&mut self, seconds: f64) -> Result<Plan, DeviceError> {
+        self.replan(|r| r.exposure = Exposure::Seconds(seconds))
+    }
+
+    /// Change the analogue gain of the applied mode. Returns the new plan.
+    pub fn set_gain(&mut self, gain: f64) -> Result<Plan, DeviceError> {
+        self.replan(|r| r.gain = gain)
+    }
+
+    fn replan(&mut self, change: impl FnOnce(&mut ModeRequest)) -> Result<Plan, DeviceError> {
+        let old = self.plan.clone().ok_or(DeviceError::NoPlan)?;
+        let mut r = request_of(&old);
+        change(&mut r);
+        let new = plan::plan(&r)?;
+        // Only what changed goes over the bus (the exposure and gain registers latch at the
+        // next frame, so this is safe while streaming).
+        for (a, b) in new.registers.iter().zip(&old.registers) {
+            if a.value != b.value || a.addr != b.addr {
+                self.write(a.addr, a.width, a.value)?;
+            }
+        }
+        self.plan = Some(new.clone());
+        Ok(new)
+    }
+
+    /// Start streaming on every present camera.
+    pub fn start(&mut self) -> Result<(), DeviceError> {
+        ask(
+            &mut self.client,
+            Request::StreamStart(Target::All),
+            "StreamStart",
+        )?;
+        Ok(())
+    }
+
+    /// Stop streaming, and discard whatever the stream link still holds (the frame in flight
+    /// finishes on the sensors), so the next acquisition starts clean.
+    pub fn stop(&mut self) -> Result<(), DeviceError> {
+        ask(&mut self.client, Request::StreamStop(Target::All), "StreamStop")?;
+        if let Some(s) = self.stream.as_mut() {
+            drain(s.as_mut());
+        }
+        Ok(())
+    }
+
+    /// The firmware's counters.
+    pub fn status(&mut self) -> Result<DeviceStatus, DeviceError> {
+        let r = ask(&mut self.client, Request::GetStatus, "GetStatus")?;
+        match r.body {
+            ResponseBody::Status(s) => Ok(s),
+            _ => Err(DeviceError::Unexpected("GetStatus")),
+        }
+    }
+
+    /// Zero the firmware's counters.
+    pub fn reset_counters(&mut self) -> Result<(), DeviceError> {
+        ask(&mut self.client, Request::ResetCounters, "ResetCounters")?;
+        Ok(())
+    }
+
+    /// Take the stream link (for the acquisition pipeline); give it back with
+    /// [`Mcam::return_stream`].
+    pub fn take_stream(&mut self) -> Result<Box<dyn LinkRx>, DeviceError> {
+        self.stream.take().ok_or(DeviceError::StreamBusy)
+    }
+
+    /// Give the stream link back.
+    pub fn return_stream(&mut self, stream: Box<dyn LinkRx>) {
+        self.stream = Some(stream);
+    }
+}
+
+/// Read and drop stream bytes until the link has been quiet for 100 ms (at most 5 s).
+fn drain(s: &mut dyn LinkRx) {
+    let started = std::time::Instant::now();
+    while started.elapsed() < Duration::from_secs(5) {
+        match s.recv(Duration::from_millis(100)) {
+            Ok(_) => {}
+            Err(_) => return,
+        }
+    }
+}
+
+/// The request a plan came from (enough to re-plan it with one thing changed).
+pub fn request_of(p: &Plan) -> ModeRequest {
+    ModeRequest {
+        name: p.name.clone(),
+        crop: p.crop,
+        downsample: p.downsample,
+        rate: plan::Rate::Fps(p.fps),
+        exposure: Exposure::Seconds(p.exposure_s),
+        overlap: p.required_overlap,
+        misalignment_rows: Some(p.misalignment_rows),
+        start_skew_s: p.start_skew_s,
+        grid: p.grid,
+        link_bytes_per_s: p.link_bytes_per_s,
+        line_length_pck: Some(p.line_length_pck),
+        gain: p.gain,
+        rows_per_packet: p.rows_per_packet,
+    }
+}
+
+fn ask(
+    client: &mut Client,
+    request: Request,
+    opcode: &'static str,
+) -> Result<ResponseFrame, DeviceError> {
+    let r = client.request(request)?;
+    if r.status != Status::Ok {
+        return Err(DeviceError::Refused {
+            opcode,
+            status: r.status,
+            detail: r.detail,
+        });
+    }
+    Ok(r)
+}

@@ -1,0 +1,149 @@
+//! The in-process simulated instrument behind the same links a real one has: a thread runs
+//! the firmware ([`Instrument`]) in simulated time, answers control frames from one ring and
+//! writes the packet stream into another. The host cannot tell it from a board except by the
+//! address it opened.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use firmware_shim::bringup::FaultPolicy;
+use firmware_shim::instrument::{Instrument, InstrumentConfig, Pixels};
+use fpga_proto::link::ring::{self, Overflow, RingConfig, RingRx, RingTx};
+use fpga_proto::link::{LinkError, LinkRx, LinkTx};
+use sensor_sim::SimTime;
+use sensor_sim::scene::Scene;
+
+use super::DeviceError;
+use super::uri::SimSpec;
+
+/// Simulated time run per loop turn.
+const STEP: SimTime = SimTime::from_us(500);
+
+/// The running simulated instrument: its thread and the host's ends of its links.
+#[derive(Debug)]
+pub struct SimInstrument {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+/// The host's ends of the simulated instrument's links.
+pub struct SimLinks {
+    /// Control requests out.
+    pub control_tx: RingTx,
+    /// Control responses in.
+    pub control_rx: RingRx,
+    /// Packet stream in.
+    pub stream_rx: RingRx,
+}
+
+fn small_ring() -> RingConfig {
+    RingConfig {
+        buffers: 64,
+        buffer_size: 64 << 10,
+        overflow: Overflow::Backpressure,
+    }
+}
+
+impl SimInstrument {
+    /// Build the instrument `spec` describes (bring-up included) and start its thread.
+    pub fn start(spec: &SimSpec) -> Result<(Self, SimLinks, Scene), DeviceError> {
+        let scene = Scene::load(&spec.scene).map_err(|e| DeviceError::Sim(e.to_string()))?;
+        let inst = Instrument::new(InstrumentConfig {
+            rows: spec.grid.0,
+            cols: spec.grid.1,
+            scene: scene.clone(),
+            mode: "230fps".into(),
+            pixels: if spec.render {
+                Pixels::Scene
+            } else {
+                Pixels::Pattern
+            },
+            seed: spec.seed,
+            link_bytes_per_s: 5_250_000_000,
+            fifo_rows: 256,
+            on_fault: FaultPolicy::MaskOut,
+            missing: spec.missing,
+        })
+        .map_err(|e| DeviceError::Sim(format!("{e:#}")))?;
+        let (control_tx, fw_rx) = ring::channel(small_ring())?;
+        let (fw_tx, control_rx) = ring::channel(small_ring())?;
+        // The stream ring holds what the DMA engine would: backpressure, so a slow host
+        // slows the simulation instead of losing data it did not choose to lose.
+        let (stream_tx, stream_rx) = ring::channel(RingConfig {
+            buffers: 32,
+            buffer_size: 4 << 20,
+            overflow: Overflow::Backpressure,
+        })?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("mcam-sim".into())
+            .spawn(move || run(inst, fw_rx, fw_tx, stream_tx, &flag))
+            .map_err(|e| DeviceError::Sim(format!("cannot start the simulator thread: {e}")))?;
+        Ok((
+            Self {
+                stop,
+                thread: Some(thread),
+            },
+            SimLinks {
+                control_tx,
+                control_rx,
+                stream_rx,
+            },
+            scene,
+        ))
+    }
+}
+
+impl Drop for SimInstrument {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn run(
+    mut inst: Instrument,
+    mut rx: RingRx,
+    mut tx: RingTx,
+    mut stream: RingTx,
+    stop: &AtomicBool,
+) {
+    while !stop.load(Ordering::Relaxed) {
+        // Idle: wait for the host; streaming: only look.
+        let wait = if inst.server().streaming() == 0 {
+            Duration::from_millis(1)
+        } else {
+            Duration::ZERO
+        };
+        match rx.recv(wait) {
+            Ok(b) => {
+                if inst.control(&b, &mut tx).is_err() {
+                    return;
+                }
+            }
+            Err(LinkError::Timeout { .. }) => {}
+            Err(_) => return,
+        }
+        let bytes = inst.step(STEP);
+        if bytes.is_empty() {
+            continue;
+        }
+        // Backpressure from the host; give up only when it is gone or we are told to stop.
+        // A timed-out send reports how many bytes the ring took; send only the rest.
+        let mut rest = &bytes[..];
+        loop {
+            match stream.send(rest, Duration::from_millis(50)) {
+                Ok(()) => break,
+                Err(LinkError::Timeout { done, .. }) if !stop.load(Ordering::Relaxed) => {
+                    rest = rest.get(done..).unwrap_or_default();
+                }
+                Err(_) => return,
+            }
+        }
+    }
+}

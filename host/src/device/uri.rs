@@ -1,0 +1,227 @@
+//! Instrument addresses: what `--connect` accepts.
+//!
+//! - `sim` (the in-process instrument; options `cameras=RxC`, `scene=NAME|PATH`,
+//!   `pixels=scene|pattern`, `seed=N`, `missing=I`, as `sim?cameras=2x3&pixels=pattern`),
+//! - `unix:CONTROL?stream=STREAM` (a `firmware-shim` process; the stream socket defaults to
+//!   `CONTROL.stream`),
+//! - `serial:DEVICE?stream=unix:PATH&baud=N` (control on a serial line, stream on a socket),
+//! - `usb:VID:PID` (hex ids; control on endpoints 0x01/0x81, stream on 0x82).
+//!
+//! Every form also takes `cameras=RxC`, the grid behind the link.
+
+use std::path::PathBuf;
+
+/// A parsed instrument address.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Uri {
+    /// The in-process simulated instrument.
+    Sim(SimSpec),
+    /// A `firmware-shim` (or board) on Unix sockets.
+    Unix {
+        /// Control socket.
+        control: PathBuf,
+        /// Stream socket.
+        stream: PathBuf,
+        /// Camera grid, when given.
+        grid: Option<(usize, usize)>,
+    },
+    /// Control on a serial line, stream on a Unix socket.
+    Serial {
+        /// Serial device.
+        device: String,
+        /// Baud rate.
+        baud: u32,
+        /// Stream socket.
+        stream: PathBuf,
+        /// Camera grid, when given.
+        grid: Option<(usize, usize)>,
+    },
+    /// A USB board.
+    Usb {
+        /// Vendor id.
+        vid: u16,
+        /// Product id.
+        pid: u16,
+        /// Camera grid, when given.
+        grid: Option<(usize, usize)>,
+    },
+}
+
+/// Options of the simulated instrument.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SimSpec {
+    /// Camera grid.
+    pub grid: (usize, usize),
+    /// Scene preset or TOML path.
+    pub scene: String,
+    /// `true`: rendered scene pixels; `false`: the cheap test pattern.
+    pub render: bool,
+    /// Instrument seed.
+    pub seed: u64,
+    /// A camera to leave out (fault injection).
+    pub missing: Option<usize>,
+}
+
+impl Default for SimSpec {
+    /// 2 x 3 cameras over the calibration target, rendered, seed 1.
+    fn default() -> Self {
+        Self {
+            grid: (2, 3),
+            scene: "calibration-target".into(),
+            render: true,
+            seed: 1,
+            missing: None,
+        }
+    }
+}
+
+/// A malformed address.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("bad instrument address `{uri}`: {why} (forms: sim, unix:PATH, serial:DEVICE?stream=unix:PATH, usb:VID:PID)")]
+pub struct UriError {
+    /// The address.
+    pub uri: String,
+    /// What is wrong.
+    pub why: String,
+}
+
+impl Uri {
+    /// Parse an address.
+    pub fn parse(s: &str) -> Result<Self, UriError> {
+        let err = |why: String| UriError {
+            uri: s.to_string(),
+            why,
+        };
+        let (head, query) = s.split_once('?').unwrap_or((s, ""));
+        let mut opts: Vec<(String, String)> = Vec::new();
+        for kv in query.split('&').filter(|p| !p.is_empty()) {
+            let (k, v) = kv
+                .split_once('=')
+                .ok_or_else(|| err(format!("option `{kv}` is not KEY=VALUE")))?;
+            opts.push((k.to_string(), v.to_string()));
+        }
+        let mut take = |key: &str| -> Option<String> {
+            let i = opts.iter().position(|(k, _)| k == key)?;
+            Some(opts.remove(i).1)
+        };
+        let grid = match take("cameras") {
+            Some(g) => Some(sensor_sim::optics::parse_grid(&g).map_err(err)?),
+            None => None,
+        };
+        let uri = if head == "sim" {
+            let mut spec = SimSpec::default();
+            if let Some(g) = grid {
+                spec.grid = g;
+            }
+            if let Some(scene) = take("scene") {
+                spec.scene = scene;
+            }
+            match take("pixels").as_deref() {
+                None | Some("scene") => {}
+                Some("pattern") => spec.render = false,
+                Some(p) => return Err(err(format!("pixels must be scene or pattern, got `{p}`"))),
+            }
+            if let Some(seed) = take("seed") {
+                spec.seed = seed
+                    .parse()
+                    .map_err(|_| err(format!("seed `{seed}` is not a whole number")))?;
+            }
+            if let Some(m) = take("missing") {
+                spec.missing = Some(
+                    m.parse()
+                        .map_err(|_| err(format!("missing `{m}` is not a camera index")))?,
+                );
+            }
+            Uri::Sim(spec)
+        } else if let Some(path) = head.strip_prefix("unix:") {
+            if path.is_empty() {
+                return Err(err("no socket path".into()));
+            }
+            let stream = match take("stream") {
+                Some(p) => PathBuf::from(p.strip_prefix("unix:").unwrap_or(&p)),
+                None => PathBuf::from(format!("{path}.stream")),
+            };
+            Uri::Unix {
+                control: PathBuf::from(path),
+                stream,
+                grid,
+            }
+        } else if let Some(device) = head.strip_prefix("serial:") {
+            if device.is_empty() {
+                return Err(err("no serial device".into()));
+            }
+            let stream = take("stream")
+                .ok_or_else(|| err("a serial control link needs stream=unix:PATH".into()))?;
+            let stream = PathBuf::from(stream.strip_prefix("unix:").unwrap_or(&stream));
+            let baud = match take("baud") {
+                Some(b) => b
+                    .parse()
+                    .map_err(|_| err(format!("baud `{b}` is not a whole number")))?,
+                None => 115_200,
+            };
+            Uri::Serial {
+                device: device.to_string(),
+                baud,
+                stream,
+                grid,
+            }
+        } else if let Some(ids) = head.strip_prefix("usb:") {
+            let (v, p) = ids
+                .split_once(':')
+                .ok_or_else(|| err("usb needs VID:PID".into()))?;
+            let hex = |t: &str| {
+                u16::from_str_radix(t.trim_start_matches("0x"), 16)
+                    .map_err(|_| err(format!("`{t}` is not a 16-bit hex id")))
+            };
+            Uri::Usb {
+                vid: hex(v)?,
+                pid: hex(p)?,
+                grid,
+            }
+        } else {
+            return Err(err("unknown scheme".into()));
+        };
+        if let Some((k, _)) = opts.first() {
+            return Err(err(format!("unknown option `{k}`")));
+        }
+        Ok(uri)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn forms() {
+        assert_eq!(Uri::parse("sim").unwrap(), Uri::Sim(SimSpec::default()));
+        let Uri::Sim(s) = Uri::parse("sim?cameras=3x2&pixels=pattern&seed=7").unwrap() else {
+            panic!()
+        };
+        assert_eq!((s.grid, s.render, s.seed), ((3, 2), false, 7));
+        assert_eq!(
+            Uri::parse("unix:/tmp/c").unwrap(),
+            Uri::Unix {
+                control: "/tmp/c".into(),
+                stream: "/tmp/c.stream".into(),
+                grid: None
+            }
+        );
+        assert!(matches!(
+            Uri::parse("usb:1d50:6018").unwrap(),
+            Uri::Usb { vid: 0x1d50, pid: 0x6018, .. }
+        ));
+        for bad in [
+            "tcp:1",
+            "sim?pixels=x",
+            "sim?colour=1",
+            "unix:",
+            "serial:/dev/ttyS0",
+            "usb:zz:1",
+            "sim?cameras=10x1",
+        ] {
+            let e = Uri::parse(bad).unwrap_err();
+            assert!(e.to_string().contains(bad), "{e}");
+        }
+    }
+}

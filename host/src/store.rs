@@ -1,0 +1,293 @@
+//! Zarr v3 storage of acquisitions (through `zarrs`), laid out like the MCAM netCDF files the
+//! reference reconstruction reads:
+//!
+//! | array | shape | dtype | chunk |
+//! |---|---|---|---|
+//! | `raw` | (frame, image_y, image_x, y, x) | uint8 (Bayer) | one camera frame |
+//! | `complete` | (frame, image_y, image_x) | bool | one snapshot |
+//! | `rows_received` | (frame, image_y, image_x) | uint32 | one snapshot |
+//! | `timestamp_cycles` | (frame, image_y, image_x) | uint64 (sensor clock at frame start) | one snapshot |
+//! | `end_cycles` | (frame, image_y, image_x) | uint64 (sensor clock at frame end) | one snapshot |
+//! | `host_time_ns` | (frame, image_y, image_x) | uint64 (since the acquisition began) | one snapshot |
+//! | `frame_id` | (frame,) | uint64 (sensor frame counter) | one snapshot |
+//!
+//! The root group's attributes (`mcam`) hold the mode plan, the instrument's identity, its
+//! geometry and, in simulation, the ground truth (scene and seed); the account of the
+//! acquisition is added when it ends.
+//!
+//! Metadata is written first with zero frames. Each snapshot writes its pixel chunks, then
+//! its per-snapshot chunks (`complete` last among them), and only then grows the arrays'
+//! `frame` dimension: a store interrupted at any point opens with exactly the snapshots that
+//! were written whole. Missing rows and missing cameras read as 0 with `complete` false.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use serde_json::{Map, Value, json};
+use zarrs::array::{Array, ArrayBuilder, data_type};
+use zarrs::filesystem::FilesystemStore;
+use zarrs::group::{Group, GroupBuilder};
+
+use crate::acquire::{AcquireStats, SinkError, Snapshot, SnapshotSink};
+
+/// Why the store could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("zarr store {path}: {message}")]
+pub struct StoreError {
+    /// Store path.
+    pub path: PathBuf,
+    /// What failed.
+    pub message: String,
+}
+
+/// What the store is for.
+#[derive(Debug, Clone)]
+pub struct StoreConfig {
+    /// Directory of the store (created; must not exist or be empty).
+    pub path: PathBuf,
+    /// Camera grid, rows x columns.
+    pub grid: (usize, usize),
+    /// Frame width, pixels.
+    pub width: u32,
+    /// Frame height, rows.
+    pub height: u32,
+    /// Attributes of the root group under `mcam` (plan, identity, geometry, truth).
+    pub attributes: Map<String, Value>,
+}
+
+/// A Zarr store being written, as a snapshot sink.
+pub struct ZarrSink {
+    path: PathBuf,
+    grid: (usize, usize),
+    width: u32,
+    height: u32,
+    group: Group<FilesystemStore>,
+    raw: Array<FilesystemStore>,
+    per_snapshot: Vec<Array<FilesystemStore>>,
+    frame_id: Array<FilesystemStore>,
+    written: u64,
+    buf: Vec<u8>,
+}
+
+impl std::fmt::Debug for ZarrSink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ZarrSink")
+            .field("path", &self.path)
+            .field("written", &self.written)
+            .finish_non_exhaustive()
+    }
+}
+
+const PER_SNAPSHOT: &[&str] = &[
+    "rows_received",
+    "timestamp_cycles",
+    "end_cycles",
+    "host_time_ns",
+    "complete",
+];
+
+impl ZarrSink {
+    /// Create the store and write its metadata (zero frames so far).
+    pub fn create(config: StoreConfig) -> Result<Self, StoreError> {
+        let path = config.path.clone();
+        let err = |m: &dyn std::fmt::Display| StoreError {
+            path: path.clone(),
+            message: m.to_string(),
+        };
+        if path.exists()
+            && std::fs::read_dir(&path)
+                .map(|mut d| d.next().is_some())
+                .unwrap_or(true)
+        {
+            return Err(err(&"already exists and is not empty (refusing to overwrite)"));
+        }
+        if config.width == 0 || config.height == 0 || config.grid.0 == 0 || config.grid.1 == 0 {
+            return Err(err(&"empty frame size or grid"));
+        }
+        std::fs::create_dir_all(&path).map_err(|e| err(&e))?;
+        let store = Arc::new(FilesystemStore::new(&path).map_err(|e| err(&e))?);
+        let mut attrs = Map::new();
+        let mut mcam = config.attributes.clone();
+        mcam.insert("format".into(), json!("mcam-raw/1"));
+        mcam.insert("frames_written".into(), json!(0));
+        mcam.insert("finished".into(), json!(false));
+        attrs.insert("mcam".into(), Value::Object(mcam));
+        let group = GroupBuilder::new()
+            .attributes(attrs)
+            .build(store.clone(), "/")
+            .map_err(|e| err(&e))?;
+        group.store_metadata().map_err(|e| err(&e))?;
+        let (r, c) = (config.grid.0 as u64, config.grid.1 as u64);
+        let (w, h) = (u64::from(config.width), u64::from(config.height));
+        let raw = ArrayBuilder::new(
+            vec![0, r, c, h, w],
+            vec![1, r.min(1), c.min(1), h, w],
+            data_type::uint8(),
+            0u8,
+        )
+        .dimension_names(Some(["frame", "image_y", "image_x", "y", "x"]))
+        .attributes(
+            json!({"description": "raw Bayer frames, RGGB, 8 bits", "pixel_format": "RAW8"})
+                .as_object()
+                .cloned()
+                .unwrap_or_default(),
+        )
+        .build(store.clone(), "/raw")
+        .map_err(|e| err(&e))?;
+        raw.store_metadata().map_err(|e| err(&e))?;
+        let mut per_snapshot = Vec::new();
+        for name in PER_SNAPSHOT {
+            let b = match *name {
+                "complete" => ArrayBuilder::new(vec![0, r, c], vec![1, r, c], data_type::bool(),
+                    zarrs::array::FillValueMetadata::Bool(false),
+                ),
+                "rows_received" => {
+                    ArrayBuilder::new(vec![0, r, c], vec![1, r, c], data_type::uint32(), 0u32)
+                }
+                _ => ArrayBuilder::new(vec![0, r, c], vec![1, r, c], data_type::uint64(), 0u64),
+            }
+            .dimension_names(Some(["frame", "image_y", "image_x"]))
+            .build(store.clone(), &format!("/{name}"))
+            .map_err(|e| err(&e))?;
+            b.store_metadata().map_err(|e| err(&e))?;
+            per_snapshot.push(b);
+        }
+        let frame_id = ArrayBuilder::new(vec![0], vec![1], data_type::uint64(), 0u64)
+            .dimension_names(Some(["frame"]))
+            .build(store.clone(), "/frame_id")
+            .map_err(|e| err(&e))?;
+        frame_id.store_metadata().map_err(|e| err(&e))?;
+        Ok(Self {
+            path: config.path,
+            grid: config.grid,
+            width: config.width,
+            height: config.height,
+            group,
+            raw,
+            per_snapshot,
+            frame_id,
+            written: 0,
+            buf: Vec::new(),
+        })
+    }
+
+    /// Snapshots written whole.
+    pub fn written(&self) -> u64 {
+        self.written
+    }
+
+    fn err(&self, m: &dyn std::fmt::Display) -> SinkError {
+        SinkError(format!("zarr store {}: {m}", self.path.display()))
+    }
+
+    fn grow(&mut self, frames: u64) -> Result<(), SinkError> {
+        let (r, c) = (self.grid.0 as u64, self.grid.1 as u64);
+        let (w, h) = (u64::from(self.width), u64::from(self.height));
+        let mut fail = None;
+        for a in self.per_snapshot.iter_mut() {
+            if let Err(e) = a.set_shape(vec![frames, r, c]).map(|_| ()) {
+                fail = Some(e.to_string());
+            }
+        }
+        if let Some(e) = fail {
+            return Err(self.err(&e));
+        }
+        self.raw
+            .set_shape(vec![frames, r, c, h, w])
+            .map_err(|e| SinkError(e.to_string()))?;
+        self.frame_id
+            .set_shape(vec![frames])
+            .map_err(|e| SinkError(e.to_string()))?;
+        // `complete` (last in the list) grows last.
+        for a in std::iter::once(&self.raw)
+            .chain(std::iter::once(&self.frame_id))
+            .chain(self.per_snapshot.iter())
+        {
+            a.store_metadata().map_err(|e| SinkError(e.to_string()))?;
+        }
+        Ok(())
+    }
+
+    fn set_attr(&mut self, key: &str, value: Value) -> Result<(), SinkError> {
+        let attrs = self.group.attributes_mut();
+        if let Some(Value::Object(m)) = attrs.get_mut("mcam") {
+            m.insert(key.into(), value);
+        }
+        self.group
+            .store_metadata()
+            .map_err(|e| SinkError(format!("zarr store {}: {e}", self.path.display())))
+    }
+}
+
+impl SnapshotSink for ZarrSink {
+    fn write(&mut self, index: u64, s: &Snapshot) -> Result<(), SinkError> {
+        if index != self.written {
+            return Err(self.err(&format!(
+                "snapshot {index} arrived when {} were written",
+                self.written
+            )));
+        }
+        let (rows, cols) = self.grid;
+        let n = rows * cols;
+        let (w, h) = (self.width as usize, self.height as usize);
+        let mut complete = vec![false; n];
+        let mut rows_received = vec![0u32; n];
+        let mut start = vec![0u64; n];
+        let mut end = vec![0u64; n];
+        let mut host = vec![0u64; n];
+        for (c, f) in s.frames.iter().enumerate().take(n) {
+            let Some(f) = f else { continue };
+            let (gy, gx) = ((c / cols) as u64, (c % cols) as u64);
+            self.buf.clear();
+            self.buf.resize(w * h, 0);
+            let fits = usize::from(f.width) == w && usize::from(f.height) == h;
+            if fits && f.copy_into(&mut self.buf) {
+                self.raw
+                    .store_chunk(&[index, gy, gx, 0, 0], &self.buf)
+                    .map_err(|e| SinkError(e.to_string()))?;
+            }
+            complete[c] = fits && f.is_complete();
+            rows_received[c] = f.rows_received();
+            start[c] = f.start_cycle.unwrap_or(0);
+            end[c] = f.end_cycle.unwrap_or(0);
+            host[c] = f.host_time_ns;
+        }
+        let at = [index, 0, 0];
+        let e = |e: zarrs::array::ArrayError| SinkError(e.to_string());
+        self.per_snapshot[0].store_chunk(&at, &rows_received).map_err(e)?;
+        self.per_snapshot[1].store_chunk(&at, &start).map_err(e)?;
+        self.per_snapshot[2].store_chunk(&at, &end).map_err(e)?;
+        self.per_snapshot[3].store_chunk(&at, &host).map_err(e)?;
+        self.per_snapshot[4].store_chunk(&at, &complete).map_err(e)?;
+        self.frame_id
+            .store_chunk(&[index], &[u64::from(s.frame_id)])
+            .map_err(e)?;
+        self.grow(index + 1)?;
+        self.written = index + 1;
+        Ok(())
+    }
+
+    fn finish(&mut self, stats: &AcquireStats) -> Result<(), SinkError> {
+        self.set_attr(
+            "acquisition",
+            serde_json::to_value(stats).unwrap_or(Value::Null),
+        )?;
+        self.set_attr("frames_written", json!(self.written))?;
+        self.set_attr("finished", json!(true))
+    }
+}
+
+/// The `mcam` attributes of a store, read back.
+pub fn read_attributes(path: &Path) -> Result<Map<String, Value>, StoreError> {
+    let err = |m: &dyn std::fmt::Display| StoreError {
+        path: path.to_path_buf(),
+        message: m.to_string(),
+    };
+    let text = std::fs::read_to_string(path.join("zarr.json")).map_err(|e| err(&e))?;
+    let v: Value = serde_json::from_str(&text).map_err(|e| err(&e))?;
+    v.get("attributes")
+        .and_then(|a| a.get("mcam"))
+        .and_then(Value::as_object)
+        .cloned()
+        .ok_or_else(|| err(&"no mcam attributes"))
+}
