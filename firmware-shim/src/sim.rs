@@ -98,8 +98,12 @@ impl SimArray {
         self.slots.get(i).and_then(|s| s.sensor.as_ref())
     }
 
-    /// Run every sensor up to `t`; events tagged with their bus.
+    /// Run every sensor up to `t`; events tagged with their bus. The buses have been idle
+    /// meanwhile, so their clock moves to `t` too: the next transaction starts no earlier
+    /// (a command that arrives later than the sensors have run is executed then, not in
+    /// their past).
     pub fn run_until(&mut self, t: SimTime) -> Vec<(usize, Event)> {
+        self.now = self.now.max(t);
         let mut out = Vec::new();
         for (i, slot) in self.slots.iter_mut().enumerate() {
             if let Some(s) = slot.sensor.as_mut() {

@@ -291,3 +291,70 @@ pub fn read_attributes(path: &Path) -> Result<Map<String, Value>, StoreError> {
         .cloned()
         .ok_or_else(|| err(&"no mcam attributes"))
 }
+
+/// The root attributes of an acquisition from `mcam` in `plan`: the plan, the identity, the
+/// geometry and, in simulation, the ground truth.
+pub fn acquisition_attributes(
+    mcam: &crate::device::Mcam,
+    identity: &crate::device::Identity,
+    plan: &crate::plan::Plan,
+) -> Map<String, Value> {
+    let mut m = Map::new();
+    m.insert("uri".into(), json!(mcam.uri()));
+    m.insert(
+        "identity".into(),
+        serde_json::to_value(identity).unwrap_or(Value::Null),
+    );
+    m.insert(
+        "plan".into(),
+        serde_json::to_value(plan).unwrap_or(Value::Null),
+    );
+    m.insert(
+        "dimensions".into(),
+        json!(["frame", "image_y", "image_x", "y", "x"]),
+    );
+    m.insert("pixel_rate_hz".into(), json!(crate::plan::PIXEL_RATE_HZ));
+    if let Some(t) = mcam.truth() {
+        let cameras: Vec<Value> = t
+            .geometry
+            .cameras
+            .iter()
+            .map(|c| {
+                json!({
+                    "row": c.row, "col": c.col, "center_mm": c.center,
+                    "pose": c.pose, "k1": c.k1, "k2": c.k2, "gain": c.gain,
+                })
+            })
+            .collect();
+        m.insert(
+            "geometry".into(),
+            json!({
+                "pitch_mm": sensor_sim::optics::CAMERA_PITCH_MM,
+                "focal_mm": sensor_sim::optics::FOCAL_MM,
+                "magnification": sensor_sim::optics::MAGNIFICATION,
+                "pixel_pitch_mm": sensor_sim::optics::PIXEL_PITCH_MM,
+                "cameras": cameras,
+            }),
+        );
+        m.insert(
+            "ground_truth".into(),
+            json!({
+                "simulated": true,
+                "seed": t.seed,
+                "scene": serde_json::to_value(&t.scene).unwrap_or(Value::Null),
+            }),
+        );
+    } else {
+        m.insert(
+            "geometry".into(),
+            json!({
+                "pitch_mm": sensor_sim::optics::CAMERA_PITCH_MM,
+                "focal_mm": sensor_sim::optics::FOCAL_MM,
+                "magnification": sensor_sim::optics::MAGNIFICATION,
+                "pixel_pitch_mm": sensor_sim::optics::PIXEL_PITCH_MM,
+                "nominal": true,
+            }),
+        );
+    }
+    m
+}

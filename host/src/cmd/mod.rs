@@ -1,9 +1,13 @@
 //! The `mcam` verbs, one file each.
 
+mod acquire;
+mod connect_args;
 mod demo;
 mod mode_args;
 mod modes;
 mod plan;
+mod replay;
+mod summary;
 
 use clap::{Parser, Subcommand};
 
@@ -23,6 +27,10 @@ enum Command {
     Modes(modes::ModesArgs),
     /// Plan a preset or custom mode: timing, register values, I2C time.
     Plan(plan::PlanArgs),
+    /// Acquire snapshots from an instrument into a Zarr store.
+    Acquire(acquire::AcquireArgs),
+    /// Rebuild the frames of a raw link recording into a Zarr store.
+    Replay(replay::ReplayArgs),
 }
 
 /// Run the verb the arguments name.
@@ -31,5 +39,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Demo(args) => demo::run(&args),
         Command::Modes(args) => modes::run(&args),
         Command::Plan(args) => plan::run(&args),
+        Command::Acquire(args) => acquire::run(&args),
+        Command::Replay(args) => replay::run(&args),
     }
 }

@@ -106,6 +106,16 @@ impl Drop for SimInstrument {
     }
 }
 
+/// Answer the control frames that have arrived (waiting up to `wait` for the first).
+/// Returns `false` when the host is gone.
+fn serve_control(inst: &mut Instrument, rx: &mut RingRx, tx: &mut RingTx, wait: Duration) -> bool {
+    match rx.recv(wait) {
+        Ok(b) => inst.control(&b, tx).is_ok(),
+        Err(LinkError::Timeout { .. }) => true,
+        Err(_) => false,
+    }
+}
+
 fn run(
     mut inst: Instrument,
     mut rx: RingRx,
@@ -120,27 +130,22 @@ fn run(
         } else {
             Duration::ZERO
         };
-        match rx.recv(wait) {
-            Ok(b) => {
-                if inst.control(&b, &mut tx).is_err() {
-                    return;
-                }
-            }
-            Err(LinkError::Timeout { .. }) => {}
-            Err(_) => return,
+        if !serve_control(&mut inst, &mut rx, &mut tx, wait) {
+            return;
         }
         let bytes = inst.step(STEP);
-        if bytes.is_empty() {
-            continue;
-        }
-        // Backpressure from the host; give up only when it is gone or we are told to stop.
-        // A timed-out send reports how many bytes the ring took; send only the rest.
+        // Backpressure from the host: keep answering control meanwhile (a stop must get
+        // through while the stream waits), give up only when the host is gone or we are told
+        // to stop. A timed-out send reports how many bytes the ring took; send the rest.
         let mut rest = &bytes[..];
-        loop {
-            match stream.send(rest, Duration::from_millis(50)) {
+        while !rest.is_empty() {
+            match stream.send(rest, Duration::from_millis(20)) {
                 Ok(()) => break,
                 Err(LinkError::Timeout { done, .. }) if !stop.load(Ordering::Relaxed) => {
                     rest = rest.get(done..).unwrap_or_default();
+                    if !serve_control(&mut inst, &mut rx, &mut tx, Duration::ZERO) {
+                        return;
+                    }
                 }
                 Err(_) => return,
             }

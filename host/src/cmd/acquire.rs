@@ -1,0 +1,78 @@
+//! `mcam acquire`: apply a mode, acquire N snapshots into a Zarr store, print the account.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use host::acquire::{self, AcquireOptions};
+use host::store::{StoreConfig, ZarrSink, acquisition_attributes};
+
+use super::connect_args::ConnectArgs;
+use super::mode_args::ModeArgs;
+use super::summary::{Summary, print_summary};
+
+/// Options of `mcam acquire`.
+#[derive(Debug, Args)]
+pub struct AcquireArgs {
+    #[command(flatten)]
+    connect: ConnectArgs,
+    #[command(flatten)]
+    mode: ModeArgs,
+    /// Snapshots to acquire.
+    #[arg(long)]
+    frames: u64,
+    /// Zarr store to write (a new directory).
+    #[arg(long)]
+    out: PathBuf,
+    /// Also record the raw link bytes here (replay with `mcam replay`).
+    #[arg(long)]
+    record_raw: Option<PathBuf>,
+    /// Print the account as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Run `mcam acquire`.
+pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
+    if args.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    if args.mode.mode.is_none() && args.mode.is_empty() {
+        bail!("give --mode NAME (15fps, 60fps, 230fps, full) or the options of a custom mode");
+    }
+    let mut mcam = args.connect.open()?;
+    let identity = mcam.identify().context("identify")?;
+    let plan = mcam.plan_for(&args.mode.request()?)?;
+    mcam.apply(&plan).context("apply the mode")?;
+    let sink = ZarrSink::create(StoreConfig {
+        path: args.out.clone(),
+        grid: mcam.grid(),
+        width: plan.width,
+        height: plan.height,
+        attributes: acquisition_attributes(&mcam, &identity, &plan),
+    })?;
+    if let Some(raw) = &args.record_raw {
+        super::replay::write_sidecar(raw, &mcam, &plan)?;
+    }
+    let options = AcquireOptions {
+        record_raw: args.record_raw.clone(),
+        progress: !args.json && std::io::stderr().is_terminal(),
+        ctrl_c: true,
+        clock: None,
+    };
+    let stats = acquire::acquire(
+        &mut mcam,
+        args.frames,
+        Box::new(sink),
+        &options,
+        Arc::new(AtomicBool::new(false)),
+    )
+    .with_context(|| format!("acquisition into {}", args.out.display()))?;
+    print_summary(
+        &Summary::new(&stats, Some(&plan), &args.out),
+        args.json,
+    )
+}

@@ -1,0 +1,147 @@
+//! `mcam replay`: rebuild the frames of a raw link recording offline into a Zarr store, with
+//! the same counters as the acquisition.
+//!
+//! `mcam acquire --record-raw LINK.bin` writes `LINK.bin.json` beside it (grid, cameras, frame
+//! size, plan); without it, give `--cameras RxC` and `--size WxH`.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use fpga_proto::link::clock::SystemClock;
+use host::acquire::{self, ReplayConfig};
+use host::device::Mcam;
+use host::plan::Plan;
+use host::store::{StoreConfig, ZarrSink};
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value, json};
+
+use super::summary::{Summary, print_summary};
+
+/// Options of `mcam replay`.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The raw link recording.
+    recording: PathBuf,
+    /// Zarr store to write (a new directory).
+    #[arg(long)]
+    out: PathBuf,
+    /// Camera grid `ROWSxCOLS` (default: from the recording's sidecar).
+    #[arg(long, value_parser = sensor_sim::optics::parse_grid)]
+    cameras: Option<(usize, usize)>,
+    /// Frame size `WIDTHxHEIGHT` (default: from the sidecar).
+    #[arg(long)]
+    size: Option<String>,
+    /// Stop after this many snapshots.
+    #[arg(long)]
+    frames: Option<u64>,
+    /// Print the account as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// What `acquire --record-raw` writes beside the recording.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Sidecar {
+    /// Camera grid.
+    pub grid: (usize, usize),
+    /// Cameras that streamed (bit per camera).
+    pub present: u64,
+    /// Frame width.
+    pub width: u32,
+    /// Frame height.
+    pub height: u32,
+    /// Snapshots the acquisition asked for.
+    pub plan: Value,
+}
+
+fn sidecar_path(raw: &Path) -> PathBuf {
+    let mut s = raw.as_os_str().to_owned();
+    s.push(".json");
+    PathBuf::from(s)
+}
+
+/// Write the sidecar of a recording.
+pub fn write_sidecar(raw: &Path, mcam: &Mcam, plan: &Plan) -> anyhow::Result<()> {
+    let s = Sidecar {
+        grid: mcam.grid(),
+        present: mcam.present(),
+        width: plan.width,
+        height: plan.height,
+        plan: serde_json::to_value(plan)?,
+    };
+    let path = sidecar_path(raw);
+    std::fs::write(&path, serde_json::to_string_pretty(&s)?)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .with_context(|| format!("--size `{s}` is not WIDTHxHEIGHT"))?;
+    let n = |v: &str| {
+        v.parse::<u32>()
+            .ok()
+            .filter(|n| (1..=u32::from(u16::MAX)).contains(n))
+            .with_context(|| format!("--size `{s}`: `{v}` is not a frame dimension"))
+    };
+    Ok((n(w)?, n(h)?))
+}
+
+/// Run `mcam replay`.
+pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
+    if !args.recording.is_file() {
+        bail!("no recording at {}", args.recording.display());
+    }
+    let side_path = sidecar_path(&args.recording);
+    let sidecar: Option<Sidecar> = if side_path.is_file() {
+        let text = std::fs::read_to_string(&side_path)
+            .with_context(|| format!("cannot read {}", side_path.display()))?;
+        Some(
+            serde_json::from_str(&text)
+                .with_context(|| format!("{} is not a recording sidecar", side_path.display()))?,
+        )
+    } else {
+        None
+    };
+    let grid = args
+        .cameras
+        .or(sidecar.as_ref().map(|s| s.grid))
+        .context("no sidecar beside the recording: give --cameras RxC and --size WxH")?;
+    let (width, height) = match (&args.size, &sidecar) {
+        (Some(s), _) => parse_size(s)?,
+        (None, Some(s)) => (s.width, s.height),
+        (None, None) => bail!("no sidecar beside the recording: give --size WxH"),
+    };
+    let cameras = grid.0 * grid.1;
+    let mut attributes = Map::new();
+    attributes.insert(
+        "replayed_from".into(),
+        json!(args.recording.display().to_string()),
+    );
+    if let Some(s) = &sidecar {
+        attributes.insert("plan".into(), s.plan.clone());
+    }
+    let sink = ZarrSink::create(StoreConfig {
+        path: args.out.clone(),
+        grid,
+        width,
+        height,
+        attributes,
+    })?;
+    let stats = acquire::replay(
+        &args.recording,
+        &ReplayConfig {
+            cameras,
+            expected: sidecar.as_ref().map(|s| s.present),
+            size: Some((width as u16, height as u16)),
+            snapshots: args.frames,
+        },
+        Box::new(sink),
+        Arc::new(SystemClock::new(Instant::now())),
+    )
+    .with_context(|| format!("replay of {}", args.recording.display()))?;
+    print_summary(&Summary::new(&stats, None, &args.out), args.json)
+}

@@ -1,0 +1,92 @@
+//! Helpers shared by the host's integration tests: reading stores back, the simulator's test
+//! pattern restated, and the Python read check.
+#![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::Path;
+use std::process::Command;
+use std::sync::Arc;
+
+use zarrs::array::Array;
+use zarrs::filesystem::FilesystemStore;
+
+/// The firmware's cheap pattern, restated: camera c, output row r, column x.
+pub fn pattern(camera: usize, row: usize, x: usize) -> u8 {
+    (camera * 31 + row * 7 + x) as u8
+}
+
+/// A store opened for reading.
+pub struct Store {
+    store: Arc<FilesystemStore>,
+}
+
+impl Store {
+    /// Open `path`.
+    pub fn open(path: &Path) -> Self {
+        Self {
+            store: Arc::new(FilesystemStore::new(path).unwrap()),
+        }
+    }
+
+    /// An array.
+    pub fn array(&self, name: &str) -> Array<FilesystemStore> {
+        Array::open(self.store.clone(), &format!("/{name}")).unwrap()
+    }
+
+    /// Shape of `raw`.
+    pub fn shape(&self) -> Vec<u64> {
+        self.array("raw").shape().to_vec()
+    }
+
+    /// One camera frame's pixels.
+    pub fn frame(&self, f: u64, gy: u64, gx: u64) -> Vec<u8> {
+        self.array("raw").retrieve_chunk(&[f, gy, gx, 0, 0]).unwrap()
+    }
+
+    /// `complete` of one snapshot, row-major over the grid.
+    pub fn complete(&self, f: u64) -> Vec<bool> {
+        self.array("complete").retrieve_chunk(&[f, 0, 0]).unwrap()
+    }
+
+    /// `timestamp_cycles` of one snapshot.
+    pub fn starts(&self, f: u64) -> Vec<u64> {
+        self.array("timestamp_cycles").retrieve_chunk(&[f, 0, 0]).unwrap()
+    }
+
+    /// The `mcam` attributes.
+    pub fn attrs(&self, path: &Path) -> serde_json::Map<String, serde_json::Value> {
+        host::store::read_attributes(path).unwrap()
+    }
+}
+
+/// Run the Python read check on `store` with `expect` (see `tests/python/read_store.py`).
+/// Skipped (with a note) when Python's zarr is not installed, unless `MCAM_REQUIRE_PYTHON`
+/// is set, as `.ci/run` does.
+pub fn python_check(store: &Path, expect: &serde_json::Value) {
+    let has_zarr = Command::new("python3")
+        .args(["-c", "import zarr, numpy"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !has_zarr {
+        assert!(
+            std::env::var_os("MCAM_REQUIRE_PYTHON").is_none(),
+            "MCAM_REQUIRE_PYTHON is set but python3 cannot import zarr and numpy (pip install zarr numpy)"
+        );
+        eprintln!("python3 with zarr not found: skipping the Python read check");
+        return;
+    }
+    let expect_path = store.with_extension("expect.json");
+    std::fs::write(&expect_path, serde_json::to_string(expect).unwrap()).unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_store.py");
+    let out = Command::new("python3")
+        .arg(script)
+        .arg(store)
+        .arg(&expect_path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "python read check failed: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
