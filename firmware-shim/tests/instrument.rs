@@ -49,7 +49,10 @@ fn a_start_after_idle_time_streams_whole_frames() {
     for _ in 0..100 {
         assert!(inst.step(SimTime::from_us(500)).is_empty());
     }
-    assert_eq!(ask(&mut inst, 1, Request::StreamStart(Target::All)), Status::Ok);
+    assert_eq!(
+        ask(&mut inst, 1, Request::StreamStart(Target::All)),
+        Status::Ok
+    );
     let mut bytes = Vec::new();
     for _ in 0..40 {
         bytes.extend(inst.step(SimTime::from_us(500)));
@@ -63,8 +66,9 @@ fn a_start_after_idle_time_streams_whole_frames() {
         .collect();
     assert!(ends.len() >= 4, "{}", ends.len());
     assert!(
-        ends.iter()
-            .all(|e| e.status == FrameStatus::Complete && e.rows_sent == 384 && e.rows_dropped == 0),
+        ends.iter().all(|e| e.status == FrameStatus::Complete
+            && e.rows_sent == 384
+            && e.rows_dropped == 0),
         "{ends:?}"
     );
 }

@@ -99,7 +99,9 @@ impl ZarrSink {
                 .map(|mut d| d.next().is_some())
                 .unwrap_or(true)
         {
-            return Err(err(&"already exists and is not empty (refusing to overwrite)"));
+            return Err(err(
+                &"already exists and is not empty (refusing to overwrite)",
+            ));
         }
         if config.width == 0 || config.height == 0 || config.grid.0 == 0 || config.grid.1 == 0 {
             return Err(err(&"empty frame size or grid"));
@@ -138,7 +140,10 @@ impl ZarrSink {
         let mut per_snapshot = Vec::new();
         for name in PER_SNAPSHOT {
             let b = match *name {
-                "complete" => ArrayBuilder::new(vec![0, r, c], vec![1, r, c], data_type::bool(),
+                "complete" => ArrayBuilder::new(
+                    vec![0, r, c],
+                    vec![1, r, c],
+                    data_type::bool(),
                     zarrs::array::FillValueMetadata::Bool(false),
                 ),
                 "rows_received" => {
@@ -254,11 +259,15 @@ impl SnapshotSink for ZarrSink {
         }
         let at = [index, 0, 0];
         let e = |e: zarrs::array::ArrayError| SinkError(e.to_string());
-        self.per_snapshot[0].store_chunk(&at, &rows_received).map_err(e)?;
+        self.per_snapshot[0]
+            .store_chunk(&at, &rows_received)
+            .map_err(e)?;
         self.per_snapshot[1].store_chunk(&at, &start).map_err(e)?;
         self.per_snapshot[2].store_chunk(&at, &end).map_err(e)?;
         self.per_snapshot[3].store_chunk(&at, &host).map_err(e)?;
-        self.per_snapshot[4].store_chunk(&at, &complete).map_err(e)?;
+        self.per_snapshot[4]
+            .store_chunk(&at, &complete)
+            .map_err(e)?;
         self.frame_id
             .store_chunk(&[index], &[u64::from(s.frame_id)])
             .map_err(e)?;

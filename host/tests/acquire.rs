@@ -49,7 +49,11 @@ fn every_preset_acquires_whole_frames_through_sim() {
         )
         .unwrap();
         assert_eq!(
-            (stats.snapshots, stats.frames_complete, stats.frames_incomplete),
+            (
+                stats.snapshots,
+                stats.frames_complete,
+                stats.frames_incomplete
+            ),
             (2, 4, 0),
             "{name}: {stats:?}"
         );
@@ -63,7 +67,11 @@ fn every_preset_acquires_whole_frames_through_sim() {
             for cam in 0..2 {
                 let px = s.frame(f, 0, cam as u64);
                 for (y, x) in [(0, 0), (h / 2, w / 3), (h - 1, w - 1)] {
-                    assert_eq!(px[y * w + x], pattern(cam, y, x), "{name} {f} {cam} {y} {x}");
+                    assert_eq!(
+                        px[y * w + x],
+                        pattern(cam, y, x),
+                        "{name} {f} {cam} {y} {x}"
+                    );
                 }
             }
         }

@@ -151,19 +151,52 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let (tx, _rx) = unix::split(s)?;
             stream = Some(Box::new(tx));
         }
-        match ctl_rx.recv(Duration::from_millis(1)) {
-            Ok(b) => inst.control(&b, &mut ctl_tx)?,
-            Err(LinkError::Timeout { .. }) => {}
-            Err(LinkError::Closed) => return Ok(()),
-            Err(e) => return Err(e.into()),
+        if !serve_control(
+            &mut inst,
+            &mut ctl_rx,
+            &mut ctl_tx,
+            Duration::from_millis(1),
+        )? {
+            return Ok(());
         }
         let bytes = inst.step(SimTime::from_us(500));
-        if let Some(s) = stream.as_mut()
-            && !bytes.is_empty()
-            && let Err(e) = s.send(&bytes, Duration::from_secs(10))
+        // The host reads the stream at its own pace; while it lags, keep answering control
+        // (a stop must get through), and send only what the socket has not taken yet.
+        let mut rest = &bytes[..];
+        let mut stalled = Duration::ZERO;
+        while let Some(s) = stream.as_mut()
+            && !rest.is_empty()
         {
-            eprintln!("firmware-shim: stream client gone ({e}); waiting for another");
-            stream = None;
+            match s.send(rest, Duration::from_millis(20)) {
+                Ok(()) => break,
+                Err(LinkError::Timeout { done, after }) if stalled < Duration::from_secs(10) => {
+                    rest = rest.get(done..).unwrap_or_default();
+                    stalled += after;
+                    if !serve_control(&mut inst, &mut ctl_rx, &mut ctl_tx, Duration::ZERO)? {
+                        return Ok(());
+                    }
+                }
+                Err(e) => {
+                    eprintln!("firmware-shim: stream client gone ({e}); waiting for another");
+                    stream = None;
+                }
+            }
         }
     }
+}
+
+/// Answer what arrived on the control link; `false` once the host has closed it.
+fn serve_control(
+    inst: &mut Instrument,
+    rx: &mut Box<dyn LinkRx>,
+    tx: &mut Box<dyn LinkTx>,
+    wait: Duration,
+) -> anyhow::Result<bool> {
+    match rx.recv(wait) {
+        Ok(b) => inst.control(&b, tx)?,
+        Err(LinkError::Timeout { .. }) => {}
+        Err(LinkError::Closed) => return Ok(false),
+        Err(e) => return Err(e.into()),
+    }
+    Ok(true)
 }

@@ -138,7 +138,10 @@ impl CameraFrame {
     /// Every row arrived once, verified, and the firmware says the frame is whole.
     pub fn is_complete(&self) -> bool {
         let d = self.defects();
-        d.is_empty() && self.end.is_some_and(|e| e.rows_sent == self.rows_received())
+        d.is_empty()
+            && self
+                .end
+                .is_some_and(|e| e.rows_sent == self.rows_received())
     }
 
     /// Copy the pixels into `out` (`width x height`, row-major); missing rows are left as

@@ -161,9 +161,11 @@ pub fn replay(
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
-    let expected = config
-        .expected
-        .unwrap_or(if config.cameras >= 64 { u64::MAX } else { (1u64 << config.cameras) - 1 });
+    let expected = config.expected.unwrap_or(if config.cameras >= 64 {
+        u64::MAX
+    } else {
+        (1u64 << config.cameras) - 1
+    });
     let out = pipeline::run(
         Box::new(link),
         sink,

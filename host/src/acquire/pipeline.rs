@@ -24,7 +24,7 @@ use fpga_proto::link::{LinkError, LinkRx};
 use serde::Serialize;
 use tokio::sync::mpsc;
 
-use super::frame::{AssemblyStats, Assembler, Snapshot};
+use super::frame::{Assembler, AssemblyStats, Snapshot};
 use crate::plan::PIXEL_RATE_HZ;
 
 /// Where snapshots go.

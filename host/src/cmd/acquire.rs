@@ -71,8 +71,5 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         Arc::new(AtomicBool::new(false)),
     )
     .with_context(|| format!("acquisition into {}", args.out.display()))?;
-    print_summary(
-        &Summary::new(&stats, Some(&plan), &args.out),
-        args.json,
-    )
+    print_summary(&Summary::new(&stats, Some(&plan), &args.out), args.json)
 }

@@ -74,7 +74,11 @@ pub fn print_summary(s: &Summary<'_>, json: bool) -> anyhow::Result<()> {
         s.bytes,
         s.gigapixels_per_s,
         s.start_skew_s * 1e6,
-        if s.stats.interrupted { ", interrupted" } else { "" }
+        if s.stats.interrupted {
+            ", interrupted"
+        } else {
+            ""
+        }
     );
     println!(
         "decoder: {} packets, {} problems ({} bad payload CRC, {} bad headers, {} bytes skipped)",

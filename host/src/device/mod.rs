@@ -11,8 +11,7 @@ use std::time::Duration;
 use fpga_proto::link::control::{ClientError, ControlClient};
 use fpga_proto::link::{LinkError, LinkRx, LinkTx, serial, unix, usb};
 use fpga_proto::wire::control::{
-    DeviceStatus, Request, ResponseBody, ResponseFrame, Status, StreamConfig, Target,
-    WriteRegister,
+    DeviceStatus, Request, ResponseBody, ResponseFrame, Status, StreamConfig, Target, WriteRegister,
 };
 use fpga_proto::wire::stream::PixelFormat;
 use sensor_sim::optics::{Array, ArrayConfig};
@@ -135,68 +134,14 @@ impl Mcam {
     /// Open the instrument at `uri` and ask who it is.
     pub fn open(uri: &str) -> Result<Self, DeviceError> {
         let parsed = Uri::parse(uri)?;
-        let (tx, rx, stream, grid, sim, truth): (
-            Box<dyn LinkTx>,
-            Box<dyn LinkRx>,
-            Box<dyn LinkRx>,
-            Option<(usize, usize)>,
-            Option<sim::SimInstrument>,
-            Option<SimTruth>,
-        ) = match &parsed {
-            Uri::Sim(spec) => {
-                let (instrument, links, scene) = sim::SimInstrument::start(spec)?;
-                let geometry = Array::new(ArrayConfig {
-                    rows: spec.grid.0,
-                    cols: spec.grid.1,
-                    seed: spec.seed,
-                    ..ArrayConfig::default()
-                });
-                (
-                    Box::new(links.control_tx),
-                    Box::new(links.control_rx),
-                    Box::new(links.stream_rx),
-                    Some(spec.grid),
-                    Some(instrument),
-                    Some(SimTruth {
-                        scene,
-                        geometry,
-                        seed: spec.seed,
-                    }),
-                )
-            }
-            Uri::Unix {
-                control,
-                stream,
-                grid,
-            } => {
-                let (tx, rx) = unix::connect(control)?;
-                let (_stx, srx) = unix::connect(stream)?;
-                (Box::new(tx), Box::new(rx), Box::new(srx), *grid, None, None)
-            }
-            Uri::Serial {
-                device,
-                baud,
-                stream,
-                grid,
-            } => {
-                let (tx, rx) = serial::open(device, *baud)?;
-                let (_stx, srx) = unix::connect(stream)?;
-                (Box::new(tx), Box::new(rx), Box::new(srx), *grid, None, None)
-            }
-            Uri::Usb { vid, pid, grid } => {
-                let ctx = usb::context()?;
-                let (tx, rx) = usb::open(&ctx, usb::UsbConfig::new(*vid, *pid))?;
-                let (_stx, srx) = usb::open(
-                    &ctx,
-                    usb::UsbConfig {
-                        endpoint_in: 0x82,
-                        endpoint_out: 0x02,
-                        ..usb::UsbConfig::new(*vid, *pid)
-                    },
-                )?;
-                (Box::new(tx), Box::new(rx), Box::new(srx), *grid, None, None)
-            }
-        };
+        let Links {
+            tx,
+            rx,
+            stream,
+            grid,
+            sim,
+            truth,
+        } = connect(&parsed)?;
         let mut client = ControlClient::new(tx, rx, CONTROL_TIMEOUT, CONTROL_ATTEMPTS);
         let ping = ask(&mut client, Request::Ping, "Ping")?;
         let ResponseBody::Ping(info) = ping.body else {
@@ -377,7 +322,11 @@ impl Mcam {
     /// Stop streaming, and discard whatever the stream link still holds (the frame in flight
     /// finishes on the sensors), so the next acquisition starts clean.
     pub fn stop(&mut self) -> Result<(), DeviceError> {
-        ask(&mut self.client, Request::StreamStop(Target::All), "StreamStop")?;
+        ask(
+            &mut self.client,
+            Request::StreamStop(Target::All),
+            "StreamStop",
+        )?;
         if let Some(s) = self.stream.as_mut() {
             drain(s.as_mut());
         }
@@ -409,6 +358,95 @@ impl Mcam {
     pub fn return_stream(&mut self, stream: Box<dyn LinkRx>) {
         self.stream = Some(stream);
     }
+}
+
+/// The links of an opened instrument, before it has been asked who it is.
+struct Links {
+    tx: Box<dyn LinkTx>,
+    rx: Box<dyn LinkRx>,
+    stream: Box<dyn LinkRx>,
+    grid: Option<(usize, usize)>,
+    sim: Option<sim::SimInstrument>,
+    truth: Option<SimTruth>,
+}
+
+fn connect(parsed: &Uri) -> Result<Links, DeviceError> {
+    Ok(match parsed {
+        Uri::Sim(spec) => {
+            let (instrument, links, scene) = sim::SimInstrument::start(spec)?;
+            let geometry = Array::new(ArrayConfig {
+                rows: spec.grid.0,
+                cols: spec.grid.1,
+                seed: spec.seed,
+                ..ArrayConfig::default()
+            });
+            Links {
+                tx: Box::new(links.control_tx),
+                rx: Box::new(links.control_rx),
+                stream: Box::new(links.stream_rx),
+                grid: Some(spec.grid),
+                sim: Some(instrument),
+                truth: Some(SimTruth {
+                    scene,
+                    geometry,
+                    seed: spec.seed,
+                }),
+            }
+        }
+        Uri::Unix {
+            control,
+            stream,
+            grid,
+        } => {
+            let (tx, rx) = unix::connect(control)?;
+            let (_stx, srx) = unix::connect(stream)?;
+            Links {
+                tx: Box::new(tx),
+                rx: Box::new(rx),
+                stream: Box::new(srx),
+                grid: *grid,
+                sim: None,
+                truth: None,
+            }
+        }
+        Uri::Serial {
+            device,
+            baud,
+            stream,
+            grid,
+        } => {
+            let (tx, rx) = serial::open(device, *baud)?;
+            let (_stx, srx) = unix::connect(stream)?;
+            Links {
+                tx: Box::new(tx),
+                rx: Box::new(rx),
+                stream: Box::new(srx),
+                grid: *grid,
+                sim: None,
+                truth: None,
+            }
+        }
+        Uri::Usb { vid, pid, grid } => {
+            let ctx = usb::context()?;
+            let (tx, rx) = usb::open(&ctx, usb::UsbConfig::new(*vid, *pid))?;
+            let (_stx, srx) = usb::open(
+                &ctx,
+                usb::UsbConfig {
+                    endpoint_in: 0x82,
+                    endpoint_out: 0x02,
+                    ..usb::UsbConfig::new(*vid, *pid)
+                },
+            )?;
+            Links {
+                tx: Box::new(tx),
+                rx: Box::new(rx),
+                stream: Box::new(srx),
+                grid: *grid,
+                sim: None,
+                truth: None,
+            }
+        }
+    })
 }
 
 /// Read and drop stream bytes until the link has been quiet for 100 ms (at most 5 s).

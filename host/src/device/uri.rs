@@ -77,7 +77,9 @@ impl Default for SimSpec {
 
 /// A malformed address.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("bad instrument address `{uri}`: {why} (forms: sim, unix:PATH, serial:DEVICE?stream=unix:PATH, usb:VID:PID)")]
+#[error(
+    "bad instrument address `{uri}`: {why} (forms: sim, unix:PATH, serial:DEVICE?stream=unix:PATH, usb:VID:PID)"
+)]
 pub struct UriError {
     /// The address.
     pub uri: String,
@@ -209,7 +211,11 @@ mod tests {
         );
         assert!(matches!(
             Uri::parse("usb:1d50:6018").unwrap(),
-            Uri::Usb { vid: 0x1d50, pid: 0x6018, .. }
+            Uri::Usb {
+                vid: 0x1d50,
+                pid: 0x6018,
+                ..
+            }
         ));
         for bad in [
             "tcp:1",

@@ -39,7 +39,9 @@ impl Store {
 
     /// One camera frame's pixels.
     pub fn frame(&self, f: u64, gy: u64, gx: u64) -> Vec<u8> {
-        self.array("raw").retrieve_chunk(&[f, gy, gx, 0, 0]).unwrap()
+        self.array("raw")
+            .retrieve_chunk(&[f, gy, gx, 0, 0])
+            .unwrap()
     }
 
     /// `complete` of one snapshot, row-major over the grid.
@@ -49,7 +51,9 @@ impl Store {
 
     /// `timestamp_cycles` of one snapshot.
     pub fn starts(&self, f: u64) -> Vec<u64> {
-        self.array("timestamp_cycles").retrieve_chunk(&[f, 0, 0]).unwrap()
+        self.array("timestamp_cycles")
+            .retrieve_chunk(&[f, 0, 0])
+            .unwrap()
     }
 
     /// The `mcam` attributes.

@@ -1,0 +1,258 @@
+//! `mcam acquire` against a separate `firmware-shim` process, as against hardware: every
+//! preset on a small sub-array, control and stream over Unix sockets; and a recording of that
+//! link replayed with injected corruption, counted exactly.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+use bytes::Bytes;
+use common::{Store, pattern, python_check};
+use fpga_proto::decoder::decode_all;
+use fpga_proto::wire::stream::{PacketType, packet_len};
+use serde_json::{Value, json};
+
+fn firmware_shim() -> PathBuf {
+    // Built beside `mcam` by `cargo test --workspace` (the firmware-shim package's own tests
+    // need it too).
+    let p = Path::new(env!("CARGO_BIN_EXE_mcam")).with_file_name("firmware-shim");
+    assert!(
+        p.exists(),
+        "{} not built: run `cargo build -p firmware-shim` (cargo test --workspace does)",
+        p.display()
+    );
+    p
+}
+
+struct Shim {
+    child: Child,
+    uri: String,
+}
+
+impl Drop for Shim {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn spawn_shim(dir: &Path, grid: &str) -> Shim {
+    let ctl = dir.join("ctl.sock");
+    let stream = dir.join("stream.sock");
+    let mut child = Command::new(firmware_shim())
+        .args(["--cameras", grid, "--pixels", "pattern"])
+        .arg("--control")
+        .arg(format!("unix:{}", ctl.display()))
+        .arg("--stream")
+        .arg(format!("unix:{}", stream.display()))
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    assert!(lines.next().unwrap().unwrap().starts_with("control: unix:"));
+    assert!(lines.next().unwrap().unwrap().starts_with("stream: unix:"));
+    Shim {
+        child,
+        uri: format!(
+            "unix:{}?stream={}&cameras={grid}",
+            ctl.display(),
+            stream.display()
+        ),
+    }
+}
+
+fn mcam(args: &[&str]) -> Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_mcam"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "mcam {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn every_preset_acquires_through_a_firmware_shim_process() {
+    let dir = tempfile::tempdir().unwrap();
+    for mode in ["15fps", "60fps", "230fps", "full"] {
+        let sub = dir.path().join(mode);
+        std::fs::create_dir_all(&sub).unwrap();
+        let shim = spawn_shim(&sub, "1x2");
+        let out = sub.join("run.zarr");
+        let v = mcam(&[
+            "acquire",
+            "--connect",
+            &shim.uri,
+            "--mode",
+            mode,
+            "--frames",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ]);
+        for key in [
+            "frames_complete",
+            "frames_incomplete",
+            "snapshots",
+            "bytes",
+            "gigapixels_per_s",
+            "start_skew_s",
+        ] {
+            assert!(v.get(key).is_some(), "{mode}: {key}");
+        }
+        assert_eq!(
+            (
+                &v["snapshots"],
+                &v["frames_complete"],
+                &v["frames_incomplete"]
+            ),
+            (&json!(2), &json!(4), &json!(0)),
+            "{mode}: {v}"
+        );
+        assert_eq!(v["start_skew_s"], json!(0.0));
+        let s = Store::open(&out);
+        let shape = s.shape();
+        let (h, w) = (shape[3] as usize, shape[4] as usize);
+        let px = s.frame(1, 0, 1);
+        assert_eq!(px[(h - 1) * w + w / 2], pattern(1, h - 1, w / 2), "{mode}");
+        if mode == "60fps" {
+            python_check(
+                &out,
+                &json!({
+                    "frames": 2, "grid": [1, 2], "size": [w, h],
+                    "complete": [[[true, true]], [[true, true]]],
+                    "pixels": [[1, 0, 0, 5, 7, pattern(0, 5, 7)]],
+                }),
+            );
+        }
+    }
+}
+
+/// Offsets and headers of every packet of a clean recording.
+fn packets(bytes: &[u8]) -> Vec<(usize, fpga_proto::wire::stream::StreamRepr)> {
+    let (decoded, stats) = decode_all(Bytes::copy_from_slice(bytes));
+    assert_eq!(stats.problems(), 0);
+    let mut at = 0;
+    decoded
+        .iter()
+        .map(|d| {
+            let here = at;
+            at += packet_len(d.payload.len());
+            (here, d.header)
+        })
+        .collect()
+}
+
+#[test]
+fn a_corrupted_recording_replays_with_exact_counts() {
+    let dir = tempfile::tempdir().unwrap();
+    let shim = spawn_shim(dir.path(), "1x2");
+    let out = dir.path().join("live.zarr");
+    let raw = dir.path().join("link.bin");
+    let live = mcam(&[
+        "acquire",
+        "--connect",
+        &shim.uri,
+        "--mode",
+        "230fps",
+        "--frames",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+        "--record-raw",
+        raw.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(live["frames_complete"], json!(8));
+    // A clean replay gives the live acquisition's frames.
+    let clean = mcam(&[
+        "replay",
+        raw.to_str().unwrap(),
+        "--out",
+        dir.path().join("clean.zarr").to_str().unwrap(),
+        "--frames",
+        "4",
+        "--json",
+    ]);
+    assert_eq!(clean["frames_complete"], json!(8));
+    assert_eq!(
+        clean["stats"]["decoder"]["packets"],
+        live["stats"]["decoder"]["packets"]
+    );
+
+    // Inject three faults into the first four snapshots.
+    let mut bytes = std::fs::read(&raw).unwrap();
+    let list = packets(&bytes);
+    let frames: Vec<u32> = {
+        let mut f: Vec<u32> = list.iter().map(|(_, h)| h.frame_id).collect();
+        f.dedup();
+        f
+    };
+    let find = |cam: u8, frame: u32, ty: PacketType, row: u16| {
+        list.iter()
+            .find(|(_, h)| {
+                h.camera == cam && h.frame_id == frame && h.packet_type == ty && h.first_row == row
+            })
+            .copied()
+            .unwrap()
+    };
+    // 1. A payload bit flip: camera 1, second snapshot, rows 16..24.
+    let (at, _) = find(1, frames[1], PacketType::Rows, 16);
+    bytes[at + 48 + 100] ^= 0x10;
+    // 2. A header byte: camera 0, third snapshot, rows 200..208.
+    let (at, _) = find(0, frames[2], PacketType::Rows, 200);
+    bytes[at + 13] ^= 0x01;
+    // 3. A lost frame-end record: camera 1, fourth snapshot (its rows all arrive).
+    let (at, h) = find(1, frames[3], PacketType::FrameEnd, 0);
+    let len = packet_len(h.payload_len as usize);
+    bytes.drain(at..at + len);
+    let bad = dir.path().join("bad.bin");
+    std::fs::write(&bad, &bytes).unwrap();
+    std::fs::copy(
+        dir.path().join("link.bin.json"),
+        dir.path().join("bad.bin.json"),
+    )
+    .unwrap();
+    let store = dir.path().join("bad.zarr");
+    let v = mcam(&[
+        "replay",
+        bad.to_str().unwrap(),
+        "--out",
+        store.to_str().unwrap(),
+        "--frames",
+        "4",
+        "--json",
+    ]);
+    let d = &v["stats"]["decoder"];
+    assert_eq!(d["bad_payload_crc"], json!(1), "{v}");
+    assert_eq!(d["bad_headers"], json!(1), "{v}");
+    assert_eq!(d["resyncs"], json!(1), "{v}");
+    // Two row packets are not delivered: the one whose payload failed its CRC (dropped whole
+    // once its header verified) and the one skipped while resynchronizing past its header.
+    assert_eq!(d["bytes_skipped"], json!(2 * packet_len(8 * 1024)), "{v}");
+    // The bad-payload packet's header was sound, so its sequence number was seen; the
+    // header-damaged packet and the removed frame-end record are the two gaps, one per camera.
+    assert_eq!(d["seq_missing"], json!(2), "{v}");
+    assert_eq!(d["camera_seq_gaps"], json!(2), "{v}");
+    assert_eq!(v["frames_incomplete"], json!(3), "{v}");
+    assert_eq!(v["frames_complete"], json!(5), "{v}");
+    assert_eq!(v["stats"]["rows_missing"], json!(16), "{v}");
+    // No corrupted frame is marked complete.
+    let s = Store::open(&store);
+    assert_eq!(s.complete(0), vec![true, true]);
+    assert_eq!(s.complete(1), vec![true, false]);
+    assert_eq!(s.complete(2), vec![false, true]);
+    assert_eq!(s.complete(3), vec![true, false]);
+    // What did arrive is kept: the damaged frames' other rows are intact.
+    let px = s.frame(1, 0, 1);
+    assert_eq!(px[8 * 1024 + 3], pattern(1, 8, 3));
+    assert_eq!(px[24 * 1024 + 3], pattern(1, 24, 3));
+    assert_eq!(px[16 * 1024 + 3], 0, "missing rows read as 0");
+}
