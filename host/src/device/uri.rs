@@ -107,7 +107,13 @@ impl Uri {
             Some(opts.remove(i).1)
         };
         let grid = match take("cameras") {
-            Some(g) => Some(sensor_sim::optics::parse_grid(&g).map_err(err)?),
+            Some(g) => {
+                let (r, c) = sensor_sim::optics::parse_grid(&g).map_err(err)?;
+                if r == 0 || c == 0 || r > 9 || c > 6 {
+                    return Err(err(format!("a {r}x{c} grid does not fit the 9x6 MCAM")));
+                }
+                Some((r, c))
+            }
             None => None,
         };
         let uri = if head == "sim" {
