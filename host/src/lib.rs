@@ -9,5 +9,6 @@ pub mod acquire;
 pub mod demo;
 pub mod device;
 pub mod plan;
+pub mod script;
 pub mod sim_demo;
 pub mod store;

@@ -7,6 +7,7 @@ mod mode_args;
 mod modes;
 mod plan;
 mod replay;
+mod script;
 mod summary;
 
 use clap::{Parser, Subcommand};
@@ -31,6 +32,8 @@ enum Command {
     Acquire(acquire::AcquireArgs),
     /// Rebuild the frames of a raw link recording into a Zarr store.
     Replay(replay::ReplayArgs),
+    /// Run an acquisition script (Rhai).
+    Script(script::ScriptArgs),
 }
 
 /// Run the verb the arguments name.
@@ -41,5 +44,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plan(args) => plan::run(&args),
         Command::Acquire(args) => acquire::run(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::Script(args) => script::run(&args),
     }
 }

@@ -1,0 +1,55 @@
+//! `mcam script`: run an acquisition script (Rhai) against the same API as the CLI.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use host::script::{self, ScriptConfig};
+
+/// Options of `mcam script`.
+#[derive(Debug, Args)]
+pub struct ScriptArgs {
+    /// The script (`.rhai`).
+    file: PathBuf,
+    /// Directory for the stores the script names by relative path.
+    #[arg(long, default_value = ".")]
+    out_dir: PathBuf,
+    /// A value the script reads with `arg(name, default)`; repeatable.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    set: Vec<String>,
+    /// Print what the script did as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Run `mcam script`.
+pub fn run(args: &ScriptArgs) -> anyhow::Result<()> {
+    let mut values = BTreeMap::new();
+    for kv in &args.set {
+        let (k, v) = kv
+            .split_once('=')
+            .with_context(|| format!("--set `{kv}` is not NAME=VALUE"))?;
+        values.insert(k.to_string(), v.to_string());
+    }
+    std::fs::create_dir_all(&args.out_dir)
+        .with_context(|| format!("cannot create {}", args.out_dir.display()))?;
+    let report = script::run(
+        &args.file,
+        &ScriptConfig {
+            out_dir: args.out_dir.clone(),
+            args: values,
+            echo: !args.json,
+        },
+    )?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "log": report.log,
+                "stores": report.stores,
+            }))?
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,341 @@
+//! Acquisition scripts in Rhai (`mcam script FILE.rhai`), on the same API as the CLI.
+//!
+//! What a script can call:
+//!
+//! | function | does |
+//! |---|---|
+//! | `connect(uri)` | open an instrument (`sim`, `unix:...`, ...), returns a handle |
+//! | `modes()` | the preset names |
+//! | `plan(name)` / `plan(map)` | a preset's / custom mode's plan as a map (nothing written) |
+//! | `cam.apply(name)` / `cam.apply(map)` | plan for this instrument and apply; returns the plan |
+//! | `cam.set_exposure_ms(ms)`, `cam.set_gain(g)` | change the applied mode (checked) |
+//! | `cam.acquire(n, "store.zarr")` | acquire `n` snapshots into a new store; returns the account |
+//! | `cam.counters()`, `cam.identify()` | the firmware's counters, the sensors' identity |
+//! | `arg(name, default)` | a `--set name=value` from the command line |
+//! | `sleep_ms(ms)`, `log(msg)` | wait; write a log line (stderr, and `tracing`) |
+//!
+//! A custom mode map takes `crop` (`"WxH"` or `"X,Y,WxH"`), `downsample`, `fps` (number or
+//! `"max"`), `exposure_ms` (number or `"auto"`), `overlap`, `gain`. Relative store paths are
+//! under the output directory. Any error stops the script with `FILE:LINE:COL: message`; an
+//! acquisition that was running finishes its store first, so stores are always consistent.
+
+use std::cell::RefCell;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use rhai::{Dynamic, Engine, EvalAltResult, Map, Position};
+use serde::Deserialize;
+
+use crate::acquire::{self, AcquireOptions};
+use crate::device::Mcam;
+use crate::plan::{self, Crop, Exposure, ModeRequest, Plan, Rate};
+use crate::store::{StoreConfig, ZarrSink, acquisition_attributes};
+
+/// Why a script failed.
+#[derive(Debug, thiserror::Error)]
+#[error("{file}:{line}:{column}: {message}")]
+pub struct ScriptError {
+    /// Script file.
+    pub file: String,
+    /// Line (1-based; 0 if unknown).
+    pub line: usize,
+    /// Column (1-based; 0 if unknown).
+    pub column: usize,
+    /// What went wrong.
+    pub message: String,
+}
+
+/// How to run a script.
+#[derive(Debug, Clone, Default)]
+pub struct ScriptConfig {
+    /// Where relative store paths go.
+    pub out_dir: PathBuf,
+    /// `--set name=value` pairs, read with `arg(name, default)`.
+    pub args: BTreeMap<String, String>,
+    /// Log lines are also kept here (tests read them).
+    pub echo: bool,
+}
+
+/// What a script did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ScriptReport {
+    /// Its `log(...)` lines.
+    pub log: Vec<String>,
+    /// Stores it wrote.
+    pub stores: Vec<PathBuf>,
+}
+
+#[derive(Clone)]
+struct Cam(Rc<RefCell<Mcam>>);
+
+type Res<T> = Result<T, Box<EvalAltResult>>;
+
+fn fail<T>(e: impl std::fmt::Display) -> Res<T> {
+    Err(format!("{e:#}").into())
+}
+
+fn to_dyn(v: &impl serde::Serialize) -> Res<Dynamic> {
+    rhai::serde::to_dynamic(v)
+}
+
+/// A custom mode as a script writes it.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CustomMode {
+    #[serde(default)]
+    mode: Option<String>,
+    #[serde(default)]
+    crop: Option<String>,
+    #[serde(default)]
+    downsample: Option<i64>,
+    #[serde(default)]
+    fps: Option<Dynamic>,
+    #[serde(default)]
+    exposure_ms: Option<Dynamic>,
+    #[serde(default)]
+    overlap: Option<f64>,
+    #[serde(default)]
+    gain: Option<f64>,
+}
+
+fn number(d: &Dynamic) -> Option<f64> {
+    d.as_float()
+        .ok()
+        .or_else(|| d.as_int().ok().map(|i| i as f64))
+}
+
+fn request_of_map(m: Map) -> Res<ModeRequest> {
+    let c: CustomMode = rhai::serde::from_dynamic(&Dynamic::from_map(m))?;
+    let mut r = match &c.mode {
+        Some(name) => match ModeRequest::preset(name) {
+            Some(r) => r,
+            None => return fail(plan::PlanError::UnknownMode(name.clone())),
+        },
+        None => ModeRequest::default(),
+    };
+    if let Some(crop) = &c.crop {
+        r.crop = Crop::parse(crop).map_err(|e| -> Box<EvalAltResult> { e.into() })?;
+        r.line_length_pck = None;
+    }
+    if let Some(d) = c.downsample {
+        r.downsample = u32::try_from(d).unwrap_or(0);
+        r.line_length_pck = None;
+    }
+    if let Some(f) = &c.fps {
+        r.rate = if f.clone().into_string().is_ok_and(|s| s == "max") {
+            Rate::Max
+        } else {
+            match number(f) {
+                Some(v) => Rate::Fps(v),
+                None => return fail("fps must be a number or \"max\""),
+            }
+        };
+    }
+    if let Some(e) = &c.exposure_ms {
+        r.exposure = if e.clone().into_string().is_ok_and(|s| s == "auto") {
+            Exposure::Auto
+        } else {
+            match number(e) {
+                Some(v) => Exposure::Seconds(v * 1e-3),
+                None => return fail("exposure_ms must be a number or \"auto\""),
+            }
+        };
+    }
+    if let Some(o) = c.overlap {
+        r.overlap = o;
+    }
+    if let Some(g) = c.gain {
+        r.gain = g;
+    }
+    if c.mode.is_some() {
+        r.name = format!("{}+custom", r.name);
+    }
+    Ok(r)
+}
+
+fn request_of_name(name: &str) -> Res<ModeRequest> {
+    ModeRequest::preset(name).map_or_else(|| fail(plan::PlanError::UnknownMode(name.into())), Ok)
+}
+
+fn plan_map(p: &Plan) -> Res<Dynamic> {
+    to_dyn(p)
+}
+
+fn acquire_into(cam: &Cam, frames: i64, path: PathBuf) -> Res<Dynamic> {
+    let Ok(frames) = u64::try_from(frames) else {
+        return fail(format!("frames must be positive, got {frames}"));
+    };
+    if frames == 0 {
+        return fail("frames must be at least 1");
+    }
+    let mut m = cam.0.borrow_mut();
+    let identity = m.identify().or_else(fail)?;
+    let Some(plan) = m.plan().cloned() else {
+        return fail("no mode applied yet: call cam.apply(...) first");
+    };
+    let sink = ZarrSink::create(StoreConfig {
+        path: path.clone(),
+        grid: m.grid(),
+        width: plan.width,
+        height: plan.height,
+        attributes: acquisition_attributes(&m, &identity, &plan),
+    })
+    .or_else(fail)?;
+    let stats = acquire::acquire(
+        &mut m,
+        frames,
+        Box::new(sink),
+        &AcquireOptions::default(),
+        Arc::new(AtomicBool::new(false)),
+    )
+    .or_else(fail)?;
+    let mut out = to_dyn(&stats)?;
+    if let Some(map) = out.write_lock::<Map>().as_deref_mut() {
+        map.insert("store".into(), path.display().to_string().into());
+    }
+    Ok(out)
+}
+
+/// Run the script at `path`.
+pub fn run(path: &Path, config: &ScriptConfig) -> Result<ScriptReport, ScriptError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| ScriptError {
+        file: file.clone(),
+        line: 0,
+        column: 0,
+        message: format!("cannot read: {e}"),
+    })?;
+    run_text(&text, &file, config)
+}
+
+/// Run script `text` (named `file` in errors).
+pub fn run_text(text: &str, file: &str, config: &ScriptConfig) -> Result<ScriptReport, ScriptError> {
+    let report = Rc::new(RefCell::new(ScriptReport::default()));
+    let mut engine = Engine::new();
+    // Scripts are the user's, but a runaway loop should not need a kill -9.
+    engine.set_max_operations(50_000_000);
+    engine.register_type_with_name::<Cam>("Mcam");
+    engine.register_fn("connect", |uri: &str| -> Res<Cam> {
+        Mcam::open(uri)
+            .map(|m| Cam(Rc::new(RefCell::new(m))))
+            .or_else(fail)
+    });
+    engine.register_fn("modes", || -> rhai::Array {
+        plan::PRESETS.iter().map(|n| Dynamic::from(n.to_string())).collect()
+    });
+    engine.register_fn("plan", |name: &str| -> Res<Dynamic> {
+        plan_map(&plan::plan(&request_of_name(name)?).or_else(fail)?)
+    });
+    engine.register_fn("plan", |m: Map| -> Res<Dynamic> {
+        plan_map(&plan::plan(&request_of_map(m)?).or_else(fail)?)
+    });
+    let apply = |cam: &mut Cam, r: ModeRequest| -> Res<Dynamic> {
+        let mut m = cam.0.borrow_mut();
+        let p = m.plan_for(&r).or_else(fail)?;
+        m.apply(&p).or_else(fail)?;
+        plan_map(&p)
+    };
+    engine.register_fn("apply", move |cam: &mut Cam, name: &str| -> Res<Dynamic> {
+        apply(cam, request_of_name(name)?)
+    });
+    engine.register_fn("apply", move |cam: &mut Cam, m: Map| -> Res<Dynamic> {
+        apply(cam, request_of_map(m)?)
+    });
+    engine.register_fn("set_exposure_ms", |cam: &mut Cam, ms: f64| -> Res<Dynamic> {
+        plan_map(&cam.0.borrow_mut().set_exposure(ms * 1e-3).or_else(fail)?)
+    });
+    engine.register_fn("set_exposure_ms", |cam: &mut Cam, ms: i64| -> Res<Dynamic> {
+        plan_map(&cam.0.borrow_mut().set_exposure(ms as f64 * 1e-3).or_else(fail)?)
+    });
+    engine.register_fn("set_gain", |cam: &mut Cam, g: f64| -> Res<Dynamic> {
+        plan_map(&cam.0.borrow_mut().set_gain(g).or_else(fail)?)
+    });
+    engine.register_fn("set_gain", |cam: &mut Cam, g: i64| -> Res<Dynamic> {
+        plan_map(&cam.0.borrow_mut().set_gain(g as f64).or_else(fail)?)
+    });
+    engine.register_fn("counters", |cam: &mut Cam| -> Res<Dynamic> {
+        let s = cam.0.borrow_mut().status().or_else(fail)?;
+        let mut m = Map::new();
+        for (k, v) in [
+            ("streaming", s.streaming),
+            ("present", s.present),
+            ("failed", s.failed),
+            ("packets_sent", s.packets_sent),
+            ("bytes_sent", s.bytes_sent),
+            ("rows_dropped", s.rows_dropped),
+            ("fifo_overflows", s.fifo_overflows),
+            ("i2c_errors", s.i2c_errors),
+            ("crc_errors", s.crc_errors),
+        ] {
+            m.insert(k.into(), Dynamic::from(v as i64));
+        }
+        Ok(Dynamic::from_map(m))
+    });
+    engine.register_fn("identify", |cam: &mut Cam| -> Res<Dynamic> {
+        to_dyn(&cam.0.borrow_mut().identify().or_else(fail)?)
+    });
+    let out_dir = config.out_dir.clone();
+    let stores = report.clone();
+    engine.register_fn(
+        "acquire",
+        move |cam: &mut Cam, frames: i64, store: &str| -> Res<Dynamic> {
+            let p = Path::new(store);
+            let path = if p.is_absolute() {
+                p.to_path_buf()
+            } else {
+                out_dir.join(p)
+            };
+            let r = acquire_into(cam, frames, path.clone());
+            if r.is_ok() {
+                stores.borrow_mut().stores.push(path);
+            }
+            r
+        },
+    );
+    let args = config.args.clone();
+    engine.register_fn("arg", move |name: &str, default: Dynamic| -> Dynamic {
+        match args.get(name) {
+            None => default,
+            Some(v) => {
+                // Keep the default's type where the value allows it.
+                if default.is_int() {
+                    v.parse::<i64>().map_or_else(|_| v.clone().into(), Dynamic::from)
+                } else if default.is_float() {
+                    v.parse::<f64>().map_or_else(|_| v.clone().into(), Dynamic::from)
+                } else {
+                    v.clone().into()
+                }
+            }
+        }
+    });
+    engine.register_fn("sleep_ms", |ms: i64| {
+        std::thread::sleep(Duration::from_millis(u64::try_from(ms).unwrap_or(0)));
+    });
+    let log = report.clone();
+    let echo = config.echo;
+    engine.register_fn("log", move |msg: Dynamic| {
+        let line = msg.to_string();
+        tracing::info!(target: "mcam::script", "{line}");
+        if echo {
+            eprintln!("{line}");
+        }
+        log.borrow_mut().log.push(line);
+    });
+    let result = engine.run(text);
+    drop(engine);
+    if let Err(mut e) = result {
+        let pos: Position = e.take_position();
+        return Err(ScriptError {
+            file: file.to_string(),
+            line: pos.line().unwrap_or(0),
+            column: pos.position().unwrap_or(0),
+            message: e.to_string(),
+        });
+    }
+    let r = report.borrow().clone();
+    Ok(r)
+}

@@ -1,0 +1,114 @@
+//! The shipped example scripts run as users run them, and a failing script says where and
+//! leaves its stores whole.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use common::{Store, pattern};
+use serde_json::{Value, json};
+
+const SIM: &str = "uri=sim?cameras=1x2&pixels=pattern";
+
+fn script(file: &Path, out_dir: &Path, extra: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_mcam"))
+        .arg("script")
+        .arg(file)
+        .arg("--out-dir")
+        .arg(out_dir)
+        .args(["--set", SIM, "--json"])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+fn shipped(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts").join(name)
+}
+
+fn assert_whole(store: &Path, frames: u64) {
+    let s = Store::open(store);
+    assert_eq!(s.shape()[0], frames, "{}", store.display());
+    for f in 0..frames {
+        assert_eq!(s.complete(f), vec![true, true], "{}", store.display());
+    }
+    let w = s.shape()[4] as usize;
+    assert_eq!(s.frame(0, 0, 1)[3 * w + 2], pattern(1, 3, 2));
+    assert_eq!(s.attrs(store)["finished"], json!(true));
+}
+
+#[test]
+fn the_exposure_series_example_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = script(&shipped("exposure-series.rhai"), dir.path(), &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["stores"].as_array().unwrap().len(), 4);
+    for (ms, lines) in [("2.5", 250), ("3.0", 300), ("3.5", 350), ("4.0", 400)] {
+        let store = dir.path().join(format!("exposure-{ms}ms.zarr"));
+        assert_whole(&store, 2);
+        let attrs = Store::open(&store).attrs(&store);
+        assert_eq!(attrs["plan"]["exposure_lines"], json!(lines));
+    }
+    let log: Vec<&str> = v["log"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l.as_str().unwrap())
+        .collect();
+    assert!(log.iter().any(|l| l.contains("0 rows dropped")), "{log:?}");
+}
+
+#[test]
+fn the_timed_multi_mode_example_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = script(
+        &shipped("timed-multi-mode.rhai"),
+        dir.path(),
+        &["--set", "pause_ms=10"],
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for (mode, frames) in [("230fps", 4), ("60fps", 2), ("15fps", 1)] {
+        assert_whole(&dir.path().join(format!("{mode}.zarr")), frames);
+    }
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let last = v["log"].as_array().unwrap().last().unwrap().as_str().unwrap();
+    assert_eq!(last, "done: 14 complete camera frames");
+}
+
+#[test]
+fn a_script_error_names_file_and_line_and_keeps_stores_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("broken.rhai");
+    std::fs::write(
+        &file,
+        "let cam = connect(arg(\"uri\", \"sim\"));\n\
+         cam.apply(\"230fps\");\n\
+         cam.acquire(2, \"first.zarr\");\n\
+         cam.set_exposure_ms(50);\n",
+    )
+    .unwrap();
+    let out = script(&file, dir.path(), &[]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let want = format!("{}:4:", file.display());
+    assert!(err.contains(&want), "{err}");
+    assert!(err.contains("longer than the frame"), "{err}");
+    assert_whole(&dir.path().join("first.zarr"), 2);
+    // A syntax error is reported before anything runs.
+    std::fs::write(&file, "let cam = connect(\"sim\");\nlet x = ;\n").unwrap();
+    let out = script(&file, dir.path(), &[]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains(":2:"));
+    // Unknown modes and bad custom maps are script errors too.
+    std::fs::write(
+        &file,
+        "let cam = connect(arg(\"uri\", \"sim\"));\ncam.apply(#{ crop: \"9000x10\" });\n",
+    )
+    .unwrap();
+    let out = script(&file, dir.path(), &[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(":2:") && err.contains("pixel array"), "{err}");
+}
