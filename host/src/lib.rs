@@ -6,6 +6,7 @@
 //! acquisition, storage, scripting and reconstruction join them as they are built.
 
 pub mod acquire;
+pub mod bench;
 pub mod demo;
 pub mod device;
 pub mod plan;

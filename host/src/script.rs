@@ -213,7 +213,11 @@ pub fn run(path: &Path, config: &ScriptConfig) -> Result<ScriptReport, ScriptErr
 }
 
 /// Run script `text` (named `file` in errors).
-pub fn run_text(text: &str, file: &str, config: &ScriptConfig) -> Result<ScriptReport, ScriptError> {
+pub fn run_text(
+    text: &str,
+    file: &str,
+    config: &ScriptConfig,
+) -> Result<ScriptReport, ScriptError> {
     let report = Rc::new(RefCell::new(ScriptReport::default()));
     let mut engine = Engine::new();
     // Scripts are the user's, but a runaway loop should not need a kill -9.
@@ -225,7 +229,10 @@ pub fn run_text(text: &str, file: &str, config: &ScriptConfig) -> Result<ScriptR
             .or_else(fail)
     });
     engine.register_fn("modes", || -> rhai::Array {
-        plan::PRESETS.iter().map(|n| Dynamic::from(n.to_string())).collect()
+        plan::PRESETS
+            .iter()
+            .map(|n| Dynamic::from(n.to_string()))
+            .collect()
     });
     engine.register_fn("plan", |name: &str| -> Res<Dynamic> {
         plan_map(&plan::plan(&request_of_name(name)?).or_else(fail)?)
@@ -245,12 +252,23 @@ pub fn run_text(text: &str, file: &str, config: &ScriptConfig) -> Result<ScriptR
     engine.register_fn("apply", move |cam: &mut Cam, m: Map| -> Res<Dynamic> {
         apply(cam, request_of_map(m)?)
     });
-    engine.register_fn("set_exposure_ms", |cam: &mut Cam, ms: f64| -> Res<Dynamic> {
-        plan_map(&cam.0.borrow_mut().set_exposure(ms * 1e-3).or_else(fail)?)
-    });
-    engine.register_fn("set_exposure_ms", |cam: &mut Cam, ms: i64| -> Res<Dynamic> {
-        plan_map(&cam.0.borrow_mut().set_exposure(ms as f64 * 1e-3).or_else(fail)?)
-    });
+    engine.register_fn(
+        "set_exposure_ms",
+        |cam: &mut Cam, ms: f64| -> Res<Dynamic> {
+            plan_map(&cam.0.borrow_mut().set_exposure(ms * 1e-3).or_else(fail)?)
+        },
+    );
+    engine.register_fn(
+        "set_exposure_ms",
+        |cam: &mut Cam, ms: i64| -> Res<Dynamic> {
+            plan_map(
+                &cam.0
+                    .borrow_mut()
+                    .set_exposure(ms as f64 * 1e-3)
+                    .or_else(fail)?,
+            )
+        },
+    );
     engine.register_fn("set_gain", |cam: &mut Cam, g: f64| -> Res<Dynamic> {
         plan_map(&cam.0.borrow_mut().set_gain(g).or_else(fail)?)
     });
@@ -303,9 +321,11 @@ pub fn run_text(text: &str, file: &str, config: &ScriptConfig) -> Result<ScriptR
             Some(v) => {
                 // Keep the default's type where the value allows it.
                 if default.is_int() {
-                    v.parse::<i64>().map_or_else(|_| v.clone().into(), Dynamic::from)
+                    v.parse::<i64>()
+                        .map_or_else(|_| v.clone().into(), Dynamic::from)
                 } else if default.is_float() {
-                    v.parse::<f64>().map_or_else(|_| v.clone().into(), Dynamic::from)
+                    v.parse::<f64>()
+                        .map_or_else(|_| v.clone().into(), Dynamic::from)
                 } else {
                     v.clone().into()
                 }

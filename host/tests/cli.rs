@@ -221,3 +221,134 @@ fn impossible_plans_fail_with_one_line_naming_the_constraint() {
         assert!(out.stdout.is_empty());
     }
 }
+
+#[test]
+fn bench_ingest_json_has_its_keys() {
+    let out = mcam(&[
+        "bench",
+        "ingest",
+        "--snapshots",
+        "1",
+        "--repeats",
+        "1",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in [
+        "ingest_bytes_per_s",
+        "crc_bytes_per_s",
+        "memcpy_bytes_per_s",
+    ] {
+        assert!(v[key].as_f64().unwrap() > 0.0, "{key}");
+    }
+    let required = v["required"].as_object().unwrap();
+    for name in ["15fps", "60fps", "230fps", "full"] {
+        assert!(required[name].as_f64().unwrap() > 4e9, "{name}");
+    }
+    assert_eq!(v["snapshots"], 1);
+}
+
+#[test]
+fn acquire_and_replay_refuse_bad_arguments_in_one_line() {
+    let dir = std::env::temp_dir().join(format!("mcam-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let store = dir.join("x.zarr");
+    let s = store.to_str().unwrap();
+    for (args, needle) in [
+        (
+            vec![
+                "acquire",
+                "--connect",
+                "tcp:1",
+                "--mode",
+                "230fps",
+                "--frames",
+                "1",
+                "--out",
+                s,
+            ],
+            "unknown scheme",
+        ),
+        (
+            vec![
+                "acquire",
+                "--connect",
+                "usb:1d50:6018",
+                "--mode",
+                "230fps",
+                "--frames",
+                "1",
+                "--out",
+                s,
+            ],
+            "cannot open usb:1d50:6018",
+        ),
+        (
+            vec![
+                "acquire",
+                "--connect",
+                "unix:/nonexistent/ctl",
+                "--mode",
+                "230fps",
+                "--frames",
+                "1",
+                "--out",
+                s,
+            ],
+            "cannot open unix:/nonexistent/ctl",
+        ),
+        (
+            vec!["acquire", "--mode", "230fps", "--frames", "0", "--out", s],
+            "--frames must be at least 1",
+        ),
+        (
+            vec![
+                "acquire",
+                "--connect",
+                "sim?pixels=pattern",
+                "--mode",
+                "15fps",
+                "--fps",
+                "40",
+                "--frames",
+                "1",
+                "--out",
+                s,
+            ],
+            // Planned for the device's 2x3 grid: the sensor, not the link, is the bound.
+            "exceeds the sensor limit of 32.383 fps",
+        ),
+        (
+            vec!["replay", "/nonexistent.bin", "--out", s],
+            "no recording",
+        ),
+    ] {
+        let out = mcam(&args);
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    }
+    // A store that exists is never overwritten.
+    std::fs::create_dir_all(store.join("raw")).unwrap();
+    let out = mcam(&[
+        "acquire",
+        "--connect",
+        "sim?pixels=pattern&cameras=1x1",
+        "--mode",
+        "230fps",
+        "--frames",
+        "1",
+        "--out",
+        s,
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("refusing to overwrite"));
+    assert!(store.join("raw").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

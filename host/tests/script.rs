@@ -25,7 +25,9 @@ fn script(file: &Path, out_dir: &Path, extra: &[&str]) -> std::process::Output {
 }
 
 fn shipped(name: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scripts")
+        .join(name)
 }
 
 fn assert_whole(store: &Path, frames: u64) {
@@ -43,7 +45,11 @@ fn assert_whole(store: &Path, frames: u64) {
 fn the_exposure_series_example_runs() {
     let dir = tempfile::tempdir().unwrap();
     let out = script(&shipped("exposure-series.rhai"), dir.path(), &[]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["stores"].as_array().unwrap().len(), 4);
     for (ms, lines) in [("2.5", 250), ("3.0", 300), ("3.5", 350), ("4.0", 400)] {
@@ -69,12 +75,22 @@ fn the_timed_multi_mode_example_runs() {
         dir.path(),
         &["--set", "pause_ms=10"],
     );
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for (mode, frames) in [("230fps", 4), ("60fps", 2), ("15fps", 1)] {
         assert_whole(&dir.path().join(format!("{mode}.zarr")), frames);
     }
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    let last = v["log"].as_array().unwrap().last().unwrap().as_str().unwrap();
+    let last = v["log"]
+        .as_array()
+        .unwrap()
+        .last()
+        .unwrap()
+        .as_str()
+        .unwrap();
     assert_eq!(last, "done: 14 complete camera frames");
 }
 

@@ -140,7 +140,7 @@ pub enum AcquireError {
     #[error("stream link: {0}")]
     Link(LinkError),
     /// The sink failed.
-    #[error("storage: {0}")]
+    #[error(transparent)]
     Sink(#[from] SinkError),
     /// The raw recording could not be written.
     #[error("raw recording {path}: {message}")]

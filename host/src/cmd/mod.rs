@@ -1,6 +1,7 @@
 //! The `mcam` verbs, one file each.
 
 mod acquire;
+mod bench;
 mod connect_args;
 mod demo;
 mod mode_args;
@@ -34,6 +35,8 @@ enum Command {
     Replay(replay::ReplayArgs),
     /// Run an acquisition script (Rhai).
     Script(script::ScriptArgs),
+    /// Performance measurements (against a baseline in the same run).
+    Bench(bench::BenchArgs),
 }
 
 /// Run the verb the arguments name.
@@ -45,5 +48,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Acquire(args) => acquire::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::Script(args) => script::run(&args),
+        Command::Bench(args) => bench::run(&args),
     }
 }

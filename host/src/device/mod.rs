@@ -28,7 +28,7 @@ pub enum DeviceError {
     #[error(transparent)]
     Uri(#[from] UriError),
     /// A link could not be opened or failed.
-    #[error("link: {0}")]
+    #[error(transparent)]
     Link(#[from] LinkError),
     /// The control client got no usable answer.
     #[error(transparent)]

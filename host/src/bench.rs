@@ -1,0 +1,178 @@
+//! `mcam bench ingest`: host ingest throughput (decode, verify every CRC, frame and snapshot
+//! assembly; no storage) on a synthetic 54-camera stream, against a bare CRC-32C pass and a
+//! memcpy over the same bytes, measured in the same run, and each preset's required rate.
+//!
+//! The stream is handed over in 4 MiB buffers, as the DMA ring delivers them, on one thread
+//! (one core). Each measurement is the best of `repeats` passes.
+
+use std::collections::BTreeMap;
+use std::hint::black_box;
+use std::time::Instant;
+
+use bytes::Bytes;
+use fpga_proto::crc::crc32c;
+use fpga_proto::decoder::Decoder;
+use fpga_proto::synth::{self, SynthConfig};
+use serde::Serialize;
+
+use crate::acquire::frame::Assembler;
+use crate::plan;
+
+/// DMA buffer size the stream is cut into.
+pub const DMA_BUFFER: usize = 4 << 20;
+
+/// What to measure.
+#[derive(Debug, Clone, Copy)]
+pub struct IngestConfig {
+    /// Snapshots in the synthetic stream.
+    pub snapshots: u32,
+    /// Row width, pixels.
+    pub width: u16,
+    /// Rows per camera frame.
+    pub height: u16,
+    /// Passes per measurement (the best counts).
+    pub repeats: u32,
+}
+
+impl Default for IngestConfig {
+    /// Four snapshots of the 230fps preset's frames (54 x 1024 x 384), best of 5.
+    fn default() -> Self {
+        Self {
+            snapshots: 4,
+            width: 1024,
+            height: 384,
+            repeats: 5,
+        }
+    }
+}
+
+/// The measurements.
+#[derive(Debug, Clone, Serialize)]
+pub struct IngestReport {
+    /// Decode + verify + assembly, bytes per second.
+    pub ingest_bytes_per_s: f64,
+    /// CRC-32C over the same bytes, bytes per second.
+    pub crc_bytes_per_s: f64,
+    /// memcpy of the same bytes, bytes per second.
+    pub memcpy_bytes_per_s: f64,
+    /// Each preset's link rate (bytes per snapshot x frame rate), bytes per second.
+    pub required: BTreeMap<String, f64>,
+    /// `ingest / crc` (target >= 0.8).
+    pub ingest_vs_crc: f64,
+    /// `ingest / required["230fps"]` (target >= 1).
+    pub ingest_vs_230fps: f64,
+    /// Bytes in the stream.
+    pub bytes: u64,
+    /// Packets in the stream.
+    pub packets: u64,
+    /// Snapshots assembled per pass (all complete, or the run is void).
+    pub snapshots: u64,
+    /// Whether this was an optimized build (debug numbers mean nothing).
+    pub optimized: bool,
+}
+
+/// Why the benchmark could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// The synthetic stream could not be built.
+    #[error("synthetic stream: {0}")]
+    Synth(String),
+    /// The pipeline did not assemble what it was given.
+    #[error("ingest assembled {got} complete snapshots of {want}: the measurement is void")]
+    Incomplete {
+        /// Complete snapshots.
+        got: u64,
+        /// Expected.
+        want: u64,
+    },
+}
+
+fn best(repeats: u32, mut f: impl FnMut()) -> f64 {
+    let mut best = f64::INFINITY;
+    for _ in 0..repeats.max(1) {
+        let t = Instant::now();
+        f();
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    best
+}
+
+/// Run the ingest benchmark.
+pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
+    let cameras = 54u8;
+    let s = synth::build(&SynthConfig {
+        cameras,
+        width: config.width,
+        height: config.height,
+        rows_per_packet: plan::DEFAULT_ROWS_PER_PACKET,
+        frames: config.snapshots,
+        line_cycles: 2304,
+        seed: 7,
+    })
+    .map_err(|e| BenchError::Synth(e.to_string()))?;
+    let packets = s.packets.len() as u64;
+    let bytes = Bytes::from(s.bytes);
+    let buffers: Vec<Bytes> = (0..bytes.len())
+        .step_by(DMA_BUFFER)
+        .map(|at| bytes.slice(at..(at + DMA_BUFFER).min(bytes.len())))
+        .collect();
+    let n = bytes.len() as f64;
+    let expected = (1u64 << cameras) - 1;
+    let mut complete = 0u64;
+    let ingest_s = best(config.repeats, || {
+        let mut d = Decoder::new();
+        let mut a = Assembler::new(usize::from(cameras), expected, None);
+        complete = 0;
+        for b in &buffers {
+            d.feed(b.clone(), &mut |p| a.push(p, 0));
+            while let Some(snap) = a.pop() {
+                complete += u64::from(snap.is_complete());
+                black_box(&snap);
+            }
+        }
+        d.finish(&mut |p| a.push(p, 0));
+        a.finish();
+        while let Some(snap) = a.pop() {
+            complete += u64::from(snap.is_complete());
+        }
+    });
+    if complete != u64::from(config.snapshots) {
+        return Err(BenchError::Incomplete {
+            got: complete,
+            want: u64::from(config.snapshots),
+        });
+    }
+    let crc_s = best(config.repeats, || {
+        for b in &buffers {
+            black_box(crc32c(b));
+        }
+    });
+    let mut dst = vec![0u8; DMA_BUFFER];
+    let memcpy_s = best(config.repeats, || {
+        for b in &buffers {
+            dst[..b.len()].copy_from_slice(b);
+            black_box(&dst);
+        }
+    });
+    let mut required = BTreeMap::new();
+    for name in plan::PRESETS {
+        if let Ok(p) = plan::preset(name) {
+            required.insert(name.to_string(), p.link_bytes_per_s_used);
+        }
+    }
+    let ingest = n / ingest_s;
+    let crc = n / crc_s;
+    let need_230 = required.get("230fps").copied().unwrap_or(f64::NAN);
+    Ok(IngestReport {
+        ingest_bytes_per_s: ingest,
+        crc_bytes_per_s: crc,
+        memcpy_bytes_per_s: n / memcpy_s,
+        ingest_vs_crc: ingest / crc,
+        ingest_vs_230fps: ingest / need_230,
+        required,
+        bytes: bytes.len() as u64,
+        packets,
+        snapshots: complete,
+        optimized: !cfg!(debug_assertions),
+    })
+}

@@ -1,0 +1,76 @@
+//! `mcam bench`: performance measurements, each against a baseline taken in the same run.
+
+use clap::{Args, Subcommand};
+use host::bench::{self, IngestConfig};
+
+/// Options of `mcam bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    what: What,
+}
+
+#[derive(Debug, Subcommand)]
+enum What {
+    /// Host ingest (decode, verify, assemble) vs a bare CRC pass and memcpy.
+    Ingest {
+        /// Snapshots of 54 cameras in the synthetic stream.
+        #[arg(long, default_value_t = 4)]
+        snapshots: u32,
+        /// Passes per measurement (the best counts).
+        #[arg(long, default_value_t = 5)]
+        repeats: u32,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Run `mcam bench`.
+pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    match args.what {
+        What::Ingest {
+            snapshots,
+            repeats,
+            json,
+        } => {
+            if snapshots == 0 || repeats == 0 {
+                anyhow::bail!("--snapshots and --repeats must be at least 1");
+            }
+            let r = bench::ingest(&IngestConfig {
+                snapshots,
+                repeats,
+                ..IngestConfig::default()
+            })?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+                return Ok(());
+            }
+            if !r.optimized {
+                eprintln!(
+                    "mcam: warning: unoptimized build; run `cargo run --release -p host -- bench ingest`"
+                );
+            }
+            let gb = |v: f64| v / 1e9;
+            println!(
+                "{} bytes, {} packets, {} snapshots of 54 cameras (one core, 4 MiB buffers)",
+                r.bytes, r.packets, r.snapshots
+            );
+            println!(
+                "ingest  {:>7.2} GB/s  ({:.2} x the CRC pass; target >= 0.8)",
+                gb(r.ingest_bytes_per_s),
+                r.ingest_vs_crc
+            );
+            println!("crc32c  {:>7.2} GB/s", gb(r.crc_bytes_per_s));
+            println!("memcpy  {:>7.2} GB/s", gb(r.memcpy_bytes_per_s));
+            for (name, need) in &r.required {
+                println!(
+                    "needs   {:>7.2} GB/s  {name} ({:.2}x headroom)",
+                    gb(*need),
+                    r.ingest_bytes_per_s / need
+                );
+            }
+            Ok(())
+        }
+    }
+}
