@@ -1,24 +1,24 @@
-//! The end-to-end demonstration on the simulated instrument: the firmware (`firmware-shim`)
-//! brings up a simulated array looking at a scene (`sensor-sim`), the host starts streaming with
-//! a control request, decodes the stream, assembles every camera frame from its rows, checks it
-//! against its frame-end record, and writes a debayered PNG preview per camera.
+//! The end-to-end demonstration on the simulated instrument, through the same stack a user's
+//! acquisition takes: open `sim` (firmware-shim bring-up of a sensor-sim array looking at a
+//! scene), identify the sensors, plan and apply a preset over the control link, acquire
+//! snapshots through the tokio pipeline into a Zarr store, and write a debayered PNG preview
+//! of every camera's last frame.
 //!
-//! This is what `mcam demo` runs until acquisition, storage and reconstruction join it.
+//! This is what `mcam demo` runs; the reconstruction joins it later.
 
-use std::collections::BTreeMap;
-use std::num::NonZeroU32;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
 
-use bytes::Bytes;
-use firmware_shim::bringup::FaultPolicy;
-use firmware_shim::instrument::{Instrument, InstrumentConfig, InstrumentError, Pixels};
-use fpga_proto::decoder::{Decoder, DecoderStats};
-use fpga_proto::wire::control::{Request, RequestFrame, ResponseFrame, Status, Target};
-use fpga_proto::wire::stream::{FrameEnd, FrameStatus, PacketType};
-use sensor_sim::SimTime;
 use sensor_sim::pixels::debayer;
-use sensor_sim::scene::Scene;
 use serde::Serialize;
+
+use crate::acquire::{
+    self, AcquireOptions, AcquireStats, CameraFrame, RunError, SinkError, Snapshot, SnapshotSink,
+};
+use crate::device::{DeviceError, Mcam};
+use crate::plan::{ModeRequest, PlanError};
+use crate::store::{StoreConfig, StoreError, ZarrSink, acquisition_attributes};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -27,16 +27,18 @@ pub struct SimDemoConfig {
     pub rows: usize,
     /// Camera grid columns.
     pub cols: usize,
-    /// Scene.
-    pub scene: Scene,
-    /// Sensor mode.
+    /// Scene preset name or TOML path.
+    pub scene: String,
+    /// Preset mode.
     pub mode: String,
-    /// Snapshots to capture after the first (which starts integrating before streaming).
-    pub snapshots: u32,
-    /// Where to write the PNG previews (none if `None`).
+    /// Snapshots to acquire.
+    pub snapshots: u64,
+    /// Where to write the store and the PNG previews (nothing written if `None`).
     pub out: Option<PathBuf>,
     /// Instrument seed.
     pub seed: u64,
+    /// Show a progress bar.
+    pub progress: bool,
 }
 
 /// What happened.
@@ -44,36 +46,44 @@ pub struct SimDemoConfig {
 pub struct SimDemoReport {
     /// Cameras streaming.
     pub cameras: usize,
-    /// Camera frames whose rows all arrived and whose end record said complete.
+    /// Mode.
+    pub mode: String,
+    /// Frames per second of the mode.
+    pub fps: f64,
+    /// Camera frames that arrived whole and verified.
     pub frames_complete: u64,
-    /// Camera frames missing rows or with a failure status.
+    /// Camera frames delivered marked incomplete.
     pub frames_incomplete: u64,
     /// Largest spread of the cameras' frame-start timestamps within one snapshot, seconds.
     pub start_skew_s: f64,
     /// Bytes received.
     pub bytes: u64,
-    /// Simulated seconds streamed.
-    pub simulated_s: f64,
+    /// The Zarr store written.
+    pub store: Option<PathBuf>,
     /// PNG previews written.
     pub previews: Vec<PathBuf>,
-    /// Decoder counters.
-    pub decoder: DecoderStats,
+    /// Everything the acquisition counted.
+    pub stats: AcquireStats,
 }
 
 /// Why the demonstration failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SimDemoError {
-    /// The instrument did not come up.
+    /// The instrument failed.
     #[error(transparent)]
-    Instrument(#[from] InstrumentError),
-    /// The firmware refused a request.
-    #[error("the firmware answered {opcode} with {status:?}")]
-    Refused {
-        /// What was asked.
-        opcode: &'static str,
-        /// Its answer.
-        status: Status,
-    },
+    Device(#[from] DeviceError),
+    /// The mode could not be planned.
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    /// The acquisition failed.
+    #[error(transparent)]
+    Run(#[from] RunError),
+    /// The store could not be created.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// A bad option.
+    #[error("{0}")]
+    Config(String),
     /// A preview could not be written.
     #[error("cannot write {path}: {message}")]
     Preview {
@@ -84,123 +94,87 @@ pub enum SimDemoError {
     },
 }
 
-#[derive(Debug, Default)]
-struct CameraFrame {
-    width: usize,
-    height: usize,
-    pixels: Vec<u8>,
-    rows: u32,
-    start_cycle: Option<u64>,
-    end: Option<FrameEnd>,
+/// Forwards to a store (if any) and keeps the last snapshot for the previews.
+struct KeepLast {
+    inner: Option<ZarrSink>,
+    last: Arc<Mutex<Option<Snapshot>>>,
 }
 
-fn ask(
-    inst: &mut Instrument,
-    id: u32,
-    request: Request,
-    opcode: &'static str,
-) -> Result<(), SimDemoError> {
-    let mut bytes = Vec::new();
-    let id = NonZeroU32::new(id).unwrap_or(NonZeroU32::MIN);
-    // Encoding a well-formed request cannot fail.
-    let _ = RequestFrame { id, request }.emit(&mut bytes);
-    let status = inst
-        .server()
-        .handle(&bytes)
-        .and_then(|r| ResponseFrame::parse(&r).ok())
-        .map_or(Status::Internal, |r| r.status);
-    if status != Status::Ok {
-        return Err(SimDemoError::Refused { opcode, status });
+impl SnapshotSink for KeepLast {
+    fn write(&mut self, index: u64, s: &Snapshot) -> Result<(), SinkError> {
+        if let Some(z) = self.inner.as_mut() {
+            z.write(index, s)?;
+        }
+        *self.last.lock().unwrap_or_else(|p| p.into_inner()) = Some(s.clone());
+        Ok(())
     }
-    Ok(())
+    fn finish(&mut self, stats: &AcquireStats) -> Result<(), SinkError> {
+        self.inner.as_mut().map_or(Ok(()), |z| z.finish(stats))
+    }
 }
 
 /// Run the demonstration.
 pub fn run(config: &SimDemoConfig) -> Result<SimDemoReport, SimDemoError> {
-    let mut inst = Instrument::new(InstrumentConfig {
-        rows: config.rows,
-        cols: config.cols,
-        scene: config.scene.clone(),
-        mode: config.mode.clone(),
-        pixels: Pixels::Scene,
-        seed: config.seed,
-        link_bytes_per_s: 5_250_000_000,
-        fifo_rows: 256,
-        on_fault: FaultPolicy::MaskOut,
-        missing: None,
-    })?;
-    let cameras = config.rows * config.cols;
-    ask(
-        &mut inst,
-        1,
-        Request::StreamStart(Target::All),
-        "StreamStart",
-    )?;
-    let start = inst.now();
-    let mut decoder = Decoder::new();
-    let mut frames: BTreeMap<(u32, u8), CameraFrame> = BTreeMap::new();
-    let mut bytes_in = 0u64;
-    let last_frame = config.snapshots;
-    let done = |frames: &BTreeMap<(u32, u8), CameraFrame>| {
-        (0..cameras).all(|c| {
-            frames
-                .get(&(last_frame, c as u8))
-                .is_some_and(|f| f.end.is_some())
-        })
-    };
-    // Bounded: a minute of simulated time is far more than any mode needs for a few frames.
-    while !done(&frames) && inst.now().saturating_since(start) < SimTime::from_ms(60_000) {
-        let chunk = inst.step(SimTime::from_ms(1));
-        bytes_in += chunk.len() as u64;
-        decoder.feed(Bytes::from(chunk), &mut |p| {
-            let h = p.header;
-            let f = frames.entry((h.frame_id, h.camera)).or_default();
-            match h.packet_type {
-                PacketType::FrameStart => {
-                    f.width = usize::from(h.row_width);
-                    f.height = usize::from(h.row_count);
-                    f.pixels = vec![0; f.width * f.height];
-                    f.start_cycle = Some(h.timestamp);
-                }
-                PacketType::Rows => {
-                    let at = usize::from(h.first_row) * f.width;
-                    if let Some(dst) = f.pixels.get_mut(at..at + p.payload.len()) {
-                        dst.copy_from_slice(&p.payload);
-                        f.rows += u32::from(h.row_count);
-                    }
-                }
-                PacketType::FrameEnd => f.end = FrameEnd::parse(&p.payload).ok(),
-            }
-        });
+    if config.scene.contains(['&', '?', '=']) {
+        return Err(SimDemoError::Config(format!(
+            "scene `{}`: names and paths with & ? = are not supported",
+            config.scene
+        )));
     }
-    ask(&mut inst, 2, Request::StreamStop(Target::All), "StreamStop")?;
-    let simulated_s = inst.now().saturating_since(start).as_secs_f64();
-    let complete = |f: &CameraFrame| {
-        f.end
-            .is_some_and(|e| e.status == FrameStatus::Complete && e.rows_sent == f.rows)
-            && f.rows as usize == f.height
-    };
-    let counted: Vec<&CameraFrame> = frames.values().filter(|f| f.end.is_some()).collect();
-    let frames_complete = counted.iter().filter(|f| complete(f)).count() as u64;
-    let mut skew_cycles = 0u64;
-    for snapshot in 0..=last_frame {
-        let starts: Vec<u64> = (0..cameras)
-            .filter_map(|c| frames.get(&(snapshot, c as u8)).and_then(|f| f.start_cycle))
-            .collect();
-        if let (Some(min), Some(max)) = (starts.iter().min(), starts.iter().max()) {
-            skew_cycles = skew_cycles.max(max - min);
+    if config.snapshots == 0 {
+        return Err(SimDemoError::Config(
+            "at least one snapshot is needed".into(),
+        ));
+    }
+    let uri = format!(
+        "sim?cameras={}x{}&scene={}&seed={}",
+        config.rows, config.cols, config.scene, config.seed
+    );
+    let mut mcam = Mcam::open(&uri)?;
+    let identity = mcam.identify()?;
+    let request = ModeRequest::preset(&config.mode)
+        .ok_or_else(|| PlanError::UnknownMode(config.mode.clone()))?;
+    let plan = mcam.plan_for(&request)?;
+    mcam.apply(&plan)?;
+    let store = match &config.out {
+        Some(dir) => {
+            let path = dir.join("demo.zarr");
+            remove_previous_demo(&path)?;
+            Some(ZarrSink::create(StoreConfig {
+                path: path.clone(),
+                grid: mcam.grid(),
+                width: plan.width,
+                height: plan.height,
+                attributes: acquisition_attributes(&mcam, &identity, &plan),
+            })?)
+            .map(|z| (z, path))
         }
-    }
+        None => None,
+    };
+    let (inner, store_path) = match store {
+        Some((z, p)) => (Some(z), Some(p)),
+        None => (None, None),
+    };
+    let last = Arc::new(Mutex::new(None));
+    let stats = acquire::acquire(
+        &mut mcam,
+        config.snapshots,
+        Box::new(KeepLast {
+            inner,
+            last: last.clone(),
+        }),
+        &AcquireOptions {
+            progress: config.progress,
+            ctrl_c: true,
+            ..AcquireOptions::default()
+        },
+        Arc::new(AtomicBool::new(false)),
+    )?;
     let mut previews = Vec::new();
-    if let Some(dir) = &config.out {
-        std::fs::create_dir_all(dir).map_err(|e| SimDemoError::Preview {
-            path: dir.clone(),
-            message: e.to_string(),
-        })?;
-        for c in 0..cameras {
-            let Some(f) = frames.get(&(last_frame, c as u8)) else {
-                continue;
-            };
+    let last = last.lock().unwrap_or_else(|p| p.into_inner()).take();
+    if let (Some(dir), Some(snapshot)) = (&config.out, last) {
+        for f in snapshot.frames.iter().flatten() {
+            let c = usize::from(f.camera);
             let path = dir.join(format!(
                 "camera-{}-{}.png",
                 c / config.cols,
@@ -211,14 +185,35 @@ pub fn run(config: &SimDemoConfig) -> Result<SimDemoReport, SimDemoError> {
         }
     }
     Ok(SimDemoReport {
-        cameras,
-        frames_complete,
-        frames_incomplete: counted.len() as u64 - frames_complete,
-        start_skew_s: skew_cycles as f64 / 230.4e6,
-        bytes: bytes_in,
-        simulated_s,
+        cameras: config.rows * config.cols,
+        mode: plan.name.clone(),
+        fps: plan.fps,
+        frames_complete: stats.frames_complete,
+        frames_incomplete: stats.frames_incomplete,
+        start_skew_s: stats.start_skew_s,
+        bytes: stats.bytes,
+        store: store_path,
         previews,
-        decoder: *decoder.stats(),
+        stats,
+    })
+}
+
+/// The demo's own previous store is replaced; anything else at that path is left alone.
+fn remove_previous_demo(path: &Path) -> Result<(), SimDemoError> {
+    if !path.exists() {
+        return Ok(());
+    }
+    let ours = crate::store::read_attributes(path)
+        .is_ok_and(|a| a.get("format").and_then(|f| f.as_str()) == Some("mcam-raw/1"));
+    if !ours {
+        return Err(SimDemoError::Config(format!(
+            "{} exists and is not a store the demo wrote; move it away",
+            path.display()
+        )));
+    }
+    std::fs::remove_dir_all(path).map_err(|e| SimDemoError::Preview {
+        path: path.to_path_buf(),
+        message: e.to_string(),
     })
 }
 
@@ -227,14 +222,16 @@ fn write_preview(path: &Path, f: &CameraFrame) -> Result<(), SimDemoError> {
         path: path.to_path_buf(),
         message: e.to_string(),
     };
-    let raw: Vec<u16> = f.pixels.iter().map(|&v| u16::from(v)).collect();
-    let rgb = debayer(&raw, f.width, f.height, 255);
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| err(&e))?;
+    }
+    let (w, h) = (usize::from(f.width), usize::from(f.height));
+    let mut pixels = vec![0u8; w * h];
+    f.copy_into(&mut pixels);
+    let raw: Vec<u16> = pixels.iter().map(|&v| u16::from(v)).collect();
+    let rgb = debayer(&raw, w, h, 255);
     let file = std::fs::File::create(path).map_err(|e| err(&e))?;
-    let mut enc = png::Encoder::new(
-        std::io::BufWriter::new(file),
-        f.width as u32,
-        f.height as u32,
-    );
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
     enc.write_header()

@@ -114,16 +114,41 @@ fn demo_runs_the_simulated_instrument_and_writes_previews() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
     assert_eq!(v["cameras"], 2);
     assert_eq!(v["frames_incomplete"], 0, "{v}");
-    assert!(v["frames_complete"].as_u64().unwrap() >= 4, "{v}");
+    assert_eq!(v["frames_complete"], 2, "{v}");
     assert_eq!(v["start_skew_s"], 0.0);
-    assert_eq!(v["decoder"]["bad_payload_crc"], 0);
+    assert_eq!(v["stats"]["decoder"]["bad_payload_crc"], 0);
+    // The acquisition went into a store, with the ground truth of the simulation.
+    let store = dir.join("demo.zarr");
+    let attrs = host::store::read_attributes(&store).unwrap();
+    assert_eq!(attrs["ground_truth"]["scene"]["name"], "gauge-blocks");
+    assert_eq!(attrs["frames_written"], 1);
     for p in ["camera-0-0.png", "camera-0-1.png"] {
         let decoder = png::Decoder::new(std::io::BufReader::new(
             std::fs::File::open(dir.join(p)).unwrap(),
         ));
-        let info = decoder.read_info().unwrap();
-        assert_eq!((info.info().width, info.info().height), (1024, 384));
+        let mut reader = decoder.read_info().unwrap();
+        assert_eq!((reader.info().width, reader.info().height), (1024, 384));
+        // A rendered scene, not a blank: the gauge blocks' speckle has contrast.
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        reader.next_frame(&mut buf).unwrap();
+        let (lo, hi) = (buf.iter().min().unwrap(), buf.iter().max().unwrap());
+        assert!(hi - lo > 40, "{p}: {lo}..{hi}");
     }
+    // Running again replaces the demo's own store.
+    let again = mcam(&[
+        "demo",
+        "--grid",
+        "1x1",
+        "--snapshots",
+        "1",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -1,7 +1,9 @@
 //! `mcam demo`: the end-to-end demonstration. By default the simulated instrument: firmware,
-//! sensors and a scene in-process, streaming started by a control request, every camera frame
-//! assembled and checked, PNG previews written. With `--synthetic`: synthetic 54-camera
+//! sensors and a scene in-process, the preset planned and applied over the control link, an
+//! acquisition through the pipeline into a Zarr store, PNG previews written. With `--synthetic`: synthetic 54-camera
 //! snapshots over the PCIe link model, with optional link faults.
+
+use std::io::IsTerminal;
 
 use anyhow::{Context, bail};
 use fpga_proto::link::fault::FaultConfig;
@@ -23,10 +25,10 @@ pub struct Args {
     /// Sensor mode of the simulated instrument.
     #[arg(long, default_value = "230fps")]
     mode: String,
-    /// Snapshots after the first to capture.
+    /// Snapshots to acquire.
     #[arg(long, default_value_t = 2)]
     snapshots: u32,
-    /// Directory for the PNG previews.
+    /// Directory for the Zarr store (`demo.zarr`) and the PNG previews.
     #[arg(long, default_value = "demo-out")]
     out: std::path::PathBuf,
     /// Cameras in the synthetic array (1-54).
@@ -57,15 +59,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     if args.synthetic {
         return run_synthetic(args);
     }
-    let scene = sensor_sim::scene::Scene::load(&args.scene)?;
     let config = host::sim_demo::SimDemoConfig {
         rows: args.grid.0,
         cols: args.grid.1,
-        scene,
+        scene: args.scene.clone(),
         mode: args.mode.clone(),
-        snapshots: args.snapshots,
+        snapshots: u64::from(args.snapshots),
         out: Some(args.out.clone()),
         seed: args.seed,
+        progress: !args.json && std::io::stderr().is_terminal(),
     };
     let r = host::sim_demo::run(&config).context("demo on the simulated instrument failed")?;
     if args.json {
@@ -73,17 +75,19 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "MCAM demo: {} cameras ({}x{}), {}, scene {}",
-        r.cameras, args.grid.0, args.grid.1, args.mode, args.scene
+        "MCAM demo: {} cameras ({}x{}), {} ({:.1} fps), scene {}",
+        r.cameras, args.grid.0, args.grid.1, r.mode, r.fps, args.scene
     );
-    println!("  simulated time        {:>12.3} ms", r.simulated_s * 1e3);
     println!("  bytes on the link     {:>12}", r.bytes);
     println!(
         "  camera frames         {:>12} complete, {} incomplete",
         r.frames_complete, r.frames_incomplete
     );
     println!("  start skew            {:>12.3} us", r.start_skew_s * 1e6);
-    println!("  link problems         {:>12}", r.decoder.problems());
+    println!("  link problems         {:>12}", r.stats.decoder.problems());
+    if let Some(s) = &r.store {
+        println!("  zarr store            {}", s.display());
+    }
     for p in &r.previews {
         println!("  preview               {}", p.display());
     }
