@@ -256,3 +256,144 @@ fn a_corrupted_recording_replays_with_exact_counts() {
     assert_eq!(px[24 * 1024 + 3], pattern(1, 24, 3));
     assert_eq!(px[16 * 1024 + 3], 0, "missing rows read as 0");
 }
+
+fn snapshots_in(store: &Path) -> u64 {
+    std::fs::read_to_string(store.join("complete/zarr.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        .and_then(|v| v["shape"][0].as_u64())
+        .unwrap_or(0)
+}
+
+fn long_acquisition(store: &Path) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_mcam"))
+        .args([
+            "acquire",
+            "--connect",
+            "sim?cameras=1x2&pixels=pattern",
+            "--mode",
+            "230fps",
+            "--frames",
+            "10000000",
+            "--json",
+            "--out",
+        ])
+        .arg(store)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn wait_for_snapshots(store: &Path, n: u64) {
+    let t = std::time::Instant::now();
+    while snapshots_in(store) < n {
+        assert!(t.elapsed().as_secs() < 60, "no snapshots arrived");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn ctrl_c_stops_cleanly_and_finalizes_the_store() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("run.zarr");
+    let child = long_acquisition(&store);
+    wait_for_snapshots(&store, 3);
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "interrupted runs are not successes"
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("interrupted after"), "{err}");
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["stats"]["interrupted"], json!(true));
+    let s = Store::open(&store);
+    let n = s.shape()[0];
+    assert_eq!(json!(n), v["snapshots"]);
+    let attrs = s.attrs(&store);
+    assert_eq!(attrs["finished"], json!(true));
+    assert_eq!(attrs["frames_written"], json!(n));
+    let complete: usize = (0..n)
+        .map(|f| s.complete(f).iter().filter(|c| **c).count())
+        .sum();
+    assert_eq!(json!(complete), v["frames_complete"]);
+}
+
+#[test]
+fn a_killed_acquisition_leaves_a_store_readable_up_to_its_last_snapshot() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("run.zarr");
+    let mut child = long_acquisition(&store);
+    wait_for_snapshots(&store, 5);
+    child.kill().unwrap(); // SIGKILL: nothing gets to finish anything
+    child.wait().unwrap();
+    let s = Store::open(&store);
+    let n = s.shape()[0];
+    assert!(n >= 5);
+    // Every snapshot the store admits to is whole: pixels, then bookkeeping, then the shape.
+    for f in 0..n {
+        assert_eq!(s.complete(f), vec![true, true], "snapshot {f}");
+        let px = s.frame(f, 0, 1);
+        assert_eq!(px[383 * 1024 + 1000], pattern(1, 383, 1000));
+    }
+    assert_eq!(s.attrs(&store)["finished"], json!(false));
+    let expect_complete: Vec<Value> = (0..n).map(|_| json!([[true, true]])).collect();
+    python_check(
+        &store,
+        &json!({
+            "frames": n, "grid": [1, 2], "size": [1024, 384],
+            "complete": expect_complete,
+            "pixels": [[n - 1, 0, 0, 1, 1, pattern(0, 1, 1)]],
+            "frames_written": 0,
+        }),
+    );
+}
+
+#[test]
+fn control_over_a_serial_line_with_the_stream_on_a_socket() {
+    let dir = tempfile::tempdir().unwrap();
+    let stream = dir.path().join("stream.sock");
+    let mut child = Command::new(firmware_shim())
+        .args([
+            "--cameras",
+            "1x2",
+            "--pixels",
+            "pattern",
+            "--control",
+            "pty",
+        ])
+        .arg("--stream")
+        .arg(format!("unix:{}", stream.display()))
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let control = lines.next().unwrap().unwrap();
+    let tty = control.strip_prefix("control: ").unwrap().to_string();
+    assert!(lines.next().unwrap().unwrap().starts_with("stream: unix:"));
+    let shim = Shim {
+        child,
+        uri: format!("serial:{tty}?stream=unix:{}&cameras=1x2", stream.display()),
+    };
+    let out = dir.path().join("serial.zarr");
+    let v = mcam(&[
+        "acquire",
+        "--connect",
+        &shim.uri,
+        "--mode",
+        "230fps",
+        "--frames",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(v["frames_complete"], json!(4), "{v}");
+}

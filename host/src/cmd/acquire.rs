@@ -71,5 +71,16 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         Arc::new(AtomicBool::new(false)),
     )
     .with_context(|| format!("acquisition into {}", args.out.display()))?;
-    print_summary(&Summary::new(&stats, Some(&plan), &args.out), args.json)
+    print_summary(&Summary::new(&stats, Some(&plan), &args.out), args.json)?;
+    if stats.interrupted {
+        // The store is finished and holds what arrived; the run still did not do what it was
+        // asked, which scripts must be able to tell.
+        bail!(
+            "interrupted after {} of {} snapshots; {} holds them",
+            stats.snapshots,
+            args.frames,
+            args.out.display()
+        );
+    }
+    Ok(())
 }

@@ -43,7 +43,8 @@ def main() -> int:
             print(f"pixel {(fr, gy, gx, y, x)} = {got}, expected {value}")
             return 1
     attrs = root.attrs["mcam"]
-    if attrs.get("frames_written") != expect["frames"]:
+    # A store whose writer was killed never recorded its final count: the shape is the truth.
+    if attrs.get("frames_written") != expect.get("frames_written", expect["frames"]):
         print(f"frames_written {attrs.get('frames_written')}")
         return 1
     ts = root["timestamp_cycles"][...]
