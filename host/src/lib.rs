@@ -1,9 +1,18 @@
 //! The MCAM host library: everything the `mcam` command does, callable from scripts and tests.
 //!
-//! So far it holds the demonstrations: [`sim_demo`], the simulated instrument end to end
-//! (firmware, sensors, scene, stream, frame assembly, previews), and [`demo`], synthetic
-//! snapshots over the link models with fault injection. Mode planning, device control,
-//! acquisition, storage, scripting and reconstruction join them as they are built.
+//! - [`plan`]: mode planning, the presets of the paper's Table 1 and custom modes, down to the
+//!   CCS register values and the I2C time to apply them.
+//! - [`device`]: the [`device::Mcam`] handle, opened from an address (`sim`, `unix:`,
+//!   `serial:`, `usb:`), one API for all: identify, apply a plan, start, stop, counters.
+//! - [`acquire`]: the tokio acquisition pipeline (decode, frame and snapshot assembly, sinks,
+//!   counters), and the replay of raw link recordings.
+//! - [`store`]: Zarr v3 stores laid out like the MCAM netCDF files.
+//! - [`script`]: Rhai acquisition scripts on the same API.
+//! - [`bench`]: the ingest benchmark.
+//! - [`sim_demo`] and [`demo`]: the demonstrations (the simulated instrument end to end; the
+//!   synthetic link with fault injection).
+//!
+//! Reconstruction joins these when it is built.
 
 pub mod acquire;
 pub mod bench;
