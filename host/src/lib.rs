@@ -8,7 +8,7 @@
 //!   counters), and the replay of raw link recordings.
 //! - [`store`]: Zarr v3 stores laid out like the MCAM netCDF files.
 //! - [`script`]: Rhai acquisition scripts on the same API.
-//! - [`bench`]: the ingest benchmark.
+//! - [`bench`](mod@bench): the ingest benchmark.
 //! - [`sim_demo`] and [`demo`]: the demonstrations (the simulated instrument end to end; the
 //!   synthetic link with fault injection).
 //!

@@ -17,16 +17,18 @@
 //!
 //! Metadata is written first with zero frames. Each snapshot writes its pixel chunks, then
 //! its per-snapshot chunks (`complete` last among them), and only then grows the arrays'
-//! `frame` dimension: a store interrupted at any point opens with exactly the snapshots that
-//! were written whole. Missing rows and missing cameras read as 0 with `complete` false.
+//! `frame` dimension, `raw` last: a store interrupted at any point opens with `raw` holding
+//! exactly the snapshots that were written whole (`raw.shape[0]` is the count to trust; a crash
+//! between the metadata writes can leave the bookkeeping arrays one snapshot longer, never
+//! shorter). Missing rows and missing cameras read as 0 with `complete` false.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use serde_json::{Map, Value, json};
-use zarrs::array::{Array, ArrayBuilder, data_type};
+use zarrs::array::{Array, ArrayBuilder, ArrayMetadataOptions, data_type};
 use zarrs::filesystem::FilesystemStore;
-use zarrs::group::{Group, GroupBuilder};
+use zarrs::group::{Group, GroupBuilder, GroupMetadataOptions};
 
 use crate::acquire::{AcquireStats, SinkError, Snapshot, SnapshotSink};
 
@@ -203,14 +205,29 @@ impl ZarrSink {
         self.frame_id
             .set_shape(vec![frames])
             .map_err(|e| SinkError(e.to_string()))?;
-        // `complete` (last in the list) grows last.
-        for a in std::iter::once(&self.raw)
+        // `raw` grows last: its frame dimension is the count of snapshots written whole (after
+        // a crash between these writes, the bookkeeping arrays may show one more).
+        for a in self
+            .per_snapshot
+            .iter()
             .chain(std::iter::once(&self.frame_id))
-            .chain(self.per_snapshot.iter())
+            .chain(std::iter::once(&self.raw))
         {
-            a.store_metadata().map_err(|e| SinkError(e.to_string()))?;
+            let md = a.metadata_opt(&ArrayMetadataOptions::default());
+            self.replace_metadata(a.path().as_str(), &md)?;
         }
         Ok(())
+    }
+
+    /// Write a node's `zarr.json` by write-then-rename, so that a crash leaves the old or the
+    /// new metadata, never a torn file (the filesystem store truncates and writes in place).
+    fn replace_metadata(&self, node: &str, md: &impl serde::Serialize) -> Result<(), SinkError> {
+        let dir = self.path.join(node.trim_start_matches('/'));
+        let json = serde_json::to_vec_pretty(md).map_err(|e| self.err(&e))?;
+        let tmp = dir.join("zarr.json.tmp");
+        std::fs::write(&tmp, json)
+            .and_then(|()| std::fs::rename(&tmp, dir.join("zarr.json")))
+            .map_err(|e| self.err(&format!("{}: {e}", dir.display())))
     }
 
     fn set_attr(&mut self, key: &str, value: Value) -> Result<(), SinkError> {
@@ -218,9 +235,8 @@ impl ZarrSink {
         if let Some(Value::Object(m)) = attrs.get_mut("mcam") {
             m.insert(key.into(), value);
         }
-        self.group
-            .store_metadata()
-            .map_err(|e| SinkError(format!("zarr store {}: {e}", self.path.display())))
+        let md = self.group.metadata_opt(&GroupMetadataOptions::default());
+        self.replace_metadata("/", &md)
     }
 }
 

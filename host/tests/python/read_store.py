@@ -33,7 +33,13 @@ def main() -> int:
     if dims != ["frame", "image_y", "image_x", "y", "x"]:
         print(f"raw dimension names {dims}")
         return 1
+    # raw's frame dimension is the count of whole snapshots; after a crash the bookkeeping
+    # arrays may be one longer.
     complete = root["complete"][...]
+    if complete.shape[0] not in (shape[0], shape[0] + 1):
+        print(f"complete has {complete.shape[0]} frames, raw {shape[0]}")
+        return 1
+    complete = complete[: shape[0]]
     if complete.dtype != np.bool_ or complete.tolist() != expect["complete"]:
         print(f"complete {complete.tolist()}, expected {expect['complete']}")
         return 1
@@ -47,7 +53,7 @@ def main() -> int:
     if attrs.get("frames_written") != expect.get("frames_written", expect["frames"]):
         print(f"frames_written {attrs.get('frames_written')}")
         return 1
-    ts = root["timestamp_cycles"][...]
+    ts = root["timestamp_cycles"][: shape[0]]
     if ts.shape != shape[:3] or ts.dtype != np.uint64:
         print(f"timestamp_cycles {ts.shape} {ts.dtype}")
         return 1
