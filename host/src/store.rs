@@ -339,7 +339,15 @@ pub fn acquisition_attributes(
         json!(["frame", "image_y", "image_x", "y", "x"]),
     );
     m.insert("pixel_rate_hz".into(), json!(crate::plan::PIXEL_RATE_HZ));
+    let mut geometry = json!({
+        "pitch_mm": sensor_sim::optics::CAMERA_PITCH_MM,
+        "focal_mm": sensor_sim::optics::FOCAL_MM,
+        "magnification": sensor_sim::optics::MAGNIFICATION,
+        "pixel_pitch_mm": sensor_sim::optics::PIXEL_PITCH_MM,
+        "nominal": true,
+    });
     if let Some(t) = mcam.truth() {
+        // The simulated instrument's actual poses and distortion (fixed by its seed).
         let cameras: Vec<Value> = t
             .geometry
             .cameras
@@ -351,16 +359,8 @@ pub fn acquisition_attributes(
                 })
             })
             .collect();
-        m.insert(
-            "geometry".into(),
-            json!({
-                "pitch_mm": sensor_sim::optics::CAMERA_PITCH_MM,
-                "focal_mm": sensor_sim::optics::FOCAL_MM,
-                "magnification": sensor_sim::optics::MAGNIFICATION,
-                "pixel_pitch_mm": sensor_sim::optics::PIXEL_PITCH_MM,
-                "cameras": cameras,
-            }),
-        );
+        geometry["nominal"] = json!(false);
+        geometry["cameras"] = json!(cameras);
         m.insert(
             "ground_truth".into(),
             json!({
@@ -369,17 +369,7 @@ pub fn acquisition_attributes(
                 "scene": serde_json::to_value(&t.scene).unwrap_or(Value::Null),
             }),
         );
-    } else {
-        m.insert(
-            "geometry".into(),
-            json!({
-                "pitch_mm": sensor_sim::optics::CAMERA_PITCH_MM,
-                "focal_mm": sensor_sim::optics::FOCAL_MM,
-                "magnification": sensor_sim::optics::MAGNIFICATION,
-                "pixel_pitch_mm": sensor_sim::optics::PIXEL_PITCH_MM,
-                "nominal": true,
-            }),
-        );
     }
+    m.insert("geometry".into(), geometry);
     m
 }

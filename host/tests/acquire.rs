@@ -29,6 +29,20 @@ fn store_for(mcam: &mut Mcam, path: &std::path::Path) -> ZarrSink {
     .unwrap()
 }
 
+/// Acquire `n` snapshots into memory.
+fn acquire_in_memory(mcam: &mut Mcam, n: u64) -> (acquire::AcquireStats, Vec<acquire::Snapshot>) {
+    let sink = MemorySink::default();
+    let stats = acquire::acquire(
+        mcam,
+        n,
+        Box::new(sink.clone()),
+        &AcquireOptions::default(),
+        Arc::new(AtomicBool::new(false)),
+    )
+    .unwrap();
+    (stats, sink.take())
+}
+
 #[test]
 fn every_preset_acquires_whole_frames_through_sim() {
     let dir = tempfile::tempdir().unwrap();
@@ -121,15 +135,7 @@ fn exposure_and_gain_changes_are_checked_and_reach_the_sensors() {
     let p = mcam.set_gain(2.0).unwrap();
     assert_eq!(p.gain, 2.0);
     // The registers reached the sensor: acquire a frame and read the counters.
-    let sink = MemorySink::default();
-    let stats = acquire::acquire(
-        &mut mcam,
-        1,
-        Box::new(sink.clone()),
-        &AcquireOptions::default(),
-        Arc::new(AtomicBool::new(false)),
-    )
-    .unwrap();
+    let (stats, _) = acquire_in_memory(&mut mcam, 1);
     assert_eq!(stats.frames_complete, 1);
     let status = mcam.status().unwrap();
     assert!(status.packets_sent > 0);
@@ -194,15 +200,7 @@ fn an_interrupted_acquisition_leaves_a_readable_store() {
     assert_eq!(attrs["finished"], json!(true));
     assert_eq!(attrs["acquisition"]["interrupted"], json!(true));
     // The instrument is usable again afterwards.
-    let sink = MemorySink::default();
-    let again = acquire::acquire(
-        &mut mcam,
-        1,
-        Box::new(sink),
-        &AcquireOptions::default(),
-        Arc::new(AtomicBool::new(false)),
-    )
-    .unwrap();
+    let (again, _) = acquire_in_memory(&mut mcam, 1);
     assert_eq!(again.frames_complete, 2);
 }
 
@@ -214,17 +212,9 @@ fn a_missing_camera_is_named_in_every_snapshot() {
         .plan_for(&ModeRequest::preset("230fps").unwrap())
         .unwrap();
     mcam.apply(&plan).unwrap();
-    let sink = MemorySink::default();
-    let stats = acquire::acquire(
-        &mut mcam,
-        2,
-        Box::new(sink.clone()),
-        &AcquireOptions::default(),
-        Arc::new(AtomicBool::new(false)),
-    )
-    .unwrap();
+    let (stats, snapshots) = acquire_in_memory(&mut mcam, 2);
     assert_eq!((stats.frames_complete, stats.frames_incomplete), (4, 0));
-    for s in sink.take() {
+    for s in snapshots {
         assert!(s.frames[1].is_none());
         assert!(s.is_complete(), "only present cameras are expected");
     }

@@ -182,10 +182,7 @@ fn a_corrupted_recording_replays_with_exact_counts() {
         "--json",
     ]);
     assert_eq!(clean["frames_complete"], json!(8));
-    assert_eq!(
-        clean["stats"]["decoder"]["packets"],
-        live["stats"]["decoder"]["packets"]
-    );
+    assert_eq!(clean["decoder"]["packets"], live["decoder"]["packets"]);
 
     // Inject three faults into the first four snapshots.
     let mut bytes = std::fs::read(&raw).unwrap();
@@ -230,7 +227,7 @@ fn a_corrupted_recording_replays_with_exact_counts() {
         "4",
         "--json",
     ]);
-    let d = &v["stats"]["decoder"];
+    let d = &v["decoder"];
     assert_eq!(d["bad_payload_crc"], json!(1), "{v}");
     assert_eq!(d["bad_headers"], json!(1), "{v}");
     assert_eq!(d["resyncs"], json!(1), "{v}");
@@ -243,7 +240,7 @@ fn a_corrupted_recording_replays_with_exact_counts() {
     assert_eq!(d["camera_seq_gaps"], json!(2), "{v}");
     assert_eq!(v["frames_incomplete"], json!(3), "{v}");
     assert_eq!(v["frames_complete"], json!(5), "{v}");
-    assert_eq!(v["stats"]["rows_missing"], json!(16), "{v}");
+    assert_eq!(v["rows_missing"], json!(16), "{v}");
     // No corrupted frame is marked complete.
     let s = Store::open(&store);
     assert_eq!(s.complete(0), vec![true, true]);
@@ -258,7 +255,7 @@ fn a_corrupted_recording_replays_with_exact_counts() {
 }
 
 fn snapshots_in(store: &Path) -> u64 {
-    std::fs::read_to_string(store.join("complete/zarr.json"))
+    std::fs::read_to_string(store.join("raw/zarr.json"))
         .ok()
         .and_then(|t| serde_json::from_str::<Value>(&t).ok())
         .and_then(|v| v["shape"][0].as_u64())
@@ -313,7 +310,7 @@ fn ctrl_c_stops_cleanly_and_finalizes_the_store() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("interrupted after"), "{err}");
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["stats"]["interrupted"], json!(true));
+    assert_eq!(v["interrupted"], json!(true));
     let s = Store::open(&store);
     let n = s.shape()[0];
     assert_eq!(json!(n), v["snapshots"]);

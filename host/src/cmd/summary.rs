@@ -6,48 +6,27 @@ use host::acquire::AcquireStats;
 use host::plan::Plan;
 use serde::Serialize;
 
-/// What `acquire` and `replay` print.
+/// What `acquire` and `replay` print: every counter of the acquisition at the top level
+/// (`frames_complete`, `frames_incomplete`, `snapshots`, `bytes`, `gigapixels_per_s`,
+/// `start_skew_s`, ..., `decoder`, `assembly`), the mode and the store.
 #[derive(Debug, Serialize)]
 pub struct Summary<'a> {
-    /// Camera frames that arrived whole and verified.
-    pub frames_complete: u64,
-    /// Camera frames delivered marked incomplete.
-    pub frames_incomplete: u64,
-    /// Camera frames that never arrived.
-    pub frames_dropped: u64,
-    /// Snapshots.
-    pub snapshots: u64,
-    /// Snapshots with every camera complete.
-    pub snapshots_complete: u64,
-    /// Bytes received.
-    pub bytes: u64,
-    /// Gigapixels of complete frames per second.
-    pub gigapixels_per_s: f64,
-    /// Largest frame-start spread within a snapshot, seconds.
-    pub start_skew_s: f64,
+    /// Everything counted.
+    #[serde(flatten)]
+    pub stats: &'a AcquireStats,
     /// Mode name.
     pub mode: Option<&'a str>,
     /// Store written.
     pub store: &'a Path,
-    /// Everything counted.
-    pub stats: &'a AcquireStats,
 }
 
 impl<'a> Summary<'a> {
     /// The summary of `stats`.
     pub fn new(stats: &'a AcquireStats, plan: Option<&'a Plan>, store: &'a Path) -> Self {
         Self {
-            frames_complete: stats.frames_complete,
-            frames_incomplete: stats.frames_incomplete,
-            frames_dropped: stats.frames_dropped,
-            snapshots: stats.snapshots,
-            snapshots_complete: stats.snapshots_complete,
-            bytes: stats.bytes,
-            gigapixels_per_s: stats.gigapixels_per_s,
-            start_skew_s: stats.start_skew_s,
+            stats,
             mode: plan.map(|p| p.name.as_str()),
             store,
-            stats,
         }
     }
 }
@@ -58,27 +37,24 @@ pub fn print_summary(s: &Summary<'_>, json: bool) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(s)?);
         return Ok(());
     }
-    let d = &s.stats.decoder;
+    let st = s.stats;
+    let d = &st.decoder;
     println!(
         "{} snapshots ({} complete) -> {}",
-        s.snapshots,
-        s.snapshots_complete,
+        st.snapshots,
+        st.snapshots_complete,
         s.store.display()
     );
     println!(
         "camera frames: {} complete, {} incomplete, {} never arrived; {} rows missing",
-        s.frames_complete, s.frames_incomplete, s.frames_dropped, s.stats.rows_missing
+        st.frames_complete, st.frames_incomplete, st.frames_dropped, st.rows_missing
     );
     println!(
         "{} bytes, {:.4} GP/s, start skew {:.2} us{}",
-        s.bytes,
-        s.gigapixels_per_s,
-        s.start_skew_s * 1e6,
-        if s.stats.interrupted {
-            ", interrupted"
-        } else {
-            ""
-        }
+        st.bytes,
+        st.gigapixels_per_s,
+        st.start_skew_s * 1e6,
+        if st.interrupted { ", interrupted" } else { "" }
     );
     println!(
         "decoder: {} packets, {} problems ({} bad payload CRC, {} bad headers, {} bytes skipped)",

@@ -370,6 +370,31 @@ struct Links {
     truth: Option<SimTruth>,
 }
 
+impl Links {
+    /// A board (or `firmware-shim` process): no simulator thread, no ground truth.
+    fn board(
+        tx: Box<dyn LinkTx>,
+        rx: Box<dyn LinkRx>,
+        stream: Box<dyn LinkRx>,
+        grid: Option<(usize, usize)>,
+    ) -> Self {
+        Self {
+            tx,
+            rx,
+            stream,
+            grid,
+            sim: None,
+            truth: None,
+        }
+    }
+}
+
+/// The receiving half of a stream socket.
+fn stream_socket(path: &std::path::Path) -> Result<Box<dyn LinkRx>, DeviceError> {
+    let (_tx, rx) = unix::connect(path)?;
+    Ok(Box::new(rx))
+}
+
 fn connect(parsed: &Uri) -> Result<Links, DeviceError> {
     Ok(match parsed {
         Uri::Sim(spec) => {
@@ -399,15 +424,7 @@ fn connect(parsed: &Uri) -> Result<Links, DeviceError> {
             grid,
         } => {
             let (tx, rx) = unix::connect(control)?;
-            let (_stx, srx) = unix::connect(stream)?;
-            Links {
-                tx: Box::new(tx),
-                rx: Box::new(rx),
-                stream: Box::new(srx),
-                grid: *grid,
-                sim: None,
-                truth: None,
-            }
+            Links::board(Box::new(tx), Box::new(rx), stream_socket(stream)?, *grid)
         }
         Uri::Serial {
             device,
@@ -416,35 +433,22 @@ fn connect(parsed: &Uri) -> Result<Links, DeviceError> {
             grid,
         } => {
             let (tx, rx) = serial::open(device, *baud)?;
-            let (_stx, srx) = unix::connect(stream)?;
-            Links {
-                tx: Box::new(tx),
-                rx: Box::new(rx),
-                stream: Box::new(srx),
-                grid: *grid,
-                sim: None,
-                truth: None,
-            }
+            Links::board(Box::new(tx), Box::new(rx), stream_socket(stream)?, *grid)
         }
         Uri::Usb { vid, pid, grid } => {
             let ctx = usb::context()?;
             let (tx, rx) = usb::open(&ctx, usb::UsbConfig::new(*vid, *pid))?;
+            // The stream is its own interface (1), so the two handles claim different ones.
             let (_stx, srx) = usb::open(
                 &ctx,
                 usb::UsbConfig {
+                    interface: 1,
                     endpoint_in: 0x82,
                     endpoint_out: 0x02,
                     ..usb::UsbConfig::new(*vid, *pid)
                 },
             )?;
-            Links {
-                tx: Box::new(tx),
-                rx: Box::new(rx),
-                stream: Box::new(srx),
-                grid: *grid,
-                sim: None,
-                truth: None,
-            }
+            Links::board(Box::new(tx), Box::new(rx), Box::new(srx), *grid)
         }
     })
 }

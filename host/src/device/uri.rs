@@ -5,7 +5,8 @@
 //! - `unix:CONTROL?stream=STREAM` (a `firmware-shim` process; the stream socket defaults to
 //!   `CONTROL.stream`),
 //! - `serial:DEVICE?stream=unix:PATH&baud=N` (control on a serial line, stream on a socket),
-//! - `usb:VID:PID` (hex ids; control on endpoints 0x01/0x81, stream on 0x82).
+//! - `usb:VID:PID` (hex ids; control on interface 0, endpoints 0x01/0x81; the stream on
+//!   interface 1, endpoint 0x82).
 //!
 //! Every form also takes `cameras=RxC`, the grid behind the link.
 
