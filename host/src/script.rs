@@ -11,6 +11,7 @@
 //! | `cam.set_exposure_ms(ms)`, `cam.set_gain(g)` | change the applied mode (checked) |
 //! | `cam.acquire(n, "store.zarr")` | acquire `n` snapshots into a new store; returns the account |
 //! | `cam.counters()`, `cam.identify()` | the firmware's counters, the sensors' identity |
+//! | `cam.read_register(name)` | a CCS register (by its CCS name) from every present sensor |
 //! | `arg(name, default)` | a `--set name=value` from the command line |
 //! | `sleep_ms(ms)`, `log(msg)` | wait; write a log line (stderr, and `tracing`) |
 //!
@@ -293,6 +294,19 @@ pub fn run_text(
         }
         Ok(Dynamic::from_map(m))
     });
+    engine.register_fn(
+        "read_register",
+        |cam: &mut Cam, name: &str| -> Res<rhai::Array> {
+            let Some(reg) = ccs::by_name(name) else {
+                return fail(format!("no CCS register named `{name}`"));
+            };
+            let values = cam.0.borrow_mut().read_register(*reg).or_else(fail)?;
+            Ok(values
+                .into_iter()
+                .map(|(_, v)| Dynamic::from(i64::from(v)))
+                .collect())
+        },
+    );
     engine.register_fn("identify", |cam: &mut Cam| -> Res<Dynamic> {
         to_dyn(&cam.0.borrow_mut().identify().or_else(fail)?)
     });

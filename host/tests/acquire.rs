@@ -128,10 +128,23 @@ fn exposure_and_gain_changes_are_checked_and_reach_the_sensors() {
     mcam.apply(&plan).unwrap();
     let p = mcam.set_exposure(3e-3).unwrap();
     assert_eq!(p.exposure_lines, 300);
-    // Too long for a 230 fps frame: refused, nothing changes.
+    let coarse = ccs::reg::COARSE_INTEGRATION_TIME;
+    assert_eq!(mcam.read_register(coarse).unwrap(), vec![(0, 300)]);
+    // Too long for a 230 fps frame: refused before any register is written.
     let e = mcam.set_exposure(10e-3).unwrap_err();
     assert!(e.to_string().contains("longer than the frame"), "{e}");
     assert_eq!(mcam.plan().unwrap().exposure_lines, 300);
+    assert_eq!(mcam.read_register(coarse).unwrap(), vec![(0, 300)]);
+    // So is a whole mode the link or the sensor cannot carry.
+    let fll = ccs::reg::FRAME_LENGTH_LINES;
+    let before = mcam.read_register(fll).unwrap();
+    let too_fast = ModeRequest {
+        rate: host::plan::Rate::Fps(300.0),
+        ..ModeRequest::preset("230fps").unwrap()
+    };
+    assert!(mcam.plan_for(&too_fast).is_err());
+    assert_eq!(mcam.read_register(fll).unwrap(), before);
+    assert_eq!(before, vec![(0, 434)]);
     let p = mcam.set_gain(2.0).unwrap();
     assert_eq!(p.gain, 2.0);
     // The registers reached the sensor: acquire a frame and read the counters.

@@ -65,6 +65,11 @@ fn the_exposure_series_example_runs() {
         .map(|l| l.as_str().unwrap())
         .collect();
     assert!(log.iter().any(|l| l.contains("0 rows dropped")), "{log:?}");
+    // The exposure reached both sensors' registers.
+    assert!(
+        log.iter().any(|l| l.contains("sensors report [350, 350]")),
+        "{log:?}"
+    );
 }
 
 #[test]

@@ -207,31 +207,39 @@ impl Mcam {
 
     /// Ping and read every present sensor's model id.
     pub fn identify(&mut self) -> Result<Identity, DeviceError> {
+        let models = self.read_register(ccs::reg::SENSOR_MODEL_ID)?;
+        Ok(Identity {
+            uri: self.uri.clone(),
+            slots: self.slots,
+            present: self.present,
+            firmware: self.firmware,
+            models,
+            grid: self.grid,
+        })
+    }
+
+    /// Read a register from every present sensor: `(camera, value)` for each that answered.
+    pub fn read_register(
+        &mut self,
+        register: ccs::Register,
+    ) -> Result<Vec<(u8, u32)>, DeviceError> {
         let r = ask(
             &mut self.client,
             Request::ReadRegister(fpga_proto::wire::control::ReadRegister {
                 target: Target::All,
-                addr: ccs::reg::SENSOR_MODEL_ID.addr,
-                width: ccs::reg::SENSOR_MODEL_ID.width,
+                addr: register.addr,
+                width: register.width,
             }),
             "ReadRegister",
         )?;
         let ResponseBody::Cameras(c) = r.body else {
             return Err(DeviceError::Unexpected("ReadRegister"));
         };
-        Ok(Identity {
-            uri: self.uri.clone(),
-            slots: self.slots,
-            present: self.present,
-            firmware: self.firmware,
-            models: c
-                .results
-                .iter()
-                .filter(|r| r.status == Status::Ok as u8)
-                .map(|r| (r.camera, r.value))
-                .collect(),
-            grid: self.grid,
-        })
+        Ok(c.results
+            .iter()
+            .filter(|r| r.status == Status::Ok as u8)
+            .map(|r| (r.camera, r.value))
+            .collect())
     }
 
     /// Plan `request` for this instrument's grid (the request's grid is replaced).
