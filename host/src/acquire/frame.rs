@@ -302,7 +302,11 @@ impl Assembler {
                 }
                 frame.start_cycle = Some(h.timestamp);
             }
-            PacketType::Rows => frame.add_rows(h.first_row, h.row_count, h.row_width, p.payload),
+            PacketType::Rows => {
+                // Rows settle nothing: only frame records can release a snapshot.
+                frame.add_rows(h.first_row, h.row_count, h.row_width, p.payload);
+                return;
+            }
             PacketType::FrameEnd => {
                 frame.end = FrameEnd::parse(&p.payload).ok();
                 frame.end_cycle = Some(h.timestamp);
