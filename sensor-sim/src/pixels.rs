@@ -86,7 +86,9 @@ impl Renderer<'_> {
         let gain = analogue_gain(frame.timing.analogue_gain);
         let dn_per_e = (1023.0 - self.model.dark_offset_dn) / self.model.full_well_e;
         let height = |x: f64, y: f64| self.scene.height(x, y, t);
-        let array_row_parity = (row.array_row / u32::from(ro.bin_y.max(1))) % 2;
+        // Binning and skipping keep the Bayer order: the colour of an output pixel is set by its
+        // block index (array position / (bin x skip)), so the output is RGGB on its own grid.
+        let array_row_parity = (row.array_row / u32::from((ro.bin_y * ro.skip_y).max(1))) % 2;
         if frame.timing.test_pattern != u32::from(ccs::test_pattern::NONE) {
             test_pattern(frame, row, &mut out[..width]);
             return;
@@ -98,7 +100,7 @@ impl Renderer<'_> {
             let sigma = (blur_sigma_mm(p[2]).powi(2) + footprint_mm.powi(2) / 12.0).sqrt();
             let rgb = self.scene.radiance(p[0], p[1], p[2], t, sigma);
             // Bayer RGGB on the (binned) output grid.
-            let parity_x = (ro.array_col(col) / u32::from(ro.bin_x.max(1))) % 2;
+            let parity_x = (ro.array_col(col) / u32::from((ro.bin_x * ro.skip_x).max(1))) % 2;
             let channel = match (array_row_parity, parity_x) {
                 (0, 0) => 0,
                 (1, 1) => 2,

@@ -1,0 +1,160 @@
+//! One camera of the array: a thin-lens pinhole with a 6-DoF mounting error and radial
+//! distortion, mapping between output-frame pixels and object points.
+//!
+//! Object space: millimetres, `x` along the sensors' long axis, `y` along the short axis, `h` up
+//! toward the cameras, the focal plane at `h = 0`. The lens sits at `(center + (dx, dy),
+//! object_distance + dz)`; its orientation is `R = Rz(roll) Ry(pitch) Rx(yaw)`; a pixel's
+//! normalized image coordinate `(x_d, y_d)` is `(array px - W/2) * pitch / v` with `v` the image
+//! distance; distortion maps ideal `r` to `r (1 + k1 r^2 + k2 r^4)`. Images are upright: pixel
+//! coordinates grow with object `x` and `y`.
+//!
+//! Orthorectification (the paper's Eq. 2): a point at height `h` seen by a pixel whose ray meets
+//! the focal plane at `r_obj` lies at `r_obj + (r_vanish - r_obj) h / H`, where `r_vanish` is the
+//! lens's foot on the focal plane and `H` the lens height; equivalently `h = H |r_rectify| /
+//! |r_obj - r_vanish|`, `H = f (1 + 1/M)` nominally. [`Camera::unproject`] is that formula.
+
+use serde::{Deserialize, Serialize};
+
+use crate::instrument::Instrument;
+
+/// What calibration finds for one camera.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct CameraParams {
+    /// Lateral offset of the lens from nominal, mm.
+    pub dx: f64,
+    /// Lateral offset, mm.
+    pub dy: f64,
+    /// Axial offset, mm (toward the cameras).
+    pub dz: f64,
+    /// Rotation about the optical axis, radians.
+    pub roll: f64,
+    /// Tilt about `y`, radians.
+    pub pitch: f64,
+    /// Tilt about `x`, radians.
+    pub yaw: f64,
+    /// Radial distortion, 2nd order.
+    pub k1: f64,
+    /// Radial distortion, 4th order.
+    pub k2: f64,
+    /// Photometric polynomial over normalized frame coordinates `(s, t)` in -1..1:
+    /// gain = 1 + p0 + p1 s + p2 t + p3 s^2 + p4 s t + p5 t^2.
+    pub photometric: [f64; 6],
+}
+
+/// A camera ready to project.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Camera {
+    /// The instrument it belongs to.
+    pub instrument: Instrument,
+    /// Grid position.
+    pub row: usize,
+    /// Grid position.
+    pub col: usize,
+    /// Its parameters.
+    pub params: CameraParams,
+    rot: [[f64; 3]; 3],
+    lens: [f64; 3],
+}
+
+impl Camera {
+    /// Camera `(row, col)` of `instrument` with `params`.
+    pub fn new(instrument: Instrument, row: usize, col: usize, params: CameraParams) -> Self {
+        let (sr, cr) = params.roll.sin_cos();
+        let (sp, cp) = params.pitch.sin_cos();
+        let (sy, cy) = params.yaw.sin_cos();
+        let rot = [
+            [cr * cp, cr * sp * sy - sr * cy, cr * sp * cy + sr * sy],
+            [sr * cp, sr * sp * sy + cr * cy, sr * sp * cy - cr * sy],
+            [-sp, cp * sy, cp * cy],
+        ];
+        let c = instrument.nominal_center(row, col);
+        let lens = [
+            c[0] + params.dx,
+            c[1] + params.dy,
+            instrument.object_distance() + params.dz,
+        ];
+        Self {
+            instrument,
+            row,
+            col,
+            params,
+            rot,
+            lens,
+        }
+    }
+
+    /// The lens centre, object space.
+    pub fn lens(&self) -> [f64; 3] {
+        self.lens
+    }
+
+    /// The vanishing point of heights: the lens's foot on the focal plane.
+    pub fn vanishing_point(&self) -> [f64; 2] {
+        [self.lens[0], self.lens[1]]
+    }
+
+    fn distort(&self, r2: f64) -> f64 {
+        1.0 + self.params.k1 * r2 + self.params.k2 * r2 * r2
+    }
+
+    /// Output-frame coordinates `(u, v)` where object point `(x, y, h)` is imaged.
+    pub fn project(&self, x: f64, y: f64, h: f64) -> (f64, f64) {
+        let w = [x - self.lens[0], y - self.lens[1], h - self.lens[2]];
+        let r = &self.rot;
+        let q = [
+            r[0][0] * w[0] + r[1][0] * w[1] + r[2][0] * w[2],
+            r[0][1] * w[0] + r[1][1] * w[1] + r[2][1] * w[2],
+            r[0][2] * w[0] + r[1][2] * w[1] + r[2][2] * w[2],
+        ];
+        let (xn, yn) = (q[0] / -q[2], q[1] / -q[2]);
+        let f = self.distort(xn * xn + yn * yn);
+        let ins = &self.instrument;
+        let k = ins.image_distance() / ins.pixel_pitch_mm;
+        let px = xn * f * k + f64::from(ins.array.0) / 2.0;
+        let py = yn * f * k + f64::from(ins.array.1) / 2.0;
+        ins.frame_coords(px, py)
+    }
+
+    /// Where the ray of output pixel `(u, v)` meets the focal plane.
+    pub fn to_plane(&self, u: f64, v: f64) -> [f64; 2] {
+        let ins = &self.instrument;
+        let (px, py) = ins.array_coords(u, v);
+        let k = ins.pixel_pitch_mm / ins.image_distance();
+        let xd = (px - f64::from(ins.array.0) / 2.0) * k;
+        let yd = (py - f64::from(ins.array.1) / 2.0) * k;
+        let (mut xn, mut yn) = (xd, yd);
+        for _ in 0..5 {
+            let f = self.distort(xn * xn + yn * yn);
+            xn = xd / f;
+            yn = yd / f;
+        }
+        let r = &self.rot;
+        let d = [
+            r[0][0] * xn + r[0][1] * yn - r[0][2],
+            r[1][0] * xn + r[1][1] * yn - r[1][2],
+            r[2][0] * xn + r[2][1] * yn - r[2][2],
+        ];
+        let t = self.lens[2] / -d[2];
+        [self.lens[0] + t * d[0], self.lens[1] + t * d[1]]
+    }
+
+    /// The object point at height `h` that output pixel `(u, v)` sees: the focal-plane point
+    /// moved toward the vanishing point by the orthorectification of Eq. 2.
+    pub fn unproject(&self, u: f64, v: f64, h: f64) -> [f64; 2] {
+        let p = self.to_plane(u, v);
+        let s = h / self.lens[2];
+        [
+            p[0] + (self.lens[0] - p[0]) * s,
+            p[1] + (self.lens[1] - p[1]) * s,
+        ]
+    }
+
+    /// The photometric gain at output pixel `(u, v)`.
+    pub fn gain(&self, u: f64, v: f64) -> f64 {
+        let (w, h) = self.instrument.frame;
+        let s = 2.0 * u / f64::from(w) - 1.0;
+        let t = 2.0 * v / f64::from(h) - 1.0;
+        let p = &self.params.photometric;
+        1.0 + p[0] + p[1] * s + p[2] * t + p[3] * s * s + p[4] * s * t + p[5] * t * t
+    }
+}

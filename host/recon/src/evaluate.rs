@@ -1,0 +1,108 @@
+//! Gauge-block accuracy and precision as the paper's Table S1 defines them: remove the one
+//! global height offset that minimizes the mean squared error over all block pixels; then per
+//! block, accuracy is |mean error| and precision the standard deviation of the heights within
+//! the block (its interior: edges are eroded so that only the flat top counts).
+
+use serde::Serialize;
+
+use crate::canvas::Canvas;
+use crate::image::Gray;
+
+/// A gauge block: where it stands and how tall it is.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Block {
+    /// Centre, mm.
+    pub center_mm: [f64; 2],
+    /// Size, mm.
+    pub size_mm: [f64; 2],
+    /// Nominal height, mm.
+    pub nominal_mm: f64,
+}
+
+/// One block's result.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BlockResult {
+    /// Nominal height, mm.
+    pub nominal_mm: f64,
+    /// |mean error| after the global offset, micrometres.
+    pub accuracy_um: f64,
+    /// Standard deviation within the block, micrometres.
+    pub precision_um: f64,
+    /// Pixels evaluated.
+    pub pixels: usize,
+}
+
+/// The evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GaugeReport {
+    /// Mean of the blocks' accuracies, micrometres.
+    pub mean_accuracy_um: f64,
+    /// Mean of the blocks' precisions, micrometres.
+    pub mean_precision_um: f64,
+    /// The global offset removed, micrometres.
+    pub offset_um: f64,
+    /// Per block.
+    pub gauge_blocks: Vec<BlockResult>,
+}
+
+/// Evaluate `heights` (mm, on `canvas`) at `blocks`, eroding each by `margin_mm`; pixels where
+/// `valid` is false are skipped.
+pub fn gauge_blocks(
+    canvas: &Canvas,
+    heights: &Gray,
+    valid: &dyn Fn(usize) -> bool,
+    blocks: &[Block],
+    margin_mm: f64,
+) -> GaugeReport {
+    let samples: Vec<Vec<f64>> = blocks
+        .iter()
+        .map(|b| {
+            let mut v = Vec::new();
+            for j in 0..canvas.height {
+                for i in 0..canvas.width {
+                    let (x, y) = canvas.center(i, j);
+                    let inside = (x - b.center_mm[0]).abs() <= b.size_mm[0] / 2.0 - margin_mm
+                        && (y - b.center_mm[1]).abs() <= b.size_mm[1] / 2.0 - margin_mm;
+                    let k = j * canvas.width + i;
+                    if inside && valid(k) {
+                        v.push(f64::from(heights.data[k]));
+                    }
+                }
+            }
+            v
+        })
+        .collect();
+    // The offset minimizing the MSE over all block pixels is their mean error.
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (b, s) in blocks.iter().zip(&samples) {
+        sum += s.iter().map(|h| h - b.nominal_mm).sum::<f64>();
+        n += s.len();
+    }
+    let offset = if n > 0 { sum / n as f64 } else { 0.0 };
+    let results: Vec<BlockResult> = blocks
+        .iter()
+        .zip(&samples)
+        .map(|(b, s)| {
+            let m = s.len().max(1) as f64;
+            let mean = s.iter().sum::<f64>() / m;
+            let var = s.iter().map(|h| (h - mean).powi(2)).sum::<f64>() / m;
+            BlockResult {
+                nominal_mm: b.nominal_mm,
+                accuracy_um: if s.is_empty() {
+                    f64::NAN
+                } else {
+                    (mean - offset - b.nominal_mm).abs() * 1e3
+                },
+                precision_um: var.sqrt() * 1e3,
+                pixels: s.len(),
+            }
+        })
+        .collect();
+    let k = results.len().max(1) as f64;
+    GaugeReport {
+        mean_accuracy_um: results.iter().map(|r| r.accuracy_um).sum::<f64>() / k,
+        mean_precision_um: results.iter().map(|r| r.precision_um).sum::<f64>() / k,
+        offset_um: offset * 1e3,
+        gauge_blocks: results,
+    }
+}

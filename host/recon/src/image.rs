@@ -1,0 +1,110 @@
+//! Raw Bayer frames to grey images, and the local normalization the height search compares.
+
+/// A single-channel image, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gray {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Values.
+    pub data: Vec<f32>,
+}
+
+impl Gray {
+    /// A `width x height` image of zeros.
+    pub fn new(width: usize, height: usize) -> Self {
+        Self {
+            width,
+            height,
+            data: vec![0.0; width * height],
+        }
+    }
+
+    /// The value at integer `(x, y)`, clamped to the border.
+    pub fn at(&self, x: isize, y: isize) -> f32 {
+        let x = x.clamp(0, self.width as isize - 1) as usize;
+        let y = y.clamp(0, self.height as isize - 1) as usize;
+        self.data[y * self.width + x]
+    }
+
+    /// Bilinear sample at frame coordinates `(u, v)` (pixel centres at `+0.5`); `None` outside.
+    pub fn sample(&self, u: f64, v: f64) -> Option<f32> {
+        let x = u - 0.5;
+        let y = v - 0.5;
+        if !(x >= 0.0 && y >= 0.0 && x <= (self.width - 1) as f64 && y <= (self.height - 1) as f64)
+        {
+            return None;
+        }
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+        let w = self.width;
+        let d = &self.data;
+        let top = d[y0 * w + x0] * (1.0 - fx) + d[y0 * w + x1] * fx;
+        let bottom = d[y1 * w + x0] * (1.0 - fx) + d[y1 * w + x1] * fx;
+        Some(top * (1.0 - fy) + bottom * fy)
+    }
+}
+
+/// Luminance of a raw Bayer frame (any 2 x 2 pattern): the mean of each pixel's 2 x 2
+/// neighbourhood, which holds one of each colour site, so every pattern gives the same grey.
+pub fn bayer_to_gray(raw: &[u8], width: usize, height: usize) -> Gray {
+    let mut g = Gray::new(width, height);
+    if width < 2 || height < 2 || raw.len() < width * height {
+        return g;
+    }
+    for y in 0..height {
+        let y1 = if y + 1 < height { y + 1 } else { y - 1 };
+        for x in 0..width {
+            let x1 = if x + 1 < width { x + 1 } else { x - 1 };
+            let s = u32::from(raw[y * width + x])
+                + u32::from(raw[y * width + x1])
+                + u32::from(raw[y1 * width + x])
+                + u32::from(raw[y1 * width + x1]);
+            g.data[y * width + x] = s as f32 / (4.0 * 255.0);
+        }
+    }
+    g
+}
+
+/// Box mean over a `(2r+1)^2` window (clamped at the border), by summed-area table.
+pub fn box_mean(img: &Gray, r: usize) -> Gray {
+    let (w, h) = (img.width, img.height);
+    let mut sat = vec![0f64; (w + 1) * (h + 1)];
+    for y in 0..h {
+        let mut row = 0f64;
+        for x in 0..w {
+            row += f64::from(img.data[y * w + x]);
+            sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
+        }
+    }
+    let mut out = Gray::new(w, h);
+    for y in 0..h {
+        let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
+        for x in 0..w {
+            let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
+            let s = sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0]
+                + sat[y0 * (w + 1) + x0];
+            out.data[y * w + x] = (s / ((x1 - x0) * (y1 - y0)) as f64) as f32;
+        }
+    }
+    out
+}
+
+/// Normalized high-pass: `(I - mean) / std` over a `(2r+1)^2` window. Removes each camera's
+/// gain, vignetting and illumination differences before views are compared.
+pub fn normalized_high_pass(img: &Gray, r: usize) -> Gray {
+    let mean = box_mean(img, r);
+    let sq = Gray {
+        data: img.data.iter().map(|v| v * v).collect(),
+        ..img.clone()
+    };
+    let mean_sq = box_mean(&sq, r);
+    let mut out = Gray::new(img.width, img.height);
+    for i in 0..img.data.len() {
+        let var = (mean_sq.data[i] - mean.data[i] * mean.data[i]).max(0.0);
+        out.data[i] = (img.data[i] - mean.data[i]) / (var.sqrt() + 1e-3);
+    }
+    out
+}

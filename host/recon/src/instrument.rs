@@ -1,0 +1,95 @@
+//! The nominal instrument a reconstruction starts from: grid, pitch, lens, sensor and readout.
+//! Only nominal values: calibration finds each camera's actual pose and distortion.
+
+use serde::{Deserialize, Serialize};
+
+/// Nominal geometry and readout of an MCAM.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Instrument {
+    /// Camera grid rows (along object `y`, the sensors' short axis).
+    pub rows: usize,
+    /// Camera grid columns (along object `x`, the sensors' long axis).
+    pub cols: usize,
+    /// Camera pitch, mm.
+    pub pitch_mm: f64,
+    /// Effective focal length, mm.
+    pub focal_mm: f64,
+    /// Linear magnification (image / object).
+    pub magnification: f64,
+    /// Sensor pixel pitch, mm.
+    pub pixel_pitch_mm: f64,
+    /// Full pixel array, columns x rows.
+    pub array: (u32, u32),
+    /// First array column and row read (the crop's origin).
+    pub crop_origin: (u32, u32),
+    /// Downsampling of the readout (1, 2 or 4): an output pixel spans this many array pixels.
+    pub downsample: u32,
+    /// Output frame size, columns x rows.
+    pub frame: (u32, u32),
+}
+
+impl Instrument {
+    /// Object distance (lens to focal plane), mm: `f (1 + 1/M)`.
+    pub fn object_distance(&self) -> f64 {
+        self.focal_mm * (1.0 + 1.0 / self.magnification)
+    }
+
+    /// Image distance (lens to sensor), mm: `f (1 + M)`.
+    pub fn image_distance(&self) -> f64 {
+        self.focal_mm * (1.0 + self.magnification)
+    }
+
+    /// Object-side size of one output pixel, mm.
+    pub fn object_pixel_mm(&self) -> f64 {
+        f64::from(self.downsample) * self.pixel_pitch_mm / self.magnification
+    }
+
+    /// Nominal optical axis of camera `(row, col)` on the focal plane, mm (grid centred on 0).
+    pub fn nominal_center(&self, row: usize, col: usize) -> [f64; 2] {
+        [
+            (col as f64 - (self.cols as f64 - 1.0) / 2.0) * self.pitch_mm,
+            (row as f64 - (self.rows as f64 - 1.0) / 2.0) * self.pitch_mm,
+        ]
+    }
+
+    /// Array pixel coordinates of output-frame coordinates `(u, v)` (pixel centres at `+0.5`).
+    pub fn array_coords(&self, u: f64, v: f64) -> (f64, f64) {
+        let d = f64::from(self.downsample);
+        (
+            f64::from(self.crop_origin.0) + u * d,
+            f64::from(self.crop_origin.1) + v * d,
+        )
+    }
+
+    /// Output-frame coordinates of array pixel coordinates.
+    pub fn frame_coords(&self, px: f64, py: f64) -> (f64, f64) {
+        let d = f64::from(self.downsample);
+        (
+            (px - f64::from(self.crop_origin.0)) / d,
+            (py - f64::from(self.crop_origin.1)) / d,
+        )
+    }
+
+    /// The MCAM's nominal optics (f = 26.23 mm, M = 1.1/9.6, 1.1 um pixels, 13.5 mm pitch,
+    /// 4208 x 3120 array) with the given grid and readout.
+    pub fn mcam(
+        rows: usize,
+        cols: usize,
+        crop_origin: (u32, u32),
+        downsample: u32,
+        frame: (u32, u32),
+    ) -> Self {
+        Self {
+            rows,
+            cols,
+            pitch_mm: 13.5,
+            focal_mm: 26.23,
+            magnification: 1.1 / 9.6,
+            pixel_pitch_mm: 0.0011,
+            array: (4208, 3120),
+            crop_origin,
+            downsample,
+            frame,
+        }
+    }
+}

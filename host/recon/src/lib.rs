@@ -1,0 +1,22 @@
+//! MCAM 3D reconstruction (the paper's Sec. 2.3-2.5, Methods, Supplementary S3-S4), on frames
+//! the host stored.
+//!
+//! - [`instrument`]: the nominal instrument (grid, optics, readout).
+//! - [`camera`]: one camera's model (pose, distortion, photometry) and the orthorectification
+//!   of Eq. 2.
+//! - [`image`]: raw Bayer frames to the grey images the losses compare.
+//! - [`canvas`]: the composite grid, splatting and sampling.
+//! - [`stitch`]: backprojection of every camera into one composite, and the stitching loss.
+//! - [`direct`]: the per-frame height optimization (the baseline).
+//! - [`evaluate`]: gauge-block accuracy and precision as the paper's Table S1 defines them.
+
+pub mod camera;
+pub mod canvas;
+pub mod direct;
+pub mod evaluate;
+pub mod image;
+pub mod instrument;
+pub mod stitch;
+
+pub use camera::{Camera, CameraParams};
+pub use instrument::Instrument;

@@ -1,0 +1,161 @@
+//! The reconstruction on simulated gauge blocks: the camera model against the simulator's,
+//! and the direct height method with the simulator's own geometry (an oracle calibration:
+//! what calibration has to reach), evaluated as the paper's Table S1 does.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use recon::camera::{Camera, CameraParams};
+use recon::canvas::Canvas;
+use recon::direct::{self, DirectConfig};
+use recon::evaluate::{self, Block};
+use recon::image::{Gray, bayer_to_gray};
+use recon::instrument::Instrument;
+use sensor_sim::optics::{Array, ArrayConfig};
+use sensor_sim::pixels::{PixelModel, Renderer};
+use sensor_sim::scene::Scene;
+use sensor_sim::{Sensor, SensorConfig, modes};
+
+struct Capture {
+    instrument: Instrument,
+    truth: Array,
+    images: Vec<Option<Gray>>,
+    scene: Scene,
+}
+
+fn capture(mode: &str, rows: usize, cols: usize, scene: &str, seed: u64) -> Capture {
+    let scene = Scene::load(scene).unwrap();
+    let truth = Array::new(ArrayConfig {
+        rows,
+        cols,
+        seed,
+        ..ArrayConfig::default()
+    });
+    let table = modes::preset(mode).unwrap();
+    let get = |r: ccs::Register| table.iter().find(|(x, _)| *x == r).unwrap().1;
+    let ds = match mode {
+        "60fps" => 2,
+        "230fps" => 4,
+        _ => 1,
+    };
+    let instrument = Instrument::mcam(
+        rows,
+        cols,
+        (get(ccs::reg::X_ADDR_START), get(ccs::reg::Y_ADDR_START)),
+        ds,
+        (get(ccs::reg::X_OUTPUT_SIZE), get(ccs::reg::Y_OUTPUT_SIZE)),
+    );
+    let images = truth
+        .cameras
+        .iter()
+        .enumerate()
+        .map(|(i, cam)| {
+            let mut sensor = Sensor::new(SensorConfig::default());
+            let renderer = Renderer {
+                scene: &scene,
+                camera: cam,
+                model: PixelModel {
+                    seed,
+                    ..PixelModel::default()
+                },
+                camera_index: i as u64,
+            };
+            let f = modes::capture(&mut sensor, &table, 1, &renderer).unwrap();
+            let raw: Vec<u8> = f.data.iter().map(|&v| v.min(255) as u8).collect();
+            Some(bayer_to_gray(&raw, f.width, f.height))
+        })
+        .collect();
+    Capture {
+        instrument,
+        truth,
+        images,
+        scene,
+    }
+}
+
+fn oracle_cameras(c: &Capture) -> Vec<Camera> {
+    c.truth
+        .cameras
+        .iter()
+        .map(|t| {
+            Camera::new(
+                c.instrument,
+                t.row,
+                t.col,
+                CameraParams {
+                    dx: t.pose.dx,
+                    dy: t.pose.dy,
+                    dz: t.pose.dz,
+                    roll: t.pose.roll,
+                    pitch: t.pose.pitch,
+                    yaw: t.pose.yaw,
+                    k1: t.k1,
+                    k2: t.k2,
+                    photometric: [0.0; 6],
+                },
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn the_camera_model_agrees_with_the_simulator() {
+    let truth = Array::new(ArrayConfig {
+        rows: 2,
+        cols: 3,
+        seed: 5,
+        ..ArrayConfig::default()
+    });
+    let ins = Instrument::mcam(2, 3, (56, 792), 4, (1024, 384));
+    for t in &truth.cameras {
+        let cam = Camera::new(
+            ins,
+            t.row,
+            t.col,
+            CameraParams {
+                dx: t.pose.dx,
+                dy: t.pose.dy,
+                dz: t.pose.dz,
+                roll: t.pose.roll,
+                pitch: t.pose.pitch,
+                yaw: t.pose.yaw,
+                k1: t.k1,
+                k2: t.k2,
+                photometric: [0.0; 6],
+            },
+        );
+        for (u, v) in [(0.5, 0.5), (512.0, 192.0), (1000.0, 380.0)] {
+            for h in [0.0, 1.2] {
+                let p = cam.unproject(u, v, h);
+                let (px, py) = ins.array_coords(u, v);
+                let s = t.pixel_to_object(px, py, &|_, _| h);
+                assert!((p[0] - s[0]).abs() < 1e-9 && (p[1] - s[1]).abs() < 1e-9, "{p:?} {s:?}");
+                let back = cam.project(p[0], p[1], h);
+                assert!((back.0 - u).abs() < 1e-6 && (back.1 - v).abs() < 1e-6);
+            }
+        }
+    }
+}
+
+#[test]
+fn direct_heights_of_gauge_blocks_at_4x_with_the_true_geometry() {
+    let c = capture("230fps", 2, 3, "gauge-blocks", 1);
+    let cams = oracle_cameras(&c);
+    let canvas = Canvas::covering(&cams);
+    let t = std::time::Instant::now();
+    let hm = direct::reconstruct(&c.images, &cams, &canvas, &DirectConfig::default());
+    eprintln!("direct: {:?} for {}x{}", t.elapsed(), canvas.width, canvas.height);
+    let blocks: Vec<Block> = c
+        .scene
+        .blocks
+        .iter()
+        .map(|b| Block {
+            center_mm: b.center_mm,
+            size_mm: b.size_mm,
+            nominal_mm: b.height_mm,
+        })
+        .collect();
+    let r = evaluate::gauge_blocks(&canvas, &hm.height, &|k| hm.views[k] >= 2, &blocks, 1.0);
+    eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
+    // The paper at 4x: 37.1 um accuracy, 74.3 um precision.
+    assert!(r.mean_accuracy_um < 37.1, "{r:?}");
+    assert!(r.mean_precision_um < 74.3, "{r:?}");
+}
