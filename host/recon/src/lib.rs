@@ -2,6 +2,7 @@
 //! the host stored.
 //!
 //! - [`instrument`]: the nominal instrument (grid, optics, readout).
+//! - [`calibrate`]: poses, distortion and photometry from a flat target (the stitching loss).
 //! - [`camera`]: one camera's model (pose, distortion, photometry) and the orthorectification
 //!   of Eq. 2.
 //! - [`image`]: raw Bayer frames to the grey images the losses compare.
@@ -10,6 +11,7 @@
 //! - [`direct`]: the per-frame height optimization (the baseline).
 //! - [`evaluate`]: gauge-block accuracy and precision as the paper's Table S1 defines them.
 
+pub mod calibrate;
 pub mod camera;
 pub mod canvas;
 pub mod direct;

@@ -54,7 +54,10 @@ pub fn composite(
                     let p = surface_point(cam, canvas, heights, u, v);
                     let (cx, cy) = canvas.to_canvas(p[0], p[1]);
                     let g = cam.gain(u, v) as f32;
-                    acc.splat(cx, cy, img.data[y * img.width + x] / g.max(1e-3));
+                    // A gain this low is a calibration gone wrong, not light: leave it out.
+                    if g > 0.2 {
+                        acc.splat(cx, cy, img.data[y * img.width + x] / g);
+                    }
                 }
             }
             let (img, wt) = acc.finish();

@@ -127,7 +127,10 @@ fn the_camera_model_agrees_with_the_simulator() {
                 let p = cam.unproject(u, v, h);
                 let (px, py) = ins.array_coords(u, v);
                 let s = t.pixel_to_object(px, py, &|_, _| h);
-                assert!((p[0] - s[0]).abs() < 1e-9 && (p[1] - s[1]).abs() < 1e-9, "{p:?} {s:?}");
+                assert!(
+                    (p[0] - s[0]).abs() < 1e-9 && (p[1] - s[1]).abs() < 1e-9,
+                    "{p:?} {s:?}"
+                );
                 let back = cam.project(p[0], p[1], h);
                 assert!((back.0 - u).abs() < 1e-6 && (back.1 - v).abs() < 1e-6);
             }
@@ -142,7 +145,12 @@ fn direct_heights_of_gauge_blocks_at_4x_with_the_true_geometry() {
     let canvas = Canvas::covering(&cams);
     let t = std::time::Instant::now();
     let hm = direct::reconstruct(&c.images, &cams, &canvas, &DirectConfig::default());
-    eprintln!("direct: {:?} for {}x{}", t.elapsed(), canvas.width, canvas.height);
+    eprintln!(
+        "direct: {:?} for {}x{}",
+        t.elapsed(),
+        canvas.width,
+        canvas.height
+    );
     let blocks: Vec<Block> = c
         .scene
         .blocks
@@ -156,6 +164,79 @@ fn direct_heights_of_gauge_blocks_at_4x_with_the_true_geometry() {
     let r = evaluate::gauge_blocks(&canvas, &hm.height, &|k| hm.views[k] >= 2, &blocks, 1.0);
     eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
     // The paper at 4x: 37.1 um accuracy, 74.3 um precision.
+    assert!(r.mean_accuracy_um < 37.1, "{r:?}");
+    assert!(r.mean_precision_um < 74.3, "{r:?}");
+}
+
+/// Registration error of `cams` against the truth, pixels RMS over overlapping views: map a
+/// pixel of one camera to the focal plane with the estimate, project it into a neighbour with
+/// the estimate, and compare with where the true geometry puts it.
+fn registration_rms(est: &[Camera], truth: &[Camera]) -> f64 {
+    let (mut s, mut n) = (0.0, 0);
+    for a in 0..est.len() {
+        for b in 0..est.len() {
+            if a == b {
+                continue;
+            }
+            for v in (8..376).step_by(16) {
+                for u in (8..1016).step_by(16) {
+                    let (u, v) = (f64::from(u), f64::from(v));
+                    let pt = truth[a].unproject(u, v, 0.0);
+                    let (tu, tv) = truth[b].project(pt[0], pt[1], 0.0);
+                    if !(4.0..1020.0).contains(&tu) || !(4.0..380.0).contains(&tv) {
+                        continue;
+                    }
+                    let pe = est[a].unproject(u, v, 0.0);
+                    let (eu, ev) = est[b].project(pe[0], pe[1], 0.0);
+                    s += (eu - tu).powi(2) + (ev - tv).powi(2);
+                    n += 1;
+                }
+            }
+        }
+    }
+    (s / f64::from(n.max(1))).sqrt()
+}
+
+#[test]
+fn calibration_then_direct_heights_at_4x() {
+    let target = capture("230fps", 2, 3, "calibration-target", 1);
+    let images: Vec<Gray> = target.images.iter().flatten().cloned().collect();
+    let t = std::time::Instant::now();
+    let cal = recon::calibrate::calibrate(&target.instrument, &images, &Default::default());
+    eprintln!(
+        "calibration: {:?}, loss {} -> {}",
+        t.elapsed(),
+        cal.loss_before,
+        cal.loss_after
+    );
+    let est = cal.cameras();
+    let truth = oracle_cameras(&target);
+    let nominal: Vec<Camera> = truth
+        .iter()
+        .map(|c| Camera::new(c.instrument, c.row, c.col, CameraParams::default()))
+        .collect();
+    let before = registration_rms(&nominal, &truth);
+    let after = registration_rms(&est, &truth);
+    eprintln!("registration rms: nominal {before:.3} px, calibrated {after:.3} px");
+    // The same instrument (seed) looking at the gauge blocks.
+    let c = capture("230fps", 2, 3, "gauge-blocks", 1);
+    let canvas = Canvas::covering(&est);
+    let hm = direct::reconstruct(&c.images, &est, &canvas, &DirectConfig::default());
+    let blocks: Vec<Block> = c
+        .scene
+        .blocks
+        .iter()
+        .map(|b| Block {
+            center_mm: b.center_mm,
+            size_mm: b.size_mm,
+            nominal_mm: b.height_mm,
+        })
+        .collect();
+    let r = evaluate::gauge_blocks(&canvas, &hm.height, &|k| hm.views[k] >= 2, &blocks, 1.0);
+    eprintln!("{}", serde_json::to_string(&r).unwrap());
+    // Calibration registers the views to a twentieth of a pixel (32 px before).
+    assert!(after < 0.1, "{after}");
+    assert!(cal.loss_after < cal.loss_before / 10.0);
     assert!(r.mean_accuracy_um < 37.1, "{r:?}");
     assert!(r.mean_precision_um < 74.3, "{r:?}");
 }

@@ -1,0 +1,469 @@
+//! Calibration from one snapshot of a flat textured target: every camera's 6-DoF pose, radial
+//! distortion (k1, k2) and 6-term photometric polynomial, by minimizing the stitching loss.
+//!
+//! The loss is the paper's: backproject every camera into one composite (averaging where views
+//! overlap), reproject into each camera, mean squared difference to the measured pixels. It is
+//! minimized by alternating steps: with the composite of the *other* cameras held fixed (so a
+//! camera cannot register to itself), each camera takes a damped Gauss-Newton (Levenberg-
+//! Marquardt) step on its 14 parameters, with the analytic chain rule through bilinear sampling
+//! (composite gradient x d(object point)/d(parameter)); then the composite is rebuilt. Coarse to
+//! fine: the first levels blur the images and start from an exhaustive search of each camera's
+//! lateral offset against its neighbours, so offsets of many pixels are found; later levels use
+//! the sharp images. The stitching loss cannot see a motion of the whole array (the composite
+//! moves with it), so the mean pose over cameras is held at nominal; a weak prior keeps the
+//! tilts, which are nearly interchangeable with lateral offsets, from wandering.
+
+// Index loops read as the algebra they implement.
+#![allow(clippy::needless_range_loop)]
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::camera::{Camera, CameraParams};
+use crate::canvas::{Accumulator, Canvas};
+use crate::image::{Gray, box_mean};
+use crate::instrument::Instrument;
+
+/// How to calibrate.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CalibrateConfig {
+    /// Blur radii of the levels, coarse to fine (camera pixels; 0 = sharp).
+    pub levels: [usize; 3],
+    /// Outer iterations per level.
+    pub iterations: usize,
+    /// Pixel stride of the samples per camera.
+    pub stride: usize,
+    /// Search radius of the initial offset search, composite pixels.
+    pub search_px: i32,
+}
+
+impl Default for CalibrateConfig {
+    fn default() -> Self {
+        Self {
+            levels: [3, 1, 0],
+            iterations: 20,
+            stride: 2,
+            search_px: 40,
+        }
+    }
+}
+
+/// The result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// The instrument calibrated.
+    pub instrument: Instrument,
+    /// Per camera, `row * cols + col`.
+    pub cameras: Vec<CameraParams>,
+    /// Stitching loss (MSE, grey levels 0..1) before and after.
+    pub loss_before: f64,
+    /// After.
+    pub loss_after: f64,
+}
+
+impl Calibration {
+    /// The calibrated cameras.
+    pub fn cameras(&self) -> Vec<Camera> {
+        let cols = self.instrument.cols;
+        self.cameras
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Camera::new(self.instrument, i / cols, i % cols, *p))
+            .collect()
+    }
+}
+
+const PARAMS: usize = 14;
+
+fn get(p: &CameraParams, k: usize) -> f64 {
+    match k {
+        0 => p.dx,
+        1 => p.dy,
+        2 => p.dz,
+        3 => p.roll,
+        4 => p.pitch,
+        5 => p.yaw,
+        6 => p.k1,
+        7 => p.k2,
+        _ => p.photometric[k - 8],
+    }
+}
+
+fn set(p: &mut CameraParams, k: usize, v: f64) {
+    match k {
+        0 => p.dx = v,
+        1 => p.dy = v,
+        2 => p.dz = v,
+        3 => p.roll = v,
+        4 => p.pitch = v,
+        5 => p.yaw = v,
+        6 => p.k1 = v,
+        7 => p.k2 = v,
+        _ => p.photometric[k - 8] = v,
+    }
+}
+
+/// Finite-difference steps of the geometric parameters.
+const STEP: [f64; 8] = [1e-3, 1e-3, 1e-2, 1e-5, 1e-5, 1e-5, 1e-3, 1e-3];
+/// Prior standard deviations of the mounting errors (the tolerances of the array), by
+/// parameter: pose, then k1, k2. Combined with the residual noise they keep the directions the
+/// flat target hardly sees (tilt against lateral offset, k2 against k1 and dz) near nominal.
+/// The photometric terms are left to the data (with a loose prior for where no other camera
+/// overlaps); their gauge (a brightness ramp across the whole composite, which the cameras'
+/// linear terms can trade for) is fixed in [`fix_gauge`].
+const PRIOR_SIGMA: [f64; PARAMS] = [
+    0.5, 0.5, 0.5, 0.02, 0.003, 0.003, 1.0, 0.05, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0,
+];
+
+/// Per-camera splat of a blurred image at the current parameters.
+fn splat(cam: &Camera, img: &Gray, canvas: &Canvas) -> (Vec<f32>, Vec<f32>) {
+    let mut acc = Accumulator::new(*canvas);
+    for y in 0..img.height {
+        for x in 0..img.width {
+            let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
+            let p = cam.unproject(u, v, 0.0);
+            let (cx, cy) = canvas.to_canvas(p[0], p[1]);
+            let g = cam.gain(u, v) as f32;
+            if g > 0.2 {
+                acc.splat(cx, cy, img.data[y * img.width + x] / g);
+            }
+        }
+    }
+    let (img, wt) = acc.finish();
+    let sums = img.data.iter().zip(&wt.data).map(|(a, w)| a * w).collect();
+    (sums, wt.data)
+}
+
+/// Composite of everyone but camera `skip`.
+fn leave_one_out(parts: &[(Vec<f32>, Vec<f32>)], skip: usize, canvas: &Canvas) -> (Gray, Gray) {
+    let mut img = canvas.image();
+    let mut wt = canvas.image();
+    for (c, (s, w)) in parts.iter().enumerate() {
+        if c == skip {
+            continue;
+        }
+        for k in 0..s.len() {
+            img.data[k] += s[k];
+            wt.data[k] += w[k];
+        }
+    }
+    for k in 0..img.data.len() {
+        if wt.data[k] > 1e-6 {
+            img.data[k] /= wt.data[k];
+        }
+    }
+    (img, wt)
+}
+
+fn sample_with_weight(img: &Gray, wt: &Gray, cx: f64, cy: f64) -> Option<(f64, [f64; 2])> {
+    // Only where the others' composite is well supported.
+    if wt.sample(cx, cy)? < 0.5 {
+        return None;
+    }
+    let c = f64::from(img.sample(cx, cy)?);
+    let gx = f64::from(img.sample(cx + 0.5, cy)? - img.sample(cx - 0.5, cy)?);
+    let gy = f64::from(img.sample(cx, cy + 0.5)? - img.sample(cx, cy - 0.5)?);
+    Some((c, [gx, gy]))
+}
+
+/// One damped Gauss-Newton step of camera `cam` against the composite of the others.
+fn step(
+    cam: &Camera,
+    img: &Gray,
+    others: &(Gray, Gray),
+    canvas: &Canvas,
+    stride: usize,
+    lambda: f64,
+) -> (CameraParams, f64) {
+    let mut jtj = [[0f64; PARAMS]; PARAMS];
+    let mut jtr = [0f64; PARAMS];
+    let mut sse = 0.0;
+    let mut count = 0u64;
+    let (w, h) = (img.width, img.height);
+    let shifted: Vec<Camera> = (0..8)
+        .map(|k| {
+            let mut p = cam.params;
+            let v = get(&p, k) + STEP[k];
+            set(&mut p, k, v);
+            Camera::new(cam.instrument, cam.row, cam.col, p)
+        })
+        .collect();
+    let inv_px = 1.0 / canvas.pixel_mm;
+    for y in (4..h.saturating_sub(4)).step_by(stride) {
+        for x in (4..w.saturating_sub(4)).step_by(stride) {
+            let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
+            let p = cam.unproject(u, v, 0.0);
+            let (cx, cy) = canvas.to_canvas(p[0], p[1]);
+            let Some((c, grad)) = sample_with_weight(&others.0, &others.1, cx, cy) else {
+                continue;
+            };
+            let g = cam.gain(u, v);
+            let r = g * c - f64::from(img.data[y * w + x]);
+            let mut j = [0f64; PARAMS];
+            for k in 0..8 {
+                let q = shifted[k].unproject(u, v, 0.0);
+                let d = [
+                    (q[0] - p[0]) * inv_px / STEP[k],
+                    (q[1] - p[1]) * inv_px / STEP[k],
+                ];
+                j[k] = g * (grad[0] * d[0] + grad[1] * d[1]);
+            }
+            let (fw, fh) = (w as f64, h as f64);
+            let s = 2.0 * u / fw - 1.0;
+            let t = 2.0 * v / fh - 1.0;
+            let basis = [1.0, s, t, s * s, s * t, t * t];
+            for k in 0..6 {
+                j[8 + k] = c * basis[k];
+            }
+            for a in 0..PARAMS {
+                jtr[a] += j[a] * r;
+                for b in a..PARAMS {
+                    jtj[a][b] += j[a] * j[b];
+                }
+            }
+            sse += r * r;
+            count += 1;
+        }
+    }
+    for a in 0..PARAMS {
+        for b in 0..a {
+            jtj[a][b] = jtj[b][a];
+        }
+    }
+    // Gaussian priors, weighted by the residual variance (a MAP step).
+    let noise = (sse / count.max(1) as f64).max(1e-6);
+    for k in 0..PARAMS {
+        let w = noise / (PRIOR_SIGMA[k] * PRIOR_SIGMA[k]);
+        jtj[k][k] += w;
+        jtr[k] += w * get(&cam.params, k);
+    }
+    let mut a = jtj;
+    for k in 0..PARAMS {
+        a[k][k] += lambda * jtj[k][k].max(1e-12);
+    }
+    let mut b = jtr.map(|v| -v);
+    let mut params = cam.params;
+    if solve(&mut a, &mut b) {
+        for k in 0..PARAMS {
+            if b[k].is_finite() {
+                let v = get(&params, k) + b[k];
+                set(&mut params, k, v);
+            }
+        }
+    }
+    (params, sse)
+}
+
+/// Gaussian elimination with partial pivoting; `b` becomes the solution.
+fn solve(a: &mut [[f64; PARAMS]; PARAMS], b: &mut [f64; PARAMS]) -> bool {
+    for col in 0..PARAMS {
+        let piv = (col..PARAMS)
+            .max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))
+            .unwrap_or(col);
+        if a[piv][col].abs() < 1e-30 {
+            return false;
+        }
+        a.swap(col, piv);
+        b.swap(col, piv);
+        for row in col + 1..PARAMS {
+            let f = a[row][col] / a[col][col];
+            for k in col..PARAMS {
+                a[row][k] -= f * a[col][k];
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    for col in (0..PARAMS).rev() {
+        let mut s = b[col];
+        for k in col + 1..PARAMS {
+            s -= a[col][k] * b[k];
+        }
+        b[col] = s / a[col][col];
+    }
+    true
+}
+
+/// Hold the mean lateral offset, roll and tilts over cameras at nominal: a motion of the whole
+/// array in the plane (or a common tilt, which looks like one) moves the composite with it, so
+/// the loss cannot see it. A common axial offset it does see (as a change of disparity).
+fn fix_gauge(params: &mut [CameraParams]) {
+    let n = params.len().max(1) as f64;
+    for k in [0, 1, 3, 4, 5] {
+        let mean = params.iter().map(|p| get(p, k)).sum::<f64>() / n;
+        for p in params.iter_mut() {
+            set(p, k, get(p, k) - mean);
+        }
+    }
+    // Photometric: the mean gain and a linear brightness ramp over the composite (which shows
+    // as the same linear terms in every camera) are invisible.
+    for k in 0..3 {
+        let mean = params.iter().map(|p| p.photometric[k]).sum::<f64>() / n;
+        for p in params.iter_mut() {
+            p.photometric[k] -= mean;
+        }
+    }
+}
+
+/// Exhaustive search of each camera's lateral offset against the composite of the others,
+/// at the coarsest level: the offset with the smallest mean squared difference.
+fn search_offsets(
+    instrument: &Instrument,
+    params: &mut [CameraParams],
+    images: &[Gray],
+    canvas: &Canvas,
+    radius: i32,
+) {
+    let cams = |params: &[CameraParams]| -> Vec<Camera> {
+        params
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Camera::new(*instrument, i / instrument.cols, i % instrument.cols, *p))
+            .collect()
+    };
+    // Centre-out: the cameras nearest the middle anchor the others.
+    let mut order: Vec<usize> = (0..params.len()).collect();
+    let mid = [
+        (instrument.rows as f64 - 1.0) / 2.0,
+        (instrument.cols as f64 - 1.0) / 2.0,
+    ];
+    order.sort_by(|&a, &b| {
+        let d = |i: usize| {
+            let (r, c) = ((i / instrument.cols) as f64, (i % instrument.cols) as f64);
+            (r - mid[0]).powi(2) + (c - mid[1]).powi(2)
+        };
+        d(a).total_cmp(&d(b))
+    });
+    let parts: Vec<(Vec<f32>, Vec<f32>)> = cams(params)
+        .iter()
+        .zip(images)
+        .map(|(c, i)| splat(c, i, canvas))
+        .collect();
+    for &c in order.iter().skip(1) {
+        let cameras = cams(params);
+        let others = leave_one_out(&parts, c, canvas);
+        let cam = cameras[c];
+        let img = &images[c];
+        let px = canvas.pixel_mm;
+        let score = |ox: i32, oy: i32| -> f64 {
+            let (mut s, mut n) = (0f64, 0u32);
+            for y in (4..img.height.saturating_sub(4)).step_by(4) {
+                for x in (4..img.width.saturating_sub(4)).step_by(4) {
+                    let p = cam.unproject(x as f64 + 0.5, y as f64 + 0.5, 0.0);
+                    let (cx, cy) =
+                        canvas.to_canvas(p[0] + f64::from(ox) * px, p[1] + f64::from(oy) * px);
+                    if let (Some(w), Some(v)) = (others.1.sample(cx, cy), others.0.sample(cx, cy))
+                        && w > 0.5
+                    {
+                        let d = f64::from(v - img.data[y * img.width + x]);
+                        s += d * d;
+                        n += 1;
+                    }
+                }
+            }
+            if n < 200 { f64::MAX } else { s / f64::from(n) }
+        };
+        let pick = |cands: Vec<(i32, i32)>| {
+            cands
+                .par_iter()
+                .map(|&(ox, oy)| (score(ox, oy), ox, oy))
+                .reduce(|| (f64::MAX, 0, 0), |a, b| if b.0 < a.0 { b } else { a })
+        };
+        // Every second offset over the whole radius, then every offset around the best.
+        let coarse = pick(
+            (-radius..=radius)
+                .step_by(2)
+                .flat_map(|dy| (-radius..=radius).step_by(2).map(move |dx| (dx, dy)))
+                .collect(),
+        );
+        let best = pick(
+            (-2..=2)
+                .flat_map(|dy| (-2..=2).map(move |dx| (coarse.1 + dx, coarse.2 + dy)))
+                .collect(),
+        );
+        if best.0 < f64::MAX {
+            // A lens moved by (dx, dy) moves its whole footprint by (dx, dy).
+            params[c].dx += f64::from(best.1) * px;
+            params[c].dy += f64::from(best.2) * px;
+        }
+    }
+}
+
+/// Calibrate from one snapshot (`images` by camera; all must be present).
+pub fn calibrate(
+    instrument: &Instrument,
+    images: &[Gray],
+    config: &CalibrateConfig,
+) -> Calibration {
+    let n = images.len();
+    let mut params = vec![CameraParams::default(); n];
+    let cams = |params: &[CameraParams]| -> Vec<Camera> {
+        params
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Camera::new(*instrument, i / instrument.cols, i % instrument.cols, *p))
+            .collect()
+    };
+    let canvas = Canvas::covering(&cams(&params));
+    let loss_of = |params: &[CameraParams], imgs: &[Gray]| -> f64 {
+        let cameras = cams(params);
+        let opt: Vec<Option<Gray>> = imgs.iter().cloned().map(Some).collect();
+        let (c, _) = crate::stitch::composite(&opt, &cameras, &canvas, None);
+        crate::stitch::stitching_loss(&opt, &cameras, &canvas, &c, None)
+    };
+    let loss_before = loss_of(&params, images);
+    for (li, &blur) in config.levels.iter().enumerate() {
+        let level: Vec<Gray> = images
+            .par_iter()
+            .map(|i| {
+                if blur == 0 {
+                    i.clone()
+                } else {
+                    box_mean(&box_mean(i, blur), blur)
+                }
+            })
+            .collect();
+        if li == 0 {
+            search_offsets(instrument, &mut params, &level, &canvas, config.search_px);
+        }
+        let mut lambda = 1e-2;
+        for _ in 0..config.iterations {
+            // Gauss-Seidel: each camera steps against the others as they are now, and its new
+            // splat is what the next camera sees (simultaneous steps overshoot: both sides of an
+            // overlap would move to meet each other).
+            let mut parts: Vec<(Vec<f32>, Vec<f32>)> = cams(&params)
+                .par_iter()
+                .zip(level.par_iter())
+                .map(|(c, i)| splat(c, i, &canvas))
+                .collect();
+            let mut sse = 0.0;
+            for c in 0..n {
+                let cameras = cams(&params);
+                let others = leave_one_out(&parts, c, &canvas);
+                let (p, e) = step(
+                    &cameras[c],
+                    &level[c],
+                    &others,
+                    &canvas,
+                    config.stride,
+                    lambda,
+                );
+                sse += e;
+                params[c] = p;
+                let moved = Camera::new(*instrument, c / instrument.cols, c % instrument.cols, p);
+                parts[c] = splat(&moved, &level[c], &canvas);
+            }
+            fix_gauge(&mut params);
+            if std::env::var_os("MCAM_RECON_TRACE").is_some() {
+                eprintln!("calibrate: level {li} blur {blur}: sse {sse:.4}");
+            }
+            lambda = (lambda * 0.5).max(1e-4);
+        }
+    }
+    let loss_after = loss_of(&params, images);
+    Calibration {
+        instrument: *instrument,
+        cameras: params,
+        loss_before,
+        loss_after,
+    }
+}
