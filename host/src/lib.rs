@@ -6,19 +6,23 @@
 //!   `serial:`, `usb:`), one API for all: identify, apply a plan, start, stop, counters.
 //! - [`acquire`]: the tokio acquisition pipeline (decode, frame and snapshot assembly, sinks,
 //!   counters), and the replay of raw link recordings.
-//! - [`store`]: Zarr v3 stores laid out like the MCAM netCDF files.
+//! - [`store`]: Zarr v3 stores laid out like the MCAM netCDF files; [`run_reader`] reads them
+//!   back for the reconstruction (`recon`, the `host/recon` sub-crate).
 //! - [`script`]: Rhai acquisition scripts on the same API.
 //! - [`bench`](mod@bench): the ingest benchmark.
 //! - [`sim_demo`] and [`demo`]: the demonstrations (the simulated instrument end to end; the
 //!   synthetic link with fault injection).
 //!
-//! Reconstruction joins these when it is built.
+//! - [`recon_run`] and [`preview`]: calibration, reconstruction and evaluation on stores.
 
 pub mod acquire;
 pub mod bench;
 pub mod demo;
 pub mod device;
 pub mod plan;
+pub mod preview;
+pub mod recon_run;
+pub mod run_reader;
 pub mod script;
 pub mod sim_demo;
 pub mod store;

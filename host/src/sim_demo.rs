@@ -2,9 +2,11 @@
 //! acquisition takes: open `sim` (firmware-shim bring-up of a sensor-sim array looking at a
 //! scene), identify the sensors, plan and apply a preset over the control link, acquire
 //! snapshots through the tokio pipeline into a Zarr store, and write a debayered PNG preview
-//! of every camera's last frame.
+//! of every camera's last frame. Then (unless turned off) acquire the calibration target with
+//! the same instrument, calibrate, reconstruct heights and composites of the run, write their
+//! previews, and evaluate the gauge blocks against the simulator's truth.
 //!
-//! This is what `mcam demo` runs; the reconstruction joins it later.
+//! This is what `mcam demo` runs.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -39,6 +41,9 @@ pub struct SimDemoConfig {
     pub seed: u64,
     /// Show a progress bar.
     pub progress: bool,
+    /// Also calibrate (from an acquisition of the calibration target), reconstruct and
+    /// evaluate the gauge blocks (needs `out`).
+    pub reconstruct: bool,
 }
 
 /// What happened.
@@ -64,6 +69,25 @@ pub struct SimDemoReport {
     pub previews: Vec<PathBuf>,
     /// Everything the acquisition counted.
     pub stats: AcquireStats,
+    /// The reconstruction, when it ran.
+    pub reconstruction: Option<DemoReconstruction>,
+}
+
+/// What the reconstruction part of the demo did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DemoReconstruction {
+    /// The calibration file.
+    pub calibration: PathBuf,
+    /// Stitching loss before and after calibration.
+    pub calibration_loss: (f64, f64),
+    /// The reconstruction store.
+    pub store: PathBuf,
+    /// Its previews.
+    pub previews: Vec<PathBuf>,
+    /// Seconds per reconstructed frame.
+    pub seconds_per_frame: f64,
+    /// Gauge-block evaluation of the last frame against the simulator's truth.
+    pub gauge: Option<recon::evaluate::GaugeReport>,
 }
 
 /// Why the demonstration failed.
@@ -78,6 +102,9 @@ pub enum SimDemoError {
     /// The acquisition failed.
     #[error(transparent)]
     Run(#[from] RunError),
+    /// Calibration or reconstruction failed.
+    #[error(transparent)]
+    Recon(#[from] crate::recon_run::ReconError),
     /// The store could not be created.
     #[error(transparent)]
     Store(#[from] StoreError),
@@ -184,7 +211,12 @@ pub fn run(config: &SimDemoConfig) -> Result<SimDemoReport, SimDemoError> {
             previews.push(path);
         }
     }
+    let reconstruction = match (&config.out, &store_path, config.reconstruct) {
+        (Some(dir), Some(run), true) => Some(reconstruct(config, dir, run)?),
+        _ => None,
+    };
     Ok(SimDemoReport {
+        reconstruction,
         cameras: config.rows * config.cols,
         mode: plan.name.clone(),
         fps: plan.fps,
@@ -195,6 +227,77 @@ pub fn run(config: &SimDemoConfig) -> Result<SimDemoReport, SimDemoError> {
         store: store_path,
         previews,
         stats,
+    })
+}
+
+/// Acquire the calibration target with the same instrument, calibrate, reconstruct the run,
+/// evaluate its gauge blocks.
+fn reconstruct(
+    config: &SimDemoConfig,
+    dir: &Path,
+    run: &Path,
+) -> Result<DemoReconstruction, SimDemoError> {
+    let target = dir.join("target.zarr");
+    remove_previous_demo(&target)?;
+    let uri = format!(
+        "sim?cameras={}x{}&scene=calibration-target&seed={}",
+        config.rows, config.cols, config.seed
+    );
+    let mut mcam = Mcam::open(&uri)?;
+    let identity = mcam.identify()?;
+    let request = ModeRequest::preset(&config.mode)
+        .ok_or_else(|| PlanError::UnknownMode(config.mode.clone()))?;
+    let plan = mcam.plan_for(&request)?;
+    mcam.apply(&plan)?;
+    let sink = ZarrSink::create(StoreConfig {
+        path: target.clone(),
+        grid: mcam.grid(),
+        width: plan.width,
+        height: plan.height,
+        attributes: acquisition_attributes(&mcam, &identity, &plan),
+    })?;
+    // Two snapshots: the first began integrating before the stream started.
+    acquire::acquire(
+        &mut mcam,
+        2,
+        Box::new(sink),
+        &AcquireOptions::default(),
+        Arc::new(AtomicBool::new(false)),
+    )?;
+    let cal = crate::recon_run::calibrate(&target, None)?;
+    let calibration = dir.join("calib.json");
+    std::fs::write(
+        &calibration,
+        serde_json::to_string_pretty(&cal).unwrap_or_default(),
+    )
+    .map_err(|e| SimDemoError::Preview {
+        path: calibration.clone(),
+        message: e.to_string(),
+    })?;
+    let store = dir.join("recon.zarr");
+    if store.exists() {
+        std::fs::remove_dir_all(&store).map_err(|e| SimDemoError::Preview {
+            path: store.clone(),
+            message: e.to_string(),
+        })?;
+    }
+    let r = crate::recon_run::reconstruct(
+        run,
+        &cal,
+        &store,
+        &recon::direct::DirectConfig::default(),
+        Some(dir),
+    )?;
+    let gauge = crate::recon_run::evaluate(&store, run)
+        .ok()
+        .and_then(|mut v| v.pop());
+    Ok(DemoReconstruction {
+        calibration,
+        calibration_loss: (cal.loss_before, cal.loss_after),
+        store,
+        previews: r.previews,
+        seconds_per_frame: r.seconds_per_frame,
+        gauge,
     })
 }
 

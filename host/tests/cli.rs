@@ -122,6 +122,17 @@ fn demo_runs_the_simulated_instrument_and_writes_previews() {
     let attrs = host::store::read_attributes(&store).unwrap();
     assert_eq!(attrs["ground_truth"]["scene"]["name"], "gauge-blocks");
     assert_eq!(attrs["frames_written"], 1);
+    // Then calibration on the target and the reconstruction with previews.
+    let rec = &v["reconstruction"];
+    let loss = rec["calibration_loss"].as_array().unwrap();
+    assert!(
+        loss[1].as_f64().unwrap() < loss[0].as_f64().unwrap(),
+        "{rec}"
+    );
+    assert!(dir.join("calib.json").exists());
+    for p in ["height-0000.png", "composite-0000.png"] {
+        assert!(dir.join(p).exists(), "{p}");
+    }
     for p in ["camera-0-0.png", "camera-0-1.png"] {
         let decoder = png::Decoder::new(std::io::BufReader::new(
             std::fs::File::open(dir.join(p)).unwrap(),
@@ -137,6 +148,7 @@ fn demo_runs_the_simulated_instrument_and_writes_previews() {
     // Running again replaces the demo's own store.
     let again = mcam(&[
         "demo",
+        "--no-reconstruction",
         "--grid",
         "1x1",
         "--snapshots",

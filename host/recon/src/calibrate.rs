@@ -166,6 +166,34 @@ fn sample_with_weight(img: &Gray, wt: &Gray, cx: f64, cy: f64) -> Option<(f64, [
     Some((c, [gx, gy]))
 }
 
+/// Mean squared residual of camera `cam` against the composite of the others.
+fn residual(
+    cam: &Camera,
+    img: &Gray,
+    others: &(Gray, Gray),
+    canvas: &Canvas,
+    stride: usize,
+) -> f64 {
+    let (mut sse, mut n) = (0f64, 0u64);
+    for y in (4..img.height.saturating_sub(4)).step_by(stride) {
+        for x in (4..img.width.saturating_sub(4)).step_by(stride) {
+            let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
+            let p = cam.unproject(u, v, 0.0);
+            let (cx, cy) = canvas.to_canvas(p[0], p[1]);
+            if let Some((c, _)) = sample_with_weight(&others.0, &others.1, cx, cy) {
+                let r = cam.gain(u, v) * c - f64::from(img.data[y * img.width + x]);
+                sse += r * r;
+                n += 1;
+            }
+        }
+    }
+    if n == 0 {
+        f64::INFINITY
+    } else {
+        sse / n as f64
+    }
+}
+
 /// One damped Gauss-Newton step of camera `cam` against the composite of the others.
 fn step(
     cam: &Camera,
@@ -425,7 +453,7 @@ pub fn calibrate(
         if li == 0 {
             search_offsets(instrument, &mut params, &level, &canvas, config.search_px);
         }
-        let mut lambda = 1e-2;
+        let mut lambda = vec![1e-2; n];
         for _ in 0..config.iterations {
             // Gauss-Seidel: each camera steps against the others as they are now, and its new
             // splat is what the next camera sees (simultaneous steps overshoot: both sides of an
@@ -439,24 +467,32 @@ pub fn calibrate(
             for c in 0..n {
                 let cameras = cams(&params);
                 let others = leave_one_out(&parts, c, &canvas);
-                let (p, e) = step(
+                let before = residual(&cameras[c], &level[c], &others, &canvas, config.stride);
+                let (p, _) = step(
                     &cameras[c],
                     &level[c],
                     &others,
                     &canvas,
                     config.stride,
-                    lambda,
+                    lambda[c],
                 );
-                sse += e;
-                params[c] = p;
                 let moved = Camera::new(*instrument, c / instrument.cols, c % instrument.cols, p);
-                parts[c] = splat(&moved, &level[c], &canvas);
+                let after = residual(&moved, &level[c], &others, &canvas, config.stride);
+                // Levenberg-Marquardt: keep a step only if it helps; otherwise damp harder.
+                if after <= before {
+                    sse += after;
+                    params[c] = p;
+                    parts[c] = splat(&moved, &level[c], &canvas);
+                    lambda[c] = (lambda[c] * 0.5).max(1e-4);
+                } else {
+                    sse += before;
+                    lambda[c] = (lambda[c] * 4.0).min(1e4);
+                }
             }
             fix_gauge(&mut params);
             if std::env::var_os("MCAM_RECON_TRACE").is_some() {
-                eprintln!("calibrate: level {li} blur {blur}: sse {sse:.4}");
+                eprintln!("calibrate: level {li} blur {blur}: mean residual {sse:.6}");
             }
-            lambda = (lambda * 0.5).max(1e-4);
         }
     }
     let loss_after = loss_of(&params, images);

@@ -24,7 +24,7 @@ pub struct Block {
 pub struct BlockResult {
     /// Nominal height, mm.
     pub nominal_mm: f64,
-    /// |mean error| after the global offset, micrometres.
+    /// |mean error| after the global offset, micrometres (NaN, written `null`, if unseen).
     pub accuracy_um: f64,
     /// Standard deviation within the block, micrometres.
     pub precision_um: f64,
@@ -98,10 +98,12 @@ pub fn gauge_blocks(
             }
         })
         .collect();
-    let k = results.len().max(1) as f64;
+    // Blocks no two cameras see have nothing to say; the means are over the others.
+    let seen: Vec<&BlockResult> = results.iter().filter(|r| r.pixels > 0).collect();
+    let k = seen.len().max(1) as f64;
     GaugeReport {
-        mean_accuracy_um: results.iter().map(|r| r.accuracy_um).sum::<f64>() / k,
-        mean_precision_um: results.iter().map(|r| r.precision_um).sum::<f64>() / k,
+        mean_accuracy_um: seen.iter().map(|r| r.accuracy_um).sum::<f64>() / k,
+        mean_precision_um: seen.iter().map(|r| r.precision_um).sum::<f64>() / k,
         offset_um: offset * 1e3,
         gauge_blocks: results,
     }

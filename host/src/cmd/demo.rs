@@ -49,6 +49,9 @@ pub struct Args {
     /// Seed of the pixel pattern and of the faults.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Skip calibration and reconstruction (acquisition and previews only).
+    #[arg(long)]
+    no_reconstruction: bool,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -68,6 +71,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         out: Some(args.out.clone()),
         seed: args.seed,
         progress: !args.json && std::io::stderr().is_terminal(),
+        reconstruct: !args.no_reconstruction,
     };
     let r = host::sim_demo::run(&config).context("demo on the simulated instrument failed")?;
     if args.json {
@@ -90,6 +94,34 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     for p in &r.previews {
         println!("  preview               {}", p.display());
+    }
+    if let Some(rec) = &r.reconstruction {
+        println!(
+            "  calibration           {} (stitching loss {:.2e} -> {:.2e})",
+            rec.calibration.display(),
+            rec.calibration_loss.0,
+            rec.calibration_loss.1
+        );
+        println!(
+            "  reconstruction        {} ({:.1} s per frame)",
+            rec.store.display(),
+            rec.seconds_per_frame
+        );
+        for p in &rec.previews {
+            println!("  preview               {}", p.display());
+        }
+        if let Some(g) = &rec.gauge {
+            for b in &g.gauge_blocks {
+                println!(
+                    "  gauge block {:.3} mm   accuracy {:>5.1} um, precision {:>5.1} um",
+                    b.nominal_mm, b.accuracy_um, b.precision_um
+                );
+            }
+            println!(
+                "  gauge blocks (mean)   accuracy {:.1} um, precision {:.1} um (paper at 4x: 37.1 / 74.3)",
+                g.mean_accuracy_um, g.mean_precision_um
+            );
+        }
     }
     Ok(())
 }

@@ -2,11 +2,14 @@
 
 mod acquire;
 mod bench;
+mod calibrate;
 mod connect_args;
 mod demo;
+mod evaluate;
 mod mode_args;
 mod modes;
 mod plan;
+mod reconstruct;
 mod replay;
 mod script;
 mod summary;
@@ -37,6 +40,12 @@ enum Command {
     Script(script::ScriptArgs),
     /// Performance measurements (against a baseline in the same run).
     Bench(bench::BenchArgs),
+    /// Calibrate poses, distortion and photometry from a flat-target acquisition.
+    Calibrate(calibrate::CalibrateArgs),
+    /// Reconstruct height maps and composites of a run.
+    Reconstruct(reconstruct::ReconstructArgs),
+    /// Evaluate a reconstruction's gauge blocks (Table S1).
+    Evaluate(evaluate::EvaluateArgs),
 }
 
 /// Run the verb the arguments name.
@@ -49,5 +58,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Replay(args) => replay::run(&args),
         Command::Script(args) => script::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Calibrate(args) => calibrate::run(&args),
+        Command::Reconstruct(args) => reconstruct::run(&args),
+        Command::Evaluate(args) => evaluate::run(&args),
     }
 }

@@ -1,0 +1,154 @@
+//! PNG previews of reconstructions for a person to look at: the grey composite, and the height
+//! map in a perceptual colormap (viridis) with a labelled scale bar.
+
+use std::path::Path;
+
+use recon::image::Gray;
+
+fn write_rgb(path: &Path, w: usize, h: usize, rgb: &[u8]) -> Result<(), String> {
+    let file = std::fs::File::create(path).map_err(|e| e.to_string())?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.write_header()
+        .and_then(|mut wr| wr.write_image_data(rgb))
+        .map_err(|e| e.to_string())
+}
+
+/// The composite, grey, stretched to its 1st..99th percentile.
+pub fn gray_png(path: &Path, img: &Gray) -> Result<(), String> {
+    let mut sorted: Vec<f32> = img.data.iter().copied().filter(|v| *v > 0.0).collect();
+    sorted.sort_by(f32::total_cmp);
+    let pick = |q: f64| {
+        sorted
+            .get((q * sorted.len() as f64) as usize)
+            .copied()
+            .unwrap_or(0.0)
+    };
+    let (lo, hi) = (pick(0.01), pick(0.99).max(pick(0.01) + 1e-6));
+    let rgb: Vec<u8> = img
+        .data
+        .iter()
+        .flat_map(|v| {
+            let g = (((v - lo) / (hi - lo)).clamp(0.0, 1.0) * 255.0) as u8;
+            [g, g, g]
+        })
+        .collect();
+    write_rgb(path, img.width, img.height, &rgb)
+}
+
+/// Viridis, by its 9 control colours.
+fn viridis(t: f32) -> [u8; 3] {
+    const C: [[f32; 3]; 9] = [
+        [68.0, 1.0, 84.0],
+        [71.0, 44.0, 122.0],
+        [59.0, 81.0, 139.0],
+        [44.0, 113.0, 142.0],
+        [33.0, 144.0, 141.0],
+        [39.0, 173.0, 129.0],
+        [92.0, 200.0, 99.0],
+        [170.0, 220.0, 50.0],
+        [253.0, 231.0, 37.0],
+    ];
+    let x = t.clamp(0.0, 1.0) * 8.0;
+    let i = (x.floor() as usize).min(7);
+    let f = x - i as f32;
+    let mut out = [0u8; 3];
+    for k in 0..3 {
+        out[k] = (C[i][k] * (1.0 - f) + C[i + 1][k] * f) as u8;
+    }
+    out
+}
+
+/// 3 x 5 glyphs of the characters a scale label needs.
+fn glyph(c: char) -> [u8; 5] {
+    match c {
+        '0' => [7, 5, 5, 5, 7],
+        '1' => [2, 6, 2, 2, 7],
+        '2' => [7, 1, 7, 4, 7],
+        '3' => [7, 1, 7, 1, 7],
+        '4' => [5, 5, 7, 1, 1],
+        '5' => [7, 4, 7, 1, 7],
+        '6' => [7, 4, 7, 5, 7],
+        '7' => [7, 1, 1, 1, 1],
+        '8' => [7, 5, 7, 5, 7],
+        '9' => [7, 5, 7, 1, 7],
+        '.' => [0, 0, 0, 0, 2],
+        '-' => [0, 0, 7, 0, 0],
+        'm' => [0, 0, 7, 7, 5],
+        _ => [0; 5],
+    }
+}
+
+fn text(rgb: &mut [u8], w: usize, x0: usize, y0: usize, s: &str, scale: usize) {
+    for (i, c) in s.chars().enumerate() {
+        let g = glyph(c);
+        for (row, bits) in g.iter().enumerate() {
+            for col in 0..3 {
+                if bits & (4 >> col) == 0 {
+                    continue;
+                }
+                for dy in 0..scale {
+                    for dx in 0..scale {
+                        let x = x0 + (i * 4 + col) * scale + dx;
+                        let y = y0 + row * scale + dy;
+                        if let Some(p) = rgb.get_mut((y * w + x) * 3..(y * w + x) * 3 + 3)
+                            && x < w
+                        {
+                            p.copy_from_slice(&[255, 255, 255]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The height map in viridis over its 1st..99th percentile (points seen by fewer than two
+/// cameras black), with a scale bar on the right labelled in millimetres.
+pub fn height_png(path: &Path, heights: &Gray, views: &[u8]) -> Result<(), String> {
+    let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
+    let mut sorted: Vec<f32> = (0..heights.data.len())
+        .filter(|&k| valid(k))
+        .map(|k| heights.data[k])
+        .collect();
+    sorted.sort_by(f32::total_cmp);
+    let pick = |q: f64| {
+        sorted
+            .get((q * sorted.len() as f64) as usize)
+            .copied()
+            .unwrap_or(0.0)
+    };
+    let (lo, hi) = (pick(0.01), pick(0.99).max(pick(0.01) + 1e-3));
+    let bar = 80;
+    let (w, h) = (heights.width + bar, heights.height.max(60));
+    let mut rgb = vec![0u8; w * h * 3];
+    for y in 0..heights.height {
+        for x in 0..heights.width {
+            let k = y * heights.width + x;
+            if valid(k) {
+                let c = viridis((heights.data[k] - lo) / (hi - lo));
+                rgb[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(&c);
+            }
+        }
+    }
+    // The bar: top = hi, bottom = lo, labels at both ends.
+    let (top, bottom) = (14, h.saturating_sub(14));
+    for y in top..bottom {
+        let t = 1.0 - (y - top) as f32 / (bottom - top).max(1) as f32;
+        let c = viridis(t);
+        for x in heights.width + 8..heights.width + 24 {
+            rgb[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(&c);
+        }
+    }
+    text(&mut rgb, w, heights.width + 4, 2, &format!("{hi:.2}mm"), 2);
+    text(
+        &mut rgb,
+        w,
+        heights.width + 4,
+        h.saturating_sub(12),
+        &format!("{lo:.2}mm"),
+        2,
+    );
+    write_rgb(path, w, h, &rgb)
+}

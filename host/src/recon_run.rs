@@ -1,0 +1,310 @@
+//! The reconstruction verbs on stores: calibrate from a target acquisition, reconstruct
+//! heights and composites of every frame of a run into `RECON.zarr` (with PNG previews), and
+//! evaluate a reconstruction against the simulator's ground truth.
+//!
+//! `RECON.zarr` holds `height` (frame, y, x; float32 mm), `composite` (frame, y, x; float32,
+//! 0..1 grey) and `views` (y, x; uint8: cameras seeing each point), all in composite
+//! coordinates, and attributes under `recon`: the canvas (origin and pixel size in mm), the
+//! calibration, the method and its settings, the source run.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use recon::calibrate::{CalibrateConfig, Calibration};
+use recon::canvas::Canvas;
+use recon::direct::DirectConfig;
+use recon::evaluate::GaugeReport;
+use recon::image::Gray;
+use serde::Serialize;
+use serde_json::{Map, Value, json};
+use zarrs::array::{Array, ArrayBuilder, data_type};
+use zarrs::filesystem::FilesystemStore;
+use zarrs::group::GroupBuilder;
+
+use crate::run_reader::RunReader;
+use crate::store::StoreError;
+
+/// Why a reconstruction verb failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReconError {
+    /// A store could not be read or written.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// A file could not be read or written.
+    #[error("{path}: {message}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// The input does not allow it.
+    #[error("{0}")]
+    Input(String),
+}
+
+fn file_err(path: &Path, e: impl std::fmt::Display) -> ReconError {
+    ReconError::File {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// Calibrate from snapshot `frame` (default: the last) of the target acquisition at `path`.
+pub fn calibrate(path: &Path, frame: Option<u64>) -> Result<Calibration, ReconError> {
+    let run = RunReader::open(path)?;
+    if run.frames == 0 {
+        return Err(ReconError::Input(format!(
+            "{} holds no snapshots",
+            path.display()
+        )));
+    }
+    let f = frame.unwrap_or(run.frames - 1);
+    if f >= run.frames {
+        return Err(ReconError::Input(format!(
+            "snapshot {f} does not exist ({} in {})",
+            run.frames,
+            path.display()
+        )));
+    }
+    let images = run.gray(f)?;
+    if let Some(c) = images.iter().position(Option::is_none) {
+        return Err(ReconError::Input(format!(
+            "camera {c} of snapshot {f} is incomplete: calibration needs every camera whole"
+        )));
+    }
+    let images: Vec<Gray> = images.into_iter().flatten().collect();
+    let instrument = run.instrument()?;
+    Ok(recon::calibrate::calibrate(
+        &instrument,
+        &images,
+        &CalibrateConfig::default(),
+    ))
+}
+
+/// What a reconstruction did.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReconReport {
+    /// Frames reconstructed.
+    pub frames: u64,
+    /// Composite size, columns x rows.
+    pub composite: (usize, usize),
+    /// Composite pixel, micrometres.
+    pub pixel_um: f64,
+    /// Seconds per frame.
+    pub seconds_per_frame: f64,
+    /// Composite megapixels per second.
+    pub megapixels_per_s: f64,
+    /// PNG previews written.
+    pub previews: Vec<PathBuf>,
+}
+
+/// Reconstruct every complete snapshot of `run_path` with `calibration` into `out`.
+pub fn reconstruct(
+    run_path: &Path,
+    calibration: &Calibration,
+    out: &Path,
+    config: &DirectConfig,
+    png: Option<&Path>,
+) -> Result<ReconReport, ReconError> {
+    let run = RunReader::open(run_path)?;
+    let ins = run.instrument()?;
+    let c = &calibration.instrument;
+    if (c.rows, c.cols, c.frame, c.downsample, c.crop_origin)
+        != (
+            ins.rows,
+            ins.cols,
+            ins.frame,
+            ins.downsample,
+            ins.crop_origin,
+        )
+    {
+        return Err(ReconError::Input(format!(
+            "the calibration is for a {}x{} grid of {}x{} frames at {}x, the run is {}x{} of {}x{} at {}x",
+            c.rows,
+            c.cols,
+            c.frame.0,
+            c.frame.1,
+            c.downsample,
+            ins.rows,
+            ins.cols,
+            ins.frame.0,
+            ins.frame.1,
+            ins.downsample
+        )));
+    }
+    let cameras = calibration.cameras();
+    let canvas = Canvas::covering(&cameras);
+    let writer = ReconWriter::create(out, &canvas, run.frames, |m| {
+        m.insert("source".into(), json!(run_path.display().to_string()));
+        m.insert("method".into(), json!("direct"));
+        m.insert(
+            "direct".into(),
+            serde_json::to_value(config).unwrap_or(Value::Null),
+        );
+        m.insert(
+            "canvas".into(),
+            serde_json::to_value(canvas).unwrap_or(Value::Null),
+        );
+        m.insert(
+            "calibration".into(),
+            serde_json::to_value(calibration).unwrap_or(Value::Null),
+        );
+    })?;
+    let started = std::time::Instant::now();
+    let mut previews = Vec::new();
+    let mut done = 0u32;
+    for f in 0..run.frames {
+        let images = run.gray(f)?;
+        let hm = recon::direct::reconstruct(&images, &cameras, &canvas, config);
+        let (comp, _) = recon::stitch::composite(&images, &cameras, &canvas, Some(&hm.height));
+        if f == 0 {
+            writer.views(&hm.views)?;
+        }
+        writer.frame(f, &hm.height, &comp)?;
+        if let Some(dir) = png {
+            std::fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
+            let c = dir.join(format!("composite-{f:04}.png"));
+            crate::preview::gray_png(&c, &comp).map_err(|e| file_err(&c, e))?;
+            let h = dir.join(format!("height-{f:04}.png"));
+            crate::preview::height_png(&h, &hm.height, &hm.views).map_err(|e| file_err(&h, e))?;
+            previews.extend([c, h]);
+        }
+        done += 1;
+    }
+    let secs = started.elapsed().as_secs_f64() / f64::from(done.max(1));
+    Ok(ReconReport {
+        frames: u64::from(done),
+        composite: (canvas.width, canvas.height),
+        pixel_um: canvas.pixel_mm * 1e3,
+        seconds_per_frame: secs,
+        megapixels_per_s: (canvas.width * canvas.height) as f64 / 1e6 / secs.max(1e-9),
+        previews,
+    })
+}
+
+struct ReconWriter {
+    height: Array<FilesystemStore>,
+    composite: Array<FilesystemStore>,
+    views: Array<FilesystemStore>,
+}
+
+impl ReconWriter {
+    fn create(
+        path: &Path,
+        canvas: &Canvas,
+        frames: u64,
+        attrs: impl FnOnce(&mut Map<String, Value>),
+    ) -> Result<Self, ReconError> {
+        let err = |e: &dyn std::fmt::Display| {
+            ReconError::Store(StoreError {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })
+        };
+        if path.exists() {
+            return Err(err(&"already exists (refusing to overwrite)"));
+        }
+        std::fs::create_dir_all(path).map_err(|e| err(&e))?;
+        let store = Arc::new(FilesystemStore::new(path).map_err(|e| err(&e))?);
+        let mut recon = Map::new();
+        attrs(&mut recon);
+        let mut root = Map::new();
+        root.insert("recon".into(), Value::Object(recon));
+        GroupBuilder::new()
+            .attributes(root)
+            .build(store.clone(), "/")
+            .and_then(|g| g.store_metadata().map_err(Into::into))
+            .map_err(|e| err(&e))?;
+        let (w, h) = (canvas.width as u64, canvas.height as u64);
+        let make = |name: &str| {
+            ArrayBuilder::new(
+                vec![frames, h, w],
+                vec![1, h, w],
+                data_type::float32(),
+                0f32,
+            )
+            .dimension_names(Some(["frame", "y", "x"]))
+            .build(store.clone(), name)
+        };
+        let height = make("/height").map_err(|e| err(&e))?;
+        let composite = make("/composite").map_err(|e| err(&e))?;
+        let views = ArrayBuilder::new(vec![h, w], vec![h, w], data_type::uint8(), 0u8)
+            .dimension_names(Some(["y", "x"]))
+            .build(store.clone(), "/views")
+            .map_err(|e| err(&e))?;
+        for a in [&height, &composite, &views] {
+            a.store_metadata().map_err(|e| err(&e))?;
+        }
+        Ok(Self {
+            height,
+            composite,
+            views,
+        })
+    }
+
+    fn frame(&self, f: u64, height: &Gray, composite: &Gray) -> Result<(), ReconError> {
+        let e = |e: zarrs::array::ArrayError| ReconError::Input(format!("writing frame {f}: {e}"));
+        self.height
+            .store_chunk(&[f, 0, 0], &height.data)
+            .map_err(e)?;
+        self.composite
+            .store_chunk(&[f, 0, 0], &composite.data)
+            .map_err(e)
+    }
+
+    fn views(&self, views: &[u8]) -> Result<(), ReconError> {
+        self.views
+            .store_chunk(&[0, 0], views)
+            .map_err(|e| ReconError::Input(format!("writing views: {e}")))
+    }
+}
+
+/// Evaluate the reconstruction at `recon_path` against the gauge blocks of the simulated run
+/// at `truth_path` (each block eroded by 1 mm).
+pub fn evaluate(recon_path: &Path, truth_path: &Path) -> Result<Vec<GaugeReport>, ReconError> {
+    let truth = RunReader::open(truth_path)?;
+    let blocks = truth.truth_blocks().ok_or_else(|| {
+        ReconError::Input(format!(
+            "{} has no simulated gauge blocks to compare with",
+            truth_path.display()
+        ))
+    })?;
+    let root = std::fs::read_to_string(recon_path.join("zarr.json"))
+        .map_err(|e| file_err(recon_path, e))?;
+    let root: Value = serde_json::from_str(&root).map_err(|e| file_err(recon_path, e))?;
+    let canvas: Canvas = root
+        .get("attributes")
+        .and_then(|a| a.get("recon"))
+        .and_then(|r| r.get("canvas"))
+        .and_then(|c| serde_json::from_value(c.clone()).ok())
+        .ok_or_else(|| {
+            ReconError::Input(format!("{} is not a reconstruction", recon_path.display()))
+        })?;
+    let store = Arc::new(FilesystemStore::new(recon_path).map_err(|e| file_err(recon_path, e))?);
+    let height = Array::open(store.clone(), "/height").map_err(|e| file_err(recon_path, e))?;
+    let views = Array::open(store, "/views").map_err(|e| file_err(recon_path, e))?;
+    let views: Vec<u8> = views
+        .retrieve_chunk(&[0, 0])
+        .map_err(|e| file_err(recon_path, e))?;
+    let frames = height.shape()[0];
+    let mut out = Vec::new();
+    for f in 0..frames {
+        let data: Vec<f32> = height
+            .retrieve_chunk(&[f, 0, 0])
+            .map_err(|e| file_err(recon_path, e))?;
+        let hm = Gray {
+            width: canvas.width,
+            height: canvas.height,
+            data,
+        };
+        out.push(recon::evaluate::gauge_blocks(
+            &canvas,
+            &hm,
+            &|k| views.get(k).is_some_and(|v| *v >= 2),
+            &blocks,
+            1.0,
+        ));
+    }
+    Ok(out)
+}

@@ -1,0 +1,172 @@
+//! Reading an acquisition store back: its grid, frame size, plan, nominal geometry, ground
+//! truth, and camera frames, for calibration, reconstruction and evaluation.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use serde_json::{Map, Value};
+use zarrs::array::Array;
+use zarrs::filesystem::FilesystemStore;
+
+use crate::store::{StoreError, read_attributes};
+
+/// An acquisition store opened for reading.
+pub struct RunReader {
+    path: PathBuf,
+    raw: Array<FilesystemStore>,
+    complete: Array<FilesystemStore>,
+    /// The `mcam` attributes.
+    pub attrs: Map<String, Value>,
+    /// Snapshots.
+    pub frames: u64,
+    /// Camera grid.
+    pub grid: (usize, usize),
+    /// Frame width.
+    pub width: usize,
+    /// Frame height.
+    pub height: usize,
+}
+
+impl std::fmt::Debug for RunReader {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RunReader")
+            .field("path", &self.path)
+            .field("frames", &self.frames)
+            .finish_non_exhaustive()
+    }
+}
+
+impl RunReader {
+    /// Open `path`.
+    pub fn open(path: &Path) -> Result<Self, StoreError> {
+        let err = |m: &dyn std::fmt::Display| StoreError {
+            path: path.to_path_buf(),
+            message: m.to_string(),
+        };
+        let attrs = read_attributes(path)?;
+        let store = Arc::new(FilesystemStore::new(path).map_err(|e| err(&e))?);
+        let raw = Array::open(store.clone(), "/raw").map_err(|e| err(&e))?;
+        let complete = Array::open(store, "/complete").map_err(|e| err(&e))?;
+        let shape = raw.shape().to_vec();
+        let [frames, rows, cols, h, w] = shape[..] else {
+            return Err(err(&format!(
+                "raw has shape {shape:?}, not (frame, image_y, image_x, y, x)"
+            )));
+        };
+        Ok(Self {
+            path: path.to_path_buf(),
+            raw,
+            complete,
+            attrs,
+            frames,
+            grid: (rows as usize, cols as usize),
+            width: w as usize,
+            height: h as usize,
+        })
+    }
+
+    /// The raw Bayer pixels of camera `(gy, gx)` in snapshot `f`.
+    pub fn frame(&self, f: u64, gy: usize, gx: usize) -> Result<Vec<u8>, StoreError> {
+        self.raw
+            .retrieve_chunk(&[f, gy as u64, gx as u64, 0, 0])
+            .map_err(|e| StoreError {
+                path: self.path.clone(),
+                message: format!("frame {f} camera ({gy}, {gx}): {e}"),
+            })
+    }
+
+    /// Which cameras of snapshot `f` arrived complete, row-major over the grid.
+    pub fn complete(&self, f: u64) -> Result<Vec<bool>, StoreError> {
+        self.complete
+            .retrieve_chunk(&[f, 0, 0])
+            .map_err(|e| StoreError {
+                path: self.path.clone(),
+                message: format!("complete of frame {f}: {e}"),
+            })
+    }
+
+    /// The nominal instrument of this store: optics from its geometry, readout from its plan.
+    pub fn instrument(&self) -> Result<recon::Instrument, StoreError> {
+        let err = |m: &str| StoreError {
+            path: self.path.clone(),
+            message: m.to_string(),
+        };
+        let plan = self
+            .attrs
+            .get("plan")
+            .ok_or_else(|| err("no plan in the store's attributes"))?;
+        let n = |v: &Value, k: &str| {
+            v.get(k)
+                .and_then(Value::as_f64)
+                .ok_or_else(|| err(&format!("plan has no {k}")))
+        };
+        let crop = plan.get("crop").ok_or_else(|| err("plan has no crop"))?;
+        let mut ins = recon::Instrument::mcam(
+            self.grid.0,
+            self.grid.1,
+            (n(crop, "x")? as u32, n(crop, "y")? as u32),
+            n(plan, "downsample")? as u32,
+            (self.width as u32, self.height as u32),
+        );
+        if let Some(g) = self.attrs.get("geometry") {
+            let get = |k: &str| g.get(k).and_then(Value::as_f64);
+            if let Some(v) = get("pitch_mm") {
+                ins.pitch_mm = v;
+            }
+            if let Some(v) = get("focal_mm") {
+                ins.focal_mm = v;
+            }
+            if let Some(v) = get("magnification") {
+                ins.magnification = v;
+            }
+            if let Some(v) = get("pixel_pitch_mm") {
+                ins.pixel_pitch_mm = v;
+            }
+        }
+        Ok(ins)
+    }
+
+    /// Grey images of snapshot `f` by camera (`None` for cameras that did not arrive whole).
+    pub fn gray(&self, f: u64) -> Result<Vec<Option<recon::image::Gray>>, StoreError> {
+        let complete = self.complete(f)?;
+        let (rows, cols) = self.grid;
+        let mut out = Vec::with_capacity(rows * cols);
+        for c in 0..rows * cols {
+            if !complete.get(c).copied().unwrap_or(false) {
+                out.push(None);
+                continue;
+            }
+            let raw = self.frame(f, c / cols, c % cols)?;
+            out.push(Some(recon::image::bayer_to_gray(
+                &raw,
+                self.width,
+                self.height,
+            )));
+        }
+        Ok(out)
+    }
+
+    /// The gauge blocks of the simulated scene, if the store has ground truth.
+    pub fn truth_blocks(&self) -> Option<Vec<recon::evaluate::Block>> {
+        let blocks = self
+            .attrs
+            .get("ground_truth")?
+            .get("scene")?
+            .get("blocks")?
+            .as_array()?;
+        blocks
+            .iter()
+            .map(|b| {
+                let pair = |k: &str| -> Option<[f64; 2]> {
+                    let a = b.get(k)?.as_array()?;
+                    Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?])
+                };
+                Some(recon::evaluate::Block {
+                    center_mm: pair("center_mm")?,
+                    size_mm: pair("size_mm")?,
+                    nominal_mm: b.get("height_mm")?.as_f64()?,
+                })
+            })
+            .collect()
+    }
+}
