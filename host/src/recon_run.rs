@@ -260,33 +260,104 @@ impl ReconWriter {
     }
 }
 
-/// Evaluate the reconstruction at `recon_path` against the gauge blocks of the simulated run
-/// at `truth_path` (each block eroded by 1 mm).
-pub fn evaluate(recon_path: &Path, truth_path: &Path) -> Result<Vec<GaugeReport>, ReconError> {
+/// One frame's evaluation.
+#[derive(Debug, Clone, Serialize)]
+pub struct FrameEvaluation {
+    /// Gauge blocks (Table S1), when the scene has them.
+    pub gauge: Option<GaugeReport>,
+    /// Height RMSE against the scene's true heights, micrometres.
+    pub height_rmse_um: f64,
+    /// The same after removing the one global offset, micrometres.
+    pub height_rmse_offset_removed_um: f64,
+    /// Points compared (seen by at least two cameras).
+    pub points: usize,
+}
+
+/// The evaluation of a reconstruction against a simulated run's ground truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct Evaluation {
+    /// Calibration registration error against the true geometry, pixels RMS in overlaps.
+    pub registration_rms_px: Option<f64>,
+    /// Per frame.
+    pub frames: Vec<FrameEvaluation>,
+}
+
+fn truth_cameras(run: &RunReader, ins: recon::Instrument) -> Option<Vec<recon::Camera>> {
+    let cams = run.attrs.get("geometry")?.get("cameras")?.as_array()?;
+    cams.iter()
+        .map(|c| {
+            let f = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64);
+            let pose = c.get("pose")?;
+            Some(recon::Camera::new(
+                ins,
+                c.get("row")?.as_u64()? as usize,
+                c.get("col")?.as_u64()? as usize,
+                recon::CameraParams {
+                    dx: f(pose, "dx")?,
+                    dy: f(pose, "dy")?,
+                    dz: f(pose, "dz")?,
+                    roll: f(pose, "roll")?,
+                    pitch: f(pose, "pitch")?,
+                    yaw: f(pose, "yaw")?,
+                    k1: f(c, "k1")?,
+                    k2: f(c, "k2")?,
+                    photometric: [0.0; 6],
+                },
+            ))
+        })
+        .collect()
+}
+
+/// Evaluate the reconstruction at `recon_path` against the ground truth of the simulated run
+/// at `truth_path`: gauge blocks (eroded by 1 mm), height RMSE over every point two cameras
+/// see, and the calibration's registration error.
+pub fn evaluate(recon_path: &Path, truth_path: &Path) -> Result<Evaluation, ReconError> {
     let truth = RunReader::open(truth_path)?;
-    let blocks = truth.truth_blocks().ok_or_else(|| {
-        ReconError::Input(format!(
-            "{} has no simulated gauge blocks to compare with",
-            truth_path.display()
-        ))
-    })?;
+    let scene_json = truth
+        .attrs
+        .get("ground_truth")
+        .and_then(|g| g.get("scene"))
+        .ok_or_else(|| {
+            ReconError::Input(format!(
+                "{} has no simulator ground truth (real data: gauge evaluation without truth is not built yet)",
+                truth_path.display()
+            ))
+        })?;
+    let scene: sensor_sim::scene::Scene =
+        serde_json::from_value(scene_json.clone()).map_err(|e| {
+            ReconError::Input(format!(
+                "ground-truth scene in {}: {e}",
+                truth_path.display()
+            ))
+        })?;
+    let blocks = truth.truth_blocks().filter(|b| !b.is_empty());
     let root = std::fs::read_to_string(recon_path.join("zarr.json"))
         .map_err(|e| file_err(recon_path, e))?;
     let root: Value = serde_json::from_str(&root).map_err(|e| file_err(recon_path, e))?;
-    let canvas: Canvas = root
+    let attrs = root
         .get("attributes")
         .and_then(|a| a.get("recon"))
-        .and_then(|r| r.get("canvas"))
-        .and_then(|c| serde_json::from_value(c.clone()).ok())
         .ok_or_else(|| {
             ReconError::Input(format!("{} is not a reconstruction", recon_path.display()))
         })?;
+    let canvas: Canvas = attrs
+        .get("canvas")
+        .and_then(|c| serde_json::from_value(c.clone()).ok())
+        .ok_or_else(|| ReconError::Input(format!("{} has no canvas", recon_path.display())))?;
+    let calibration: Option<Calibration> = attrs
+        .get("calibration")
+        .and_then(|c| serde_json::from_value(c.clone()).ok());
+    let registration_rms_px = calibration.as_ref().and_then(|cal| {
+        let t = truth_cameras(&truth, cal.instrument)?;
+        Some(recon::evaluate::registration_rms(&cal.cameras(), &t))
+    });
     let store = Arc::new(FilesystemStore::new(recon_path).map_err(|e| file_err(recon_path, e))?);
     let height = Array::open(store.clone(), "/height").map_err(|e| file_err(recon_path, e))?;
     let views = Array::open(store, "/views").map_err(|e| file_err(recon_path, e))?;
     let views: Vec<u8> = views
         .retrieve_chunk(&[0, 0])
         .map_err(|e| file_err(recon_path, e))?;
+    let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
     let frames = height.shape()[0];
     let mut out = Vec::new();
     for f in 0..frames {
@@ -298,13 +369,32 @@ pub fn evaluate(recon_path: &Path, truth_path: &Path) -> Result<Vec<GaugeReport>
             height: canvas.height,
             data,
         };
-        out.push(recon::evaluate::gauge_blocks(
-            &canvas,
-            &hm,
-            &|k| views.get(k).is_some_and(|v| *v >= 2),
-            &blocks,
-            1.0,
-        ));
+        // The frame's time on the sensors' clock (mid-frame is close enough for the organisms'
+        // speeds; static scenes do not care).
+        let t = truth
+            .start_cycles(f)
+            .ok()
+            .and_then(|s| s.into_iter().find(|c| *c > 0))
+            .map_or(0.0, |c| c as f64 / crate::plan::PIXEL_RATE_HZ);
+        let mut true_h = canvas.image();
+        for j in 0..canvas.height {
+            for i in 0..canvas.width {
+                let (x, y) = canvas.center(i, j);
+                true_h.data[j * canvas.width + i] = scene.height(x, y, t) as f32;
+            }
+        }
+        let (rmse, centred, points) = recon::evaluate::height_rmse(&hm, &true_h, &valid);
+        out.push(FrameEvaluation {
+            gauge: blocks
+                .as_ref()
+                .map(|b| recon::evaluate::gauge_blocks(&canvas, &hm, &valid, b, 1.0)),
+            height_rmse_um: rmse,
+            height_rmse_offset_removed_um: centred,
+            points,
+        });
     }
-    Ok(out)
+    Ok(Evaluation {
+        registration_rms_px,
+        frames: out,
+    })
 }

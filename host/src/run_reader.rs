@@ -85,6 +85,22 @@ impl RunReader {
             })
     }
 
+    /// The sensor-clock cycles at which each camera's frame `f` started.
+    pub fn start_cycles(&self, f: u64) -> Result<Vec<u64>, StoreError> {
+        let store = Arc::new(FilesystemStore::new(&self.path).map_err(|e| StoreError {
+            path: self.path.clone(),
+            message: e.to_string(),
+        })?);
+        let a = Array::open(store, "/timestamp_cycles").map_err(|e| StoreError {
+            path: self.path.clone(),
+            message: e.to_string(),
+        })?;
+        a.retrieve_chunk(&[f, 0, 0]).map_err(|e| StoreError {
+            path: self.path.clone(),
+            message: format!("timestamps of frame {f}: {e}"),
+        })
+    }
+
     /// The nominal instrument of this store: optics from its geometry, readout from its plan.
     pub fn instrument(&self) -> Result<recon::Instrument, StoreError> {
         let err = |m: &str| StoreError {

@@ -290,7 +290,8 @@ fn reconstruct(
     )?;
     let gauge = crate::recon_run::evaluate(&store, run)
         .ok()
-        .and_then(|mut v| v.pop());
+        .and_then(|mut e| e.frames.pop())
+        .and_then(|f| f.gauge);
     Ok(DemoReconstruction {
         calibration,
         calibration_loss: (cal.loss_before, cal.loss_after),

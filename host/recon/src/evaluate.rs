@@ -108,3 +108,59 @@ pub fn gauge_blocks(
         gauge_blocks: results,
     }
 }
+
+/// Registration error of cameras `est` against the true `truth`, pixels RMS over overlapping
+/// views: a pixel of one camera is mapped to the focal plane and into a neighbour with the
+/// estimate, and compared with where the true geometry puts it (a grid of every 16th pixel).
+/// A motion of the whole array, which no calibration can see, does not count.
+pub fn registration_rms(est: &[crate::Camera], truth: &[crate::Camera]) -> f64 {
+    let (mut s, mut n) = (0.0, 0u64);
+    for a in 0..est.len().min(truth.len()) {
+        let (w, h) = truth[a].instrument.frame;
+        let (w, h) = (f64::from(w), f64::from(h));
+        for b in 0..est.len().min(truth.len()) {
+            if a == b {
+                continue;
+            }
+            let mut v = 8.0;
+            while v < h - 8.0 {
+                let mut u = 8.0;
+                while u < w - 8.0 {
+                    let pt = truth[a].unproject(u, v, 0.0);
+                    let (tu, tv) = truth[b].project(pt[0], pt[1], 0.0);
+                    if tu >= 4.0 && tu < w - 4.0 && tv >= 4.0 && tv < h - 4.0 {
+                        let pe = est[a].unproject(u, v, 0.0);
+                        let (eu, ev) = est[b].project(pe[0], pe[1], 0.0);
+                        s += (eu - tu).powi(2) + (ev - tv).powi(2);
+                        n += 1;
+                    }
+                    u += 16.0;
+                }
+                v += 16.0;
+            }
+        }
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        (s / n as f64).sqrt()
+    }
+}
+
+/// Height error against a true height map on the same grid, over `valid` pixels: the RMS of
+/// the raw error and after removing the one global offset (the mean error), micrometres.
+pub fn height_rmse(
+    heights: &Gray,
+    truth: &Gray,
+    valid: &dyn Fn(usize) -> bool,
+) -> (f64, f64, usize) {
+    let errs: Vec<f64> = (0..heights.data.len().min(truth.data.len()))
+        .filter(|&k| valid(k))
+        .map(|k| f64::from(heights.data[k]) - f64::from(truth.data[k]))
+        .collect();
+    let n = errs.len().max(1) as f64;
+    let raw = (errs.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+    let mean = errs.iter().sum::<f64>() / n;
+    let centred = (errs.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
+    (raw * 1e3, centred * 1e3, errs.len())
+}

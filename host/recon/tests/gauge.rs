@@ -168,35 +168,6 @@ fn direct_heights_of_gauge_blocks_at_4x_with_the_true_geometry() {
     assert!(r.mean_precision_um < 74.3, "{r:?}");
 }
 
-/// Registration error of `cams` against the truth, pixels RMS over overlapping views: map a
-/// pixel of one camera to the focal plane with the estimate, project it into a neighbour with
-/// the estimate, and compare with where the true geometry puts it.
-fn registration_rms(est: &[Camera], truth: &[Camera]) -> f64 {
-    let (mut s, mut n) = (0.0, 0);
-    for a in 0..est.len() {
-        for b in 0..est.len() {
-            if a == b {
-                continue;
-            }
-            for v in (8..376).step_by(16) {
-                for u in (8..1016).step_by(16) {
-                    let (u, v) = (f64::from(u), f64::from(v));
-                    let pt = truth[a].unproject(u, v, 0.0);
-                    let (tu, tv) = truth[b].project(pt[0], pt[1], 0.0);
-                    if !(4.0..1020.0).contains(&tu) || !(4.0..380.0).contains(&tv) {
-                        continue;
-                    }
-                    let pe = est[a].unproject(u, v, 0.0);
-                    let (eu, ev) = est[b].project(pe[0], pe[1], 0.0);
-                    s += (eu - tu).powi(2) + (ev - tv).powi(2);
-                    n += 1;
-                }
-            }
-        }
-    }
-    (s / f64::from(n.max(1))).sqrt()
-}
-
 #[test]
 fn calibration_then_direct_heights_at_4x() {
     let target = capture("230fps", 2, 3, "calibration-target", 1);
@@ -215,8 +186,8 @@ fn calibration_then_direct_heights_at_4x() {
         .iter()
         .map(|c| Camera::new(c.instrument, c.row, c.col, CameraParams::default()))
         .collect();
-    let before = registration_rms(&nominal, &truth);
-    let after = registration_rms(&est, &truth);
+    let before = evaluate::registration_rms(&nominal, &truth);
+    let after = evaluate::registration_rms(&est, &truth);
     eprintln!("registration rms: nominal {before:.3} px, calibrated {after:.3} px");
     // The same instrument (seed) looking at the gauge blocks.
     let c = capture("230fps", 2, 3, "gauge-blocks", 1);
