@@ -37,6 +37,31 @@ pub fn gray_png(path: &Path, img: &Gray) -> Result<(), String> {
     write_rgb(path, img.width, img.height, &rgb)
 }
 
+/// The RGB composite, all channels stretched together to their 1st..99th percentile.
+pub fn rgb_png(path: &Path, planes: &[Gray]) -> Result<(), String> {
+    let [r, g, b] = planes else {
+        return Err("an RGB preview needs three planes".into());
+    };
+    let mut sorted: Vec<f32> = planes
+        .iter()
+        .flat_map(|p| p.data.iter().copied())
+        .filter(|v| *v > 0.0)
+        .collect();
+    sorted.sort_by(f32::total_cmp);
+    let pick = |q: f64| {
+        sorted
+            .get((q * sorted.len() as f64) as usize)
+            .copied()
+            .unwrap_or(0.0)
+    };
+    let (lo, hi) = (pick(0.01), pick(0.99).max(pick(0.01) + 1e-6));
+    let s = |v: f32| (((v - lo) / (hi - lo)).clamp(0.0, 1.0) * 255.0) as u8;
+    let rgb: Vec<u8> = (0..r.data.len())
+        .flat_map(|k| [s(r.data[k]), s(g.data[k]), s(b.data[k])])
+        .collect();
+    write_rgb(path, r.width, r.height, &rgb)
+}
+
 /// Viridis, by its 9 control colours.
 fn viridis(t: f32) -> [u8; 3] {
     const C: [[f32; 3]; 9] = [

@@ -2,8 +2,8 @@
 //! heights and composites of every frame of a run into `RECON.zarr` (with PNG previews), and
 //! evaluate a reconstruction against the simulator's ground truth.
 //!
-//! `RECON.zarr` holds `height` (frame, y, x; float32 mm), `composite` (frame, y, x; float32,
-//! 0..1 grey) and `views` (y, x; uint8: cameras seeing each point), all in composite
+//! `RECON.zarr` holds `height` (frame, y, x; float32 mm), `composite` (frame, y, x, channel;
+//! float32 RGB, 0..1) and `views` (y, x; uint8: cameras seeing each point), all in composite
 //! coordinates, and attributes under `recon`: the canvas (origin and pixel size in mm), the
 //! calibration, the method and its settings, the source run.
 
@@ -157,7 +157,16 @@ pub fn reconstruct(
     for f in 0..run.frames {
         let images = run.gray(f)?;
         let hm = recon::direct::reconstruct(&images, &cameras, &canvas, config);
-        let (comp, _) = recon::stitch::composite(&images, &cameras, &canvas, Some(&hm.height));
+        // The RGB composite: each colour plane backprojected through the height map.
+        let planes = run.rgb(f)?;
+        let mut comp: Vec<Gray> = Vec::with_capacity(3);
+        for ch in 0..3 {
+            let plane: Vec<Option<Gray>> = planes
+                .iter()
+                .map(|p| p.as_ref().map(|p| p[ch].clone()))
+                .collect();
+            comp.push(recon::stitch::composite(&plane, &cameras, &canvas, Some(&hm.height)).0);
+        }
         if f == 0 {
             writer.views(&hm.views)?;
         }
@@ -165,7 +174,7 @@ pub fn reconstruct(
         if let Some(dir) = png {
             std::fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
             let c = dir.join(format!("composite-{f:04}.png"));
-            crate::preview::gray_png(&c, &comp).map_err(|e| file_err(&c, e))?;
+            crate::preview::rgb_png(&c, &comp).map_err(|e| file_err(&c, e))?;
             let h = dir.join(format!("height-{f:04}.png"));
             crate::preview::height_png(&h, &hm.height, &hm.views).map_err(|e| file_err(&h, e))?;
             previews.extend([c, h]);
@@ -217,18 +226,24 @@ impl ReconWriter {
             .and_then(|g| g.store_metadata().map_err(Into::into))
             .map_err(|e| err(&e))?;
         let (w, h) = (canvas.width as u64, canvas.height as u64);
-        let make = |name: &str| {
-            ArrayBuilder::new(
-                vec![frames, h, w],
-                vec![1, h, w],
-                data_type::float32(),
-                0f32,
-            )
-            .dimension_names(Some(["frame", "y", "x"]))
-            .build(store.clone(), name)
-        };
-        let height = make("/height").map_err(|e| err(&e))?;
-        let composite = make("/composite").map_err(|e| err(&e))?;
+        let height = ArrayBuilder::new(
+            vec![frames, h, w],
+            vec![1, h, w],
+            data_type::float32(),
+            0f32,
+        )
+        .dimension_names(Some(["frame", "y", "x"]))
+        .build(store.clone(), "/height")
+        .map_err(|e| err(&e))?;
+        let composite = ArrayBuilder::new(
+            vec![frames, h, w, 3],
+            vec![1, h, w, 3],
+            data_type::float32(),
+            0f32,
+        )
+        .dimension_names(Some(["frame", "y", "x", "channel"]))
+        .build(store.clone(), "/composite")
+        .map_err(|e| err(&e))?;
         let views = ArrayBuilder::new(vec![h, w], vec![h, w], data_type::uint8(), 0u8)
             .dimension_names(Some(["y", "x"]))
             .build(store.clone(), "/views")
@@ -243,13 +258,20 @@ impl ReconWriter {
         })
     }
 
-    fn frame(&self, f: u64, height: &Gray, composite: &Gray) -> Result<(), ReconError> {
+    fn frame(&self, f: u64, height: &Gray, rgb: &[Gray]) -> Result<(), ReconError> {
         let e = |e: zarrs::array::ArrayError| ReconError::Input(format!("writing frame {f}: {e}"));
         self.height
             .store_chunk(&[f, 0, 0], &height.data)
             .map_err(e)?;
+        let n = height.data.len();
+        let mut interleaved = vec![0f32; n * 3];
+        for (c, plane) in rgb.iter().enumerate().take(3) {
+            for (k, v) in plane.data.iter().enumerate().take(n) {
+                interleaved[k * 3 + c] = *v;
+            }
+        }
         self.composite
-            .store_chunk(&[f, 0, 0], &composite.data)
+            .store_chunk(&[f, 0, 0, 0], &interleaved)
             .map_err(e)
     }
 

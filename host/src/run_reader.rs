@@ -162,6 +162,26 @@ impl RunReader {
         Ok(out)
     }
 
+    /// Colour planes (R, G, B) of snapshot `f` by camera (`None` for incomplete cameras).
+    pub fn rgb(&self, f: u64) -> Result<Vec<Option<[recon::image::Gray; 3]>>, StoreError> {
+        let complete = self.complete(f)?;
+        let (rows, cols) = self.grid;
+        let mut out = Vec::with_capacity(rows * cols);
+        for c in 0..rows * cols {
+            if !complete.get(c).copied().unwrap_or(false) {
+                out.push(None);
+                continue;
+            }
+            let raw = self.frame(f, c / cols, c % cols)?;
+            out.push(Some(recon::image::bayer_to_rgb(
+                &raw,
+                self.width,
+                self.height,
+            )));
+        }
+        Ok(out)
+    }
+
     /// The gauge blocks of the simulated scene, if the store has ground truth.
     pub fn truth_blocks(&self) -> Option<Vec<recon::evaluate::Block>> {
         let blocks = self

@@ -108,3 +108,48 @@ pub fn normalized_high_pass(img: &Gray, r: usize) -> Gray {
     }
     out
 }
+
+/// The colour planes of an RGGB Bayer frame (R at even rows and columns), each at full size:
+/// every pixel's channel is the mean of that channel's sites in its 3 x 3 neighbourhood
+/// (bilinear demosaicing), scaled to 0..1.
+pub fn bayer_to_rgb(raw: &[u8], width: usize, height: usize) -> [Gray; 3] {
+    let mut out = [
+        Gray::new(width, height),
+        Gray::new(width, height),
+        Gray::new(width, height),
+    ];
+    if raw.len() < width * height {
+        return out;
+    }
+    let channel = |x: usize, y: usize| match (y % 2, x % 2) {
+        (0, 0) => 0,
+        (1, 1) => 2,
+        _ => 1,
+    };
+    for y in 0..height {
+        for x in 0..width {
+            let mut sum = [0f32; 3];
+            let mut n = [0f32; 3];
+            for dy in -1i64..=1 {
+                for dx in -1i64..=1 {
+                    let (xx, yy) = (x as i64 + dx, y as i64 + dy);
+                    if xx < 0 || yy < 0 || xx >= width as i64 || yy >= height as i64 {
+                        continue;
+                    }
+                    let (xx, yy) = (xx as usize, yy as usize);
+                    let c = channel(xx, yy);
+                    sum[c] += f32::from(raw[yy * width + xx]);
+                    n[c] += 1.0;
+                }
+            }
+            for c in 0..3 {
+                out[c].data[y * width + x] = if n[c] > 0.0 {
+                    sum[c] / n[c] / 255.0
+                } else {
+                    0.0
+                };
+            }
+        }
+    }
+    out
+}
