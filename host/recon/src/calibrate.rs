@@ -416,14 +416,84 @@ fn search_offsets(
     }
 }
 
+/// Bin a grey image `k x k`.
+fn bin(img: &Gray, k: usize) -> Gray {
+    let (w, h) = (img.width / k, img.height / k);
+    let mut out = Gray::new(w, h);
+    for y in 0..h {
+        for x in 0..w {
+            let mut s = 0f32;
+            for dy in 0..k {
+                for dx in 0..k {
+                    s += img.data[(y * k + dy) * img.width + x * k + dx];
+                }
+            }
+            out.data[y * w + x] = s / (k * k) as f32;
+        }
+    }
+    out
+}
+
 /// Calibrate from one snapshot (`images` by camera; all must be present).
+///
+/// Finer readouts (1x, 2x) are first calibrated on images binned to the 4x pixel (the
+/// parameters do not depend on the readout), where the offset search covers the same
+/// millimetres at a sixteenth of the cost; then refined at their own resolution.
 pub fn calibrate(
     instrument: &Instrument,
     images: &[Gray],
     config: &CalibrateConfig,
 ) -> Calibration {
+    let k = (4 / instrument.downsample.max(1)).max(1) as usize;
+    let fits = images
+        .iter()
+        .all(|i| i.width % k == 0 && i.height % k == 0 && i.width / k > 16 && i.height / k > 16);
+    if k == 1 || !fits {
+        let start = vec![CameraParams::default(); images.len()];
+        return refine(instrument, images, config, start, true);
+    }
+    let coarse_ins = Instrument {
+        downsample: instrument.downsample * k as u32,
+        frame: (instrument.frame.0 / k as u32, instrument.frame.1 / k as u32),
+        ..*instrument
+    };
+    let coarse: Vec<Gray> = images.par_iter().map(|i| bin(i, k)).collect();
+    let start = vec![CameraParams::default(); images.len()];
+    let first = refine(&coarse_ins, &coarse, config, start, true);
+    let fine = CalibrateConfig {
+        levels: [1, 0, 0],
+        iterations: (config.iterations / 3).max(2),
+        stride: config.stride * k,
+        ..*config
+    };
+    let mut r = refine(instrument, images, &fine, first.cameras, false);
+    let nominal = vec![CameraParams::default(); images.len()];
+    r.loss_before = stitching_loss_of(instrument, images, &nominal);
+    r
+}
+
+fn stitching_loss_of(instrument: &Instrument, images: &[Gray], params: &[CameraParams]) -> f64 {
+    let cameras: Vec<Camera> = params
+        .iter()
+        .enumerate()
+        .map(|(i, p)| Camera::new(*instrument, i / instrument.cols, i % instrument.cols, *p))
+        .collect();
+    let canvas = Canvas::covering(&cameras);
+    let opt: Vec<Option<Gray>> = images.iter().cloned().map(Some).collect();
+    let (c, _) = crate::stitch::composite(&opt, &cameras, &canvas, None);
+    crate::stitch::stitching_loss(&opt, &cameras, &canvas, &c, None)
+}
+
+/// The calibration proper at one resolution, from `start`.
+fn refine(
+    instrument: &Instrument,
+    images: &[Gray],
+    config: &CalibrateConfig,
+    start: Vec<CameraParams>,
+    search: bool,
+) -> Calibration {
     let n = images.len();
-    let mut params = vec![CameraParams::default(); n];
+    let mut params = start;
     let cams = |params: &[CameraParams]| -> Vec<Camera> {
         params
             .iter()
@@ -450,7 +520,7 @@ pub fn calibrate(
                 }
             })
             .collect();
-        if li == 0 {
+        if li == 0 && search {
             search_offsets(instrument, &mut params, &level, &canvas, config.search_px);
         }
         let mut lambda = vec![1e-2; n];
