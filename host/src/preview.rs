@@ -15,17 +15,21 @@ fn write_rgb(path: &Path, w: usize, h: usize, rgb: &[u8]) -> Result<(), String> 
         .map_err(|e| e.to_string())
 }
 
-/// The composite, grey, stretched to its 1st..99th percentile.
-pub fn gray_png(path: &Path, img: &Gray) -> Result<(), String> {
-    let mut sorted: Vec<f32> = img.data.iter().copied().filter(|v| *v > 0.0).collect();
-    sorted.sort_by(f32::total_cmp);
+/// The 1st and 99th percentiles of `values` (a display range; never empty).
+fn stretch(mut values: Vec<f32>) -> (f32, f32) {
+    values.sort_by(f32::total_cmp);
     let pick = |q: f64| {
-        sorted
-            .get((q * sorted.len() as f64) as usize)
+        values
+            .get((q * values.len() as f64) as usize)
             .copied()
             .unwrap_or(0.0)
     };
-    let (lo, hi) = (pick(0.01), pick(0.99).max(pick(0.01) + 1e-6));
+    (pick(0.01), pick(0.99).max(pick(0.01) + 1e-6))
+}
+
+/// The composite, grey, stretched to its 1st..99th percentile.
+pub fn gray_png(path: &Path, img: &Gray) -> Result<(), String> {
+    let (lo, hi) = stretch(img.data.iter().copied().filter(|v| *v > 0.0).collect());
     let rgb: Vec<u8> = img
         .data
         .iter()
@@ -42,19 +46,13 @@ pub fn rgb_png(path: &Path, planes: &[Gray]) -> Result<(), String> {
     let [r, g, b] = planes else {
         return Err("an RGB preview needs three planes".into());
     };
-    let mut sorted: Vec<f32> = planes
-        .iter()
-        .flat_map(|p| p.data.iter().copied())
-        .filter(|v| *v > 0.0)
-        .collect();
-    sorted.sort_by(f32::total_cmp);
-    let pick = |q: f64| {
-        sorted
-            .get((q * sorted.len() as f64) as usize)
-            .copied()
-            .unwrap_or(0.0)
-    };
-    let (lo, hi) = (pick(0.01), pick(0.99).max(pick(0.01) + 1e-6));
+    let (lo, hi) = stretch(
+        planes
+            .iter()
+            .flat_map(|p| p.data.iter().copied())
+            .filter(|v| *v > 0.0)
+            .collect(),
+    );
     let s = |v: f32| (((v - lo) / (hi - lo)).clamp(0.0, 1.0) * 255.0) as u8;
     let rgb: Vec<u8> = (0..r.data.len())
         .flat_map(|k| [s(r.data[k]), s(g.data[k]), s(b.data[k])])
@@ -133,18 +131,13 @@ fn text(rgb: &mut [u8], w: usize, x0: usize, y0: usize, s: &str, scale: usize) {
 /// cameras black), with a scale bar on the right labelled in millimetres.
 pub fn height_png(path: &Path, heights: &Gray, views: &[u8]) -> Result<(), String> {
     let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
-    let mut sorted: Vec<f32> = (0..heights.data.len())
-        .filter(|&k| valid(k))
-        .map(|k| heights.data[k])
-        .collect();
-    sorted.sort_by(f32::total_cmp);
-    let pick = |q: f64| {
-        sorted
-            .get((q * sorted.len() as f64) as usize)
-            .copied()
-            .unwrap_or(0.0)
-    };
-    let (lo, hi) = (pick(0.01), pick(0.99).max(pick(0.01) + 1e-3));
+    let (lo, hi) = stretch(
+        (0..heights.data.len())
+            .filter(|&k| valid(k))
+            .map(|k| heights.data[k])
+            .collect(),
+    );
+    let hi = hi.max(lo + 1e-3);
     let bar = 80;
     let (w, h) = (heights.width + bar, heights.height.max(60));
     let mut rgb = vec![0u8; w * h * 3];

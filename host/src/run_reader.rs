@@ -142,8 +142,13 @@ impl RunReader {
         Ok(ins)
     }
 
-    /// Grey images of snapshot `f` by camera (`None` for cameras that did not arrive whole).
-    pub fn gray(&self, f: u64) -> Result<Vec<Option<recon::image::Gray>>, StoreError> {
+    /// `convert` of every camera's raw frame of snapshot `f` (`None` for cameras that did not
+    /// arrive whole).
+    fn per_camera<T>(
+        &self,
+        f: u64,
+        convert: impl Fn(&[u8], usize, usize) -> T,
+    ) -> Result<Vec<Option<T>>, StoreError> {
         let complete = self.complete(f)?;
         let (rows, cols) = self.grid;
         let mut out = Vec::with_capacity(rows * cols);
@@ -153,33 +158,19 @@ impl RunReader {
                 continue;
             }
             let raw = self.frame(f, c / cols, c % cols)?;
-            out.push(Some(recon::image::bayer_to_gray(
-                &raw,
-                self.width,
-                self.height,
-            )));
+            out.push(Some(convert(&raw, self.width, self.height)));
         }
         Ok(out)
     }
 
+    /// Grey images of snapshot `f` by camera (`None` for cameras that did not arrive whole).
+    pub fn gray(&self, f: u64) -> Result<Vec<Option<recon::image::Gray>>, StoreError> {
+        self.per_camera(f, recon::image::bayer_to_gray)
+    }
+
     /// Colour planes (R, G, B) of snapshot `f` by camera (`None` for incomplete cameras).
     pub fn rgb(&self, f: u64) -> Result<Vec<Option<[recon::image::Gray; 3]>>, StoreError> {
-        let complete = self.complete(f)?;
-        let (rows, cols) = self.grid;
-        let mut out = Vec::with_capacity(rows * cols);
-        for c in 0..rows * cols {
-            if !complete.get(c).copied().unwrap_or(false) {
-                out.push(None);
-                continue;
-            }
-            let raw = self.frame(f, c / cols, c % cols)?;
-            out.push(Some(recon::image::bayer_to_rgb(
-                &raw,
-                self.width,
-                self.height,
-            )));
-        }
-        Ok(out)
+        self.per_camera(f, recon::image::bayer_to_rgb)
     }
 
     /// The gauge blocks of the simulated scene, if the store has ground truth.

@@ -20,7 +20,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{Camera, CameraParams};
-use crate::canvas::{Accumulator, Canvas};
+use crate::canvas::Canvas;
 use crate::image::{Gray, box_mean};
 use crate::instrument::Instrument;
 
@@ -115,23 +115,18 @@ const PRIOR_SIGMA: [f64; PARAMS] = [
     0.5, 0.5, 0.5, 0.02, 0.003, 0.003, 1.0, 0.05, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0,
 ];
 
-/// Per-camera splat of a blurred image at the current parameters.
+/// Per-camera splat of a (blurred) image of the flat target at the current parameters.
 fn splat(cam: &Camera, img: &Gray, canvas: &Canvas) -> (Vec<f32>, Vec<f32>) {
-    let mut acc = Accumulator::new(*canvas);
-    for y in 0..img.height {
-        for x in 0..img.width {
-            let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
-            let p = cam.unproject(u, v, 0.0);
-            let (cx, cy) = canvas.to_canvas(p[0], p[1]);
-            let g = cam.gain(u, v) as f32;
-            if g > 0.2 {
-                acc.splat(cx, cy, img.data[y * img.width + x] / g);
-            }
-        }
-    }
-    let (img, wt) = acc.finish();
-    let sums = img.data.iter().zip(&wt.data).map(|(a, w)| a * w).collect();
-    (sums, wt.data)
+    crate::stitch::splat_camera(cam, img, canvas, None)
+}
+
+/// The cameras of `instrument` with `params` (row-major over the grid).
+fn cameras_of(instrument: &Instrument, params: &[CameraParams]) -> Vec<Camera> {
+    params
+        .iter()
+        .enumerate()
+        .map(|(i, p)| Camera::new(*instrument, i / instrument.cols, i % instrument.cols, *p))
+        .collect()
 }
 
 /// Composite of everyone but camera `skip`.
@@ -341,13 +336,7 @@ fn search_offsets(
     canvas: &Canvas,
     radius: i32,
 ) {
-    let cams = |params: &[CameraParams]| -> Vec<Camera> {
-        params
-            .iter()
-            .enumerate()
-            .map(|(i, p)| Camera::new(*instrument, i / instrument.cols, i % instrument.cols, *p))
-            .collect()
-    };
+    let cams = |params: &[CameraParams]| cameras_of(instrument, params);
     // Centre-out: the cameras nearest the middle anchor the others.
     let mut order: Vec<usize> = (0..params.len()).collect();
     let mid = [
@@ -473,11 +462,7 @@ pub fn calibrate(
 }
 
 fn stitching_loss_of(instrument: &Instrument, images: &[Gray], params: &[CameraParams]) -> f64 {
-    let cameras: Vec<Camera> = params
-        .iter()
-        .enumerate()
-        .map(|(i, p)| Camera::new(*instrument, i / instrument.cols, i % instrument.cols, *p))
-        .collect();
+    let cameras = cameras_of(instrument, params);
     let canvas = Canvas::covering(&cameras);
     let opt: Vec<Option<Gray>> = images.iter().cloned().map(Some).collect();
     let (c, _) = crate::stitch::composite(&opt, &cameras, &canvas, None);
@@ -494,13 +479,7 @@ fn refine(
 ) -> Calibration {
     let n = images.len();
     let mut params = start;
-    let cams = |params: &[CameraParams]| -> Vec<Camera> {
-        params
-            .iter()
-            .enumerate()
-            .map(|(i, p)| Camera::new(*instrument, i / instrument.cols, i % instrument.cols, *p))
-            .collect()
-    };
+    let cams = |params: &[CameraParams]| cameras_of(instrument, params);
     let canvas = Canvas::covering(&cams(&params));
     let loss_of = |params: &[CameraParams], imgs: &[Gray]| -> f64 {
         let cameras = cams(params);

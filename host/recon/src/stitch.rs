@@ -33,6 +33,32 @@ pub fn surface_point(
     p
 }
 
+/// One camera's backprojection onto `canvas`: the weighted sums and the weights (gain divided
+/// out; pixels whose gain is implausibly low left out).
+pub fn splat_camera(
+    cam: &Camera,
+    img: &Gray,
+    canvas: &Canvas,
+    heights: Option<&Gray>,
+) -> (Vec<f32>, Vec<f32>) {
+    let mut acc = Accumulator::new(*canvas);
+    for y in 0..img.height {
+        for x in 0..img.width {
+            let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
+            let p = surface_point(cam, canvas, heights, u, v);
+            let (cx, cy) = canvas.to_canvas(p[0], p[1]);
+            let g = cam.gain(u, v) as f32;
+            // A gain this low is a calibration gone wrong, not light: leave it out.
+            if g > 0.2 {
+                acc.splat(cx, cy, img.data[y * img.width + x] / g);
+            }
+        }
+    }
+    let (img, wt) = acc.finish();
+    let sums = img.data.iter().zip(&wt.data).map(|(a, w)| a * w).collect();
+    (sums, wt.data)
+}
+
 /// Backproject `images` (by camera, `None` for missing ones) into a composite on `canvas`,
 /// dividing out each camera's photometric gain. Returns the composite and its weights.
 pub fn composite(
@@ -46,24 +72,7 @@ pub fn composite(
         .par_iter()
         .zip(images.par_iter())
         .filter_map(|(cam, img)| img.as_ref().map(|img| (cam, img)))
-        .map(|(cam, img)| {
-            let mut acc = Accumulator::new(*canvas);
-            for y in 0..img.height {
-                for x in 0..img.width {
-                    let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
-                    let p = surface_point(cam, canvas, heights, u, v);
-                    let (cx, cy) = canvas.to_canvas(p[0], p[1]);
-                    let g = cam.gain(u, v) as f32;
-                    // A gain this low is a calibration gone wrong, not light: leave it out.
-                    if g > 0.2 {
-                        acc.splat(cx, cy, img.data[y * img.width + x] / g);
-                    }
-                }
-            }
-            let (img, wt) = acc.finish();
-            let sums = img.data.iter().zip(&wt.data).map(|(a, w)| a * w).collect();
-            (sums, wt.data)
-        })
+        .map(|(cam, img)| splat_camera(cam, img, canvas, heights))
         .collect();
     let mut sum = vec![0f32; canvas.width * canvas.height];
     let mut weight = vec![0f32; canvas.width * canvas.height];

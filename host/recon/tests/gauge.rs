@@ -71,28 +71,26 @@ fn capture(mode: &str, rows: usize, cols: usize, scene: &str, seed: u64) -> Capt
     }
 }
 
+/// The simulator's pose and distortion of a camera as reconstruction parameters.
+fn params_of(t: &sensor_sim::optics::Camera) -> CameraParams {
+    CameraParams {
+        dx: t.pose.dx,
+        dy: t.pose.dy,
+        dz: t.pose.dz,
+        roll: t.pose.roll,
+        pitch: t.pose.pitch,
+        yaw: t.pose.yaw,
+        k1: t.k1,
+        k2: t.k2,
+        photometric: [0.0; 6],
+    }
+}
+
 fn oracle_cameras(c: &Capture) -> Vec<Camera> {
     c.truth
         .cameras
         .iter()
-        .map(|t| {
-            Camera::new(
-                c.instrument,
-                t.row,
-                t.col,
-                CameraParams {
-                    dx: t.pose.dx,
-                    dy: t.pose.dy,
-                    dz: t.pose.dz,
-                    roll: t.pose.roll,
-                    pitch: t.pose.pitch,
-                    yaw: t.pose.yaw,
-                    k1: t.k1,
-                    k2: t.k2,
-                    photometric: [0.0; 6],
-                },
-            )
-        })
+        .map(|t| Camera::new(c.instrument, t.row, t.col, params_of(t)))
         .collect()
 }
 
@@ -106,22 +104,7 @@ fn the_camera_model_agrees_with_the_simulator() {
     });
     let ins = Instrument::mcam(2, 3, (56, 792), 4, (1024, 384));
     for t in &truth.cameras {
-        let cam = Camera::new(
-            ins,
-            t.row,
-            t.col,
-            CameraParams {
-                dx: t.pose.dx,
-                dy: t.pose.dy,
-                dz: t.pose.dz,
-                roll: t.pose.roll,
-                pitch: t.pose.pitch,
-                yaw: t.pose.yaw,
-                k1: t.k1,
-                k2: t.k2,
-                photometric: [0.0; 6],
-            },
-        );
+        let cam = Camera::new(ins, t.row, t.col, params_of(t));
         for (u, v) in [(0.5, 0.5), (512.0, 192.0), (1000.0, 380.0)] {
             for h in [0.0, 1.2] {
                 let p = cam.unproject(u, v, h);
