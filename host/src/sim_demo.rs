@@ -140,6 +140,25 @@ impl SnapshotSink for KeepLast {
     }
 }
 
+/// Open the simulated instrument (this grid and seed) looking at `scene`, identify it, and
+/// apply the demo's preset over the control link.
+fn open_in_mode(
+    config: &SimDemoConfig,
+    scene: &str,
+) -> Result<(Mcam, crate::device::Identity, crate::plan::Plan), SimDemoError> {
+    let uri = format!(
+        "sim?cameras={}x{}&scene={scene}&seed={}",
+        config.rows, config.cols, config.seed
+    );
+    let mut mcam = Mcam::open(&uri)?;
+    let identity = mcam.identify()?;
+    let request = ModeRequest::preset(&config.mode)
+        .ok_or_else(|| PlanError::UnknownMode(config.mode.clone()))?;
+    let plan = mcam.plan_for(&request)?;
+    mcam.apply(&plan)?;
+    Ok((mcam, identity, plan))
+}
+
 /// Run the demonstration.
 pub fn run(config: &SimDemoConfig) -> Result<SimDemoReport, SimDemoError> {
     if config.scene.contains(['&', '?', '=']) {
@@ -153,16 +172,7 @@ pub fn run(config: &SimDemoConfig) -> Result<SimDemoReport, SimDemoError> {
             "at least one snapshot is needed".into(),
         ));
     }
-    let uri = format!(
-        "sim?cameras={}x{}&scene={}&seed={}",
-        config.rows, config.cols, config.scene, config.seed
-    );
-    let mut mcam = Mcam::open(&uri)?;
-    let identity = mcam.identify()?;
-    let request = ModeRequest::preset(&config.mode)
-        .ok_or_else(|| PlanError::UnknownMode(config.mode.clone()))?;
-    let plan = mcam.plan_for(&request)?;
-    mcam.apply(&plan)?;
+    let (mut mcam, identity, plan) = open_in_mode(config, &config.scene)?;
     let store = match &config.out {
         Some(dir) => {
             let path = dir.join("demo.zarr");
@@ -239,16 +249,7 @@ fn reconstruct(
 ) -> Result<DemoReconstruction, SimDemoError> {
     let target = dir.join("target.zarr");
     remove_previous_demo(&target)?;
-    let uri = format!(
-        "sim?cameras={}x{}&scene=calibration-target&seed={}",
-        config.rows, config.cols, config.seed
-    );
-    let mut mcam = Mcam::open(&uri)?;
-    let identity = mcam.identify()?;
-    let request = ModeRequest::preset(&config.mode)
-        .ok_or_else(|| PlanError::UnknownMode(config.mode.clone()))?;
-    let plan = mcam.plan_for(&request)?;
-    mcam.apply(&plan)?;
+    let (mut mcam, identity, plan) = open_in_mode(config, "calibration-target")?;
     let sink = ZarrSink::create(StoreConfig {
         path: target.clone(),
         grid: mcam.grid(),

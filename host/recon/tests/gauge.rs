@@ -71,6 +71,19 @@ fn capture(mode: &str, rows: usize, cols: usize, scene: &str, seed: u64) -> Capt
     }
 }
 
+/// The scene's gauge blocks, for the evaluation.
+fn blocks_of(scene: &Scene) -> Vec<Block> {
+    scene
+        .blocks
+        .iter()
+        .map(|b| Block {
+            center_mm: b.center_mm,
+            size_mm: b.size_mm,
+            nominal_mm: b.height_mm,
+        })
+        .collect()
+}
+
 /// The simulator's pose and distortion of a camera as reconstruction parameters.
 fn params_of(t: &sensor_sim::optics::Camera) -> CameraParams {
     CameraParams {
@@ -134,16 +147,7 @@ fn direct_heights_of_gauge_blocks_at_4x_with_the_true_geometry() {
         canvas.width,
         canvas.height
     );
-    let blocks: Vec<Block> = c
-        .scene
-        .blocks
-        .iter()
-        .map(|b| Block {
-            center_mm: b.center_mm,
-            size_mm: b.size_mm,
-            nominal_mm: b.height_mm,
-        })
-        .collect();
+    let blocks = blocks_of(&c.scene);
     let r = evaluate::gauge_blocks(&canvas, &hm.height, &|k| hm.views[k] >= 2, &blocks, 1.0);
     eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
     // The paper at 4x: 37.1 um accuracy, 74.3 um precision.
@@ -176,16 +180,7 @@ fn calibration_then_direct_heights_at_4x() {
     let c = capture("230fps", 2, 3, "gauge-blocks", 1);
     let canvas = Canvas::covering(&est);
     let hm = direct::reconstruct(&c.images, &est, &canvas, &DirectConfig::default());
-    let blocks: Vec<Block> = c
-        .scene
-        .blocks
-        .iter()
-        .map(|b| Block {
-            center_mm: b.center_mm,
-            size_mm: b.size_mm,
-            nominal_mm: b.height_mm,
-        })
-        .collect();
+    let blocks = blocks_of(&c.scene);
     let r = evaluate::gauge_blocks(&canvas, &hm.height, &|k| hm.views[k] >= 2, &blocks, 1.0);
     eprintln!("{}", serde_json::to_string(&r).unwrap());
     // Calibration registers the views to a twentieth of a pixel (32 px before).
