@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use fpga_proto::control_codec::{ControlDecoder, ControlItem};
-use fpga_proto::link::{LinkError, LinkTx};
+use fpga_proto::link::{LinkError, LinkRx, LinkTx};
 use sensor_sim::optics::{Array, ArrayConfig};
 use sensor_sim::pixels::{PixelModel, Renderer};
 use sensor_sim::scene::Scene;
@@ -178,6 +178,23 @@ impl Instrument {
             }
         }
         Ok(())
+    }
+
+    /// Answer whatever arrives on `rx` within `wait` (replies on `tx`). `Ok(false)` once the
+    /// host has closed the link.
+    pub fn serve(
+        &mut self,
+        rx: &mut impl LinkRx,
+        tx: &mut impl LinkTx,
+        wait: Duration,
+    ) -> Result<bool, LinkError> {
+        match rx.recv(wait) {
+            Ok(b) => self.control(&b, tx)?,
+            Err(LinkError::Timeout { .. }) => {}
+            Err(LinkError::Closed) => return Ok(false),
+            Err(e) => return Err(e),
+        }
+        Ok(true)
     }
 
     /// Run the sensors `step` further, render their rows and packetize them; returns the bytes

@@ -15,6 +15,7 @@ pub struct RunReader {
     path: PathBuf,
     raw: Array<FilesystemStore>,
     complete: Array<FilesystemStore>,
+    starts: Array<FilesystemStore>,
     /// The `mcam` attributes.
     pub attrs: Map<String, Value>,
     /// Snapshots.
@@ -46,7 +47,8 @@ impl RunReader {
         let attrs = read_attributes(path)?;
         let store = Arc::new(FilesystemStore::new(path).map_err(|e| err(&e))?);
         let raw = Array::open(store.clone(), "/raw").map_err(|e| err(&e))?;
-        let complete = Array::open(store, "/complete").map_err(|e| err(&e))?;
+        let complete = Array::open(store.clone(), "/complete").map_err(|e| err(&e))?;
+        let starts = Array::open(store, "/timestamp_cycles").map_err(|e| err(&e))?;
         let shape = raw.shape().to_vec();
         let [frames, rows, cols, h, w] = shape[..] else {
             return Err(err(&format!(
@@ -57,6 +59,7 @@ impl RunReader {
             path: path.to_path_buf(),
             raw,
             complete,
+            starts,
             attrs,
             frames,
             grid: (rows as usize, cols as usize),
@@ -87,18 +90,12 @@ impl RunReader {
 
     /// The sensor-clock cycles at which each camera's frame `f` started.
     pub fn start_cycles(&self, f: u64) -> Result<Vec<u64>, StoreError> {
-        let store = Arc::new(FilesystemStore::new(&self.path).map_err(|e| StoreError {
-            path: self.path.clone(),
-            message: e.to_string(),
-        })?);
-        let a = Array::open(store, "/timestamp_cycles").map_err(|e| StoreError {
-            path: self.path.clone(),
-            message: e.to_string(),
-        })?;
-        a.retrieve_chunk(&[f, 0, 0]).map_err(|e| StoreError {
-            path: self.path.clone(),
-            message: format!("timestamps of frame {f}: {e}"),
-        })
+        self.starts
+            .retrieve_chunk(&[f, 0, 0])
+            .map_err(|e| StoreError {
+                path: self.path.clone(),
+                message: format!("timestamps of frame {f}: {e}"),
+            })
     }
 
     /// The nominal instrument of this store: optics from its geometry, readout from its plan.

@@ -230,10 +230,13 @@ impl ZarrSink {
             .map_err(|e| self.err(&format!("{}: {e}", dir.display())))
     }
 
-    fn set_attr(&mut self, key: &str, value: Value) -> Result<(), SinkError> {
+    /// Set `mcam` attributes and write the root metadata once.
+    fn set_attrs<const N: usize>(&mut self, kv: [(&str, Value); N]) -> Result<(), SinkError> {
         let attrs = self.group.attributes_mut();
         if let Some(Value::Object(m)) = attrs.get_mut("mcam") {
-            m.insert(key.into(), value);
+            for (k, v) in kv {
+                m.insert(k.into(), v);
+            }
         }
         let md = self.group.metadata_opt(&GroupMetadataOptions::default());
         self.replace_metadata("/", &md)
@@ -293,12 +296,14 @@ impl SnapshotSink for ZarrSink {
     }
 
     fn finish(&mut self, stats: &AcquireStats) -> Result<(), SinkError> {
-        self.set_attr(
-            "acquisition",
-            serde_json::to_value(stats).unwrap_or(Value::Null),
-        )?;
-        self.set_attr("frames_written", json!(self.written))?;
-        self.set_attr("finished", json!(true))
+        self.set_attrs([
+            (
+                "acquisition",
+                serde_json::to_value(stats).unwrap_or(Value::Null),
+            ),
+            ("frames_written", json!(self.written)),
+            ("finished", json!(true)),
+        ])
     }
 }
 

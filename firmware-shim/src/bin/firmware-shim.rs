@@ -151,12 +151,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let (tx, _rx) = unix::split(s)?;
             stream = Some(Box::new(tx));
         }
-        if !serve_control(
-            &mut inst,
-            &mut ctl_rx,
-            &mut ctl_tx,
-            Duration::from_millis(1),
-        )? {
+        if !inst.serve(&mut ctl_rx, &mut ctl_tx, Duration::from_millis(1))? {
             return Ok(());
         }
         let bytes = inst.step(SimTime::from_us(500));
@@ -172,7 +167,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 Err(LinkError::Timeout { done, after }) if stalled < Duration::from_secs(10) => {
                     rest = rest.get(done..).unwrap_or_default();
                     stalled += after;
-                    if !serve_control(&mut inst, &mut ctl_rx, &mut ctl_tx, Duration::ZERO)? {
+                    if !inst.serve(&mut ctl_rx, &mut ctl_tx, Duration::ZERO)? {
                         return Ok(());
                     }
                 }
@@ -183,20 +178,4 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
     }
-}
-
-/// Answer what arrived on the control link; `false` once the host has closed it.
-fn serve_control(
-    inst: &mut Instrument,
-    rx: &mut Box<dyn LinkRx>,
-    tx: &mut Box<dyn LinkTx>,
-    wait: Duration,
-) -> anyhow::Result<bool> {
-    match rx.recv(wait) {
-        Ok(b) => inst.control(&b, tx)?,
-        Err(LinkError::Timeout { .. }) => {}
-        Err(LinkError::Closed) => return Ok(false),
-        Err(e) => return Err(e.into()),
-    }
-    Ok(true)
 }

@@ -129,25 +129,50 @@ fn cameras_of(instrument: &Instrument, params: &[CameraParams]) -> Vec<Camera> {
         .collect()
 }
 
-/// Composite of everyone but camera `skip`.
-fn leave_one_out(parts: &[(Vec<f32>, Vec<f32>)], skip: usize, canvas: &Canvas) -> (Gray, Gray) {
-    let mut img = canvas.image();
-    let mut wt = canvas.image();
-    for (c, (s, w)) in parts.iter().enumerate() {
-        if c == skip {
-            continue;
+/// Every camera's splat and their running total, so that the composite of everyone but one
+/// camera is the total less that camera's part.
+struct Parts {
+    parts: Vec<(Vec<f32>, Vec<f32>)>,
+    total: (Vec<f32>, Vec<f32>),
+}
+
+impl Parts {
+    fn new(parts: Vec<(Vec<f32>, Vec<f32>)>, canvas: &Canvas) -> Self {
+        let n = canvas.width * canvas.height;
+        let mut total = (vec![0f32; n], vec![0f32; n]);
+        for (s, w) in &parts {
+            for k in 0..n {
+                total.0[k] += s[k];
+                total.1[k] += w[k];
+            }
         }
-        for k in 0..s.len() {
-            img.data[k] += s[k];
-            wt.data[k] += w[k];
-        }
+        Self { parts, total }
     }
-    for k in 0..img.data.len() {
-        if wt.data[k] > 1e-6 {
-            img.data[k] /= wt.data[k];
+
+    /// Replace camera `c`'s splat.
+    fn replace(&mut self, c: usize, part: (Vec<f32>, Vec<f32>)) {
+        let old = &self.parts[c];
+        for k in 0..self.total.0.len() {
+            self.total.0[k] += part.0[k] - old.0[k];
+            self.total.1[k] += part.1[k] - old.1[k];
         }
+        self.parts[c] = part;
     }
-    (img, wt)
+
+    /// Composite of everyone but camera `skip`, and its weights.
+    fn leave_one_out(&self, skip: usize, canvas: &Canvas) -> (Gray, Gray) {
+        let mut img = canvas.image();
+        let mut wt = canvas.image();
+        let (s, w) = &self.parts[skip];
+        for k in 0..img.data.len() {
+            let weight = self.total.1[k] - w[k];
+            if weight > 1e-6 {
+                img.data[k] = (self.total.0[k] - s[k]) / weight;
+                wt.data[k] = weight;
+            }
+        }
+        (img, wt)
+    }
 }
 
 fn sample_with_weight(img: &Gray, wt: &Gray, cx: f64, cy: f64) -> Option<(f64, [f64; 2])> {
@@ -350,14 +375,17 @@ fn search_offsets(
         };
         d(a).total_cmp(&d(b))
     });
-    let parts: Vec<(Vec<f32>, Vec<f32>)> = cams(params)
-        .iter()
-        .zip(images)
-        .map(|(c, i)| splat(c, i, canvas))
-        .collect();
+    let parts = Parts::new(
+        cams(params)
+            .iter()
+            .zip(images)
+            .map(|(c, i)| splat(c, i, canvas))
+            .collect(),
+        canvas,
+    );
     for &c in order.iter().skip(1) {
         let cameras = cams(params);
-        let others = leave_one_out(&parts, c, canvas);
+        let others = parts.leave_one_out(c, canvas);
         let cam = cameras[c];
         let img = &images[c];
         let px = canvas.pixel_mm;
@@ -507,15 +535,18 @@ fn refine(
             // Gauss-Seidel: each camera steps against the others as they are now, and its new
             // splat is what the next camera sees (simultaneous steps overshoot: both sides of an
             // overlap would move to meet each other).
-            let mut parts: Vec<(Vec<f32>, Vec<f32>)> = cams(&params)
-                .par_iter()
-                .zip(level.par_iter())
-                .map(|(c, i)| splat(c, i, &canvas))
-                .collect();
+            let mut parts = Parts::new(
+                cams(&params)
+                    .par_iter()
+                    .zip(level.par_iter())
+                    .map(|(c, i)| splat(c, i, &canvas))
+                    .collect(),
+                &canvas,
+            );
             let mut sse = 0.0;
             for c in 0..n {
                 let cameras = cams(&params);
-                let others = leave_one_out(&parts, c, &canvas);
+                let others = parts.leave_one_out(c, &canvas);
                 let before = residual(&cameras[c], &level[c], &others, &canvas, config.stride);
                 let (p, _) = step(
                     &cameras[c],
@@ -531,7 +562,7 @@ fn refine(
                 if after <= before {
                     sse += after;
                     params[c] = p;
-                    parts[c] = splat(&moved, &level[c], &canvas);
+                    parts.replace(c, splat(&moved, &level[c], &canvas));
                     lambda[c] = (lambda[c] * 0.5).max(1e-4);
                 } else {
                     sse += before;

@@ -114,6 +114,11 @@ impl Accumulator {
         }
     }
 
+    /// The weighted sums and the weights, per pixel (to combine with other accumulators).
+    pub fn into_parts(self) -> (Vec<f32>, Vec<f32>) {
+        (self.sum, self.weight)
+    }
+
     /// The averaged image and the accumulated weight per pixel (0 where nothing landed).
     pub fn finish(self) -> (Gray, Gray) {
         let mut img = self.canvas.image();

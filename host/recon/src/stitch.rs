@@ -54,9 +54,7 @@ pub fn splat_camera(
             }
         }
     }
-    let (img, wt) = acc.finish();
-    let sums = img.data.iter().zip(&wt.data).map(|(a, w)| a * w).collect();
-    (sums, wt.data)
+    acc.into_parts()
 }
 
 /// Backproject `images` (by camera, `None` for missing ones) into a composite on `canvas`,

@@ -11,7 +11,7 @@ use std::time::Duration;
 use firmware_shim::bringup::FaultPolicy;
 use firmware_shim::instrument::{Instrument, InstrumentConfig, Pixels};
 use fpga_proto::link::ring::{self, Overflow, RingConfig, RingRx, RingTx};
-use fpga_proto::link::{LinkError, LinkRx, LinkTx};
+use fpga_proto::link::{LinkError, LinkTx};
 use sensor_sim::SimTime;
 use sensor_sim::scene::Scene;
 
@@ -109,11 +109,7 @@ impl Drop for SimInstrument {
 /// Answer the control frames that have arrived (waiting up to `wait` for the first).
 /// Returns `false` when the host is gone.
 fn serve_control(inst: &mut Instrument, rx: &mut RingRx, tx: &mut RingTx, wait: Duration) -> bool {
-    match rx.recv(wait) {
-        Ok(b) => inst.control(&b, tx).is_ok(),
-        Err(LinkError::Timeout { .. }) => true,
-        Err(_) => false,
-    }
+    inst.serve(rx, tx, wait).unwrap_or(false)
 }
 
 fn run(
