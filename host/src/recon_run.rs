@@ -12,7 +12,9 @@ use std::sync::Arc;
 
 use recon::calibrate::{CalibrateConfig, Calibration};
 use recon::canvas::Canvas;
-use recon::direct::DirectConfig;
+use recon::cnn::Model;
+use recon::cnn::train::TrainConfig;
+use recon::direct::{DirectConfig, HeightMap};
 use recon::evaluate::GaugeReport;
 use recon::image::Gray;
 use serde::Serialize;
@@ -97,6 +99,123 @@ pub struct ReconReport {
     pub megapixels_per_s: f64,
     /// PNG previews written.
     pub previews: Vec<PathBuf>,
+    /// `direct` or `cnn`.
+    pub method: String,
+    /// The CNN's training, when it was trained here.
+    pub training: Option<TrainingReport>,
+}
+
+/// How heights are found.
+#[derive(Debug, Clone)]
+pub enum Method {
+    /// The per-frame height search.
+    Direct(DirectConfig),
+    /// The CNN.
+    Cnn(CnnOptions),
+}
+
+/// The CNN's options.
+#[derive(Debug, Clone, Default)]
+pub struct CnnOptions {
+    /// Apply this trained model instead of training one.
+    pub model: Option<PathBuf>,
+    /// Save the trained model here.
+    pub save_model: Option<PathBuf>,
+    /// How to train.
+    pub train: TrainConfig,
+    /// Frames to train on (default: up to 16 complete snapshots evenly spread).
+    pub train_frames: Option<Vec<u64>>,
+    /// Run on the GPU (needs the `wgpu` feature).
+    pub gpu: bool,
+}
+
+/// What training did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrainingReport {
+    /// Frames trained on.
+    pub frames: Vec<u64>,
+    /// Adam steps.
+    pub steps: usize,
+    /// Seconds of training.
+    pub seconds: f64,
+    /// Seconds per step.
+    pub seconds_per_step: f64,
+    /// Registration MSE averaged over the last tenth of the steps.
+    pub final_registration: f64,
+    /// Where the model was saved.
+    pub model: Option<PathBuf>,
+}
+
+/// The height method, ready to run.
+enum Heights {
+    Direct(DirectConfig),
+    Cnn(Box<Model>, burn::prelude::Device),
+}
+
+/// Up to `n` frames of `0..frames`, evenly spread.
+fn spread(frames: u64, n: u64) -> Vec<u64> {
+    let n = n.min(frames).max(1);
+    (0..n).map(|k| k * frames / n).collect()
+}
+
+/// Train (or load) the CNN for a run.
+fn prepare_cnn(
+    run: &RunReader,
+    cameras: &[recon::Camera],
+    options: &CnnOptions,
+) -> Result<(Model, burn::prelude::Device, Option<TrainingReport>), ReconError> {
+    let device = recon::cnn::device(options.gpu).map_err(|e| ReconError::Input(e.to_string()))?;
+    if let Some(path) = &options.model {
+        let model = Model::load(path, &device).map_err(|e| ReconError::Input(e.to_string()))?;
+        return Ok((model, device, None));
+    }
+    let frames = match &options.train_frames {
+        Some(f) => f.clone(),
+        None => spread(run.frames, 16),
+    };
+    let mut data = Vec::with_capacity(frames.len());
+    for &f in &frames {
+        if f >= run.frames {
+            return Err(ReconError::Input(format!(
+                "training frame {f} does not exist (the run holds {})",
+                run.frames
+            )));
+        }
+        data.push(run.rgb(f)?);
+    }
+    let started = std::time::Instant::now();
+    let mut recent = Vec::new();
+    let steps: usize = options.train.rounds.iter().map(|r| r.steps).sum();
+    let model = recon::cnn::train::train(&data, cameras, &options.train, &device, &mut |r| {
+        if r.step + steps / 10 + 1 > steps {
+            recent.push(r.registration);
+        }
+        tracing::debug!(
+            step = r.step,
+            registration = r.registration,
+            height = r.height,
+            "train"
+        );
+    })
+    .map_err(|e| ReconError::Input(e.to_string()))?;
+    let seconds = started.elapsed().as_secs_f64();
+    if let Some(path) = &options.save_model {
+        model
+            .save(path)
+            .map_err(|e| ReconError::Input(e.to_string()))?;
+    }
+    Ok((
+        model,
+        device,
+        Some(TrainingReport {
+            frames,
+            steps,
+            seconds,
+            seconds_per_step: seconds / steps.max(1) as f64,
+            final_registration: recent.iter().sum::<f64>() / recent.len().max(1) as f64,
+            model: options.save_model.clone(),
+        }),
+    ))
 }
 
 /// Reconstruct every complete snapshot of `run_path` with `calibration` into `out`.
@@ -104,7 +223,7 @@ pub fn reconstruct(
     run_path: &Path,
     calibration: &Calibration,
     out: &Path,
-    config: &DirectConfig,
+    method: &Method,
     png: Option<&Path>,
 ) -> Result<ReconReport, ReconError> {
     let run = RunReader::open(run_path)?;
@@ -135,13 +254,39 @@ pub fn reconstruct(
     }
     let cameras = calibration.cameras();
     let canvas = Canvas::covering(&cameras);
+    let (heights, training) = match method {
+        Method::Cnn(o) => {
+            let (model, device, report) = prepare_cnn(&run, &cameras, o)?;
+            (Heights::Cnn(Box::new(model), device), report)
+        }
+        Method::Direct(c) => (Heights::Direct(*c), None),
+    };
     let writer = ReconWriter::create(out, &canvas, run.frames, |m| {
         m.insert("source".into(), json!(run_path.display().to_string()));
-        m.insert("method".into(), json!("direct"));
-        m.insert(
-            "direct".into(),
-            serde_json::to_value(config).unwrap_or(Value::Null),
-        );
+        match method {
+            Method::Direct(config) => {
+                m.insert("method".into(), json!("direct"));
+                m.insert(
+                    "direct".into(),
+                    serde_json::to_value(config).unwrap_or(Value::Null),
+                );
+            }
+            Method::Cnn(o) => {
+                m.insert("method".into(), json!("cnn"));
+                m.insert(
+                    "cnn".into(),
+                    json!({
+                        "model": o.model.as_ref().map(|p| p.display().to_string()),
+                        "net": match &heights {
+                            Heights::Cnn(m, _) => Some(m.config),
+                            Heights::Direct(_) => None,
+                        },
+                        "train": o.model.is_none().then_some(&o.train),
+                        "training": training,
+                    }),
+                );
+            }
+        }
         m.insert(
             "canvas".into(),
             serde_json::to_value(canvas).unwrap_or(Value::Null),
@@ -155,10 +300,14 @@ pub fn reconstruct(
     let mut previews = Vec::new();
     let mut done = 0u32;
     for f in 0..run.frames {
-        let images = run.gray(f)?;
-        let hm = recon::direct::reconstruct(&images, &cameras, &canvas, config);
-        // The RGB composite: each colour plane backprojected through the height map.
         let planes = run.rgb(f)?;
+        let hm: HeightMap = match &heights {
+            Heights::Cnn(model, device) => model.infer(&planes, &cameras, &canvas, device),
+            Heights::Direct(config) => {
+                recon::direct::reconstruct(&run.gray(f)?, &cameras, &canvas, config)
+            }
+        };
+        // The RGB composite: each colour plane backprojected through the height map.
         let mut comp: Vec<Gray> = Vec::with_capacity(3);
         for ch in 0..3 {
             let plane: Vec<Option<Gray>> = planes
@@ -189,6 +338,11 @@ pub fn reconstruct(
         seconds_per_frame: secs,
         megapixels_per_s: (canvas.width * canvas.height) as f64 / 1e6 / secs.max(1e-9),
         previews,
+        method: match method {
+            Method::Direct(_) => "direct".into(),
+            Method::Cnn(_) => "cnn".into(),
+        },
+        training,
     })
 }
 

@@ -44,6 +44,8 @@ pub struct SimDemoConfig {
     /// Also calibrate (from an acquisition of the calibration target), reconstruct and
     /// evaluate the gauge blocks (needs `out`).
     pub reconstruct: bool,
+    /// How the reconstruction finds heights.
+    pub method: crate::recon_run::Method,
 }
 
 /// What happened.
@@ -86,6 +88,10 @@ pub struct DemoReconstruction {
     pub previews: Vec<PathBuf>,
     /// Seconds per reconstructed frame.
     pub seconds_per_frame: f64,
+    /// `cnn` or `direct`.
+    pub method: String,
+    /// The CNN's training, when it ran.
+    pub training: Option<crate::recon_run::TrainingReport>,
     /// Gauge-block evaluation of the last frame against the simulator's truth.
     pub gauge: Option<recon::evaluate::GaugeReport>,
 }
@@ -282,13 +288,7 @@ fn reconstruct(
             message: e.to_string(),
         })?;
     }
-    let r = crate::recon_run::reconstruct(
-        run,
-        &cal,
-        &store,
-        &recon::direct::DirectConfig::default(),
-        Some(dir),
-    )?;
+    let r = crate::recon_run::reconstruct(run, &cal, &store, &config.method, Some(dir))?;
     let gauge = crate::recon_run::evaluate(&store, run)
         .ok()
         .and_then(|mut e| e.frames.pop())
@@ -299,6 +299,8 @@ fn reconstruct(
         store,
         previews: r.previews,
         seconds_per_frame: r.seconds_per_frame,
+        method: r.method,
+        training: r.training,
         gauge,
     })
 }

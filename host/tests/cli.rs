@@ -102,6 +102,8 @@ fn demo_runs_the_simulated_instrument_and_writes_previews() {
         "1x2",
         "--snapshots",
         "1",
+        "--method",
+        "direct",
         "--json",
         "--out",
         dir.to_str().unwrap(),

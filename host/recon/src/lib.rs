@@ -8,12 +8,14 @@
 //! - [`image`]: raw Bayer frames to the grey images the losses compare.
 //! - [`canvas`]: the composite grid, splatting and sampling.
 //! - [`stitch`]: backprojection of every camera into one composite, and the stitching loss.
+//! - [`cnn`]: the CNN height method (burn): network, patches, self-supervised loss, training.
 //! - [`direct`]: the per-frame height optimization (the baseline).
 //! - [`evaluate`]: gauge-block accuracy and precision as the paper's Table S1 defines them.
 
 pub mod calibrate;
 pub mod camera;
 pub mod canvas;
+pub mod cnn;
 pub mod direct;
 pub mod evaluate;
 pub mod image;

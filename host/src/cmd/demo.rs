@@ -9,6 +9,7 @@ use anyhow::{Context, bail};
 use fpga_proto::link::fault::FaultConfig;
 use fpga_proto::synth::SynthConfig;
 use host::demo::{self, DemoConfig, DemoReport};
+use host::recon_run::{CnnOptions, Method};
 
 /// Options of `mcam demo`.
 #[derive(Debug, clap::Args)]
@@ -52,6 +53,12 @@ pub struct Args {
     /// Skip calibration and reconstruction (acquisition and previews only).
     #[arg(long)]
     no_reconstruction: bool,
+    /// Height method of the reconstruction: `cnn` (trained on the run) or `direct`.
+    #[arg(long, default_value = "cnn")]
+    method: String,
+    /// Training steps of the CNN.
+    #[arg(long, default_value_t = 300)]
+    steps: usize,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -72,6 +79,20 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         seed: args.seed,
         progress: !args.json && std::io::stderr().is_terminal(),
         reconstruct: !args.no_reconstruction,
+        method: match args.method.as_str() {
+            "direct" => Method::Direct(Default::default()),
+            "cnn" => {
+                if args.steps == 0 {
+                    bail!("--steps must be at least 1");
+                }
+                let mut o = CnnOptions::default();
+                if let Some(r) = o.train.rounds.first_mut() {
+                    r.steps = args.steps;
+                }
+                Method::Cnn(o)
+            }
+            m => bail!("--method must be cnn or direct, got `{m}`"),
+        },
     };
     let r = host::sim_demo::run(&config).context("demo on the simulated instrument failed")?;
     if args.json {
@@ -102,9 +123,16 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             rec.calibration_loss.0,
             rec.calibration_loss.1
         );
+        if let Some(t) = &rec.training {
+            println!(
+                "  cnn training          {} steps in {:.1} s ({:.2} s per step)",
+                t.steps, t.seconds, t.seconds_per_step
+            );
+        }
         println!(
-            "  reconstruction        {} ({:.1} s per frame)",
+            "  reconstruction        {} ({}, {:.1} s per frame)",
             rec.store.display(),
+            rec.method,
             rec.seconds_per_frame
         );
         for p in &rec.previews {

@@ -1,0 +1,193 @@
+//! The CNN height method (the paper's Sec. 2.4 and Supplementary S4): a fully convolutional
+//! encoder-decoder maps each camera's image, stacked with its row neighbours resampled into it
+//! as if the sample were flat, to a height per pixel; it is trained on random patches with the
+//! registration of overlapping views as the only supervision, then applied non-iteratively to
+//! every camera of every frame; the per-camera heights are backprojected (through themselves)
+//! into the composite.
+//!
+//! - [`net`]: the network.
+//! - [`views`]: the CPU-side preparation of inputs and geometry.
+//! - [`loss`]: the backproject/reproject loss in burn tensors.
+//! - [`train`]: patch sampling and the Adam loop.
+//!
+//! Backends: burn's `flex` CPU backend always; `wgpu` when the `wgpu` feature is on and a GPU
+//! is there ([`device`] picks).
+
+pub mod loss;
+pub mod net;
+pub mod train;
+pub mod views;
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::prelude::*;
+use burn::store::{BurnpackStore, ModuleSnapshot};
+use burn::tensor::TensorData;
+
+use crate::camera::Camera;
+use crate::canvas::{Accumulator, Canvas};
+use crate::direct::HeightMap;
+use crate::image::Gray;
+use net::{Net, NetConfig};
+use views::{FrameViews, Registration};
+
+/// What can go wrong training, loading or applying a network.
+#[derive(Debug, thiserror::Error)]
+pub enum CnnError {
+    /// A setting that cannot work, named.
+    #[error("{0}")]
+    Config(String),
+    /// A model file that cannot be written or read.
+    #[error("model file {path}: {reason}")]
+    File {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
+}
+
+/// A trained network and its shape.
+#[derive(Debug, Clone)]
+pub struct Model {
+    /// The network (inference mode).
+    pub net: Net,
+    /// Its shape.
+    pub config: NetConfig,
+}
+
+/// The compute device: `BURN_DEVICE`-style selection is burn's; here, `flex` (CPU) unless
+/// `gpu` is asked for and a wgpu device is compiled in.
+pub fn device(gpu: bool) -> Result<Device, CnnError> {
+    if gpu {
+        #[cfg(feature = "wgpu")]
+        {
+            return Ok(Device::wgpu(Default::default()));
+        }
+        #[cfg(not(feature = "wgpu"))]
+        return Err(CnnError::Config(
+            "this build has no GPU backend: rebuild with `--features wgpu`".into(),
+        ));
+    }
+    Ok(Device::flex())
+}
+
+const CONFIG_KEY: &str = "mcam-net-config";
+
+impl Model {
+    /// Save to `path` (burnpack, the network's shape in its metadata).
+    pub fn save(&self, path: &Path) -> Result<(), CnnError> {
+        let err = |reason: String| CnnError::File {
+            path: path.display().to_string(),
+            reason,
+        };
+        let config = serde_json::to_string(&self.config).map_err(|e| err(e.to_string()))?;
+        let mut store = BurnpackStore::from_file(path)
+            .auto_extension(false)
+            .overwrite(true)
+            .metadata(CONFIG_KEY, config);
+        self.net
+            .save_into(&mut store)
+            .map_err(|e| err(e.to_string()))
+    }
+
+    /// Load from `path` onto `device`.
+    pub fn load(path: &Path, device: &Device) -> Result<Self, CnnError> {
+        let err = |reason: String| CnnError::File {
+            path: path.display().to_string(),
+            reason,
+        };
+        let reader =
+            burn::store::burn_pack::Reader::from_file(path).map_err(|e| err(e.to_string()))?;
+        let text = reader
+            .metadata()
+            .get(CONFIG_KEY)
+            .ok_or_else(|| err("not an mcam height network (no network shape)".into()))?;
+        let config: NetConfig = serde_json::from_str(text).map_err(|e| err(e.to_string()))?;
+        let mut net = Net::new(&config, device);
+        let mut store = BurnpackStore::from_file(path).auto_extension(false);
+        let applied = net.load_from(&mut store).map_err(|e| err(e.to_string()))?;
+        if !applied.errors.is_empty() || !applied.missing.is_empty() {
+            return Err(err(format!(
+                "does not match its network shape ({} missing, {} errors)",
+                applied.missing.len(),
+                applied.errors.len()
+            )));
+        }
+        Ok(Self {
+            net: net.valid(),
+            config,
+        })
+    }
+
+    /// Heights (mm) of every pixel of view `k` of `frame`, row-major.
+    pub fn view_heights(&self, frame: &FrameViews, k: usize, device: &Device) -> Gray {
+        let v = &frame.views[k];
+        let (w, h) = (v.width(), v.height());
+        let (pw, ph) = self.config.padded(w, h);
+        let crop = frame.crop(k, (0, 0), (w, h), &Canvas::covering(&[v.camera]));
+        let mut input = vec![0f32; 9 * pw * ph];
+        for ch in 0..9 {
+            for y in 0..h {
+                let src = &crop.input[ch * w * h + y * w..ch * w * h + (y + 1) * w];
+                input[ch * pw * ph + y * pw..ch * pw * ph + y * pw + w].copy_from_slice(src);
+            }
+        }
+        let x = Tensor::<4>::from_data(TensorData::new(input, [1, 9, ph, pw]), device);
+        let out = self.net.forward(x).into_data();
+        let values: Vec<f32> = out.try_to_vec::<f32>().unwrap_or_default();
+        let mut g = Gray::new(w, h);
+        if values.len() == pw * ph {
+            for y in 0..h {
+                g.data[y * w..(y + 1) * w].copy_from_slice(&values[y * pw..y * pw + w]);
+            }
+        }
+        g
+    }
+
+    /// The height map of one frame on `canvas`: every camera's heights backprojected through
+    /// themselves and averaged where views overlap.
+    pub fn infer(
+        &self,
+        rgb: &[Option<[Gray; 3]>],
+        cameras: &[Camera],
+        canvas: &Canvas,
+        device: &Device,
+    ) -> HeightMap {
+        let frame = FrameViews::new(rgb, cameras, Registration::HighPass);
+        let mut acc = Accumulator::new(*canvas);
+        for k in 0..frame.views.len() {
+            let hk = self.view_heights(&frame, k, device);
+            let cam = &frame.views[k].camera;
+            for y in 0..hk.height {
+                for x in 0..hk.width {
+                    let h = hk.data[y * hk.width + x];
+                    let p = cam.unproject(x as f64 + 0.5, y as f64 + 0.5, f64::from(h));
+                    let (cx, cy) = canvas.to_canvas(p[0], p[1]);
+                    acc.splat(cx, cy, h);
+                }
+            }
+        }
+        let (height, _) = acc.finish();
+        let mut views = vec![0u8; canvas.width * canvas.height];
+        for j in 0..canvas.height {
+            for i in 0..canvas.width {
+                let (x, y) = canvas.center(i, j);
+                views[j * canvas.width + i] = frame.seeing(x, y).len().min(255) as u8;
+            }
+        }
+        let mut height = height;
+        for (k, v) in views.iter().enumerate() {
+            if *v < 2 {
+                height.data[k] = 0.0;
+            }
+        }
+        HeightMap {
+            canvas: *canvas,
+            height,
+            views,
+            cost: canvas.image(),
+        }
+    }
+}

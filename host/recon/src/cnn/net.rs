@@ -1,0 +1,128 @@
+//! The height network: a fully convolutional encoder-decoder without skip connections, as the
+//! paper's reference implementation builds it. Encoder block: conv 3x3 -> BN -> LeakyReLU ->
+//! conv 1x1 -> BN -> LeakyReLU -> max-pool 2. Decoder block: nearest upsampling x2 -> conv 3x3
+//! -> BN -> LeakyReLU -> conv 1x1 -> BN -> LeakyReLU. The last decoder block ends in a plain
+//! 1x1 convolution (bias, no BN) instead: a batch norm there would pin every batch's mean
+//! height to one learned constant. Heights (mm) are the mean of its output channels times
+//! [`NetConfig::height_scale_mm`].
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::interpolate::{Interpolate2d, Interpolate2dConfig, InterpolateMode};
+use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, LeakyRelu, LeakyReluConfig, PaddingConfig2d};
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Channels of the network's input: the camera's RGB and its two row neighbours' RGB.
+pub const INPUT_CHANNELS: usize = 9;
+
+/// The network's shape.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct NetConfig {
+    /// Encoder (and decoder) blocks; inputs must be multiples of `2^depth` pixels.
+    pub depth: usize,
+    /// Filters per layer.
+    pub width: usize,
+    /// Height of a unit mean output, mm.
+    pub height_scale_mm: f64,
+}
+
+impl Default for NetConfig {
+    /// Depth 3 and 32 filters (the reference's 4x settings), 1 mm per unit output.
+    fn default() -> Self {
+        Self {
+            depth: 3,
+            width: 32,
+            height_scale_mm: 1.0,
+        }
+    }
+}
+
+impl NetConfig {
+    /// The input size a `w x h` image is padded to: the next multiples of `2^depth`.
+    pub fn padded(&self, w: usize, h: usize) -> (usize, usize) {
+        let m = 1usize << self.depth;
+        (w.div_ceil(m) * m, h.div_ceil(m) * m)
+    }
+}
+
+/// Conv 3x3 -> BN -> LeakyReLU -> conv 1x1 -> BN (or bias only) -> LeakyReLU (or linear).
+#[derive(Module, Debug)]
+pub struct Block {
+    spatial: Conv2d,
+    spatial_norm: BatchNorm,
+    mix: Conv2d,
+    mix_norm: Option<BatchNorm>,
+    act: LeakyRelu,
+}
+
+impl Block {
+    fn new(inputs: usize, outputs: usize, linear_out: bool, device: &Device) -> Self {
+        Self {
+            spatial: Conv2dConfig::new([inputs, outputs], [3, 3])
+                .with_padding(PaddingConfig2d::Same)
+                .init(device),
+            spatial_norm: BatchNormConfig::new(outputs).init(device),
+            mix: Conv2dConfig::new([outputs, outputs], [1, 1]).init(device),
+            mix_norm: (!linear_out).then(|| BatchNormConfig::new(outputs).init(device)),
+            act: LeakyReluConfig::new().with_negative_slope(0.1).init(),
+        }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let x = self
+            .act
+            .forward(self.spatial_norm.forward(self.spatial.forward(x)));
+        let x = self.mix.forward(x);
+        match &self.mix_norm {
+            Some(bn) => self.act.forward(bn.forward(x)),
+            None => x,
+        }
+    }
+}
+
+/// The encoder-decoder.
+#[derive(Module, Debug)]
+pub struct Net {
+    encoder: Vec<Block>,
+    decoder: Vec<Block>,
+    pool: MaxPool2d,
+    up: Interpolate2d,
+    scale: f64,
+}
+
+impl Net {
+    /// A freshly initialized network on `device`.
+    pub fn new(config: &NetConfig, device: &Device) -> Self {
+        let w = config.width.max(1);
+        let depth = config.depth.max(1);
+        Self {
+            encoder: (0..depth)
+                .map(|k| Block::new(if k == 0 { INPUT_CHANNELS } else { w }, w, false, device))
+                .collect(),
+            decoder: (0..depth)
+                .map(|k| Block::new(w, w, k + 1 == depth, device))
+                .collect(),
+            pool: MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init(),
+            up: Interpolate2dConfig::new()
+                .with_scale_factor(Some([2.0, 2.0]))
+                .with_mode(InterpolateMode::Nearest)
+                .init(),
+            scale: config.height_scale_mm,
+        }
+    }
+
+    /// Heights (mm), `[batch, 1, h, w]`, of inputs `[batch, 9, h, w]` (`h`, `w` multiples of
+    /// `2^depth`).
+    pub fn forward(&self, input: Tensor<4>) -> Tensor<4> {
+        let mut x = input;
+        for b in &self.encoder {
+            x = self.pool.forward(b.forward(x));
+        }
+        for b in &self.decoder {
+            x = b.forward(self.up.forward(x));
+        }
+        x.mean_dim(1).mul_scalar(self.scale)
+    }
+}

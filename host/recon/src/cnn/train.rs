@@ -1,0 +1,239 @@
+//! Training on random patches: a patch is a point of the composite that at least two cameras
+//! see (drawn from the visitation log of the training frames); every camera seeing it
+//! contributes the crop of its pixels around it; the crops of a few patches form one batch.
+//! Adam with gradient clipping; optionally two rounds (the reference's two-step training for
+//! reflection-lit scenes: intensity registration with strong height consistency, then the
+//! normalized high-pass).
+
+use burn::optim::grad_clipping::GradientClippingConfig;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::loss::{Batch, LossWeights};
+use super::net::{Net, NetConfig};
+use super::views::{Crop, FrameViews, Registration};
+use super::{CnnError, Model};
+use crate::camera::Camera;
+use crate::canvas::Canvas;
+use crate::image::Gray;
+
+/// One round of training.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Round {
+    /// Adam steps.
+    pub steps: usize,
+    /// What the registration compares.
+    pub registration: Registration,
+    /// Loss weights.
+    pub weights: LossWeights,
+}
+
+/// How to train.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// The network.
+    pub net: NetConfig,
+    /// Crop side, camera pixels (a multiple of `2^depth`).
+    pub patch: usize,
+    /// Patches per batch.
+    pub patches: usize,
+    /// Learning rate at the start.
+    pub learning_rate: f64,
+    /// Learning rate at the end (cosine annealing in between).
+    pub final_learning_rate: f64,
+    /// Gradient clipping (L2 norm per parameter tensor).
+    pub clip_norm: f32,
+    /// Rounds, in order.
+    pub rounds: Vec<Round>,
+    /// Seed of the patch sampling and the initialization.
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    /// 64-pixel crops, 2 patches per batch, Adam from 1e-3 to 1e-4 clipped at 10, one round
+    /// of 300 high-pass steps.
+    fn default() -> Self {
+        Self {
+            net: NetConfig::default(),
+            patch: 64,
+            patches: 2,
+            learning_rate: 1e-3,
+            final_learning_rate: 1e-4,
+            clip_norm: 10.0,
+            rounds: vec![Round {
+                steps: 300,
+                registration: Registration::HighPass,
+                weights: LossWeights::default(),
+            }],
+            seed: 1,
+        }
+    }
+}
+
+/// What one step did.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepReport {
+    /// Step number (over all rounds).
+    pub step: usize,
+    /// Registration MSE.
+    pub registration: f64,
+    /// Height consistency, mm^2.
+    pub height: f64,
+    /// Views in the batch.
+    pub views: usize,
+    /// Seconds the step took.
+    pub seconds: f64,
+}
+
+/// Points of the composite seen by at least two cameras, on a grid of `stride` pixels.
+pub fn visitation(frame: &FrameViews, canvas: &Canvas, stride: usize) -> Vec<(f64, f64)> {
+    let mut out = Vec::new();
+    let stride = stride.max(1);
+    for j in (stride / 2..canvas.height).step_by(stride) {
+        for i in (stride / 2..canvas.width).step_by(stride) {
+            let (x, y) = canvas.center(i, j);
+            if frame.seeing(x, y).len() >= 2 {
+                out.push((x, y));
+            }
+        }
+    }
+    out
+}
+
+/// The crops of one patch centred on object point `(x, y)`: one per view that sees it, the
+/// crop window moved inside the frame where the point is near an edge. Positions are relative
+/// to a `side x side` canvas centred on the point (shifted by `dither` composite pixels).
+pub fn patch_crops(
+    frame: &FrameViews,
+    canvas: &Canvas,
+    (x, y): (f64, f64),
+    size: usize,
+    side: usize,
+    dither: (f64, f64),
+) -> Vec<Crop> {
+    let local = Canvas {
+        x0: x - (side as f64 / 2.0 + dither.0) * canvas.pixel_mm,
+        y0: y - (side as f64 / 2.0 + dither.1) * canvas.pixel_mm,
+        width: side,
+        height: side,
+        ..*canvas
+    };
+    frame
+        .seeing(x, y)
+        .into_iter()
+        .filter_map(|k| {
+            let v = &frame.views[k];
+            if v.width() < size || v.height() < size {
+                return None;
+            }
+            let (u, w) = v.camera.project(x, y, 0.0);
+            let place = |c: f64, n: usize| {
+                (c - size as f64 / 2.0)
+                    .round()
+                    .clamp(0.0, (n - size) as f64) as usize
+            };
+            let origin = (place(u, v.width()), place(w, v.height()));
+            Some(frame.crop(k, origin, (size, size), &local))
+        })
+        .collect()
+}
+
+/// Train a network on `frames` (each the demosaiced planes of every camera, `None` where
+/// missing) of an instrument calibrated as `cameras`, calling `progress` after every step.
+pub fn train(
+    frames: &[Vec<Option<[Gray; 3]>>],
+    cameras: &[Camera],
+    config: &TrainConfig,
+    device: &Device,
+    progress: &mut dyn FnMut(&StepReport),
+) -> Result<Model, CnnError> {
+    let m = 1usize << config.net.depth;
+    if config.patch == 0 || !config.patch.is_multiple_of(m) {
+        return Err(CnnError::Config(format!(
+            "the crop side {} is not a multiple of 2^depth = {m}",
+            config.patch
+        )));
+    }
+    if frames.is_empty() {
+        return Err(CnnError::Config("no frames to train on".into()));
+    }
+    let canvas = Canvas::covering(cameras);
+    let device = device.clone().autodiff();
+    device.seed(config.seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut net = Net::new(&config.net, &device);
+    let mut optim = AdamConfig::new()
+        .with_grad_clipping(Some(GradientClippingConfig::Norm(config.clip_norm)))
+        .init();
+    let side = 2 * config.patch + 16;
+    let total: usize = config.rounds.iter().map(|r| r.steps).sum();
+    let rate = |step: usize| {
+        let t = step as f64 / total.max(1) as f64;
+        config.final_learning_rate
+            + 0.5
+                * (config.learning_rate - config.final_learning_rate)
+                * (1.0 + (std::f64::consts::PI * t).cos())
+    };
+    let mut step = 0;
+    for round in &config.rounds {
+        let prepared: Vec<FrameViews> = frames
+            .iter()
+            .map(|f| FrameViews::new(f, cameras, round.registration))
+            .collect();
+        let visits: Vec<Vec<(f64, f64)>> =
+            prepared.iter().map(|f| visitation(f, &canvas, 8)).collect();
+        if visits.iter().all(Vec::is_empty) {
+            return Err(CnnError::Config(
+                "no point of the composite is seen by two cameras".into(),
+            ));
+        }
+        for s in 0..round.steps {
+            let started = std::time::Instant::now();
+            let f = (step + s) % prepared.len();
+            let f = if visits[f].is_empty() {
+                visits.iter().position(|v| !v.is_empty()).unwrap_or(0)
+            } else {
+                f
+            };
+            let mut crops = Vec::new();
+            let mut owner = Vec::new();
+            for p in 0..config.patches {
+                let centre = visits[f][rng.random_range(0..visits[f].len())];
+                let dither = (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+                let c = patch_crops(&prepared[f], &canvas, centre, config.patch, side, dither);
+                owner.extend(std::iter::repeat_n(p, c.len()));
+                crops.extend(c);
+            }
+            if crops.len() < 2 {
+                continue;
+            }
+            let batch = Batch::new(
+                &crops,
+                &owner,
+                config.patches,
+                side,
+                &round.weights,
+                &device,
+            );
+            let h = net.forward(batch.input.clone());
+            let loss = batch.loss(h, &round.weights);
+            let grads = GradientsParams::from_grads(loss.total.backward(), &net);
+            net = optim.step(rate(step + s), net, grads);
+            progress(&StepReport {
+                step: step + s,
+                registration: loss.registration,
+                height: loss.height,
+                views: crops.len(),
+                seconds: started.elapsed().as_secs_f64(),
+            });
+        }
+        step += round.steps;
+    }
+    Ok(Model {
+        net: net.valid(),
+        config: config.net,
+    })
+}

@@ -1,0 +1,225 @@
+//! What the network sees and what the loss compares, prepared on the CPU from one frame: per
+//! camera its RGB planes, its registration channels, and its row neighbours; per crop (a
+//! rectangle of one camera's pixels) the 9-channel input (the camera's RGB, then its left and
+//! right neighbours' RGB resampled into its pixels as if the sample were flat, zeros where a
+//! neighbour is missing or does not see the pixel) and the geometry that places each pixel on a
+//! composite at any height (Eq. 2 is linear in height: `position = flat + height * shift`).
+
+use crate::camera::Camera;
+use crate::canvas::Canvas;
+use crate::image::{Gray, normalized_high_pass};
+
+/// What the registration loss compares between views.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Registration {
+    /// Grey level after the normalized high-pass (reflection-lit scenes: removes gain,
+    /// vignetting and illumination differences between views).
+    HighPass,
+    /// RGB with each camera's photometric gain divided out (transmission-lit scenes).
+    Intensity,
+}
+
+impl Registration {
+    /// Channels compared.
+    pub fn channels(self) -> usize {
+        match self {
+            Self::HighPass => 1,
+            Self::Intensity => 3,
+        }
+    }
+}
+
+/// One camera's images of a frame.
+#[derive(Debug, Clone)]
+pub struct View {
+    /// Its model.
+    pub camera: Camera,
+    /// RGB planes, 0..1.
+    pub rgb: [Gray; 3],
+    /// Registration channels.
+    pub reg: Vec<Gray>,
+    /// Index (in the frame's list) of the camera left of it in its row.
+    pub left: Option<usize>,
+    /// Index of the camera right of it.
+    pub right: Option<usize>,
+}
+
+impl View {
+    /// Frame width.
+    pub fn width(&self) -> usize {
+        self.rgb[0].width
+    }
+
+    /// Frame height.
+    pub fn height(&self) -> usize {
+        self.rgb[0].height
+    }
+}
+
+/// Every present camera of one frame.
+#[derive(Debug, Clone)]
+pub struct FrameViews {
+    /// The cameras with images (missing ones left out).
+    pub views: Vec<View>,
+}
+
+/// Normalization window radius of the high-pass registration channel, camera pixels.
+const HIGH_PASS_RADIUS: usize = 4;
+
+impl FrameViews {
+    /// The views of one frame: `rgb[k]` is camera `cameras[k]`'s demosaiced planes (`None` when
+    /// missing).
+    pub fn new(rgb: &[Option<[Gray; 3]>], cameras: &[Camera], registration: Registration) -> Self {
+        let present: Vec<usize> = (0..cameras.len().min(rgb.len()))
+            .filter(|&k| rgb[k].is_some())
+            .collect();
+        let find = |row: usize, col: Option<usize>| {
+            col.and_then(|col| {
+                present
+                    .iter()
+                    .position(|&k| cameras[k].row == row && cameras[k].col == col)
+            })
+        };
+        let views = present
+            .iter()
+            .filter_map(|&k| {
+                let planes = rgb[k].clone()?;
+                let cam = cameras[k];
+                let reg = match registration {
+                    Registration::HighPass => {
+                        vec![normalized_high_pass(&gray_of(&planes), HIGH_PASS_RADIUS)]
+                    }
+                    Registration::Intensity => {
+                        planes.iter().map(|p| divide_gain(p, &cam)).collect()
+                    }
+                };
+                Some(View {
+                    camera: cam,
+                    rgb: planes,
+                    reg,
+                    left: find(cam.row, cam.col.checked_sub(1)),
+                    right: find(cam.row, Some(cam.col + 1)),
+                })
+            })
+            .collect();
+        Self { views }
+    }
+
+    /// Indices of the views that see object point `(x, y)` on the focal plane.
+    pub fn seeing(&self, x: f64, y: f64) -> Vec<usize> {
+        (0..self.views.len())
+            .filter(|&k| {
+                let v = &self.views[k];
+                let (u, w) = v.camera.project(x, y, 0.0);
+                u >= 0.0 && w >= 0.0 && u < v.width() as f64 && w < v.height() as f64
+            })
+            .collect()
+    }
+}
+
+/// Luminance from RGB planes: `(R + 2G + B) / 4`, as the 2 x 2 Bayer mean gives.
+pub fn gray_of(planes: &[Gray; 3]) -> Gray {
+    let mut g = planes[1].clone();
+    for (i, v) in g.data.iter_mut().enumerate() {
+        *v = 0.25 * (planes[0].data[i] + 2.0 * *v + planes[2].data[i]);
+    }
+    g
+}
+
+fn divide_gain(plane: &Gray, cam: &Camera) -> Gray {
+    let mut out = plane.clone();
+    for y in 0..plane.height {
+        for x in 0..plane.width {
+            let g = cam.gain(x as f64 + 0.5, y as f64 + 0.5).max(0.2) as f32;
+            out.data[y * plane.width + x] /= g;
+        }
+    }
+    out
+}
+
+/// A rectangle of one view's pixels, ready for the network and the loss.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Crop {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// The 9 input channels, channel-major (`[9, height, width]`).
+    pub input: Vec<f32>,
+    /// Registration channels, pixel-major (`[height * width, channels]`).
+    pub reg: Vec<f32>,
+    /// Composite `x` of each pixel on the focal plane, composite pixels.
+    pub flat_x: Vec<f32>,
+    /// Composite `y` on the focal plane.
+    pub flat_y: Vec<f32>,
+    /// Composite `x` moved per millimetre of height (toward the vanishing point).
+    pub shift_x: Vec<f32>,
+    /// Composite `y` moved per millimetre.
+    pub shift_y: Vec<f32>,
+    /// Own green channel (for the background-support mask).
+    pub green: Vec<f32>,
+}
+
+impl FrameViews {
+    /// The crop of view `k` with top-left pixel `(x0, y0)` and size `width x height` (inside
+    /// the frame), its positions on `canvas`.
+    pub fn crop(
+        &self,
+        k: usize,
+        (x0, y0): (usize, usize),
+        (width, height): (usize, usize),
+        canvas: &Canvas,
+    ) -> Crop {
+        let v = &self.views[k];
+        let n = width * height;
+        let channels = v.reg.len();
+        let mut c = Crop {
+            width,
+            height,
+            input: vec![0.0; 9 * n],
+            reg: vec![0.0; channels * n],
+            flat_x: vec![0.0; n],
+            flat_y: vec![0.0; n],
+            shift_x: vec![0.0; n],
+            shift_y: vec![0.0; n],
+            green: vec![0.0; n],
+        };
+        let lens = v.camera.lens();
+        let neighbours = [v.left, v.right];
+        for j in 0..height {
+            for i in 0..width {
+                let (px, py) = (x0 + i, y0 + j);
+                let p = j * width + i;
+                let (u, w) = (px as f64 + 0.5, py as f64 + 0.5);
+                let q = v.camera.to_plane(u, w);
+                let (cx, cy) = canvas.to_canvas(q[0], q[1]);
+                c.flat_x[p] = cx as f32;
+                c.flat_y[p] = cy as f32;
+                let s = 1.0 / (lens[2] * canvas.pixel_mm);
+                c.shift_x[p] = ((lens[0] - q[0]) * s) as f32;
+                c.shift_y[p] = ((lens[1] - q[1]) * s) as f32;
+                let idx = py * v.width() + px;
+                for ch in 0..3 {
+                    c.input[ch * n + p] = v.rgb[ch].data[idx];
+                }
+                c.green[p] = v.rgb[1].data[idx];
+                for (ch, r) in v.reg.iter().enumerate() {
+                    c.reg[p * channels + ch] = r.data[idx];
+                }
+                for (slot, nb) in neighbours.iter().enumerate() {
+                    let Some(nb) = nb.map(|m| &self.views[m]) else {
+                        continue;
+                    };
+                    let (nu, nv) = nb.camera.project(q[0], q[1], 0.0);
+                    for ch in 0..3 {
+                        if let Some(val) = nb.rgb[ch].sample(nu, nv) {
+                            c.input[(3 + 3 * slot + ch) * n + p] = val;
+                        }
+                    }
+                }
+            }
+        }
+        c
+    }
+}

@@ -1,0 +1,70 @@
+//! The CNN height method on simulated gauge blocks at 4x (the 230 fps preset), with the
+//! simulator's geometry, trained for a few steps on 2 CPU cores.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use common::{blocks_of, capture, oracle_cameras};
+use recon::canvas::Canvas;
+use recon::cnn::train::{self, TrainConfig};
+use recon::cnn::{self, Model};
+use recon::evaluate;
+
+fn env(name: &str, default: usize) -> usize {
+    std::env::var(name)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
+#[test]
+fn cnn_heights_of_gauge_blocks_at_4x() {
+    let c = capture("230fps", 2, 3, "gauge-blocks", 1);
+    let cams = oracle_cameras(&c);
+    let canvas = Canvas::covering(&cams);
+    let device = cnn::device(false).unwrap();
+    let mut config = TrainConfig {
+        patch: env("PATCH", 64),
+        patches: env("PATCHES", 2),
+        ..TrainConfig::default()
+    };
+    config.rounds[0].steps = env("STEPS", 100);
+    config.rounds[0].weights.lambda_height = env("LAMBDA", 1) as f64;
+    let t = std::time::Instant::now();
+    let model = train::train(std::slice::from_ref(&c.rgb), &cams, &config, &device, &mut |r| {
+        if r.step % 10 == 0 {
+            eprintln!(
+                "step {} reg {:.4} h {:.5} views {} {:.2}s",
+                r.step, r.registration, r.height, r.views, r.seconds
+            );
+        }
+    })
+    .unwrap();
+    eprintln!("training: {:?}", t.elapsed());
+    let t = std::time::Instant::now();
+    let hm = model.infer(&c.rgb, &cams, &canvas, &device);
+    eprintln!(
+        "inference: {:?} for {}x{}",
+        t.elapsed(),
+        canvas.width,
+        canvas.height
+    );
+    if let Ok(path) = std::env::var("DUMP") {
+        let bytes: Vec<u8> = hm
+            .height
+            .data
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        std::fs::write(path, bytes).unwrap();
+    }
+    let blocks = blocks_of(&c.scene);
+    let r = evaluate::gauge_blocks(&canvas, &hm.height, &|k| hm.views[k] >= 2, &blocks, 1.0);
+    eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("net.bpk");
+    model.save(&path).unwrap();
+    let back = Model::load(&path, &device).unwrap();
+    let again = back.infer(&c.rgb, &cams, &canvas, &device);
+    assert_eq!(again.height, hm.height);
+}
