@@ -17,6 +17,7 @@
 
 pub mod acquire;
 pub mod bench;
+pub mod bench_cnn;
 pub mod demo;
 pub mod device;
 pub mod plan;

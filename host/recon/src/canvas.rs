@@ -95,6 +95,11 @@ impl Accumulator {
 
     /// Add `value` at canvas coordinates `(cx, cy)` to the 4 nearest pixels.
     pub fn splat(&mut self, cx: f64, cy: f64, value: f32) {
+        self.splat_weighted(cx, cy, value, 1.0);
+    }
+
+    /// Add `value` with confidence `weight` at `(cx, cy)` to the 4 nearest pixels.
+    pub fn splat_weighted(&mut self, cx: f64, cy: f64, value: f32, weight: f32) {
         let (x, y) = (cx - 0.5, cy - 0.5);
         let (x0, y0) = (x.floor(), y.floor());
         let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
@@ -106,6 +111,7 @@ impl Accumulator {
             (1, 1, fx * fy),
         ] {
             let (i, j) = (x0 as isize + dx, y0 as isize + dy);
+            let wt = wt * weight;
             if i >= 0 && j >= 0 && i < w && j < h && wt > 0.0 {
                 let k = j as usize * self.canvas.width + i as usize;
                 self.sum[k] += wt * value;

@@ -23,22 +23,28 @@ fn cnn_heights_of_gauge_blocks_at_4x() {
     let cams = oracle_cameras(&c);
     let canvas = Canvas::covering(&cams);
     let device = cnn::device(false).unwrap();
-    let mut config = TrainConfig {
-        patch: env("PATCH", 64),
-        patches: env("PATCHES", 2),
-        ..TrainConfig::default()
-    };
-    config.rounds[0].steps = env("STEPS", 100);
-    config.rounds[0].weights.lambda_height = env("LAMBDA", 1) as f64;
+    // The defaults a user gets (`mcam reconstruct`), unless overridden for experiments.
+    let mut config = TrainConfig::default();
+    config.patches = env("PATCHES", config.patches);
+    config.patch = env("PATCH", config.patch);
+    if let Ok(s) = std::env::var("STEPS") {
+        config = config.with_steps(s.parse().unwrap());
+    }
     let t = std::time::Instant::now();
-    let model = train::train(std::slice::from_ref(&c.rgb), &cams, &config, &device, &mut |r| {
-        if r.step % 10 == 0 {
-            eprintln!(
-                "step {} reg {:.4} h {:.5} views {} {:.2}s",
-                r.step, r.registration, r.height, r.views, r.seconds
-            );
-        }
-    })
+    let model = train::train(
+        std::slice::from_ref(&c.rgb),
+        &cams,
+        &config,
+        &device,
+        &mut |r| {
+            if r.step % 10 == 0 {
+                eprintln!(
+                    "step {} reg {:.4} h {:.5} views {} {:.2}s",
+                    r.step, r.registration, r.height, r.views, r.seconds
+                );
+            }
+        },
+    )
     .unwrap();
     eprintln!("training: {:?}", t.elapsed());
     let t = std::time::Instant::now();
@@ -61,6 +67,11 @@ fn cnn_heights_of_gauge_blocks_at_4x() {
     let blocks = blocks_of(&c.scene);
     let r = evaluate::gauge_blocks(&canvas, &hm.height, &|k| hm.views[k] >= 2, &blocks, 1.0);
     eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
+    // A network that learned nothing fails these: a constant height is 114 um off on average
+    // (the blocks span 1.0 to 1.4 mm) and has no step at the blocks' edges.
+    assert!(r.mean_accuracy_um < 90.0, "{r:?}");
+    assert!(r.mean_precision_um < 130.0, "{r:?}");
+    assert!(r.offset_um.abs() < 300.0, "{r:?}");
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("net.bpk");
     model.save(&path).unwrap();

@@ -24,11 +24,56 @@ enum What {
         #[arg(long)]
         json: bool,
     },
+    /// CNN training step time and inference throughput vs the direct method.
+    Cnn {
+        /// Training steps timed.
+        #[arg(long, default_value_t = 10)]
+        steps: usize,
+        /// Crop side of the training batches (a multiple of 8).
+        #[arg(long, default_value_t = 64)]
+        patch: usize,
+        /// Run on the GPU (a build with `--features wgpu`).
+        #[arg(long)]
+        gpu: bool,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// Run `mcam bench`.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     match args.what {
+        What::Cnn {
+            steps,
+            patch,
+            gpu,
+            json,
+        } => {
+            let r = host::bench_cnn::cnn(&host::bench_cnn::CnnBenchConfig { steps, patch, gpu })?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+                return Ok(());
+            }
+            if !r.optimized {
+                eprintln!(
+                    "mcam: warning: unoptimized host build; run `cargo run --release -p host -- bench cnn`"
+                );
+            }
+            println!(
+                "{}: training {:.3} s per step ({:.1} crops of {} px); inference {:.2} MP/s, direct {:.2} MP/s ({:.2} x) on a {}x{} composite",
+                r.device,
+                r.training_step_s,
+                r.crops_per_step,
+                r.patch,
+                r.inference_megapixels_per_s,
+                r.direct_megapixels_per_s,
+                r.inference_vs_direct,
+                r.composite.0,
+                r.composite.1
+            );
+            Ok(())
+        }
         What::Ingest {
             snapshots,
             repeats,

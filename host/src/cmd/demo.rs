@@ -10,6 +10,7 @@ use fpga_proto::link::fault::FaultConfig;
 use fpga_proto::synth::SynthConfig;
 use host::demo::{self, DemoConfig, DemoReport};
 use host::recon_run::{CnnOptions, Method};
+use recon::cnn::train::{Light, TrainConfig};
 
 /// Options of `mcam demo`.
 #[derive(Debug, clap::Args)]
@@ -85,11 +86,17 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 if args.steps == 0 {
                     bail!("--steps must be at least 1");
                 }
-                let mut o = CnnOptions::default();
-                if let Some(r) = o.train.rounds.first_mut() {
-                    r.steps = args.steps;
-                }
-                Method::Cnn(o)
+                // The scene says how it is lit (a real sample: the user says, `--light`).
+                let light = match sensor_sim::scene::Scene::load(&args.scene)
+                    .map(|s| s.illumination.mode)
+                {
+                    Ok(sensor_sim::scene::LightMode::Transmission) => Light::Transmission,
+                    _ => Light::Reflection,
+                };
+                Method::Cnn(CnnOptions {
+                    train: TrainConfig::for_light(light).with_steps(args.steps),
+                    ..CnnOptions::default()
+                })
             }
             m => bail!("--method must be cnn or direct, got `{m}`"),
         },

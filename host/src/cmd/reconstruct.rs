@@ -6,7 +6,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use host::recon_run::{CnnOptions, Method};
 use recon::calibrate::Calibration;
-use recon::cnn::train::TrainConfig;
+use recon::cnn::train::{Light, TrainConfig};
 use recon::direct::DirectConfig;
 
 /// Options of `mcam reconstruct`.
@@ -36,6 +36,10 @@ pub struct ReconstructArgs {
     /// Training steps.
     #[arg(long, default_value_t = 300)]
     steps: usize,
+    /// How the sample was lit: `reflection` (high-pass registration) or `transmission`
+    /// (intensity registration, bright background pinned to height 0).
+    #[arg(long, default_value = "reflection")]
+    light: String,
     /// Training crop side, camera pixels (a multiple of 8).
     #[arg(long, default_value_t = 64)]
     patch: usize,
@@ -95,16 +99,19 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
             })
         }
         "cnn" => {
-            let mut train = TrainConfig {
-                patch: args.patch,
-                ..TrainConfig::default()
-            };
             if args.steps == 0 {
                 bail!("--steps must be at least 1");
             }
-            if let Some(r) = train.rounds.first_mut() {
-                r.steps = args.steps;
+            let light = match args.light.as_str() {
+                "reflection" => Light::Reflection,
+                "transmission" => Light::Transmission,
+                l => bail!("--light must be reflection or transmission, got `{l}`"),
+            };
+            let train = TrainConfig {
+                patch: args.patch,
+                ..TrainConfig::for_light(light)
             }
+            .with_steps(args.steps);
             Method::Cnn(CnnOptions {
                 model: args.model.clone(),
                 save_model: args.save_model.clone(),

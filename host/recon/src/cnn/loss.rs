@@ -14,6 +14,16 @@ use burn::tensor::{IndexingUpdateOp, TensorData};
 
 use super::views::Crop;
 
+/// How much a pixel's registration says about its height: the squared motion of its
+/// composite position per millimetre of height (composite pixels per mm), plus a floor. Pixels
+/// near their camera's vanishing point barely move with height, so their heights are guesses
+/// that other views must outvote, in the composite of heights and in the consistency target.
+pub fn confidence(lens: [f64; 3], flat: [f64; 2], pixel_mm: f64) -> f32 {
+    let s = 1.0 / (lens[2] * pixel_mm);
+    let (dx, dy) = ((lens[0] - flat[0]) * s, (lens[1] - flat[1]) * s);
+    (dx * dx + dy * dy + 0.05) as f32
+}
+
 /// Weights of the loss terms.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LossWeights {
@@ -171,18 +181,24 @@ impl Batch {
         let wd = bilinear(xd - x0.clone(), yd - y0.clone());
         let c = self.channels;
         let device = x0.device();
+        // Channels: registration, confidence x height, confidence, 1.
+        let conf = (self.shift_x.clone().inner().powi_scalar(2)
+            + self.shift_y.clone().inner().powi_scalar(2)
+            + 0.05)
+            .reshape([n, 1]);
         let values = Tensor::cat(
             vec![
                 self.reg.clone().inner(),
-                h.clone().detach().inner().reshape([n, 1]),
+                h.clone().detach().inner().reshape([n, 1]) * conf.clone(),
+                conf,
                 Tensor::<2>::ones([n, 1], &device),
             ],
             1,
         ) * inside.clone().reshape([n, 1]);
         let splat = |cells: usize, idx: &[Tensor<1, Int>; 4]| {
-            let mut acc = Tensor::<2>::zeros([cells, c + 2], &device);
+            let mut acc = Tensor::<2>::zeros([cells, c + 3], &device);
             for k in 0..4 {
-                let index = idx[k].clone().reshape([n, 1]).repeat_dim(1, c + 2);
+                let index = idx[k].clone().reshape([n, 1]).repeat_dim(1, c + 3);
                 acc = acc.scatter(
                     0,
                     index,
@@ -202,9 +218,12 @@ impl Batch {
         for k in 0..4 {
             let others =
                 all.clone().select(0, shared[k].clone()) - mine.clone().select(0, own[k].clone());
-            let weight = others.clone().narrow(1, c + 1, 1);
+            let weight = others.clone().narrow(1, c + 2, 1);
             let valid = weight.clone().greater_elem(0.05).float();
-            let cell = others.narrow(1, 0, c + 1) / weight.clamp_min(1e-6);
+            let reg = others.clone().narrow(1, 0, c) / weight.clamp_min(1e-6);
+            let height =
+                others.clone().narrow(1, c, 1) / others.narrow(1, c + 1, 1).clamp_min(1e-6);
+            let cell = Tensor::cat(vec![reg, height], 1);
             let wk = w[k].clone() * valid.reshape([n]);
             num = num + cell * wk.clone().reshape([n, 1]);
             den = den + wk;

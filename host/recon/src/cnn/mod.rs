@@ -3,7 +3,7 @@
 //! as if the sample were flat, to a height per pixel; it is trained on random patches with the
 //! registration of overlapping views as the only supervision, then applied non-iteratively to
 //! every camera of every frame; the per-camera heights are backprojected (through themselves)
-//! into the composite.
+//! into the composite, each weighted by its parallax (see [`loss::confidence`]).
 //!
 //! - [`net`]: the network.
 //! - [`views`]: the CPU-side preparation of inputs and geometry.
@@ -155,7 +155,7 @@ impl Model {
         canvas: &Canvas,
         device: &Device,
     ) -> HeightMap {
-        let frame = FrameViews::new(rgb, cameras, Registration::HighPass);
+        let frame = FrameViews::new(rgb, cameras, Registration::HighPass, 0);
         let mut acc = Accumulator::new(*canvas);
         for k in 0..frame.views.len() {
             let hk = self.view_heights(&frame, k, device);
@@ -163,9 +163,11 @@ impl Model {
             for y in 0..hk.height {
                 for x in 0..hk.width {
                     let h = hk.data[y * hk.width + x];
-                    let p = cam.unproject(x as f64 + 0.5, y as f64 + 0.5, f64::from(h));
+                    let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
+                    let p = cam.unproject(u, v, f64::from(h));
                     let (cx, cy) = canvas.to_canvas(p[0], p[1]);
-                    acc.splat(cx, cy, h);
+                    let q = cam.to_plane(u, v);
+                    acc.splat_weighted(cx, cy, h, loss::confidence(cam.lens(), q, canvas.pixel_mm));
                 }
             }
         }

@@ -27,6 +27,10 @@ pub struct Round {
     pub steps: usize,
     /// What the registration compares.
     pub registration: Registration,
+    /// Box-blur radius of the registration channels, in pixels of the 4x readout (scaled to
+    /// the readout trained on: a wider basin of convergence for the first round, where
+    /// disparities are several pixels; 0 for full detail).
+    pub blur: usize,
     /// Loss weights.
     pub weights: LossWeights,
 }
@@ -53,23 +57,75 @@ pub struct TrainConfig {
 }
 
 impl Default for TrainConfig {
-    /// 64-pixel crops, 2 patches per batch, Adam from 1e-3 to 1e-4 clipped at 10, one round
-    /// of 300 high-pass steps.
+    /// 64-pixel crops, 4 patches per batch, Adam from 1e-3 to 1e-4 clipped at 10; 100
+    /// high-pass steps on registration channels blurred over 5 x 5 pixels, then 200 sharp.
     fn default() -> Self {
         Self {
             net: NetConfig::default(),
             patch: 64,
-            patches: 2,
+            patches: 4,
             learning_rate: 1e-3,
             final_learning_rate: 1e-4,
             clip_norm: 10.0,
-            rounds: vec![Round {
-                steps: 300,
-                registration: Registration::HighPass,
-                weights: LossWeights::default(),
-            }],
+            rounds: vec![
+                Round {
+                    steps: 100,
+                    registration: Registration::HighPass,
+                    blur: 2,
+                    weights: LossWeights::default(),
+                },
+                Round {
+                    steps: 200,
+                    registration: Registration::HighPass,
+                    blur: 0,
+                    weights: LossWeights::default(),
+                },
+            ],
             seed: 1,
         }
+    }
+}
+
+/// How the sample is lit, which decides what the registration compares.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Light {
+    /// Reflection (epi-illumination): gauge blocks, ants, flies. Two rounds on the normalized
+    /// high-pass (blurred, then sharp).
+    Reflection,
+    /// Transmission (back-lit): zebrafish on a diffuser. Intensity registration with the
+    /// cameras' gains divided out, and background support: bright pixels pinned to height 0.
+    Transmission,
+}
+
+impl TrainConfig {
+    /// The default training for `light`.
+    pub fn for_light(light: Light) -> Self {
+        let mut c = Self::default();
+        if light == Light::Transmission {
+            for r in &mut c.rounds {
+                r.registration = Registration::Intensity;
+                r.weights.lambda_support = 1.0;
+            }
+        }
+        c
+    }
+
+    /// The same training with `steps` in all, spread over the rounds in their proportions.
+    #[must_use]
+    pub fn with_steps(mut self, steps: usize) -> Self {
+        let total = self.rounds.iter().map(|r| r.steps).sum::<usize>().max(1);
+        let mut left = steps;
+        let n = self.rounds.len();
+        for (k, r) in self.rounds.iter_mut().enumerate() {
+            r.steps = if k + 1 == n {
+                left
+            } else {
+                (steps * r.steps / total).min(left)
+            };
+            left -= r.steps;
+        }
+        self
     }
 }
 
@@ -161,6 +217,9 @@ pub fn train(
         return Err(CnnError::Config("no frames to train on".into()));
     }
     let canvas = Canvas::covering(cameras);
+    let downsample = cameras
+        .first()
+        .map_or(4, |c| c.instrument.downsample.clamp(1, 4) as usize);
     let device = device.clone().autodiff();
     device.seed(config.seed);
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
@@ -181,7 +240,7 @@ pub fn train(
     for round in &config.rounds {
         let prepared: Vec<FrameViews> = frames
             .iter()
-            .map(|f| FrameViews::new(f, cameras, round.registration))
+            .map(|f| FrameViews::new(f, cameras, round.registration, round.blur * 4 / downsample))
             .collect();
         let visits: Vec<Vec<(f64, f64)>> =
             prepared.iter().map(|f| visitation(f, &canvas, 8)).collect();

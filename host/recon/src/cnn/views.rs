@@ -7,7 +7,7 @@
 
 use crate::camera::Camera;
 use crate::canvas::Canvas;
-use crate::image::{Gray, normalized_high_pass};
+use crate::image::{Gray, box_mean, normalized_high_pass};
 
 /// What the registration loss compares between views.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -69,8 +69,13 @@ const HIGH_PASS_RADIUS: usize = 4;
 
 impl FrameViews {
     /// The views of one frame: `rgb[k]` is camera `cameras[k]`'s demosaiced planes (`None` when
-    /// missing).
-    pub fn new(rgb: &[Option<[Gray; 3]>], cameras: &[Camera], registration: Registration) -> Self {
+    /// missing); the registration channels box-blurred over `(2 blur + 1)^2` pixels.
+    pub fn new(
+        rgb: &[Option<[Gray; 3]>],
+        cameras: &[Camera],
+        registration: Registration,
+        blur: usize,
+    ) -> Self {
         let present: Vec<usize> = (0..cameras.len().min(rgb.len()))
             .filter(|&k| rgb[k].is_some())
             .collect();
@@ -93,6 +98,11 @@ impl FrameViews {
                     Registration::Intensity => {
                         planes.iter().map(|p| divide_gain(p, &cam)).collect()
                     }
+                };
+                let reg = if blur > 0 {
+                    reg.iter().map(|g| box_mean(g, blur)).collect()
+                } else {
+                    reg
                 };
                 Some(View {
                     camera: cam,
