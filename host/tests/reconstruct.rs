@@ -96,12 +96,22 @@ fn calibrate_train_save_load_and_evaluate_on_the_simulator() {
     assert_eq!(ea["frames"], eb["frames"]);
 }
 
+/// `args` exit 1 with one line of stderr containing `needle`.
+fn fails_with(args: &[String], needle: &str) {
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = mcam(&refs);
+    assert_eq!(out.status.code(), Some(1), "{args:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(needle), "{args:?}: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+}
+
 #[test]
 fn bad_reconstruction_arguments_fail_in_one_line() {
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
     acquire("gauge-blocks", &dir.path().join("run.zarr"));
-    // A calibration of the nominal instrument is enough to reach the argument checks.
+    // Argument checks come first: no calibration exists yet.
     std::fs::write(dir.path().join("junk.bpk"), b"not a network").unwrap();
     let base = |extra: &[&str]| {
         let mut v: Vec<String> = [
@@ -128,12 +138,7 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
         (base(&["--train-frames", "x"]), "is not a frame number"),
         (base(&[]), "cannot read"),
     ] {
-        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-        let out = mcam(&refs);
-        assert_eq!(out.status.code(), Some(1), "{args:?}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains(needle), "{args:?}: {err}");
-        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        fails_with(&args, needle);
     }
     // With a calibration in place: problems of the model and the training settings.
     let target = dir.path().join("target.zarr");
@@ -154,12 +159,7 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
         ),
         (base(&["--patch", "60"]), "not a multiple of 2^depth = 8"),
     ] {
-        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-        let out = mcam(&refs);
-        assert_eq!(out.status.code(), Some(1), "{args:?}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains(needle), "{args:?}: {err}");
-        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        fails_with(&args, needle);
         assert!(!dir.path().join("r.zarr").exists(), "{args:?} left a store");
     }
 }
