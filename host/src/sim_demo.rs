@@ -3,8 +3,9 @@
 //! scene), identify the sensors, plan and apply a preset over the control link, acquire
 //! snapshots through the tokio pipeline into a Zarr store, and write a debayered PNG preview
 //! of every camera's last frame. Then (unless turned off) acquire the calibration target with
-//! the same instrument, calibrate, reconstruct heights and composites of the run, write their
-//! previews, and evaluate the gauge blocks against the simulator's truth.
+//! the same instrument, calibrate, reconstruct heights and composites of the run (training the
+//! height CNN on it, or with the direct search), write their previews, and evaluate the gauge
+//! blocks against the simulator's truth.
 //!
 //! This is what `mcam demo` runs.
 
