@@ -14,15 +14,16 @@ use burn::tensor::{IndexingUpdateOp, TensorData};
 
 use super::views::Crop;
 
-/// How much a pixel's registration says about its height: the squared motion of its
-/// composite position per millimetre of height (composite pixels per mm), plus a floor. Pixels
-/// near their camera's vanishing point barely move with height, so their heights are guesses
-/// that other views must outvote, in the composite of heights and in the consistency target.
-pub fn confidence(lens: [f64; 3], flat: [f64; 2], pixel_mm: f64) -> f32 {
-    let s = 1.0 / (lens[2] * pixel_mm);
-    let (dx, dy) = ((lens[0] - flat[0]) * s, (lens[1] - flat[1]) * s);
-    (dx * dx + dy * dy + 0.05) as f32
+/// How much a pixel's registration says about its height, from its shift (composite pixels
+/// per millimetre of height): the squared shift plus a floor. Pixels near their camera's
+/// vanishing point barely move with height, so their heights are guesses that other views must
+/// outvote, in the composite of heights and in the consistency target.
+pub fn confidence(shift_x: f32, shift_y: f32) -> f32 {
+    shift_x * shift_x + shift_y * shift_y + CONFIDENCE_FLOOR
 }
+
+/// The floor of [`confidence`].
+const CONFIDENCE_FLOOR: f32 = 0.05;
 
 /// Weights of the loss terms.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -184,7 +185,7 @@ impl Batch {
         // Channels: registration, confidence x height, confidence, 1.
         let conf = (self.shift_x.clone().inner().powi_scalar(2)
             + self.shift_y.clone().inner().powi_scalar(2)
-            + 0.05)
+            + CONFIDENCE_FLOOR)
             .reshape([n, 1]);
         let values = Tensor::cat(
             vec![

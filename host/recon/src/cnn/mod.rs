@@ -121,12 +121,19 @@ impl Model {
         })
     }
 
-    /// Heights (mm) of every pixel of view `k` of `frame`, row-major.
-    pub fn view_heights(&self, frame: &FrameViews, k: usize, device: &Device) -> Gray {
+    /// Heights (mm) of every pixel of view `k` of `frame` (row-major), and the crop they
+    /// came from (its geometry on `canvas`).
+    pub fn view_heights(
+        &self,
+        frame: &FrameViews,
+        k: usize,
+        canvas: &Canvas,
+        device: &Device,
+    ) -> (Gray, views::Crop) {
         let v = &frame.views[k];
         let (w, h) = (v.width(), v.height());
         let (pw, ph) = self.config.padded(w, h);
-        let crop = frame.crop(k, (0, 0), (w, h), &Canvas::covering(&[v.camera]));
+        let crop = frame.crop(k, (0, 0), (w, h), canvas);
         let mut input = vec![0f32; 9 * pw * ph];
         for ch in 0..9 {
             for y in 0..h {
@@ -143,11 +150,12 @@ impl Model {
                 g.data[y * w..(y + 1) * w].copy_from_slice(&values[y * pw..y * pw + w]);
             }
         }
-        g
+        (g, crop)
     }
 
     /// The height map of one frame on `canvas`: every camera's heights backprojected through
-    /// themselves and averaged where views overlap.
+    /// themselves (Eq. 2: `flat + h * shift`) and averaged where views overlap, weighted by
+    /// [`loss::confidence`].
     pub fn infer(
         &self,
         rgb: &[Option<[Gray; 3]>],
@@ -158,17 +166,12 @@ impl Model {
         let frame = FrameViews::new(rgb, cameras, Registration::HighPass, 0);
         let mut acc = Accumulator::new(*canvas);
         for k in 0..frame.views.len() {
-            let hk = self.view_heights(&frame, k, device);
-            let cam = &frame.views[k].camera;
-            for y in 0..hk.height {
-                for x in 0..hk.width {
-                    let h = hk.data[y * hk.width + x];
-                    let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
-                    let p = cam.unproject(u, v, f64::from(h));
-                    let (cx, cy) = canvas.to_canvas(p[0], p[1]);
-                    let q = cam.to_plane(u, v);
-                    acc.splat_weighted(cx, cy, h, loss::confidence(cam.lens(), q, canvas.pixel_mm));
-                }
+            let (hk, crop) = self.view_heights(&frame, k, canvas, device);
+            for (p, &h) in hk.data.iter().enumerate() {
+                let (sx, sy) = (crop.shift_x[p], crop.shift_y[p]);
+                let cx = f64::from(crop.flat_x[p] + sx * h);
+                let cy = f64::from(crop.flat_y[p] + sy * h);
+                acc.splat_weighted(cx, cy, h, loss::confidence(sx, sy));
             }
         }
         let (height, _) = acc.finish();
