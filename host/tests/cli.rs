@@ -2,14 +2,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
 
-use std::process::Command;
+mod common;
 
-fn mcam(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_mcam"))
-        .args(args)
-        .output()
-        .expect("mcam runs")
-}
+use common::mcam;
 
 #[test]
 fn version_and_help() {

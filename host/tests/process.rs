@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
 use bytes::Bytes;
-use common::{Store, pattern, python_check};
+use common::{Store, mcam_json as mcam, pattern, python_check};
 use fpga_proto::decoder::decode_all;
 use fpga_proto::wire::stream::{PacketType, packet_len};
 use serde_json::{Value, json};
@@ -62,19 +62,6 @@ fn spawn_shim(dir: &Path, grid: &str) -> Shim {
             stream.display()
         ),
     }
-}
-
-fn mcam(args: &[&str]) -> Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_mcam"))
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "mcam {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 #[test]

@@ -4,25 +4,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
 
+mod common;
+
 use std::path::Path;
-use std::process::Command;
 
-fn mcam(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_mcam"))
-        .args(args)
-        .output()
-        .expect("mcam runs")
-}
-
-fn ok_json(args: &[&str]) -> serde_json::Value {
-    let out = mcam(args);
-    assert!(
-        out.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("JSON")
-}
+use common::{mcam, mcam_json as ok_json};
 
 fn acquire(scene: &str, out: &Path) {
     let uri = format!("sim?cameras=1x3&scene={scene}");

@@ -1,4 +1,4 @@
-//! Helpers shared by the host's integration tests: reading stores back, the simulator's test
+//! Helpers shared by the host's integration tests: running `mcam`, reading stores back, the simulator's test
 //! pattern restated, and the Python read check.
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
@@ -8,6 +8,25 @@ use std::sync::Arc;
 
 use zarrs::array::Array;
 use zarrs::filesystem::FilesystemStore;
+
+/// Run the `mcam` binary built for these tests.
+pub fn mcam(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_mcam"))
+        .args(args)
+        .output()
+        .expect("mcam runs")
+}
+
+/// Run `mcam`, require success, and parse its JSON output.
+pub fn mcam_json(args: &[&str]) -> serde_json::Value {
+    let out = mcam(args);
+    assert!(
+        out.status.success(),
+        "mcam {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON")
+}
 
 /// The firmware's cheap pattern, restated: camera c, output row r, column x.
 pub fn pattern(camera: usize, row: usize, x: usize) -> u8 {
