@@ -14,12 +14,16 @@
 //!   synthetic link with fault injection).
 //!
 //! - [`recon_run`] and [`preview`]: calibration, reconstruction and evaluation on stores.
+//! - [`instrument_file`] and [`import`]: recordings `mcam` did not capture (netCDF or Zarr,
+//!   with an instrument description), turned into stores the reconstruction reads.
 
 pub mod acquire;
 pub mod bench;
 pub mod bench_cnn;
 pub mod demo;
 pub mod device;
+pub mod import;
+pub mod instrument_file;
 pub mod plan;
 pub mod preview;
 pub mod recon_run;

@@ -170,3 +170,61 @@ pub fn height_png(path: &Path, heights: &Gray, views: &[u8]) -> Result<(), Strin
     );
     write_rgb(path, w, h, &rgb)
 }
+
+/// The gauge-block segmentation for a person to check: the height map in grey, the background
+/// tinted blue, each block in its own colour with its nominal height written on it, edges and
+/// unevaluated points dark.
+pub fn segmentation_png(
+    path: &Path,
+    heights: &Gray,
+    seg: &recon::segment::Segmentation,
+) -> Result<(), String> {
+    use recon::segment::Label;
+    const COLOURS: [[u8; 3]; 8] = [
+        [230, 25, 75],
+        [60, 180, 75],
+        [255, 225, 25],
+        [245, 130, 48],
+        [145, 30, 180],
+        [70, 240, 240],
+        [240, 50, 230],
+        [210, 245, 60],
+    ];
+    let (w, h) = (seg.width, seg.height);
+    let finite: Vec<f32> = heights
+        .data
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .collect();
+    let (lo, hi) = stretch(finite);
+    let hi = hi.max(lo + 1e-3);
+    let mut rgb = vec![0u8; w * h * 3];
+    let mut sums = vec![(0usize, 0usize, 0usize); seg.report.gauge_blocks.len()];
+    for k in 0..w * h {
+        let g = ((heights.data[k] - lo) / (hi - lo)).clamp(0.0, 1.0);
+        let g = if g.is_finite() { g } else { 0.0 };
+        let c = match seg.labels[k] {
+            Label::None => [(g * 60.0) as u8; 3],
+            Label::Background => [(g * 80.0) as u8, (g * 80.0) as u8, 90 + (g * 120.0) as u8],
+            Label::Block(b) => {
+                let s = &mut sums[b];
+                *s = (s.0 + k % w, s.1 + k / w, s.2 + 1);
+                let base = COLOURS[b % COLOURS.len()];
+                base.map(|v| (f32::from(v) * (0.6 + 0.4 * g)) as u8)
+            }
+        };
+        rgb[k * 3..k * 3 + 3].copy_from_slice(&c);
+    }
+    for (b, (sx, sy, n)) in sums.iter().enumerate() {
+        if *n > 0 {
+            let nominal = seg
+                .report
+                .gauge_blocks
+                .get(b + 1)
+                .map_or(0.0, |r| r.nominal_mm);
+            text(&mut rgb, w, sx / n, sy / n, &format!("{nominal:.2}"), 2);
+        }
+    }
+    write_rgb(path, w, h, &rgb)
+}

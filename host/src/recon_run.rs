@@ -77,10 +77,11 @@ pub fn calibrate(path: &Path, frame: Option<u64>) -> Result<Calibration, ReconEr
     }
     let images: Vec<Gray> = images.into_iter().flatten().collect();
     let instrument = run.instrument()?;
-    Ok(recon::calibrate::calibrate(
+    Ok(recon::calibrate::calibrate_from(
         &instrument,
         &images,
         &CalibrateConfig::default(),
+        &run.initial_cameras(),
     ))
 }
 
@@ -495,7 +496,7 @@ pub fn evaluate(recon_path: &Path, truth_path: &Path) -> Result<Evaluation, Reco
         .and_then(|g| g.get("scene"))
         .ok_or_else(|| {
             ReconError::Input(format!(
-                "{} has no simulator ground truth (real data: gauge evaluation without truth is not built yet)",
+                "{} has no simulator ground truth (for real gauge blocks use --gauge-heights)",
                 truth_path.display()
             ))
         })?;
@@ -573,4 +574,113 @@ pub fn evaluate(recon_path: &Path, truth_path: &Path) -> Result<Evaluation, Reco
         registration_rms_px,
         frames: out,
     })
+}
+
+/// The gauge blocks of one reconstructed frame, found without ground truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct FrameGauges {
+    /// Frame of the reconstruction.
+    pub frame: u64,
+    /// The height separating background from blocks, mm.
+    pub threshold_mm: f64,
+    /// Raised regions that were not taken as blocks, pixels each.
+    pub ignored_regions: Vec<usize>,
+    /// Table S1.
+    pub gauge: GaugeReport,
+    /// The segmentation preview, when asked for.
+    pub png: Option<PathBuf>,
+}
+
+/// How blocks are found without ground truth.
+#[derive(Debug, Clone)]
+pub struct GaugeOptions {
+    /// The blocks' nominal heights, mm (any order; assigned by rank).
+    pub heights_mm: Vec<f64>,
+    /// Edge erosion, mm (the ground-truth evaluation's margin).
+    pub margin_mm: f64,
+    /// Smallest block interior kept, mm^2.
+    pub min_area_mm2: f64,
+    /// Write `segmentation-FFFF.png` previews here.
+    pub png_dir: Option<PathBuf>,
+}
+
+/// Evaluate the gauge blocks of every frame of the reconstruction at `recon_path` without
+/// ground truth: segment each height map ([`recon::segment`]) and report Table S1.
+pub fn evaluate_gauges(
+    recon_path: &Path,
+    options: &GaugeOptions,
+) -> Result<Vec<FrameGauges>, ReconError> {
+    let (canvas, height, views) = open_recon(recon_path)?;
+    let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
+    let erode_px = (options.margin_mm / canvas.pixel_mm).round().max(0.0) as usize;
+    let min_area_px = (options.min_area_mm2 / (canvas.pixel_mm * canvas.pixel_mm)).ceil() as usize;
+    if let Some(d) = &options.png_dir {
+        std::fs::create_dir_all(d).map_err(|e| file_err(d, e))?;
+    }
+    let mut out = Vec::new();
+    for f in 0..height.shape()[0] {
+        let data: Vec<f32> = height
+            .retrieve_chunk(&[f, 0, 0])
+            .map_err(|e| file_err(recon_path, e))?;
+        let hm = Gray {
+            width: canvas.width,
+            height: canvas.height,
+            data,
+        };
+        let seg = recon::segment::gauge_blocks(
+            &hm,
+            &valid,
+            &options.heights_mm,
+            erode_px,
+            min_area_px.max(1),
+        )
+        .map_err(|e| ReconError::Input(format!("frame {f}: {e}")))?;
+        let png = match &options.png_dir {
+            Some(d) => {
+                let p = d.join(format!("segmentation-{f:04}.png"));
+                crate::preview::segmentation_png(&p, &hm, &seg).map_err(|e| file_err(&p, e))?;
+                Some(p)
+            }
+            None => None,
+        };
+        out.push(FrameGauges {
+            frame: f,
+            threshold_mm: seg.threshold_mm,
+            ignored_regions: seg.ignored_regions,
+            gauge: seg.report,
+            png,
+        });
+    }
+    Ok(out)
+}
+
+/// A reconstruction's canvas, `height` array and `views` (cameras per composite point).
+fn open_recon(recon_path: &Path) -> Result<(Canvas, Array<FilesystemStore>, Vec<u8>), ReconError> {
+    let root = std::fs::read_to_string(recon_path.join("zarr.json"))
+        .map_err(|e| file_err(recon_path, e))?;
+    let root: Value = serde_json::from_str(&root).map_err(|e| file_err(recon_path, e))?;
+    let canvas: Canvas = root
+        .get("attributes")
+        .and_then(|a| a.get("recon"))
+        .and_then(|r| r.get("canvas"))
+        .and_then(|c| serde_json::from_value(c.clone()).ok())
+        .ok_or_else(|| {
+            ReconError::Input(format!(
+                "{} is not a reconstruction (no canvas)",
+                recon_path.display()
+            ))
+        })?;
+    let store = Arc::new(FilesystemStore::new(recon_path).map_err(|e| file_err(recon_path, e))?);
+    let height = Array::open(store.clone(), "/height").map_err(|e| file_err(recon_path, e))?;
+    let views = Array::open(store, "/views").map_err(|e| file_err(recon_path, e))?;
+    let views: Vec<u8> = views
+        .retrieve_chunk(&[0, 0])
+        .map_err(|e| file_err(recon_path, e))?;
+    if views.len() != canvas.width * canvas.height {
+        return Err(ReconError::Input(format!(
+            "{}: views do not match the canvas",
+            recon_path.display()
+        )));
+    }
+    Ok((canvas, height, views))
 }

@@ -26,6 +26,8 @@ pub struct RunReader {
     pub width: usize,
     /// Frame height.
     pub height: usize,
+    /// The sensors' colour filter layout (RGGB unless the store names another).
+    pub bayer: recon::image::BayerPattern,
 }
 
 impl std::fmt::Debug for RunReader {
@@ -55,7 +57,13 @@ impl RunReader {
                 "raw has shape {shape:?}, not (frame, image_y, image_x, y, x)"
             )));
         };
+        let bayer = match attrs.get("bayer_pattern").and_then(Value::as_str) {
+            None => recon::image::BayerPattern::Rggb,
+            Some(name) => recon::image::BayerPattern::from_name(name)
+                .ok_or_else(|| err(&format!("unknown bayer_pattern {name:?}")))?,
+        };
         Ok(Self {
+            bayer,
             path: path.to_path_buf(),
             raw,
             complete,
@@ -104,6 +112,17 @@ impl RunReader {
             path: self.path.clone(),
             message: m.to_string(),
         };
+        // Imported stores carry the instrument description itself.
+        if let Some(v) = self.attrs.get("instrument") {
+            let ins: recon::Instrument = serde_json::from_value(v.clone())
+                .map_err(|e| err(&format!("instrument attribute: {e}")))?;
+            if (ins.rows, ins.cols) != self.grid
+                || (ins.frame.0 as usize, ins.frame.1 as usize) != (self.width, self.height)
+            {
+                return Err(err("the instrument attribute does not match the raw array"));
+            }
+            return Ok(ins);
+        }
         let plan = self
             .attrs
             .get("plan")
@@ -167,7 +186,23 @@ impl RunReader {
 
     /// Colour planes (R, G, B) of snapshot `f` by camera (`None` for incomplete cameras).
     pub fn rgb(&self, f: u64) -> Result<Vec<Option<[recon::image::Gray; 3]>>, StoreError> {
-        self.per_camera(f, recon::image::bayer_to_rgb)
+        let pattern = self.bayer;
+        self.per_camera(f, move |raw, w, h| {
+            recon::image::bayer_to_rgb_with(raw, w, h, pattern)
+        })
+    }
+
+    /// Where calibration starts for each camera (`row * cols + col`): the instrument file's
+    /// nominal offsets for imported stores, else the nominal grid (all zero).
+    pub fn initial_cameras(&self) -> Vec<recon::camera::CameraParams> {
+        let n = self.grid.0 * self.grid.1;
+        self.attrs
+            .get("initial_cameras")
+            .and_then(|v| {
+                serde_json::from_value::<Vec<recon::camera::CameraParams>>(v.clone()).ok()
+            })
+            .filter(|v| v.len() == n)
+            .unwrap_or_else(|| vec![recon::camera::CameraParams::default(); n])
     }
 
     /// The gauge blocks of the simulated scene, if the store has ground truth.

@@ -57,6 +57,16 @@ pub struct StoreConfig {
     pub attributes: Map<String, Value>,
 }
 
+/// One snapshot's per-camera bookkeeping, row-major over the grid.
+struct Bookkeeping {
+    complete: Vec<bool>,
+    rows_received: Vec<u32>,
+    start: Vec<u64>,
+    end: Vec<u64>,
+    host: Vec<u64>,
+    frame_id: u64,
+}
+
 /// A Zarr store being written, as a snapshot sink.
 pub struct ZarrSink {
     path: PathBuf,
@@ -123,6 +133,13 @@ impl ZarrSink {
         group.store_metadata().map_err(|e| err(&e))?;
         let (r, c) = (config.grid.0 as u64, config.grid.1 as u64);
         let (w, h) = (u64::from(config.width), u64::from(config.height));
+        // The sensor's colour filter layout: the simulator's RGGB unless the attributes name one.
+        let bayer = config
+            .attributes
+            .get("bayer_pattern")
+            .and_then(Value::as_str)
+            .unwrap_or("RGGB")
+            .to_string();
         let raw = ArrayBuilder::new(
             vec![0, r, c, h, w],
             vec![1, r.min(1), c.min(1), h, w],
@@ -131,7 +148,7 @@ impl ZarrSink {
         )
         .dimension_names(Some(["frame", "image_y", "image_x", "y", "x"]))
         .attributes(
-            json!({"description": "raw Bayer frames, RGGB, 8 bits", "pixel_format": "RAW8"})
+            json!({"description": format!("raw Bayer frames, {bayer}, 8 bits"), "pixel_format": "RAW8", "bayer_pattern": bayer})
                 .as_object()
                 .cloned()
                 .unwrap_or_default(),
@@ -230,6 +247,71 @@ impl ZarrSink {
             .map_err(|e| self.err(&format!("{}: {e}", dir.display())))
     }
 
+    /// Write snapshot `index`'s per-snapshot chunks (`complete` last), then grow the arrays.
+    fn write_bookkeeping(&mut self, index: u64, b: &Bookkeeping) -> Result<(), SinkError> {
+        let at = [index, 0, 0];
+        let e = |e: zarrs::array::ArrayError| SinkError(e.to_string());
+        self.per_snapshot[0]
+            .store_chunk(&at, &b.rows_received)
+            .map_err(e)?;
+        self.per_snapshot[1].store_chunk(&at, &b.start).map_err(e)?;
+        self.per_snapshot[2].store_chunk(&at, &b.end).map_err(e)?;
+        self.per_snapshot[3].store_chunk(&at, &b.host).map_err(e)?;
+        self.per_snapshot[4]
+            .store_chunk(&at, &b.complete)
+            .map_err(e)?;
+        self.frame_id
+            .store_chunk(&[index], &[b.frame_id])
+            .map_err(e)?;
+        self.grow(index + 1)?;
+        self.written = index + 1;
+        Ok(())
+    }
+
+    /// Append one snapshot of a recording made elsewhere (`mcam import`): every camera's raw
+    /// frame, row-major over the grid, each `width x height` bytes; all marked complete, with
+    /// no timestamps (zeros; the store's attributes say they are absent).
+    pub fn write_imported(&mut self, frames: &[Vec<u8>]) -> Result<(), SinkError> {
+        let (rows, cols) = self.grid;
+        let n = rows * cols;
+        let size = self.width as usize * self.height as usize;
+        if frames.len() != n {
+            return Err(self.err(&format!("{} camera frames for a grid of {n}", frames.len())));
+        }
+        let index = self.written;
+        for (c, f) in frames.iter().enumerate() {
+            if f.len() != size {
+                return Err(self.err(&format!("camera {c} has {} bytes, not {size}", f.len())));
+            }
+            let (gy, gx) = ((c / cols) as u64, (c % cols) as u64);
+            self.raw
+                .store_chunk(&[index, gy, gx, 0, 0], f)
+                .map_err(|e| SinkError(e.to_string()))?;
+        }
+        let book = Bookkeeping {
+            complete: vec![true; n],
+            rows_received: vec![self.height; n],
+            start: vec![0; n],
+            end: vec![0; n],
+            host: vec![0; n],
+            frame_id: index,
+        };
+        self.write_bookkeeping(index, &book)
+    }
+
+    /// Add `mcam` attributes and mark the store finished (`mcam import`'s end).
+    pub fn finish_with(&mut self, attrs: Map<String, Value>) -> Result<(), SinkError> {
+        let attrs_mut = self.group.attributes_mut();
+        if let Some(Value::Object(m)) = attrs_mut.get_mut("mcam") {
+            m.extend(attrs);
+        }
+        let written = self.written;
+        self.set_attrs([
+            ("frames_written", json!(written)),
+            ("finished", json!(true)),
+        ])
+    }
+
     /// Set `mcam` attributes and write the root metadata once.
     fn set_attrs<const N: usize>(&mut self, kv: [(&str, Value); N]) -> Result<(), SinkError> {
         let attrs = self.group.attributes_mut();
@@ -276,23 +358,15 @@ impl SnapshotSink for ZarrSink {
             end[c] = f.end_cycle.unwrap_or(0);
             host[c] = f.host_time_ns;
         }
-        let at = [index, 0, 0];
-        let e = |e: zarrs::array::ArrayError| SinkError(e.to_string());
-        self.per_snapshot[0]
-            .store_chunk(&at, &rows_received)
-            .map_err(e)?;
-        self.per_snapshot[1].store_chunk(&at, &start).map_err(e)?;
-        self.per_snapshot[2].store_chunk(&at, &end).map_err(e)?;
-        self.per_snapshot[3].store_chunk(&at, &host).map_err(e)?;
-        self.per_snapshot[4]
-            .store_chunk(&at, &complete)
-            .map_err(e)?;
-        self.frame_id
-            .store_chunk(&[index], &[u64::from(s.frame_id)])
-            .map_err(e)?;
-        self.grow(index + 1)?;
-        self.written = index + 1;
-        Ok(())
+        let book = Bookkeeping {
+            complete,
+            rows_received,
+            start,
+            end,
+            host,
+            frame_id: u64::from(s.frame_id),
+        };
+        self.write_bookkeeping(index, &book)
     }
 
     fn finish(&mut self, stats: &AcquireStats) -> Result<(), SinkError> {

@@ -149,3 +149,66 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
         assert!(!dir.path().join("r.zarr").exists(), "{args:?} left a store");
     }
 }
+
+/// On a simulated gauge-block run, the evaluation without ground truth (`--gauge-heights`:
+/// blocks found in the height map, matched by rank) agrees with the ground-truth evaluation.
+#[test]
+fn gauge_heights_agree_with_the_ground_truth_on_the_simulator() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    acquire("calibration-target", &dir.path().join("target.zarr"));
+    acquire("gauge-blocks", &dir.path().join("run.zarr"));
+    ok_json(&[
+        "calibrate",
+        &p("target.zarr"),
+        "--out",
+        &p("calib.json"),
+        "--json",
+    ]);
+    ok_json(&[
+        "reconstruct",
+        &p("run.zarr"),
+        "--calibration",
+        &p("calib.json"),
+        "--out",
+        &p("r.zarr"),
+        "--method",
+        "direct",
+        "--json",
+    ]);
+    let truth = ok_json(&[
+        "evaluate",
+        &p("r.zarr"),
+        "--truth",
+        &p("run.zarr"),
+        "--json",
+    ]);
+    let found = ok_json(&[
+        "evaluate",
+        &p("r.zarr"),
+        "--gauge-heights",
+        "1,1.02,1.05,1.1,1.2,1.4",
+        "--png",
+        &p("png"),
+        "--json",
+    ]);
+    eprintln!("truth: {truth}\nfound: {found}");
+    let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();
+    // Measured: 68.9 / 32.9 um with the truth, 69.8 / 33.1 um without.
+    for k in ["mean_accuracy_um", "mean_precision_um"] {
+        let (a, b) = (f(&truth, k), f(&found, k));
+        assert!((a - b).abs() < 3.0, "{k}: truth {a}, found {b}");
+    }
+    let (tb, fb) = (
+        truth["gauge_blocks"].as_array().unwrap(),
+        found["gauge_blocks"].as_array().unwrap(),
+    );
+    assert_eq!(tb.len(), 7);
+    assert_eq!(fb.len(), 7);
+    for (t, b) in tb.iter().zip(fb) {
+        assert_eq!(t["nominal_mm"], b["nominal_mm"]);
+        let (a, c) = (f(t, "accuracy_um"), f(b, "accuracy_um"));
+        assert!((a - c).abs() < 10.0, "{t} vs {b}");
+    }
+    assert!(dir.path().join("png/segmentation-0000.png").is_file());
+}

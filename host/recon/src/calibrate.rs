@@ -461,13 +461,30 @@ pub fn calibrate(
     images: &[Gray],
     config: &CalibrateConfig,
 ) -> Calibration {
+    let nominal = vec![CameraParams::default(); images.len()];
+    calibrate_from(instrument, images, config, &nominal)
+}
+
+/// [`calibrate`], starting from `initial` (per camera; e.g. an instrument file's nominal
+/// offsets) instead of the nominal grid. The loss before is still the nominal grid's.
+pub fn calibrate_from(
+    instrument: &Instrument,
+    images: &[Gray],
+    config: &CalibrateConfig,
+    initial: &[CameraParams],
+) -> Calibration {
+    let initial: Vec<CameraParams> = (0..images.len())
+        .map(|i| initial.get(i).copied().unwrap_or_default())
+        .collect();
     let k = (4 / instrument.downsample.max(1)).max(1) as usize;
     let fits = images
         .iter()
         .all(|i| i.width % k == 0 && i.height % k == 0 && i.width / k > 16 && i.height / k > 16);
     if k == 1 || !fits {
-        let start = vec![CameraParams::default(); images.len()];
-        return refine(instrument, images, config, start, true);
+        let mut r = refine(instrument, images, config, initial, true);
+        let nominal = vec![CameraParams::default(); images.len()];
+        r.loss_before = stitching_loss_of(instrument, images, &nominal);
+        return r;
     }
     let coarse_ins = Instrument {
         downsample: instrument.downsample * k as u32,
@@ -475,8 +492,7 @@ pub fn calibrate(
         ..*instrument
     };
     let coarse: Vec<Gray> = images.par_iter().map(|i| bin(i, k)).collect();
-    let start = vec![CameraParams::default(); images.len()];
-    let first = refine(&coarse_ins, &coarse, config, start, true);
+    let first = refine(&coarse_ins, &coarse, config, initial, true);
     let fine = CalibrateConfig {
         levels: [1, 0, 0],
         iterations: (config.iterations / 3).max(2),

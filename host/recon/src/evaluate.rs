@@ -1,7 +1,9 @@
 //! Gauge-block accuracy and precision as the paper's Table S1 defines them: remove the one
-//! global height offset that minimizes the mean squared error over all block pixels; then per
-//! block, accuracy is |mean error| and precision the standard deviation of the heights within
-//! the block (its interior: edges are eroded so that only the flat top counts).
+//! global height offset that minimizes the mean squared error over all evaluated pixels (the
+//! blocks and the background, nominal 0); then per block and for the background, accuracy is
+//! |mean error| and precision the standard deviation of the heights (interiors only: edges are
+//! eroded so that only flat regions count). The means are over the background and the blocks,
+//! as Table S1's are. Without ground truth, [`crate::segment`] finds the blocks.
 
 use serde::Serialize;
 
@@ -46,7 +48,10 @@ pub struct GaugeReport {
 }
 
 /// Evaluate `heights` (mm, on `canvas`) at `blocks`, eroding each by `margin_mm`; pixels where
-/// `valid` is false are skipped.
+/// `valid` is false are skipped. The background (nominal 0) is every valid pixel farther than
+/// `margin_mm` from all blocks: it is the first entry of the report's blocks, as in Table S1.
+/// Points within `margin_mm` of an invalid one (the edge of what two cameras see) are left
+/// out too, as [`crate::segment::gauge_blocks`] leaves them out.
 pub fn gauge_blocks(
     canvas: &Canvas,
     heights: &Gray,
@@ -54,44 +59,63 @@ pub fn gauge_blocks(
     blocks: &[Block],
     margin_mm: f64,
 ) -> GaugeReport {
-    let samples: Vec<Vec<f64>> = blocks
-        .iter()
-        .map(|b| {
-            let mut v = Vec::new();
-            for j in 0..canvas.height {
-                for i in 0..canvas.width {
-                    let (x, y) = canvas.center(i, j);
-                    let inside = (x - b.center_mm[0]).abs() <= b.size_mm[0] / 2.0 - margin_mm
-                        && (y - b.center_mm[1]).abs() <= b.size_mm[1] / 2.0 - margin_mm;
-                    let k = j * canvas.width + i;
-                    if inside && valid(k) {
-                        v.push(f64::from(heights.data[k]));
-                    }
-                }
-            }
-            v
-        })
+    let mut samples: Vec<(f64, Vec<f64>)> = std::iter::once(0.0)
+        .chain(blocks.iter().map(|b| b.nominal_mm))
+        .map(|n| (n, Vec::new()))
         .collect();
-    // The offset minimizing the MSE over all block pixels is their mean error.
+    let r = (margin_mm / canvas.pixel_mm).round().max(0.0) as usize;
+    let inner = crate::segment::erode(
+        &(0..canvas.width * canvas.height)
+            .map(valid)
+            .collect::<Vec<_>>(),
+        canvas.width,
+        canvas.height,
+        r,
+    );
+    for j in 0..canvas.height {
+        for i in 0..canvas.width {
+            let k = j * canvas.width + i;
+            if !inner[k] {
+                continue;
+            }
+            let (x, y) = canvas.center(i, j);
+            let within = |b: &Block, m: f64| {
+                (x - b.center_mm[0]).abs() <= b.size_mm[0] / 2.0 + m
+                    && (y - b.center_mm[1]).abs() <= b.size_mm[1] / 2.0 + m
+            };
+            let h = f64::from(heights.data[k]);
+            if let Some(b) = blocks.iter().position(|b| within(b, -margin_mm)) {
+                samples[b + 1].1.push(h);
+            } else if !blocks.iter().any(|b| within(b, margin_mm)) {
+                samples[0].1.push(h);
+            }
+        }
+    }
+    report(&samples)
+}
+
+/// Table S1 from height samples grouped by nominal height (mm): the global offset minimizing
+/// the MSE over every sample, then per group |mean error| and standard deviation.
+pub fn report(samples: &[(f64, Vec<f64>)]) -> GaugeReport {
+    // The offset minimizing the MSE over all pixels is their mean error.
     let (mut sum, mut n) = (0.0, 0usize);
-    for (b, s) in blocks.iter().zip(&samples) {
-        sum += s.iter().map(|h| h - b.nominal_mm).sum::<f64>();
+    for (nominal, s) in samples {
+        sum += s.iter().map(|h| h - nominal).sum::<f64>();
         n += s.len();
     }
     let offset = if n > 0 { sum / n as f64 } else { 0.0 };
-    let results: Vec<BlockResult> = blocks
+    let results: Vec<BlockResult> = samples
         .iter()
-        .zip(&samples)
-        .map(|(b, s)| {
+        .map(|(nominal, s)| {
             let m = s.len().max(1) as f64;
             let mean = s.iter().sum::<f64>() / m;
             let var = s.iter().map(|h| (h - mean).powi(2)).sum::<f64>() / m;
             BlockResult {
-                nominal_mm: b.nominal_mm,
+                nominal_mm: *nominal,
                 accuracy_um: if s.is_empty() {
                     f64::NAN
                 } else {
-                    (mean - offset - b.nominal_mm).abs() * 1e3
+                    (mean - offset - nominal).abs() * 1e3
                 },
                 precision_um: var.sqrt() * 1e3,
                 pixels: s.len(),

@@ -109,10 +109,75 @@ pub fn normalized_high_pass(img: &Gray, r: usize) -> Gray {
     out
 }
 
+/// The colour filter layout of a Bayer sensor, named as datasheets do: the first two sites of
+/// the first row, then the first two of the second (`Gbrg`: G B G B ..., then R G R G ...).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "UPPERCASE")]
+pub enum BayerPattern {
+    /// R G / G B (the simulator's sensor).
+    #[default]
+    Rggb,
+    /// B G / G R.
+    Bggr,
+    /// G R / B G.
+    Grbg,
+    /// G B / R G.
+    Gbrg,
+}
+
+impl BayerPattern {
+    /// Every pattern.
+    pub const ALL: [Self; 4] = [Self::Rggb, Self::Bggr, Self::Grbg, Self::Gbrg];
+
+    /// The datasheet name (`"GBRG"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Rggb => "RGGB",
+            Self::Bggr => "BGGR",
+            Self::Grbg => "GRBG",
+            Self::Gbrg => "GBRG",
+        }
+    }
+
+    /// The pattern a datasheet name means (any case).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name().eq_ignore_ascii_case(name))
+    }
+
+    /// The channel (0 R, 1 G, 2 B) of the site at column `x`, row `y`.
+    pub fn channel(self, x: usize, y: usize) -> usize {
+        // Where red sits in the 2 x 2 tile; blue is diagonal to it, green elsewhere.
+        let (rx, ry) = match self {
+            Self::Rggb => (0, 0),
+            Self::Bggr => (1, 1),
+            Self::Grbg => (1, 0),
+            Self::Gbrg => (0, 1),
+        };
+        match (x % 2 == rx, y % 2 == ry) {
+            (true, true) => 0,
+            (false, false) => 2,
+            _ => 1,
+        }
+    }
+}
+
 /// The colour planes of an RGGB Bayer frame (R at even rows and columns), each at full size:
-/// every pixel's channel is the mean of that channel's sites in its 3 x 3 neighbourhood
-/// (bilinear demosaicing), scaled to 0..1.
+/// see [`bayer_to_rgb_with`].
 pub fn bayer_to_rgb(raw: &[u8], width: usize, height: usize) -> [Gray; 3] {
+    bayer_to_rgb_with(raw, width, height, BayerPattern::Rggb)
+}
+
+/// The colour planes of a Bayer frame with `pattern`, each at full size: every pixel's
+/// channel is the mean of that channel's sites in its 3 x 3 neighbourhood (bilinear
+/// demosaicing), scaled to 0..1.
+pub fn bayer_to_rgb_with(
+    raw: &[u8],
+    width: usize,
+    height: usize,
+    pattern: BayerPattern,
+) -> [Gray; 3] {
     let mut out = [
         Gray::new(width, height),
         Gray::new(width, height),
@@ -121,11 +186,7 @@ pub fn bayer_to_rgb(raw: &[u8], width: usize, height: usize) -> [Gray; 3] {
     if raw.len() < width * height {
         return out;
     }
-    let channel = |x: usize, y: usize| match (y % 2, x % 2) {
-        (0, 0) => 0,
-        (1, 1) => 2,
-        _ => 1,
-    };
+    let channel = |x: usize, y: usize| pattern.channel(x, y);
     for y in 0..height {
         for x in 0..width {
             let mut sum = [0f32; 3];
@@ -152,4 +213,54 @@ pub fn bayer_to_rgb(raw: &[u8], width: usize, height: usize) -> [Gray; 3] {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The datasheet layouts, restated as the 2 x 2 tile read row by row.
+    #[test]
+    fn bayer_patterns_match_their_names() {
+        for (p, tile) in [
+            (BayerPattern::Rggb, "RGGB"),
+            (BayerPattern::Bggr, "BGGR"),
+            (BayerPattern::Grbg, "GRBG"),
+            (BayerPattern::Gbrg, "GBRG"),
+        ] {
+            let read: String = [
+                (0, 0),
+                (1, 0),
+                (0, 1),
+                (1, 1),
+                (2, 2),
+                (3, 2),
+                (2, 3),
+                (3, 3),
+            ]
+            .iter()
+            .map(|&(x, y)| ['R', 'G', 'B'][p.channel(x, y)])
+            .collect();
+            assert_eq!(read, format!("{tile}{tile}"), "{p:?}");
+            assert_eq!(BayerPattern::from_name(&tile.to_lowercase()), Some(p));
+        }
+        assert_eq!(BayerPattern::from_name("RGBG"), None);
+    }
+
+    /// A flat colour mosaicked with any pattern comes back as that colour.
+    #[test]
+    fn demosaicing_honours_the_pattern() {
+        let rgb = [200u8, 100, 40];
+        for p in BayerPattern::ALL {
+            let raw: Vec<u8> = (0..8 * 6).map(|i| rgb[p.channel(i % 8, i / 8)]).collect();
+            let planes = bayer_to_rgb_with(&raw, 8, 6, p);
+            for (c, plane) in planes.iter().enumerate() {
+                let want = f32::from(rgb[c]) / 255.0;
+                assert!(
+                    plane.data.iter().all(|v| (v - want).abs() < 1e-6),
+                    "{p:?} {c}"
+                );
+            }
+        }
+    }
 }

@@ -11,6 +11,7 @@
 //! - [`cnn`]: the CNN height method (burn): network, patches, self-supervised loss, training.
 //! - [`direct`]: the per-frame height optimization (the baseline).
 //! - [`evaluate`]: gauge-block accuracy and precision as the paper's Table S1 defines them.
+//! - [`segment`]: the gauge blocks found in a height map without ground truth.
 
 pub mod calibrate;
 pub mod camera;
@@ -20,6 +21,7 @@ pub mod direct;
 pub mod evaluate;
 pub mod image;
 pub mod instrument;
+pub mod segment;
 pub mod stitch;
 
 pub use camera::{Camera, CameraParams};

@@ -6,6 +6,7 @@ mod calibrate;
 mod connect_args;
 mod demo;
 mod evaluate;
+mod import;
 mod mode_args;
 mod modes;
 mod plan;
@@ -40,6 +41,8 @@ enum Command {
     Script(script::ScriptArgs),
     /// Performance measurements (against a baseline in the same run).
     Bench(bench::BenchArgs),
+    /// Import a recording made by other software (netCDF or Zarr) into a store.
+    Import(import::ImportArgs),
     /// Calibrate poses, distortion and photometry from a flat-target acquisition.
     Calibrate(calibrate::CalibrateArgs),
     /// Reconstruct height maps and composites of a run.
@@ -58,6 +61,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Replay(args) => replay::run(&args),
         Command::Script(args) => script::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Import(args) => import::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Reconstruct(args) => reconstruct::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),

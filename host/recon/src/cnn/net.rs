@@ -3,7 +3,8 @@
 //! conv 1x1 -> BN -> LeakyReLU -> max-pool 2. Decoder block: nearest upsampling x2 -> conv 3x3
 //! -> BN -> LeakyReLU -> conv 1x1 -> BN -> LeakyReLU. The last decoder block ends in a plain
 //! 1x1 convolution (bias, no BN) instead: a batch norm there would pin every batch's mean
-//! height to one learned constant. Heights (mm) are the mean of its output channels times
+//! height to one learned constant. [`Norm`] chooses where batch norms are: by default only in
+//! the encoder, for the same reason (see [`NetConfig::default`]). Heights (mm) are the mean of its output channels times
 //! [`NetConfig::height_scale_mm`].
 
 use burn::module::Module;
@@ -26,15 +27,36 @@ pub struct NetConfig {
     pub width: usize,
     /// Height of a unit mean output, mm.
     pub height_scale_mm: f64,
+    /// Which blocks normalize their activations over the batch (files written before this
+    /// field existed used [`Norm::Batch`]).
+    #[serde(default)]
+    pub norm: Norm,
+}
+
+/// Where the network uses batch normalization.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Norm {
+    /// Every convolution but the last (the reference's layout).
+    #[default]
+    Batch,
+    /// Encoder blocks only: decoder activations keep their absolute level.
+    Encoder,
+    /// No normalization: convolutions with biases.
+    None,
 }
 
 impl Default for NetConfig {
-    /// Depth 3 and 32 filters (the reference's 4x settings), 1 mm per unit output.
+    /// Depth 3 and 32 filters (the reference's 4x settings), 1 mm per unit output, batch
+    /// norms in the encoder only: with a few small patches per batch (what 2 CPU cores
+    /// train), decoder batch norms pin every batch's mean height and compress the height range
+    /// (4x gauge blocks, 300 steps: 96 um accuracy with them, 46 um without).
     fn default() -> Self {
         Self {
             depth: 3,
             width: 32,
             height_scale_mm: 1.0,
+            norm: Norm::Encoder,
         }
     }
 }
@@ -51,33 +73,38 @@ impl NetConfig {
 #[derive(Module, Debug)]
 pub struct Block {
     spatial: Conv2d,
-    spatial_norm: BatchNorm,
+    spatial_norm: Option<BatchNorm>,
     mix: Conv2d,
     mix_norm: Option<BatchNorm>,
     act: LeakyRelu,
+    linear_out: bool,
 }
 
 impl Block {
-    fn new(inputs: usize, outputs: usize, linear_out: bool, device: &Device) -> Self {
+    fn new(inputs: usize, outputs: usize, norm: bool, linear_out: bool, device: &Device) -> Self {
         Self {
             spatial: Conv2dConfig::new([inputs, outputs], [3, 3])
                 .with_padding(PaddingConfig2d::Same)
                 .init(device),
-            spatial_norm: BatchNormConfig::new(outputs).init(device),
+            spatial_norm: norm.then(|| BatchNormConfig::new(outputs).init(device)),
             mix: Conv2dConfig::new([outputs, outputs], [1, 1]).init(device),
-            mix_norm: (!linear_out).then(|| BatchNormConfig::new(outputs).init(device)),
+            mix_norm: (norm && !linear_out).then(|| BatchNormConfig::new(outputs).init(device)),
             act: LeakyReluConfig::new().with_negative_slope(0.1).init(),
+            linear_out,
         }
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let x = self
-            .act
-            .forward(self.spatial_norm.forward(self.spatial.forward(x)));
-        let x = self.mix.forward(x);
-        match &self.mix_norm {
-            Some(bn) => self.act.forward(bn.forward(x)),
+        let x = self.spatial.forward(x);
+        let x = match &self.spatial_norm {
+            Some(bn) => bn.forward(x),
             None => x,
+        };
+        let x = self.mix.forward(self.act.forward(x));
+        match (&self.mix_norm, self.linear_out) {
+            (_, true) => x,
+            (Some(bn), false) => self.act.forward(bn.forward(x)),
+            (None, false) => self.act.forward(x),
         }
     }
 }
@@ -99,10 +126,13 @@ impl Net {
         let depth = config.depth.max(1);
         Self {
             encoder: (0..depth)
-                .map(|k| Block::new(if k == 0 { INPUT_CHANNELS } else { w }, w, false, device))
+                .map(|k| {
+                    let inputs = if k == 0 { INPUT_CHANNELS } else { w };
+                    Block::new(inputs, w, config.norm != Norm::None, false, device)
+                })
                 .collect(),
             decoder: (0..depth)
-                .map(|k| Block::new(w, w, k + 1 == depth, device))
+                .map(|k| Block::new(w, w, config.norm == Norm::Batch, k + 1 == depth, device))
                 .collect(),
             pool: MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init(),
             up: Interpolate2dConfig::new()

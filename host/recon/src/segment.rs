@@ -1,0 +1,314 @@
+//! Gauge blocks found in a height map without ground truth (real recordings): the map is split
+//! into the background plane and the regions standing above it (Otsu's threshold on the
+//! heights two cameras see), both are eroded so that only flat interiors count, the largest
+//! raised regions are the blocks, and nominal heights are assigned by rank. The evaluation is
+//! then [`crate::evaluate::report`], the same Table S1 as with ground truth.
+
+use crate::evaluate::{GaugeReport, report};
+use crate::image::Gray;
+
+/// Why the blocks could not be found.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SegmentError {
+    /// No nominal heights, or one that is not a positive number.
+    #[error("gauge heights must be positive numbers (mm), at least one: {0}")]
+    Heights(String),
+    /// Too few valid heights to tell blocks from background.
+    #[error("only {0} height(s) two cameras see: nothing to segment")]
+    Empty(usize),
+    /// Fewer raised regions than blocks named.
+    #[error(
+        "found {found} flat region(s) above the background (at least {min_area_px} pixels \
+         after eroding {erode_px} px), but {named} gauge height(s) were given"
+    )]
+    TooFew {
+        /// Regions found.
+        found: usize,
+        /// Heights given.
+        named: usize,
+        /// Smallest region kept, pixels.
+        min_area_px: usize,
+        /// Erosion, pixels.
+        erode_px: usize,
+    },
+}
+
+/// What the segmentation labels each pixel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Label {
+    /// Not evaluated (invalid, an edge, or a region that is not a block).
+    None,
+    /// The background plane (nominal 0).
+    Background,
+    /// Block `k` of the nominal heights in ascending order.
+    Block(usize),
+}
+
+/// The blocks found and the evaluation.
+#[derive(Debug, Clone)]
+pub struct Segmentation {
+    /// Per pixel, row-major.
+    pub labels: Vec<Label>,
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// The height separating background from blocks, mm.
+    pub threshold_mm: f64,
+    /// Raised regions left out (beyond the largest, one per block), pixels each.
+    pub ignored_regions: Vec<usize>,
+    /// Table S1.
+    pub report: GaugeReport,
+}
+
+/// Find the blocks of `nominal_mm` (any order) in `heights` (`valid` pixels only), eroding
+/// the block and background regions by `erode_px`, keeping raised regions of at least
+/// `min_area_px` pixels after erosion.
+pub fn gauge_blocks(
+    heights: &Gray,
+    valid: &dyn Fn(usize) -> bool,
+    nominal_mm: &[f64],
+    erode_px: usize,
+    min_area_px: usize,
+) -> Result<Segmentation, SegmentError> {
+    if nominal_mm.is_empty() || nominal_mm.iter().any(|h| !h.is_finite() || *h <= 0.0) {
+        return Err(SegmentError::Heights(format!("{nominal_mm:?}")));
+    }
+    let (w, h) = (heights.width, heights.height);
+    let ok: Vec<bool> = (0..w * h)
+        .map(|k| valid(k) && heights.data[k].is_finite())
+        .collect();
+    let values: Vec<f64> = (0..w * h)
+        .filter(|&k| ok[k])
+        .map(|k| f64::from(heights.data[k]))
+        .collect();
+    if values.len() < 16 {
+        return Err(SegmentError::Empty(values.len()));
+    }
+    let threshold = otsu(&values);
+    let raised: Vec<bool> = (0..w * h)
+        .map(|k| ok[k] && f64::from(heights.data[k]) > threshold)
+        .collect();
+    let low: Vec<bool> = (0..w * h).map(|k| ok[k] && !raised[k]).collect();
+    let raised = erode(&raised, w, h, erode_px);
+    let low = erode(&low, w, h, erode_px);
+    let mut regions = components(&raised, w, h);
+    regions.retain(|r| r.len() >= min_area_px);
+    regions.sort_by_key(|r| std::cmp::Reverse(r.len()));
+    if regions.len() < nominal_mm.len() {
+        return Err(SegmentError::TooFew {
+            found: regions.len(),
+            named: nominal_mm.len(),
+            min_area_px,
+            erode_px,
+        });
+    }
+    let ignored_regions = regions[nominal_mm.len()..].iter().map(Vec::len).collect();
+    regions.truncate(nominal_mm.len());
+    let mut nominal = nominal_mm.to_vec();
+    nominal.sort_by(f64::total_cmp);
+    // Rank: the lowest region is the smallest nominal height.
+    let mean = |r: &Vec<usize>| {
+        r.iter().map(|&k| f64::from(heights.data[k])).sum::<f64>() / r.len() as f64
+    };
+    regions.sort_by(|a, b| mean(a).total_cmp(&mean(b)));
+    let mut labels: Vec<Label> = low
+        .iter()
+        .map(|&b| if b { Label::Background } else { Label::None })
+        .collect();
+    // Table S1's rows: the background, then the blocks from the lowest.
+    let mut samples: Vec<(f64, Vec<f64>)> = vec![(0.0, Vec::new()); nominal.len() + 1];
+    samples[0].1 = (0..w * h)
+        .filter(|&k| low[k])
+        .map(|k| f64::from(heights.data[k]))
+        .collect();
+    for (block, region) in regions.iter().enumerate() {
+        samples[block + 1].0 = nominal[block];
+        for &k in region {
+            labels[k] = Label::Block(block);
+            samples[block + 1].1.push(f64::from(heights.data[k]));
+        }
+    }
+    Ok(Segmentation {
+        labels,
+        width: w,
+        height: h,
+        threshold_mm: threshold,
+        ignored_regions,
+        report: report(&samples),
+    })
+}
+
+/// Otsu's threshold of `values`: the split of a 256-bin histogram (between the 0.5 and 99.5
+/// percentiles) with the largest between-class variance.
+fn otsu(values: &[f64]) -> f64 {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let at = |q: f64| sorted[((sorted.len() - 1) as f64 * q) as usize];
+    let (lo, hi) = (at(0.005), at(0.995));
+    if hi <= lo {
+        return lo;
+    }
+    const BINS: usize = 256;
+    let mut hist = [0f64; BINS];
+    for &v in values {
+        let b = ((v - lo) / (hi - lo) * BINS as f64).clamp(0.0, (BINS - 1) as f64) as usize;
+        hist[b] += 1.0;
+    }
+    let total: f64 = hist.iter().sum();
+    let sum_all: f64 = hist.iter().enumerate().map(|(i, c)| i as f64 * c).sum();
+    let (mut w0, mut s0, mut best, mut split) = (0.0, 0.0, -1.0, 0);
+    for (i, c) in hist.iter().enumerate() {
+        w0 += c;
+        s0 += i as f64 * c;
+        let w1 = total - w0;
+        if w0 == 0.0 || w1 == 0.0 {
+            continue;
+        }
+        let (m0, m1) = (s0 / w0, (sum_all - s0) / w1);
+        let between = w0 * w1 * (m0 - m1).powi(2);
+        if between > best {
+            best = between;
+            split = i;
+        }
+    }
+    lo + (split as f64 + 1.0) / BINS as f64 * (hi - lo)
+}
+
+/// `mask` (row-major, `w x h`) eroded by a `(2r+1)^2` square: a pixel stays if its whole
+/// window is set (outside the image counts as unset).
+pub fn erode(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
+    if r == 0 {
+        return mask.to_vec();
+    }
+    let mut sat = vec![0u32; (w + 1) * (h + 1)];
+    for y in 0..h {
+        let mut row = 0u32;
+        for x in 0..w {
+            row += u32::from(mask[y * w + x]);
+            sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
+        }
+    }
+    let full = ((2 * r + 1) * (2 * r + 1)) as u32;
+    let mut out = vec![false; w * h];
+    for y in r..h.saturating_sub(r) {
+        for x in r..w.saturating_sub(r) {
+            let (x0, y0, x1, y1) = (x - r, y - r, x + r + 1, y + r + 1);
+            let n = sat[y1 * (w + 1) + x1] + sat[y0 * (w + 1) + x0]
+                - sat[y0 * (w + 1) + x1]
+                - sat[y1 * (w + 1) + x0];
+            out[y * w + x] = n == full;
+        }
+    }
+    out
+}
+
+/// The 4-connected regions of `mask`, each as its pixel indices.
+fn components(mask: &[bool], w: usize, h: usize) -> Vec<Vec<usize>> {
+    let mut seen = vec![false; w * h];
+    let mut out = Vec::new();
+    for start in 0..w * h {
+        if !mask[start] || seen[start] {
+            continue;
+        }
+        seen[start] = true;
+        let mut region = vec![start];
+        let mut next = 0;
+        while next < region.len() {
+            let k = region[next];
+            next += 1;
+            let (x, y) = (k % w, k / w);
+            let mut visit = |n: usize| {
+                if mask[n] && !seen[n] {
+                    seen[n] = true;
+                    region.push(n);
+                }
+            };
+            if x > 0 {
+                visit(k - 1);
+            }
+            if x + 1 < w {
+                visit(k + 1);
+            }
+            if y > 0 {
+                visit(k - w);
+            }
+            if y + 1 < h {
+                visit(k + w);
+            }
+        }
+        out.push(region);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// A 200 x 120 map: background at 0.05 mm, three blocks with a little noise.
+    fn map() -> Gray {
+        let mut g = Gray::new(200, 120);
+        for y in 0..120 {
+            for x in 0..200 {
+                let noise = (((x * 7 + y * 13) % 11) as f32 - 5.0) * 0.002;
+                let h = match (x, y) {
+                    (20..=59, 30..=89) => 1.25,
+                    (80..=119, 30..=89) => 1.05,
+                    (140..=179, 30..=89) => 1.45,
+                    _ => 0.05,
+                };
+                g.data[y * 200 + x] = h + noise;
+            }
+        }
+        g
+    }
+
+    #[test]
+    fn finds_blocks_by_rank_and_removes_the_offset() {
+        let g = map();
+        let s = gauge_blocks(&g, &|_| true, &[1.4, 1.0, 1.2], 3, 100).unwrap();
+        let r = &s.report;
+        assert_eq!(r.gauge_blocks.len(), 4);
+        assert_eq!(r.gauge_blocks[0].nominal_mm, 0.0);
+        let noms: Vec<f64> = r.gauge_blocks.iter().map(|b| b.nominal_mm).collect();
+        assert_eq!(noms, vec![0.0, 1.0, 1.2, 1.4]);
+        // Every region sits 0.05 mm above its nominal: the offset takes it all.
+        assert!((r.offset_um - 50.0).abs() < 1.0, "{r:?}");
+        assert!(r.mean_accuracy_um < 1.0, "{r:?}");
+        assert!(r.mean_precision_um > 1.0 && r.mean_precision_um < 10.0);
+        // Block interiors only: 40 x 60 eroded by 3 on each side.
+        assert_eq!(r.gauge_blocks[1].pixels, 34 * 54);
+        assert_eq!(s.labels[60 * 200 + 100], Label::Block(0));
+        assert_eq!(s.labels[60 * 200 + 160], Label::Block(2));
+        assert_eq!(s.labels[60 * 200 + 60], Label::None);
+        assert_eq!(s.labels[5 * 200 + 5], Label::Background);
+    }
+
+    #[test]
+    fn a_wrong_count_or_height_is_an_error() {
+        let g = map();
+        let e = gauge_blocks(&g, &|_| true, &[1.0, 1.1, 1.2, 1.4], 3, 100).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                SegmentError::TooFew {
+                    found: 3,
+                    named: 4,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(gauge_blocks(&g, &|_| true, &[], 3, 100).is_err());
+        assert!(gauge_blocks(&g, &|_| true, &[1.0, -2.0], 3, 100).is_err());
+        assert!(matches!(
+            gauge_blocks(&g, &|_| false, &[1.0], 3, 100),
+            Err(SegmentError::Empty(0))
+        ));
+        // Fewer heights than regions: the largest are kept, the rest reported.
+        let s = gauge_blocks(&g, &|_| true, &[1.0, 1.2], 3, 100).unwrap();
+        assert_eq!(s.ignored_regions.len(), 1);
+    }
+}

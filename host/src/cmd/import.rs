@@ -1,0 +1,77 @@
+//! `mcam import`: a recording made by other software (netCDF or Zarr) into an acquisition
+//! store, with an instrument description for its geometry.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use host::import::{DEFAULT_VARIABLE, ImportConfig};
+use host::instrument_file::InstrumentDescription;
+
+/// Options of `mcam import`.
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// The recording: a netCDF file, or a Zarr array or group directory.
+    source: PathBuf,
+    /// The instrument description (TOML; see examples/instrument.toml).
+    #[arg(long)]
+    instrument: PathBuf,
+    /// The store to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// The variable holding the frames (frame, image_y, image_x, y, x).
+    #[arg(long, default_value = DEFAULT_VARIABLE)]
+    variable: String,
+    /// Frames to take, `A..B` (half open; default: all).
+    #[arg(long)]
+    frames: Option<String>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `A..B`, half open and not empty.
+fn parse_range(s: &str) -> anyhow::Result<std::ops::Range<u64>> {
+    let Some((a, b)) = s.split_once("..") else {
+        bail!("--frames {s:?} is not A..B");
+    };
+    let num = |t: &str| -> anyhow::Result<u64> {
+        t.trim()
+            .parse()
+            .with_context(|| format!("`{t}` in --frames is not a frame number"))
+    };
+    let (a, b) = (num(a)?, num(b)?);
+    if b <= a {
+        bail!("--frames {s} is empty");
+    }
+    Ok(a..b)
+}
+
+/// Run `mcam import`.
+pub fn run(args: &ImportArgs) -> anyhow::Result<()> {
+    let frames = args.frames.as_deref().map(parse_range).transpose()?;
+    let instrument = InstrumentDescription::load(&args.instrument)?;
+    let r = host::import::import(&ImportConfig {
+        source: args.source.clone(),
+        variable: args.variable.clone(),
+        frames,
+        instrument,
+        out: args.out.clone(),
+    })
+    .with_context(|| format!("import of {}", args.source.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!(
+            "{} frame(s) of {} x {} cameras ({}, shape {:?}) -> {} ({:.1} MB; no timestamps)",
+            r.frames.end - r.frames.start,
+            r.shape[1],
+            r.shape[2],
+            r.format,
+            r.shape,
+            r.out.display(),
+            r.bytes as f64 / 1e6
+        );
+    }
+    Ok(())
+}

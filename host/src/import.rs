@@ -1,0 +1,345 @@
+//! `mcam import`: recordings made by other software, turned into acquisition stores that
+//! calibration and reconstruction read exactly like those `mcam acquire` writes.
+//!
+//! Sources hold raw Bayer `uint8` frames shaped `(frame, image_y, image_x, y, x)`, the layout of
+//! the MCAM netCDF files the paper's reference code reads (variable `mcam_data`):
+//! - a netCDF-4 (HDF5) or classic netCDF file, read by the pure-Rust `netcdf-reader` (no C
+//!   library to install);
+//! - a Zarr v2 or v3 array, any chunking and the usual codecs (gzip, zstd, blosc): either the
+//!   array itself or a group holding it under the variable's name (what `xarray`'s `to_zarr`
+//!   writes).
+//!
+//! The geometry comes from an instrument description (see [`crate::instrument_file`]); the
+//! frames' grid and size must match it. Every camera is marked complete; the recording has no
+//! sensor timestamps, and the store's attributes say so. Frames are copied one snapshot at a
+//! time, so a recording larger than memory imports.
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use serde_json::{Map, Value, json};
+use zarrs::array::data_type::UInt8DataType;
+use zarrs::array::{Array, ArraySubset};
+use zarrs::filesystem::FilesystemStore;
+
+use crate::instrument_file::InstrumentDescription;
+use crate::store::{StoreConfig, ZarrSink};
+
+/// The variable name the reference code's files use.
+pub const DEFAULT_VARIABLE: &str = "mcam_data";
+
+/// Why an import failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ImportError {
+    /// The source is unreadable or not what an MCAM recording is.
+    #[error("{path}: {message}")]
+    Source {
+        /// The source.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// The source does not match the instrument description.
+    #[error("{path} does not match the instrument file: {message}")]
+    Mismatch {
+        /// The source.
+        path: PathBuf,
+        /// What differs.
+        message: String,
+    },
+    /// The store could not be written.
+    #[error("{0}")]
+    Store(String),
+}
+
+/// What to import.
+#[derive(Debug, Clone)]
+pub struct ImportConfig {
+    /// The recording: a netCDF file or a Zarr directory.
+    pub source: PathBuf,
+    /// The variable holding the frames.
+    pub variable: String,
+    /// The frames to take (default: all).
+    pub frames: Option<Range<u64>>,
+    /// The instrument that recorded it.
+    pub instrument: InstrumentDescription,
+    /// The store to write (must not exist, or be empty).
+    pub out: PathBuf,
+}
+
+/// What an import did.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ImportReport {
+    /// The source.
+    pub source: PathBuf,
+    /// Its format (`netcdf4`, `netcdf-classic`, `zarr`).
+    pub format: String,
+    /// Its shape, `(frame, image_y, image_x, y, x)`.
+    pub shape: Vec<u64>,
+    /// Source frames copied.
+    pub frames: Range<u64>,
+    /// The store written.
+    pub out: PathBuf,
+    /// Bytes of pixels copied.
+    pub bytes: u64,
+}
+
+/// A readable recording.
+enum Source {
+    NetCdf(Box<netcdf_reader::NcFile>, String),
+    Zarr(Box<Array<FilesystemStore>>),
+}
+
+impl Source {
+    fn open(path: &Path, variable: &str) -> Result<(Self, Vec<u64>, String), ImportError> {
+        let err = |m: String| ImportError::Source {
+            path: path.to_path_buf(),
+            message: m,
+        };
+        if path.is_dir() {
+            let store = Arc::new(FilesystemStore::new(path).map_err(|e| err(e.to_string()))?);
+            let is_array = path.join(".zarray").is_file()
+                || std::fs::read_to_string(path.join("zarr.json"))
+                    .ok()
+                    .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+                    .is_some_and(|v| v.get("node_type") == Some(&json!("array")));
+            let node = if is_array {
+                "/".to_string()
+            } else {
+                format!("/{variable}")
+            };
+            let array = Array::open(store, &node).map_err(|e| {
+                err(if is_array {
+                    format!("not a readable Zarr array: {e}")
+                } else {
+                    format!(
+                        "no readable Zarr array {variable:?} in it ({e}); name it with --variable"
+                    )
+                })
+            })?;
+            if !array.data_type().is::<UInt8DataType>() {
+                return Err(err(format!(
+                    "{node} holds {:?}, not uint8 raw Bayer pixels",
+                    array.data_type()
+                )));
+            }
+            let shape = array.shape().to_vec();
+            return Ok((Self::Zarr(Box::new(array)), shape, "zarr".into()));
+        }
+        let file = netcdf_reader::NcFile::open(path).map_err(|e| {
+            err(format!(
+                "not a readable netCDF file or Zarr directory ({e}); a file other software \
+                 cannot read either can be converted with xarray: \
+                 python -c \"import xarray; xarray.open_dataset('IN.nc').to_zarr('OUT.zarr')\""
+            ))
+        })?;
+        let format = match file.format() {
+            netcdf_reader::NcFormat::Nc4 | netcdf_reader::NcFormat::Nc4Classic => "netcdf4",
+            _ => "netcdf-classic",
+        };
+        let var = file.variable(variable).map_err(|_| {
+            let names: Vec<String> = file
+                .variables()
+                .map(|vs| vs.iter().map(|v| v.name().to_string()).collect())
+                .unwrap_or_default();
+            err(format!(
+                "no variable {variable:?} (it has {}); name it with --variable",
+                if names.is_empty() {
+                    "none".to_string()
+                } else {
+                    names.join(", ")
+                }
+            ))
+        })?;
+        // Classic netCDF has no unsigned byte: uint8 is NC_BYTE with `_Unsigned = "true"`.
+        let unsigned_byte = *var.dtype() == netcdf_reader::NcType::UByte
+            || (*var.dtype() == netcdf_reader::NcType::Byte
+                && var.attributes().iter().any(|a| {
+                    a.name == "_Unsigned"
+                        && format!("{:?}", a.value).to_lowercase().contains("true")
+                }));
+        if !unsigned_byte {
+            return Err(err(format!(
+                "variable {variable:?} holds {:?}, not uint8 raw Bayer pixels",
+                var.dtype()
+            )));
+        }
+        let shape = var.shape();
+        Ok((
+            Self::NetCdf(Box::new(file), variable.to_string()),
+            shape,
+            format.into(),
+        ))
+    }
+
+    /// Every camera's frame of snapshot `f`, row-major: `grid.0 * grid.1` frames of `h * w`
+    /// bytes, one contiguous block.
+    fn snapshot(&self, f: u64, shape: &[u64]) -> Result<Vec<u8>, String> {
+        match self {
+            Self::Zarr(a) => {
+                let ranges: Vec<Range<u64>> = std::iter::once(f..f + 1)
+                    .chain(shape[1..].iter().map(|&n| 0..n))
+                    .collect();
+                a.retrieve_array_subset::<Vec<u8>>(&ArraySubset::new_with_ranges(&ranges))
+                    .map_err(|e| e.to_string())
+            }
+            Self::NetCdf(file, name) => {
+                use netcdf_reader::{NcSliceInfo, NcSliceInfoElem};
+                let mut sel = NcSliceInfo::all(shape.len());
+                sel.selections[0] = NcSliceInfoElem::Slice {
+                    start: f,
+                    end: f + 1,
+                    step: 1,
+                };
+                // Classic files give i8 for NC_BYTE; the bytes are the same.
+                let bytes = match file.read_variable_slice::<u8>(name, &sel) {
+                    Ok(a) => a.into_raw_vec_and_offset().0,
+                    Err(_) => file
+                        .read_variable_slice::<i8>(name, &sel)
+                        .map_err(|e| e.to_string())?
+                        .into_raw_vec_and_offset()
+                        .0
+                        .into_iter()
+                        .map(|v| v as u8)
+                        .collect(),
+                };
+                Ok(bytes)
+            }
+        }
+    }
+}
+
+/// Import the recording `config` names.
+pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
+    let path = &config.source;
+    let (source, shape, format) = Source::open(path, &config.variable)?;
+    let mismatch = |m: String| ImportError::Mismatch {
+        path: path.clone(),
+        message: m,
+    };
+    let [frames, rows, cols, h, w] = shape[..] else {
+        return Err(ImportError::Source {
+            path: path.clone(),
+            message: format!(
+                "{} has shape {shape:?}: not 5-D (frame, image_y, image_x, y, x)",
+                config.variable
+            ),
+        });
+    };
+    let ins = &config.instrument.instrument;
+    if (rows, cols) != (ins.rows as u64, ins.cols as u64) {
+        return Err(mismatch(format!(
+            "its camera grid is {rows} x {cols} (image_y x image_x), the instrument's {} x {}",
+            ins.rows, ins.cols
+        )));
+    }
+    if (w, h) != (u64::from(ins.frame.0), u64::from(ins.frame.1)) {
+        return Err(mismatch(format!(
+            "its frames are {w} x {h} (x by y), the instrument's crop and binning give {} x {}",
+            ins.frame.0, ins.frame.1
+        )));
+    }
+    let range = config.frames.clone().unwrap_or(0..frames);
+    if range.start >= range.end || range.end > frames {
+        return Err(ImportError::Source {
+            path: path.clone(),
+            message: format!(
+                "frames {}..{} are not in its {frames} frame(s)",
+                range.start, range.end
+            ),
+        });
+    }
+    let mut attrs = Map::new();
+    attrs.insert("instrument".into(), json!(ins));
+    attrs.insert(
+        "bayer_pattern".into(),
+        json!(config.instrument.bayer.name()),
+    );
+    attrs.insert("initial_cameras".into(), json!(config.instrument.initial));
+    attrs.insert(
+        "dimensions".into(),
+        json!(["frame", "image_y", "image_x", "y", "x"]),
+    );
+    attrs.insert(
+        "geometry".into(),
+        json!({
+            "pitch_mm": ins.pitch_mm,
+            "focal_mm": ins.focal_mm,
+            "magnification": ins.magnification,
+            "pixel_pitch_mm": ins.pixel_pitch_mm,
+            "nominal": true,
+        }),
+    );
+    attrs.insert(
+        "import".into(),
+        json!({
+            "source": path.display().to_string(),
+            "format": format,
+            "variable": config.variable,
+            "source_shape": shape,
+            "frames": [range.start, range.end],
+            "instrument_name": config.instrument.name,
+            "timestamps": "absent: the source records none; timestamp arrays hold 0",
+        }),
+    );
+    let mut sink = ZarrSink::create(StoreConfig {
+        path: config.out.clone(),
+        grid: (ins.rows, ins.cols),
+        width: ins.frame.0,
+        height: ins.frame.1,
+        attributes: attrs,
+    })
+    .map_err(|e| ImportError::Store(e.to_string()))?;
+    let cameras = ins.rows * ins.cols;
+    let size = (w * h) as usize;
+    let mut bytes = 0u64;
+    for f in range.clone() {
+        let block = match source.snapshot(f, &shape) {
+            Ok(b) => b,
+            Err(e) => {
+                let kept = f - range.start;
+                if kept == 0 {
+                    // Nothing was copied: leave no empty store behind.
+                    drop(sink);
+                    let _ = std::fs::remove_dir_all(&config.out);
+                }
+                return Err(ImportError::Source {
+                    path: path.clone(),
+                    message: if kept == 0 {
+                        format!("frame {f}: {e}")
+                    } else {
+                        format!(
+                            "frame {f}: {e} (the {kept} frame(s) before it are in {})",
+                            config.out.display()
+                        )
+                    },
+                });
+            }
+        };
+        if block.len() != cameras * size {
+            return Err(ImportError::Source {
+                path: path.clone(),
+                message: format!(
+                    "frame {f} read {} bytes, not {}",
+                    block.len(),
+                    cameras * size
+                ),
+            });
+        }
+        let per_camera: Vec<Vec<u8>> = block.chunks_exact(size).map(<[u8]>::to_vec).collect();
+        sink.write_imported(&per_camera)
+            .map_err(|e| ImportError::Store(e.to_string()))?;
+        bytes += block.len() as u64;
+    }
+    sink.finish_with(Map::new())
+        .map_err(|e| ImportError::Store(e.to_string()))?;
+    Ok(ImportReport {
+        source: path.clone(),
+        format,
+        shape,
+        frames: range,
+        out: config.out.clone(),
+        bytes,
+    })
+}

@@ -1,0 +1,337 @@
+//! Instrument description files (TOML): the nominal geometry and readout of an MCAM whose
+//! recordings `mcam` did not capture (`mcam import --instrument FILE`). Only nominal values:
+//! calibration finds each camera's actual pose, distortion and photometry.
+//!
+//! ```toml
+//! name = "MCAM bench unit 3"          # optional
+//! [grid]
+//! rows = 9                            # along object y (the sensors' short axis)
+//! cols = 6                            # along object x (the sensors' long axis)
+//! pitch_mm = 13.5
+//! [optics]
+//! focal_mm = 26.23
+//! magnification = 0.1146             # or: working_distance_mm = 255.1 (lens to focal plane)
+//! [sensor]
+//! pixel_pitch_um = 1.1
+//! array = [4208, 3120]               # columns, rows
+//! bayer = "GBRG"                      # first row G B G B, second row R G R G
+//! [readout]
+//! binning = 4                         # an output pixel spans 4 x 4 array pixels
+//! crop = { x = 56, y = 24, width = 4096, height = 3072 }   # array pixels; default: all
+//! [[camera]]                          # optional nominal offsets, any number
+//! row = 0
+//! col = 1
+//! dx_mm = 0.2
+//! ```
+//!
+//! Image orientation is the reconstruction's (`recon::camera`): frame columns grow with object
+//! `x`, rows with object `y`, camera `(row, col)` at `((col - (cols-1)/2) pitch, (row -
+//! (rows-1)/2) pitch)`.
+
+use std::path::{Path, PathBuf};
+
+use recon::camera::CameraParams;
+use recon::image::BayerPattern;
+use serde::Deserialize;
+
+/// Why an instrument file was refused.
+#[derive(Debug, thiserror::Error)]
+#[error("instrument file {path}: {message}")]
+pub struct InstrumentFileError {
+    /// The file.
+    pub path: PathBuf,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// The file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    name: Option<String>,
+    grid: Grid,
+    optics: Optics,
+    sensor: Sensor,
+    readout: Readout,
+    #[serde(default)]
+    camera: Vec<Offset>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Grid {
+    rows: usize,
+    cols: usize,
+    pitch_mm: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Optics {
+    focal_mm: f64,
+    magnification: Option<f64>,
+    working_distance_mm: Option<f64>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Sensor {
+    pixel_pitch_um: f64,
+    array: [u32; 2],
+    bayer: String,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Readout {
+    binning: u32,
+    crop: Option<Crop>,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Crop {
+    x: u32,
+    y: u32,
+    width: u32,
+    height: u32,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Offset {
+    row: usize,
+    col: usize,
+    #[serde(default)]
+    dx_mm: f64,
+    #[serde(default)]
+    dy_mm: f64,
+    #[serde(default)]
+    dz_mm: f64,
+    #[serde(default)]
+    roll_deg: f64,
+}
+
+/// A checked instrument description.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InstrumentDescription {
+    /// Its name, if the file gives one.
+    pub name: Option<String>,
+    /// The nominal instrument (frame size from the crop and binning).
+    pub instrument: recon::Instrument,
+    /// The sensors' colour filter layout.
+    pub bayer: BayerPattern,
+    /// Per camera (`row * cols + col`), the initial parameters calibration starts from.
+    pub initial: Vec<CameraParams>,
+}
+
+impl InstrumentDescription {
+    /// Read and check `path`.
+    pub fn load(path: &Path) -> Result<Self, InstrumentFileError> {
+        let text = std::fs::read_to_string(path).map_err(|e| InstrumentFileError {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parse and check `text` (`path` names it in errors).
+    pub fn parse(text: &str, path: &Path) -> Result<Self, InstrumentFileError> {
+        let err = |message: String| InstrumentFileError {
+            path: path.to_path_buf(),
+            message,
+        };
+        let f: File = toml::from_str(text).map_err(|e| err(e.to_string().trim().to_string()))?;
+        let positive = |v: f64, what: &str| {
+            if v.is_finite() && v > 0.0 {
+                Ok(v)
+            } else {
+                Err(err(format!("{what} must be a positive number, not {v}")))
+            }
+        };
+        let g = &f.grid;
+        if g.rows == 0 || g.cols == 0 || g.rows * g.cols > 256 {
+            return Err(err(format!(
+                "grid.rows x grid.cols must be 1 to 256 cameras, not {} x {}",
+                g.rows, g.cols
+            )));
+        }
+        let pitch = positive(g.pitch_mm, "grid.pitch_mm")?;
+        let focal = positive(f.optics.focal_mm, "optics.focal_mm")?;
+        let magnification = match (f.optics.magnification, f.optics.working_distance_mm) {
+            (Some(m), None) => positive(m, "optics.magnification")?,
+            (None, Some(wd)) => {
+                let wd = positive(wd, "optics.working_distance_mm")?;
+                if wd <= focal {
+                    return Err(err(format!(
+                        "optics.working_distance_mm ({wd}) must exceed focal_mm ({focal})"
+                    )));
+                }
+                focal / (wd - focal)
+            }
+            (Some(_), Some(_)) => {
+                return Err(err(
+                    "give optics.magnification or optics.working_distance_mm, not both".into(),
+                ));
+            }
+            (None, None) => {
+                return Err(err(
+                    "optics needs magnification or working_distance_mm".into()
+                ));
+            }
+        };
+        let pixel_um = positive(f.sensor.pixel_pitch_um, "sensor.pixel_pitch_um")?;
+        let bayer = BayerPattern::from_name(&f.sensor.bayer).ok_or_else(|| {
+            err(format!(
+                "sensor.bayer {:?} is not one of RGGB, BGGR, GRBG, GBRG",
+                f.sensor.bayer
+            ))
+        })?;
+        let [aw, ah] = f.sensor.array;
+        if aw == 0 || ah == 0 {
+            return Err(err(format!("sensor.array {aw} x {ah} is empty")));
+        }
+        let b = f.readout.binning;
+        if !(1..=16).contains(&b) {
+            return Err(err(format!("readout.binning must be 1 to 16, not {b}")));
+        }
+        let crop = f.readout.crop.unwrap_or(Crop {
+            x: 0,
+            y: 0,
+            width: aw,
+            height: ah,
+        });
+        if crop.width == 0
+            || crop.height == 0
+            || u64::from(crop.x) + u64::from(crop.width) > u64::from(aw)
+            || u64::from(crop.y) + u64::from(crop.height) > u64::from(ah)
+        {
+            return Err(err(format!(
+                "readout.crop {}x{} at ({}, {}) does not fit the {aw} x {ah} array",
+                crop.width, crop.height, crop.x, crop.y
+            )));
+        }
+        let frame = (crop.width / b, crop.height / b);
+        if frame.0 < 2 || frame.1 < 2 {
+            return Err(err(format!(
+                "readout.crop {}x{} binned by {b} leaves no Bayer frame",
+                crop.width, crop.height
+            )));
+        }
+        let instrument = recon::Instrument {
+            rows: g.rows,
+            cols: g.cols,
+            pitch_mm: pitch,
+            focal_mm: focal,
+            magnification,
+            pixel_pitch_mm: pixel_um * 1e-3,
+            array: (aw, ah),
+            crop_origin: (crop.x, crop.y),
+            downsample: b,
+            frame,
+        };
+        let mut initial = vec![CameraParams::default(); g.rows * g.cols];
+        let mut seen = vec![false; initial.len()];
+        for o in &f.camera {
+            if o.row >= g.rows || o.col >= g.cols {
+                return Err(err(format!(
+                    "[[camera]] row {} col {} is outside the {} x {} grid",
+                    o.row, o.col, g.rows, g.cols
+                )));
+            }
+            let k = o.row * g.cols + o.col;
+            if std::mem::replace(&mut seen[k], true) {
+                return Err(err(format!(
+                    "[[camera]] row {} col {} is given twice",
+                    o.row, o.col
+                )));
+            }
+            for (v, what) in [
+                (o.dx_mm, "dx_mm"),
+                (o.dy_mm, "dy_mm"),
+                (o.dz_mm, "dz_mm"),
+                (o.roll_deg, "roll_deg"),
+            ] {
+                if !v.is_finite() {
+                    return Err(err(format!("[[camera]] {what} is not a number")));
+                }
+            }
+            initial[k] = CameraParams {
+                dx: o.dx_mm,
+                dy: o.dy_mm,
+                dz: o.dz_mm,
+                roll: o.roll_deg.to_radians(),
+                ..CameraParams::default()
+            };
+        }
+        Ok(Self {
+            name: f.name,
+            instrument,
+            bayer,
+            initial,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    const EXAMPLE: &str = include_str!("../../examples/instrument.toml");
+
+    fn parse(text: &str) -> Result<InstrumentDescription, InstrumentFileError> {
+        InstrumentDescription::parse(text, Path::new("t.toml"))
+    }
+
+    #[test]
+    fn the_example_in_the_repository_parses() {
+        let d = parse(EXAMPLE).unwrap();
+        assert_eq!((d.instrument.rows, d.instrument.cols), (9, 6));
+        assert_eq!(d.bayer, BayerPattern::Gbrg);
+        assert_eq!(d.instrument.frame, (1024, 768));
+        assert!((d.instrument.magnification - 0.1146).abs() < 1e-12);
+        assert!((d.initial[1].dx - 0.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn working_distance_gives_the_magnification() {
+        let t = EXAMPLE.replace("magnification = 0.1146", "working_distance_mm = 254.9");
+        let d = parse(&t).unwrap();
+        let m = 26.23 / (254.9 - 26.23);
+        assert!((d.instrument.magnification - m).abs() < 1e-12);
+        assert!((d.instrument.object_distance() - 254.9).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bad_files_name_what_is_wrong() {
+        for (from, to, says) in [
+            ("bayer = \"GBRG\"", "bayer = \"GBGR\"", "sensor.bayer"),
+            ("binning = 4", "binning = 0", "readout.binning"),
+            ("width = 4096", "width = 9000", "readout.crop"),
+            ("pitch_mm = 13.5", "pitch_mm = -1", "grid.pitch_mm"),
+            ("rows = 9", "rows = 0", "grid.rows"),
+            (
+                "magnification = 0.1146",
+                "",
+                "magnification or working_distance_mm",
+            ),
+            (
+                "magnification = 0.1146",
+                "magnification = 0.1146\nworking_distance_mm = 250",
+                "not both",
+            ),
+            ("row = 0", "row = 12", "outside"),
+            (
+                "pitch_mm = 13.5",
+                "pitch_mm = 13.5\ncolour = 1",
+                "unknown field",
+            ),
+        ] {
+            let t = EXAMPLE.replace(from, to);
+            assert_ne!(t, EXAMPLE, "{from}");
+            let e = parse(&t).unwrap_err().to_string();
+            assert!(e.contains(says) && e.contains("t.toml"), "{from} -> {e}");
+        }
+    }
+}
