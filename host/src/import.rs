@@ -87,9 +87,13 @@ pub struct ImportReport {
 
 /// A readable recording.
 enum Source {
-    NetCdf(Box<netcdf_reader::NcFile>, String),
+    /// The file, the variable, and whether it is classic netCDF's signed byte (`_Unsigned`).
+    NetCdf(Box<netcdf_reader::NcFile>, String, bool),
     Zarr(Box<Array<FilesystemStore>>),
 }
+
+/// Largest snapshot (every camera's frame) imported, bytes.
+const MAX_SNAPSHOT_BYTES: u64 = 1 << 34;
 
 impl Source {
     fn open(path: &Path, variable: &str) -> Result<(Self, Vec<u64>, String), ImportError> {
@@ -104,6 +108,13 @@ impl Source {
                     .ok()
                     .and_then(|t| serde_json::from_str::<Value>(&t).ok())
                     .is_some_and(|v| v.get("node_type") == Some(&json!("array")));
+            let is_group = path.join(".zgroup").is_file() || path.join("zarr.json").is_file();
+            if !is_array && !is_group {
+                return Err(err(
+                    "a directory, but not a Zarr array or group (no zarr.json, .zarray or .zgroup)"
+                        .into(),
+                ));
+            }
             let node = if is_array {
                 "/".to_string()
             } else {
@@ -153,13 +164,14 @@ impl Source {
             ))
         })?;
         // Classic netCDF has no unsigned byte: uint8 is NC_BYTE with `_Unsigned = "true"`.
-        let unsigned_byte = *var.dtype() == netcdf_reader::NcType::UByte
-            || (*var.dtype() == netcdf_reader::NcType::Byte
-                && var.attributes().iter().any(|a| {
-                    a.name == "_Unsigned"
-                        && format!("{:?}", a.value).to_lowercase().contains("true")
-                }));
-        if !unsigned_byte {
+        let signed_storage = *var.dtype() == netcdf_reader::NcType::Byte
+            && var.attributes().iter().any(|a| {
+                a.name == "_Unsigned"
+                    && a.value
+                        .as_string()
+                        .is_some_and(|v| v.trim().eq_ignore_ascii_case("true"))
+            });
+        if *var.dtype() != netcdf_reader::NcType::UByte && !signed_storage {
             return Err(err(format!(
                 "variable {variable:?} holds {:?}, not uint8 raw Bayer pixels",
                 var.dtype()
@@ -167,7 +179,7 @@ impl Source {
         }
         let shape = var.shape();
         Ok((
-            Self::NetCdf(Box::new(file), variable.to_string()),
+            Self::NetCdf(Box::new(file), variable.to_string(), signed_storage),
             shape,
             format.into(),
         ))
@@ -184,7 +196,7 @@ impl Source {
                 a.retrieve_array_subset::<Vec<u8>>(&ArraySubset::new_with_ranges(&ranges))
                     .map_err(|e| e.to_string())
             }
-            Self::NetCdf(file, name) => {
+            Self::NetCdf(file, name, signed_storage) => {
                 use netcdf_reader::{NcSliceInfo, NcSliceInfoElem};
                 let mut sel = NcSliceInfo::all(shape.len());
                 sel.selections[0] = NcSliceInfoElem::Slice {
@@ -192,19 +204,23 @@ impl Source {
                     end: f + 1,
                     step: 1,
                 };
-                // Classic files give i8 for NC_BYTE; the bytes are the same.
-                let bytes = match file.read_variable_slice::<u8>(name, &sel) {
-                    Ok(a) => a.into_raw_vec_and_offset().0,
-                    Err(_) => file
+                // Classic files store uint8 as NC_BYTE (i8); the bytes are the same.
+                if *signed_storage {
+                    Ok(file
                         .read_variable_slice::<i8>(name, &sel)
                         .map_err(|e| e.to_string())?
                         .into_raw_vec_and_offset()
                         .0
                         .into_iter()
                         .map(|v| v as u8)
-                        .collect(),
-                };
-                Ok(bytes)
+                        .collect())
+                } else {
+                    Ok(file
+                        .read_variable_slice::<u8>(name, &sel)
+                        .map_err(|e| e.to_string())?
+                        .into_raw_vec_and_offset()
+                        .0)
+                }
             }
         }
     }
@@ -240,6 +256,24 @@ pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
             ins.frame.0, ins.frame.1
         )));
     }
+    if frames == 0 {
+        return Err(ImportError::Source {
+            path: path.clone(),
+            message: format!("{} holds no frames", config.variable),
+        });
+    }
+    let cameras = ins.rows * ins.cols;
+    let size = w * h;
+    let snapshot_bytes = size.saturating_mul(cameras as u64);
+    if snapshot_bytes > MAX_SNAPSHOT_BYTES {
+        return Err(ImportError::Source {
+            path: path.clone(),
+            message: format!(
+                "a snapshot of {snapshot_bytes} bytes is more than this importer holds ({MAX_SNAPSHOT_BYTES})"
+            ),
+        });
+    }
+    let size = size as usize;
     let range = config.frames.clone().unwrap_or(0..frames);
     if range.start >= range.end || range.end > frames {
         return Err(ImportError::Source {
@@ -281,6 +315,7 @@ pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
             "frames": [range.start, range.end],
             "instrument_name": config.instrument.name,
             "timestamps": "absent: the source records none; timestamp arrays hold 0",
+            "complete": true,
         }),
     );
     let mut sink = ZarrSink::create(StoreConfig {
@@ -291,46 +326,31 @@ pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
         attributes: attrs,
     })
     .map_err(|e| ImportError::Store(e.to_string()))?;
-    let cameras = ins.rows * ins.cols;
-    let size = (w * h) as usize;
     let mut bytes = 0u64;
     for f in range.clone() {
-        let block = match source.snapshot(f, &shape) {
-            Ok(b) => b,
-            Err(e) => {
-                let kept = f - range.start;
-                if kept == 0 {
-                    // Nothing was copied: leave no empty store behind.
-                    drop(sink);
-                    let _ = std::fs::remove_dir_all(&config.out);
+        let step = source
+            .snapshot(f, &shape)
+            .and_then(|block| {
+                if block.len() == cameras * size {
+                    Ok(block)
+                } else {
+                    Err(format!(
+                        "read {} bytes, not {}",
+                        block.len(),
+                        cameras * size
+                    ))
                 }
-                return Err(ImportError::Source {
-                    path: path.clone(),
-                    message: if kept == 0 {
-                        format!("frame {f}: {e}")
-                    } else {
-                        format!(
-                            "frame {f}: {e} (the {kept} frame(s) before it are in {})",
-                            config.out.display()
-                        )
-                    },
-                });
-            }
-        };
-        if block.len() != cameras * size {
-            return Err(ImportError::Source {
-                path: path.clone(),
-                message: format!(
-                    "frame {f} read {} bytes, not {}",
-                    block.len(),
-                    cameras * size
-                ),
+            })
+            .and_then(|block| {
+                let per_camera: Vec<&[u8]> = block.chunks_exact(size).collect();
+                sink.write_imported(f, &per_camera)
+                    .map_err(|e| e.to_string())?;
+                Ok(block.len() as u64)
             });
+        match step {
+            Ok(n) => bytes += n,
+            Err(e) => return Err(abandon(sink, config, &range, f, &e)),
         }
-        let per_camera: Vec<Vec<u8>> = block.chunks_exact(size).map(<[u8]>::to_vec).collect();
-        sink.write_imported(&per_camera)
-            .map_err(|e| ImportError::Store(e.to_string()))?;
-        bytes += block.len() as u64;
     }
     sink.finish_with(Map::new())
         .map_err(|e| ImportError::Store(e.to_string()))?;
@@ -342,4 +362,41 @@ pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
         out: config.out.clone(),
         bytes,
     })
+}
+
+/// End a failed import at source frame `f`: with nothing copied, remove the store; else mark it
+/// finished with the frames it holds and the error, and say so.
+fn abandon(
+    mut sink: ZarrSink,
+    config: &ImportConfig,
+    range: &Range<u64>,
+    f: u64,
+    e: &str,
+) -> ImportError {
+    let kept = sink.written();
+    let path = config.source.clone();
+    if kept == 0 {
+        drop(sink);
+        let _ = std::fs::remove_dir_all(&config.out);
+        return ImportError::Source {
+            path,
+            message: format!("frame {f}: {e}"),
+        };
+    }
+    let mut attrs = Map::new();
+    if let Some(Value::Object(mut import)) = sink.attribute("import") {
+        import.insert("frames".into(), json!([range.start, range.start + kept]));
+        import.insert("complete".into(), json!(false));
+        import.insert("error".into(), json!(format!("frame {f}: {e}")));
+        attrs.insert("import".into(), Value::Object(import));
+    }
+    let marked = sink.finish_with(attrs).is_ok();
+    ImportError::Source {
+        path,
+        message: format!(
+            "frame {f}: {e} (the {kept} frame(s) before it are in {}{})",
+            config.out.display(),
+            if marked { ", marked incomplete" } else { "" }
+        ),
+    }
 }

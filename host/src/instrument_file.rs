@@ -21,8 +21,13 @@
 //! [[camera]]                          # optional nominal offsets, any number
 //! row = 0
 //! col = 1
-//! dx_mm = 0.2
+//! dx_mm = 0.2                         # lens offsets along x, y; dz_mm toward the sample's
+//!                                     # cameras (up); roll_deg about the optical axis, x
+//!                                     # toward y
 //! ```
+//!
+//! The crop must be a multiple of the binning; an odd crop origin shifts the Bayer phase, and
+//! the frames' pattern is the datasheet's moved by it.
 //!
 //! Image orientation is the reconstruction's (`recon::camera`): frame columns grow with object
 //! `x`, rows with object `y`, camera `(row, col)` at `((col - (cols-1)/2) pitch, (row -
@@ -43,6 +48,9 @@ pub struct InstrumentFileError {
     /// What is wrong.
     pub message: String,
 }
+
+/// Largest sensor array side accepted, pixels.
+pub const MAX_ARRAY: u32 = 65_536;
 
 /// The file as written.
 #[derive(Debug, Clone, Deserialize)]
@@ -119,7 +127,7 @@ pub struct InstrumentDescription {
     pub name: Option<String>,
     /// The nominal instrument (frame size from the crop and binning).
     pub instrument: recon::Instrument,
-    /// The sensors' colour filter layout.
+    /// The frames' colour filter layout: the datasheet's, moved by the crop origin's parity.
     pub bayer: BayerPattern,
     /// Per camera (`row * cols + col`), the initial parameters calibration starts from.
     pub initial: Vec<CameraParams>,
@@ -141,7 +149,17 @@ impl InstrumentDescription {
             path: path.to_path_buf(),
             message,
         };
-        let f: File = toml::from_str(text).map_err(|e| err(e.to_string().trim().to_string()))?;
+        let f: File = toml::from_str(text).map_err(|e| {
+            // One line: the message and where (the error's own Display draws the source).
+            let line = e
+                .span()
+                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            let message = e.message().replace('\n', " ");
+            err(match line {
+                Some(l) => format!("line {l}: {}", message.trim()),
+                None => message.trim().to_string(),
+            })
+        })?;
         let positive = |v: f64, what: &str| {
             if v.is_finite() && v > 0.0 {
                 Ok(v)
@@ -150,12 +168,16 @@ impl InstrumentDescription {
             }
         };
         let g = &f.grid;
-        if g.rows == 0 || g.cols == 0 || g.rows * g.cols > 256 {
-            return Err(err(format!(
-                "grid.rows x grid.cols must be 1 to 256 cameras, not {} x {}",
-                g.rows, g.cols
-            )));
-        }
+        let cameras = g
+            .rows
+            .checked_mul(g.cols)
+            .filter(|n| (1..=256).contains(n))
+            .ok_or_else(|| {
+                err(format!(
+                    "grid.rows x grid.cols must be 1 to 256 cameras, not {} x {}",
+                    g.rows, g.cols
+                ))
+            })?;
         let pitch = positive(g.pitch_mm, "grid.pitch_mm")?;
         let focal = positive(f.optics.focal_mm, "optics.focal_mm")?;
         let magnification = match (f.optics.magnification, f.optics.working_distance_mm) {
@@ -188,8 +210,10 @@ impl InstrumentDescription {
             ))
         })?;
         let [aw, ah] = f.sensor.array;
-        if aw == 0 || ah == 0 {
-            return Err(err(format!("sensor.array {aw} x {ah} is empty")));
+        if !(2..=MAX_ARRAY).contains(&aw) || !(2..=MAX_ARRAY).contains(&ah) {
+            return Err(err(format!(
+                "sensor.array {aw} x {ah} must be 2 to {MAX_ARRAY} pixels a side"
+            )));
         }
         let b = f.readout.binning;
         if !(1..=16).contains(&b) {
@@ -211,6 +235,12 @@ impl InstrumentDescription {
                 crop.width, crop.height, crop.x, crop.y
             )));
         }
+        if !crop.width.is_multiple_of(b) || !crop.height.is_multiple_of(b) {
+            return Err(err(format!(
+                "readout.crop {}x{} is not a multiple of the binning ({b})",
+                crop.width, crop.height
+            )));
+        }
         let frame = (crop.width / b, crop.height / b);
         if frame.0 < 2 || frame.1 < 2 {
             return Err(err(format!(
@@ -230,7 +260,7 @@ impl InstrumentDescription {
             downsample: b,
             frame,
         };
-        let mut initial = vec![CameraParams::default(); g.rows * g.cols];
+        let mut initial = vec![CameraParams::default(); cameras];
         let mut seen = vec![false; initial.len()];
         for o in &f.camera {
             if o.row >= g.rows || o.col >= g.cols {
@@ -267,7 +297,8 @@ impl InstrumentDescription {
         Ok(Self {
             name: f.name,
             instrument,
-            bayer,
+            // An odd crop origin starts the frames one site into the datasheet's tile.
+            bayer: bayer.shifted(crop.x % 2, crop.y % 2),
             initial,
         })
     }
@@ -332,6 +363,25 @@ mod tests {
             assert_ne!(t, EXAMPLE, "{from}");
             let e = parse(&t).unwrap_err().to_string();
             assert!(e.contains(says) && e.contains("t.toml"), "{from} -> {e}");
+            assert_eq!(e.lines().count(), 1, "{e}");
         }
+        // A grid whose product overflows is refused, not wrapped.
+        let t = EXAMPLE
+            .replace("rows = 9", "rows = 4294967296")
+            .replace("cols = 6", "cols = 4294967296");
+        assert!(
+            parse(&t)
+                .unwrap_err()
+                .to_string()
+                .contains("1 to 256 cameras")
+        );
+    }
+
+    #[test]
+    fn an_odd_crop_origin_moves_the_bayer_phase() {
+        let t = EXAMPLE.replace("x = 56, y = 24", "x = 57, y = 24");
+        assert_eq!(parse(&t).unwrap().bayer, BayerPattern::Bggr);
+        let t = EXAMPLE.replace("x = 56, y = 24", "x = 56, y = 25");
+        assert_eq!(parse(&t).unwrap().bayer, BayerPattern::Rggb);
     }
 }

@@ -81,7 +81,7 @@ pub fn calibrate(path: &Path, frame: Option<u64>) -> Result<Calibration, ReconEr
         &instrument,
         &images,
         &CalibrateConfig::default(),
-        &run.initial_cameras(),
+        &run.initial_cameras()?,
     ))
 }
 
@@ -486,9 +486,13 @@ fn truth_cameras(run: &RunReader, ins: recon::Instrument) -> Option<Vec<recon::C
 }
 
 /// Evaluate the reconstruction at `recon_path` against the ground truth of the simulated run
-/// at `truth_path`: gauge blocks (eroded by 1 mm), height RMSE over every point two cameras
-/// see, and the calibration's registration error.
-pub fn evaluate(recon_path: &Path, truth_path: &Path) -> Result<Evaluation, ReconError> {
+/// at `truth_path`: gauge blocks and background (edges eroded by `margin_mm`), height RMSE
+/// over every point two cameras see, and the calibration's registration error.
+pub fn evaluate(
+    recon_path: &Path,
+    truth_path: &Path,
+    margin_mm: f64,
+) -> Result<Evaluation, ReconError> {
     let truth = RunReader::open(truth_path)?;
     let scene_json = truth
         .attrs
@@ -508,19 +512,7 @@ pub fn evaluate(recon_path: &Path, truth_path: &Path) -> Result<Evaluation, Reco
             ))
         })?;
     let blocks = truth.truth_blocks().filter(|b| !b.is_empty());
-    let root = std::fs::read_to_string(recon_path.join("zarr.json"))
-        .map_err(|e| file_err(recon_path, e))?;
-    let root: Value = serde_json::from_str(&root).map_err(|e| file_err(recon_path, e))?;
-    let attrs = root
-        .get("attributes")
-        .and_then(|a| a.get("recon"))
-        .ok_or_else(|| {
-            ReconError::Input(format!("{} is not a reconstruction", recon_path.display()))
-        })?;
-    let canvas: Canvas = attrs
-        .get("canvas")
-        .and_then(|c| serde_json::from_value(c.clone()).ok())
-        .ok_or_else(|| ReconError::Input(format!("{} has no canvas", recon_path.display())))?;
+    let (canvas, attrs, height, views) = open_recon(recon_path)?;
     let calibration: Option<Calibration> = attrs
         .get("calibration")
         .and_then(|c| serde_json::from_value(c.clone()).ok());
@@ -528,12 +520,6 @@ pub fn evaluate(recon_path: &Path, truth_path: &Path) -> Result<Evaluation, Reco
         let t = truth_cameras(&truth, cal.instrument)?;
         Some(recon::evaluate::registration_rms(&cal.cameras(), &t))
     });
-    let store = Arc::new(FilesystemStore::new(recon_path).map_err(|e| file_err(recon_path, e))?);
-    let height = Array::open(store.clone(), "/height").map_err(|e| file_err(recon_path, e))?;
-    let views = Array::open(store, "/views").map_err(|e| file_err(recon_path, e))?;
-    let views: Vec<u8> = views
-        .retrieve_chunk(&[0, 0])
-        .map_err(|e| file_err(recon_path, e))?;
     let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
     let frames = height.shape()[0];
     let mut out = Vec::new();
@@ -564,7 +550,7 @@ pub fn evaluate(recon_path: &Path, truth_path: &Path) -> Result<Evaluation, Reco
         out.push(FrameEvaluation {
             gauge: blocks
                 .as_ref()
-                .map(|b| recon::evaluate::gauge_blocks(&canvas, &hm, &valid, b, 1.0)),
+                .map(|b| recon::evaluate::gauge_blocks(&canvas, &hm, &valid, b, margin_mm)),
             height_rmse_um: rmse,
             height_rmse_offset_removed_um: centred,
             points,
@@ -610,9 +596,9 @@ pub fn evaluate_gauges(
     recon_path: &Path,
     options: &GaugeOptions,
 ) -> Result<Vec<FrameGauges>, ReconError> {
-    let (canvas, height, views) = open_recon(recon_path)?;
+    let (canvas, _, height, views) = open_recon(recon_path)?;
     let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
-    let erode_px = (options.margin_mm / canvas.pixel_mm).round().max(0.0) as usize;
+    let erode_px = (options.margin_mm / canvas.pixel_mm).round().max(0.0) as usize; // saturates
     let min_area_px = (options.min_area_mm2 / (canvas.pixel_mm * canvas.pixel_mm)).ceil() as usize;
     if let Some(d) = &options.png_dir {
         std::fs::create_dir_all(d).map_err(|e| file_err(d, e))?;
@@ -654,33 +640,40 @@ pub fn evaluate_gauges(
     Ok(out)
 }
 
-/// A reconstruction's canvas, `height` array and `views` (cameras per composite point).
-fn open_recon(recon_path: &Path) -> Result<(Canvas, Array<FilesystemStore>, Vec<u8>), ReconError> {
+/// A reconstruction's canvas, `recon` attributes, `height` array and `views` (cameras per
+/// composite point), checked against each other.
+fn open_recon(
+    recon_path: &Path,
+) -> Result<(Canvas, Value, Array<FilesystemStore>, Vec<u8>), ReconError> {
     let root = std::fs::read_to_string(recon_path.join("zarr.json"))
         .map_err(|e| file_err(recon_path, e))?;
     let root: Value = serde_json::from_str(&root).map_err(|e| file_err(recon_path, e))?;
-    let canvas: Canvas = root
+    let attrs = root
         .get("attributes")
         .and_then(|a| a.get("recon"))
-        .and_then(|r| r.get("canvas"))
-        .and_then(|c| serde_json::from_value(c.clone()).ok())
+        .cloned()
         .ok_or_else(|| {
-            ReconError::Input(format!(
-                "{} is not a reconstruction (no canvas)",
-                recon_path.display()
-            ))
+            ReconError::Input(format!("{} is not a reconstruction", recon_path.display()))
         })?;
+    let canvas: Canvas = attrs
+        .get("canvas")
+        .and_then(|c| serde_json::from_value(c.clone()).ok())
+        .ok_or_else(|| ReconError::Input(format!("{} has no canvas", recon_path.display())))?;
     let store = Arc::new(FilesystemStore::new(recon_path).map_err(|e| file_err(recon_path, e))?);
     let height = Array::open(store.clone(), "/height").map_err(|e| file_err(recon_path, e))?;
     let views = Array::open(store, "/views").map_err(|e| file_err(recon_path, e))?;
     let views: Vec<u8> = views
         .retrieve_chunk(&[0, 0])
         .map_err(|e| file_err(recon_path, e))?;
-    if views.len() != canvas.width * canvas.height {
+    let shape = height.shape();
+    if views.len() != canvas.width * canvas.height
+        || shape.len() != 3
+        || shape[1..] != [canvas.height as u64, canvas.width as u64]
+    {
         return Err(ReconError::Input(format!(
-            "{}: views do not match the canvas",
+            "{}: its height and views arrays do not match its canvas",
             recon_path.display()
         )));
     }
-    Ok((canvas, height, views))
+    Ok((canvas, attrs, height, views))
 }

@@ -1,5 +1,8 @@
 //! Reading an acquisition store back: its grid, frame size, plan, nominal geometry, ground
-//! truth, and camera frames, for calibration, reconstruction and evaluation.
+//! truth, and camera frames, for calibration, reconstruction and evaluation. Stores that
+//! `mcam import` wrote carry their instrument description instead of a plan: attributes
+//! `instrument` (the nominal [`recon::Instrument`]), `bayer_pattern`, `initial_cameras` (the
+//! instrument file's offsets) and `import` (source, frames, and that timestamps are absent).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -194,15 +197,24 @@ impl RunReader {
 
     /// Where calibration starts for each camera (`row * cols + col`): the instrument file's
     /// nominal offsets for imported stores, else the nominal grid (all zero).
-    pub fn initial_cameras(&self) -> Vec<recon::camera::CameraParams> {
+    pub fn initial_cameras(&self) -> Result<Vec<recon::camera::CameraParams>, StoreError> {
         let n = self.grid.0 * self.grid.1;
-        self.attrs
-            .get("initial_cameras")
-            .and_then(|v| {
-                serde_json::from_value::<Vec<recon::camera::CameraParams>>(v.clone()).ok()
-            })
-            .filter(|v| v.len() == n)
-            .unwrap_or_else(|| vec![recon::camera::CameraParams::default(); n])
+        let Some(v) = self.attrs.get("initial_cameras") else {
+            return Ok(vec![recon::camera::CameraParams::default(); n]);
+        };
+        let err = |m: String| StoreError {
+            path: self.path.clone(),
+            message: m,
+        };
+        let params: Vec<recon::camera::CameraParams> = serde_json::from_value(v.clone())
+            .map_err(|e| err(format!("initial_cameras attribute: {e}")))?;
+        if params.len() != n {
+            return Err(err(format!(
+                "initial_cameras has {} cameras, the grid {n}",
+                params.len()
+            )));
+        }
+        Ok(params)
     }
 
     /// The gauge blocks of the simulated scene, if the store has ground truth.

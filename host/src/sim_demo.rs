@@ -290,7 +290,7 @@ fn reconstruct(
         })?;
     }
     let r = crate::recon_run::reconstruct(run, &cal, &store, &config.method, Some(dir))?;
-    let gauge = crate::recon_run::evaluate(&store, run)
+    let gauge = crate::recon_run::evaluate(&store, run, 1.0)
         .ok()
         .and_then(|mut e| e.frames.pop())
         .and_then(|f| f.gauge);

@@ -270,8 +270,9 @@ impl ZarrSink {
 
     /// Append one snapshot of a recording made elsewhere (`mcam import`): every camera's raw
     /// frame, row-major over the grid, each `width x height` bytes; all marked complete, with
-    /// no timestamps (zeros; the store's attributes say they are absent).
-    pub fn write_imported(&mut self, frames: &[Vec<u8>]) -> Result<(), SinkError> {
+    /// no timestamps (zeros; the store's attributes say they are absent). `frame_id` is the
+    /// source's frame number.
+    pub fn write_imported(&mut self, frame_id: u64, frames: &[&[u8]]) -> Result<(), SinkError> {
         let (rows, cols) = self.grid;
         let n = rows * cols;
         let size = self.width as usize * self.height as usize;
@@ -285,7 +286,7 @@ impl ZarrSink {
             }
             let (gy, gx) = ((c / cols) as u64, (c % cols) as u64);
             self.raw
-                .store_chunk(&[index, gy, gx, 0, 0], f)
+                .store_chunk(&[index, gy, gx, 0, 0], *f)
                 .map_err(|e| SinkError(e.to_string()))?;
         }
         let book = Bookkeeping {
@@ -294,12 +295,17 @@ impl ZarrSink {
             start: vec![0; n],
             end: vec![0; n],
             host: vec![0; n],
-            frame_id: index,
+            frame_id,
         };
         self.write_bookkeeping(index, &book)
     }
 
-    /// Add `mcam` attributes and mark the store finished (`mcam import`'s end).
+    /// An `mcam` attribute as written so far.
+    pub fn attribute(&self, key: &str) -> Option<Value> {
+        self.group.attributes().get("mcam")?.get(key).cloned()
+    }
+
+    /// Add (or replace) `mcam` attributes and mark the store finished (`mcam import`'s end).
     pub fn finish_with(&mut self, attrs: Map<String, Value>) -> Result<(), SinkError> {
         let attrs_mut = self.group.attributes_mut();
         if let Some(Value::Object(m)) = attrs_mut.get_mut("mcam") {

@@ -125,8 +125,19 @@ fn an_independent_recording_imports_calibrates_reconstructs_and_evaluates() {
         s(&o("tv2.zarr")),
         "--json",
     ]);
+    let v = ok_json(&[
+        "import",
+        s(&r("target_classic.nc")),
+        "--instrument",
+        s(&ins),
+        "--out",
+        s(&o("tc.zarr")),
+        "--json",
+    ]);
+    assert_eq!(v["format"], "netcdf-classic");
     assert_eq!(all_frames(&o("b.zarr")), all_frames(&o("bn.zarr")));
     assert_eq!(all_frames(&o("t.zarr")), all_frames(&o("tv2.zarr")));
+    assert_eq!(all_frames(&o("t.zarr")), all_frames(&o("tc.zarr")));
     let run = RunReader::open(&o("b.zarr")).unwrap();
     assert_eq!(run.frames, 2);
     assert!(run.complete(1).unwrap().iter().all(|c| *c));
@@ -311,8 +322,18 @@ fn bad_recordings_and_instrument_files_get_one_line_errors() {
         &["import", s(&cut), "--instrument", s(&ins), "--out", s(&out)],
         &["frame 1", "the 1 frame(s) before it are in"],
     );
-    assert_eq!(RunReader::open(&out).unwrap().frames, 1);
+    let partial = RunReader::open(&out).unwrap();
+    assert_eq!(partial.frames, 1);
+    let said = &partial.attrs["import"];
+    assert_eq!(said["complete"], false, "{said}");
+    assert_eq!(said["frames"], serde_json::json!([0, 1]), "{said}");
+    assert!(
+        said["error"].as_str().unwrap().contains("frame 1"),
+        "{said}"
+    );
     std::fs::remove_dir_all(&out).unwrap();
+    // Errors found while copying leave no empty store behind either.
+    import(&cut, &ins, &["--frames", "1..2"], &["frame 1"]);
     // An output that holds something is never overwritten.
     std::fs::create_dir_all(o("full.zarr")).unwrap();
     std::fs::write(o("full.zarr").join("keep"), b"x").unwrap();

@@ -37,13 +37,13 @@ pub struct BlockResult {
 /// The evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct GaugeReport {
-    /// Mean of the blocks' accuracies, micrometres.
+    /// Mean of the accuracies of the background and the blocks, micrometres.
     pub mean_accuracy_um: f64,
-    /// Mean of the blocks' precisions, micrometres.
+    /// Mean of their precisions, micrometres.
     pub mean_precision_um: f64,
     /// The global offset removed, micrometres.
     pub offset_um: f64,
-    /// Per block.
+    /// The background (nominal 0, first), then each block.
     pub gauge_blocks: Vec<BlockResult>,
 }
 
@@ -63,7 +63,9 @@ pub fn gauge_blocks(
         .chain(blocks.iter().map(|b| b.nominal_mm))
         .map(|n| (n, Vec::new()))
         .collect();
-    let r = (margin_mm / canvas.pixel_mm).round().max(0.0) as usize;
+    let r = (margin_mm / canvas.pixel_mm)
+        .round()
+        .clamp(0.0, (canvas.width + canvas.height) as f64) as usize;
     let inner = crate::segment::erode(
         &(0..canvas.width * canvas.height)
             .map(valid)

@@ -146,6 +146,16 @@ impl BayerPattern {
             .find(|p| p.name().eq_ignore_ascii_case(name))
     }
 
+    /// The pattern of a frame whose first site is this one's `(dx, dy)` (each 0 or 1): what a
+    /// crop at an odd column or row reads.
+    pub fn shifted(self, dx: u32, dy: u32) -> Self {
+        let (dx, dy) = ((dx % 2) as usize, (dy % 2) as usize);
+        let same = |p: &Self| {
+            (0..2).all(|y| (0..2).all(|x| p.channel(x, y) == self.channel(x + dx, y + dy)))
+        };
+        Self::ALL.into_iter().find(same).unwrap_or(self)
+    }
+
     /// The channel (0 R, 1 G, 2 B) of the site at column `x`, row `y`.
     pub fn channel(self, x: usize, y: usize) -> usize {
         // Where red sits in the 2 x 2 tile; blue is diagonal to it, green elsewhere.
@@ -245,6 +255,11 @@ mod tests {
             assert_eq!(BayerPattern::from_name(&tile.to_lowercase()), Some(p));
         }
         assert_eq!(BayerPattern::from_name("RGBG"), None);
+        // One site right of GBRG's first is B G / G R; one down is R G / G B.
+        assert_eq!(BayerPattern::Gbrg.shifted(1, 0), BayerPattern::Bggr);
+        assert_eq!(BayerPattern::Gbrg.shifted(0, 1), BayerPattern::Rggb);
+        assert_eq!(BayerPattern::Rggb.shifted(1, 1), BayerPattern::Bggr);
+        assert_eq!(BayerPattern::Grbg.shifted(0, 0), BayerPattern::Grbg);
     }
 
     /// A flat colour mosaicked with any pattern comes back as that colour.

@@ -22,7 +22,8 @@ pub struct Instrument {
     pub array: (u32, u32),
     /// First array column and row read (the crop's origin).
     pub crop_origin: (u32, u32),
-    /// Downsampling of the readout (1, 2 or 4): an output pixel spans this many array pixels.
+    /// Downsampling (binning) of the readout, 1 to 16 (the presets use 1, 2 and 4): an
+    /// output pixel spans this many array pixels a side.
     pub downsample: u32,
     /// Output frame size, columns x rows.
     pub frame: (u32, u32),

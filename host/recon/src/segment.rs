@@ -1,6 +1,7 @@
 //! Gauge blocks found in a height map without ground truth (real recordings): the map is split
-//! into the background plane and the regions standing above it (Otsu's threshold on the
-//! heights two cameras see), both are eroded so that only flat interiors count, the largest
+//! into the background plane and the regions standing above it (Otsu's split on the heights
+//! two cameras see finds the background; half the lowest nominal height above its median is
+//! the threshold), both are eroded so that only flat interiors count, the largest
 //! raised regions are the blocks, and nominal heights are assigned by rank. The evaluation is
 //! then [`crate::evaluate::report`], the same Table S1 as with ground truth.
 
@@ -85,7 +86,17 @@ pub fn gauge_blocks(
     if values.len() < 16 {
         return Err(SegmentError::Empty(values.len()));
     }
-    let threshold = otsu(&values);
+    // Otsu splits background from blocks; the background's level (its median) plus half the
+    // lowest nominal height then separates them, so that a low block is not taken for
+    // background when the blocks differ widely in height.
+    let split = otsu(&values);
+    let mut below: Vec<f64> = values.iter().copied().filter(|v| *v <= split).collect();
+    below.sort_by(f64::total_cmp);
+    let lowest = nominal_mm.iter().copied().fold(f64::INFINITY, f64::min);
+    let threshold = match below.get(below.len() / 2) {
+        Some(bg) => bg + lowest / 2.0,
+        None => split,
+    };
     let raised: Vec<bool> = (0..w * h)
         .map(|k| ok[k] && f64::from(heights.data[k]) > threshold)
         .collect();
@@ -139,13 +150,13 @@ pub fn gauge_blocks(
     })
 }
 
-/// Otsu's threshold of `values`: the split of a 256-bin histogram (between the 0.5 and 99.5
+/// Otsu's threshold of `values`: the split of a 256-bin histogram (between the 0.1 and 99.9
 /// percentiles) with the largest between-class variance.
 fn otsu(values: &[f64]) -> f64 {
     let mut sorted = values.to_vec();
     sorted.sort_by(f64::total_cmp);
     let at = |q: f64| sorted[((sorted.len() - 1) as f64 * q) as usize];
-    let (lo, hi) = (at(0.005), at(0.995));
+    let (lo, hi) = (at(0.001), at(0.999));
     if hi <= lo {
         return lo;
     }
@@ -180,6 +191,9 @@ fn otsu(values: &[f64]) -> f64 {
 pub fn erode(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
     if r == 0 {
         return mask.to_vec();
+    }
+    if 2 * r.min(w.max(h)) + 1 > w.min(h) {
+        return vec![false; w * h];
     }
     let mut sat = vec![0u32; (w + 1) * (h + 1)];
     for y in 0..h {

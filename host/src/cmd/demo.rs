@@ -147,13 +147,18 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         }
         if let Some(g) = &rec.gauge {
             for b in &g.gauge_blocks {
+                let what = if b.nominal_mm == 0.0 {
+                    "background      ".to_string()
+                } else {
+                    format!("gauge block {:.3}", b.nominal_mm)
+                };
                 println!(
-                    "  gauge block {:.3} mm   accuracy {:>5.1} um, precision {:>5.1} um",
-                    b.nominal_mm, b.accuracy_um, b.precision_um
+                    "  {what} mm   accuracy {:>5.1} um, precision {:>5.1} um",
+                    b.accuracy_um, b.precision_um
                 );
             }
             println!(
-                "  gauge blocks (mean)   accuracy {:.1} um, precision {:.1} um (paper at 4x: 37.1 / 74.3)",
+                "  Table S1 (mean)       accuracy {:.1} um, precision {:.1} um (paper at 4x: 37.1 / 74.3)",
                 g.mean_accuracy_um, g.mean_precision_um
             );
         }

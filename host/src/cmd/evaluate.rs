@@ -19,12 +19,13 @@ pub struct EvaluateArgs {
     truth: Option<PathBuf>,
     /// Without ground truth: the gauge blocks' nominal heights in mm, comma separated (e.g.
     /// `1,1.02,1.05,1.1,1.2,1.4`); blocks are found in the height map and matched by rank.
-    #[arg(long, value_delimiter = ',', num_args = 1..)]
+    #[arg(long, value_delimiter = ',')]
     gauge_heights: Option<Vec<f64>>,
     /// Edge erosion of blocks and background, mm.
     #[arg(long, default_value_t = 1.0)]
     margin_mm: f64,
-    /// Write the segmentation previews (`segmentation-FFFF.png`) here.
+    /// Write the segmentation previews (`segmentation-FFFF.png`) here (with
+    /// `--gauge-heights`).
     #[arg(long)]
     png: Option<PathBuf>,
     /// Print JSON.
@@ -42,7 +43,13 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
             "give --truth RUN.zarr (a simulated acquisition) or --gauge-heights H1,H2,... (real gauge blocks)"
         );
     };
-    let e = host::recon_run::evaluate(&args.recon, truth)
+    if !(args.margin_mm.is_finite() && (0.0..=100.0).contains(&args.margin_mm)) {
+        bail!(
+            "--margin-mm {} is not a distance from 0 to 100 mm",
+            args.margin_mm
+        );
+    }
+    let e = host::recon_run::evaluate(&args.recon, truth, args.margin_mm)
         .with_context(|| format!("evaluation of {}", args.recon.display()))?;
     if e.frames.is_empty() {
         bail!("{} holds no frames", args.recon.display());
@@ -75,8 +82,11 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
 }
 
 fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
-    if !(args.margin_mm.is_finite() && args.margin_mm >= 0.0) {
-        bail!("--margin-mm {} is not a distance", args.margin_mm);
+    if !(args.margin_mm.is_finite() && (0.0..=100.0).contains(&args.margin_mm)) {
+        bail!(
+            "--margin-mm {} is not a distance from 0 to 100 mm",
+            args.margin_mm
+        );
     }
     let frames = host::recon_run::evaluate_gauges(
         &args.recon,
@@ -131,12 +141,19 @@ fn means(gauges: &[&GaugeReport]) -> (f64, f64) {
 fn print_table(first: &GaugeReport, frames: usize, accuracy: f64, precision: f64) {
     println!(
         "{:>10} {:>14} {:>14}",
-        "block mm", "accuracy um", "precision um"
+        "nominal mm", "accuracy um", "precision um"
     );
     for b in &first.gauge_blocks {
         println!(
-            "{:>10.3} {:>14.1} {:>14.1}",
-            b.nominal_mm, b.accuracy_um, b.precision_um
+            "{:>10.3} {:>14.1} {:>14.1}{}",
+            b.nominal_mm,
+            b.accuracy_um,
+            b.precision_um,
+            if b.nominal_mm == 0.0 {
+                "  (background)"
+            } else {
+                ""
+            }
         );
     }
     println!(

@@ -11,6 +11,7 @@ Writes into OUT_DIR:
 - blocks.nc and blocks.zarr: two frames of four gauge blocks on the same target (a Zarr v3
   group holding `mcam_data`, chunked (1, 1, 2, 100, 128), zstd);
 - target_v2.zarr: the target as a bare Zarr v2 array, chunked (1, 2, 1, 384, 256);
+- target_classic.nc: the target in classic netCDF (int8 with `_Unsigned = "true"`);
 - truth.json: the true camera poses and the blocks.
 
 Conventions (those of the instrument file): frame columns grow with object x, rows with object
@@ -175,6 +176,17 @@ def write_nc(path, data, extra=False):
             nc.createVariable("four_d", "u1", ("image_y", "image_x", "y", "x"))[:] = data[0]
 
 
+def write_classic_nc(path, data):
+    """Classic netCDF (64-bit offsets) has no unsigned byte: int8 with `_Unsigned = "true"`."""
+    with netCDF4.Dataset(path, "w", format="NETCDF3_64BIT_OFFSET") as nc:
+        nc.set_auto_maskandscale(False)
+        for name, n in zip(("frame", "image_y", "image_x", "y", "x"), data.shape):
+            nc.createDimension(name, n)
+        v = nc.createVariable("mcam_data", "i1", ("frame", "image_y", "image_x", "y", "x"))
+        v.setncattr("_Unsigned", "true")
+        v[:] = data.view(np.int8)
+
+
 def main():
     out = sys.argv[1]
     os.makedirs(out, exist_ok=True)
@@ -182,6 +194,7 @@ def main():
     blocks = recording(BLOCKS, 2, 2)
     write_nc(os.path.join(out, "target.nc"), target, extra=True)
     write_nc(os.path.join(out, "blocks.nc"), blocks)
+    write_classic_nc(os.path.join(out, "target_classic.nc"), target)
     group = zarr.open_group(os.path.join(out, "blocks.zarr"), mode="w", zarr_format=3)
     a = group.create_array("mcam_data", shape=blocks.shape, dtype="uint8",
                            chunks=(1, 1, 2, 100, 128))
