@@ -27,12 +27,12 @@ fn acquire(scene: &str, out: &Path) {
     assert_eq!(v["frames_incomplete"], 0, "{v}");
 }
 
-#[test]
-fn calibrate_train_save_load_and_evaluate_on_the_simulator() {
-    let dir = tempfile::tempdir().unwrap();
-    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-    acquire("calibration-target", &dir.path().join("target.zarr"));
-    acquire("gauge-blocks", &dir.path().join("run.zarr"));
+/// `target.zarr` and `run.zarr` (gauge blocks) acquired in `dir`, and `calib.json` from the
+/// target.
+fn acquire_and_calibrate(dir: &Path) {
+    acquire("calibration-target", &dir.join("target.zarr"));
+    acquire("gauge-blocks", &dir.join("run.zarr"));
+    let p = |name: &str| dir.join(name).to_str().unwrap().to_string();
     let cal = ok_json(&[
         "calibrate",
         &p("target.zarr"),
@@ -41,6 +41,13 @@ fn calibrate_train_save_load_and_evaluate_on_the_simulator() {
         "--json",
     ]);
     assert!(cal["loss_after"].as_f64().unwrap() < cal["loss_before"].as_f64().unwrap());
+}
+
+#[test]
+fn calibrate_train_save_load_and_evaluate_on_the_simulator() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    acquire_and_calibrate(dir.path());
     let first = ok_json(&[
         "reconstruct",
         &p("run.zarr"),
@@ -120,6 +127,10 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
             "--method must be cnn or direct",
         ),
         (base(&["--steps", "0"]), "--steps must be at least 1"),
+        (
+            base(&["--norm", "group"]),
+            "--norm must be encoder, batch or none",
+        ),
         (base(&["--train-frames", "3..1"]), "is empty"),
         (base(&["--train-frames", "x"]), "is not a frame number"),
         (base(&[]), "cannot read"),
@@ -156,15 +167,7 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
 fn gauge_heights_agree_with_the_ground_truth_on_the_simulator() {
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-    acquire("calibration-target", &dir.path().join("target.zarr"));
-    acquire("gauge-blocks", &dir.path().join("run.zarr"));
-    ok_json(&[
-        "calibrate",
-        &p("target.zarr"),
-        "--out",
-        &p("calib.json"),
-        "--json",
-    ]);
+    acquire_and_calibrate(dir.path());
     ok_json(&[
         "reconstruct",
         &p("run.zarr"),

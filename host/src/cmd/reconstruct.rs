@@ -6,6 +6,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use host::recon_run::{CnnOptions, Method};
 use recon::calibrate::Calibration;
+use recon::cnn::net::Norm;
 use recon::cnn::train::{Light, TrainConfig};
 use recon::direct::DirectConfig;
 
@@ -40,6 +41,10 @@ pub struct ReconstructArgs {
     /// (intensity registration, bright background pinned to height 0).
     #[arg(long, default_value = "reflection")]
     light: String,
+    /// Where the network normalizes over the batch: `encoder` (default), `batch` (every block,
+    /// the reference's layout; compresses heights with small batches) or `none`.
+    #[arg(long, default_value = "encoder")]
+    norm: String,
     /// Training crop side, camera pixels (a multiple of 8).
     #[arg(long, default_value_t = 64)]
     patch: usize,
@@ -107,11 +112,18 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
                 "transmission" => Light::Transmission,
                 l => bail!("--light must be reflection or transmission, got `{l}`"),
             };
-            let train = TrainConfig {
+            let norm = match args.norm.as_str() {
+                "encoder" => Norm::Encoder,
+                "batch" => Norm::Batch,
+                "none" => Norm::None,
+                n => bail!("--norm must be encoder, batch or none, got `{n}`"),
+            };
+            let mut train = TrainConfig {
                 patch: args.patch,
                 ..TrainConfig::for_light(light)
             }
             .with_steps(args.steps);
+            train.net.norm = norm;
             Method::Cnn(CnnOptions {
                 model: args.model.clone(),
                 save_model: args.save_model.clone(),
