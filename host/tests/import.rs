@@ -18,16 +18,7 @@ use host::run_reader::RunReader;
 
 /// The script's recording in a temporary directory, or `None` (skipped) without Python.
 fn recording() -> Option<(tempfile::TempDir, PathBuf)> {
-    let has = Command::new("python3")
-        .args(["-c", "import numpy, zarr, netCDF4"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if !has {
-        assert!(
-            std::env::var_os("MCAM_REQUIRE_PYTHON").is_none(),
-            "MCAM_REQUIRE_PYTHON is set but python3 cannot import numpy, zarr and netCDF4"
-        );
-        eprintln!("python3 with numpy, zarr and netCDF4 not found: skipping");
+    if !common::python_has("numpy, zarr, netCDF4") {
         return None;
     }
     let dir = tempfile::tempdir().unwrap();

@@ -481,9 +481,12 @@ pub fn calibrate_from(
         .iter()
         .all(|i| i.width % k == 0 && i.height % k == 0 && i.width / k > 16 && i.height / k > 16);
     if k == 1 || !fits {
+        let from_nominal = initial.iter().all(|p| *p == CameraParams::default());
         let mut r = refine(instrument, images, config, initial, true);
-        let nominal = vec![CameraParams::default(); images.len()];
-        r.loss_before = stitching_loss_of(instrument, images, &nominal);
+        if !from_nominal {
+            let nominal = vec![CameraParams::default(); images.len()];
+            r.loss_before = stitching_loss_of(instrument, images, &nominal);
+        }
         return r;
     }
     let coarse_ins = Instrument {

@@ -81,20 +81,28 @@ impl Store {
     }
 }
 
-/// Run the Python read check on `store` with `expect` (see `tests/python/read_store.py`).
-/// Skipped (with a note) when Python's zarr is not installed, unless `MCAM_REQUIRE_PYTHON`
-/// is set, as `.ci/run` does.
-pub fn python_check(store: &Path, expect: &serde_json::Value) {
-    let has_zarr = Command::new("python3")
-        .args(["-c", "import zarr, numpy"])
+/// Whether python3 can import `modules` (comma separated). When it cannot, a test that needs
+/// them is skipped (with a note), unless `MCAM_REQUIRE_PYTHON` is set, as `.ci/run` does.
+pub fn python_has(modules: &str) -> bool {
+    let has = Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
         .status()
         .is_ok_and(|s| s.success());
-    if !has_zarr {
+    if !has {
         assert!(
             std::env::var_os("MCAM_REQUIRE_PYTHON").is_none(),
-            "MCAM_REQUIRE_PYTHON is set but python3 cannot import zarr and numpy (pip install zarr numpy)"
+            "MCAM_REQUIRE_PYTHON is set but python3 cannot import {modules} (pip install {})",
+            modules.replace(',', "")
         );
-        eprintln!("python3 with zarr not found: skipping the Python read check");
+        eprintln!("python3 cannot import {modules}: skipping");
+    }
+    has
+}
+
+/// Run the Python read check on `store` with `expect` (see `tests/python/read_store.py`),
+/// if python3 has zarr and numpy ([`python_has`]).
+pub fn python_check(store: &Path, expect: &serde_json::Value) {
+    if !python_has("zarr, numpy") {
         return;
     }
     let expect_path = store.with_extension("expect.json");
