@@ -85,6 +85,67 @@ pub fn calibrate(path: &Path, frame: Option<u64>) -> Result<Calibration, ReconEr
     ))
 }
 
+/// The photometric-only pass: refit the photometry of `calibration` on the maximum projection
+/// over `frames` (default: every snapshot) of the transmission-lit video at `path`, keeping
+/// its geometry. Incomplete cameras of a snapshot are left out of that snapshot.
+pub fn calibrate_photometric(
+    path: &Path,
+    calibration: &Calibration,
+    frames: Option<&[u64]>,
+) -> Result<Calibration, ReconError> {
+    let run = RunReader::open(path)?;
+    let ins = run.instrument()?;
+    let c = &calibration.instrument;
+    if (c.rows, c.cols, c.frame, c.downsample) != (ins.rows, ins.cols, ins.frame, ins.downsample) {
+        return Err(ReconError::Input(format!(
+            "the calibration is for a {}x{} grid of {}x{} frames at {}x, {} is {}x{} of {}x{} at {}x",
+            c.rows,
+            c.cols,
+            c.frame.0,
+            c.frame.1,
+            c.downsample,
+            path.display(),
+            ins.rows,
+            ins.cols,
+            ins.frame.0,
+            ins.frame.1,
+            ins.downsample
+        )));
+    }
+    let all: Vec<u64> = (0..run.frames).collect();
+    let frames = frames.unwrap_or(&all);
+    if frames.is_empty() {
+        return Err(ReconError::Input(format!(
+            "{} holds no snapshots",
+            path.display()
+        )));
+    }
+    let mut max = recon::photometric::MaxProjection::new();
+    for &f in frames {
+        if f >= run.frames {
+            return Err(ReconError::Input(format!(
+                "snapshot {f} does not exist ({} in {})",
+                run.frames,
+                path.display()
+            )));
+        }
+        max.add(&run.gray(f)?)
+            .map_err(|e| ReconError::Input(format!("snapshot {f}: {e}")))?;
+    }
+    let count = max.frames();
+    let background = max.finish(ins.rows * ins.cols).map_err(|c| {
+        ReconError::Input(format!(
+            "camera {c} is incomplete in every snapshot used: the background needs each camera whole at least once"
+        ))
+    })?;
+    Ok(recon::photometric::photometric(
+        calibration,
+        &background,
+        count,
+        &recon::photometric::PhotometricConfig::default(),
+    ))
+}
+
 /// What a reconstruction did.
 #[derive(Debug, Clone, Serialize)]
 pub struct ReconReport {

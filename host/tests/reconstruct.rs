@@ -215,3 +215,148 @@ fn gauge_heights_agree_with_the_ground_truth_on_the_simulator() {
     }
     assert!(dir.path().join("png/segmentation-0000.png").is_file());
 }
+
+/// The photometric-only pass as a user runs it: a back-lit zebrafish video recalibrated on its
+/// own background (the maximum over time), keeping the target calibration's geometry; its
+/// one-line errors.
+#[test]
+fn photometric_pass_flattens_a_transmission_video() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    acquire("calibration-target", &dir.path().join("target.zarr"));
+    let v = ok_json(&[
+        "acquire",
+        "--connect",
+        "sim?cameras=1x3&scene=zebrafish",
+        "--mode",
+        "230fps",
+        "--fps",
+        "2",
+        "--frames",
+        "3",
+        "--out",
+        &p("fish.zarr"),
+        "--json",
+    ]);
+    assert_eq!(v["frames_incomplete"], 0, "{v}");
+    let geometry = ok_json(&[
+        "calibrate",
+        &p("target.zarr"),
+        "--out",
+        &p("calib.json"),
+        "--json",
+    ]);
+    let cal = ok_json(&[
+        "calibrate",
+        &p("fish.zarr"),
+        "--photometric-only",
+        "--calibration",
+        &p("calib.json"),
+        "--out",
+        &p("fish-calib.json"),
+        "--json",
+    ]);
+    let pass = &cal["photometric_pass"];
+    assert_eq!(pass["frames"], 3, "{pass}");
+    let (before, after) = (
+        pass["nonuniformity_before_pct"].as_f64().unwrap(),
+        pass["nonuniformity_after_pct"].as_f64().unwrap(),
+    );
+    eprintln!("background non-uniformity {before:.2} % -> {after:.2} %");
+    assert!(after < 3.0 && after < before / 2.0, "{pass}");
+    assert!(
+        pass["loss_after"].as_f64() < pass["loss_before"].as_f64(),
+        "{pass}"
+    );
+    // The geometry is the target calibration's, the photometry is new.
+    for (a, b) in cal["cameras"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(geometry["cameras"].as_array().unwrap())
+    {
+        for k in ["dx", "dy", "dz", "roll", "pitch", "yaw", "k1", "k2"] {
+            assert_eq!(a[k], b[k], "{k}");
+        }
+        assert_ne!(a["photometric"], b["photometric"]);
+    }
+    // The file written is the one printed, and reconstruction takes it.
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("fish-calib.json")).unwrap()).unwrap();
+    assert_eq!(written, cal);
+    let r = ok_json(&[
+        "reconstruct",
+        &p("fish.zarr"),
+        "--calibration",
+        &p("fish-calib.json"),
+        "--out",
+        &p("fish-recon.zarr"),
+        "--method",
+        "direct",
+        "--json",
+    ]);
+    assert_eq!(r["frames"], 3, "{r}");
+
+    let photometric = |extra: &[&str]| {
+        let mut v: Vec<String> = ["calibrate", &p("fish.zarr"), "--out", &p("x.json")]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let mut other = written.clone();
+    other["instrument"]["cols"] = serde_json::json!(2);
+    std::fs::write(p("other.json"), other.to_string()).unwrap();
+    for (args, needle) in [
+        (
+            photometric(&[
+                "--photometric-only",
+                "--calibration",
+                &p("calib.json"),
+                "--frames",
+                "2..9",
+            ]),
+            "snapshot 3 does not exist",
+        ),
+        (
+            photometric(&[
+                "--photometric-only",
+                "--calibration",
+                &p("calib.json"),
+                "--frames",
+                "2..2",
+            ]),
+            "--frames 2..2 is empty",
+        ),
+        (
+            photometric(&["--photometric-only", "--calibration", &p("missing.json")]),
+            "cannot read",
+        ),
+        (
+            photometric(&["--photometric-only", "--calibration", &p("other.json")]),
+            "the calibration is for a 1x2 grid",
+        ),
+    ] {
+        fails_with(&args, needle);
+        assert!(
+            !dir.path().join("x.json").exists(),
+            "{args:?} wrote a calibration"
+        );
+    }
+    // Flags that only make sense together are refused by the parser (exit 2).
+    for args in [
+        photometric(&["--photometric-only"]),
+        photometric(&["--frames", "0..2"]),
+        photometric(&[
+            "--photometric-only",
+            "--calibration",
+            &p("calib.json"),
+            "--frame",
+            "1",
+        ]),
+    ] {
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        assert_eq!(mcam(&refs).status.code(), Some(2), "{args:?}");
+    }
+}

@@ -59,6 +59,10 @@ pub struct Calibration {
     pub loss_before: f64,
     /// After.
     pub loss_after: f64,
+    /// The photometric-only pass that refitted the photometry on a video's background, if one
+    /// did ([`crate::photometric`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub photometric_pass: Option<crate::photometric::PhotometricReport>,
 }
 
 impl Calibration {
@@ -116,12 +120,12 @@ const PRIOR_SIGMA: [f64; PARAMS] = [
 ];
 
 /// Per-camera splat of a (blurred) image of the flat target at the current parameters.
-fn splat(cam: &Camera, img: &Gray, canvas: &Canvas) -> (Vec<f32>, Vec<f32>) {
+pub(crate) fn splat(cam: &Camera, img: &Gray, canvas: &Canvas) -> (Vec<f32>, Vec<f32>) {
     crate::stitch::splat_camera(cam, img, canvas, None)
 }
 
 /// The cameras of `instrument` with `params` (row-major over the grid).
-fn cameras_of(instrument: &Instrument, params: &[CameraParams]) -> Vec<Camera> {
+pub(crate) fn cameras_of(instrument: &Instrument, params: &[CameraParams]) -> Vec<Camera> {
     params
         .iter()
         .enumerate()
@@ -131,13 +135,13 @@ fn cameras_of(instrument: &Instrument, params: &[CameraParams]) -> Vec<Camera> {
 
 /// Every camera's splat and their running total, so that the composite of everyone but one
 /// camera is the total less that camera's part.
-struct Parts {
-    parts: Vec<(Vec<f32>, Vec<f32>)>,
+pub(crate) struct Parts {
+    pub(crate) parts: Vec<(Vec<f32>, Vec<f32>)>,
     total: (Vec<f32>, Vec<f32>),
 }
 
 impl Parts {
-    fn new(parts: Vec<(Vec<f32>, Vec<f32>)>, canvas: &Canvas) -> Self {
+    pub(crate) fn new(parts: Vec<(Vec<f32>, Vec<f32>)>, canvas: &Canvas) -> Self {
         let n = canvas.width * canvas.height;
         let mut total = (vec![0f32; n], vec![0f32; n]);
         for (s, w) in &parts {
@@ -150,7 +154,7 @@ impl Parts {
     }
 
     /// Replace camera `c`'s splat.
-    fn replace(&mut self, c: usize, part: (Vec<f32>, Vec<f32>)) {
+    pub(crate) fn replace(&mut self, c: usize, part: (Vec<f32>, Vec<f32>)) {
         let old = &self.parts[c];
         for k in 0..self.total.0.len() {
             self.total.0[k] += part.0[k] - old.0[k];
@@ -160,7 +164,7 @@ impl Parts {
     }
 
     /// Composite of everyone but camera `skip`, and its weights.
-    fn leave_one_out(&self, skip: usize, canvas: &Canvas) -> (Gray, Gray) {
+    pub(crate) fn leave_one_out(&self, skip: usize, canvas: &Canvas) -> (Gray, Gray) {
         let mut img = canvas.image();
         let mut wt = canvas.image();
         let (s, w) = &self.parts[skip];
@@ -175,7 +179,12 @@ impl Parts {
     }
 }
 
-fn sample_with_weight(img: &Gray, wt: &Gray, cx: f64, cy: f64) -> Option<(f64, [f64; 2])> {
+pub(crate) fn sample_with_weight(
+    img: &Gray,
+    wt: &Gray,
+    cx: f64,
+    cy: f64,
+) -> Option<(f64, [f64; 2])> {
     // Only where the others' composite is well supported.
     if wt.sample(cx, cy)? < 0.5 {
         return None;
@@ -303,9 +312,9 @@ fn step(
 }
 
 /// Gaussian elimination with partial pivoting; `b` becomes the solution.
-fn solve(a: &mut [[f64; PARAMS]; PARAMS], b: &mut [f64; PARAMS]) -> bool {
-    for col in 0..PARAMS {
-        let piv = (col..PARAMS)
+pub(crate) fn solve<const N: usize>(a: &mut [[f64; N]; N], b: &mut [f64; N]) -> bool {
+    for col in 0..N {
+        let piv = (col..N)
             .max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))
             .unwrap_or(col);
         if a[piv][col].abs() < 1e-30 {
@@ -313,17 +322,17 @@ fn solve(a: &mut [[f64; PARAMS]; PARAMS], b: &mut [f64; PARAMS]) -> bool {
         }
         a.swap(col, piv);
         b.swap(col, piv);
-        for row in col + 1..PARAMS {
+        for row in col + 1..N {
             let f = a[row][col] / a[col][col];
-            for k in col..PARAMS {
+            for k in col..N {
                 a[row][k] -= f * a[col][k];
             }
             b[row] -= f * b[col];
         }
     }
-    for col in (0..PARAMS).rev() {
+    for col in (0..N).rev() {
         let mut s = b[col];
-        for k in col + 1..PARAMS {
+        for k in col + 1..N {
             s -= a[col][k] * b[k];
         }
         b[col] = s / a[col][col];
@@ -600,5 +609,6 @@ fn refine(
         cameras: params,
         loss_before,
         loss_after,
+        photometric_pass: None,
     }
 }

@@ -42,6 +42,21 @@ impl Default for DirectConfig {
     }
 }
 
+impl DirectConfig {
+    /// The defaults for a readout binned `downsample` x: the windows cover the same
+    /// millimetres as the 4x defaults (finer readouts resolve the texture over more pixels, and
+    /// a window of a few fine pixels holds too little of it to register).
+    pub fn for_readout(downsample: u32) -> Self {
+        let scale = (4 / downsample.clamp(1, 4)) as usize;
+        let d = Self::default();
+        Self {
+            window: d.window * scale,
+            high_pass: d.high_pass * scale,
+            ..d
+        }
+    }
+}
+
 /// A height map on the composite grid.
 #[derive(Debug, Clone)]
 pub struct HeightMap {

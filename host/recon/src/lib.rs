@@ -3,6 +3,7 @@
 //!
 //! - [`instrument`]: the nominal instrument (grid, optics, readout).
 //! - [`calibrate`]: poses, distortion and photometry from a flat target (the stitching loss).
+//! - [`photometric`]: the photometric-only pass for transmission-lit videos (their background).
 //! - [`camera`]: one camera's model (pose, distortion, photometry) and the orthorectification
 //!   of Eq. 2.
 //! - [`image`]: raw Bayer frames to the grey images the losses compare.
@@ -21,6 +22,7 @@ pub mod direct;
 pub mod evaluate;
 pub mod image;
 pub mod instrument;
+pub mod photometric;
 pub mod segment;
 pub mod stitch;
 

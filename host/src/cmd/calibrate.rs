@@ -1,14 +1,17 @@
-//! `mcam calibrate`: poses, distortion and photometry from one snapshot of a flat target.
+//! `mcam calibrate`: poses, distortion and photometry from one snapshot of a flat target; or,
+//! with `--photometric-only`, the photometry alone refitted on a transmission-lit video's
+//! background (its maximum over time), keeping an earlier calibration's geometry.
 
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use clap::Args;
+use recon::calibrate::Calibration;
 
 /// Options of `mcam calibrate`.
 #[derive(Debug, Args)]
 pub struct CalibrateArgs {
-    /// Acquisition of the flat calibration target.
+    /// Acquisition of the flat calibration target (or, with `--photometric-only`, the video).
     target: PathBuf,
     /// Where to write the calibration (JSON).
     #[arg(long)]
@@ -16,6 +19,16 @@ pub struct CalibrateArgs {
     /// Snapshot to use (default: the last).
     #[arg(long)]
     frame: Option<u64>,
+    /// Refit only the photometric terms of `--calibration` on the video's background (the
+    /// per-pixel maximum over `--frames`), for transmission-lit videos.
+    #[arg(long, requires = "calibration", conflicts_with = "frame")]
+    photometric_only: bool,
+    /// The calibration whose geometry `--photometric-only` keeps.
+    #[arg(long)]
+    calibration: Option<PathBuf>,
+    /// Snapshots of the maximum projection: `A..B` or a comma list (default: all).
+    #[arg(long, requires = "photometric_only")]
+    frames: Option<String>,
     /// Print the result as JSON.
     #[arg(long)]
     json: bool,
@@ -24,13 +37,43 @@ pub struct CalibrateArgs {
 /// Run `mcam calibrate`.
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let t = std::time::Instant::now();
-    let cal = host::recon_run::calibrate(&args.target, args.frame)
-        .with_context(|| format!("calibration from {}", args.target.display()))?;
+    let cal = if args.photometric_only {
+        let Some(path) = &args.calibration else {
+            bail!("--photometric-only needs --calibration");
+        };
+        let frames = args
+            .frames
+            .as_deref()
+            .map(|s| super::frames_arg::parse_frames(s, "--frames"))
+            .transpose()?;
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let geometry: Calibration = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a calibration", path.display()))?;
+        host::recon_run::calibrate_photometric(&args.target, &geometry, frames.as_deref())
+            .with_context(|| format!("photometric calibration from {}", args.target.display()))?
+    } else {
+        host::recon_run::calibrate(&args.target, args.frame)
+            .with_context(|| format!("calibration from {}", args.target.display()))?
+    };
     let text = serde_json::to_string_pretty(&cal)?;
     std::fs::write(&args.out, &text)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     if args.json {
         println!("{text}");
+    } else if let Some(p) = &cal.photometric_pass {
+        println!(
+            "{} cameras' photometry refitted on the maximum of {} snapshots in {:.1} s: \
+             background non-uniformity {:.2} % -> {:.2} %, stitching loss {:.3e} -> {:.3e}; {}",
+            cal.cameras.len(),
+            p.frames,
+            t.elapsed().as_secs_f64(),
+            p.nonuniformity_before_pct,
+            p.nonuniformity_after_pct,
+            p.loss_before,
+            p.loss_after,
+            args.out.display()
+        );
     } else {
         println!(
             "{} cameras calibrated in {:.1} s: stitching loss {:.3e} -> {:.3e}; {}",

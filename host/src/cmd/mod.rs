@@ -6,6 +6,7 @@ mod calibrate;
 mod connect_args;
 mod demo;
 mod evaluate;
+mod frames_arg;
 mod import;
 mod mode_args;
 mod modes;

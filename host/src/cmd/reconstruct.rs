@@ -60,34 +60,19 @@ pub struct ReconstructArgs {
     /// Highest height searched by `direct`, mm.
     #[arg(long, default_value_t = 2.0)]
     h_max: f64,
+    /// Step between the heights `direct` tries, mm.
+    #[arg(long, default_value_t = 0.05)]
+    step_mm: f64,
+    /// `direct`'s aggregation window radius, composite pixels (its smoothness prior; default
+    /// 3 at 4x, scaled to the same millimetres at finer readouts).
+    #[arg(long)]
+    window: Option<usize>,
+    /// `direct`'s high-pass normalization radius, camera pixels (default 4 at 4x, scaled).
+    #[arg(long)]
+    high_pass: Option<usize>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
-}
-
-/// `A..B` (half open) or `a,b,c`.
-fn parse_frames(s: &str) -> anyhow::Result<Vec<u64>> {
-    if let Some((a, b)) = s.split_once("..") {
-        let a: u64 = a
-            .trim()
-            .parse()
-            .with_context(|| format!("`{a}` in --train-frames is not a frame number"))?;
-        let b: u64 = b
-            .trim()
-            .parse()
-            .with_context(|| format!("`{b}` in --train-frames is not a frame number"))?;
-        if b <= a {
-            bail!("--train-frames {s} is empty");
-        }
-        return Ok((a..b).collect());
-    }
-    s.split(',')
-        .map(|f| {
-            f.trim()
-                .parse()
-                .with_context(|| format!("`{f}` in --train-frames is not a frame number"))
-        })
-        .collect()
 }
 
 /// Run `mcam reconstruct`.
@@ -97,9 +82,27 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
             if !(args.h_min.is_finite() && args.h_max.is_finite() && args.h_max > args.h_min) {
                 bail!("--h-min must be below --h-max");
             }
+            if !(args.step_mm.is_finite() && args.step_mm > 0.0) {
+                bail!("--step-mm must be positive, got {}", args.step_mm);
+            }
+            if (args.h_max - args.h_min) / args.step_mm > 10_000.0 {
+                bail!(
+                    "--step-mm {} makes more than 10000 heights to try",
+                    args.step_mm
+                );
+            }
+            if [args.window, args.high_pass]
+                .iter()
+                .flatten()
+                .any(|&r| r == 0 || r > 256)
+            {
+                bail!("--window and --high-pass must be 1 to 256 pixels");
+            }
+            // The windows' defaults depend on the readout, known from the calibration below.
             Method::Direct(DirectConfig {
                 h_min: args.h_min,
                 h_max: args.h_max,
+                step: args.step_mm,
                 ..DirectConfig::default()
             })
         }
@@ -128,7 +131,11 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
                 model: args.model.clone(),
                 save_model: args.save_model.clone(),
                 train,
-                train_frames: args.train_frames.as_deref().map(parse_frames).transpose()?,
+                train_frames: args
+                    .train_frames
+                    .as_deref()
+                    .map(|s| super::frames_arg::parse_frames(s, "--train-frames"))
+                    .transpose()?,
                 gpu: args.gpu,
             })
         }
@@ -138,6 +145,12 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot read {}", args.calibration.display()))?;
     let cal: Calibration = serde_json::from_str(&text)
         .with_context(|| format!("{} is not a calibration", args.calibration.display()))?;
+    let mut method = method;
+    if let Method::Direct(cfg) = &mut method {
+        let d = DirectConfig::for_readout(cal.instrument.downsample);
+        cfg.window = args.window.unwrap_or(d.window);
+        cfg.high_pass = args.high_pass.unwrap_or(d.high_pass);
+    }
     let r = host::recon_run::reconstruct(&args.run, &cal, &args.out, &method, args.png.as_deref())
         .with_context(|| format!("reconstruction of {}", args.run.display()))?;
     if args.json {
