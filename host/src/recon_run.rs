@@ -52,16 +52,73 @@ fn file_err(path: &Path, e: impl std::fmt::Display) -> ReconError {
     }
 }
 
-/// Calibrate from snapshot `frame` (default: the last) of the target acquisition at `path`.
-pub fn calibrate(path: &Path, frame: Option<u64>) -> Result<Calibration, ReconError> {
+/// Calibrate from snapshot `frame` (default: the last) of the target acquisition at `path`,
+/// and from the last snapshot of each `raised` acquisition (the same target raised to a known
+/// height in mm, e.g. on a stage), if any.
+pub fn calibrate(
+    path: &Path,
+    frame: Option<u64>,
+    raised: &[(PathBuf, f64)],
+) -> Result<Calibration, ReconError> {
     let run = RunReader::open(path)?;
+    let f = frame.unwrap_or(run.frames.saturating_sub(1));
+    let images = whole_snapshot(&run, path, f)?;
+    let instrument = run.instrument()?;
+    let mut targets = Vec::with_capacity(raised.len());
+    for (p, h) in raised {
+        if !(h.is_finite() && *h != 0.0 && h.abs() <= 20.0) {
+            return Err(ReconError::Input(format!(
+                "the raised target's height must be non-zero and within 20 mm, got {h}"
+            )));
+        }
+        let r = RunReader::open(p)?;
+        let ri = r.instrument()?;
+        if (ri.rows, ri.cols, ri.frame, ri.downsample, ri.crop_origin)
+            != (
+                instrument.rows,
+                instrument.cols,
+                instrument.frame,
+                instrument.downsample,
+                instrument.crop_origin,
+            )
+        {
+            return Err(ReconError::Input(format!(
+                "{} is a {}x{} grid of {}x{} frames at {}x, the target {}x{} of {}x{} at {}x",
+                p.display(),
+                ri.rows,
+                ri.cols,
+                ri.frame.0,
+                ri.frame.1,
+                ri.downsample,
+                instrument.rows,
+                instrument.cols,
+                instrument.frame.0,
+                instrument.frame.1,
+                instrument.downsample
+            )));
+        }
+        targets.push(recon::calibrate::RaisedTarget {
+            images: whole_snapshot(&r, p, r.frames.saturating_sub(1))?,
+            height_mm: *h,
+        });
+    }
+    Ok(recon::calibrate::calibrate_with(
+        &instrument,
+        &images,
+        &targets,
+        &CalibrateConfig::default(),
+        &run.initial_cameras()?,
+    ))
+}
+
+/// Snapshot `f` of `run` with every camera whole, for calibration.
+fn whole_snapshot(run: &RunReader, path: &Path, f: u64) -> Result<Vec<Gray>, ReconError> {
     if run.frames == 0 {
         return Err(ReconError::Input(format!(
             "{} holds no snapshots",
             path.display()
         )));
     }
-    let f = frame.unwrap_or(run.frames - 1);
     if f >= run.frames {
         return Err(ReconError::Input(format!(
             "snapshot {f} does not exist ({} in {})",
@@ -72,17 +129,11 @@ pub fn calibrate(path: &Path, frame: Option<u64>) -> Result<Calibration, ReconEr
     let images = run.gray(f)?;
     if let Some(c) = images.iter().position(Option::is_none) {
         return Err(ReconError::Input(format!(
-            "camera {c} of snapshot {f} is incomplete: calibration needs every camera whole"
+            "camera {c} of snapshot {f} of {} is incomplete: calibration needs every camera whole",
+            path.display()
         )));
     }
-    let images: Vec<Gray> = images.into_iter().flatten().collect();
-    let instrument = run.instrument()?;
-    Ok(recon::calibrate::calibrate_from(
-        &instrument,
-        &images,
-        &CalibrateConfig::default(),
-        &run.initial_cameras()?,
-    ))
+    Ok(images.into_iter().flatten().collect())
 }
 
 /// The photometric-only pass: refit the photometry of `calibration` on the maximum projection

@@ -254,25 +254,16 @@ fn reconstruct(
     dir: &Path,
     run: &Path,
 ) -> Result<DemoReconstruction, SimDemoError> {
+    // The flat target on the focal plane, and raised on the stage: the second height fixes
+    // where each lens is, which the first alone leaves to the priors.
     let target = dir.join("target.zarr");
-    remove_previous_demo(&target)?;
-    let (mut mcam, identity, plan) = open_in_mode(config, "calibration-target")?;
-    let sink = ZarrSink::create(StoreConfig {
-        path: target.clone(),
-        grid: mcam.grid(),
-        width: plan.width,
-        height: plan.height,
-        attributes: acquisition_attributes(&mcam, &identity, &plan),
-    })?;
-    // Two snapshots: the first began integrating before the stream started.
-    acquire::acquire(
-        &mut mcam,
-        2,
-        Box::new(sink),
-        &AcquireOptions::default(),
-        Arc::new(AtomicBool::new(false)),
-    )?;
-    let cal = crate::recon_run::calibrate(&target, None)?;
+    acquire_target(config, "calibration-target", &target)?;
+    let raised = dir.join("target-raised.zarr");
+    acquire_target(config, RAISED_SCENE, &raised)?;
+    let height = sensor_sim::scene::Scene::load(RAISED_SCENE)
+        .map(|s| s.surface.height_mm)
+        .unwrap_or(3.0);
+    let cal = crate::recon_run::calibrate(&target, None, &[(raised, height)])?;
     let calibration = dir.join("calib.json");
     std::fs::write(
         &calibration,
@@ -345,4 +336,29 @@ fn write_preview(path: &Path, f: &CameraFrame) -> Result<(), SimDemoError> {
     enc.write_header()
         .and_then(|mut w| w.write_image_data(&rgb))
         .map_err(|e| err(&e))
+}
+
+/// The scene of the raised calibration target.
+const RAISED_SCENE: &str = "calibration-target-raised";
+
+/// Two snapshots of a calibration `scene` into `path` (the first began integrating before the
+/// stream started; calibration uses the last).
+fn acquire_target(config: &SimDemoConfig, scene: &str, path: &Path) -> Result<(), SimDemoError> {
+    remove_previous_demo(path)?;
+    let (mut mcam, identity, plan) = open_in_mode(config, scene)?;
+    let sink = ZarrSink::create(StoreConfig {
+        path: path.to_path_buf(),
+        grid: mcam.grid(),
+        width: plan.width,
+        height: plan.height,
+        attributes: acquisition_attributes(&mcam, &identity, &plan),
+    })?;
+    acquire::acquire(
+        &mut mcam,
+        2,
+        Box::new(sink),
+        &AcquireOptions::default(),
+        Arc::new(AtomicBool::new(false)),
+    )?;
+    Ok(())
 }

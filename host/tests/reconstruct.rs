@@ -360,3 +360,83 @@ fn photometric_pass_flattens_a_transmission_video() {
         assert_eq!(mcam(&refs).status.code(), Some(2), "{args:?}");
     }
 }
+
+/// Calibration with a second snapshot of the target raised on a stage, from the command line,
+/// and its argument errors.
+#[test]
+fn raised_target_calibration_from_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    acquire("calibration-target", &dir.path().join("target.zarr"));
+    acquire("calibration-target-raised", &dir.path().join("raised.zarr"));
+    let cal = ok_json(&[
+        "calibrate",
+        &p("target.zarr"),
+        "--raised",
+        &p("raised.zarr"),
+        "--raised-mm",
+        "3",
+        "--out",
+        &p("calib.json"),
+        "--json",
+    ]);
+    assert_eq!(cal["raised_mm"], serde_json::json!([3.0]), "{cal}");
+    assert!(
+        cal["loss_after"].as_f64() < cal["loss_before"].as_f64(),
+        "{cal}"
+    );
+    // The wrong height is refused, and so is a raised acquisition of another grid.
+    let other = dir.path().join("other.zarr");
+    let v = ok_json(&[
+        "acquire",
+        "--connect",
+        "sim?cameras=1x2&scene=calibration-target-raised",
+        "--mode",
+        "230fps",
+        "--frames",
+        "1",
+        "--out",
+        other.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(v["frames_incomplete"], 0, "{v}");
+    let with = |raised: &str, mm: &str| -> Vec<String> {
+        [
+            "calibrate",
+            &p("target.zarr"),
+            "--raised",
+            raised,
+            "--raised-mm",
+            mm,
+            "--out",
+            &p("x.json"),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    fails_with(&with(&p("raised.zarr"), "0"), "must be non-zero");
+    fails_with(&with(&p("other.zarr"), "3"), "is a 1x2 grid");
+    fails_with(&with(&p("missing.zarr"), "3"), "missing.zarr");
+    assert!(!dir.path().join("x.json").exists());
+    for args in [
+        vec![
+            "calibrate",
+            &p("target.zarr"),
+            "--raised",
+            &p("raised.zarr"),
+            "--out",
+            &p("x.json"),
+        ],
+        vec![
+            "calibrate",
+            &p("target.zarr"),
+            "--raised-mm",
+            "3",
+            "--out",
+            &p("x.json"),
+        ],
+    ] {
+        assert_eq!(mcam(&args).status.code(), Some(2), "{args:?}");
+    }
+}

@@ -4,11 +4,12 @@
 //! name = "gauge-blocks"
 //! seed = 7                      # pattern and motion seed
 //!
-//! [surface]                     # the flat target on the focal plane (height 0)
+//! [surface]                     # the flat target, on the focal plane unless raised
 //! pattern = "noise"             # "noise" (random speckle, for registration) or "uniform"
 //! feature_mm = 0.08             # size of the finest pattern features
 //! contrast = 0.8                # 0..1
 //! brightness = 0.55             # mean reflectance (or transmittance)
+//! height_mm = 0.0               # raised on a stage, -10..10 mm (a second calibration height)
 //!
 //! [illumination]
 //! mode = "reflection"           # or "transmission" (light from below, organisms dark)
@@ -50,6 +51,10 @@ pub const PRESETS: &[(&str, &str)] = &[
         "calibration-target",
         include_str!("../scenes/calibration-target.toml"),
     ),
+    (
+        "calibration-target-raised",
+        include_str!("../scenes/calibration-target-raised.toml"),
+    ),
     ("gauge-blocks", include_str!("../scenes/gauge-blocks.toml")),
     ("zebrafish", include_str!("../scenes/zebrafish.toml")),
     ("flies", include_str!("../scenes/flies.toml")),
@@ -77,7 +82,7 @@ pub enum SceneError {
     },
     /// Neither a preset nor a readable file.
     #[error(
-        "no scene preset or file named `{0}` (presets: calibration-target, gauge-blocks, zebrafish, flies, ants)"
+        "no scene preset or file named `{0}` (presets: calibration-target, calibration-target-raised, gauge-blocks, zebrafish, flies, ants)"
     )]
     NotFound(String),
 }
@@ -105,6 +110,9 @@ pub struct Surface {
     pub contrast: f64,
     /// Mean reflectance or transmittance.
     pub brightness: f64,
+    /// Height of the surface above the focal plane, mm (a target raised on a stage: 0 unless
+    /// moved). Blocks and organisms stand on the focal plane's heights as given.
+    pub height_mm: f64,
 }
 
 impl Default for Surface {
@@ -114,6 +122,7 @@ impl Default for Surface {
             feature_mm: 0.08,
             contrast: 0.8,
             brightness: 0.55,
+            height_mm: 0.0,
         }
     }
 }
@@ -297,6 +306,12 @@ impl Scene {
         if !(0.0..=1.0).contains(&s.contrast) || !(0.0..=1.0).contains(&s.brightness) {
             return bad("surface.contrast and surface.brightness must be within 0..1".into());
         }
+        if !(s.height_mm.is_finite() && s.height_mm.abs() <= 10.0) {
+            return bad(format!(
+                "surface.height_mm must be within -10..10 mm, got {}",
+                s.height_mm
+            ));
+        }
         if !(self.illumination.level >= 0.0 && self.illumination.level.is_finite()) {
             return bad(format!(
                 "illumination.level must be >= 0, got {}",
@@ -353,7 +368,7 @@ impl Scene {
                     && (y - b.center_mm[1]).abs() <= b.size_mm[1] / 2.0
             })
             .map(|b| b.height_mm)
-            .fold(0.0, f64::max)
+            .fold(self.surface.height_mm, f64::max)
     }
 
     /// Sampled height map over `[x0, x0 + nx step) x [y0, y0 + ny step)` at time `t`.
@@ -384,7 +399,7 @@ impl Scene {
         let ill = &self.illumination;
         let r2 = (x * x + y * y) / (60.0 * 60.0);
         let light = ill.level * (1.0 - ill.falloff * r2).max(0.0);
-        let on_block = h > 0.0 && (self.block_height(x, y) - h).abs() < 1e-9;
+        let on_block = h > self.surface.height_mm && (self.block_height(x, y) - h).abs() < 1e-9;
         // Block tops carry their own pattern, a little brighter than the target (as the paper's
         // blocks stand out from their background).
         let (seed, lift) = if on_block {
@@ -612,6 +627,29 @@ mod tests {
         // The height map sees the fish.
         let f = a[0];
         assert!(s.height(f.position_mm[0], f.position_mm[1], 0.0) > f.height_mm);
+    }
+
+    #[test]
+    fn a_raised_target_is_flat_at_its_height_with_the_targets_pattern() {
+        let s = Scene::load("calibration-target-raised").unwrap();
+        assert_eq!(s.surface.height_mm, 3.0);
+        for (x, y) in [(0.0, 0.0), (-30.0, 12.5), (55.0, -40.0)] {
+            assert_eq!(s.height(x, y, 0.0), 3.0);
+            // The surface's own pattern, not a block top's.
+            let mut flat = s.clone();
+            flat.surface.height_mm = 0.0;
+            assert_eq!(
+                s.radiance(x, y, 3.0, 0.0, 0.01),
+                flat.radiance(x, y, 0.0, 0.0, 0.01)
+            );
+        }
+        let e = Scene::from_toml("name = \"x\"\n[surface]\nheight_mm = 12.0\n", "t")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("surface.height_mm must be within -10..10"),
+            "{e}"
+        );
     }
 
     #[test]

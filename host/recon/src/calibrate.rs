@@ -63,6 +63,9 @@ pub struct Calibration {
     /// did ([`crate::photometric`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub photometric_pass: Option<crate::photometric::PhotometricReport>,
+    /// Heights (mm) of the raised target snapshots used beside the focal-plane one.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub raised_mm: Vec<f64>,
 }
 
 impl Calibration {
@@ -122,6 +125,32 @@ const PRIOR_SIGMA: [f64; PARAMS] = [
 /// Per-camera splat of a (blurred) image of the flat target at the current parameters.
 pub(crate) fn splat(cam: &Camera, img: &Gray, canvas: &Canvas) -> (Vec<f32>, Vec<f32>) {
     crate::stitch::splat_camera(cam, img, canvas, None)
+}
+
+/// [`splat`] of a target at height `h` mm.
+fn splat_at(cam: &Camera, img: &Gray, canvas: &Canvas, h: f64) -> (Vec<f32>, Vec<f32>) {
+    crate::stitch::splat_camera_at(cam, img, canvas, h)
+}
+
+/// A snapshot of the flat target raised to a known height (on a stage) above the focal plane.
+///
+/// On the focal plane a camera tilted by a small angle and one shifted sideways by that angle
+/// times the working distance image the target almost alike, so a single flat snapshot leaves
+/// where each lens is (which sets the height scale between neighbours) to the priors. At a
+/// height `h` the same error moves the camera's footprint by `h / z` of the shift against its
+/// neighbours', which the stitching loss sees.
+#[derive(Debug, Clone)]
+pub struct RaisedTarget {
+    /// Grey images by camera, as the focal-plane snapshot's.
+    pub images: Vec<Gray>,
+    /// The target's height above the focal plane, mm.
+    pub height_mm: f64,
+}
+
+/// One snapshot at one level of the calibration: its images and height.
+struct Snapshot<'a> {
+    images: &'a [Gray],
+    h: f64,
 }
 
 /// The cameras of `instrument` with `params` (row-major over the grid).
@@ -195,26 +224,19 @@ pub(crate) fn sample_with_weight(
     Some((c, [gx, gy]))
 }
 
-/// Mean squared residual of camera `cam` against the composite of the others.
+/// Mean squared residual of camera `cam` against the composite of the others, over the
+/// snapshots `views` (image, the others' composite, height).
 fn residual(
     cam: &Camera,
-    img: &Gray,
-    others: &(Gray, Gray),
+    views: &[(&Gray, &(Gray, Gray), f64)],
     canvas: &Canvas,
     stride: usize,
 ) -> f64 {
     let (mut sse, mut n) = (0f64, 0u64);
-    for y in (4..img.height.saturating_sub(4)).step_by(stride) {
-        for x in (4..img.width.saturating_sub(4)).step_by(stride) {
-            let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
-            let p = cam.unproject(u, v, 0.0);
-            let (cx, cy) = canvas.to_canvas(p[0], p[1]);
-            if let Some((c, _)) = sample_with_weight(&others.0, &others.1, cx, cy) {
-                let r = cam.gain(u, v) * c - f64::from(img.data[y * img.width + x]);
-                sse += r * r;
-                n += 1;
-            }
-        }
+    for &(img, others, h) in views {
+        let (s, m) = residual_sums(cam, img, others, canvas, stride, h);
+        sse += s;
+        n += m;
     }
     if n == 0 {
         f64::INFINITY
@@ -223,11 +245,70 @@ fn residual(
     }
 }
 
-/// One damped Gauss-Newton step of camera `cam` against the composite of the others.
-fn step(
+/// The sum of squared residuals and their count for one snapshot at height `h`.
+fn residual_sums(
     cam: &Camera,
     img: &Gray,
     others: &(Gray, Gray),
+    canvas: &Canvas,
+    stride: usize,
+    h: f64,
+) -> (f64, u64) {
+    let (mut sse, mut n) = (0f64, 0u64);
+    for y in (4..img.height.saturating_sub(4)).step_by(stride) {
+        for x in (4..img.width.saturating_sub(4)).step_by(stride) {
+            let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
+            let p = cam.unproject(u, v, h);
+            let (cx, cy) = canvas.to_canvas(p[0], p[1]);
+            if let Some((c, _)) = sample_with_weight(&others.0, &others.1, cx, cy) {
+                let r = cam.gain(u, v) * c - f64::from(img.data[y * img.width + x]);
+                sse += r * r;
+                n += 1;
+            }
+        }
+    }
+    // The flatness term: the spread of the corrected intensity, as a sum over the samples.
+    let (mean, m) = corrected_mean(cam, img, stride);
+    let mut flat = 0f64;
+    for y in (4..img.height.saturating_sub(4)).step_by(stride) {
+        for x in (4..img.width.saturating_sub(4)).step_by(stride) {
+            let g = cam.gain(x as f64 + 0.5, y as f64 + 0.5);
+            if g > 0.2 && m > 0 {
+                let q = f64::from(img.data[y * img.width + x]) / (g * mean) - 1.0;
+                flat += q * q;
+            }
+        }
+    }
+    (sse + FLATNESS * flat, n)
+}
+
+/// Weight of the flatness regularizer (the reference's: the spread of each camera's corrected
+/// intensity) against the stitching residuals. The stitching loss cannot see a smooth
+/// brightness bowl over the whole composite, which every camera's gain polynomial can trade
+/// for (a common quadratic term, and linear terms growing across the grid); the spread of the
+/// corrected images does see it. Small, so that it settles that direction and nothing else.
+const FLATNESS: f64 = 0.01;
+
+/// The mean corrected intensity (image / gain) over camera `cam`'s samples, and their count.
+fn corrected_mean(cam: &Camera, img: &Gray, stride: usize) -> (f64, u64) {
+    let (mut s, mut m) = (0f64, 0u64);
+    for y in (4..img.height.saturating_sub(4)).step_by(stride) {
+        for x in (4..img.width.saturating_sub(4)).step_by(stride) {
+            let g = cam.gain(x as f64 + 0.5, y as f64 + 0.5);
+            if g > 0.2 {
+                s += f64::from(img.data[y * img.width + x]) / g;
+                m += 1;
+            }
+        }
+    }
+    ((s / m.max(1) as f64).max(1e-12), m)
+}
+
+/// One damped Gauss-Newton step of camera `cam` against the composite of the others, over
+/// the snapshots `views` (image, the others' composite, height).
+fn step(
+    cam: &Camera,
+    views: &[(&Gray, &(Gray, Gray), f64)],
     canvas: &Canvas,
     stride: usize,
     lambda: f64,
@@ -236,7 +317,6 @@ fn step(
     let mut jtr = [0f64; PARAMS];
     let mut sse = 0.0;
     let mut count = 0u64;
-    let (w, h) = (img.width, img.height);
     let shifted: Vec<Camera> = (0..8)
         .map(|k| {
             let mut p = cam.params;
@@ -246,40 +326,65 @@ fn step(
         })
         .collect();
     let inv_px = 1.0 / canvas.pixel_mm;
-    for y in (4..h.saturating_sub(4)).step_by(stride) {
-        for x in (4..w.saturating_sub(4)).step_by(stride) {
-            let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
-            let p = cam.unproject(u, v, 0.0);
-            let (cx, cy) = canvas.to_canvas(p[0], p[1]);
-            let Some((c, grad)) = sample_with_weight(&others.0, &others.1, cx, cy) else {
-                continue;
-            };
-            let g = cam.gain(u, v);
-            let r = g * c - f64::from(img.data[y * w + x]);
-            let mut j = [0f64; PARAMS];
-            for k in 0..8 {
-                let q = shifted[k].unproject(u, v, 0.0);
-                let d = [
-                    (q[0] - p[0]) * inv_px / STEP[k],
-                    (q[1] - p[1]) * inv_px / STEP[k],
-                ];
-                j[k] = g * (grad[0] * d[0] + grad[1] * d[1]);
+    for &(img, others, height) in views {
+        let (w, h) = (img.width, img.height);
+        for y in (4..h.saturating_sub(4)).step_by(stride) {
+            for x in (4..w.saturating_sub(4)).step_by(stride) {
+                let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
+                let p = cam.unproject(u, v, height);
+                let (cx, cy) = canvas.to_canvas(p[0], p[1]);
+                let Some((c, grad)) = sample_with_weight(&others.0, &others.1, cx, cy) else {
+                    continue;
+                };
+                let g = cam.gain(u, v);
+                let r = g * c - f64::from(img.data[y * w + x]);
+                let mut j = [0f64; PARAMS];
+                for k in 0..8 {
+                    let q = shifted[k].unproject(u, v, height);
+                    let d = [
+                        (q[0] - p[0]) * inv_px / STEP[k],
+                        (q[1] - p[1]) * inv_px / STEP[k],
+                    ];
+                    j[k] = g * (grad[0] * d[0] + grad[1] * d[1]);
+                }
+                let (fw, fh) = (w as f64, h as f64);
+                let s = 2.0 * u / fw - 1.0;
+                let t = 2.0 * v / fh - 1.0;
+                let basis = [1.0, s, t, s * s, s * t, t * t];
+                for k in 0..6 {
+                    j[8 + k] = c * basis[k];
+                }
+                for a in 0..PARAMS {
+                    jtr[a] += j[a] * r;
+                    for b in a..PARAMS {
+                        jtj[a][b] += j[a] * j[b];
+                    }
+                }
+                sse += r * r;
+                count += 1;
             }
-            let (fw, fh) = (w as f64, h as f64);
-            let s = 2.0 * u / fw - 1.0;
-            let t = 2.0 * v / fh - 1.0;
-            let basis = [1.0, s, t, s * s, s * t, t * t];
-            for k in 0..6 {
-                j[8 + k] = c * basis[k];
-            }
-            for a in 0..PARAMS {
-                jtr[a] += j[a] * r;
-                for b in a..PARAMS {
-                    jtj[a][b] += j[a] * j[b];
+        }
+        // Flatness rows: d/dp of (I / (g m) - 1) = -I / (g^2 m) x basis, m held.
+        let (mean, _) = corrected_mean(cam, img, stride);
+        for y in (4..h.saturating_sub(4)).step_by(stride) {
+            for x in (4..w.saturating_sub(4)).step_by(stride) {
+                let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
+                let g = cam.gain(u, v);
+                if g <= 0.2 {
+                    continue;
+                }
+                let i = f64::from(img.data[y * w + x]);
+                let r = i / (g * mean) - 1.0;
+                let d = -i / (g * g * mean);
+                let (s, t) = (2.0 * u / w as f64 - 1.0, 2.0 * v / h as f64 - 1.0);
+                let basis = [1.0, s, t, s * s, s * t, t * t];
+                for a in 0..6 {
+                    jtr[8 + a] += FLATNESS * d * basis[a] * r;
+                    for b in a..6 {
+                        jtj[8 + a][8 + b] += FLATNESS * d * d * basis[a] * basis[b];
+                    }
                 }
             }
-            sse += r * r;
-            count += 1;
         }
     }
     for a in 0..PARAMS {
@@ -482,18 +587,41 @@ pub fn calibrate_from(
     config: &CalibrateConfig,
     initial: &[CameraParams],
 ) -> Calibration {
+    calibrate_with(instrument, images, &[], config, initial)
+}
+
+/// [`calibrate_from`] with further snapshots of the target `raised` to known heights: every
+/// snapshot's stitching loss counts, with one set of camera parameters. The losses reported
+/// are the focal-plane snapshot's.
+pub fn calibrate_with(
+    instrument: &Instrument,
+    images: &[Gray],
+    raised: &[RaisedTarget],
+    config: &CalibrateConfig,
+    initial: &[CameraParams],
+) -> Calibration {
     let initial: Vec<CameraParams> = (0..images.len())
         .map(|i| initial.get(i).copied().unwrap_or_default())
         .collect();
+    let nominal = vec![CameraParams::default(); images.len()];
     let k = (4 / instrument.downsample.max(1)).max(1) as usize;
-    let fits = images
+    let fits = raised
         .iter()
+        .map(|r| &r.images[..])
+        .chain([images])
+        .flatten()
         .all(|i| i.width % k == 0 && i.height % k == 0 && i.width / k > 16 && i.height / k > 16);
     if k == 1 || !fits {
         let from_nominal = initial.iter().all(|p| *p == CameraParams::default());
-        let mut r = refine(instrument, images, config, initial, true);
+        let views: Vec<Snapshot> = [Snapshot { images, h: 0.0 }]
+            .into_iter()
+            .chain(raised.iter().map(|r| Snapshot {
+                images: &r.images,
+                h: r.height_mm,
+            }))
+            .collect();
+        let mut r = refine(instrument, &views, config, initial, true);
         if !from_nominal {
-            let nominal = vec![CameraParams::default(); images.len()];
             r.loss_before = stitching_loss_of(instrument, images, &nominal);
         }
         return r;
@@ -503,21 +631,36 @@ pub fn calibrate_from(
         frame: (instrument.frame.0 / k as u32, instrument.frame.1 / k as u32),
         ..*instrument
     };
-    let coarse: Vec<Gray> = images.par_iter().map(|i| bin(i, k)).collect();
-    let first = refine(&coarse_ins, &coarse, config, initial, true);
+    let binned = |imgs: &[Gray]| -> Vec<Gray> { imgs.par_iter().map(|i| bin(i, k)).collect() };
+    let coarse: Vec<(Vec<Gray>, f64)> = [(binned(images), 0.0)]
+        .into_iter()
+        .chain(raised.iter().map(|r| (binned(&r.images), r.height_mm)))
+        .collect();
+    let coarse_views: Vec<Snapshot> = coarse
+        .iter()
+        .map(|(i, h)| Snapshot { images: i, h: *h })
+        .collect();
+    let first = refine(&coarse_ins, &coarse_views, config, initial, true);
     let fine = CalibrateConfig {
         levels: [1, 0, 0],
         iterations: (config.iterations / 3).max(2),
         stride: config.stride * k,
         ..*config
     };
-    let mut r = refine(instrument, images, &fine, first.cameras, false);
-    let nominal = vec![CameraParams::default(); images.len()];
+    let views: Vec<Snapshot> = [Snapshot { images, h: 0.0 }]
+        .into_iter()
+        .chain(raised.iter().map(|r| Snapshot {
+            images: &r.images,
+            h: r.height_mm,
+        }))
+        .collect();
+    let mut r = refine(instrument, &views, &fine, first.cameras, false);
     r.loss_before = stitching_loss_of(instrument, images, &nominal);
     r
 }
 
-fn stitching_loss_of(instrument: &Instrument, images: &[Gray], params: &[CameraParams]) -> f64 {
+/// The stitching loss of one focal-plane snapshot through cameras with `params`.
+pub fn stitching_loss_of(instrument: &Instrument, images: &[Gray], params: &[CameraParams]) -> f64 {
     let cameras = cameras_of(instrument, params);
     let canvas = Canvas::covering(&cameras);
     let opt: Vec<Option<Gray>> = images.iter().cloned().map(Some).collect();
@@ -525,14 +668,16 @@ fn stitching_loss_of(instrument: &Instrument, images: &[Gray], params: &[CameraP
     crate::stitch::stitching_loss(&opt, &cameras, &canvas, &c, None)
 }
 
-/// The calibration proper at one resolution, from `start`.
+/// The calibration proper at one resolution, from `start`, over `snapshots` (the first on the
+/// focal plane: the offset search and the losses reported use it).
 fn refine(
     instrument: &Instrument,
-    images: &[Gray],
+    snapshots: &[Snapshot],
     config: &CalibrateConfig,
     start: Vec<CameraParams>,
     search: bool,
 ) -> Calibration {
+    let images = snapshots[0].images;
     let n = images.len();
     let mut params = start;
     let cams = |params: &[CameraParams]| cameras_of(instrument, params);
@@ -545,52 +690,71 @@ fn refine(
     };
     let loss_before = loss_of(&params, images);
     for (li, &blur) in config.levels.iter().enumerate() {
-        let level: Vec<Gray> = images
-            .par_iter()
-            .map(|i| {
-                if blur == 0 {
-                    i.clone()
-                } else {
-                    box_mean(&box_mean(i, blur), blur)
-                }
+        let levels: Vec<(Vec<Gray>, f64)> = snapshots
+            .iter()
+            .map(|s| {
+                let imgs = s
+                    .images
+                    .par_iter()
+                    .map(|i| {
+                        if blur == 0 {
+                            i.clone()
+                        } else {
+                            box_mean(&box_mean(i, blur), blur)
+                        }
+                    })
+                    .collect();
+                (imgs, s.h)
             })
             .collect();
         if li == 0 && search {
-            search_offsets(instrument, &mut params, &level, &canvas, config.search_px);
+            search_offsets(
+                instrument,
+                &mut params,
+                &levels[0].0,
+                &canvas,
+                config.search_px,
+            );
         }
         let mut lambda = vec![1e-2; n];
         for _ in 0..config.iterations {
             // Gauss-Seidel: each camera steps against the others as they are now, and its new
             // splat is what the next camera sees (simultaneous steps overshoot: both sides of an
             // overlap would move to meet each other).
-            let mut parts = Parts::new(
-                cams(&params)
-                    .par_iter()
-                    .zip(level.par_iter())
-                    .map(|(c, i)| splat(c, i, &canvas))
-                    .collect(),
-                &canvas,
-            );
+            let mut parts: Vec<Parts> = levels
+                .iter()
+                .map(|(level, h)| {
+                    Parts::new(
+                        cams(&params)
+                            .par_iter()
+                            .zip(level.par_iter())
+                            .map(|(c, i)| splat_at(c, i, &canvas, *h))
+                            .collect(),
+                        &canvas,
+                    )
+                })
+                .collect();
             let mut sse = 0.0;
             for c in 0..n {
                 let cameras = cams(&params);
-                let others = parts.leave_one_out(c, &canvas);
-                let before = residual(&cameras[c], &level[c], &others, &canvas, config.stride);
-                let (p, _) = step(
-                    &cameras[c],
-                    &level[c],
-                    &others,
-                    &canvas,
-                    config.stride,
-                    lambda[c],
-                );
+                let others: Vec<(Gray, Gray)> =
+                    parts.iter().map(|p| p.leave_one_out(c, &canvas)).collect();
+                let views: Vec<(&Gray, &(Gray, Gray), f64)> = levels
+                    .iter()
+                    .zip(&others)
+                    .map(|((level, h), o)| (&level[c], o, *h))
+                    .collect();
+                let before = residual(&cameras[c], &views, &canvas, config.stride);
+                let (p, _) = step(&cameras[c], &views, &canvas, config.stride, lambda[c]);
                 let moved = Camera::new(*instrument, c / instrument.cols, c % instrument.cols, p);
-                let after = residual(&moved, &level[c], &others, &canvas, config.stride);
+                let after = residual(&moved, &views, &canvas, config.stride);
                 // Levenberg-Marquardt: keep a step only if it helps; otherwise damp harder.
                 if after <= before {
                     sse += after;
                     params[c] = p;
-                    parts.replace(c, splat(&moved, &level[c], &canvas));
+                    for (part, (level, h)) in parts.iter_mut().zip(&levels) {
+                        part.replace(c, splat_at(&moved, &level[c], &canvas, *h));
+                    }
                     lambda[c] = (lambda[c] * 0.5).max(1e-4);
                 } else {
                     sse += before;
@@ -610,5 +774,6 @@ fn refine(
         loss_before,
         loss_after,
         photometric_pass: None,
+        raised_mm: snapshots[1..].iter().map(|s| s.h).collect(),
     }
 }

@@ -41,11 +41,27 @@ pub fn splat_camera(
     canvas: &Canvas,
     heights: Option<&Gray>,
 ) -> (Vec<f32>, Vec<f32>) {
+    splat_with(cam, img, canvas, |u, v| {
+        surface_point(cam, canvas, heights, u, v)
+    })
+}
+
+/// [`splat_camera`] of a flat surface at height `h` mm.
+pub fn splat_camera_at(cam: &Camera, img: &Gray, canvas: &Canvas, h: f64) -> (Vec<f32>, Vec<f32>) {
+    splat_with(cam, img, canvas, |u, v| cam.unproject(u, v, h))
+}
+
+fn splat_with(
+    cam: &Camera,
+    img: &Gray,
+    canvas: &Canvas,
+    point: impl Fn(f64, f64) -> [f64; 2],
+) -> (Vec<f32>, Vec<f32>) {
     let mut acc = Accumulator::new(*canvas);
     for y in 0..img.height {
         for x in 0..img.width {
             let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
-            let p = surface_point(cam, canvas, heights, u, v);
+            let p = point(u, v);
             let (cx, cy) = canvas.to_canvas(p[0], p[1]);
             let g = cam.gain(u, v) as f32;
             // A gain this low is a calibration gone wrong, not light: leave it out.

@@ -94,9 +94,55 @@ fn calibration_then_direct_heights_at_4x() {
     assert!(after < 0.1, "{after}");
     assert!(cal.loss_after < cal.loss_before / 10.0);
     // The paper at 4x: 37.1 um accuracy, 74.3 um precision, over the blocks and the background
-    // as here. Measured 37.9 / 32.3: the calibrated map is slightly tilted (the background
-    // reads 24 um off, the lowest blocks up to 83 um), a limit of the calibration's
-    // tilt / lateral-offset ambiguity, not of the height search (6.8 um with the true geometry).
+    // as here. Measured 38.1 / 33.6: from one flat snapshot, calibration takes a camera's
+    // tilt for a sideways shift of its lens (up to 1.4 mm here), which scales the heights
+    // between neighbours (blocks up to 88 um off); not a limit of the height search (6.8 um
+    // with the true geometry). A raised second snapshot removes it: the next test.
     assert!(r.mean_accuracy_um < 45.0, "{r:?}");
+    assert!(r.mean_precision_um < 74.3, "{r:?}");
+}
+
+/// With a second snapshot of the target raised 3 mm (as on the paper's stage), calibration
+/// finds where each lens is: the height map reaches the accuracy of the true geometry.
+#[test]
+fn raised_target_calibration_then_direct_heights_at_4x() {
+    let target = capture("230fps", 2, 3, "calibration-target", 1);
+    let raised = capture("230fps", 2, 3, "calibration-target-raised", 1);
+    let images: Vec<Gray> = target.images.iter().flatten().cloned().collect();
+    let height_mm = raised.scene.surface.height_mm;
+    assert_eq!(height_mm, 3.0);
+    let raised = [recon::calibrate::RaisedTarget {
+        images: raised.images.iter().flatten().cloned().collect(),
+        height_mm,
+    }];
+    let nominal = vec![CameraParams::default(); images.len()];
+    let cal = recon::calibrate::calibrate_with(
+        &target.instrument,
+        &images,
+        &raised,
+        &Default::default(),
+        &nominal,
+    );
+    assert_eq!(cal.raised_mm, [3.0]);
+    let est = cal.cameras();
+    let truth = oracle_cameras(&target);
+    let rms = evaluate::registration_rms(&est, &truth);
+    let c = capture("230fps", 2, 3, "gauge-blocks", 1);
+    let canvas = Canvas::covering(&est);
+    let hm = direct::reconstruct(&c.images, &est, &canvas, &DirectConfig::default());
+    let r = evaluate::gauge_blocks(
+        &canvas,
+        &hm.height,
+        &|k| hm.views[k] >= 2,
+        &blocks_of(&c.scene),
+        1.0,
+    );
+    eprintln!(
+        "registration {rms:.3} px; {}",
+        serde_json::to_string(&r).unwrap()
+    );
+    assert!(rms < 0.1, "{rms}");
+    // Measured 6.9 / 35.3 um (the true geometry gives 6.8 / 32.8; the flat target alone 37.9).
+    assert!(r.mean_accuracy_um < 15.0, "{r:?}");
     assert!(r.mean_precision_um < 74.3, "{r:?}");
 }

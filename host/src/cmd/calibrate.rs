@@ -1,4 +1,5 @@
-//! `mcam calibrate`: poses, distortion and photometry from one snapshot of a flat target; or,
+//! `mcam calibrate`: poses, distortion and photometry from one snapshot of a flat target (and
+//! optionally one of the same target raised to a known height); or,
 //! with `--photometric-only`, the photometry alone refitted on a transmission-lit video's
 //! background (its maximum over time), keeping an earlier calibration's geometry.
 
@@ -26,6 +27,13 @@ pub struct CalibrateArgs {
     /// The calibration whose geometry `--photometric-only` keeps.
     #[arg(long)]
     calibration: Option<PathBuf>,
+    /// An acquisition of the same target raised to `--raised-mm` above the focal plane (on a
+    /// stage): fixes where each lens is, which sets the height scale between neighbours.
+    #[arg(long, requires = "raised_mm", conflicts_with = "photometric_only")]
+    raised: Option<PathBuf>,
+    /// The raised target's height above the focal plane, mm.
+    #[arg(long, requires = "raised", allow_hyphen_values = true)]
+    raised_mm: Option<f64>,
     /// Snapshots of the maximum projection: `A..B` or a comma list (default: all).
     #[arg(long, requires = "photometric_only")]
     frames: Option<String>,
@@ -53,7 +61,13 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         host::recon_run::calibrate_photometric(&args.target, &geometry, frames.as_deref())
             .with_context(|| format!("photometric calibration from {}", args.target.display()))?
     } else {
-        host::recon_run::calibrate(&args.target, args.frame)
+        let raised: Vec<(PathBuf, f64)> = args
+            .raised
+            .iter()
+            .zip(args.raised_mm)
+            .map(|(p, h)| (p.clone(), h))
+            .collect();
+        host::recon_run::calibrate(&args.target, args.frame, &raised)
             .with_context(|| format!("calibration from {}", args.target.display()))?
     };
     let text = serde_json::to_string_pretty(&cal)?;

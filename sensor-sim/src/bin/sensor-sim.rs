@@ -43,7 +43,8 @@ enum Command {
     },
     /// Render one camera's view of a scene, debayered, to a PNG for a person to look at.
     Render {
-        /// A preset (calibration-target, gauge-blocks, zebrafish, flies, ants) or a TOML file.
+        /// A preset (calibration-target, calibration-target-raised, gauge-blocks, zebrafish, flies,
+        /// ants) or a TOML file.
         #[arg(long)]
         scene: String,
         /// Camera grid position `ROW,COL` (0-based; the array is 9 x 6).
