@@ -306,6 +306,7 @@ fn prepare_cnn(
         tracing::debug!(
             step = r.step,
             registration = r.registration,
+            gradient_norm = r.gradient_norm,
             height = r.height,
             "train"
         );

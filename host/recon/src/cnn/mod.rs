@@ -9,10 +9,12 @@
 //! - [`views`]: the CPU-side preparation of inputs and geometry.
 //! - [`loss`]: the backproject/reproject loss in burn tensors.
 //! - [`train`]: patch sampling and the Adam loop.
+//! - [`clip`]: gradient clipping by the global norm.
 //!
 //! Backends: burn's `flex` CPU backend always; `wgpu` when the `wgpu` feature is on and a GPU
 //! is there ([`device`] picks).
 
+pub mod clip;
 pub mod loss;
 pub mod net;
 pub mod train;

@@ -1,11 +1,10 @@
 //! Training on random patches: a patch is a point of the composite that at least two cameras
 //! see (drawn from the visitation log of the training frames); every camera seeing it
 //! contributes the crop of its pixels around it; the crops of a few patches form one batch.
-//! Adam with gradient clipping; optionally two rounds (the reference's two-step training for
+//! Adam with global-norm gradient clipping; optionally two rounds (the reference's two-step training for
 //! reflection-lit scenes: intensity registration with strong height consistency, then the
 //! normalized high-pass).
 
-use burn::optim::grad_clipping::GradientClippingConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -48,7 +47,8 @@ pub struct TrainConfig {
     pub learning_rate: f64,
     /// Learning rate at the end (cosine annealing in between).
     pub final_learning_rate: f64,
-    /// Gradient clipping (L2 norm per parameter tensor).
+    /// Gradient clipping: the largest L2 norm of all gradients together (the reference's
+    /// global-norm clipping, [`super::clip`]).
     pub clip_norm: f32,
     /// Rounds, in order.
     pub rounds: Vec<Round>,
@@ -142,6 +142,8 @@ pub struct StepReport {
     pub views: usize,
     /// Seconds the step took.
     pub seconds: f64,
+    /// Global L2 norm of the gradients before clipping.
+    pub gradient_norm: f64,
 }
 
 /// Points of the composite seen by at least two cameras, on a grid of `stride` pixels.
@@ -224,9 +226,7 @@ pub fn train(
     device.seed(config.seed);
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let mut net = Net::new(&config.net, &device);
-    let mut optim = AdamConfig::new()
-        .with_grad_clipping(Some(GradientClippingConfig::Norm(config.clip_norm)))
-        .init();
+    let mut optim = AdamConfig::new().init();
     let side = 2 * config.patch + 16;
     let total: usize = config.rounds.iter().map(|r| r.steps).sum();
     let rate = |step: usize| {
@@ -279,7 +279,8 @@ pub fn train(
             );
             let h = net.forward(batch.input.clone());
             let loss = batch.loss(h, &round.weights);
-            let grads = GradientsParams::from_grads(loss.total.backward(), &net);
+            let mut grads = GradientsParams::from_grads(loss.total.backward(), &net);
+            let gradient_norm = super::clip::clip_global_norm(&net, &mut grads, config.clip_norm);
             net = optim.step(rate(step + s), net, grads);
             progress(&StepReport {
                 step: step + s,
@@ -287,6 +288,7 @@ pub fn train(
                 height: loss.height,
                 views: crops.len(),
                 seconds: started.elapsed().as_secs_f64(),
+                gradient_norm,
             });
         }
         step += round.steps;
