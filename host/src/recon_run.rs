@@ -561,6 +561,14 @@ pub struct FrameEvaluation {
     pub height_rmse_offset_removed_um: f64,
     /// Points compared (seen by at least two cameras).
     pub points: usize,
+    /// Height RMSE over the points where an organism is (the scene's height above its
+    /// surface and blocks there), micrometres; `None` when the frame shows none.
+    pub organism_rmse_um: Option<f64>,
+    /// Mean error (estimated - true) over those points, micrometres: a map that misses the
+    /// organisms reads strongly negative.
+    pub organism_mean_error_um: Option<f64>,
+    /// Organism points compared.
+    pub organism_points: usize,
 }
 
 /// The evaluation of a reconstruction against a simulated run's ground truth.
@@ -600,7 +608,8 @@ fn truth_cameras(run: &RunReader, ins: recon::Instrument) -> Option<Vec<recon::C
 
 /// Evaluate the reconstruction at `recon_path` against the ground truth of the simulated run
 /// at `truth_path`: gauge blocks and background (edges eroded by `margin_mm`), height RMSE
-/// over every point two cameras see, and the calibration's registration error.
+/// over every point two cameras see and over the organisms, and the calibration's
+/// registration error.
 pub fn evaluate(
     recon_path: &Path,
     truth_path: &Path,
@@ -653,13 +662,26 @@ pub fn evaluate(
             .and_then(|s| s.into_iter().find(|c| *c > 0))
             .map_or(0.0, |c| c as f64 / crate::plan::PIXEL_RATE_HZ);
         let mut true_h = canvas.image();
+        let mut organism = vec![false; canvas.width * canvas.height];
         for j in 0..canvas.height {
             for i in 0..canvas.width {
                 let (x, y) = canvas.center(i, j);
-                true_h.data[j * canvas.width + i] = scene.height(x, y, t) as f32;
+                let k = j * canvas.width + i;
+                let h = scene.height(x, y, t);
+                true_h.data[k] = h as f32;
+                organism[k] = h > scene.block_height(x, y) + 1e-6;
             }
         }
         let (rmse, centred, points) = recon::evaluate::height_rmse(&hm, &true_h, &valid);
+        let on_organism = |k: usize| valid(k) && organism[k];
+        let (organism_rmse, _, organism_points) =
+            recon::evaluate::height_rmse(&hm, &true_h, &on_organism);
+        let organism_mean = (0..hm.data.len().min(true_h.data.len()))
+            .filter(|&k| on_organism(k))
+            .map(|k| f64::from(hm.data[k] - true_h.data[k]))
+            .sum::<f64>()
+            * 1e3
+            / organism_points.max(1) as f64;
         out.push(FrameEvaluation {
             gauge: blocks
                 .as_ref()
@@ -667,6 +689,9 @@ pub fn evaluate(
             height_rmse_um: rmse,
             height_rmse_offset_removed_um: centred,
             points,
+            organism_rmse_um: (organism_points > 0).then_some(organism_rmse),
+            organism_mean_error_um: (organism_points > 0).then_some(organism_mean),
+            organism_points,
         });
     }
     Ok(Evaluation {

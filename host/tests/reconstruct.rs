@@ -296,6 +296,24 @@ fn photometric_pass_flattens_a_transmission_video() {
         "--json",
     ]);
     assert_eq!(r["frames"], 3, "{r}");
+    // The evaluation measures the heights on the fish themselves, not only over the whole
+    // (mostly empty) field.
+    let e = ok_json(&[
+        "evaluate",
+        &p("fish-recon.zarr"),
+        "--truth",
+        &p("fish.zarr"),
+        "--json",
+    ]);
+    for f in e["frames"].as_array().unwrap() {
+        assert!(f["organism_points"].as_u64().unwrap() > 100, "{f}");
+        let (all, fish) = (
+            f["height_rmse_um"].as_f64().unwrap(),
+            f["organism_rmse_um"].as_f64().unwrap(),
+        );
+        assert!(fish > all, "{f}");
+    }
+    assert!(e["organism_rmse_um"].as_f64().is_some(), "{e}");
 
     let photometric = |extra: &[&str]| {
         let mut v: Vec<String> = ["calibrate", &p("fish.zarr"), "--out", &p("x.json")]

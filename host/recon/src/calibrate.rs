@@ -290,7 +290,7 @@ fn residual_sums(
 const FLATNESS: f64 = 0.01;
 
 /// The mean corrected intensity (image / gain) over camera `cam`'s samples, and their count.
-fn corrected_mean(cam: &Camera, img: &Gray, stride: usize) -> (f64, u64) {
+pub(crate) fn corrected_mean(cam: &Camera, img: &Gray, stride: usize) -> (f64, u64) {
     let (mut s, mut m) = (0f64, 0u64);
     for y in (4..img.height.saturating_sub(4)).step_by(stride) {
         for x in (4..img.width.saturating_sub(4)).step_by(stride) {
@@ -611,15 +611,15 @@ pub fn calibrate_with(
         .chain([images])
         .flatten()
         .all(|i| i.width % k == 0 && i.height % k == 0 && i.width / k > 16 && i.height / k > 16);
+    let views: Vec<Snapshot> = [Snapshot { images, h: 0.0 }]
+        .into_iter()
+        .chain(raised.iter().map(|r| Snapshot {
+            images: &r.images,
+            h: r.height_mm,
+        }))
+        .collect();
     if k == 1 || !fits {
         let from_nominal = initial.iter().all(|p| *p == CameraParams::default());
-        let views: Vec<Snapshot> = [Snapshot { images, h: 0.0 }]
-            .into_iter()
-            .chain(raised.iter().map(|r| Snapshot {
-                images: &r.images,
-                h: r.height_mm,
-            }))
-            .collect();
         let mut r = refine(instrument, &views, config, initial, true);
         if !from_nominal {
             r.loss_before = stitching_loss_of(instrument, images, &nominal);
@@ -647,13 +647,6 @@ pub fn calibrate_with(
         stride: config.stride * k,
         ..*config
     };
-    let views: Vec<Snapshot> = [Snapshot { images, h: 0.0 }]
-        .into_iter()
-        .chain(raised.iter().map(|r| Snapshot {
-            images: &r.images,
-            h: r.height_mm,
-        }))
-        .collect();
     let mut r = refine(instrument, &views, &fine, first.cameras, false);
     r.loss_before = stitching_loss_of(instrument, images, &nominal);
     r

@@ -21,7 +21,9 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::calibrate::{Calibration, Parts, cameras_of, sample_with_weight, solve, splat};
+use crate::calibrate::{
+    Calibration, Parts, cameras_of, corrected_mean, sample_with_weight, solve, splat,
+};
 use crate::camera::Camera;
 use crate::canvas::Canvas;
 use crate::image::{Gray, box_mean};
@@ -231,15 +233,7 @@ fn step(
     lambda: f64,
 ) -> [f64; 6] {
     // The mean corrected intensity, held fixed for the step.
-    let (mut s1, mut m) = (0f64, 0u64);
-    for (x, y) in samples(img, cfg.stride) {
-        let g = cam.gain(x as f64 + 0.5, y as f64 + 0.5);
-        if g > 0.2 {
-            s1 += f64::from(img.data[y * img.width + x]) / g;
-            m += 1;
-        }
-    }
-    let mean = (s1 / m.max(1) as f64).max(1e-12);
+    let (mean, _) = corrected_mean(cam, img, cfg.stride);
     let (mut a_s, mut b_s, mut n_s) = ([[0f64; 6]; 6], [0f64; 6], 0u64);
     let (mut a_f, mut b_f, mut n_f) = ([[0f64; 6]; 6], [0f64; 6], 0u64);
     let add = |a: &mut [[f64; 6]; 6], b: &mut [f64; 6], j: &[f64; 6], r: f64| {

@@ -57,6 +57,9 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     let gauges: Vec<&GaugeReport> = e.frames.iter().filter_map(|f| f.gauge.as_ref()).collect();
     let (mean_accuracy, mean_precision) = means(&gauges);
     let rmse = e.frames.iter().map(|f| f.height_rmse_um).sum::<f64>() / e.frames.len() as f64;
+    let organisms: Vec<f64> = e.frames.iter().filter_map(|f| f.organism_rmse_um).collect();
+    let organism_rmse =
+        (!organisms.is_empty()).then(|| organisms.iter().sum::<f64>() / organisms.len() as f64);
     if args.json {
         println!(
             "{}",
@@ -66,6 +69,7 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
                 "gauge_blocks": gauges.first().map(|g| &g.gauge_blocks),
                 "registration_rms_px": e.registration_rms_px,
                 "height_rmse_um": rmse,
+                "organism_rmse_um": organism_rmse,
                 "frames": e.frames,
             }))?
         );
@@ -75,6 +79,13 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
         print_table(first, gauges.len(), mean_accuracy, mean_precision);
     }
     println!("height RMSE {rmse:.1} um over points two cameras see");
+    if let Some(r) = organism_rmse {
+        println!(
+            "height RMSE {r:.1} um on the organisms ({} of {} frames show one)",
+            organisms.len(),
+            e.frames.len()
+        );
+    }
     if let Some(r) = e.registration_rms_px {
         println!("calibration registration error {r:.3} px RMS in overlaps");
     }
