@@ -72,29 +72,10 @@ pub fn calibrate(
             )));
         }
         let r = RunReader::open(p)?;
-        let ri = r.instrument()?;
-        if (ri.rows, ri.cols, ri.frame, ri.downsample, ri.crop_origin)
-            != (
-                instrument.rows,
-                instrument.cols,
-                instrument.frame,
-                instrument.downsample,
-                instrument.crop_origin,
-            )
-        {
+        if let Some((theirs, ours)) = readout_mismatch(&r.instrument()?, &instrument) {
             return Err(ReconError::Input(format!(
-                "{} is a {}x{} grid of {}x{} frames at {}x, the target {}x{} of {}x{} at {}x",
-                p.display(),
-                ri.rows,
-                ri.cols,
-                ri.frame.0,
-                ri.frame.1,
-                ri.downsample,
-                instrument.rows,
-                instrument.cols,
-                instrument.frame.0,
-                instrument.frame.1,
-                instrument.downsample
+                "{} is a {theirs}, the target a {ours}",
+                p.display()
             )));
         }
         targets.push(recon::calibrate::RaisedTarget {
@@ -146,21 +127,10 @@ pub fn calibrate_photometric(
 ) -> Result<Calibration, ReconError> {
     let run = RunReader::open(path)?;
     let ins = run.instrument()?;
-    let c = &calibration.instrument;
-    if (c.rows, c.cols, c.frame, c.downsample) != (ins.rows, ins.cols, ins.frame, ins.downsample) {
+    if let Some((cal, video)) = readout_mismatch(&calibration.instrument, &ins) {
         return Err(ReconError::Input(format!(
-            "the calibration is for a {}x{} grid of {}x{} frames at {}x, {} is {}x{} of {}x{} at {}x",
-            c.rows,
-            c.cols,
-            c.frame.0,
-            c.frame.1,
-            c.downsample,
-            path.display(),
-            ins.rows,
-            ins.cols,
-            ins.frame.0,
-            ins.frame.1,
-            ins.downsample
+            "the calibration is for a {cal}, {} is a {video}",
+            path.display()
         )));
     }
     let all: Vec<u64> = (0..run.frames).collect();
@@ -195,6 +165,19 @@ pub fn calibrate_photometric(
         count,
         &recon::photometric::PhotometricConfig::default(),
     ))
+}
+
+/// `None` when `a` and `b` read the same cameras the same way (grid, frame size, binning,
+/// crop); otherwise each described as "RxC grid of WxH frames at Nx".
+fn readout_mismatch(a: &recon::Instrument, b: &recon::Instrument) -> Option<(String, String)> {
+    let key = |i: &recon::Instrument| (i.rows, i.cols, i.frame, i.downsample, i.crop_origin);
+    let describe = |i: &recon::Instrument| {
+        format!(
+            "{}x{} grid of {}x{} frames at {}x",
+            i.rows, i.cols, i.frame.0, i.frame.1, i.downsample
+        )
+    };
+    (key(a) != key(b)).then(|| (describe(a), describe(b)))
 }
 
 /// What a reconstruction did.
@@ -342,28 +325,9 @@ pub fn reconstruct(
 ) -> Result<ReconReport, ReconError> {
     let run = RunReader::open(run_path)?;
     let ins = run.instrument()?;
-    let c = &calibration.instrument;
-    if (c.rows, c.cols, c.frame, c.downsample, c.crop_origin)
-        != (
-            ins.rows,
-            ins.cols,
-            ins.frame,
-            ins.downsample,
-            ins.crop_origin,
-        )
-    {
+    if let Some((cal, run)) = readout_mismatch(&calibration.instrument, &ins) {
         return Err(ReconError::Input(format!(
-            "the calibration is for a {}x{} grid of {}x{} frames at {}x, the run is {}x{} of {}x{} at {}x",
-            c.rows,
-            c.cols,
-            c.frame.0,
-            c.frame.1,
-            c.downsample,
-            ins.rows,
-            ins.cols,
-            ins.frame.0,
-            ins.frame.1,
-            ins.downsample
+            "the calibration is for a {cal}, the run is a {run}"
         )));
     }
     let cameras = calibration.cameras();

@@ -34,7 +34,7 @@ use serde::Deserialize;
 use crate::acquire::{self, AcquireOptions};
 use crate::device::Mcam;
 use crate::plan::{self, Crop, Exposure, ModeRequest, Plan, Rate};
-use crate::store::{StoreConfig, ZarrSink, acquisition_attributes};
+use crate::store::{StoreConfig, ZarrSink};
 
 /// Why a script failed.
 #[derive(Debug, thiserror::Error)]
@@ -178,13 +178,12 @@ fn acquire_into(cam: &Cam, frames: i64, path: PathBuf) -> Res<Dynamic> {
     let Some(plan) = m.plan().cloned() else {
         return fail("no mode applied yet: call cam.apply(...) first");
     };
-    let sink = ZarrSink::create(StoreConfig {
-        path: path.clone(),
-        grid: m.grid(),
-        width: plan.width,
-        height: plan.height,
-        attributes: acquisition_attributes(&m, &identity, &plan),
-    })
+    let sink = ZarrSink::create(StoreConfig::for_acquisition(
+        path.clone(),
+        &m,
+        &identity,
+        &plan,
+    ))
     .or_else(fail)?;
     let stats = acquire::acquire(
         &mut m,

@@ -21,7 +21,7 @@ use crate::acquire::{
 };
 use crate::device::{DeviceError, Mcam};
 use crate::plan::{ModeRequest, PlanError};
-use crate::store::{StoreConfig, StoreError, ZarrSink, acquisition_attributes};
+use crate::store::{StoreConfig, StoreError, ZarrSink};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -184,13 +184,12 @@ pub fn run(config: &SimDemoConfig) -> Result<SimDemoReport, SimDemoError> {
         Some(dir) => {
             let path = dir.join("demo.zarr");
             remove_previous_demo(&path)?;
-            Some(ZarrSink::create(StoreConfig {
-                path: path.clone(),
-                grid: mcam.grid(),
-                width: plan.width,
-                height: plan.height,
-                attributes: acquisition_attributes(&mcam, &identity, &plan),
-            })?)
+            Some(ZarrSink::create(StoreConfig::for_acquisition(
+                path.clone(),
+                &mcam,
+                &identity,
+                &plan,
+            ))?)
             .map(|z| (z, path))
         }
         None => None,
@@ -346,13 +345,12 @@ const RAISED_SCENE: &str = "calibration-target-raised";
 fn acquire_target(config: &SimDemoConfig, scene: &str, path: &Path) -> Result<(), SimDemoError> {
     remove_previous_demo(path)?;
     let (mut mcam, identity, plan) = open_in_mode(config, scene)?;
-    let sink = ZarrSink::create(StoreConfig {
-        path: path.to_path_buf(),
-        grid: mcam.grid(),
-        width: plan.width,
-        height: plan.height,
-        attributes: acquisition_attributes(&mcam, &identity, &plan),
-    })?;
+    let sink = ZarrSink::create(StoreConfig::for_acquisition(
+        path.to_path_buf(),
+        &mcam,
+        &identity,
+        &plan,
+    ))?;
     acquire::acquire(
         &mut mcam,
         2,

@@ -57,6 +57,25 @@ pub struct StoreConfig {
     pub attributes: Map<String, Value>,
 }
 
+impl StoreConfig {
+    /// The store for an acquisition at `path` from `mcam` in `plan`: its grid, frame size and
+    /// [`acquisition_attributes`].
+    pub fn for_acquisition(
+        path: PathBuf,
+        mcam: &crate::device::Mcam,
+        identity: &crate::device::Identity,
+        plan: &crate::plan::Plan,
+    ) -> Self {
+        Self {
+            path,
+            grid: mcam.grid(),
+            width: plan.width,
+            height: plan.height,
+            attributes: acquisition_attributes(mcam, identity, plan),
+        }
+    }
+}
+
 /// One snapshot's per-camera bookkeeping, row-major over the grid.
 struct Bookkeeping {
     complete: Vec<bool>,

@@ -234,9 +234,10 @@ fn residual(
 ) -> f64 {
     let (mut sse, mut n) = (0f64, 0u64);
     for &(img, others, h) in views {
-        let (s, m) = residual_sums(cam, img, others, canvas, stride, h);
-        sse += s;
-        n += m;
+        // The flatness term as a sum over the samples: m x CV^2 = sum of (I / (g mean) - 1)^2.
+        let s = residual_sums(cam, img, others, canvas, stride, h);
+        sse += s.sse + FLATNESS * s.m as f64 * s.cv2;
+        n += s.n;
     }
     if n == 0 {
         f64::INFINITY
@@ -245,41 +246,56 @@ fn residual(
     }
 }
 
-/// The sum of squared residuals and their count for one snapshot at height `h`.
-fn residual_sums(
+/// One snapshot's residuals of a camera, in one pass over its samples.
+pub(crate) struct Sums {
+    /// Stitching: sum of squared residuals against the others' composite, and their count.
+    pub(crate) sse: f64,
+    /// Samples where the others' composite is supported.
+    pub(crate) n: u64,
+    /// The corrected intensity's (image / gain) squared coefficient of variation.
+    pub(crate) cv2: f64,
+    /// Samples with a plausible gain, over which `cv2` is taken.
+    pub(crate) m: u64,
+}
+
+/// The residual sums of camera `cam` for one snapshot at height `h`.
+pub(crate) fn residual_sums(
     cam: &Camera,
     img: &Gray,
     others: &(Gray, Gray),
     canvas: &Canvas,
     stride: usize,
     h: f64,
-) -> (f64, u64) {
+) -> Sums {
     let (mut sse, mut n) = (0f64, 0u64);
+    let (mut s1, mut s2, mut m) = (0f64, 0f64, 0u64);
     for y in (4..img.height.saturating_sub(4)).step_by(stride) {
         for x in (4..img.width.saturating_sub(4)).step_by(stride) {
             let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
+            let g = cam.gain(u, v);
+            let i = f64::from(img.data[y * img.width + x]);
+            if g > 0.2 {
+                s1 += i / g;
+                s2 += (i / g) * (i / g);
+                m += 1;
+            }
             let p = cam.unproject(u, v, h);
             let (cx, cy) = canvas.to_canvas(p[0], p[1]);
             if let Some((c, _)) = sample_with_weight(&others.0, &others.1, cx, cy) {
-                let r = cam.gain(u, v) * c - f64::from(img.data[y * img.width + x]);
+                let r = g * c - i;
                 sse += r * r;
                 n += 1;
             }
         }
     }
-    // The flatness term: the spread of the corrected intensity, as a sum over the samples.
-    let (mean, m) = corrected_mean(cam, img, stride);
-    let mut flat = 0f64;
-    for y in (4..img.height.saturating_sub(4)).step_by(stride) {
-        for x in (4..img.width.saturating_sub(4)).step_by(stride) {
-            let g = cam.gain(x as f64 + 0.5, y as f64 + 0.5);
-            if g > 0.2 && m > 0 {
-                let q = f64::from(img.data[y * img.width + x]) / (g * mean) - 1.0;
-                flat += q * q;
-            }
-        }
+    let mean = s1 / m.max(1) as f64;
+    let var = (s2 / m.max(1) as f64 - mean * mean).max(0.0);
+    Sums {
+        sse,
+        n,
+        cv2: var / (mean * mean).max(1e-12),
+        m,
     }
-    (sse + FLATNESS * flat, n)
 }
 
 /// Weight of the flatness regularizer (the reference's: the spread of each camera's corrected

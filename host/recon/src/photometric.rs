@@ -22,7 +22,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::calibrate::{
-    Calibration, Parts, cameras_of, corrected_mean, sample_with_weight, solve, splat,
+    Calibration, Parts, cameras_of, corrected_mean, residual_sums, sample_with_weight, solve, splat,
 };
 use crate::camera::Camera;
 use crate::canvas::Canvas;
@@ -195,32 +195,11 @@ fn objective(
     canvas: &Canvas,
     cfg: &PhotometricConfig,
 ) -> f64 {
-    let (mut sse, mut n) = (0f64, 0u64);
-    let (mut s1, mut s2, mut m) = (0f64, 0f64, 0u64);
-    for (x, y) in samples(img, cfg.stride) {
-        let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
-        let g = cam.gain(u, v);
-        let i = f64::from(img.data[y * img.width + x]);
-        if g > 0.2 {
-            let q = i / g;
-            s1 += q;
-            s2 += q * q;
-            m += 1;
-        }
-        let p = cam.unproject(u, v, 0.0);
-        let (cx, cy) = canvas.to_canvas(p[0], p[1]);
-        if let Some((c, _)) = sample_with_weight(&others.0, &others.1, cx, cy) {
-            let r = g * c - i;
-            sse += r * r;
-            n += 1;
-        }
-    }
-    if n == 0 || m == 0 {
+    let s = residual_sums(cam, img, others, canvas, cfg.stride, 0.0);
+    if s.n == 0 || s.m == 0 {
         return f64::INFINITY;
     }
-    let mean = s1 / m as f64;
-    let var = (s2 / m as f64 - mean * mean).max(0.0);
-    sse / n as f64 + cfg.flatness * var / (mean * mean).max(1e-12)
+    s.sse / s.n as f64 + cfg.flatness * s.cv2
 }
 
 /// One damped Gauss-Newton step of `cam`'s photometric terms.

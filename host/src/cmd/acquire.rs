@@ -8,7 +8,7 @@ use std::sync::atomic::AtomicBool;
 use anyhow::{Context, bail};
 use clap::Args;
 use host::acquire::{self, AcquireOptions};
-use host::store::{StoreConfig, ZarrSink, acquisition_attributes};
+use host::store::{StoreConfig, ZarrSink};
 
 use super::connect_args::ConnectArgs;
 use super::mode_args::ModeArgs;
@@ -47,13 +47,12 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     let identity = mcam.identify().context("identify")?;
     let plan = mcam.plan_for(&args.mode.request()?)?;
     mcam.apply(&plan).context("apply the mode")?;
-    let sink = ZarrSink::create(StoreConfig {
-        path: args.out.clone(),
-        grid: mcam.grid(),
-        width: plan.width,
-        height: plan.height,
-        attributes: acquisition_attributes(&mcam, &identity, &plan),
-    })?;
+    let sink = ZarrSink::create(StoreConfig::for_acquisition(
+        args.out.clone(),
+        &mcam,
+        &identity,
+        &plan,
+    ))?;
     if let Some(raw) = &args.record_raw {
         super::replay::write_sidecar(raw, &mcam, &plan)?;
     }
