@@ -131,6 +131,18 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
             base(&["--norm", "group"]),
             "--norm must be encoder, batch or none",
         ),
+        (
+            base(&["--input", "grey"]),
+            "--input must be rgb or high-pass",
+        ),
+        (
+            base(&["--lambda-height", "-1"]),
+            "--lambda-height must be a number 0 or more",
+        ),
+        (
+            base(&["--lambda-support", "nan"]),
+            "--lambda-support must be a number 0 or more",
+        ),
         (base(&["--train-frames", "3..1"]), "is empty"),
         (base(&["--train-frames", "x"]), "is not a frame number"),
         (base(&[]), "cannot read"),

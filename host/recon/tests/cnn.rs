@@ -70,11 +70,12 @@ fn cnn_heights_of_gauge_blocks_at_4x() {
     let blocks = blocks_of(&c.scene);
     let r = evaluate::gauge_blocks(&canvas, &hm.height, &|k| hm.views[k] >= 2, &blocks, 1.0);
     eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
-    // Measured 46.3 / 137.5 um (background and blocks, Table S1). A network that learned
-    // nothing fails these: a constant height is hundreds of micrometres off on every block
-    // (they stand 1.0 to 1.4 mm above the background); one with decoder batch norms, whose
-    // height range is compressed, was 96 um off.
-    assert!(r.mean_accuracy_um < 70.0, "{r:?}");
+    // Measured 30.8 / 144.6 um (background and blocks, Table S1; 46.3 / 137.5 before the
+    // consistency term was weighted by confidence). A network that learned nothing fails
+    // these: a constant height is hundreds of micrometres off on every block (they stand 1.0
+    // to 1.4 mm above the background); one with decoder batch norms, whose height range is
+    // compressed, was 96 um off.
+    assert!(r.mean_accuracy_um < 50.0, "{r:?}");
     assert!(r.mean_precision_um < 170.0, "{r:?}");
     assert!(r.offset_um.abs() < 300.0, "{r:?}");
     let dir = tempfile::tempdir().unwrap();

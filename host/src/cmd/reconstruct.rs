@@ -6,8 +6,8 @@ use anyhow::{Context, bail};
 use clap::Args;
 use host::recon_run::{CnnOptions, Method};
 use recon::calibrate::Calibration;
-use recon::cnn::net::Norm;
-use recon::cnn::train::{Light, TrainConfig};
+use recon::cnn::net::{Input, Norm};
+use recon::cnn::train::{Light, Rejection, TrainConfig};
 use recon::direct::DirectConfig;
 
 /// Options of `mcam reconstruct`.
@@ -45,9 +45,24 @@ pub struct ReconstructArgs {
     /// the reference's layout; compresses heights with small batches) or `none`.
     #[arg(long, default_value = "encoder")]
     norm: String,
+    /// What the network sees of each camera: `rgb` (the paper's input) or `high-pass` (each
+    /// colour plane normalized by its local mean and contrast).
+    #[arg(long, default_value = "rgb")]
+    input: String,
+    /// Train only on patches where organisms are: at least 10 % of the patch darker than
+    /// 130/255 (the reference's patch rejection, for sparse organisms on a bright background).
+    #[arg(long)]
+    organism_patches: bool,
     /// Training crop side, camera pixels (a multiple of 8).
     #[arg(long, default_value_t = 64)]
     patch: usize,
+    /// Weight of the height consistency between views, every round (default: the light's).
+    #[arg(long, allow_hyphen_values = true)]
+    lambda_height: Option<f64>,
+    /// Weight of the background support (heights pulled to 0 where the input is bright),
+    /// every round (default: the light's; 0 turns it off).
+    #[arg(long, allow_hyphen_values = true)]
+    lambda_support: Option<f64>,
     /// Run the network on the GPU (a build with `--features wgpu`).
     #[arg(long)]
     gpu: bool,
@@ -127,6 +142,32 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
             }
             .with_steps(args.steps);
             train.net.norm = norm;
+            train.net.input = match args.input.as_str() {
+                "rgb" => Input::Rgb,
+                "high-pass" => Input::HighPass,
+                i => bail!("--input must be rgb or high-pass, got `{i}`"),
+            };
+            if args.organism_patches {
+                train.rejection = Some(Rejection::reference());
+            }
+            for (name, value) in [
+                ("--lambda-height", args.lambda_height),
+                ("--lambda-support", args.lambda_support),
+            ] {
+                if let Some(v) = value
+                    && !(v.is_finite() && v >= 0.0)
+                {
+                    bail!("{name} must be a number 0 or more, got {v}");
+                }
+            }
+            for r in &mut train.rounds {
+                if let Some(v) = args.lambda_height {
+                    r.weights.lambda_height = v;
+                }
+                if let Some(v) = args.lambda_support {
+                    r.weights.lambda_support = v;
+                }
+            }
             Method::Cnn(CnnOptions {
                 model: args.model.clone(),
                 save_model: args.save_model.clone(),

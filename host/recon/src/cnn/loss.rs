@@ -6,8 +6,11 @@
 //! other cameras saw there, and pixels no other camera covers do not count. The composite is a
 //! constant (as in the reference implementation): gradients reach the heights through the
 //! position-dependent interpolation weights and the height channel. Terms: registration MSE,
-//! height consistency (`lambda_height`), background support (`lambda_support`, heights pulled
-//! to 0 where the input's green exceeds a threshold).
+//! height consistency (`lambda_height`: each pixel's height against the other views' heights
+//! there, weighted by their share of the confidence, so that a view near its vanishing point,
+//! whose registration says little, follows its neighbours and does not drag them toward its
+//! guess), background support (`lambda_support`, heights pulled to 0 where the input's green
+//! exceeds a threshold). The reference weighs the consistency plainly.
 
 use burn::prelude::*;
 use burn::tensor::{IndexingUpdateOp, TensorData};
@@ -187,6 +190,7 @@ impl Batch {
             + self.shift_y.clone().inner().powi_scalar(2)
             + CONFIDENCE_FLOOR)
             .reshape([n, 1]);
+        let own_confidence = conf.clone();
         let values = Tensor::cat(
             vec![
                 self.reg.clone().inner(),
@@ -214,17 +218,19 @@ impl Batch {
         // The reprojection of the other views' composite (leave-one-out), with gradients
         // through the weights.
         let w = bilinear(x - x0.clone(), y - y0.clone());
-        let mut num = Tensor::<2>::zeros([n, c + 1], &device);
+        let mut num = Tensor::<2>::zeros([n, c + 2], &device);
         let mut den = Tensor::<1>::zeros([n], &device);
         for k in 0..4 {
             let others =
                 all.clone().select(0, shared[k].clone()) - mine.clone().select(0, own[k].clone());
             let weight = others.clone().narrow(1, c + 2, 1);
             let valid = weight.clone().greater_elem(0.05).float();
-            let reg = others.clone().narrow(1, 0, c) / weight.clamp_min(1e-6);
-            let height =
-                others.clone().narrow(1, c, 1) / others.narrow(1, c + 1, 1).clamp_min(1e-6);
-            let cell = Tensor::cat(vec![reg, height], 1);
+            let weight = weight.clamp_min(1e-6);
+            let reg = others.clone().narrow(1, 0, c) / weight.clone();
+            let confidence_sum = others.clone().narrow(1, c + 1, 1);
+            let height = others.narrow(1, c, 1) / confidence_sum.clone().clamp_min(1e-6);
+            let confidence = confidence_sum / weight;
+            let cell = Tensor::cat(vec![reg, height, confidence], 1);
             let wk = w[k].clone() * valid.reshape([n]);
             num = num + cell * wk.clone().reshape([n, 1]);
             den = den + wk;
@@ -241,8 +247,12 @@ impl Batch {
         let mask = covered.reshape([n, 1]);
         let d_reg = pred.clone().narrow(1, 0, c) - self.reg.clone();
         let registration = (d_reg.powi_scalar(2) * mask.clone()).sum() / (count * c as f32);
+        // Consistency pulls the less certain toward the more certain: each pixel's squared
+        // difference from the others' heights is weighted by their share of the confidence.
+        let theirs = pred.clone().narrow(1, c + 1, 1).detach().inner();
+        let share = theirs.clone() / (theirs + own_confidence).clamp_min(1e-6);
         let d_h = pred.narrow(1, c, 1) - h.clone().reshape([n, 1]);
-        let height = (d_h.powi_scalar(2) * mask).sum() / count;
+        let height = (d_h.powi_scalar(2) * share * mask).sum() / count;
         let mut total = registration.clone() + height.clone() * weights.lambda_height;
         if weights.lambda_support > 0.0 {
             let support = (h.powi_scalar(2) * self.support.clone()).mean();

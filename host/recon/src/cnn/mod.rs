@@ -165,7 +165,7 @@ impl Model {
         canvas: &Canvas,
         device: &Device,
     ) -> HeightMap {
-        let frame = FrameViews::new(rgb, cameras, Registration::HighPass, 0);
+        let frame = FrameViews::new(rgb, cameras, Registration::HighPass, 0, self.config.input);
         let mut acc = Accumulator::new(*canvas);
         for k in 0..frame.views.len() {
             let (hk, crop) = self.view_heights(&frame, k, canvas, device);

@@ -31,6 +31,23 @@ pub struct NetConfig {
     /// field existed used [`Norm::Batch`]).
     #[serde(default)]
     pub norm: Norm,
+    /// What each camera contributes to the input (files written before this field existed
+    /// used [`Input::Rgb`]).
+    #[serde(default)]
+    pub input: Input,
+}
+
+/// What the network sees of each of the three cameras.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Input {
+    /// The demosaiced RGB, 0..1 (the paper's input).
+    #[default]
+    Rgb,
+    /// Each colour plane normalized by its local mean and contrast (the registration's
+    /// normalized high-pass, per plane): free of the cameras' gains, vignetting and
+    /// illumination, so that the channels differ only by parallax.
+    HighPass,
 }
 
 /// Where the network uses batch normalization.
@@ -57,6 +74,7 @@ impl Default for NetConfig {
             width: 32,
             height_scale_mm: 1.0,
             norm: Norm::Encoder,
+            input: Input::Rgb,
         }
     }
 }

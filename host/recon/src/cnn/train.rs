@@ -54,6 +54,42 @@ pub struct TrainConfig {
     pub rounds: Vec<Round>,
     /// Seed of the patch sampling and the initialization.
     pub seed: u64,
+    /// Keep only patches with enough dark pixels (the reference's patch rejection for sparse
+    /// organisms on a bright background); `None` keeps every patch.
+    #[serde(default)]
+    pub rejection: Option<Rejection>,
+}
+
+/// Patch rejection: a drawn patch is kept only if at least `min_fraction` of its first crop's
+/// pixels have a green level (0..1) below `dark_below`; after [`Rejection::TRIES`] misses the
+/// last draw is kept, so that training goes on where no organism is in view.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Rejection {
+    /// Green level below which a pixel counts as organism.
+    pub dark_below: f32,
+    /// Least fraction of such pixels.
+    pub min_fraction: f32,
+}
+
+impl Rejection {
+    /// Draws per patch before one is kept regardless.
+    pub const TRIES: usize = 64;
+
+    /// The reference's setting: 10 % of the patch darker than 130 / 255.
+    pub fn reference() -> Self {
+        Self {
+            dark_below: 130.0 / 255.0,
+            min_fraction: 0.1,
+        }
+    }
+
+    /// Whether the crops of a patch pass.
+    pub fn keeps(&self, crops: &[Crop]) -> bool {
+        crops.first().is_some_and(|c| {
+            let dark = c.green.iter().filter(|&&g| g < self.dark_below).count();
+            dark as f32 >= self.min_fraction * c.green.len() as f32
+        })
+    }
 }
 
 impl Default for TrainConfig {
@@ -67,6 +103,7 @@ impl Default for TrainConfig {
             learning_rate: 1e-3,
             final_learning_rate: 1e-4,
             clip_norm: 10.0,
+            rejection: None,
             rounds: vec![
                 Round {
                     steps: 100,
@@ -240,7 +277,15 @@ pub fn train(
     for round in &config.rounds {
         let prepared: Vec<FrameViews> = frames
             .iter()
-            .map(|f| FrameViews::new(f, cameras, round.registration, round.blur * 4 / downsample))
+            .map(|f| {
+                FrameViews::new(
+                    f,
+                    cameras,
+                    round.registration,
+                    round.blur * 4 / downsample,
+                    config.net.input,
+                )
+            })
             .collect();
         let visits: Vec<Vec<(f64, f64)>> =
             prepared.iter().map(|f| visitation(f, &canvas, 8)).collect();
@@ -260,9 +305,15 @@ pub fn train(
             let mut crops = Vec::new();
             let mut owner = Vec::new();
             for p in 0..config.patches {
-                let centre = visits[f][rng.random_range(0..visits[f].len())];
-                let dither = (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-                let c = patch_crops(&prepared[f], &canvas, centre, config.patch, side, dither);
+                let mut c = Vec::new();
+                for _ in 0..config.rejection.map_or(1, |_| Rejection::TRIES) {
+                    let centre = visits[f][rng.random_range(0..visits[f].len())];
+                    let dither = (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+                    c = patch_crops(&prepared[f], &canvas, centre, config.patch, side, dither);
+                    if config.rejection.is_none_or(|r| r.keeps(&c)) {
+                        break;
+                    }
+                }
                 owner.extend(std::iter::repeat_n(p, c.len()));
                 crops.extend(c);
             }
@@ -297,4 +348,37 @@ pub fn train(
         net: net.valid(),
         config: config.net,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn crop_with_green(green: Vec<f32>) -> Crop {
+        let n = green.len();
+        Crop {
+            width: n,
+            height: 1,
+            input: vec![0.0; 9 * n],
+            reg: vec![0.0; n],
+            flat_x: vec![0.0; n],
+            flat_y: vec![0.0; n],
+            shift_x: vec![0.0; n],
+            shift_y: vec![0.0; n],
+            green,
+        }
+    }
+
+    #[test]
+    fn rejection_keeps_patches_with_enough_dark_pixels() {
+        let r = Rejection::reference();
+        // 1 dark pixel in 10 is exactly the reference's 10 %; none is too few.
+        let mut g = vec![0.9; 10];
+        assert!(!r.keeps(&[crop_with_green(g.clone())]));
+        g[3] = 0.2;
+        assert!(r.keeps(&[crop_with_green(g.clone())]));
+        // Only the first crop (the patch's own view) counts; an empty patch is never kept.
+        assert!(!r.keeps(&[crop_with_green(vec![0.9; 10]), crop_with_green(g)]));
+        assert!(!r.keeps(&[]));
+    }
 }

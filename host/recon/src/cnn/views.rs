@@ -5,6 +5,7 @@
 //! neighbour is missing or does not see the pixel) and the geometry that places each pixel on a
 //! composite at any height (Eq. 2 is linear in height: `position = flat + height * shift`).
 
+use super::net::Input;
 use crate::camera::Camera;
 use crate::canvas::Canvas;
 use crate::image::{Gray, box_mean, normalized_high_pass};
@@ -37,6 +38,8 @@ pub struct View {
     pub camera: Camera,
     /// RGB planes, 0..1.
     pub rgb: [Gray; 3],
+    /// The network's input planes ([`Input`]).
+    pub input: [Gray; 3],
     /// Registration channels.
     pub reg: Vec<Gray>,
     /// Index (in the frame's list) of the camera left of it in its row.
@@ -69,12 +72,14 @@ const HIGH_PASS_RADIUS: usize = 4;
 
 impl FrameViews {
     /// The views of one frame: `rgb[k]` is camera `cameras[k]`'s demosaiced planes (`None` when
-    /// missing); the registration channels box-blurred over `(2 blur + 1)^2` pixels.
+    /// missing); the registration channels box-blurred over `(2 blur + 1)^2` pixels; the
+    /// network's input planes as `input` says.
     pub fn new(
         rgb: &[Option<[Gray; 3]>],
         cameras: &[Camera],
         registration: Registration,
         blur: usize,
+        input: Input,
     ) -> Self {
         let present: Vec<usize> = (0..cameras.len().min(rgb.len()))
             .filter(|&k| rgb[k].is_some())
@@ -104,8 +109,15 @@ impl FrameViews {
                 } else {
                     reg
                 };
+                let input = match input {
+                    Input::Rgb => planes.clone(),
+                    Input::HighPass => planes
+                        .clone()
+                        .map(|p| normalized_high_pass(&p, HIGH_PASS_RADIUS)),
+                };
                 Some(View {
                     camera: cam,
+                    input,
                     rgb: planes,
                     reg,
                     left: find(cam.row, cam.col.checked_sub(1)),
@@ -211,7 +223,7 @@ impl FrameViews {
                 c.shift_y[p] = ((lens[1] - q[1]) * s) as f32;
                 let idx = py * v.width() + px;
                 for ch in 0..3 {
-                    c.input[ch * n + p] = v.rgb[ch].data[idx];
+                    c.input[ch * n + p] = v.input[ch].data[idx];
                 }
                 c.green[p] = v.rgb[1].data[idx];
                 for (ch, r) in v.reg.iter().enumerate() {
@@ -223,7 +235,7 @@ impl FrameViews {
                     };
                     let (nu, nv) = nb.camera.project(q[0], q[1], 0.0);
                     for ch in 0..3 {
-                        if let Some(val) = nb.rgb[ch].sample(nu, nv) {
+                        if let Some(val) = nb.input[ch].sample(nu, nv) {
                             c.input[(3 + 3 * slot + ch) * n + p] = val;
                         }
                     }
