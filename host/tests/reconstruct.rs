@@ -143,6 +143,11 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
             base(&["--lambda-support", "nan"]),
             "--lambda-support must be a number 0 or more",
         ),
+        (base(&["--depth", "9"]), "--depth must be 1 to 7"),
+        (
+            base(&["--registration", "rgb"]),
+            "--registration must be high-pass or intensity",
+        ),
         (base(&["--train-frames", "3..1"]), "is empty"),
         (base(&["--train-frames", "x"]), "is not a frame number"),
         (base(&[]), "cannot read"),

@@ -8,6 +8,7 @@ use host::recon_run::{CnnOptions, Method};
 use recon::calibrate::Calibration;
 use recon::cnn::net::{Input, Norm};
 use recon::cnn::train::{Light, Rejection, TrainConfig};
+use recon::cnn::views::Registration;
 use recon::direct::DirectConfig;
 
 /// Options of `mcam reconstruct`.
@@ -37,8 +38,8 @@ pub struct ReconstructArgs {
     /// Training steps.
     #[arg(long, default_value_t = 300)]
     steps: usize,
-    /// How the sample was lit: `reflection` (high-pass registration) or `transmission`
-    /// (intensity registration, bright background pinned to height 0).
+    /// How the sample was lit: `reflection` (gauge blocks, insects) or `transmission`
+    /// (back-lit zebrafish: high-pass input, training on patches with organisms).
     #[arg(long, default_value = "reflection")]
     light: String,
     /// Where the network normalizes over the batch: `encoder` (default), `batch` (every block,
@@ -46,14 +47,23 @@ pub struct ReconstructArgs {
     #[arg(long, default_value = "encoder")]
     norm: String,
     /// What the network sees of each camera: `rgb` (the paper's input) or `high-pass` (each
-    /// colour plane normalized by its local mean and contrast).
-    #[arg(long, default_value = "rgb")]
-    input: String,
+    /// colour plane normalized by its local mean and contrast). Default: the light's (`rgb`
+    /// for reflection, `high-pass` for transmission).
+    #[arg(long)]
+    input: Option<String>,
+    /// What the registration compares, every round: `high-pass` or `intensity` (RGB with the
+    /// cameras' gains divided out, the paper's choice for transmission). Default: `high-pass`.
+    #[arg(long)]
+    registration: Option<String>,
     /// Train only on patches where organisms are: at least 10 % of the patch darker than
     /// 130/255 (the reference's patch rejection, for sparse organisms on a bright background).
     #[arg(long)]
     organism_patches: bool,
-    /// Training crop side, camera pixels (a multiple of 8).
+    /// Encoder-decoder levels (the reference uses 4 at 2x and 5 at 1x; on the simulator's gauge
+    /// blocks, 300 steps, those were less accurate than 3).
+    #[arg(long, default_value_t = 3)]
+    depth: usize,
+    /// Training crop side, camera pixels (a multiple of 2^depth).
     #[arg(long, default_value_t = 64)]
     patch: usize,
     /// Weight of the height consistency between views, every round (default: the light's).
@@ -125,6 +135,9 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
             if args.steps == 0 {
                 bail!("--steps must be at least 1");
             }
+            if !(1..=7).contains(&args.depth) {
+                bail!("--depth must be 1 to 7, got {}", args.depth);
+            }
             let light = match args.light.as_str() {
                 "reflection" => Light::Reflection,
                 "transmission" => Light::Transmission,
@@ -142,10 +155,18 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
             }
             .with_steps(args.steps);
             train.net.norm = norm;
-            train.net.input = match args.input.as_str() {
-                "rgb" => Input::Rgb,
-                "high-pass" => Input::HighPass,
-                i => bail!("--input must be rgb or high-pass, got `{i}`"),
+            train.net.depth = args.depth;
+            match args.input.as_deref() {
+                None => {}
+                Some("rgb") => train.net.input = Input::Rgb,
+                Some("high-pass") => train.net.input = Input::HighPass,
+                Some(i) => bail!("--input must be rgb or high-pass, got `{i}`"),
+            }
+            let registration = match args.registration.as_deref() {
+                None => None,
+                Some("high-pass") => Some(Registration::HighPass),
+                Some("intensity") => Some(Registration::Intensity),
+                Some(r) => bail!("--registration must be high-pass or intensity, got `{r}`"),
             };
             if args.organism_patches {
                 train.rejection = Some(Rejection::reference());
@@ -161,6 +182,9 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
                 }
             }
             for r in &mut train.rounds {
+                if let Some(reg) = registration {
+                    r.registration = reg;
+                }
                 if let Some(v) = args.lambda_height {
                     r.weights.lambda_height = v;
                 }

@@ -65,7 +65,7 @@ pub fn device(gpu: bool) -> Result<Device, CnnError> {
     if gpu {
         #[cfg(feature = "wgpu")]
         {
-            return Ok(Device::wgpu(Default::default()));
+            return gpu_device();
         }
         #[cfg(not(feature = "wgpu"))]
         return Err(CnnError::Config(
@@ -73,6 +73,35 @@ pub fn device(gpu: bool) -> Result<Device, CnnError> {
         ));
     }
     Ok(Device::flex())
+}
+
+/// burn's wgpu device, probed with one small computation: wgpu panics where no adapter is
+/// (no GPU, no driver), and that becomes an error naming the cause instead of a crash.
+#[cfg(feature = "wgpu")]
+fn gpu_device() -> Result<Device, CnnError> {
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let probe = std::panic::catch_unwind(|| {
+        let device = Device::wgpu(Default::default());
+        let x = Tensor::<1>::from_data(TensorData::new(vec![1f32, 2.0], [2]), &device);
+        let sum = x.sum().into_scalar::<f32>();
+        (device, sum)
+    });
+    std::panic::set_hook(hook);
+    match probe {
+        Ok((device, sum)) if (sum - 3.0).abs() < 1e-6 => Ok(device),
+        Ok((_, sum)) => Err(CnnError::Config(format!(
+            "the GPU computed 1 + 2 = {sum}: its wgpu backend is not usable"
+        ))),
+        Err(panic) => {
+            let why = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| (*s).to_string()))
+                .unwrap_or_else(|| "unknown reason".into());
+            Err(CnnError::Config(format!("no usable GPU (wgpu): {why}")))
+        }
+    }
 }
 
 const CONFIG_KEY: &str = "mcam-net-config";

@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::loss::{Batch, LossWeights};
-use super::net::{Net, NetConfig};
+use super::net::{Input, Net, NetConfig};
 use super::views::{Crop, FrameViews, Registration};
 use super::{CnnError, Model};
 use crate::camera::Camera;
@@ -130,8 +130,12 @@ pub enum Light {
     /// Reflection (epi-illumination): gauge blocks, ants, flies. Two rounds on the normalized
     /// high-pass (blurred, then sharp).
     Reflection,
-    /// Transmission (back-lit): zebrafish on a diffuser. Intensity registration with the
-    /// cameras' gains divided out, and background support: bright pixels pinned to height 0.
+    /// Transmission (back-lit): zebrafish on a diffuser. The reflection rounds, with the
+    /// network shown high-pass planes ([`Input::HighPass`]) and trained only on patches with
+    /// organisms in them ([`Rejection::reference`]). The paper's recipe for this light
+    /// (intensity registration, bright background pinned to 0) left the network at height 0
+    /// on the simulator's fish in 300 steps; it stays available through the round settings
+    /// ([`Registration::Intensity`], `lambda_support`).
     Transmission,
 }
 
@@ -140,10 +144,8 @@ impl TrainConfig {
     pub fn for_light(light: Light) -> Self {
         let mut c = Self::default();
         if light == Light::Transmission {
-            for r in &mut c.rounds {
-                r.registration = Registration::Intensity;
-                r.weights.lambda_support = 1.0;
-            }
+            c.net.input = Input::HighPass;
+            c.rejection = Some(Rejection::reference());
         }
         c
     }
