@@ -206,11 +206,23 @@ pub fn visitation(frame: &FrameViews, canvas: &Canvas, stride: usize) -> Vec<(f6
 pub fn patch_crops(
     frame: &FrameViews,
     canvas: &Canvas,
-    (x, y): (f64, f64),
+    point: (f64, f64),
     size: usize,
     side: usize,
     dither: (f64, f64),
 ) -> Vec<Crop> {
+    patch_views(frame, canvas, point, size, side, dither).collect()
+}
+
+/// [`patch_crops`], each crop made only when asked for (patch rejection looks at the first).
+fn patch_views<'a>(
+    frame: &'a FrameViews,
+    canvas: &Canvas,
+    (x, y): (f64, f64),
+    size: usize,
+    side: usize,
+    dither: (f64, f64),
+) -> impl Iterator<Item = Crop> + 'a {
     let local = Canvas {
         x0: x - (side as f64 / 2.0 + dither.0) * canvas.pixel_mm,
         y0: y - (side as f64 / 2.0 + dither.1) * canvas.pixel_mm,
@@ -218,24 +230,20 @@ pub fn patch_crops(
         height: side,
         ..*canvas
     };
-    frame
-        .seeing(x, y)
-        .into_iter()
-        .filter_map(|k| {
-            let v = &frame.views[k];
-            if v.width() < size || v.height() < size {
-                return None;
-            }
-            let (u, w) = v.camera.project(x, y, 0.0);
-            let place = |c: f64, n: usize| {
-                (c - size as f64 / 2.0)
-                    .round()
-                    .clamp(0.0, (n - size) as f64) as usize
-            };
-            let origin = (place(u, v.width()), place(w, v.height()));
-            Some(frame.crop(k, origin, (size, size), &local))
-        })
-        .collect()
+    frame.seeing(x, y).into_iter().filter_map(move |k| {
+        let v = &frame.views[k];
+        if v.width() < size || v.height() < size {
+            return None;
+        }
+        let (u, w) = v.camera.project(x, y, 0.0);
+        let place = |c: f64, n: usize| {
+            (c - size as f64 / 2.0)
+                .round()
+                .clamp(0.0, (n - size) as f64) as usize
+        };
+        let origin = (place(u, v.width()), place(w, v.height()));
+        Some(frame.crop(k, origin, (size, size), &local))
+    })
 }
 
 /// Train a network on `frames` (each the demosaiced planes of every camera, `None` where
@@ -307,12 +315,22 @@ pub fn train(
             let mut crops = Vec::new();
             let mut owner = Vec::new();
             for p in 0..config.patches {
+                let tries = config.rejection.map_or(1, |_| Rejection::TRIES);
                 let mut c = Vec::new();
-                for _ in 0..config.rejection.map_or(1, |_| Rejection::TRIES) {
+                for t in 0..tries {
                     let centre = visits[f][rng.random_range(0..visits[f].len())];
                     let dither = (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-                    c = patch_crops(&prepared[f], &canvas, centre, config.patch, side, dither);
-                    if config.rejection.is_none_or(|r| r.keeps(&c)) {
+                    let mut views =
+                        patch_views(&prepared[f], &canvas, centre, config.patch, side, dither)
+                            .peekable();
+                    // Rejection judges the first crop; the others are made only for a kept draw.
+                    let kept = config.rejection.is_none_or(|r| {
+                        views
+                            .peek()
+                            .is_some_and(|first| r.keeps(std::slice::from_ref(first)))
+                    });
+                    if kept || t + 1 == tries {
+                        c = views.collect();
                         break;
                     }
                 }

@@ -38,8 +38,8 @@ pub struct View {
     pub camera: Camera,
     /// RGB planes, 0..1.
     pub rgb: [Gray; 3],
-    /// The network's input planes ([`Input`]).
-    pub input: [Gray; 3],
+    /// The network's input planes where they differ from `rgb` ([`Input::HighPass`]).
+    pub high_pass: Option<[Gray; 3]>,
     /// Registration channels.
     pub reg: Vec<Gray>,
     /// Index (in the frame's list) of the camera left of it in its row.
@@ -57,6 +57,11 @@ impl View {
     /// Frame height.
     pub fn height(&self) -> usize {
         self.rgb[0].height
+    }
+
+    /// The planes the network sees.
+    pub fn input(&self) -> &[Gray; 3] {
+        self.high_pass.as_ref().unwrap_or(&self.rgb)
     }
 }
 
@@ -109,15 +114,14 @@ impl FrameViews {
                 } else {
                     reg
                 };
-                let input = match input {
-                    Input::Rgb => planes.clone(),
-                    Input::HighPass => planes
-                        .clone()
-                        .map(|p| normalized_high_pass(&p, HIGH_PASS_RADIUS)),
-                };
+                let high_pass = (input == Input::HighPass).then(|| {
+                    planes
+                        .each_ref()
+                        .map(|p| normalized_high_pass(p, HIGH_PASS_RADIUS))
+                });
                 Some(View {
                     camera: cam,
-                    input,
+                    high_pass,
                     rgb: planes,
                     reg,
                     left: find(cam.row, cam.col.checked_sub(1)),
@@ -223,7 +227,7 @@ impl FrameViews {
                 c.shift_y[p] = ((lens[1] - q[1]) * s) as f32;
                 let idx = py * v.width() + px;
                 for ch in 0..3 {
-                    c.input[ch * n + p] = v.input[ch].data[idx];
+                    c.input[ch * n + p] = v.input()[ch].data[idx];
                 }
                 c.green[p] = v.rgb[1].data[idx];
                 for (ch, r) in v.reg.iter().enumerate() {
@@ -235,7 +239,7 @@ impl FrameViews {
                     };
                     let (nu, nv) = nb.camera.project(q[0], q[1], 0.0);
                     for ch in 0..3 {
-                        if let Some(val) = nb.input[ch].sample(nu, nv) {
+                        if let Some(val) = nb.input()[ch].sample(nu, nv) {
                             c.input[(3 + 3 * slot + ch) * n + p] = val;
                         }
                     }
