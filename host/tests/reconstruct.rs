@@ -143,6 +143,10 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
             base(&["--lambda-support", "nan"]),
             "--lambda-support must be a number 0 or more",
         ),
+        (
+            base(&["--lambda-smooth", "-0.5"]),
+            "--lambda-smooth must be a number 0 or more",
+        ),
         (base(&["--depth", "9"]), "--depth must be 1 to 7"),
         (
             base(&["--registration", "rgb"]),

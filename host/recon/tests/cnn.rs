@@ -19,7 +19,10 @@ fn env(name: &str, default: usize) -> usize {
 
 #[test]
 fn cnn_heights_of_gauge_blocks_at_4x() {
-    let c = capture("230fps", 2, 3, "gauge-blocks", 1);
+    // Experiments: MODE (another preset; the bounds below are for 230fps), SEED, SMOOTH, CAP,
+    // PATCHES, PATCH, NORM, STEPS.
+    let mode = std::env::var("MODE").unwrap_or_else(|_| "230fps".into());
+    let c = capture(&mode, 2, 3, "gauge-blocks", 1);
     let cams = oracle_cameras(&c);
     let canvas = Canvas::covering(&cams);
     let device = cnn::device(false).unwrap();
@@ -29,6 +32,19 @@ fn cnn_heights_of_gauge_blocks_at_4x() {
     config.patch = env("PATCH", config.patch);
     if let Ok(s) = std::env::var("NORM") {
         config.net.norm = serde_json::from_value(serde_json::Value::String(s)).unwrap();
+    }
+    if let Ok(s) = std::env::var("SMOOTH") {
+        for r in &mut config.rounds {
+            r.weights.lambda_smooth = s.parse().unwrap();
+        }
+    }
+    if let Ok(s) = std::env::var("CAP") {
+        for r in &mut config.rounds {
+            r.weights.smooth_cap_mm = s.parse().unwrap();
+        }
+    }
+    if let Ok(s) = std::env::var("SEED") {
+        config.seed = s.parse().unwrap();
     }
     if let Ok(s) = std::env::var("STEPS") {
         config = config.with_steps(s.parse().unwrap());

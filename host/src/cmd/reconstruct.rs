@@ -73,6 +73,10 @@ pub struct ReconstructArgs {
     /// every round (default: the light's; 0 turns it off).
     #[arg(long, allow_hyphen_values = true)]
     lambda_support: Option<f64>,
+    /// Weight of the heights' total variation in each training crop, every round (default:
+    /// the light's; 0 turns it off).
+    #[arg(long, allow_hyphen_values = true)]
+    lambda_smooth: Option<f64>,
     /// Run the network on the GPU (a build with `--features wgpu`).
     #[arg(long)]
     gpu: bool,
@@ -174,6 +178,7 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
             for (name, value) in [
                 ("--lambda-height", args.lambda_height),
                 ("--lambda-support", args.lambda_support),
+                ("--lambda-smooth", args.lambda_smooth),
             ] {
                 if let Some(v) = value
                     && !(v.is_finite() && v >= 0.0)
@@ -190,6 +195,9 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
                 }
                 if let Some(v) = args.lambda_support {
                     r.weights.lambda_support = v;
+                }
+                if let Some(v) = args.lambda_smooth {
+                    r.weights.lambda_smooth = v;
                 }
             }
             Method::Cnn(CnnOptions {

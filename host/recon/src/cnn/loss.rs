@@ -28,6 +28,16 @@ pub fn confidence(shift_x: f32, shift_y: f32) -> f32 {
 /// The floor of [`confidence`].
 const CONFIDENCE_FLOOR: f32 = 0.05;
 
+/// The total variation of heights `h` (`[views, 1, rows, columns]`, at least 2 x 2): the mean
+/// absolute difference between vertical neighbours plus that between horizontal ones, each
+/// difference capped at `cap` mm.
+pub fn capped_variation(h: Tensor<4>, cap: f64) -> Tensor<1> {
+    let [_, _, hh, ww] = h.dims();
+    let dy = h.clone().narrow(2, 1, hh - 1) - h.clone().narrow(2, 0, hh - 1);
+    let dx = h.clone().narrow(3, 1, ww - 1) - h.narrow(3, 0, ww - 1);
+    dy.abs().clamp_max(cap).mean() + dx.abs().clamp_max(cap).mean()
+}
+
 /// Weights of the loss terms.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LossWeights {
@@ -37,6 +47,20 @@ pub struct LossWeights {
     pub lambda_support: f64,
     /// Green level (0..1) above which a pixel is background.
     pub support_threshold: f32,
+    /// Total variation of each crop's heights (mean absolute difference between neighbouring
+    /// pixels, mm), each difference capped at `smooth_cap_mm`: a piecewise-constant prior
+    /// (files written before this field existed used 0).
+    #[serde(default)]
+    pub lambda_smooth: f64,
+    /// The most one difference between neighbouring pixels costs the smoothness, mm: steps
+    /// (a block's edge) cost no more than this and are not pulled flat, which plain total
+    /// variation does, in proportion to the step's height.
+    #[serde(default = "default_smooth_cap")]
+    pub smooth_cap_mm: f64,
+}
+
+fn default_smooth_cap() -> f64 {
+    0.1
 }
 
 impl Default for LossWeights {
@@ -46,6 +70,8 @@ impl Default for LossWeights {
             lambda_height: 1.0,
             lambda_support: 0.0,
             support_threshold: 0.73,
+            lambda_smooth: 0.0,
+            smooth_cap_mm: default_smooth_cap(),
         }
     }
 }
@@ -148,6 +174,8 @@ impl Batch {
     pub fn loss(&self, h: Tensor<4>, weights: &LossWeights) -> Loss {
         let [v, _, hh, ww] = h.dims();
         let n = v * hh * ww;
+        let variation = (weights.lambda_smooth > 0.0 && hh > 1 && ww > 1)
+            .then(|| capped_variation(h.clone(), weights.smooth_cap_mm));
         let h = h.reshape([n]);
         let side = self.side as f64;
         // Positions on the patch canvases (pixel centres at +0.5), with gradients.
@@ -254,6 +282,9 @@ impl Batch {
         let d_h = pred.narrow(1, c, 1) - h.clone().reshape([n, 1]);
         let height = (d_h.powi_scalar(2) * share * mask).sum() / count;
         let mut total = registration.clone() + height.clone() * weights.lambda_height;
+        if let Some(tv) = variation {
+            total = total + tv * weights.lambda_smooth;
+        }
         if weights.lambda_support > 0.0 {
             let support = (h.powi_scalar(2) * self.support.clone()).mean();
             total = total + support * weights.lambda_support;
@@ -264,5 +295,40 @@ impl Batch {
             covered: f64::from(count) / n as f64,
             total,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn heights(rows: usize, cols: usize, f: impl Fn(usize, usize) -> f32) -> Tensor<4> {
+        let data: Vec<f32> = (0..rows * cols).map(|k| f(k / cols, k % cols)).collect();
+        Tensor::<4>::from_data(TensorData::new(data, [1, 1, rows, cols]), &Device::flex())
+    }
+
+    fn value(t: Tensor<1>) -> f32 {
+        t.into_scalar::<f32>()
+    }
+
+    #[test]
+    fn variation_is_zero_on_flat_heights_and_caps_steps() {
+        assert!(value(capped_variation(heights(4, 5, |_, _| 1.3), 0.1)).abs() < 1e-7);
+        // A ramp of 0.02 mm per column: every horizontal difference is 0.02, vertical 0.
+        let ramp = value(capped_variation(heights(4, 5, |_, c| 0.02 * c as f32), 0.1));
+        assert!((ramp - 0.02).abs() < 1e-6, "{ramp}");
+        // A 1 mm step between columns 1 and 2 costs the cap, 0.1, in one of the 4 differences
+        // per row: 0.025 on average, as a 0.1 mm step would.
+        let step = |s: f32| {
+            value(capped_variation(
+                heights(3, 5, |_, c| if c >= 2 { s } else { 0.0 }),
+                0.1,
+            ))
+        };
+        assert!((step(1.0) - 0.025).abs() < 1e-6, "{}", step(1.0));
+        assert!((step(1.0) - step(0.1)).abs() < 1e-6);
+        // Below the cap a step costs its height.
+        assert!((step(0.04) - 0.01).abs() < 1e-6, "{}", step(0.04));
     }
 }
