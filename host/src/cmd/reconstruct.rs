@@ -73,8 +73,8 @@ pub struct ReconstructArgs {
     /// every round (default: the light's; 0 turns it off).
     #[arg(long, allow_hyphen_values = true)]
     lambda_support: Option<f64>,
-    /// Weight of the heights' total variation in each training crop, every round (default:
-    /// the light's; 0 turns it off).
+    /// Weight of the heights' total variation in each training crop (steps capped at
+    /// 0.1 mm), every round (default 0: off, as in the paper).
     #[arg(long, allow_hyphen_values = true)]
     lambda_smooth: Option<f64>,
     /// Run the network on the GPU (a build with `--features wgpu`).

@@ -10,7 +10,10 @@
 //! there, weighted by their share of the confidence, so that a view near its vanishing point,
 //! whose registration says little, follows its neighbours and does not drag them toward its
 //! guess), background support (`lambda_support`, heights pulled to 0 where the input's green
-//! exceeds a threshold). The reference weighs the consistency plainly.
+//! exceeds a threshold), and optionally smoothness (`lambda_smooth`, default 0: the total
+//! variation of each crop's heights with every step capped, see [`capped_variation`]; the
+//! paper's loss has no smoothness term for the network). The reference weighs the consistency
+//! plainly.
 
 use burn::prelude::*;
 use burn::tensor::{IndexingUpdateOp, TensorData};
