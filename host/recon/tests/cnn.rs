@@ -20,7 +20,8 @@ fn env(name: &str, default: usize) -> usize {
 #[test]
 fn cnn_heights_of_gauge_blocks_at_4x() {
     // Experiments: MODE (another preset; the bounds below are for 230fps), SEED, SMOOTH, CAP,
-    // PATCHES, PATCH, NORM, STEPS.
+    // PATCHES, PATCH, DEPTH, WIDTH, LR, NORM, INPUT, REG, REG_LAST, BLURS (a blur per round),
+    // STEPS, DIAG (the network on crops at the blocks).
     let mode = std::env::var("MODE").unwrap_or_else(|_| "230fps".into());
     let c = capture(&mode, 2, 3, "gauge-blocks", 1);
     let cams = oracle_cameras(&c);
@@ -30,8 +31,43 @@ fn cnn_heights_of_gauge_blocks_at_4x() {
     let mut config = TrainConfig::default();
     config.patches = env("PATCHES", config.patches);
     config.patch = env("PATCH", config.patch);
+    config.net.depth = env("DEPTH", config.net.depth);
+    config.net.width = env("WIDTH", config.net.width);
+    if let Ok(s) = std::env::var("LR") {
+        config.learning_rate = s.parse().unwrap();
+    }
     if let Ok(s) = std::env::var("NORM") {
         config.net.norm = serde_json::from_value(serde_json::Value::String(s)).unwrap();
+    }
+    if let Ok(s) = std::env::var("REG") {
+        let reg = serde_json::from_value(serde_json::Value::String(s)).unwrap();
+        for r in &mut config.rounds {
+            r.registration = reg;
+        }
+    }
+    if let Ok(s) = std::env::var("REG_LAST") {
+        let reg = serde_json::from_value(serde_json::Value::String(s)).unwrap();
+        if let Some(r) = config.rounds.last_mut() {
+            r.registration = reg;
+        }
+    }
+    if let Ok(s) = std::env::var("INPUT") {
+        config.net.input = serde_json::from_value(serde_json::Value::String(s)).unwrap();
+    }
+    if let Ok(list) = std::env::var("BLURS") {
+        // Coarse rounds share half the steps; the last (sharp) round gets the other half.
+        let blurs: Vec<usize> = list.split(',').map(|b| b.parse().unwrap()).collect();
+        let template = config.rounds[0];
+        let k = blurs.len();
+        config.rounds = blurs
+            .iter()
+            .enumerate()
+            .map(|(i, &blur)| train::Round {
+                steps: if i + 1 == k { 150 } else { 150 / (k - 1) },
+                blur,
+                ..template
+            })
+            .collect();
     }
     if let Ok(s) = std::env::var("SMOOTH") {
         for r in &mut config.rounds {
@@ -66,6 +102,29 @@ fn cnn_heights_of_gauge_blocks_at_4x() {
     )
     .unwrap();
     eprintln!("training: {:?}", t.elapsed());
+    if std::env::var("DIAG").is_ok() {
+        // The network on fixed crops at the blocks, against the truth and the loss there.
+        let p = common::patches(&c, &cams, &canvas, 0, config.net.input);
+        let input: Vec<f32> = p
+            .crops
+            .iter()
+            .flat_map(|k| k.input.iter().copied())
+            .collect();
+        let x = burn::tensor::Tensor::<4>::from_data(
+            burn::tensor::TensorData::new(input, [p.crops.len(), 9, common::SIZE, common::SIZE]),
+            &device,
+        );
+        let out: Vec<f32> = model.net.forward(x).into_data().try_into_vec().unwrap();
+        eprintln!(
+            "network on block crops: {:?}",
+            common::block_means(&p, &out)
+        );
+        eprintln!(
+            "loss there: network {:.5}, truth {:.5}",
+            common::loss_of(&p, &out),
+            common::loss_of(&p, &p.truth)
+        );
+    }
     let t = std::time::Instant::now();
     let hm = model.infer(&c.rgb, &cams, &canvas, &device);
     eprintln!(

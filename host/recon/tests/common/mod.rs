@@ -1,7 +1,14 @@
 //! Shared test fixtures: simulated captures of the sensor-sim scenes through a sub-array.
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
+use burn::prelude::*;
+use burn::tensor::TensorData;
 use recon::camera::{Camera, CameraParams};
+use recon::canvas::Canvas;
+use recon::cnn::loss::{Batch, LossWeights};
+use recon::cnn::net::Input;
+use recon::cnn::train::patch_crops;
+use recon::cnn::views::{Crop, FrameViews, Registration};
 use recon::evaluate::Block;
 use recon::image::{Gray, bayer_to_gray, bayer_to_rgb};
 use recon::instrument::Instrument;
@@ -112,4 +119,122 @@ pub fn oracle_cameras(c: &Capture) -> Vec<Camera> {
         .iter()
         .map(|t| Camera::new(c.instrument, t.row, t.col, params_of(t)))
         .collect()
+}
+
+/// Crop side of the fixed block patches.
+pub const SIZE: usize = 64;
+/// Their canvas side.
+pub const SIDE: usize = 2 * SIZE + 16;
+
+/// Fixed patches centred on the blocks (registration blurred over `2 blur + 1` px, the
+/// network input as `input` says), with each crop pixel's true height.
+pub struct Patches {
+    pub crops: Vec<Crop>,
+    pub owner: Vec<usize>,
+    pub truth: Vec<f32>,
+    pub nominal: Vec<f64>,
+}
+
+pub fn patches(
+    c: &Capture,
+    cams: &[Camera],
+    canvas: &Canvas,
+    blur: usize,
+    input: Input,
+) -> Patches {
+    let frame = FrameViews::new(&c.rgb, cams, Registration::HighPass, blur, input);
+    let mut out = Patches {
+        crops: Vec::new(),
+        owner: Vec::new(),
+        truth: Vec::new(),
+        nominal: Vec::new(),
+    };
+    for b in &c.scene.blocks {
+        let (x, y) = (b.center_mm[0], b.center_mm[1]);
+        if frame.seeing(x, y).len() < 2 {
+            continue;
+        }
+        let crops = patch_crops(&frame, canvas, (x, y), SIZE, SIDE, (0.0, 0.0));
+        let x0 = x - SIDE as f64 / 2.0 * canvas.pixel_mm;
+        let y0 = y - SIDE as f64 / 2.0 * canvas.pixel_mm;
+        for cr in &crops {
+            for k in 0..SIZE * SIZE {
+                // The surface point on this pixel's ray: a fixed point of Eq. 2.
+                let mut h = 0.0f32;
+                for _ in 0..6 {
+                    let px = x0 + f64::from(cr.flat_x[k] + cr.shift_x[k] * h) * canvas.pixel_mm;
+                    let py = y0 + f64::from(cr.flat_y[k] + cr.shift_y[k] * h) * canvas.pixel_mm;
+                    h = c.scene.block_height(px, py) as f32;
+                }
+                out.truth.push(h);
+            }
+            out.owner.push(out.nominal.len());
+        }
+        out.crops.extend(crops);
+        out.nominal.push(b.height_mm);
+    }
+    out
+}
+
+/// Adam on free heights `h` through the loss of `p`, `steps` steps of rate `lr`.
+pub fn descend(p: &Patches, h: &mut [f32], steps: usize, lr: f32) {
+    let device = recon::cnn::device(false).unwrap().autodiff();
+    let weights = LossWeights::default();
+    let batch = Batch::new(&p.crops, &p.owner, p.nominal.len(), SIDE, &weights, &device);
+    let v = p.crops.len();
+    let (mut m, mut s) = (vec![0f32; h.len()], vec![0f32; h.len()]);
+    for step in 0..steps {
+        let t = Tensor::<4>::from_data(TensorData::new(h.to_vec(), [v, 1, SIZE, SIZE]), &device)
+            .require_grad();
+        let loss = batch.loss(t.clone(), &weights);
+        let grads = loss.total.backward();
+        let g = t
+            .grad(&grads)
+            .unwrap()
+            .into_data()
+            .try_into_vec::<f32>()
+            .unwrap();
+        let (c1, c2) = (
+            1.0 - 0.9f32.powi(step as i32 + 1),
+            1.0 - 0.999f32.powi(step as i32 + 1),
+        );
+        for k in 0..h.len() {
+            m[k] = 0.9 * m[k] + 0.1 * g[k];
+            s[k] = 0.999 * s[k] + 0.001 * g[k] * g[k];
+            h[k] -= lr * (m[k] / c1) / ((s[k] / c2).sqrt() + 1e-8);
+        }
+    }
+}
+
+/// Per block, the mean height (mm) of the crop pixels on its top, 8 px inside the crops.
+pub fn block_means(p: &Patches, h: &[f32]) -> Vec<(f64, f64)> {
+    let per = SIZE * SIZE;
+    (0..p.nominal.len())
+        .map(|q| {
+            let (mut sum, mut n) = (0.0, 0usize);
+            for (k, _) in p.owner.iter().enumerate().filter(|(_, o)| **o == q) {
+                for i in 0..per {
+                    let (r, c) = (i / SIZE, i % SIZE);
+                    let inner = (8..SIZE - 8).contains(&r) && (8..SIZE - 8).contains(&c);
+                    if inner && (f64::from(p.truth[k * per + i]) - p.nominal[q]).abs() < 1e-6 {
+                        sum += f64::from(h[k * per + i]);
+                        n += 1;
+                    }
+                }
+            }
+            (p.nominal[q], sum / n.max(1) as f64)
+        })
+        .collect()
+}
+
+/// The loss (registration and consistency, default weights) of heights `h` on `p`.
+pub fn loss_of(p: &Patches, h: &[f32]) -> f64 {
+    let device = recon::cnn::device(false).unwrap().autodiff();
+    let weights = LossWeights::default();
+    let batch = Batch::new(&p.crops, &p.owner, p.nominal.len(), SIDE, &weights, &device);
+    let t = Tensor::<4>::from_data(
+        TensorData::new(h.to_vec(), [p.crops.len(), 1, SIZE, SIZE]),
+        &device,
+    );
+    f64::from(batch.loss(t, &weights).total.into_scalar::<f32>())
 }
