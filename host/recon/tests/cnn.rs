@@ -20,7 +20,7 @@ fn env(name: &str, default: usize) -> usize {
 #[test]
 fn cnn_heights_of_gauge_blocks_at_4x() {
     // Experiments: MODE (another preset; the bounds below are for 230fps), SEED, SMOOTH, CAP,
-    // PATCHES, PATCH, DEPTH, WIDTH, LR, NORM, INPUT, REG, REG_LAST, BLURS (a blur per round),
+    // PATCHES, PATCH, DEPTH, WIDTH, LR, NORM, INPUT, REG, BLURS (a blur per round),
     // STEPS, DIAG (the network on crops at the blocks).
     let mode = std::env::var("MODE").unwrap_or_else(|_| "230fps".into());
     let c = capture(&mode, 2, 3, "gauge-blocks", 1);
@@ -42,12 +42,6 @@ fn cnn_heights_of_gauge_blocks_at_4x() {
     if let Ok(s) = std::env::var("REG") {
         let reg = serde_json::from_value(serde_json::Value::String(s)).unwrap();
         for r in &mut config.rounds {
-            r.registration = reg;
-        }
-    }
-    if let Ok(s) = std::env::var("REG_LAST") {
-        let reg = serde_json::from_value(serde_json::Value::String(s)).unwrap();
-        if let Some(r) = config.rounds.last_mut() {
             r.registration = reg;
         }
     }

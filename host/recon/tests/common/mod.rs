@@ -135,6 +135,31 @@ pub struct Patches {
     pub nominal: Vec<f64>,
 }
 
+impl Patches {
+    /// The loss's batch of all the patches (default weights), on an autodiff CPU device.
+    fn batch(&self) -> (Batch, Device) {
+        let device = recon::cnn::device(false).unwrap().autodiff();
+        let weights = LossWeights::default();
+        let batch = Batch::new(
+            &self.crops,
+            &self.owner,
+            self.nominal.len(),
+            SIDE,
+            &weights,
+            &device,
+        );
+        (batch, device)
+    }
+
+    /// Heights `h` (one per crop pixel) as the loss's `[views, 1, SIZE, SIZE]` tensor.
+    fn heights(&self, h: &[f32], device: &Device) -> Tensor<4> {
+        Tensor::<4>::from_data(
+            TensorData::new(h.to_vec(), [self.crops.len(), 1, SIZE, SIZE]),
+            device,
+        )
+    }
+}
+
 pub fn patches(
     c: &Capture,
     cams: &[Camera],
@@ -177,15 +202,13 @@ pub fn patches(
 }
 
 /// Adam on free heights `h` through the loss of `p`, `steps` steps of rate `lr`.
+/// (Written out: burn's Adam steps modules, and these heights are one plain tensor.)
 pub fn descend(p: &Patches, h: &mut [f32], steps: usize, lr: f32) {
-    let device = recon::cnn::device(false).unwrap().autodiff();
+    let (batch, device) = p.batch();
     let weights = LossWeights::default();
-    let batch = Batch::new(&p.crops, &p.owner, p.nominal.len(), SIDE, &weights, &device);
-    let v = p.crops.len();
     let (mut m, mut s) = (vec![0f32; h.len()], vec![0f32; h.len()]);
     for step in 0..steps {
-        let t = Tensor::<4>::from_data(TensorData::new(h.to_vec(), [v, 1, SIZE, SIZE]), &device)
-            .require_grad();
+        let t = p.heights(h, &device).require_grad();
         let loss = batch.loss(t.clone(), &weights);
         let grads = loss.total.backward();
         let g = t
@@ -229,12 +252,12 @@ pub fn block_means(p: &Patches, h: &[f32]) -> Vec<(f64, f64)> {
 
 /// The loss (registration and consistency, default weights) of heights `h` on `p`.
 pub fn loss_of(p: &Patches, h: &[f32]) -> f64 {
-    let device = recon::cnn::device(false).unwrap().autodiff();
-    let weights = LossWeights::default();
-    let batch = Batch::new(&p.crops, &p.owner, p.nominal.len(), SIDE, &weights, &device);
-    let t = Tensor::<4>::from_data(
-        TensorData::new(h.to_vec(), [p.crops.len(), 1, SIZE, SIZE]),
-        &device,
-    );
-    f64::from(batch.loss(t, &weights).total.into_scalar::<f32>())
+    let (batch, device) = p.batch();
+    let t = p.heights(h, &device);
+    f64::from(
+        batch
+            .loss(t, &LossWeights::default())
+            .total
+            .into_scalar::<f32>(),
+    )
 }
