@@ -133,7 +133,7 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
         ),
         (
             base(&["--input", "grey"]),
-            "--input must be rgb or high-pass",
+            "--input must be sweep, rgb or high-pass",
         ),
         (
             base(&["--lambda-height", "-1"]),

@@ -105,7 +105,15 @@ fn cnn_heights_of_gauge_blocks_at_4x() {
             .flat_map(|k| k.input.iter().copied())
             .collect();
         let x = burn::tensor::Tensor::<4>::from_data(
-            burn::tensor::TensorData::new(input, [p.crops.len(), 9, common::SIZE, common::SIZE]),
+            burn::tensor::TensorData::new(
+                input,
+                [
+                    p.crops.len(),
+                    config.net.input.channels(),
+                    common::SIZE,
+                    common::SIZE,
+                ],
+            ),
             &device,
         );
         let out: Vec<f32> = model.net.forward(x).into_data().try_into_vec().unwrap();
@@ -139,14 +147,13 @@ fn cnn_heights_of_gauge_blocks_at_4x() {
     let blocks = blocks_of(&c.scene);
     let r = evaluate::gauge_blocks(&canvas, &hm.height, &|k| hm.views[k] >= 2, &blocks, 1.0);
     eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
-    // Measured 30.8 / 144.6 um (background and blocks, Table S1; 46.3 / 137.5 before the
-    // consistency term was weighted by confidence). A network that learned nothing fails
-    // these: a constant height is hundreds of micrometres off on every block (they stand 1.0
-    // to 1.4 mm above the background); one with decoder batch norms, whose height range is
-    // compressed, was 96 um off.
-    assert!(r.mean_accuracy_um < 50.0, "{r:?}");
-    assert!(r.mean_precision_um < 170.0, "{r:?}");
-    assert!(r.offset_um.abs() < 300.0, "{r:?}");
+    // Measured 10.6 / 25.6 um (background and blocks, Table S1; the paper at 4x: 37.1 / 74.3).
+    // The bounds sit between that and the untrained network (the plane sweep's soft minimum
+    // alone: 27.8 / 38.3 um, 98 um on the background), so that training that does nothing,
+    // or harm, fails them; the paper's 9-channel input (`INPUT=rgb`) reached 30.8 / 144.6.
+    assert!(r.mean_accuracy_um < 20.0, "{r:?}");
+    assert!(r.mean_precision_um < 35.0, "{r:?}");
+    assert!(r.offset_um.abs() < 100.0, "{r:?}");
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("net.bpk");
     model.save(&path).unwrap();

@@ -19,7 +19,11 @@ fn transmission_training_raises_the_fish() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(150);
-    let config = TrainConfig::for_light(Light::Transmission).with_steps(steps);
+    let mut config = TrainConfig::for_light(Light::Transmission).with_steps(steps);
+    // Experiments: INPUT (the network's input).
+    if let Ok(s) = std::env::var("INPUT") {
+        config.net.input = serde_json::from_value(serde_json::Value::String(s)).unwrap();
+    }
     let model = train::train(
         std::slice::from_ref(&c.rgb),
         &cams,

@@ -46,9 +46,11 @@ pub struct ReconstructArgs {
     /// the reference's layout; compresses heights with small batches) or `none`.
     #[arg(long, default_value = "encoder")]
     norm: String,
-    /// What the network sees of each camera: `rgb` (the paper's input) or `high-pass` (each
-    /// colour plane normalized by its local mean and contrast). Default: the light's (`rgb`
-    /// for reflection, `high-pass` for transmission).
+    /// What the network sees of each camera: `sweep` (its RGB and a plane-sweep cost volume,
+    /// its disagreement with its row neighbours at 25 heights from -0.4 to 2.0 mm; beyond the
+    /// paper, and the default), `rgb` (the paper's input: its RGB and its neighbours'
+    /// resampled as if flat) or `high-pass` (the paper's layout, each colour plane normalized
+    /// by its local mean and contrast).
     #[arg(long)]
     input: Option<String>,
     /// What the registration compares, every round: `high-pass` or `intensity` (RGB with the
@@ -162,9 +164,10 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
             train.net.depth = args.depth;
             match args.input.as_deref() {
                 None => {}
+                Some("sweep") => train.net.input = Input::Sweep,
                 Some("rgb") => train.net.input = Input::Rgb,
                 Some("high-pass") => train.net.input = Input::HighPass,
-                Some(i) => bail!("--input must be rgb or high-pass, got `{i}`"),
+                Some(i) => bail!("--input must be sweep, rgb or high-pass, got `{i}`"),
             }
             let registration = match args.registration.as_deref() {
                 None => None,

@@ -82,7 +82,7 @@ impl Default for LossWeights {
 /// One training batch: the crops of several patches, each patch with its own canvas.
 #[derive(Debug, Clone)]
 pub struct Batch {
-    /// Network input `[views, 9, size, size]`.
+    /// Network input `[views, channels, size, size]`.
     pub input: Tensor<4>,
     reg: Tensor<2>,
     flat_x: Tensor<1>,
@@ -127,6 +127,7 @@ impl Batch {
             .first()
             .map_or(1, |c| c.reg.len() / (size * size).max(1));
         let n = size * size;
+        let inputs = crops.first().map_or(0, |c| c.input.len() / n.max(1));
         let cat = |f: &dyn Fn(&Crop) -> &[f32]| -> Vec<f32> {
             crops.iter().flat_map(|c| f(c).iter().copied()).collect()
         };
@@ -153,7 +154,7 @@ impl Batch {
             .collect();
         Self {
             input: Tensor::<4>::from_data(
-                TensorData::new(cat(&|c| &c.input), [v, 9, size, size]),
+                TensorData::new(cat(&|c| &c.input), [v, inputs, size, size]),
                 device,
             ),
             reg: Tensor::<2>::from_data(

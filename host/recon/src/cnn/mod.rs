@@ -1,6 +1,8 @@
 //! The CNN height method (the paper's Sec. 2.4 and Supplementary S4): a fully convolutional
-//! encoder-decoder maps each camera's image, stacked with its row neighbours resampled into it
-//! as if the sample were flat, to a height per pixel; it is trained on random patches with the
+//! encoder-decoder maps each camera's image, stacked with what its row neighbours see (by
+//! default a plane-sweep cost volume against them, [`net::Input::Sweep`]; the paper's input,
+//! their images resampled into it as if the sample were flat, is [`net::Input::Rgb`]), to a
+//! height per pixel; it is trained on random patches with the
 //! registration of overlapping views as the only supervision, then applied non-iteratively to
 //! every camera of every frame; the per-camera heights are backprojected (through themselves)
 //! into the composite, each weighted by its parallax (see [`loss::confidence`]).
@@ -165,14 +167,15 @@ impl Model {
         let (w, h) = (v.width(), v.height());
         let (pw, ph) = self.config.padded(w, h);
         let crop = frame.crop(k, (0, 0), (w, h), canvas);
-        let mut input = vec![0f32; 9 * pw * ph];
-        for ch in 0..9 {
+        let channels = self.config.input.channels();
+        let mut input = vec![0f32; channels * pw * ph];
+        for ch in 0..channels {
             for y in 0..h {
                 let src = &crop.input[ch * w * h + y * w..ch * w * h + (y + 1) * w];
                 input[ch * pw * ph + y * pw..ch * pw * ph + y * pw + w].copy_from_slice(src);
             }
         }
-        let x = Tensor::<4>::from_data(TensorData::new(input, [1, 9, ph, pw]), device);
+        let x = Tensor::<4>::from_data(TensorData::new(input, [1, channels, ph, pw]), device);
         let out = self.net.forward(x).into_data();
         let values: Vec<f32> = out.try_to_vec::<f32>().unwrap_or_default();
         let mut g = Gray::new(w, h);

@@ -4,19 +4,43 @@
 //! -> BN -> LeakyReLU -> conv 1x1 -> BN -> LeakyReLU. The last decoder block ends in a plain
 //! 1x1 convolution (bias, no BN) instead: a batch norm there would pin every batch's mean
 //! height to one learned constant. [`Norm`] chooses where batch norms are: by default only in
-//! the encoder, for the same reason (see [`NetConfig::default`]). Heights (mm) are the mean of its output channels times
-//! [`NetConfig::height_scale_mm`].
+//! the encoder, for the same reason (see [`NetConfig::default`]). With the paper's inputs
+//! ([`Input::Rgb`], [`Input::HighPass`]) heights (mm) are the mean of its output channels
+//! times [`NetConfig::height_scale_mm`]. With the plane-sweep input ([`Input::Sweep`], the
+//! default) the last block gives one output per candidate height, a correction to that
+//! height's cost, and the height is the soft minimum over them: the heights weighted by
+//! `softmax(correction - SWEEP_SHARPNESS * cost)` (the corrections start at zero, so that the
+//! untrained network gives the sweep's own estimate, and training refines it).
 
 use burn::module::Module;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::interpolate::{Interpolate2d, Interpolate2dConfig, InterpolateMode};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
-use burn::nn::{BatchNorm, BatchNormConfig, LeakyRelu, LeakyReluConfig, PaddingConfig2d};
+use burn::nn::{
+    BatchNorm, BatchNormConfig, Initializer, LeakyRelu, LeakyReluConfig, PaddingConfig2d,
+};
 use burn::prelude::*;
+use burn::tensor::TensorData;
+use burn::tensor::activation::softmax;
 use serde::{Deserialize, Serialize};
 
-/// Channels of the network's input: the camera's RGB and its two row neighbours' RGB.
+/// Channels of the paper's network input: the camera's RGB and its two row neighbours' RGB.
 pub const INPUT_CHANNELS: usize = 9;
+
+/// Candidate heights of the plane-sweep input ([`Input::Sweep`]): from this, mm ...
+pub const SWEEP_MIN_MM: f64 = -0.4;
+/// ... to this, mm ...
+pub const SWEEP_MAX_MM: f64 = 2.0;
+/// ... in this many equal steps (0.1 mm apart).
+pub const SWEEP_LEVELS: usize = 25;
+/// How sharply the soft minimum over the sweep's heights picks the best registered one:
+/// the weight of a height falls by `e` per this many inverse units of normalized cost.
+pub const SWEEP_SHARPNESS: f64 = 8.0;
+
+/// Candidate height `d` of the sweep, mm.
+pub fn sweep_height(d: usize) -> f64 {
+    SWEEP_MIN_MM + (SWEEP_MAX_MM - SWEEP_MIN_MM) * d as f64 / (SWEEP_LEVELS - 1) as f64
+}
 
 /// The network's shape.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -48,6 +72,24 @@ pub enum Input {
     /// normalized high-pass, per plane): free of the cameras' gains, vignetting and
     /// illumination, so that the channels differ only by parallax.
     HighPass,
+    /// Beyond the paper: the camera's RGB and a plane-sweep cost volume, the disagreement
+    /// with its row neighbours at each of [`SWEEP_LEVELS`] candidate heights (see
+    /// [`super::views`]); the network's last block then gives a correction per candidate
+    /// height, and the height is the soft minimum of cost minus correction over them. On 2 CPU
+    /// cores the paper's 9-channel network does not learn to resolve heights a fraction of a
+    /// pixel of parallax apart in the few hundred steps that fit (not even with the direct
+    /// method's heights as targets); the sweep hands it that parallax explicitly.
+    Sweep,
+}
+
+impl Input {
+    /// Input channels of the network.
+    pub fn channels(self) -> usize {
+        match self {
+            Self::Rgb | Self::HighPass => INPUT_CHANNELS,
+            Self::Sweep => 3 + SWEEP_LEVELS,
+        }
+    }
 }
 
 /// Where the network uses batch normalization.
@@ -74,7 +116,7 @@ impl Default for NetConfig {
             width: 32,
             height_scale_mm: 1.0,
             norm: Norm::Encoder,
-            input: Input::Rgb,
+            input: Input::Sweep,
         }
     }
 }
@@ -100,12 +142,28 @@ pub struct Block {
 
 impl Block {
     fn new(inputs: usize, outputs: usize, norm: bool, linear_out: bool, device: &Device) -> Self {
+        Self::with_mix(inputs, outputs, norm, linear_out, None, device)
+    }
+
+    /// A block whose last convolution starts from `mix_init` (burn's default where `None`).
+    fn with_mix(
+        inputs: usize,
+        outputs: usize,
+        norm: bool,
+        linear_out: bool,
+        mix_init: Option<Initializer>,
+        device: &Device,
+    ) -> Self {
+        let mut mix = Conv2dConfig::new([outputs, outputs], [1, 1]);
+        if let Some(init) = mix_init {
+            mix = mix.with_initializer(init);
+        }
         Self {
             spatial: Conv2dConfig::new([inputs, outputs], [3, 3])
                 .with_padding(PaddingConfig2d::Same)
                 .init(device),
             spatial_norm: norm.then(|| BatchNormConfig::new(outputs).init(device)),
-            mix: Conv2dConfig::new([outputs, outputs], [1, 1]).init(device),
+            mix: mix.init(device),
             mix_norm: (norm && !linear_out).then(|| BatchNormConfig::new(outputs).init(device)),
             act: LeakyReluConfig::new().with_negative_slope(0.1).init(),
             linear_out,
@@ -135,6 +193,8 @@ pub struct Net {
     pool: MaxPool2d,
     up: Interpolate2d,
     scale: f64,
+    /// Candidate heights of a plane-sweep input (0 for the paper's input).
+    sweep: usize,
 }
 
 impl Net {
@@ -142,15 +202,32 @@ impl Net {
     pub fn new(config: &NetConfig, device: &Device) -> Self {
         let w = config.width.max(1);
         let depth = config.depth.max(1);
+        let sweep = if config.input == Input::Sweep {
+            SWEEP_LEVELS
+        } else {
+            0
+        };
+        let channels = config.input.channels();
         Self {
             encoder: (0..depth)
                 .map(|k| {
-                    let inputs = if k == 0 { INPUT_CHANNELS } else { w };
+                    let inputs = if k == 0 { channels } else { w };
                     Block::new(inputs, w, config.norm != Norm::None, false, device)
                 })
                 .collect(),
             decoder: (0..depth)
-                .map(|k| Block::new(w, w, config.norm == Norm::Batch, k + 1 == depth, device))
+                .map(|k| {
+                    let norm = config.norm == Norm::Batch;
+                    if k + 1 < depth {
+                        Block::new(w, w, norm, false, device)
+                    } else if sweep > 0 {
+                        // Corrections start at zero: the untrained network is the sweep's
+                        // soft minimum.
+                        Block::with_mix(w, sweep, norm, true, Some(Initializer::Zeros), device)
+                    } else {
+                        Block::new(w, w, norm, true, device)
+                    }
+                })
                 .collect(),
             pool: MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init(),
             up: Interpolate2dConfig::new()
@@ -158,12 +235,14 @@ impl Net {
                 .with_mode(InterpolateMode::Nearest)
                 .init(),
             scale: config.height_scale_mm,
+            sweep,
         }
     }
 
-    /// Heights (mm), `[batch, 1, h, w]`, of inputs `[batch, 9, h, w]` (`h`, `w` multiples of
-    /// `2^depth`).
+    /// Heights (mm), `[batch, 1, h, w]`, of inputs `[batch, channels, h, w]` (`h`, `w`
+    /// multiples of `2^depth`; channels as [`Input::channels`]).
     pub fn forward(&self, input: Tensor<4>) -> Tensor<4> {
+        let cost = (self.sweep > 0).then(|| input.clone().narrow(1, 3, self.sweep));
         let mut x = input;
         for b in &self.encoder {
             x = self.pool.forward(b.forward(x));
@@ -171,6 +250,17 @@ impl Net {
         for b in &self.decoder {
             x = b.forward(self.up.forward(x));
         }
-        x.mean_dim(1).mul_scalar(self.scale)
+        match cost {
+            None => x.mean_dim(1).mul_scalar(self.scale),
+            Some(cost) => {
+                let weights = softmax(x - cost.mul_scalar(SWEEP_SHARPNESS), 1);
+                let heights: Vec<f32> = (0..self.sweep).map(|d| sweep_height(d) as f32).collect();
+                let heights = Tensor::<4>::from_data(
+                    TensorData::new(heights, [1, self.sweep, 1, 1]),
+                    &weights.device(),
+                );
+                (weights * heights).sum_dim(1)
+            }
+        }
     }
 }

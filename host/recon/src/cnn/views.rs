@@ -1,11 +1,17 @@
 //! What the network sees and what the loss compares, prepared on the CPU from one frame: per
 //! camera its RGB planes, its registration channels, and its row neighbours; per crop (a
-//! rectangle of one camera's pixels) the 9-channel input (the camera's RGB, then its left and
-//! right neighbours' RGB resampled into its pixels as if the sample were flat, zeros where a
-//! neighbour is missing or does not see the pixel) and the geometry that places each pixel on a
+//! rectangle of one camera's pixels) the network's input and the geometry that places each pixel on a
 //! composite at any height (Eq. 2 is linear in height: `position = flat + height * shift`).
+//!
+//! The input, as [`Input`] says: the paper's 9 channels (the camera's RGB, then its left and
+//! right neighbours' RGB resampled into its pixels as if the sample were flat, zeros where a
+//! neighbour is missing or does not see the pixel), or the camera's RGB and a plane-sweep cost
+//! volume (see [`FrameViews::crop`]'s sweep: the direct method's registration cost, per camera
+//! pixel and candidate height).
 
-use super::net::Input;
+use rayon::prelude::*;
+
+use super::net::{Input, SWEEP_LEVELS, SWEEP_MAX_MM, SWEEP_MIN_MM, sweep_height};
 use crate::camera::Camera;
 use crate::canvas::Canvas;
 use crate::image::{Gray, box_mean, normalized_high_pass};
@@ -40,6 +46,8 @@ pub struct View {
     pub rgb: [Gray; 3],
     /// The network's input planes where they differ from `rgb` ([`Input::HighPass`]).
     pub high_pass: Option<[Gray; 3]>,
+    /// The grey level's normalized high-pass that the plane sweep compares ([`Input::Sweep`]).
+    pub sweep: Option<Gray>,
     /// Registration channels.
     pub reg: Vec<Gray>,
     /// Index (in the frame's list) of the camera left of it in its row.
@@ -119,9 +127,12 @@ impl FrameViews {
                         .each_ref()
                         .map(|p| normalized_high_pass(p, HIGH_PASS_RADIUS))
                 });
+                let sweep = (input == Input::Sweep)
+                    .then(|| normalized_high_pass(&gray_of(&planes), sweep_radius(&cam).0));
                 Some(View {
                     camera: cam,
                     high_pass,
+                    sweep,
                     rgb: planes,
                     reg,
                     left: find(cam.row, cam.col.checked_sub(1)),
@@ -142,6 +153,14 @@ impl FrameViews {
             })
             .collect()
     }
+}
+
+/// The plane sweep's normalization and aggregation radii for `camera`'s readout, camera
+/// pixels: those of the direct method (4 and 3 pixels at 4x, covering the same millimetres at
+/// finer readouts).
+fn sweep_radius(camera: &Camera) -> (usize, usize) {
+    let scale = (4 / camera.instrument.downsample.clamp(1, 4)) as usize;
+    (4 * scale, 3 * scale)
 }
 
 /// Luminance from RGB planes: `(R + 2G + B) / 4`, as the 2 x 2 Bayer mean gives.
@@ -171,7 +190,8 @@ pub struct Crop {
     pub width: usize,
     /// Rows.
     pub height: usize,
-    /// The 9 input channels, channel-major (`[9, height, width]`).
+    /// The network's input channels, channel-major (`[channels, height, width]`, channels as
+    /// [`Input::channels`]).
     pub input: Vec<f32>,
     /// Registration channels, pixel-major (`[height * width, channels]`).
     pub reg: Vec<f32>,
@@ -200,10 +220,15 @@ impl FrameViews {
         let v = &self.views[k];
         let n = width * height;
         let channels = v.reg.len();
+        let inputs = if v.sweep.is_some() {
+            Input::Sweep.channels()
+        } else {
+            Input::Rgb.channels()
+        };
         let mut c = Crop {
             width,
             height,
-            input: vec![0.0; 9 * n],
+            input: vec![0.0; inputs * n],
             reg: vec![0.0; channels * n],
             flat_x: vec![0.0; n],
             flat_y: vec![0.0; n],
@@ -233,6 +258,9 @@ impl FrameViews {
                 for (ch, r) in v.reg.iter().enumerate() {
                     c.reg[p * channels + ch] = r.data[idx];
                 }
+                if v.sweep.is_some() {
+                    continue;
+                }
                 for (slot, nb) in neighbours.iter().enumerate() {
                     let Some(nb) = nb.map(|m| &self.views[m]) else {
                         continue;
@@ -246,6 +274,106 @@ impl FrameViews {
                 }
             }
         }
+        if v.sweep.is_some() {
+            self.sweep_costs(k, (x0, y0), (width, height), &mut c.input[3 * n..]);
+        }
         c
+    }
+
+    /// The plane-sweep cost volume of view `k`'s rectangle (channel-major, [`SWEEP_LEVELS`]
+    /// planes): at each candidate height, the squared difference between the view's normalized
+    /// high-pass and its row neighbours' where the pixel's ray meets that height, averaged over
+    /// the neighbours that see it and over a window (the direct method's cost, per camera
+    /// pixel), then divided by its mean over the heights, so that 1 is a typical mismatch and
+    /// the best registered height stands out by how much less it costs. Pixels no neighbour
+    /// sees have 1 at every height (no preference).
+    fn sweep_costs(
+        &self,
+        k: usize,
+        (x0, y0): (usize, usize),
+        (width, height): (usize, usize),
+        out: &mut [f32],
+    ) {
+        let v = &self.views[k];
+        let Some(own) = &v.sweep else { return };
+        let n = width * height;
+        // Pixel-major sums and counts, row by row in parallel.
+        let mut sum = vec![0f32; n * SWEEP_LEVELS];
+        let mut count = vec![0f32; n * SWEEP_LEVELS];
+        let mid = 0.5 * (SWEEP_MIN_MM + SWEEP_MAX_MM);
+        for nb in [v.left, v.right].into_iter().flatten() {
+            let nb = &self.views[nb];
+            let Some(theirs) = &nb.sweep else { continue };
+            sum.par_chunks_mut(width * SWEEP_LEVELS)
+                .zip(count.par_chunks_mut(width * SWEEP_LEVELS))
+                .enumerate()
+                .for_each(|(j, (sum, count))| {
+                    for i in 0..width {
+                        let (px, py) = (x0 + i, y0 + j);
+                        let (u, w) = (px as f64 + 0.5, py as f64 + 0.5);
+                        let a = own.data[py * v.width() + px];
+                        // The neighbour's pixel at three heights, exactly; in between, the
+                        // parabola through them (parallax is 1 / distance: nearly linear in
+                        // height over a few millimetres).
+                        let at = |h: f64| {
+                            let q = v.camera.unproject(u, w, h);
+                            nb.camera.project(q[0], q[1], h)
+                        };
+                        let (lo, mi, hi) = (at(SWEEP_MIN_MM), at(mid), at(SWEEP_MAX_MM));
+                        for d in 0..SWEEP_LEVELS {
+                            let t = 2.0 * (sweep_height(d) - SWEEP_MIN_MM)
+                                / (SWEEP_MAX_MM - SWEEP_MIN_MM)
+                                - 1.0;
+                            let quad = |l: f64, m: f64, h: f64| {
+                                m + 0.5 * t * (h - l) + 0.5 * t * t * (h + l - 2.0 * m)
+                            };
+                            let (nu, nv) = (quad(lo.0, mi.0, hi.0), quad(lo.1, mi.1, hi.1));
+                            if let Some(b) = theirs.sample(nu, nv) {
+                                sum[i * SWEEP_LEVELS + d] += (a - b) * (a - b);
+                                count[i * SWEEP_LEVELS + d] += 1.0;
+                            }
+                        }
+                    }
+                });
+        }
+        let r = sweep_radius(&v.camera).1;
+        let plane = |data: &[f32], d: usize| Gray {
+            width,
+            height,
+            data: (0..n).map(|p| data[p * SWEEP_LEVELS + d]).collect(),
+        };
+        let levels: Vec<Vec<f32>> = (0..SWEEP_LEVELS)
+            .into_par_iter()
+            .map(|d| {
+                let (s, c) = (box_mean(&plane(&sum, d), r), box_mean(&plane(&count, d), r));
+                s.data
+                    .iter()
+                    .zip(&c.data)
+                    .map(|(s, c)| if *c > 1e-3 { s / c } else { -1.0 })
+                    .collect()
+            })
+            .collect();
+        for (d, level) in levels.iter().enumerate() {
+            out[d * n..(d + 1) * n].copy_from_slice(level);
+        }
+        for p in 0..n {
+            let (mut total, mut known) = (0f32, 0f32);
+            for d in 0..SWEEP_LEVELS {
+                let c = out[d * n + p];
+                if c >= 0.0 {
+                    total += c;
+                    known += 1.0;
+                }
+            }
+            let mean = total / known.max(1.0);
+            for d in 0..SWEEP_LEVELS {
+                let c = out[d * n + p];
+                out[d * n + p] = if c >= 0.0 && mean > 1e-6 {
+                    c / mean
+                } else {
+                    1.0
+                };
+            }
+        }
     }
 }
