@@ -13,6 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recon::camera::{Camera, CameraParams};
 use recon::canvas::Canvas;
+use recon::cnn::net::Input;
 use recon::cnn::train::{self, TrainConfig};
 use recon::direct::DirectConfig;
 use recon::image::Gray;
@@ -28,15 +29,18 @@ pub struct CnnBenchConfig {
     pub patch: usize,
     /// Use the GPU backend.
     pub gpu: bool,
+    /// The network's input (the plane sweep by default; the paper's is [`Input::Rgb`]).
+    pub input: Input,
 }
 
 impl Default for CnnBenchConfig {
-    /// 10 steps on 64-pixel crops, CPU.
+    /// 10 steps on 64-pixel crops, CPU, the default input.
     fn default() -> Self {
         Self {
             steps: 10,
             patch: 64,
             gpu: false,
+            input: recon::cnn::net::NetConfig::default().input,
         }
     }
 }
@@ -46,6 +50,8 @@ impl Default for CnnBenchConfig {
 pub struct CnnBenchReport {
     /// Backend used.
     pub device: String,
+    /// The network's input.
+    pub input: Input,
     /// Seconds per training step.
     pub training_step_s: f64,
     /// Crop side and crops per step (mean).
@@ -90,6 +96,7 @@ pub fn cnn(config: &CnnBenchConfig) -> Result<CnnBenchReport, recon::cnn::CnnErr
         patch: config.patch,
         ..TrainConfig::default()
     };
+    train_config.net.input = config.input;
     train_config.rounds.truncate(1);
     if let Some(r) = train_config.rounds.first_mut() {
         r.steps = config.steps.max(1) + 1;
@@ -123,6 +130,7 @@ pub fn cnn(config: &CnnBenchConfig) -> Result<CnnBenchReport, recon::cnn::CnnErr
     let n = times.len().max(1) as f64;
     Ok(CnnBenchReport {
         device: if config.gpu { "wgpu" } else { "flex (CPU)" }.into(),
+        input: config.input,
         training_step_s: times.iter().sum::<f64>() / n,
         patch: config.patch,
         crops_per_step: crops as f64 / n,

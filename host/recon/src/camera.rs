@@ -141,7 +141,12 @@ impl Camera {
     /// The object point at height `h` that output pixel `(u, v)` sees: the focal-plane point
     /// moved toward the vanishing point by the orthorectification of Eq. 2.
     pub fn unproject(&self, u: f64, v: f64, h: f64) -> [f64; 2] {
-        let p = self.to_plane(u, v);
+        self.toward_lens(self.to_plane(u, v), h)
+    }
+
+    /// The object point at height `h` on the ray from focal-plane point `p` to the lens
+    /// ([`Camera::unproject`] of the pixel whose ray meets the focal plane at `p`).
+    pub fn toward_lens(&self, p: [f64; 2], h: f64) -> [f64; 2] {
         let s = h / self.lens[2];
         [
             p[0] + (self.lens[0] - p[0]) * s,

@@ -2,6 +2,7 @@
 
 use clap::{Args, Subcommand};
 use host::bench::{self, IngestConfig};
+use recon::cnn::net::Input;
 
 /// Options of `mcam bench`.
 #[derive(Debug, Args)]
@@ -35,6 +36,9 @@ enum What {
         /// Run on the GPU (a build with `--features wgpu`).
         #[arg(long)]
         gpu: bool,
+        /// The network's input: `sweep` (the default) or `rgb` (the paper's).
+        #[arg(long, default_value = "sweep")]
+        input: String,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -48,9 +52,20 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             steps,
             patch,
             gpu,
+            ref input,
             json,
         } => {
-            let r = host::bench_cnn::cnn(&host::bench_cnn::CnnBenchConfig { steps, patch, gpu })?;
+            let input = match input.as_str() {
+                "sweep" => Input::Sweep,
+                "rgb" => Input::Rgb,
+                i => anyhow::bail!("--input must be sweep or rgb, got `{i}`"),
+            };
+            let r = host::bench_cnn::cnn(&host::bench_cnn::CnnBenchConfig {
+                steps,
+                patch,
+                gpu,
+                input,
+            })?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&r)?);
                 return Ok(());
@@ -61,8 +76,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 );
             }
             println!(
-                "{}: training {:.3} s per step ({:.1} crops of {} px); inference {:.2} MP/s, direct {:.2} MP/s ({:.2} x) on a {}x{} composite",
+                "{} ({:?} input): training {:.3} s per step ({:.1} crops of {} px); inference {:.2} MP/s, direct {:.2} MP/s ({:.2} x) on a {}x{} composite",
                 r.device,
+                r.input,
                 r.training_step_s,
                 r.crops_per_step,
                 r.patch,

@@ -301,29 +301,36 @@ impl FrameViews {
         let mut sum = vec![0f32; n * SWEEP_LEVELS];
         let mut count = vec![0f32; n * SWEEP_LEVELS];
         let mid = 0.5 * (SWEEP_MIN_MM + SWEEP_MAX_MM);
-        for nb in [v.left, v.right].into_iter().flatten() {
-            let nb = &self.views[nb];
-            let Some(theirs) = &nb.sweep else { continue };
-            sum.par_chunks_mut(width * SWEEP_LEVELS)
-                .zip(count.par_chunks_mut(width * SWEEP_LEVELS))
-                .enumerate()
-                .for_each(|(j, (sum, count))| {
-                    for i in 0..width {
-                        let (px, py) = (x0 + i, y0 + j);
-                        let (u, w) = (px as f64 + 0.5, py as f64 + 0.5);
-                        let a = own.data[py * v.width() + px];
+        let neighbours: Vec<(&Camera, &Gray)> = [v.left, v.right]
+            .into_iter()
+            .flatten()
+            .filter_map(|m| {
+                let nb = &self.views[m];
+                nb.sweep.as_ref().map(|g| (&nb.camera, g))
+            })
+            .collect();
+        // Where each candidate height sits between the lowest (-1) and the highest (1).
+        let ts: Vec<f64> = (0..SWEEP_LEVELS)
+            .map(|d| 2.0 * (sweep_height(d) - SWEEP_MIN_MM) / (SWEEP_MAX_MM - SWEEP_MIN_MM) - 1.0)
+            .collect();
+        sum.par_chunks_mut(width * SWEEP_LEVELS)
+            .zip(count.par_chunks_mut(width * SWEEP_LEVELS))
+            .enumerate()
+            .for_each(|(j, (sum, count))| {
+                for i in 0..width {
+                    let (px, py) = (x0 + i, y0 + j);
+                    let q = v.camera.to_plane(px as f64 + 0.5, py as f64 + 0.5);
+                    let a = own.data[py * v.width() + px];
+                    for &(camera, theirs) in &neighbours {
                         // The neighbour's pixel at three heights, exactly; in between, the
                         // parabola through them (parallax is 1 / distance: nearly linear in
                         // height over a few millimetres).
                         let at = |h: f64| {
-                            let q = v.camera.unproject(u, w, h);
-                            nb.camera.project(q[0], q[1], h)
+                            let p = v.camera.toward_lens(q, h);
+                            camera.project(p[0], p[1], h)
                         };
                         let (lo, mi, hi) = (at(SWEEP_MIN_MM), at(mid), at(SWEEP_MAX_MM));
-                        for d in 0..SWEEP_LEVELS {
-                            let t = 2.0 * (sweep_height(d) - SWEEP_MIN_MM)
-                                / (SWEEP_MAX_MM - SWEEP_MIN_MM)
-                                - 1.0;
+                        for (d, &t) in ts.iter().enumerate() {
                             let quad = |l: f64, m: f64, h: f64| {
                                 m + 0.5 * t * (h - l) + 0.5 * t * t * (h + l - 2.0 * m)
                             };
@@ -334,8 +341,8 @@ impl FrameViews {
                             }
                         }
                     }
-                });
-        }
+                }
+            });
         let r = sweep_radius(&v.camera).1;
         let plane = |data: &[f32], d: usize| Gray {
             width,
@@ -375,5 +382,76 @@ impl FrameViews {
                 };
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::CameraParams;
+    use crate::instrument::Instrument;
+
+    /// A texture on the object, varying over a few readout pixels (about 0.03 mm at 4x).
+    fn texture(x: f64, y: f64) -> f32 {
+        let w = std::f64::consts::TAU / 0.17;
+        (0.5 + 0.2 * (w * x).sin() * (0.7 * w * y).cos() + 0.15 * (1.3 * w * (x + y)).sin()) as f32
+    }
+
+    /// Camera `cam`'s planes of a flat textured object standing `h` mm high.
+    fn planes(cam: &Camera, h: f64) -> [Gray; 3] {
+        let (w, hh) = (
+            cam.instrument.frame.0 as usize,
+            cam.instrument.frame.1 as usize,
+        );
+        let mut g = Gray::new(w, hh);
+        for y in 0..hh {
+            for x in 0..w {
+                let p = cam.unproject(x as f64 + 0.5, y as f64 + 0.5, h);
+                g.data[y * w + x] = texture(p[0], p[1]);
+            }
+        }
+        [g.clone(), g.clone(), g]
+    }
+
+    #[test]
+    fn the_sweep_costs_least_at_the_objects_height() {
+        // Two neighbouring cameras of a 1 x 2 array at the 4x readout, looking at a textured
+        // plane 1.2 mm high (candidate level 16 of 0..24: -0.4 + 16 * 0.1).
+        let ins = Instrument::mcam(1, 2, (56, 792), 4, (1024, 384));
+        let cams: Vec<Camera> = (0..2)
+            .map(|c| Camera::new(ins, 0, c, CameraParams::default()))
+            .collect();
+        let h = 1.2;
+        let rgb: Vec<Option<[Gray; 3]>> = cams.iter().map(|c| Some(planes(c, h))).collect();
+        let frame = FrameViews::new(&rgb, &cams, Registration::HighPass, 0, Input::Sweep);
+        // A 16 x 16 crop of the left camera that the right one sees.
+        let x0 = (0..1024 - 16)
+            .rev()
+            .find(|&u| {
+                let p = cams[0].unproject(u as f64, 192.0, h);
+                let (nu, _) = cams[1].project(p[0], p[1], h);
+                nu > 40.0
+            })
+            .map(|u| u - 60)
+            .unwrap_or(0);
+        let canvas = Canvas::covering(&cams);
+        let c = frame.crop(0, (x0, 184), (16, 16), &canvas);
+        let n = 16 * 16;
+        assert_eq!(c.input.len(), (3 + SWEEP_LEVELS) * n);
+        let mut hits = 0;
+        for p in 0..n {
+            let cost = |d: usize| c.input[(3 + d) * n + p];
+            let best = (0..SWEEP_LEVELS)
+                .min_by(|&a, &b| cost(a).total_cmp(&cost(b)))
+                .unwrap_or(0);
+            hits += usize::from(best == 16);
+            // Normalized: the mean over the heights is 1, the best far below it.
+            let mean = (0..SWEEP_LEVELS).map(cost).sum::<f32>() / SWEEP_LEVELS as f32;
+            assert!((mean - 1.0).abs() < 1e-3, "{mean}");
+        }
+        assert!(
+            hits > n * 9 / 10,
+            "{hits} of {n} pixels cost least at 1.2 mm"
+        );
     }
 }
