@@ -33,8 +33,9 @@ pub const SWEEP_MIN_MM: f64 = -0.4;
 pub const SWEEP_MAX_MM: f64 = 2.0;
 /// ... in this many equal steps (0.1 mm apart).
 pub const SWEEP_LEVELS: usize = 25;
-/// How sharply the soft minimum over the sweep's heights picks the best registered one:
-/// the weight of a height falls by `e` per this many inverse units of normalized cost.
+/// How sharply the soft minimum over the sweep's heights picks the best registered one: before
+/// the network's correction a candidate height weighs `exp(-SWEEP_SHARPNESS * cost)`, so that
+/// one whose normalized cost is 1/8 above another's has 1/e of its weight.
 pub const SWEEP_SHARPNESS: f64 = 8.0;
 
 /// Candidate height `d` of the sweep, mm.
@@ -109,7 +110,9 @@ impl Default for NetConfig {
     /// Depth 3 and 32 filters (the reference's 4x settings), 1 mm per unit output, batch
     /// norms in the encoder only: with a few small patches per batch (what 2 CPU cores
     /// train), decoder batch norms pin every batch's mean height and compress the height range
-    /// (4x gauge blocks, 300 steps: 96 um accuracy with them, 46 um without).
+    /// (4x gauge blocks, 300 steps: 96 um accuracy with them, 46 um without); the plane-sweep
+    /// input (4x gauge blocks, 300 steps: 10.6 / 25.6 um accuracy / precision, against 30.8 /
+    /// 144.6 with the paper's 9 channels).
     fn default() -> Self {
         Self {
             depth: 3,

@@ -135,7 +135,9 @@ pub enum Light {
     /// organisms in them ([`Rejection::reference`]). The paper's recipe for this light
     /// (intensity registration, bright background pinned to 0) left the network at height 0
     /// on the simulator's fish in 300 steps; it stays available through the round settings
-    /// ([`Registration::Intensity`], `lambda_support`).
+    /// ([`Registration::Intensity`], `lambda_support`). The plane-sweep input, the reflection
+    /// default, read the fish lower (150 steps: fish mean 0.58 mm against the truth's 0.83,
+    /// RMSE 404 um, against 0.63 mm and 341 um with the high-pass planes).
     Transmission,
 }
 
