@@ -45,7 +45,8 @@ pub struct SimDemoConfig {
     /// Also calibrate (from an acquisition of the calibration target), reconstruct and
     /// evaluate the gauge blocks (needs `out`).
     pub reconstruct: bool,
-    /// How the reconstruction finds heights.
+    /// How the reconstruction finds heights (the direct method's windows are sized for the
+    /// readout, [`recon::direct::DirectConfig::for_readout`]).
     pub method: crate::recon_run::Method,
 }
 
@@ -279,7 +280,19 @@ fn reconstruct(
             message: e.to_string(),
         })?;
     }
-    let r = crate::recon_run::reconstruct(run, &cal, &store, &config.method, Some(dir))?;
+    // The direct method's windows follow the readout, as `mcam reconstruct` sizes them.
+    let method = match &config.method {
+        crate::recon_run::Method::Direct(c) => {
+            let d = recon::direct::DirectConfig::for_readout(cal.instrument.downsample);
+            crate::recon_run::Method::Direct(recon::direct::DirectConfig {
+                window: d.window,
+                high_pass: d.high_pass,
+                ..*c
+            })
+        }
+        m => m.clone(),
+    };
+    let r = crate::recon_run::reconstruct(run, &cal, &store, &method, Some(dir))?;
     let gauge = crate::recon_run::evaluate(&store, run, 1.0)
         .ok()
         .and_then(|mut e| e.frames.pop())
