@@ -14,6 +14,7 @@ use rayon::prelude::*;
 use super::net::{Input, SWEEP_LEVELS, SWEEP_MAX_MM, SWEEP_MIN_MM, sweep_height};
 use crate::camera::Camera;
 use crate::canvas::Canvas;
+use crate::direct::DirectConfig;
 use crate::image::{Gray, box_mean, normalized_high_pass};
 
 /// What the registration loss compares between views.
@@ -127,8 +128,9 @@ impl FrameViews {
                         .each_ref()
                         .map(|p| normalized_high_pass(p, HIGH_PASS_RADIUS))
                 });
-                let sweep = (input == Input::Sweep)
-                    .then(|| normalized_high_pass(&gray_of(&planes), sweep_radius(&cam).0));
+                let sweep = (input == Input::Sweep).then(|| {
+                    normalized_high_pass(&gray_of(&planes), sweep_windows(&cam).high_pass)
+                });
                 Some(View {
                     camera: cam,
                     high_pass,
@@ -155,12 +157,10 @@ impl FrameViews {
     }
 }
 
-/// The plane sweep's normalization and aggregation radii for `camera`'s readout, camera
-/// pixels: those of the direct method (4 and 3 pixels at 4x, covering the same millimetres at
-/// finer readouts).
-fn sweep_radius(camera: &Camera) -> (usize, usize) {
-    let scale = (4 / camera.instrument.downsample.clamp(1, 4)) as usize;
-    (4 * scale, 3 * scale)
+/// The plane sweep's normalization and aggregation windows: the direct method's for
+/// `camera`'s readout.
+fn sweep_windows(camera: &Camera) -> DirectConfig {
+    DirectConfig::for_readout(camera.instrument.downsample)
 }
 
 /// Luminance from RGB planes: `(R + 2G + B) / 4`, as the 2 x 2 Bayer mean gives.
@@ -238,12 +238,17 @@ impl FrameViews {
         };
         let lens = v.camera.lens();
         let neighbours = [v.left, v.right];
+        // The sweep starts from the same focal-plane points.
+        let mut plane = Vec::with_capacity(if v.sweep.is_some() { n } else { 0 });
         for j in 0..height {
             for i in 0..width {
                 let (px, py) = (x0 + i, y0 + j);
                 let p = j * width + i;
                 let (u, w) = (px as f64 + 0.5, py as f64 + 0.5);
                 let q = v.camera.to_plane(u, w);
+                if v.sweep.is_some() {
+                    plane.push(q);
+                }
                 let (cx, cy) = canvas.to_canvas(q[0], q[1]);
                 c.flat_x[p] = cx as f32;
                 c.flat_y[p] = cy as f32;
@@ -275,7 +280,7 @@ impl FrameViews {
             }
         }
         if v.sweep.is_some() {
-            self.sweep_costs(k, (x0, y0), (width, height), &mut c.input[3 * n..]);
+            self.sweep_costs(k, (x0, y0), (width, height), &plane, &mut c.input[3 * n..]);
         }
         c
     }
@@ -286,12 +291,14 @@ impl FrameViews {
     /// the neighbours that see it and over a window (the direct method's cost, per camera
     /// pixel), then divided by its mean over the heights, so that 1 is a typical mismatch and
     /// the best registered height stands out by how much less it costs. Pixels no neighbour
-    /// sees have 1 at every height (no preference).
+    /// sees have 1 at every height (no preference). `plane` holds each pixel's focal-plane
+    /// point (row-major).
     fn sweep_costs(
         &self,
         k: usize,
         (x0, y0): (usize, usize),
         (width, height): (usize, usize),
+        plane: &[[f64; 2]],
         out: &mut [f32],
     ) {
         let v = &self.views[k];
@@ -319,7 +326,7 @@ impl FrameViews {
             .for_each(|(j, (sum, count))| {
                 for i in 0..width {
                     let (px, py) = (x0 + i, y0 + j);
-                    let q = v.camera.to_plane(px as f64 + 0.5, py as f64 + 0.5);
+                    let q = plane[j * width + i];
                     let a = own.data[py * v.width() + px];
                     for &(camera, theirs) in &neighbours {
                         // The neighbour's pixel at three heights, exactly; in between, the
@@ -343,7 +350,7 @@ impl FrameViews {
                     }
                 }
             });
-        let r = sweep_radius(&v.camera).1;
+        let r = sweep_windows(&v.camera).window;
         let plane = |data: &[f32], d: usize| Gray {
             width,
             height,
