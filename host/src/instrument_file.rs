@@ -17,7 +17,13 @@
 //! bayer = "GBRG"                      # first row G B G B, second row R G R G
 //! [readout]
 //! binning = 4                         # an output pixel spans 4 x 4 array pixels
-//! crop = { x = 56, y = 24, width = 4096, height = 3072 }   # array pixels; default: all
+//! crop = { x = 56, y = 24, width = 4096, height = 3072 }   # array pixels read; required
+//! [tolerances]                        # optional; the MCAM's mechanical tolerances (+-)
+//! lens_xy_mm = 0.2                    # lens position across the axis
+//! lens_z_mm = 0.3                     # along the axis
+//! tilt_deg = 0.15                     # tilt of the axis
+//! rotation_deg = 0.3                  # rotation about the axis
+//! image_distance_pct = 1.0            # lens-to-sensor distance (focus), percent
 //! [[camera]]                          # optional nominal offsets, any number
 //! row = 0
 //! col = 1
@@ -26,7 +32,8 @@
 //!                                     # toward y
 //! ```
 //!
-//! The crop must be a multiple of the binning; an odd crop origin shifts the Bayer phase, and
+//! Calibration stays within the tolerances and is pulled toward the nominal pose (a Gaussian
+//! prior of half the tolerance). The crop must be a multiple of the binning; an odd crop origin shifts the Bayer phase, and
 //! the frames' pattern is the datasheet's moved by it.
 //!
 //! Image orientation is the reconstruction's (`recon::camera`): frame columns grow with object
@@ -61,6 +68,8 @@ struct File {
     optics: Optics,
     sensor: Sensor,
     readout: Readout,
+    #[serde(default)]
+    tolerances: recon::instrument::Tolerances,
     #[serde(default)]
     camera: Vec<Offset>,
 }
@@ -219,12 +228,14 @@ impl InstrumentDescription {
         if !(1..=16).contains(&b) {
             return Err(err(format!("readout.binning must be 1 to 16, not {b}")));
         }
-        let crop = f.readout.crop.unwrap_or(Crop {
-            x: 0,
-            y: 0,
-            width: aw,
-            height: ah,
-        });
+        // No default: a crop origin that is wrong by a few pixels for every camera calibrates
+        // to the same loss (the whole composite moves) and costs accuracy silently.
+        let crop = f.readout.crop.ok_or_else(|| {
+            err(format!(
+                "readout.crop is required: the array pixels read, e.g. crop = {{ x = 0, y = 0, \
+                 width = {aw}, height = {ah} }} for the whole {aw} x {ah} array"
+            ))
+        })?;
         if crop.width == 0
             || crop.height == 0
             || u64::from(crop.x) + u64::from(crop.width) > u64::from(aw)
@@ -259,7 +270,13 @@ impl InstrumentDescription {
             crop_origin: (crop.x, crop.y),
             downsample: b,
             frame,
+            tolerances: f.tolerances,
         };
+        if let Some((key, v)) = f.tolerances.invalid() {
+            return Err(err(format!(
+                "tolerances.{key} must be a positive number, not {v}"
+            )));
+        }
         let mut initial = vec![CameraParams::default(); cameras];
         let mut seen = vec![false; initial.len()];
         for o in &f.camera {
@@ -358,6 +375,17 @@ mod tests {
                 "pitch_mm = 13.5\ncolour = 1",
                 "unknown field",
             ),
+            (
+                "crop = { x = 56, y = 24, width = 4096, height = 3072 }",
+                "",
+                "readout.crop is required",
+            ),
+            ("tilt_deg = 0.15", "tilt_deg = 0", "tolerances.tilt_deg"),
+            (
+                "lens_z_mm = 0.3",
+                "lens_z_mm = 0.3\nlens_x = 1",
+                "unknown field",
+            ),
         ] {
             let t = EXAMPLE.replace(from, to);
             assert_ne!(t, EXAMPLE, "{from}");
@@ -374,6 +402,21 @@ mod tests {
                 .unwrap_err()
                 .to_string()
                 .contains("1 to 256 cameras")
+        );
+    }
+
+    #[test]
+    fn tolerances_are_read_and_default_to_the_mcams() {
+        let d = parse(&EXAMPLE.replace("lens_xy_mm = 0.2", "lens_xy_mm = 0.25")).unwrap();
+        assert_eq!(d.instrument.tolerances.lens_xy_mm, 0.25);
+        assert_eq!(d.instrument.tolerances.tilt_deg, 0.15);
+        let start = EXAMPLE.find("[tolerances]").unwrap();
+        let end = EXAMPLE[start..].find("\n\n").unwrap() + start;
+        let without = format!("{}{}", &EXAMPLE[..start], &EXAMPLE[end..]);
+        let d = parse(&without).unwrap();
+        assert_eq!(
+            d.instrument.tolerances,
+            recon::instrument::Tolerances::default()
         );
     }
 

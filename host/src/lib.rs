@@ -22,6 +22,7 @@ pub mod bench;
 pub mod bench_cnn;
 pub mod demo;
 pub mod device;
+pub mod gauge_layout;
 pub mod import;
 pub mod instrument_file;
 pub mod plan;

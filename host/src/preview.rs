@@ -130,7 +130,7 @@ fn text(rgb: &mut [u8], w: usize, x0: usize, y0: usize, s: &str, scale: usize) {
 /// The height map in viridis over its 1st..99th percentile (points seen by fewer than two
 /// cameras black), with a scale bar on the right labelled in millimetres.
 pub fn height_png(path: &Path, heights: &Gray, views: &[u8]) -> Result<(), String> {
-    let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
+    let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2) && heights.data[k].is_finite();
     let (lo, hi) = stretch(
         (0..heights.data.len())
             .filter(|&k| valid(k))

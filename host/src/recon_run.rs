@@ -2,9 +2,12 @@
 //! heights and composites of every frame of a run into `RECON.zarr` (with PNG previews), and
 //! evaluate a reconstruction against the simulator's ground truth.
 //!
-//! `RECON.zarr` holds `height` (frame, y, x; float32 mm), `composite` (frame, y, x, channel;
-//! float32 RGB, 0..1) and `views` (y, x; uint8: cameras seeing each point), all in composite
-//! coordinates, and attributes under `recon`: the canvas (origin and pixel size in mm), the
+//! `RECON.zarr` holds `height` (frame, y, x; float32 mm, NaN where no height was found: fewer
+//! than two cameras see the point, or, with `direct`, no height was distinct enough),
+//! `confidence` (frame, y, x; float32 0..1: how distinct the chosen height was for `direct`,
+//! how well the cameras' own heights agree for `cnn`), `composite` (frame, y, x, channel;
+//! float32 RGB, 0..1, backprojected with 0 where the height is NaN) and `views` (y, x; uint8:
+//! cameras seeing each point), all in composite coordinates, and attributes under `recon`: the canvas (origin and pixel size in mm), the
 //! calibration, the method and its settings, the source run.
 
 use std::path::{Path, PathBuf};
@@ -385,19 +388,21 @@ pub fn reconstruct(
                 recon::direct::reconstruct(&run.gray(f)?, &cameras, &canvas, config)
             }
         };
-        // The RGB composite: each colour plane backprojected through the height map.
+        // The RGB composite: each colour plane backprojected through the height map (at the
+        // focal plane where it has no height).
+        let filled = hm.filled(0.0);
         let mut comp: Vec<Gray> = Vec::with_capacity(3);
         for ch in 0..3 {
             let plane: Vec<Option<Gray>> = planes
                 .iter()
                 .map(|p| p.as_ref().map(|p| p[ch].clone()))
                 .collect();
-            comp.push(recon::stitch::composite(&plane, &cameras, &canvas, Some(&hm.height)).0);
+            comp.push(recon::stitch::composite(&plane, &cameras, &canvas, Some(&filled)).0);
         }
         if f == 0 {
             writer.views(&hm.views)?;
         }
-        writer.frame(f, &hm.height, &comp)?;
+        writer.frame(f, &hm.height, &hm.confidence, &comp)?;
         if let Some(dir) = png {
             std::fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
             let c = dir.join(format!("composite-{f:04}.png"));
@@ -426,6 +431,7 @@ pub fn reconstruct(
 
 struct ReconWriter {
     height: Array<FilesystemStore>,
+    confidence: Array<FilesystemStore>,
     composite: Array<FilesystemStore>,
     views: Array<FilesystemStore>,
 }
@@ -462,10 +468,19 @@ impl ReconWriter {
             vec![frames, h, w],
             vec![1, h, w],
             data_type::float32(),
-            0f32,
+            f32::NAN,
         )
         .dimension_names(Some(["frame", "y", "x"]))
         .build(store.clone(), "/height")
+        .map_err(|e| err(&e))?;
+        let confidence = ArrayBuilder::new(
+            vec![frames, h, w],
+            vec![1, h, w],
+            data_type::float32(),
+            0f32,
+        )
+        .dimension_names(Some(["frame", "y", "x"]))
+        .build(store.clone(), "/confidence")
         .map_err(|e| err(&e))?;
         let composite = ArrayBuilder::new(
             vec![frames, h, w, 3],
@@ -480,20 +495,30 @@ impl ReconWriter {
             .dimension_names(Some(["y", "x"]))
             .build(store.clone(), "/views")
             .map_err(|e| err(&e))?;
-        for a in [&height, &composite, &views] {
+        for a in [&height, &confidence, &composite, &views] {
             a.store_metadata().map_err(|e| err(&e))?;
         }
         Ok(Self {
             height,
+            confidence,
             composite,
             views,
         })
     }
 
-    fn frame(&self, f: u64, height: &Gray, rgb: &[Gray]) -> Result<(), ReconError> {
+    fn frame(
+        &self,
+        f: u64,
+        height: &Gray,
+        confidence: &Gray,
+        rgb: &[Gray],
+    ) -> Result<(), ReconError> {
         let e = |e: zarrs::array::ArrayError| ReconError::Input(format!("writing frame {f}: {e}"));
         self.height
             .store_chunk(&[f, 0, 0], &height.data)
+            .map_err(e)?;
+        self.confidence
+            .store_chunk(&[f, 0, 0], &confidence.data)
             .map_err(e)?;
         let n = height.data.len();
         let mut interleaved = vec![0f32; n * 3];
@@ -563,6 +588,7 @@ fn truth_cameras(run: &RunReader, ins: recon::Instrument) -> Option<Vec<recon::C
                     yaw: f(pose, "yaw")?,
                     k1: f(c, "k1")?,
                     k2: f(c, "k2")?,
+                    scale: 0.0,
                     photometric: [0.0; 6],
                 },
             ))
@@ -740,6 +766,32 @@ pub fn evaluate_gauges(
         });
     }
     Ok(out)
+}
+
+/// Evaluate the gauge blocks of every frame of the reconstruction at `recon_path` at the
+/// positions of `blocks` (a layout file's), edges eroded by `margin_mm`.
+pub fn evaluate_layout(
+    recon_path: &Path,
+    blocks: &[recon::evaluate::Block],
+    margin_mm: f64,
+) -> Result<Vec<GaugeReport>, ReconError> {
+    let (canvas, _, height, views) = open_recon(recon_path)?;
+    let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
+    (0..height.shape()[0])
+        .map(|f| {
+            let data: Vec<f32> = height
+                .retrieve_chunk(&[f, 0, 0])
+                .map_err(|e| file_err(recon_path, e))?;
+            let hm = Gray {
+                width: canvas.width,
+                height: canvas.height,
+                data,
+            };
+            Ok(recon::evaluate::gauge_blocks(
+                &canvas, &hm, &valid, blocks, margin_mm,
+            ))
+        })
+        .collect()
 }
 
 /// A reconstruction's canvas, `recon` attributes, `height` array and `views` (cameras per

@@ -5,7 +5,8 @@
 //! toward the cameras, the focal plane at `h = 0`. The lens sits at `(center + (dx, dy),
 //! object_distance + dz)`; its orientation is `R = Rz(roll) Ry(pitch) Rx(yaw)`; a pixel's
 //! normalized image coordinate `(x_d, y_d)` is `(array px - W/2) * pitch / v` with `v` the image
-//! distance; distortion maps ideal `r` to `r (1 + k1 r^2 + k2 r^4)`. Images are upright: pixel
+//! distance (nominal, times `1 + scale`: the lens's focus); distortion maps ideal `r` to
+//! `r (1 + k1 r^2 + k2 r^4)`. Images are upright: pixel
 //! coordinates grow with object `x` and `y`.
 //!
 //! Orthorectification (the paper's Eq. 2): a point at height `h` seen by a pixel whose ray meets
@@ -36,6 +37,10 @@ pub struct CameraParams {
     pub k1: f64,
     /// Radial distortion, 4th order.
     pub k2: f64,
+    /// Relative error of the lens-to-sensor distance (the lens's focus): the image distance is
+    /// `v (1 + scale)`, which scales the image about the principal point.
+    #[serde(default)]
+    pub scale: f64,
     /// Photometric polynomial over normalized frame coordinates `(s, t)` in -1..1:
     /// gain = 1 + p0 + p1 s + p2 t + p3 s^2 + p4 s t + p5 t^2.
     pub photometric: [f64; 6],
@@ -109,7 +114,7 @@ impl Camera {
         let (xn, yn) = (q[0] / -q[2], q[1] / -q[2]);
         let f = self.distort(xn * xn + yn * yn);
         let ins = &self.instrument;
-        let k = ins.image_distance() / ins.pixel_pitch_mm;
+        let k = ins.image_distance() * (1.0 + self.params.scale) / ins.pixel_pitch_mm;
         let px = xn * f * k + f64::from(ins.array.0) / 2.0;
         let py = yn * f * k + f64::from(ins.array.1) / 2.0;
         ins.frame_coords(px, py)
@@ -119,7 +124,7 @@ impl Camera {
     pub fn to_plane(&self, u: f64, v: f64) -> [f64; 2] {
         let ins = &self.instrument;
         let (px, py) = ins.array_coords(u, v);
-        let k = ins.pixel_pitch_mm / ins.image_distance();
+        let k = ins.pixel_pitch_mm / (ins.image_distance() * (1.0 + self.params.scale));
         let xd = (px - f64::from(ins.array.0) / 2.0) * k;
         let yd = (py - f64::from(ins.array.1) / 2.0) * k;
         let (mut xn, mut yn) = (xd, yd);

@@ -6,6 +6,13 @@
 //! disagreement (variance across views) is aggregated over a window: that window is the
 //! smoothness prior. The best height per pixel is refined to sub-step precision by a parabola
 //! through its neighbours' costs.
+//!
+//! Each pixel's confidence is how distinct its best height is: `1 - best / runner_up`, with
+//! the runner-up the lowest cost more than two steps away from the best (1 for a single sharp
+//! minimum, 0 for a tie between two heights, as on texture-poor or repetitive patches or where
+//! the views disagree at every height). Pixels fewer than two cameras see, and pixels whose
+//! confidence is below [`DirectConfig::min_confidence`], get no height: NaN, never a filled
+//! value.
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -27,6 +34,13 @@ pub struct DirectConfig {
     pub window: usize,
     /// Normalization window radius, camera pixels.
     pub high_pass: usize,
+    /// Pixels whose confidence (`1 - best / runner-up cost`) is below this get no height.
+    #[serde(default = "default_min_confidence")]
+    pub min_confidence: f32,
+}
+
+fn default_min_confidence() -> f32 {
+    0.05
 }
 
 impl Default for DirectConfig {
@@ -38,6 +52,7 @@ impl Default for DirectConfig {
             step: 0.05,
             window: 3,
             high_pass: 4,
+            min_confidence: default_min_confidence(),
         }
     }
 }
@@ -62,12 +77,29 @@ impl DirectConfig {
 pub struct HeightMap {
     /// The grid.
     pub canvas: Canvas,
-    /// Heights, mm (0 where fewer than two cameras see the point).
+    /// Heights, mm (NaN where fewer than two cameras see the point, or where no height is
+    /// distinct enough to trust).
     pub height: Gray,
     /// Cameras seeing each point (at the focal plane).
     pub views: Vec<u8>,
     /// Aggregated cost at the chosen height (lower is better registered).
     pub cost: Gray,
+    /// How distinct the chosen height is, 0..1 (0 where fewer than two cameras see it).
+    pub confidence: Gray,
+}
+
+impl HeightMap {
+    /// The heights with every invalid point at `fill` (for backprojecting the composite, which
+    /// needs some height everywhere).
+    pub fn filled(&self, fill: f32) -> Gray {
+        let mut g = self.height.clone();
+        for v in &mut g.data {
+            if !v.is_finite() {
+                *v = fill;
+            }
+        }
+        g
+    }
 }
 
 const INVALID: f32 = 4.0;
@@ -96,6 +128,13 @@ pub fn reconstruct(
     let mut prev_at_best = vec![INVALID; n];
     let mut next_at_best = vec![INVALID; n];
     let mut previous = vec![INVALID; n];
+    // The runner-up: the lowest cost more than two levels from the best. Levels arrive in
+    // order, so it is the lower of the prefix minimum up to three levels below the best (kept
+    // when the best was found) and the minimum since three levels above it.
+    let mut lagged = [vec![INVALID; n], vec![INVALID; n], vec![INVALID; n]];
+    let mut prefix = vec![f32::MAX; n];
+    let mut before_best = vec![f32::MAX; n];
+    let mut after_best = vec![f32::MAX; n];
     let mut views = vec![0u8; n];
     for k in 0..levels {
         let h = config.h_min + k as f64 * config.step;
@@ -107,8 +146,13 @@ pub fn reconstruct(
             if k == 0 { Some(&mut views) } else { None },
         );
         let agg = box_mean(&raw, config.window);
+        let [l1, l2, l3] = &mut lagged;
         for i in 0..n {
             let c = agg.data[i];
+            // prefix: the minimum over levels up to k - 3 (l3 holds level k - 3).
+            if k >= 3 {
+                prefix[i] = prefix[i].min(l3[i]);
+            }
             if k == best_k[i] + 1 {
                 next_at_best[i] = c;
             }
@@ -117,15 +161,38 @@ pub fn reconstruct(
                 best_k[i] = k;
                 prev_at_best[i] = if k == 0 { INVALID } else { previous[i] };
                 next_at_best[i] = INVALID;
+                before_best[i] = prefix[i];
+                after_best[i] = f32::MAX;
+            } else if k >= best_k[i] + 3 {
+                after_best[i] = after_best[i].min(c);
             }
             previous[i] = c;
+            l3[i] = l2[i];
+            l2[i] = l1[i];
+            l1[i] = c;
         }
     }
     let mut height = canvas.image();
     let mut cost = canvas.image();
+    let mut confidence = canvas.image();
     for i in 0..n {
         cost.data[i] = best[i];
+        height.data[i] = f32::NAN;
         if views[i] < 2 {
+            continue;
+        }
+        let runner_up = before_best[i].min(after_best[i]);
+        let conf = if runner_up == f32::MAX {
+            // No other height was tried (a range of five levels or fewer).
+            1.0
+        } else if runner_up <= 1e-12 {
+            // Every height registers perfectly: nothing to register (a blank patch).
+            0.0
+        } else {
+            (1.0 - best[i] / runner_up).clamp(0.0, 1.0)
+        };
+        confidence.data[i] = conf;
+        if conf < config.min_confidence {
             continue;
         }
         let (a, b, c) = (prev_at_best[i], best[i], next_at_best[i]);
@@ -143,6 +210,7 @@ pub fn reconstruct(
         height,
         views,
         cost,
+        confidence,
     }
 }
 
@@ -221,4 +289,112 @@ fn footprint(cam: &Camera, canvas: &Canvas, h: f64) -> [usize; 4] {
         clamp(lo[1] - 4.0, canvas.height),
         clamp(hi[1] + 4.0, canvas.height),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::camera::CameraParams;
+    use crate::instrument::Instrument;
+
+    /// Smooth random texture: a sum of sines, about 0.1 mm features.
+    fn texture(x: f64, y: f64) -> f32 {
+        let mut v = 0.0;
+        for (k, (fx, fy, ph)) in [
+            (31.0, 17.0, 0.3),
+            (-23.0, 29.0, 1.1),
+            (41.0, -13.0, 2.0),
+            (7.0, 47.0, 0.7),
+            (53.0, 37.0, 1.9),
+        ]
+        .iter()
+        .enumerate()
+        {
+            v += (fx * x + fy * y + ph).sin() / (1.0 + k as f64 * 0.3);
+        }
+        (0.5 + 0.12 * v) as f32
+    }
+
+    /// Three ideal cameras in a row at 4x looking at a plane at `h`, textured where `textured`
+    /// says and uniform elsewhere.
+    fn scene(h: f64, textured: &dyn Fn(f64, f64) -> bool) -> (Vec<Option<Gray>>, Vec<Camera>) {
+        let ins = Instrument::mcam(1, 3, (56, 792), 4, (1024, 384));
+        let cams: Vec<Camera> = (0..3)
+            .map(|c| Camera::new(ins, 0, c, CameraParams::default()))
+            .collect();
+        let images = cams
+            .iter()
+            .map(|cam| {
+                let mut g = Gray::new(1024, 384);
+                for v in 0..384 {
+                    for u in 0..1024 {
+                        let p = cam.unproject(u as f64 + 0.5, v as f64 + 0.5, h);
+                        g.data[v * 1024 + u] = if textured(p[0], p[1]) {
+                            texture(p[0], p[1])
+                        } else {
+                            0.5
+                        };
+                    }
+                }
+                Some(g)
+            })
+            .collect();
+        (images, cams)
+    }
+
+    /// Heights (mm) in the middle of the composite, where all three cameras overlap.
+    fn middle(hm: &HeightMap, keep: &dyn Fn(f64, f64) -> bool) -> Vec<f64> {
+        let c = &hm.canvas;
+        let mut out = Vec::new();
+        for j in (c.height / 4..3 * c.height / 4).step_by(3) {
+            for i in (0..c.width).step_by(3) {
+                let (x, y) = c.center(i, j);
+                if x.abs() < 4.0 && keep(x, y) && hm.views[j * c.width + i] >= 3 {
+                    out.push(f64::from(hm.height.data[j * c.width + i]));
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn heights_between_the_candidate_steps_are_found() {
+        // 1.0237 mm lies between the 1.00 and 1.05 mm candidates: without the sub-step
+        // refinement every pixel would read one of those, 23.7 or 26.3 um off.
+        let h = 1.0237;
+        let (images, cams) = scene(h, &|_, _| true);
+        let canvas = Canvas::covering(&cams);
+        let hm = reconstruct(&images, &cams, &canvas, &DirectConfig::default());
+        let mut v = middle(&hm, &|_, _| true);
+        assert!(v.len() > 1000, "{}", v.len());
+        assert!(v.iter().all(|x| x.is_finite()));
+        v.sort_by(f64::total_cmp);
+        let median = v[v.len() / 2];
+        let within = v.iter().filter(|x| (*x - h).abs() < 0.008).count();
+        assert!((median - h).abs() < 0.005, "median {median}");
+        assert!(
+            within * 10 > v.len() * 9,
+            "{within} of {} within 8 um",
+            v.len()
+        );
+    }
+
+    #[test]
+    fn points_no_view_can_decide_get_no_height() {
+        // Left half textured, right half a uniform grey: every height registers it equally.
+        let (images, cams) = scene(0.6, &|x, _| x < 0.0);
+        let canvas = Canvas::covering(&cams);
+        let hm = reconstruct(&images, &cams, &canvas, &DirectConfig::default());
+        let textured = middle(&hm, &|x, _| x < -1.0);
+        let uniform = middle(&hm, &|x, _| x > 1.0);
+        let valid = |v: &[f64]| v.iter().filter(|h| h.is_finite()).count() as f64 / v.len() as f64;
+        assert!(valid(&textured) > 0.95, "{}", valid(&textured));
+        assert!(valid(&uniform) < 0.05, "{}", valid(&uniform));
+        // Unseen points have no height either, and no confidence.
+        let k = hm.views.iter().position(|v| *v < 2).unwrap();
+        assert!(hm.height.data[k].is_nan() && hm.confidence.data[k] == 0.0);
+        // The composite's backprojection still gets a height everywhere.
+        assert!(hm.filled(0.0).data.iter().all(|h| h.is_finite()));
+    }
 }

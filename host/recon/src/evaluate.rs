@@ -3,7 +3,13 @@
 //! blocks and the background, nominal 0); then per block and for the background, accuracy is
 //! |mean error| and precision the standard deviation of the heights (interiors only: edges are
 //! eroded so that only flat regions count). The means are over the background and the blocks,
-//! as Table S1's are. Without ground truth, [`crate::segment`] finds the blocks.
+//! as Table S1's are. Beside the precision, a robust precision (1.4826 x the median absolute
+//! deviation, which equals the standard deviation for Gaussian errors and ignores outliers)
+//! tells heavy tails from plain noise. Every pixel of a block's eroded footprint counts; those
+//! the reconstruction left without a height (NaN: no view could decide) are counted as
+//! missing, so that a sparse map cannot look precise unnoticed. Blocks are matched by
+//! position ([`gauge_blocks`], from the truth or a layout file); without either,
+//! [`crate::segment`] finds them.
 
 use serde::Serialize;
 
@@ -30,8 +36,12 @@ pub struct BlockResult {
     pub accuracy_um: f64,
     /// Standard deviation within the block, micrometres.
     pub precision_um: f64,
+    /// 1.4826 x the median absolute deviation within the block, micrometres.
+    pub robust_precision_um: f64,
     /// Pixels evaluated.
     pub pixels: usize,
+    /// Pixels of the footprint the reconstruction left without a height.
+    pub missing: usize,
 }
 
 /// The evaluation.
@@ -41,6 +51,10 @@ pub struct GaugeReport {
     pub mean_accuracy_um: f64,
     /// Mean of their precisions, micrometres.
     pub mean_precision_um: f64,
+    /// Mean of their robust precisions, micrometres.
+    pub mean_robust_precision_um: f64,
+    /// Share of the evaluated footprints' pixels that have a height.
+    pub coverage: f64,
     /// The global offset removed, micrometres.
     pub offset_um: f64,
     /// The background (nominal 0, first), then each block.
@@ -48,10 +62,11 @@ pub struct GaugeReport {
 }
 
 /// Evaluate `heights` (mm, on `canvas`) at `blocks`, eroding each by `margin_mm`; pixels where
-/// `valid` is false are skipped. The background (nominal 0) is every valid pixel farther than
-/// `margin_mm` from all blocks: it is the first entry of the report's blocks, as in Table S1.
-/// Points within `margin_mm` of an invalid one (the edge of what two cameras see) are left
-/// out too, as [`crate::segment::gauge_blocks`] leaves them out.
+/// `valid` is false (fewer than two cameras see them) are skipped. The background (nominal 0)
+/// is every valid pixel farther than `margin_mm` from all blocks: it is the first entry of the
+/// report's blocks, as in Table S1. Points within `margin_mm` of an invalid one (the edge of
+/// what two cameras see) are left out too, as [`crate::segment::gauge_blocks`] leaves them out.
+/// Valid pixels whose height is not finite count as missing.
 pub fn gauge_blocks(
     canvas: &Canvas,
     heights: &Gray,
@@ -59,9 +74,9 @@ pub fn gauge_blocks(
     blocks: &[Block],
     margin_mm: f64,
 ) -> GaugeReport {
-    let mut samples: Vec<(f64, Vec<f64>)> = std::iter::once(0.0)
+    let mut samples: Vec<Samples> = std::iter::once(0.0)
         .chain(blocks.iter().map(|b| b.nominal_mm))
-        .map(|n| (n, Vec::new()))
+        .map(Samples::new)
         .collect();
     let r = (margin_mm / canvas.pixel_mm)
         .round()
@@ -87,49 +102,107 @@ pub fn gauge_blocks(
             };
             let h = f64::from(heights.data[k]);
             if let Some(b) = blocks.iter().position(|b| within(b, -margin_mm)) {
-                samples[b + 1].1.push(h);
+                samples[b + 1].push(h);
             } else if !blocks.iter().any(|b| within(b, margin_mm)) {
-                samples[0].1.push(h);
+                samples[0].push(h);
             }
         }
     }
     report(&samples)
 }
 
+/// The heights found at one block (or the background), and how many of its pixels had none.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Samples {
+    /// Nominal height, mm.
+    pub nominal_mm: f64,
+    /// Heights found, mm.
+    pub heights: Vec<f64>,
+    /// Pixels without a height.
+    pub missing: usize,
+}
+
+impl Samples {
+    /// No samples yet at a block of `nominal_mm`.
+    pub fn new(nominal_mm: f64) -> Self {
+        Self {
+            nominal_mm,
+            heights: Vec::new(),
+            missing: 0,
+        }
+    }
+
+    /// Add a pixel's height (a non-finite one counts as missing).
+    pub fn push(&mut self, h: f64) {
+        if h.is_finite() {
+            self.heights.push(h);
+        } else {
+            self.missing += 1;
+        }
+    }
+}
+
+/// The median of `v` (NaN if empty); `v` is reordered.
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
+    *m
+}
+
+/// 1.4826 x the median absolute deviation of `v` from its median (NaN if empty).
+pub fn robust_sigma(v: &[f64]) -> f64 {
+    let mut w = v.to_vec();
+    let m = median(&mut w);
+    let mut dev: Vec<f64> = v.iter().map(|x| (x - m).abs()).collect();
+    1.4826 * median(&mut dev)
+}
+
 /// Table S1 from height samples grouped by nominal height (mm): the global offset minimizing
-/// the MSE over every sample, then per group |mean error| and standard deviation.
-pub fn report(samples: &[(f64, Vec<f64>)]) -> GaugeReport {
+/// the MSE over every sample, then per group |mean error|, standard deviation and robust
+/// standard deviation.
+pub fn report(samples: &[Samples]) -> GaugeReport {
     // The offset minimizing the MSE over all pixels is their mean error.
     let (mut sum, mut n) = (0.0, 0usize);
-    for (nominal, s) in samples {
-        sum += s.iter().map(|h| h - nominal).sum::<f64>();
-        n += s.len();
+    for s in samples {
+        sum += s.heights.iter().map(|h| h - s.nominal_mm).sum::<f64>();
+        n += s.heights.len();
     }
     let offset = if n > 0 { sum / n as f64 } else { 0.0 };
     let results: Vec<BlockResult> = samples
         .iter()
-        .map(|(nominal, s)| {
-            let m = s.len().max(1) as f64;
-            let mean = s.iter().sum::<f64>() / m;
-            let var = s.iter().map(|h| (h - mean).powi(2)).sum::<f64>() / m;
+        .map(|s| {
+            let h = &s.heights;
+            let m = h.len().max(1) as f64;
+            let mean = h.iter().sum::<f64>() / m;
+            let var = h.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / m;
             BlockResult {
-                nominal_mm: *nominal,
-                accuracy_um: if s.is_empty() {
+                nominal_mm: s.nominal_mm,
+                accuracy_um: if h.is_empty() {
                     f64::NAN
                 } else {
-                    (mean - offset - nominal).abs() * 1e3
+                    (mean - offset - s.nominal_mm).abs() * 1e3
                 },
                 precision_um: var.sqrt() * 1e3,
-                pixels: s.len(),
+                robust_precision_um: robust_sigma(h) * 1e3,
+                pixels: h.len(),
+                missing: s.missing,
             }
         })
         .collect();
     // Blocks no two cameras see have nothing to say; the means are over the others.
     let seen: Vec<&BlockResult> = results.iter().filter(|r| r.pixels > 0).collect();
     let k = seen.len().max(1) as f64;
+    let (found, missing) = results
+        .iter()
+        .fold((0, 0), |(a, b), r| (a + r.pixels, b + r.missing));
     GaugeReport {
         mean_accuracy_um: seen.iter().map(|r| r.accuracy_um).sum::<f64>() / k,
         mean_precision_um: seen.iter().map(|r| r.precision_um).sum::<f64>() / k,
+        mean_robust_precision_um: seen.iter().map(|r| r.robust_precision_um).sum::<f64>() / k,
+        coverage: found as f64 / (found + missing).max(1) as f64,
         offset_um: offset * 1e3,
         gauge_blocks: results,
     }
@@ -173,15 +246,16 @@ pub fn registration_rms(est: &[crate::Camera], truth: &[crate::Camera]) -> f64 {
     }
 }
 
-/// Height error against a true height map on the same grid, over `valid` pixels: the RMS of
-/// the raw error and after removing the one global offset (the mean error), micrometres.
+/// Height error against a true height map on the same grid, over `valid` pixels with a
+/// height: the RMS of the raw error and after removing the one global offset (the mean error),
+/// micrometres, and the number of pixels.
 pub fn height_rmse(
     heights: &Gray,
     truth: &Gray,
     valid: &dyn Fn(usize) -> bool,
 ) -> (f64, f64, usize) {
     let errs: Vec<f64> = (0..heights.data.len().min(truth.data.len()))
-        .filter(|&k| valid(k))
+        .filter(|&k| valid(k) && heights.data[k].is_finite())
         .map(|k| f64::from(heights.data[k]) - f64::from(truth.data[k]))
         .collect();
     let n = errs.len().max(1) as f64;

@@ -27,6 +27,71 @@ pub struct Instrument {
     pub downsample: u32,
     /// Output frame size, columns x rows.
     pub frame: (u32, u32),
+    /// Mechanical tolerances of each camera's mounting: calibration stays within them.
+    #[serde(default)]
+    pub tolerances: Tolerances,
+}
+
+/// How far a camera may sit from its nominal mounting: the instrument's mechanical
+/// tolerances, each a bound (plus or minus). Calibration is regularized toward the nominal pose
+/// with a Gaussian prior of half the bound as its standard deviation, and no parameter leaves
+/// its bound.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Tolerances {
+    /// Lens position across the optical axis (x and y), mm.
+    pub lens_xy_mm: f64,
+    /// Lens position along the optical axis, mm.
+    pub lens_z_mm: f64,
+    /// Tilt of the optical axis (about x and about y), degrees.
+    pub tilt_deg: f64,
+    /// Rotation about the optical axis, degrees.
+    pub rotation_deg: f64,
+    /// Lens-to-sensor distance (the lens's focus), percent of nominal. It sets the image
+    /// scale: a flat target cannot tell it from the lens height, a raised one can.
+    pub image_distance_pct: f64,
+}
+
+impl Default for Tolerances {
+    /// The MCAM's: +-0.2 mm, +-0.3 mm, +-0.15 deg, +-0.3 deg, and +-1 % of focus.
+    fn default() -> Self {
+        Self {
+            lens_xy_mm: 0.2,
+            lens_z_mm: 0.3,
+            tilt_deg: 0.15,
+            rotation_deg: 0.3,
+            image_distance_pct: 1.0,
+        }
+    }
+}
+
+impl Tolerances {
+    /// The bounds of the pose parameters in [`crate::camera::CameraParams`] order and units:
+    /// dx, dy, dz (mm), roll, pitch, yaw (radians), then the image scale (fraction).
+    pub fn bounds(&self) -> [f64; 7] {
+        [
+            self.lens_xy_mm,
+            self.lens_xy_mm,
+            self.lens_z_mm,
+            self.rotation_deg.to_radians(),
+            self.tilt_deg.to_radians(),
+            self.tilt_deg.to_radians(),
+            self.image_distance_pct / 100.0,
+        ]
+    }
+
+    /// A value that is not a positive finite number, named by its key.
+    pub fn invalid(&self) -> Option<(&'static str, f64)> {
+        [
+            ("lens_xy_mm", self.lens_xy_mm),
+            ("lens_z_mm", self.lens_z_mm),
+            ("tilt_deg", self.tilt_deg),
+            ("rotation_deg", self.rotation_deg),
+            ("image_distance_pct", self.image_distance_pct),
+        ]
+        .into_iter()
+        .find(|(_, v)| !(v.is_finite() && *v > 0.0))
+    }
 }
 
 impl Instrument {
@@ -91,6 +156,7 @@ impl Instrument {
             crop_origin,
             downsample,
             frame,
+            tolerances: Tolerances::default(),
         }
     }
 }

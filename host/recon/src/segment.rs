@@ -2,10 +2,14 @@
 //! into the background plane and the regions standing above it (Otsu's split on the heights
 //! two cameras see finds the background; half the lowest nominal height above its median is
 //! the threshold), both are eroded so that only flat interiors count, the largest
-//! raised regions are the blocks, and nominal heights are assigned by rank. The evaluation is
+//! raised regions are the blocks, and nominal heights are assigned by rank. Each block's
+//! footprint is its region with holes filled, so that pixels below the threshold inside a
+//! block still count. Rank matching can swap blocks whose heights the map does not separate:
+//! when two blocks' medians are closer than their spread it refuses (a layout file, matched
+//! by position, is the reliable way: [`crate::evaluate::gauge_blocks`]). The evaluation is
 //! then [`crate::evaluate::report`], the same Table S1 as with ground truth.
 
-use crate::evaluate::{GaugeReport, report};
+use crate::evaluate::{GaugeReport, Samples, report, robust_sigma};
 use crate::image::Gray;
 
 /// Why the blocks could not be found.
@@ -17,6 +21,21 @@ pub enum SegmentError {
     /// Too few valid heights to tell blocks from background.
     #[error("only {0} height(s) two cameras see: nothing to segment")]
     Empty(usize),
+    /// Two blocks measured closer together than their spread: matching by rank could swap
+    /// them.
+    #[error(
+        "two blocks measured {low_mm:.3} and {high_mm:.3} mm (medians) are closer than their \
+         spread ({spread_um:.0} um): matching nominal heights by rank could swap them; give \
+         their positions with --gauge-layout"
+    )]
+    Ambiguous {
+        /// The lower block's median height, mm.
+        low_mm: f64,
+        /// The higher block's, mm.
+        high_mm: f64,
+        /// The larger of their robust spreads, micrometres.
+        spread_um: f64,
+    },
     /// Fewer raised regions than blocks named.
     #[error(
         "found {found} flat region(s) above the background (at least {min_area_px} pixels \
@@ -116,29 +135,53 @@ pub fn gauge_blocks(
     }
     let ignored_regions = regions[nominal_mm.len()..].iter().map(Vec::len).collect();
     regions.truncate(nominal_mm.len());
+    // Each block's footprint is its region with the holes filled: every pixel inside counts,
+    // whatever its height (outliers below the threshold are the block's too).
+    let regions: Vec<Vec<usize>> = regions
+        .iter()
+        .map(|r| fill_holes(r, w, h).into_iter().filter(|&k| ok[k]).collect())
+        .collect();
     let mut nominal = nominal_mm.to_vec();
     nominal.sort_by(f64::total_cmp);
     // Rank: the lowest region is the smallest nominal height.
-    let mean = |r: &Vec<usize>| {
-        r.iter().map(|&k| f64::from(heights.data[k])).sum::<f64>() / r.len() as f64
-    };
-    regions.sort_by(|a, b| mean(a).total_cmp(&mean(b)));
+    let stats: Vec<(f64, f64)> = regions
+        .iter()
+        .map(|r| {
+            let v: Vec<f64> = r.iter().map(|&k| f64::from(heights.data[k])).collect();
+            let mut sorted = v.clone();
+            sorted.sort_by(f64::total_cmp);
+            (sorted[sorted.len() / 2], robust_sigma(&v))
+        })
+        .collect();
+    let mut order: Vec<usize> = (0..regions.len()).collect();
+    order.sort_by(|&a, &b| stats[a].0.total_cmp(&stats[b].0));
+    for pair in order.windows(2) {
+        let (a, b) = (stats[pair[0]], stats[pair[1]]);
+        let spread = a.1.max(b.1);
+        if b.0 - a.0 < spread {
+            return Err(SegmentError::Ambiguous {
+                low_mm: a.0,
+                high_mm: b.0,
+                spread_um: spread * 1e3,
+            });
+        }
+    }
     let mut labels: Vec<Label> = low
         .iter()
         .map(|&b| if b { Label::Background } else { Label::None })
         .collect();
     // Table S1's rows: the background, then the blocks from the lowest.
-    let mut samples: Vec<(f64, Vec<f64>)> = vec![(0.0, Vec::new()); nominal.len() + 1];
-    samples[0].1 = (0..w * h)
-        .filter(|&k| low[k])
-        .map(|k| f64::from(heights.data[k]))
-        .collect();
-    for (block, region) in regions.iter().enumerate() {
-        samples[block + 1].0 = nominal[block];
-        for &k in region {
+    let mut samples: Vec<Samples> = vec![Samples::new(0.0)];
+    for k in (0..w * h).filter(|&k| low[k]) {
+        samples[0].push(f64::from(heights.data[k]));
+    }
+    for (block, &r) in order.iter().enumerate() {
+        let mut s = Samples::new(nominal[block]);
+        for &k in &regions[r] {
             labels[k] = Label::Block(block);
-            samples[block + 1].1.push(f64::from(heights.data[k]));
+            s.push(f64::from(heights.data[k]));
         }
+        samples.push(s);
     }
     Ok(Segmentation {
         labels,
@@ -148,6 +191,54 @@ pub fn gauge_blocks(
         ignored_regions,
         report: report(&samples),
     })
+}
+
+/// `region` (pixel indices of a `w x h` image) with its holes filled: every pixel of its
+/// bounding box that the outside cannot reach without crossing the region.
+fn fill_holes(region: &[usize], w: usize, h: usize) -> Vec<usize> {
+    let (mut x0, mut y0, mut x1, mut y1) = (w, h, 0, 0);
+    for &k in region {
+        let (x, y) = (k % w, k / w);
+        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+    }
+    if region.is_empty() {
+        return Vec::new();
+    }
+    // A box one pixel larger on every side, so that its border is outside the region.
+    let (bw, bh) = (x1 - x0 + 3, y1 - y0 + 3);
+    let mut inside = vec![false; bw * bh];
+    for &k in region {
+        inside[(k / w - y0 + 1) * bw + (k % w - x0 + 1)] = true;
+    }
+    let mut outside = vec![false; bw * bh];
+    let mut stack = vec![0usize];
+    outside[0] = true;
+    while let Some(k) = stack.pop() {
+        let (x, y) = (k % bw, k / bw);
+        let mut go = |n: usize| {
+            if !inside[n] && !outside[n] {
+                outside[n] = true;
+                stack.push(n);
+            }
+        };
+        if x > 0 {
+            go(k - 1);
+        }
+        if x + 1 < bw {
+            go(k + 1);
+        }
+        if y > 0 {
+            go(k - bw);
+        }
+        if y + 1 < bh {
+            go(k + bw);
+        }
+    }
+    (1..bh - 1)
+        .flat_map(|y| (1..bw - 1).map(move |x| (x, y)))
+        .filter(|&(x, y)| !outside[y * bw + x])
+        .map(|(x, y)| (y - 1 + y0) * w + (x - 1 + x0))
+        .collect()
 }
 
 /// Otsu's threshold of `values`: the split of a 256-bin histogram (between the 0.1 and 99.9
@@ -324,5 +415,38 @@ mod tests {
         // Fewer heights than regions: the largest are kept, the rest reported.
         let s = gauge_blocks(&g, &|_| true, &[1.0, 1.2], 3, 100).unwrap();
         assert_eq!(s.ignored_regions.len(), 1);
+    }
+
+    #[test]
+    fn outliers_inside_a_block_count() {
+        let mut g = map();
+        // A 6 x 6 patch of the 1.05 mm block read at the background's height.
+        for y in 55..61 {
+            for x in 97..103 {
+                g.data[y * 200 + x] = 0.05;
+            }
+        }
+        let s = gauge_blocks(&g, &|_| true, &[1.4, 1.0, 1.2], 3, 100).unwrap();
+        let b = &s.report.gauge_blocks[1];
+        // The hole (grown by the erosion) is filled: the whole interior counts.
+        assert_eq!(b.pixels, 34 * 54, "{b:?}");
+        // Its 36 outliers 1 mm low show in the precision, not in the robust precision.
+        assert!(b.precision_um > 100.0, "{b:?}");
+        assert!(b.robust_precision_um < 10.0, "{b:?}");
+    }
+
+    #[test]
+    fn blocks_closer_than_their_spread_are_refused() {
+        let mut g = map();
+        // The 1.05 mm block read at 1.24 mm with 50 um noise: within the 1.25 mm block's spread.
+        for y in 30..90 {
+            for x in 80..120 {
+                let noise = (((x * 7 + y * 13) % 11) as f32 - 5.0) * 0.02;
+                g.data[y * 200 + x] = 1.24 + noise;
+            }
+        }
+        let e = gauge_blocks(&g, &|_| true, &[1.4, 1.0, 1.2], 3, 100).unwrap_err();
+        assert!(matches!(e, SegmentError::Ambiguous { .. }), "{e}");
+        assert!(e.to_string().contains("--gauge-layout"), "{e}");
     }
 }

@@ -57,6 +57,7 @@ fn the_refitted_gains_are_the_simulators_light() {
             loss_after: 0.0,
             photometric_pass: None,
             raised_mm: Vec::new(),
+            report: None,
         };
         let before = gain_error_pct(&input, &c);
         let out = photometric(&input, &background, 1, &PhotometricConfig::default());

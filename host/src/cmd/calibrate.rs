@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use recon::calibrate::Calibration;
+use recon::calibrate::{Calibration, CalibrationReport, Source};
 
 /// Options of `mcam calibrate`.
 #[derive(Debug, Args)]
@@ -97,6 +97,54 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             cal.loss_after,
             args.out.display()
         );
+        if let Some(r) = &cal.report {
+            print!("{}", report_table(r));
+        }
+    }
+    if let Some(r) = &cal.report {
+        for w in &r.warnings {
+            eprintln!("warning: {w}");
+        }
     }
     Ok(())
+}
+
+/// Per camera, each geometric parameter's offset from nominal with its uncertainty, and where
+/// it came from (`D` the data, `P` the prior, `~` both; `!` at its tolerance bound).
+fn report_table(r: &CalibrationReport) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "offsets from nominal +- 1 sigma (D: from the data, P: the prior, ~: both; ! at the \
+         tolerance bound); principal point from the sensor centre, array px"
+    );
+    for c in &r.cameras {
+        let _ = write!(out, "  ({}, {})", c.row, c.col);
+        for p in &c.parameters {
+            let mark = match p.source {
+                Source::Data => "D",
+                Source::Both => "~",
+                Source::Prior => "P",
+            };
+            let bound = if p.at_bound { "!" } else { "" };
+            let _ = write!(
+                out,
+                "  {} {:+.4}+-{:.4}{}{}{}",
+                p.name,
+                p.value - p.nominal,
+                p.std,
+                p.unit,
+                mark,
+                bound
+            );
+        }
+        let _ = writeln!(
+            out,
+            "  pp {:+.0},{:+.0}",
+            c.principal_point_px[0], c.principal_point_px[1]
+        );
+    }
+    let _ = writeln!(out, "{}", r.summary());
+    out
 }

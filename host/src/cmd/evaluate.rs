@@ -1,6 +1,7 @@
 //! `mcam evaluate`: gauge-block accuracy and precision of a reconstruction (Table S1), against
-//! the simulator's ground truth (`--truth`) or, for real recordings, from the blocks' nominal
-//! heights alone (`--gauge-heights`: the blocks are found in the height map).
+//! the simulator's ground truth (`--truth`) or, for real recordings, at the blocks' positions
+//! from a layout file (`--gauge-layout`), or from their nominal heights alone
+//! (`--gauge-heights`: the blocks are found in the height map and matched by rank).
 
 use std::path::PathBuf;
 
@@ -10,15 +11,36 @@ use host::recon_run::GaugeOptions;
 use recon::evaluate::GaugeReport;
 
 /// Options of `mcam evaluate`.
+///
+/// Table S1's definition: the one global height offset minimizing the mean squared error over
+/// every evaluated pixel (blocks and background, nominal 0) is removed; then for the background
+/// and each block, accuracy is |mean error| and precision the standard deviation of its heights,
+/// over every pixel of its footprint eroded by `--margin-mm` (flat interiors only); the figures
+/// printed are means over the background and the blocks. Beside it, the robust precision is
+/// 1.4826 x the median absolute deviation (the standard deviation for Gaussian errors, blind to
+/// outliers), and `missing` counts footprint pixels the reconstruction left without a height.
 #[derive(Debug, Args)]
+#[command(
+    after_help = "Table S1: accuracy = |mean error| after removing the global offset \
+    that minimizes the MSE over all evaluated pixels; precision = standard deviation within \
+    each block's eroded footprint; means over the background and the blocks. Robust precision \
+    = 1.4826 x median absolute deviation."
+)]
 pub struct EvaluateArgs {
     /// The reconstruction (from `mcam reconstruct`).
     recon: PathBuf,
     /// The simulated acquisition with the ground truth.
-    #[arg(long, conflicts_with = "gauge_heights")]
+    #[arg(long, conflicts_with_all = ["gauge_heights", "gauge_layout"])]
     truth: Option<PathBuf>,
-    /// Without ground truth: the gauge blocks' nominal heights in mm, comma separated (e.g.
-    /// `1,1.02,1.05,1.1,1.2,1.4`); blocks are found in the height map and matched by rank.
+    /// Without ground truth: where the gauge blocks stand and their nominal heights (TOML,
+    /// `[[blocks]]` with `center_mm`, `size_mm`, `height_mm`); blocks are matched by position.
+    /// The simulator's: `sensor-sim/scenes/gauge-blocks.layout.toml`.
+    #[arg(long, conflicts_with = "gauge_heights")]
+    gauge_layout: Option<PathBuf>,
+    /// Without ground truth or layout: the gauge blocks' nominal heights in mm, comma
+    /// separated (e.g. `1,1.02,1.05,1.1,1.2,1.4`); blocks are found in the height map and
+    /// matched by rank, which can swap blocks the map does not separate (refused when two
+    /// are closer than their spread).
     #[arg(long, value_delimiter = ',')]
     gauge_heights: Option<Vec<f64>>,
     /// Edge erosion of blocks and background, mm.
@@ -35,20 +57,18 @@ pub struct EvaluateArgs {
 
 /// Run `mcam evaluate`.
 pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
+    if let Some(layout) = &args.gauge_layout {
+        return with_layout(args, layout);
+    }
     if let Some(heights) = &args.gauge_heights {
         return without_truth(args, heights);
     }
     let Some(truth) = &args.truth else {
         bail!(
-            "give --truth RUN.zarr (a simulated acquisition) or --gauge-heights H1,H2,... (real gauge blocks)"
+            "give --truth RUN.zarr (a simulated acquisition), --gauge-layout FILE or --gauge-heights H1,H2,... (real gauge blocks)"
         );
     };
-    if !(args.margin_mm.is_finite() && (0.0..=100.0).contains(&args.margin_mm)) {
-        bail!(
-            "--margin-mm {} is not a distance from 0 to 100 mm",
-            args.margin_mm
-        );
-    }
+    check_margin(args)?;
     let e = host::recon_run::evaluate(&args.recon, truth, args.margin_mm)
         .with_context(|| format!("evaluation of {}", args.recon.display()))?;
     if e.frames.is_empty() {
@@ -92,13 +112,50 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
+fn check_margin(args: &EvaluateArgs) -> anyhow::Result<()> {
     if !(args.margin_mm.is_finite() && (0.0..=100.0).contains(&args.margin_mm)) {
         bail!(
             "--margin-mm {} is not a distance from 0 to 100 mm",
             args.margin_mm
         );
     }
+    Ok(())
+}
+
+fn with_layout(args: &EvaluateArgs, layout: &std::path::Path) -> anyhow::Result<()> {
+    check_margin(args)?;
+    let blocks = host::gauge_layout::load(layout)?;
+    let gauges = host::recon_run::evaluate_layout(&args.recon, &blocks, args.margin_mm)
+        .with_context(|| format!("gauge evaluation of {}", args.recon.display()))?;
+    if gauges.is_empty() {
+        bail!("{} holds no frames", args.recon.display());
+    }
+    let refs: Vec<&GaugeReport> = gauges.iter().collect();
+    let (mean_accuracy, mean_precision) = means(&refs);
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "mean_accuracy_um": mean_accuracy,
+                "mean_precision_um": mean_precision,
+                "gauge_blocks": gauges[0].gauge_blocks,
+                "ground_truth": false,
+                "matched_by": "position",
+                "frames": gauges,
+            }))?
+        );
+        return Ok(());
+    }
+    print_table(&gauges[0], gauges.len(), mean_accuracy, mean_precision);
+    Ok(())
+}
+
+fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
+    check_margin(args)?;
+    eprintln!(
+        "warning: --gauge-heights matches blocks by rank, which can swap blocks the height map \
+         does not separate; --gauge-layout matches them by position"
+    );
     let frames = host::recon_run::evaluate_gauges(
         &args.recon,
         &GaugeOptions {
@@ -122,6 +179,7 @@ fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
                 "mean_precision_um": mean_precision,
                 "gauge_blocks": gauges[0].gauge_blocks,
                 "ground_truth": false,
+                "matched_by": "rank",
                 "frames": frames,
             }))?
         );
@@ -151,15 +209,18 @@ fn means(gauges: &[&GaugeReport]) -> (f64, f64) {
 
 fn print_table(first: &GaugeReport, frames: usize, accuracy: f64, precision: f64) {
     println!(
-        "{:>10} {:>14} {:>14}",
-        "nominal mm", "accuracy um", "precision um"
+        "{:>10} {:>12} {:>13} {:>10} {:>8} {:>8}",
+        "nominal mm", "accuracy um", "precision um", "robust um", "pixels", "missing"
     );
     for b in &first.gauge_blocks {
         println!(
-            "{:>10.3} {:>14.1} {:>14.1}{}",
+            "{:>10.3} {:>12.1} {:>13.1} {:>10.1} {:>8} {:>8}{}",
             b.nominal_mm,
             b.accuracy_um,
             b.precision_um,
+            b.robust_precision_um,
+            b.pixels,
+            b.missing,
             if b.nominal_mm == 0.0 {
                 "  (background)"
             } else {
@@ -168,6 +229,10 @@ fn print_table(first: &GaugeReport, frames: usize, accuracy: f64, precision: f64
         );
     }
     println!(
-        "gauge blocks and background, mean over {frames} frame(s): accuracy {accuracy:.1} um, precision {precision:.1} um"
+        "gauge blocks and background, mean over {frames} frame(s): accuracy {accuracy:.1} um, \
+         precision {precision:.1} um (robust {:.1} um, first frame), {:.1} % of the footprints \
+         with a height",
+        first.mean_robust_precision_um,
+        first.coverage * 100.0
     );
 }

@@ -189,7 +189,9 @@ impl Model {
 
     /// The height map of one frame on `canvas`: every camera's heights backprojected through
     /// themselves (Eq. 2: `flat + h * shift`) and averaged where views overlap, weighted by
-    /// [`loss::confidence`].
+    /// [`loss::confidence`]. The map's confidence is the views' agreement there:
+    /// `1 / (1 + (s / 50 um)^2)` with `s` their weighted standard deviation. Points fewer than
+    /// two cameras see get no height (NaN).
     pub fn infer(
         &self,
         rgb: &[Option<[Gray; 3]>],
@@ -199,16 +201,29 @@ impl Model {
     ) -> HeightMap {
         let frame = FrameViews::new(rgb, cameras, Registration::HighPass, 0, self.config.input);
         let mut acc = Accumulator::new(*canvas);
+        let mut squares = Accumulator::new(*canvas);
         for k in 0..frame.views.len() {
             let (hk, crop) = self.view_heights(&frame, k, canvas, device);
             for (p, &h) in hk.data.iter().enumerate() {
                 let (sx, sy) = (crop.shift_x[p], crop.shift_y[p]);
                 let cx = f64::from(crop.flat_x[p] + sx * h);
                 let cy = f64::from(crop.flat_y[p] + sy * h);
-                acc.splat_weighted(cx, cy, h, loss::confidence(sx, sy));
+                let w = loss::confidence(sx, sy);
+                acc.splat_weighted(cx, cy, h, w);
+                squares.splat_weighted(cx, cy, h * h, w);
             }
         }
         let (height, _) = acc.finish();
+        let (mean_square, _) = squares.finish();
+        let mut confidence = canvas.image();
+        for (c, (m, m2)) in confidence
+            .data
+            .iter_mut()
+            .zip(height.data.iter().zip(&mean_square.data))
+        {
+            let var = (m2 - m * m).max(0.0);
+            *c = 1.0 / (1.0 + var / (0.05 * 0.05));
+        }
         let mut views = vec![0u8; canvas.width * canvas.height];
         for j in 0..canvas.height {
             for i in 0..canvas.width {
@@ -219,7 +234,8 @@ impl Model {
         let mut height = height;
         for (k, v) in views.iter().enumerate() {
             if *v < 2 {
-                height.data[k] = 0.0;
+                height.data[k] = f32::NAN;
+                confidence.data[k] = 0.0;
             }
         }
         HeightMap {
@@ -227,6 +243,7 @@ impl Model {
             height,
             views,
             cost: canvas.image(),
+            confidence,
         }
     }
 }

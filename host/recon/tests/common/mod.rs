@@ -109,6 +109,7 @@ pub fn params_of(t: &sensor_sim::optics::Camera) -> CameraParams {
         yaw: t.pose.yaw,
         k1: t.k1,
         k2: t.k2,
+        scale: 0.0,
         photometric: [0.0; 6],
     }
 }

@@ -1,17 +1,23 @@
-//! Calibration from one snapshot of a flat textured target: every camera's 6-DoF pose, radial
-//! distortion (k1, k2) and 6-term photometric polynomial, by minimizing the stitching loss.
+//! Calibration from snapshots of a flat textured target: every camera's 6-DoF pose, radial
+//! distortion (k1, k2), image scale (the lens's focus) and 6-term photometric polynomial, by
+//! minimizing the stitching loss.
 //!
 //! The loss is the paper's: backproject every camera into one composite (averaging where views
 //! overlap), reproject into each camera, mean squared difference to the measured pixels. It is
 //! minimized by alternating steps: with the composite of the *other* cameras held fixed (so a
 //! camera cannot register to itself), each camera takes a damped Gauss-Newton (Levenberg-
-//! Marquardt) step on its 14 parameters, with the analytic chain rule through bilinear sampling
+//! Marquardt) step on its 15 parameters, with the analytic chain rule through bilinear sampling
 //! (composite gradient x d(object point)/d(parameter)); then the composite is rebuilt. Coarse to
 //! fine: the first levels blur the images and start from an exhaustive search of each camera's
 //! lateral offset against its neighbours, so offsets of many pixels are found; later levels use
 //! the sharp images. The stitching loss cannot see a motion of the whole array (the composite
-//! moves with it), so the mean pose over cameras is held at nominal; a weak prior keeps the
-//! tilts, which are nearly interchangeable with lateral offsets, from wandering.
+//! moves with it), so the mean pose over cameras is held at nominal.
+//!
+//! The instrument's mechanical tolerances ([`crate::instrument::Tolerances`]) are the priors
+//! and bounds of the pose and scale ([`prior`]): one flat snapshot leaves a tilt nearly
+//! interchangeable with a lateral offset, and the lens height with the image scale, and the
+//! tolerances settle those directions. A target raised to a known height ([`RaisedTarget`])
+//! measures them. [`report`] says, per camera and parameter, which it was.
 
 // Index loops read as the algebra they implement.
 #![allow(clippy::needless_range_loop)]
@@ -23,6 +29,12 @@ use crate::camera::{Camera, CameraParams};
 use crate::canvas::Canvas;
 use crate::image::{Gray, box_mean};
 use crate::instrument::Instrument;
+
+mod prior;
+pub mod report;
+
+use prior::Prior;
+pub use report::{CalibrationReport, CameraReport, ParameterReport, Source};
 
 /// How to calibrate.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -66,6 +78,9 @@ pub struct Calibration {
     /// Heights (mm) of the raised target snapshots used beside the focal-plane one.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub raised_mm: Vec<f64>,
+    /// What the snapshots determined and what the tolerances did ([`report`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub report: Option<CalibrationReport>,
 }
 
 impl Calibration {
@@ -80,9 +95,12 @@ impl Calibration {
     }
 }
 
-const PARAMS: usize = 14;
+/// Parameters per camera: the geometric ones, then the photometric polynomial.
+pub(crate) const PARAMS: usize = 15;
+/// The geometric parameters: pose (6), k1, k2, image scale.
+pub(crate) const GEOMETRIC: usize = 9;
 
-fn get(p: &CameraParams, k: usize) -> f64 {
+pub(crate) fn get(p: &CameraParams, k: usize) -> f64 {
     match k {
         0 => p.dx,
         1 => p.dy,
@@ -92,11 +110,12 @@ fn get(p: &CameraParams, k: usize) -> f64 {
         5 => p.yaw,
         6 => p.k1,
         7 => p.k2,
-        _ => p.photometric[k - 8],
+        8 => p.scale,
+        _ => p.photometric[k - GEOMETRIC],
     }
 }
 
-fn set(p: &mut CameraParams, k: usize, v: f64) {
+pub(crate) fn set(p: &mut CameraParams, k: usize, v: f64) {
     match k {
         0 => p.dx = v,
         1 => p.dy = v,
@@ -106,21 +125,13 @@ fn set(p: &mut CameraParams, k: usize, v: f64) {
         5 => p.yaw = v,
         6 => p.k1 = v,
         7 => p.k2 = v,
-        _ => p.photometric[k - 8] = v,
+        8 => p.scale = v,
+        _ => p.photometric[k - GEOMETRIC] = v,
     }
 }
 
 /// Finite-difference steps of the geometric parameters.
-const STEP: [f64; 8] = [1e-3, 1e-3, 1e-2, 1e-5, 1e-5, 1e-5, 1e-3, 1e-3];
-/// Prior standard deviations of the mounting errors (the tolerances of the array), by
-/// parameter: pose, then k1, k2. Combined with the residual noise they keep the directions the
-/// flat target hardly sees (tilt against lateral offset, k2 against k1 and dz) near nominal.
-/// The photometric terms are left to the data (with a loose prior for where no other camera
-/// overlaps); their gauge (a brightness ramp across the whole composite, which the cameras'
-/// linear terms can trade for) is fixed in [`fix_gauge`].
-const PRIOR_SIGMA: [f64; PARAMS] = [
-    0.5, 0.5, 0.5, 0.02, 0.003, 0.003, 1.0, 0.05, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0,
-];
+const STEP: [f64; GEOMETRIC] = [1e-3, 1e-3, 1e-2, 1e-5, 1e-5, 1e-5, 1e-3, 1e-3, 1e-5];
 
 /// Per-camera splat of a (blurred) image of the flat target at the current parameters.
 pub(crate) fn splat(cam: &Camera, img: &Gray, canvas: &Canvas) -> (Vec<f32>, Vec<f32>) {
@@ -320,20 +331,20 @@ pub(crate) fn corrected_mean(cam: &Camera, img: &Gray, stride: usize) -> (f64, u
     ((s / m.max(1) as f64).max(1e-12), m)
 }
 
-/// One damped Gauss-Newton step of camera `cam` against the composite of the others, over
-/// the snapshots `views` (image, the others' composite, height).
-fn step(
+/// The normal equations of camera `cam` against the composite of the others, over the
+/// snapshots `views` (image, the others' composite, height): `J^T J`, `J^T r`, the sum of
+/// squared stitching residuals and their count (the flatness rows included in the first two).
+fn normal_equations(
     cam: &Camera,
     views: &[(&Gray, &(Gray, Gray), f64)],
     canvas: &Canvas,
     stride: usize,
-    lambda: f64,
-) -> (CameraParams, f64) {
+) -> NormalEquations {
     let mut jtj = [[0f64; PARAMS]; PARAMS];
     let mut jtr = [0f64; PARAMS];
     let mut sse = 0.0;
     let mut count = 0u64;
-    let shifted: Vec<Camera> = (0..8)
+    let shifted: Vec<Camera> = (0..GEOMETRIC)
         .map(|k| {
             let mut p = cam.params;
             let v = get(&p, k) + STEP[k];
@@ -355,7 +366,7 @@ fn step(
                 let g = cam.gain(u, v);
                 let r = g * c - f64::from(img.data[y * w + x]);
                 let mut j = [0f64; PARAMS];
-                for k in 0..8 {
+                for k in 0..GEOMETRIC {
                     let q = shifted[k].unproject(u, v, height);
                     let d = [
                         (q[0] - p[0]) * inv_px / STEP[k],
@@ -368,7 +379,7 @@ fn step(
                 let t = 2.0 * v / fh - 1.0;
                 let basis = [1.0, s, t, s * s, s * t, t * t];
                 for k in 0..6 {
-                    j[8 + k] = c * basis[k];
+                    j[GEOMETRIC + k] = c * basis[k];
                 }
                 for a in 0..PARAMS {
                     jtr[a] += j[a] * r;
@@ -395,9 +406,9 @@ fn step(
                 let (s, t) = (2.0 * u / w as f64 - 1.0, 2.0 * v / h as f64 - 1.0);
                 let basis = [1.0, s, t, s * s, s * t, t * t];
                 for a in 0..6 {
-                    jtr[8 + a] += FLATNESS * d * basis[a] * r;
+                    jtr[GEOMETRIC + a] += FLATNESS * d * basis[a] * r;
                     for b in a..6 {
-                        jtj[8 + a][8 + b] += FLATNESS * d * d * basis[a] * basis[b];
+                        jtj[GEOMETRIC + a][GEOMETRIC + b] += FLATNESS * d * d * basis[a] * basis[b];
                     }
                 }
             }
@@ -408,12 +419,52 @@ fn step(
             jtj[a][b] = jtj[b][a];
         }
     }
-    // Gaussian priors, weighted by the residual variance (a MAP step).
-    let noise = (sse / count.max(1) as f64).max(1e-6);
+    NormalEquations {
+        jtj,
+        jtr,
+        sse,
+        count,
+    }
+}
+
+/// What [`normal_equations`] sums.
+pub(crate) struct NormalEquations {
+    pub(crate) jtj: [[f64; PARAMS]; PARAMS],
+    jtr: [f64; PARAMS],
+    pub(crate) sse: f64,
+    pub(crate) count: u64,
+}
+
+impl NormalEquations {
+    /// The residual variance per sample (the noise the priors are weighed against).
+    pub(crate) fn noise(&self) -> f64 {
+        (self.sse / self.count.max(1) as f64).max(1e-6)
+    }
+}
+
+/// One damped Gauss-Newton step of camera `c` (`cam`) against the composite of the others,
+/// over the snapshots `views` (image, the others' composite, height), under the priors and
+/// within the bounds of `prior`.
+fn step(
+    cam: &Camera,
+    c: usize,
+    views: &[(&Gray, &(Gray, Gray), f64)],
+    canvas: &Canvas,
+    stride: usize,
+    lambda: f64,
+    prior: &Prior,
+) -> CameraParams {
+    let eq = normal_equations(cam, views, canvas, stride);
+    let noise = eq.noise();
+    let NormalEquations {
+        mut jtj, mut jtr, ..
+    } = eq;
+    // Gaussian priors about the nominal parameters, weighted by the residual variance (a
+    // MAP step).
     for k in 0..PARAMS {
-        let w = noise / (PRIOR_SIGMA[k] * PRIOR_SIGMA[k]);
+        let w = noise / (prior.sigma[k] * prior.sigma[k]);
         jtj[k][k] += w;
-        jtr[k] += w * get(&cam.params, k);
+        jtr[k] += w * prior.offset(c, &cam.params, k);
     }
     let mut a = jtj;
     for k in 0..PARAMS {
@@ -429,7 +480,8 @@ fn step(
             }
         }
     }
-    (params, sse)
+    prior.clamp(c, &mut params);
+    params
 }
 
 /// Gaussian elimination with partial pivoting; `b` becomes the solution.
@@ -464,10 +516,13 @@ pub(crate) fn solve<const N: usize>(a: &mut [[f64; N]; N], b: &mut [f64; N]) -> 
 /// Hold the mean lateral offset, roll and tilts over cameras at nominal: a motion of the whole
 /// array in the plane (or a common tilt, which looks like one) moves the composite with it, so
 /// the loss cannot see it. A common axial offset it does see (as a change of disparity).
-fn fix_gauge(params: &mut [CameraParams]) {
+fn fix_gauge(params: &mut [CameraParams], prior: &Prior) {
     let n = params.len().max(1) as f64;
     for k in [0, 1, 3, 4, 5] {
-        let mean = params.iter().map(|p| get(p, k)).sum::<f64>() / n;
+        let mean = (0..params.len())
+            .map(|c| prior.offset(c, &params[c], k))
+            .sum::<f64>()
+            / n;
         for p in params.iter_mut() {
             set(p, k, get(p, k) - mean);
         }
@@ -480,12 +535,16 @@ fn fix_gauge(params: &mut [CameraParams]) {
             p.photometric[k] -= mean;
         }
     }
+    for (c, p) in params.iter_mut().enumerate() {
+        prior.clamp(c, p);
+    }
 }
 
 /// Exhaustive search of each camera's lateral offset against the composite of the others,
 /// at the coarsest level: the offset with the smallest mean squared difference.
 fn search_offsets(
     instrument: &Instrument,
+    prior: &Prior,
     params: &mut [CameraParams],
     images: &[Gray],
     canvas: &Canvas,
@@ -556,9 +615,10 @@ fn search_offsets(
                 .collect(),
         );
         if best.0 < f64::MAX {
-            // A lens moved by (dx, dy) moves its whole footprint by (dx, dy).
-            params[c].dx += f64::from(best.1) * px;
-            params[c].dy += f64::from(best.2) * px;
+            // The footprint moves by the offset found: a lateral offset of the lens or a tilt,
+            // as the priors share it.
+            let shift = [f64::from(best.1) * px, f64::from(best.2) * px];
+            prior.shift_footprint(&cam, &mut params[c], shift);
         }
     }
 }
@@ -620,6 +680,7 @@ pub fn calibrate_with(
         .map(|i| initial.get(i).copied().unwrap_or_default())
         .collect();
     let nominal = vec![CameraParams::default(); images.len()];
+    let prior = Prior::new(instrument, initial.clone());
     let k = (4 / instrument.downsample.max(1)).max(1) as usize;
     let fits = raised
         .iter()
@@ -636,10 +697,17 @@ pub fn calibrate_with(
         .collect();
     if k == 1 || !fits {
         let from_nominal = initial.iter().all(|p| *p == CameraParams::default());
-        let mut r = refine(instrument, &views, config, initial, true);
+        let mut r = refine(instrument, &views, config, &prior, initial, true);
         if !from_nominal {
             r.loss_before = stitching_loss_of(instrument, images, &nominal);
         }
+        r.report = Some(determination(
+            instrument,
+            &views,
+            config.stride,
+            &prior,
+            &r.cameras,
+        ));
         return r;
     }
     let coarse_ins = Instrument {
@@ -656,16 +724,133 @@ pub fn calibrate_with(
         .iter()
         .map(|(i, h)| Snapshot { images: i, h: *h })
         .collect();
-    let first = refine(&coarse_ins, &coarse_views, config, initial, true);
+    let first = refine(&coarse_ins, &coarse_views, config, &prior, initial, true);
     let fine = CalibrateConfig {
         levels: [1, 0, 0],
         iterations: (config.iterations / 3).max(2),
         stride: config.stride * k,
         ..*config
     };
-    let mut r = refine(instrument, &views, &fine, first.cameras, false);
+    let mut r = refine(instrument, &views, &fine, &prior, first.cameras, false);
     r.loss_before = stitching_loss_of(instrument, images, &nominal);
+    r.report = Some(determination(
+        instrument,
+        &views,
+        fine.stride,
+        &prior,
+        &r.cameras,
+    ));
     r
+}
+
+/// Names, display units and scales (from the parameters' own units) of the geometric
+/// parameters, in [`get`]'s order.
+const REPORTED: [(&str, &str, f64); GEOMETRIC] = [
+    ("dx", "mm", 1.0),
+    ("dy", "mm", 1.0),
+    ("dz", "mm", 1.0),
+    ("roll", "deg", 180.0 / std::f64::consts::PI),
+    ("pitch", "deg", 180.0 / std::f64::consts::PI),
+    ("yaw", "deg", 180.0 / std::f64::consts::PI),
+    ("k1", "", 1.0),
+    ("k2", "", 1.0),
+    ("scale", "%", 100.0),
+];
+
+/// The calibration report at the parameters found: every camera's normal equations against
+/// the others over the sharp snapshots, with the priors, inverted ([`report`]).
+fn determination(
+    instrument: &Instrument,
+    snapshots: &[Snapshot],
+    stride: usize,
+    prior: &Prior,
+    params: &[CameraParams],
+) -> CalibrationReport {
+    let cameras = cameras_of(instrument, params);
+    let canvas = Canvas::covering(&cameras);
+    let parts: Vec<Parts> = snapshots
+        .iter()
+        .map(|s| {
+            Parts::new(
+                cameras
+                    .par_iter()
+                    .zip(s.images.par_iter())
+                    .map(|(c, i)| splat_at(c, i, &canvas, s.h))
+                    .collect(),
+                &canvas,
+            )
+        })
+        .collect();
+    let tilt = instrument.tolerances.bounds()[4];
+    let pp_tolerance =
+        instrument.image_distance() * (1.0 + instrument.tolerances.bounds()[6]) * tilt.tan()
+            / instrument.pixel_pitch_mm;
+    let reports: Vec<CameraReport> = (0..cameras.len())
+        .into_par_iter()
+        .map(|c| {
+            let cam = &cameras[c];
+            let others: Vec<(Gray, Gray)> =
+                parts.iter().map(|p| p.leave_one_out(c, &canvas)).collect();
+            let views: Vec<(&Gray, &(Gray, Gray), f64)> = snapshots
+                .iter()
+                .zip(&others)
+                .map(|(s, o)| (&s.images[c], o, s.h))
+                .collect();
+            let eq = normal_equations(cam, &views, &canvas, stride);
+            let noise = eq.noise();
+            let mut info = eq.jtj;
+            for a in 0..PARAMS {
+                for b in 0..PARAMS {
+                    info[a][b] /= noise;
+                }
+                info[a][a] += 1.0 / (prior.sigma[a] * prior.sigma[a]);
+            }
+            let covariance_diag: Vec<f64> = (0..GEOMETRIC)
+                .map(|k| {
+                    let mut a = info;
+                    let mut e = [0f64; PARAMS];
+                    e[k] = 1.0;
+                    if solve(&mut a, &mut e) {
+                        e[k].max(0.0)
+                    } else {
+                        prior.sigma[k] * prior.sigma[k]
+                    }
+                })
+                .collect();
+            let parameters = REPORTED
+                .iter()
+                .enumerate()
+                .map(|(k, &(name, unit, scale))| {
+                    let var_prior = prior.sigma[k] * prior.sigma[k];
+                    let share = (1.0 - covariance_diag[k] / var_prior).clamp(0.0, 1.0);
+                    ParameterReport {
+                        name: name.into(),
+                        unit: unit.into(),
+                        value: get(&cam.params, k) * scale,
+                        nominal: get(&prior.mean[c], k) * scale,
+                        std: covariance_diag[k].sqrt() * scale,
+                        tolerance: prior.bound[k].is_finite().then(|| prior.bound[k] * scale),
+                        data_share: share,
+                        source: Source::of_share(share),
+                        at_bound: prior.at_bound(c, &cam.params, k),
+                    }
+                })
+                .collect();
+            let lens = cam.lens();
+            let (u, v) = cam.project(lens[0], lens[1], 0.0);
+            let (px, py) = instrument.array_coords(u, v);
+            let (ax, ay) = instrument.array;
+            CameraReport {
+                row: cam.row,
+                col: cam.col,
+                parameters,
+                principal_point_px: [px - f64::from(ax) / 2.0, py - f64::from(ay) / 2.0],
+                principal_point_tolerance_px: pp_tolerance,
+                residual_rms: (eq.sse / eq.count.max(1) as f64).sqrt(),
+            }
+        })
+        .collect();
+    CalibrationReport::with_warnings(snapshots.iter().map(|s| s.h).collect(), reports)
 }
 
 /// The stitching loss of one focal-plane snapshot through cameras with `params`.
@@ -683,6 +868,7 @@ fn refine(
     instrument: &Instrument,
     snapshots: &[Snapshot],
     config: &CalibrateConfig,
+    prior: &Prior,
     start: Vec<CameraParams>,
     search: bool,
 ) -> Calibration {
@@ -719,6 +905,7 @@ fn refine(
         if li == 0 && search {
             search_offsets(
                 instrument,
+                prior,
                 &mut params,
                 &levels[0].0,
                 &canvas,
@@ -754,7 +941,15 @@ fn refine(
                     .map(|((level, h), o)| (&level[c], o, *h))
                     .collect();
                 let before = residual(&cameras[c], &views, &canvas, config.stride);
-                let (p, _) = step(&cameras[c], &views, &canvas, config.stride, lambda[c]);
+                let p = step(
+                    &cameras[c],
+                    c,
+                    &views,
+                    &canvas,
+                    config.stride,
+                    lambda[c],
+                    prior,
+                );
                 let moved = Camera::new(*instrument, c / instrument.cols, c % instrument.cols, p);
                 let after = residual(&moved, &views, &canvas, config.stride);
                 // Levenberg-Marquardt: keep a step only if it helps; otherwise damp harder.
@@ -770,7 +965,7 @@ fn refine(
                     lambda[c] = (lambda[c] * 4.0).min(1e4);
                 }
             }
-            fix_gauge(&mut params);
+            fix_gauge(&mut params, prior);
             if std::env::var_os("MCAM_RECON_TRACE").is_some() {
                 eprintln!("calibrate: level {li} blur {blur}: mean residual {sse:.6}");
             }
@@ -784,5 +979,6 @@ fn refine(
         loss_after,
         photometric_pass: None,
         raised_mm: snapshots[1..].iter().map(|s| s.h).collect(),
+        report: None,
     }
 }
