@@ -23,7 +23,7 @@
 //! lens_z_mm = 0.3                     # along the axis
 //! tilt_deg = 0.15                     # tilt of the axis
 //! rotation_deg = 0.3                  # rotation about the axis
-//! image_distance_pct = 1.0            # lens-to-sensor distance (focus), percent
+//! image_distance_pct = 0.3            # lens-to-sensor distance (focus), percent
 //! [[camera]]                          # optional nominal offsets, any number
 //! row = 0
 //! col = 1

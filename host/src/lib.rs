@@ -25,6 +25,7 @@ pub mod device;
 pub mod gauge_layout;
 pub mod import;
 pub mod instrument_file;
+pub mod peer;
 pub mod plan;
 pub mod preview;
 pub mod recon_run;

@@ -794,6 +794,11 @@ pub fn evaluate_layout(
         .collect()
 }
 
+/// How many cameras see each point of the reconstruction at `recon_path` (its `views`).
+pub fn views(recon_path: &Path) -> Result<Vec<u8>, ReconError> {
+    Ok(open_recon(recon_path)?.3)
+}
+
 /// A reconstruction's canvas, `recon` attributes, `height` array and `views` (cameras per
 /// composite point), checked against each other.
 fn open_recon(

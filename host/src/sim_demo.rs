@@ -48,6 +48,12 @@ pub struct SimDemoConfig {
     /// How the reconstruction finds heights (the direct method's windows are sized for the
     /// readout, [`recon::direct::DirectConfig::for_readout`]).
     pub method: crate::recon_run::Method,
+    /// Calibrate from the one flat snapshot of the target only (no raised snapshot): the
+    /// lens heights and the tilt-against-offset split come from the tolerances.
+    pub flat_only: bool,
+    /// Also run the OpenCV peer (this script, [`crate::peer`]) on the last gauge snapshot with
+    /// the simulator's true geometry, and evaluate it the same way.
+    pub peer: Option<PathBuf>,
 }
 
 /// What happened.
@@ -96,6 +102,27 @@ pub struct DemoReconstruction {
     pub training: Option<crate::recon_run::TrainingReport>,
     /// Gauge-block evaluation of the last frame against the simulator's truth.
     pub gauge: Option<recon::evaluate::GaugeReport>,
+    /// Seconds the calibration took.
+    pub calibration_seconds: f64,
+    /// Which calibration parameters came from the data and which from the tolerances.
+    pub calibration_summary: Option<String>,
+    /// The calibration's warnings.
+    pub calibration_warnings: Vec<String>,
+    /// The OpenCV peer on the same frame with the true geometry, when asked for.
+    pub peers: Vec<PeerRun>,
+}
+
+/// The OpenCV peer's result on the demo's last gauge snapshot.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PeerRun {
+    /// `sgbm` or `sgbm+lk`.
+    pub method: String,
+    /// Seconds of estimation for the frame (its own clock, loading excluded).
+    pub seconds_per_frame: f64,
+    /// Composite megapixels per second.
+    pub megapixels_per_s: f64,
+    /// Table S1 against the simulator's truth.
+    pub gauge: recon::evaluate::GaugeReport,
 }
 
 /// Why the demonstration failed.
@@ -258,12 +285,18 @@ fn reconstruct(
     // where each lens is, which the first alone leaves to the priors.
     let target = dir.join("target.zarr");
     acquire_target(config, "calibration-target", &target)?;
-    let raised = dir.join("target-raised.zarr");
-    acquire_target(config, RAISED_SCENE, &raised)?;
-    let height = sensor_sim::scene::Scene::load(RAISED_SCENE)
-        .map(|s| s.surface.height_mm)
-        .unwrap_or(3.0);
-    let cal = crate::recon_run::calibrate(&target, None, &[(raised, height)])?;
+    let mut raised = Vec::new();
+    if !config.flat_only {
+        let path = dir.join("target-raised.zarr");
+        acquire_target(config, RAISED_SCENE, &path)?;
+        let height = sensor_sim::scene::Scene::load(RAISED_SCENE)
+            .map(|s| s.surface.height_mm)
+            .unwrap_or(3.0);
+        raised.push((path, height));
+    }
+    let started = std::time::Instant::now();
+    let cal = crate::recon_run::calibrate(&target, None, &raised)?;
+    let calibration_seconds = started.elapsed().as_secs_f64();
     let calibration = dir.join("calib.json");
     std::fs::write(
         &calibration,
@@ -297,6 +330,10 @@ fn reconstruct(
         .ok()
         .and_then(|mut e| e.frames.pop())
         .and_then(|f| f.gauge);
+    let peers = match &config.peer {
+        Some(script) => run_peer(config, script, dir, run, &cal)?,
+        None => Vec::new(),
+    };
     Ok(DemoReconstruction {
         calibration,
         calibration_loss: (cal.loss_before, cal.loss_after),
@@ -306,7 +343,71 @@ fn reconstruct(
         method: r.method,
         training: r.training,
         gauge,
+        calibration_seconds,
+        calibration_summary: cal.report.as_ref().map(|r| r.summary()),
+        calibration_warnings: cal
+            .report
+            .as_ref()
+            .map(|r| r.warnings.clone())
+            .unwrap_or_default(),
+        peers,
     })
+}
+
+/// The OpenCV peer on the run's last snapshot, given the simulator's true geometry, on the
+/// reconstruction's grid and evaluated as it is.
+fn run_peer(
+    config: &SimDemoConfig,
+    script: &Path,
+    dir: &Path,
+    run: &Path,
+    cal: &recon::calibrate::Calibration,
+) -> Result<Vec<PeerRun>, SimDemoError> {
+    let reader = crate::run_reader::RunReader::open(run)?;
+    let frame = reader.frames.saturating_sub(1);
+    let images = reader.gray(frame)?;
+    let truth = sensor_sim::optics::Array::new(sensor_sim::optics::ArrayConfig {
+        rows: config.rows,
+        cols: config.cols,
+        seed: config.seed,
+        ..sensor_sim::optics::ArrayConfig::default()
+    });
+    let ins = cal.instrument;
+    let canvas = recon::canvas::Canvas::covering(&cal.cameras());
+    let cameras: Vec<crate::peer::PeerCamera> = truth
+        .cameras
+        .iter()
+        .zip(images)
+        .map(|(c, image)| crate::peer::PeerCamera {
+            row: c.row,
+            col: c.col,
+            lens_mm: c.lens_position(),
+            image,
+        })
+        .collect();
+    let project = |i: usize, x: f64, y: f64| {
+        let [px, py] = truth.cameras.get(i)?.object_to_pixel([x, y, 0.0]);
+        Some(ins.frame_coords(px, py))
+    };
+    let peer_dir = dir.join("peer");
+    let peer_err = |e: crate::peer::PeerError| SimDemoError::Config(e.to_string());
+    crate::peer::export(&peer_dir, &canvas, &cameras, (-0.4, 2.0), &project).map_err(peer_err)?;
+    let blocks = reader.truth_blocks().unwrap_or_default();
+    // The same points as the reconstruction's evaluation: those two cameras see.
+    let views = crate::recon_run::views(&dir.join("recon.zarr"))?;
+    let mut out = Vec::new();
+    for refine in ["none", "lk"] {
+        let r = crate::peer::run(script, &peer_dir, refine, &canvas).map_err(peer_err)?;
+        let gauge =
+            recon::evaluate::gauge_blocks(&canvas, &r.height, &|k| views[k] >= 2, &blocks, 1.0);
+        out.push(PeerRun {
+            method: r.method,
+            seconds_per_frame: r.seconds,
+            megapixels_per_s: (canvas.width * canvas.height) as f64 / 1e6 / r.seconds.max(1e-9),
+            gauge,
+        });
+    }
+    Ok(out)
 }
 
 /// The demo's own previous store is replaced; anything else at that path is left alone.

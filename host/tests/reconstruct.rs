@@ -235,6 +235,19 @@ fn gauge_heights_agree_with_the_ground_truth_on_the_simulator() {
         assert!((a - c).abs() < 10.0, "{t} vs {b}");
     }
     assert!(dir.path().join("png/segmentation-0000.png").is_file());
+    // The layout the simulator's scene ships matches the blocks by position: the same
+    // evaluation as against the truth.
+    let layout =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../sensor-sim/scenes/gauge-blocks.layout.toml");
+    let by_position = ok_json(&[
+        "evaluate",
+        &p("r.zarr"),
+        "--gauge-layout",
+        layout.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(by_position["matched_by"], "position");
+    assert_eq!(by_position["gauge_blocks"], truth["gauge_blocks"]);
 }
 
 /// The photometric-only pass as a user runs it: a back-lit zebrafish video recalibrated on its

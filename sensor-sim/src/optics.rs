@@ -255,19 +255,27 @@ pub struct ArrayConfig {
 }
 
 impl Default for ArrayConfig {
+    /// Mounting errors within the MCAM's mechanical tolerances (lens +-0.2 mm across the axis,
+    /// +-0.3 mm along it, tilt +-0.15 deg, rotation +-0.3 deg): each drawn with a standard
+    /// deviation of 0.4 x its tolerance and cut at 2 standard deviations (0.8 x the tolerance).
     fn default() -> Self {
         Self {
             rows: 9,
             cols: 6,
             seed: 1,
-            lateral_sigma_mm: 0.1,
-            axial_sigma_mm: 0.2,
-            roll_sigma: 0.004,
-            tilt_sigma: 0.002,
+            lateral_sigma_mm: 0.08,
+            axial_sigma_mm: 0.12,
+            roll_sigma: 0.12f64.to_radians(),
+            tilt_sigma: 0.06f64.to_radians(),
             k1_sigma: 0.3,
             worst_case_misalignment_rows: None,
         }
     }
+}
+
+/// A standard normal draw cut at +-2 (mounting errors are bounded by the tolerances).
+fn truncated(rng: &mut Rng) -> f64 {
+    rng.normal().clamp(-2.0, 2.0)
 }
 
 /// Parse a camera grid written `ROWSxCOLS` (e.g. `2x3`), as the command lines take it.
@@ -304,12 +312,12 @@ impl Array {
                     (row as f64 - (config.rows as f64 - 1.0) / 2.0) * CAMERA_PITCH_MM,
                 ];
                 let mut pose = Pose {
-                    dx: rng.normal() * config.lateral_sigma_mm,
-                    dy: rng.normal() * config.lateral_sigma_mm,
-                    dz: rng.normal() * config.axial_sigma_mm,
-                    roll: rng.normal() * config.roll_sigma,
-                    pitch: rng.normal() * config.tilt_sigma,
-                    yaw: rng.normal() * config.tilt_sigma,
+                    dx: truncated(&mut rng) * config.lateral_sigma_mm,
+                    dy: truncated(&mut rng) * config.lateral_sigma_mm,
+                    dz: truncated(&mut rng) * config.axial_sigma_mm,
+                    roll: truncated(&mut rng) * config.roll_sigma,
+                    pitch: truncated(&mut rng) * config.tilt_sigma,
+                    yaw: truncated(&mut rng) * config.tilt_sigma,
                 };
                 let k1 = rng.normal() * config.k1_sigma;
                 let k2 = rng.normal() * config.k1_sigma * 0.1;

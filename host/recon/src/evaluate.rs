@@ -264,3 +264,113 @@ pub fn height_rmse(
     let centred = (errs.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
     (raw * 1e3, centred * 1e3, errs.len())
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// Two blocks side by side on a 0.1 mm grid, read at `left` and `right` mm, background 0.
+    fn map(left: f32, right: f32) -> (Canvas, Gray, Vec<Block>) {
+        let canvas = Canvas {
+            x0: 0.0,
+            y0: 0.0,
+            pixel_mm: 0.1,
+            width: 300,
+            height: 100,
+        };
+        let blocks = vec![
+            Block {
+                center_mm: [7.5, 5.0],
+                size_mm: [5.0, 5.0],
+                nominal_mm: 1.0,
+            },
+            Block {
+                center_mm: [22.5, 5.0],
+                size_mm: [5.0, 5.0],
+                nominal_mm: 1.02,
+            },
+        ];
+        let mut g = canvas.image();
+        for j in 0..canvas.height {
+            for i in 0..canvas.width {
+                let (x, y) = canvas.center(i, j);
+                let on = |b: &Block| {
+                    (x - b.center_mm[0]).abs() <= 2.5 && (y - b.center_mm[1]).abs() <= 2.5
+                };
+                g.data[j * canvas.width + i] = if on(&blocks[0]) {
+                    left
+                } else if on(&blocks[1]) {
+                    right
+                } else {
+                    0.0
+                };
+            }
+        }
+        (canvas, g, blocks)
+    }
+
+    #[test]
+    fn blocks_are_matched_by_position_not_by_rank() {
+        // The 1.00 mm block read 1.03, the 1.02 mm block read 1.01: ranked, each would get the
+        // other's nominal height and look 10 um off; by position they are 30 and 10 um off.
+        let (canvas, g, blocks) = map(1.03, 1.01);
+        let r = gauge_blocks(&canvas, &g, &|_| true, &blocks, 0.5);
+        let acc: Vec<f64> = r.gauge_blocks.iter().map(|b| b.accuracy_um).collect();
+        let offset = r.offset_um / 1e3;
+        assert!((acc[1] - (30.0 - offset * 1e3).abs()).abs() < 0.5, "{r:?}");
+        assert!((acc[2] - (10.0 + offset * 1e3).abs()).abs() < 0.5, "{r:?}");
+        assert!(acc[1] > 20.0, "{r:?}");
+    }
+
+    #[test]
+    fn missing_heights_are_counted_not_dropped_silently() {
+        let (canvas, mut g, blocks) = map(1.0, 1.02);
+        // A third of the first block without a height.
+        let mut holes = 0;
+        for (k, v) in g.data.iter_mut().enumerate() {
+            let (i, j) = (k % canvas.width, k / canvas.width);
+            if (55..75).contains(&i) && (30..70).contains(&j) && i % 3 == 0 {
+                *v = f32::NAN;
+                holes += 1;
+            }
+        }
+        let r = gauge_blocks(&canvas, &g, &|_| true, &blocks, 0.5);
+        let b = &r.gauge_blocks[1];
+        assert!(b.missing > 0 && b.missing <= holes, "{b:?}");
+        assert!(r.coverage < 1.0);
+        assert!(b.accuracy_um < 1.0 && b.precision_um < 1.0, "{b:?}");
+    }
+
+    #[test]
+    fn robust_sigma_is_the_standard_deviation_without_the_tails() {
+        let mut v: Vec<f64> = (0..1000)
+            .map(|i| {
+                // A deterministic near-Gaussian sample: sum of 12 uniforms.
+                let mut s = 0.0;
+                for k in 0..12u64 {
+                    s += (crate::evaluate::tests::hash(i * 12 + k) as f64) / (u32::MAX as f64);
+                }
+                s - 6.0
+            })
+            .collect();
+        let plain = |v: &[f64]| {
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+        };
+        assert!((robust_sigma(&v) / plain(&v) - 1.0).abs() < 0.1);
+        // 3 % outliers at 50 sigma: the standard deviation explodes, the robust one does not.
+        for x in v.iter_mut().take(30) {
+            *x = 50.0;
+        }
+        assert!(plain(&v) > 5.0);
+        assert!(robust_sigma(&v) < 1.2);
+    }
+
+    fn hash(i: u64) -> u32 {
+        let mut z = i.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        (z ^ (z >> 31)) as u32
+    }
+}

@@ -53,14 +53,14 @@ pub struct Tolerances {
 }
 
 impl Default for Tolerances {
-    /// The MCAM's: +-0.2 mm, +-0.3 mm, +-0.15 deg, +-0.3 deg, and +-1 % of focus.
+    /// The MCAM's: +-0.2 mm, +-0.3 mm, +-0.15 deg, +-0.3 deg, and +-0.3 % of focus.
     fn default() -> Self {
         Self {
             lens_xy_mm: 0.2,
             lens_z_mm: 0.3,
             tilt_deg: 0.15,
             rotation_deg: 0.3,
-            image_distance_pct: 1.0,
+            image_distance_pct: 0.3,
         }
     }
 }

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{blocks_of, capture, oracle_cameras, params_of};
+use common::{blocks_of, capture, capture_with, oracle_cameras, params_of};
 use recon::camera::{Camera, CameraParams};
 use recon::canvas::Canvas;
 use recon::direct::{self, DirectConfig};
@@ -62,6 +62,22 @@ fn direct_heights_of_gauge_blocks_at_4x_with_the_true_geometry() {
     assert!(r.mean_precision_um < 74.3, "{r:?}");
 }
 
+/// The oracle's Table S1 on the gauge blocks of `seed`'s instrument at 4x (the bound the
+/// calibrated reconstructions are held to).
+fn oracle_accuracy(c: &common::Capture) -> f64 {
+    let cams = oracle_cameras(c);
+    let canvas = Canvas::covering(&cams);
+    let hm = direct::reconstruct(&c.images, &cams, &canvas, &DirectConfig::default());
+    evaluate::gauge_blocks(
+        &canvas,
+        &hm.height,
+        &|k| hm.views[k] >= 2,
+        &blocks_of(&c.scene),
+        1.0,
+    )
+    .mean_accuracy_um
+}
+
 #[test]
 fn calibration_then_direct_heights_at_4x() {
     let target = capture("230fps", 2, 3, "calibration-target", 1);
@@ -89,17 +105,63 @@ fn calibration_then_direct_heights_at_4x() {
     let hm = direct::reconstruct(&c.images, &est, &canvas, &DirectConfig::default());
     let blocks = blocks_of(&c.scene);
     let r = evaluate::gauge_blocks(&canvas, &hm.height, &|k| hm.views[k] >= 2, &blocks, 1.0);
-    eprintln!("{}", serde_json::to_string(&r).unwrap());
+    let oracle = oracle_accuracy(&c);
+    eprintln!(
+        "{} (oracle accuracy {oracle:.1} um)",
+        serde_json::to_string(&r).unwrap()
+    );
     // Calibration registers the views to a twentieth of a pixel (32 px before).
     assert!(after < 0.1, "{after}");
     assert!(cal.loss_after < cal.loss_before / 10.0);
-    // The paper at 4x: 37.1 um accuracy, 74.3 um precision, over the blocks and the background
-    // as here. Measured 38.1 / 33.6: from one flat snapshot, calibration takes a camera's
-    // tilt for a sideways shift of its lens (up to 1.4 mm here), which scales the heights
-    // between neighbours (blocks up to 88 um off); not a limit of the height search (6.8 um
-    // with the true geometry). A raised second snapshot removes it: the next test.
-    assert!(r.mean_accuracy_um < 45.0, "{r:?}");
+    // One flat snapshot cannot tell a tilt from a lateral lens offset, nor the lens height
+    // from the image scale: the instrument's tolerances settle them (without the priors the
+    // calibration took tilts for lens offsets of up to 1.4 mm here, and read the blocks 38 um
+    // off on average). Within 1.5 x what the true geometry gives, or 3 um.
+    assert!(
+        r.mean_accuracy_um < (1.5 * oracle).max(oracle + 3.0),
+        "{r:?}, oracle {oracle}"
+    );
     assert!(r.mean_precision_um < 74.3, "{r:?}");
+    // The report says so: the lens heights are the priors', the rotations the data's.
+    let report = cal.report.as_ref().unwrap();
+    for c in &report.cameras {
+        let source = |name: &str| c.parameters.iter().find(|p| p.name == name).unwrap().source;
+        assert_eq!(source("dz"), recon::calibrate::Source::Prior, "{c:?}");
+        assert_eq!(source("roll"), recon::calibrate::Source::Data, "{c:?}");
+        for p in &c.parameters {
+            if let Some(t) = p.tolerance {
+                assert!((p.value - p.nominal).abs() <= t * 1.0001, "{p:?}");
+            }
+        }
+    }
+    assert!(
+        report
+            .warnings
+            .iter()
+            .any(|w| w.starts_with("dz of 6 of 6 cameras")),
+        "{:?}",
+        report.warnings
+    );
+}
+
+/// A camera mounted outside the tolerances (tilted 0.4 deg where 0.15 is allowed) is named.
+#[test]
+fn a_camera_outside_its_tolerance_is_named() {
+    let mut target = capture_with("230fps", 1, 3, "calibration-target", 1, &|cams| {
+        cams[1].pose.pitch = 0.4f64.to_radians();
+    });
+    let images: Vec<Gray> = target.images.drain(..).flatten().collect();
+    let cal = recon::calibrate::calibrate(&target.instrument, &images, &Default::default());
+    let report = cal.report.unwrap();
+    eprintln!("{:?}", report.warnings);
+    assert!(
+        report
+            .warnings
+            .iter()
+            .any(|w| w.starts_with("camera (0, 1): pitch at its tolerance bound")),
+        "{:?}",
+        report.warnings
+    );
 }
 
 /// With a second snapshot of the target raised 3 mm (as on the paper's stage), calibration
@@ -142,7 +204,18 @@ fn raised_target_calibration_then_direct_heights_at_4x() {
         serde_json::to_string(&r).unwrap()
     );
     assert!(rms < 0.1, "{rms}");
-    // Measured 6.9 / 35.3 um (the true geometry gives 6.8 / 32.8; the flat target alone 37.9).
-    assert!(r.mean_accuracy_um < 15.0, "{r:?}");
+    let oracle = oracle_accuracy(&c);
+    eprintln!("oracle accuracy {oracle:.1} um");
+    assert!(
+        r.mean_accuracy_um < (1.5 * oracle).max(oracle + 3.0),
+        "{r:?}, oracle {oracle}"
+    );
+    // The raised snapshot measures what the flat one leaves to the priors: where each lens
+    // sits laterally.
+    let report = cal.report.as_ref().unwrap();
+    for c in &report.cameras {
+        let dx = c.parameters.iter().find(|p| p.name == "dx").unwrap();
+        assert_eq!(dx.source, recon::calibrate::Source::Data, "{c:?}");
+    }
     assert!(r.mean_precision_um < 74.3, "{r:?}");
 }

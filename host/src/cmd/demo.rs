@@ -60,6 +60,18 @@ pub struct Args {
     /// Training steps of the CNN.
     #[arg(long, default_value_t = 300)]
     steps: usize,
+    /// Calibrate from the one flat snapshot of the target only (no raised snapshot): what a
+    /// single flat target leaves undetermined then comes from the instrument's tolerances.
+    #[arg(long)]
+    flat_only: bool,
+    /// Also run the OpenCV peer (StereoSGBM, and with Lucas-Kanade refinement) on the last
+    /// gauge snapshot with the simulator's true geometry, evaluated the same way (needs
+    /// python3 with opencv-python-headless and numpy).
+    #[arg(long)]
+    peer: bool,
+    /// The peer script (default: the repository's `host/tests/python/peer_sgbm.py`).
+    #[arg(long, requires = "peer")]
+    peer_script: Option<std::path::PathBuf>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -80,6 +92,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         seed: args.seed,
         progress: !args.json && std::io::stderr().is_terminal(),
         reconstruct: !args.no_reconstruction,
+        flat_only: args.flat_only,
+        peer: args.peer.then(|| {
+            args.peer_script.clone().unwrap_or_else(|| {
+                std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/peer_sgbm.py")
+            })
+        }),
         method: match args.method.as_str() {
             "direct" => Method::Direct(Default::default()),
             "cnn" => {
@@ -125,11 +143,23 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     if let Some(rec) = &r.reconstruction {
         println!(
-            "  calibration           {} (stitching loss {:.2e} -> {:.2e})",
+            "  calibration           {} ({}, {:.1} s, stitching loss {:.2e} -> {:.2e})",
             rec.calibration.display(),
+            if args.flat_only {
+                "one flat snapshot"
+            } else {
+                "flat and raised snapshots"
+            },
+            rec.calibration_seconds,
             rec.calibration_loss.0,
             rec.calibration_loss.1
         );
+        if let Some(s) = &rec.calibration_summary {
+            println!("  calibration sources   {s}");
+        }
+        for w in &rec.calibration_warnings {
+            println!("  calibration warning   {w}");
+        }
         if let Some(t) = &rec.training {
             println!(
                 "  cnn training          {} steps in {:.1} s ({:.2} s per step)",
@@ -162,8 +192,50 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 g.mean_accuracy_um, g.mean_precision_um
             );
         }
+        if !rec.peers.is_empty() {
+            print_peers(rec);
+        }
     }
     Ok(())
+}
+
+/// The reconstruction and the OpenCV peer side by side on the last gauge snapshot.
+fn print_peers(rec: &host::sim_demo::DemoReconstruction) {
+    println!(
+        "  {:<26} {:>9} {:>10} {:>9} {:>8} {:>9} {:>8}",
+        "method (last snapshot)", "acc um", "prec um", "robust", "cover %", "s/frame", "MP/s"
+    );
+    let mp = |s: f64| {
+        rec.peers.first().map_or(f64::NAN, |p| {
+            p.megapixels_per_s * p.seconds_per_frame / s.max(1e-9)
+        })
+    };
+    let mut rows: Vec<(String, &recon::evaluate::GaugeReport, f64, f64)> = Vec::new();
+    if let Some(g) = &rec.gauge {
+        rows.push((
+            format!("mcam {} (calibrated)", rec.method),
+            g,
+            rec.seconds_per_frame,
+            mp(rec.seconds_per_frame),
+        ));
+    }
+    for p in &rec.peers {
+        rows.push((
+            format!("OpenCV {} (true geometry)", p.method),
+            &p.gauge,
+            p.seconds_per_frame,
+            p.megapixels_per_s,
+        ));
+    }
+    for (name, g, s, m) in rows {
+        println!(
+            "  {name:<26} {:>9.1} {:>10.1} {:>9.1} {:>8.1} {s:>9.2} {m:>8.3}",
+            g.mean_accuracy_um,
+            g.mean_precision_um,
+            g.mean_robust_precision_um,
+            g.coverage * 100.0
+        );
+    }
 }
 
 fn run_synthetic(args: &Args) -> anyhow::Result<()> {

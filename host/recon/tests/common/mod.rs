@@ -32,13 +32,33 @@ pub struct Capture {
 }
 
 pub fn capture(mode: &str, rows: usize, cols: usize, scene: &str, seed: u64) -> Capture {
+    capture_with(mode, rows, cols, scene, seed, &|_| {})
+}
+
+/// [`capture`] with the simulated cameras changed by `adjust` first (a fault injected).
+pub fn capture_with(
+    mode: &str,
+    rows: usize,
+    cols: usize,
+    scene: &str,
+    seed: u64,
+    adjust: &dyn Fn(&mut Vec<sensor_sim::optics::Camera>),
+) -> Capture {
     let scene = Scene::load(scene).unwrap();
-    let truth = Array::new(ArrayConfig {
+    let mut truth = Array::new(ArrayConfig {
         rows,
         cols,
         seed,
         ..ArrayConfig::default()
     });
+    adjust(&mut truth.cameras);
+    truth.cameras = truth
+        .cameras
+        .iter()
+        .map(|c| {
+            sensor_sim::optics::Camera::new(c.row, c.col, c.center, c.pose, c.k1, c.k2, c.gain)
+        })
+        .collect();
     let table = modes::preset(mode).unwrap();
     let get = |r: ccs::Register| table.iter().find(|(x, _)| *x == r).unwrap().1;
     let ds = match mode {
