@@ -6,13 +6,14 @@
 //! - [`clock`]: the CCS clock tree, exact rational pixel clock.
 //! - [`readout`] and [`timing`]: what a frame reads and how long it takes, limits clamped.
 //! - [`sensor`]: the CCI target and timing engine; [`replay`]: register sequences from files.
-//! - [`optics`]: the MCAM array geometry and lenses; [`scene`]: what it looks at, with ground
-//!   truth; [`pixels`]: the pixel pipeline; [`modes`]: the presets as register tables.
+//! - [`optics`]: the MCAM array geometry and lenses; [`lighting`]: each camera's epi-light and
+//!   the surfaces' view-dependent reflection; [`scene`]: what it looks at, with ground truth; [`pixels`]: the pixel pipeline; [`modes`]: the presets as register tables.
 //!
 //! Time is always passed in ([`time::SimTime`], picoseconds); there is no global clock.
 
 pub mod cci;
 pub mod clock;
+pub mod lighting;
 pub mod modes;
 pub mod optics;
 pub mod pixels;

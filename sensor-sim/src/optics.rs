@@ -1,7 +1,7 @@
 //! The MCAM array's geometry and optics: 9 x 6 cameras at 13.5 mm pitch, finite-conjugate
 //! lenses (f = 26.23 mm, M ~ 0.115, so one 1.1 um sensor pixel sees 9.6 um of the object), with
-//! seeded per-camera pose errors and radial distortion that stay fixed for a given seed, as a
-//! physical instrument's do.
+//! seeded per-camera pose errors, lens distortion, sensor tilt and lighting that stay fixed for a
+//! given seed, as a physical instrument's do.
 //!
 //! Coordinates: object space in millimetres, origin at the array's centre on the focal plane,
 //! `x` along the sensors' long axis (the 6-camera direction), `y` along their short axis (the
@@ -13,8 +13,41 @@
 //! `v = f (1 + M)`. A point at height `h` is imaged with magnification `v / (u - h)`, so two
 //! cameras `p` apart see it displaced by the paper's parallax `dx = h p M / (f (M + 1) - h M)`
 //! (object-plane units) without that formula being coded anywhere.
+//!
+//! # Two camera models
+//!
+//! Each [`Camera`] carries two layers of imperfection:
+//!
+//! - the **ideal model** (what the reconstruction's camera model mirrors exactly): the pose
+//!   ([`Pose`]: lateral, axial, roll, pitch, yaw) and radial distortion `k1`, `k2`.
+//!   [`Camera::object_to_pixel`] and [`Camera::pixel_to_object`] are this model, and only it
+//!   (they are [`Camera::object_to_pixel_with`] with [`Effects::NONE`]);
+//! - **what a real lens adds** ([`LensErrors`], seeded in [`Array::new`] from the array seed;
+//!   magnitudes at the [`ArrayConfig`] defaults, as the largest shift of the four array corners
+//!   of the median camera of the default array, `tests/realism.rs`):
+//!   - decentering (tangential, Brown-Conrady) distortion `p1`, `p2`, sigma 0.002: 1.8 array
+//!     pixels (up to 4 over the 54 cameras);
+//!   - a sixth-order radial term `k3` (`x_d = x (1 + k1 r^2 + k2 r^4 + k3 r^6)` on normalized
+//!     coordinates, where `r` reaches only 0.099 at the corners), sigma 400: 0.7 array pixels
+//!     (up to 2.6);
+//!   - a sensor tilted against the lens about its two axes, sigma 0.2 deg each (typically
+//!     0.1-0.3 deg): 0.9 array pixels (up to 2.6). The image point is where the ray through the
+//!     lens centre meets the tilted sensor plane: a keystone that a pose rotation reproduces
+//!     only together with a shift of the principal point, which a lateral offset imitates at
+//!     one height, not at two. The tilt also tilts the plane in focus, by 0.9 mm of height
+//!     across the sensor's width for the median camera ([`Camera::focus_height_with`]), small
+//!     against the 9.4 mm depth of field.
+//!
+//!   [`Camera::object_to_pixel_with`] and [`Camera::pixel_to_object_with`] apply the ones an
+//!   [`Effects`] selects: the exact true projection the renderer uses
+//!   ([`Effects::ALL`] unless a scene's `[optics]` section switches some off).
+//!
+//! The per-camera lighting (the LED panel's direction and unevenness at each camera's field)
+//! is in [`crate::lighting`].
 
 use ccs::limits::{PIXEL_ARRAY_HEIGHT, PIXEL_ARRAY_WIDTH};
+
+pub use crate::lighting::CameraLight;
 
 /// Effective focal length, mm.
 pub const FOCAL_MM: f64 = 26.23;
@@ -81,8 +114,88 @@ pub struct Camera {
     pub k2: f64,
     /// Relative sensitivity (photo-response), about 1.
     pub gain: f64,
+    /// The epi-illumination at this camera's field (direction, unevenness): on-axis and even
+    /// unless set (by [`Array::new`] or [`Camera::with_light`]).
+    pub light: CameraLight,
     /// World-from-camera rotation, row-major.
     rot: [[f64; 3]; 3],
+    /// What the real lens adds to the ideal model (none unless set).
+    lens: LensErrors,
+    /// The tilted sensor plane's axes in the camera frame (from `lens.sensor_tilt`).
+    tilt: SensorPlane,
+}
+
+/// What a real lens and sensor mounting add to the ideal model (pose, `k1`, `k2`), which the
+/// reconstruction's camera model does not represent. All zero is the ideal camera.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct LensErrors {
+    /// Decentering distortion (Brown-Conrady, OpenCV's `p1`): `dx = 2 p1 x y`,
+    /// `dy = p1 (r^2 + 2 y^2)` on normalized coordinates.
+    pub p1: f64,
+    /// Decentering distortion (OpenCV's `p2`): `dx = p2 (r^2 + 2 x^2)`, `dy = 2 p2 x y`.
+    pub p2: f64,
+    /// Sixth-order radial distortion (OpenCV's `k3`): the radial factor gains `k3 r^6`.
+    pub k3: f64,
+    /// Tilt of the sensor plane against the lens, radians: about the sensor's x axis (rows
+    /// tilt toward or away from the lens along y) and about its y axis.
+    pub sensor_tilt: [f64; 2],
+}
+
+/// Which of a camera's [`LensErrors`] a projection applies (the ideal model, pose and
+/// `k1`/`k2`, always applies).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Effects {
+    /// Decentering distortion `p1`, `p2`.
+    pub tangential: bool,
+    /// The sixth-order radial term `k3`.
+    pub radial_k3: bool,
+    /// The sensor's tilt against the lens (keystone and a tilted plane of focus).
+    pub sensor_tilt: bool,
+}
+
+impl Effects {
+    /// The ideal model only: what the reconstruction's camera model mirrors.
+    pub const NONE: Self = Self {
+        tangential: false,
+        radial_k3: false,
+        sensor_tilt: false,
+    };
+    /// Everything the camera has: the true projection.
+    pub const ALL: Self = Self {
+        tangential: true,
+        radial_k3: true,
+        sensor_tilt: true,
+    };
+}
+
+impl Default for Effects {
+    /// Everything on, as the instrument is.
+    fn default() -> Self {
+        Self::ALL
+    }
+}
+
+/// The tilted sensor plane: its in-plane axes and normal in the camera frame (image side,
+/// upright: the untilted sensor is the plane `z = v`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SensorPlane {
+    e1: [f64; 3],
+    e2: [f64; 3],
+    n: [f64; 3],
+}
+
+impl SensorPlane {
+    /// `Ry(b) Rx(a)` applied to the sensor's axes.
+    fn new([a, b]: [f64; 2]) -> Self {
+        let (sa, ca) = a.sin_cos();
+        let (sb, cb) = b.sin_cos();
+        // Columns of Ry(b) Rx(a).
+        Self {
+            e1: [cb, 0.0, -sb],
+            e2: [sb * sa, ca, cb * sa],
+            n: [sb * ca, -sa, cb * ca],
+        }
+    }
 }
 
 /// Seeded random numbers for the array (splitmix64: stable across versions and platforms).
@@ -146,8 +259,29 @@ impl Camera {
             k1,
             k2,
             gain,
+            light: CameraLight::default(),
             rot,
+            lens: LensErrors::default(),
+            tilt: SensorPlane::new([0.0, 0.0]),
         }
+    }
+
+    /// This camera with a real lens's errors (decentering, `k3`, sensor tilt).
+    pub fn with_lens(mut self, lens: LensErrors) -> Self {
+        self.lens = lens;
+        self.tilt = SensorPlane::new(lens.sensor_tilt);
+        self
+    }
+
+    /// This camera lit by `light`.
+    pub fn with_light(mut self, light: CameraLight) -> Self {
+        self.light = light;
+        self
+    }
+
+    /// The lens's errors beyond the ideal model.
+    pub fn lens(&self) -> &LensErrors {
+        &self.lens
     }
 
     /// The lens centre in object space.
@@ -163,19 +297,113 @@ impl Camera {
         1.0 + self.k1 * r2 + self.k2 * r2 * r2
     }
 
-    /// The object point on the surface `height(x, y)` that array pixel `(px, py)` (its centre at
-    /// `+0.5`) sees: returns `(x, y, h)`.
-    pub fn pixel_to_object(&self, px: f64, py: f64, height: &impl Fn(f64, f64) -> f64) -> [f64; 3] {
-        let v = image_distance();
-        let xd = (px - f64::from(PIXEL_ARRAY_WIDTH) / 2.0) * PIXEL_PITCH_MM / v;
-        let yd = (py - f64::from(PIXEL_ARRAY_HEIGHT) / 2.0) * PIXEL_PITCH_MM / v;
-        // Undistort: the ideal normalized point that the lens maps to (xd, yd).
-        let (mut xn, mut yn) = (xd, yd);
-        for _ in 0..4 {
-            let f = self.distort_factor(xn * xn + yn * yn);
-            xn = xd / f;
-            yn = yd / f;
+    /// The normalized image point `(x_d, y_d)` the lens bends the ideal point `(x, y)` to.
+    fn distort(&self, x: f64, y: f64, fx: &Effects) -> (f64, f64) {
+        let r2 = x * x + y * y;
+        let mut f = self.distort_factor(r2);
+        if fx.radial_k3 {
+            f += self.lens.k3 * r2 * r2 * r2;
         }
+        if fx.tangential {
+            let (p1, p2) = (self.lens.p1, self.lens.p2);
+            (
+                x * f + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+                y * f + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+            )
+        } else {
+            (x * f, y * f)
+        }
+    }
+
+    /// The ideal normalized point that the lens bends to `(xd, yd)` (fixed-point iteration).
+    fn undistort(&self, xd: f64, yd: f64, fx: &Effects) -> (f64, f64) {
+        let (mut xn, mut yn) = (xd, yd);
+        if !fx.tangential && !fx.radial_k3 {
+            for _ in 0..4 {
+                let f = self.distort_factor(xn * xn + yn * yn);
+                xn = xd / f;
+                yn = yd / f;
+            }
+            return (xn, yn);
+        }
+        for _ in 0..5 {
+            let (x, y) = self.distort(xn, yn, fx);
+            xn += xd - x;
+            yn += yd - y;
+        }
+        (xn, yn)
+    }
+
+    /// Sensor-plane coordinates (mm from the sensor's centre, along its rows and columns) of the
+    /// ray through the lens centre with normalized direction `(xd, yd)`.
+    fn ray_to_sensor(&self, xd: f64, yd: f64, fx: &Effects) -> (f64, f64) {
+        let v = image_distance();
+        if !fx.sensor_tilt {
+            return (xd * v, yd * v);
+        }
+        let SensorPlane { e1, e2, n } = self.tilt;
+        // The ray s (xd, yd, 1) meets the plane n . (X - (0, 0, v)) = 0.
+        let s = v * n[2] / (n[0] * xd + n[1] * yd + n[2]);
+        let d = [s * xd, s * yd, s - v];
+        (
+            e1[0] * d[0] + e1[1] * d[1] + e1[2] * d[2],
+            e2[0] * d[0] + e2[1] * d[1] + e2[2] * d[2],
+        )
+    }
+
+    /// The normalized direction of the ray from sensor point `(sx, sy)` through the lens centre.
+    fn sensor_to_ray(&self, sx: f64, sy: f64, fx: &Effects) -> (f64, f64) {
+        let v = image_distance();
+        if !fx.sensor_tilt {
+            return (sx / v, sy / v);
+        }
+        let SensorPlane { e1, e2, .. } = self.tilt;
+        let p = [
+            sx * e1[0] + sy * e2[0],
+            sx * e1[1] + sy * e2[1],
+            v + sx * e1[2] + sy * e2[2],
+        ];
+        (p[0] / p[2], p[1] / p[2])
+    }
+
+    /// Sensor-plane coordinates (mm) of array pixel coordinates.
+    fn pixel_to_sensor(px: f64, py: f64) -> (f64, f64) {
+        (
+            (px - f64::from(PIXEL_ARRAY_WIDTH) / 2.0) * PIXEL_PITCH_MM,
+            (py - f64::from(PIXEL_ARRAY_HEIGHT) / 2.0) * PIXEL_PITCH_MM,
+        )
+    }
+
+    /// The object point on the surface `height(x, y)` that array pixel `(px, py)` (its centre at
+    /// `+0.5`) sees, in the ideal model (pose, `k1`, `k2`: what the reconstruction mirrors):
+    /// returns `(x, y, h)`. [`Camera::pixel_to_object_with`] is the true projection.
+    pub fn pixel_to_object(&self, px: f64, py: f64, height: &impl Fn(f64, f64) -> f64) -> [f64; 3] {
+        self.pixel_to_object_with(px, py, height, &Effects::NONE)
+    }
+
+    /// The object point on the surface `height(x, y)` that array pixel `(px, py)` (its centre at
+    /// `+0.5`) sees, with the lens errors `fx` selects: returns `(x, y, h)`. With
+    /// [`Effects::ALL`] this is the exact true projection the renderer uses; the inverse of
+    /// [`Camera::object_to_pixel_with`] with the same `fx`.
+    pub fn pixel_to_object_with(
+        &self,
+        px: f64,
+        py: f64,
+        height: &impl Fn(f64, f64) -> f64,
+        fx: &Effects,
+    ) -> [f64; 3] {
+        let v = image_distance();
+        let (xd, yd) = if fx.sensor_tilt {
+            let (sx, sy) = Self::pixel_to_sensor(px, py);
+            self.sensor_to_ray(sx, sy, fx)
+        } else {
+            (
+                (px - f64::from(PIXEL_ARRAY_WIDTH) / 2.0) * PIXEL_PITCH_MM / v,
+                (py - f64::from(PIXEL_ARRAY_HEIGHT) / 2.0) * PIXEL_PITCH_MM / v,
+            )
+        };
+        // Undistort: the ideal normalized point that the lens maps to (xd, yd).
+        let (xn, yn) = self.undistort(xd, yd, fx);
         let r = &self.rot;
         let d = [
             r[0][0] * xn + r[0][1] * yn - r[0][2],
@@ -198,8 +426,17 @@ impl Camera {
         p
     }
 
-    /// Where the object point `(x, y, h)` is imaged, in array pixel coordinates.
+    /// Where the object point `(x, y, h)` is imaged, in array pixel coordinates, in the ideal
+    /// model (pose, `k1`, `k2`: what the reconstruction mirrors).
+    /// [`Camera::object_to_pixel_with`] is the true projection.
     pub fn object_to_pixel(&self, p: [f64; 3]) -> [f64; 2] {
+        self.object_to_pixel_with(p, &Effects::NONE)
+    }
+
+    /// Where the object point `(x, y, h)` is imaged, in array pixel coordinates, with the lens
+    /// errors `fx` selects. With [`Effects::ALL`] this is the exact true projection the
+    /// renderer uses.
+    pub fn object_to_pixel_with(&self, p: [f64; 3], fx: &Effects) -> [f64; 2] {
         let c = self.lens_position();
         let w = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
         let r = &self.rot;
@@ -210,12 +447,24 @@ impl Camera {
             r[0][2] * w[0] + r[1][2] * w[1] + r[2][2] * w[2],
         ];
         let (xn, yn) = (q[0] / -q[2], q[1] / -q[2]);
-        let f = self.distort_factor(xn * xn + yn * yn);
-        let v = image_distance();
+        let (xd, yd) = self.distort(xn, yn, fx);
+        let (sx, sy) = self.ray_to_sensor(xd, yd, fx);
         [
-            xn * f * v / PIXEL_PITCH_MM + f64::from(PIXEL_ARRAY_WIDTH) / 2.0,
-            yn * f * v / PIXEL_PITCH_MM + f64::from(PIXEL_ARRAY_HEIGHT) / 2.0,
+            sx / PIXEL_PITCH_MM + f64::from(PIXEL_ARRAY_WIDTH) / 2.0,
+            sy / PIXEL_PITCH_MM + f64::from(PIXEL_ARRAY_HEIGHT) / 2.0,
         ]
+    }
+
+    /// The height above the focal plane (mm) that is in focus at array pixel `(px, py)`: 0
+    /// unless the sensor is tilted (and `fx` applies the tilt), when the sensor point's distance
+    /// from the lens differs by `dv` and the lens equation moves focus by about `dv / M^2`.
+    pub fn focus_height_with(&self, px: f64, py: f64, fx: &Effects) -> f64 {
+        if !fx.sensor_tilt {
+            return 0.0;
+        }
+        let (sx, sy) = Self::pixel_to_sensor(px, py);
+        let vz = image_distance() + sx * self.tilt.e1[2] + sy * self.tilt.e2[2];
+        object_distance() - 1.0 / (1.0 / FOCAL_MM - 1.0 / vz)
     }
 
     /// Relative illumination at array pixel `(px, py)`: cos^4-like vignetting of the lens.
@@ -249,6 +498,21 @@ pub struct ArrayConfig {
     pub tilt_sigma: f64,
     /// Standard deviation of the radial distortion k1.
     pub k1_sigma: f64,
+    /// Standard deviation of the decentering distortion `p1`, `p2` (0.002: the median camera's
+    /// worst array corner moves 1.8 pixels).
+    pub tangential_sigma: f64,
+    /// Standard deviation of the sixth-order radial term `k3` (400: the median camera's worst
+    /// corner moves 0.7 array pixels; normalized radii reach only 0.099).
+    pub k3_sigma: f64,
+    /// Standard deviation of the sensor's tilt against the lens about each axis, radians
+    /// (0.0035, 0.2 deg: the median camera's worst corner moves 0.9 array pixels).
+    pub sensor_tilt_sigma: f64,
+    /// Range of the epi-illumination's angle off the optical axis at each camera's field,
+    /// degrees (uniform, a random azimuth; 3..15 deg).
+    pub light_off_axis_deg: [f64; 2],
+    /// Range of each camera's illumination unevenness: the depth of its hotspot's falloff
+    /// (uniform; 0.06..0.16, which is 5-15 % across a 1x field).
+    pub unevenness: [f64; 2],
     /// If set, horizontally adjacent cameras are offset by exactly this many sensor rows
     /// vertically, alternating up and down (the paper's worst case is 100 at 1x).
     pub worst_case_misalignment_rows: Option<f64>,
@@ -265,6 +529,11 @@ impl Default for ArrayConfig {
             roll_sigma: 0.004,
             tilt_sigma: 0.002,
             k1_sigma: 0.3,
+            tangential_sigma: 0.002,
+            k3_sigma: 400.0,
+            sensor_tilt_sigma: 0.2f64.to_radians(),
+            light_off_axis_deg: [3.0, 15.0],
+            unevenness: [0.06, 0.16],
             worst_case_misalignment_rows: None,
         }
     }
@@ -293,9 +562,12 @@ pub struct Array {
 }
 
 impl Array {
-    /// Build the array; the same config (seed) always gives the same cameras.
+    /// Build the array; the same config (seed) always gives the same cameras. The lens errors
+    /// and lighting come from a second stream of the seed, so the poses, `k1`, `k2` and gains
+    /// are those of the ideal model's array of the same seed.
     pub fn new(config: ArrayConfig) -> Self {
         let mut rng = Rng::new(config.seed);
+        let mut real = Rng::new(mix(config.seed ^ 0x5EA1_1E25_0F1C_5000));
         let mut cameras = Vec::with_capacity(config.rows * config.cols);
         for row in 0..config.rows {
             for col in 0..config.cols {
@@ -325,7 +597,22 @@ impl Array {
                         ..pose
                     };
                 }
-                cameras.push(Camera::new(row, col, center, pose, k1, k2, gain));
+                let lens = LensErrors {
+                    p1: real.normal() * config.tangential_sigma,
+                    p2: real.normal() * config.tangential_sigma,
+                    k3: real.normal() * config.k3_sigma,
+                    sensor_tilt: [
+                        real.normal() * config.sensor_tilt_sigma,
+                        real.normal() * config.sensor_tilt_sigma,
+                    ],
+                };
+                let light =
+                    CameraLight::seeded(&mut real, config.light_off_axis_deg, config.unevenness);
+                cameras.push(
+                    Camera::new(row, col, center, pose, k1, k2, gain)
+                        .with_lens(lens)
+                        .with_light(light),
+                );
             }
         }
         Self { config, cameras }

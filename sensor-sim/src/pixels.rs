@@ -3,9 +3,14 @@
 //!
 //! For output pixel `(col, row)` of a frame: the array pixel block it reads (binning and
 //! skipping from the frame's [`Readout`](crate::readout::Readout)) is projected through the
-//! camera onto the scene's surface at the time of the row's exposure (its middle: each row at
-//! its own time, so moving animals show real rolling-shutter skew); the scene's light is blurred
-//! by the lens PSF at that height (depth of field) and the pixel footprint; vignetting, the
+//! camera's true projection ([`Camera::pixel_to_object_with`], with the lens errors the scene's
+//! `[optics]` switches on) onto the scene's surface at the time of the row's exposure (its
+//! middle: each row at its own time, so moving animals show real rolling-shutter skew); the
+//! scene's light toward this camera ([`Scene::radiance_seen_by`]: its own light direction,
+//! unevenness and specular reflection toward its lens) is blurred by the lens PSF at that
+//! height's distance from the plane in focus (depth of field, [`blur_sigma_mm`]; the plane is
+//! tilted with a tilted sensor; `defocus = false` keeps everything at the in-focus PSF) and by
+//! the pixel footprint; vignetting, the
 //! camera's sensitivity and the Bayer filter (RGGB on even array rows and columns) select and
 //! scale it; it becomes electrons in proportion to the integration time (binned pixels sum
 //! their charge, so their shot noise is that of the sum), gets photon shot noise and read noise,
@@ -15,7 +20,7 @@
 //! Noise is a hash of (seed, camera, frame, row, column): deterministic, independent per pixel,
 //! and the same whatever order rows are rendered in.
 
-use crate::optics::{Camera, PIXEL_PITCH_MM, Rng, blur_sigma_mm, mix};
+use crate::optics::{Camera, PIXEL_PITCH_MM, PSF_SIGMA_MM, Rng, blur_sigma_mm, mix};
 use crate::scene::Scene;
 use crate::sensor::{Frame, RowTiming};
 
@@ -86,6 +91,8 @@ impl Renderer<'_> {
         let gain = analogue_gain(frame.timing.analogue_gain);
         let dn_per_e = (1023.0 - self.model.dark_offset_dn) / self.model.full_well_e;
         let height = |x: f64, y: f64| self.scene.height(x, y, t);
+        let fx = self.scene.optics.effects();
+        let defocus = self.scene.optics.defocus;
         // Binning and skipping keep the Bayer order: the colour of an output pixel is set by its
         // block index (array position / (bin x skip)), so the output is RGGB on its own grid.
         let array_row_parity = (row.array_row / u32::from((ro.bin_y * ro.skip_y).max(1))) % 2;
@@ -96,9 +103,16 @@ impl Renderer<'_> {
         for (col, slot) in out[..width].iter_mut().enumerate() {
             let col = col as u16;
             let px = f64::from(ro.array_col(col)) + step_x / 2.0;
-            let p = self.camera.pixel_to_object(px, py, &height);
-            let sigma = (blur_sigma_mm(p[2]).powi(2) + footprint_mm.powi(2) / 12.0).sqrt();
-            let rgb = self.scene.radiance(p[0], p[1], p[2], t, sigma);
+            let p = self.camera.pixel_to_object_with(px, py, &height, &fx);
+            let lens_blur = if defocus {
+                blur_sigma_mm(p[2] - self.camera.focus_height_with(px, py, &fx))
+            } else {
+                PSF_SIGMA_MM
+            };
+            let sigma = (lens_blur.powi(2) + footprint_mm.powi(2) / 12.0).sqrt();
+            let rgb = self
+                .scene
+                .radiance_seen_by(p[0], p[1], p[2], t, sigma, self.camera);
             // Bayer RGGB on the (binned) output grid.
             let parity_x = (ro.array_col(col) / u32::from((ro.bin_x * ro.skip_x).max(1))) % 2;
             let channel = match (array_row_parity, parity_x) {

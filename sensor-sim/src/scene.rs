@@ -15,6 +15,19 @@
 //! mode = "reflection"           # or "transmission" (light from below, organisms dark)
 //! level = 1.0                   # 1.0: brightness 0.5 fills half the well at 20 ms
 //! falloff = 0.15                # illumination drop at 60 mm from the centre (uneven lighting)
+//! # Reflection only (see `lighting`); each camera's values are the instrument's, seeded with
+//! # the array (optics::ArrayConfig), these switches say whether the renderer applies them:
+//! per_camera_direction = true   # each camera's field lit from 3..15 deg off-axis
+//! per_camera_unevenness = true  # a per-camera hotspot: 5-15 % across a field, not quadratic
+//! specular = true               # Blinn-Phong lobe toward the viewing camera: gauge-block
+//! #                               tops 0.3 (exponent 60), insects 0.12 (25), paper target none
+//! specular_scale = 1.0          # multiplies every material's lobe, 0..4
+//!
+//! [optics]                      # the real lens beyond the ideal model (optics::LensErrors)
+//! tangential_distortion = true  # decentering p1, p2: ~1.8 array px at the worst corner
+//! radial_k3 = true              # sixth-order radial k3: ~0.7 array px at the worst corner
+//! sensor_tilt = true            # sensor tilted ~0.2 deg: ~0.9 px keystone, focus tilts ~0.9 mm
+//! defocus = true                # blur growing away from focus (DOF 9.4 mm); off: in focus
 //!
 //! [[blocks]]                    # gauge blocks: raised rectangles, patterned on top, 25 % brighter
 //! center_mm = [-20.0, 0.0]
@@ -37,13 +50,16 @@
 //! rise_mm_s = 0.5               # zebrafish rise toward the surface (to depth - thickness)
 //! ```
 //!
-//! Everything has a default except `name`; unknown keys are errors. Ground truth: [`Scene::height`]
+//! Everything has a default except `name`; unknown keys are errors. Every effect above is on
+//! unless switched off; with all of `[optics]` but `defocus` and the three lighting switches
+//! off, a scene renders exactly as the ideal model (pose, `k1`, `k2`, Lambertian) does. Ground truth: [`Scene::height`]
 //! (top surface height at a point and time, mm), [`Scene::organisms_at`] (each organism's position,
 //! heading and height over time), [`Scene::height_map`] (a sampled grid).
 
 use serde::Deserialize;
 
-use crate::optics::mix;
+use crate::lighting::{COMMON_LIGHT, Material, blinn_phong};
+use crate::optics::{Camera, Effects, mix};
 
 /// The built-in scenes, by name.
 pub const PRESETS: &[(&str, &str)] = &[
@@ -148,6 +164,16 @@ pub struct Illumination {
     pub level: f64,
     /// Fractional drop at 60 mm from the centre.
     pub falloff: f64,
+    /// Light each camera's field from its own direction (reflection only); off, every camera's
+    /// specular lobe sees one common light ([`crate::lighting::COMMON_LIGHT`]) and flat
+    /// surfaces are shaded as under the on-axis light.
+    pub per_camera_direction: bool,
+    /// Each camera's own uneven illumination (reflection only).
+    pub per_camera_unevenness: bool,
+    /// View-dependent specular reflection (reflection only).
+    pub specular: bool,
+    /// Factor on every material's specular lobe, 0..4.
+    pub specular_scale: f64,
 }
 
 impl Default for Illumination {
@@ -156,8 +182,60 @@ impl Default for Illumination {
             mode: LightMode::Reflection,
             level: 1.0,
             falloff: 0.15,
+            per_camera_direction: true,
+            per_camera_unevenness: true,
+            specular: true,
+            specular_scale: 1.0,
         }
     }
+}
+
+/// Which of the real lens's effects the renderer applies (the cameras' values are the
+/// instrument's, [`crate::optics::LensErrors`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Optics {
+    /// Decentering distortion `p1`, `p2`.
+    pub tangential_distortion: bool,
+    /// The sixth-order radial term `k3`.
+    pub radial_k3: bool,
+    /// The sensor's tilt against the lens (keystone; focus varies across the field).
+    pub sensor_tilt: bool,
+    /// Blur growing away from the plane of focus ([`crate::optics::blur_sigma_mm`], the paper's
+    /// 9.4 mm depth of field); off, everything is as sharp as the focal plane.
+    pub defocus: bool,
+}
+
+impl Default for Optics {
+    fn default() -> Self {
+        Self {
+            tangential_distortion: true,
+            radial_k3: true,
+            sensor_tilt: true,
+            defocus: true,
+        }
+    }
+}
+
+impl Optics {
+    /// The projection effects these switches select.
+    pub fn effects(&self) -> Effects {
+        Effects {
+            tangential: self.tangential_distortion,
+            radial_k3: self.radial_k3,
+            sensor_tilt: self.sensor_tilt,
+        }
+    }
+}
+
+/// What a point of the scene is, before the light and the camera: its colour (reflectance or
+/// transmittance), the illumination there, the surface's slope and its material.
+#[derive(Debug, Clone, Copy)]
+struct Shade {
+    albedo: [f64; 3],
+    light: f64,
+    slope: [f64; 2],
+    material: Material,
 }
 
 /// A gauge block.
@@ -253,6 +331,9 @@ pub struct Scene {
     /// Lighting.
     #[serde(default)]
     pub illumination: Illumination,
+    /// The real lens's effects.
+    #[serde(default)]
+    pub optics: Optics,
     /// Gauge blocks.
     #[serde(default)]
     pub blocks: Vec<Block>,
@@ -316,6 +397,12 @@ impl Scene {
             return bad(format!(
                 "illumination.level must be >= 0, got {}",
                 self.illumination.level
+            ));
+        }
+        if !(0.0..=4.0).contains(&self.illumination.specular_scale) {
+            return bad(format!(
+                "illumination.specular_scale must be within 0..4, got {}",
+                self.illumination.specular_scale
             ));
         }
         for (i, b) in self.blocks.iter().enumerate() {
@@ -394,8 +481,70 @@ impl Scene {
     }
 
     /// Light reaching the sensor from object point `(x, y)` at height `h` and time `t`, RGB
-    /// in units of the illumination (0..~1), seen through a blur of `sigma_mm`.
+    /// in units of the illumination (0..~1), seen through a blur of `sigma_mm`: the Lambertian
+    /// value under on-axis, even light, the same for every camera (the ideal model's scene).
+    /// The renderer uses [`Scene::radiance_seen_by`].
     pub fn radiance(&self, x: f64, y: f64, h: f64, t: f64, sigma_mm: f64) -> [f64; 3] {
+        let s = self.shade(x, y, h, t, sigma_mm);
+        s.albedo.map(|c| c * s.light)
+    }
+
+    /// Light reaching `camera` from object point `(x, y)` at height `h` and time `t`, RGB in
+    /// units of the illumination, seen through a blur of `sigma_mm`: in reflection, with the
+    /// camera's own light direction and unevenness and the specular lobe toward its lens, as
+    /// `[illumination]` switches them ([`crate::lighting`]); with all three off, or in
+    /// transmission, [`Scene::radiance`].
+    pub fn radiance_seen_by(
+        &self,
+        x: f64,
+        y: f64,
+        h: f64,
+        t: f64,
+        sigma_mm: f64,
+        camera: &Camera,
+    ) -> [f64; 3] {
+        let s = self.shade(x, y, h, t, sigma_mm);
+        let ill = &self.illumination;
+        if ill.mode == LightMode::Transmission
+            || !(ill.per_camera_direction || ill.per_camera_unevenness || ill.specular)
+        {
+            return s.albedo.map(|c| c * s.light);
+        }
+        let (l, diffuse) = if ill.per_camera_direction {
+            let l = camera.light.direction;
+            // Lambertian shading relative to the on-axis light the colours are given for.
+            (l, (l[2] - s.slope[0] * l[0] - s.slope[1] * l[1]).max(0.0))
+        } else {
+            (COMMON_LIGHT, 1.0)
+        };
+        let uneven = if ill.per_camera_unevenness {
+            camera.light.unevenness_at(camera.center, x, y)
+        } else {
+            1.0
+        };
+        let spec = if ill.specular && s.material.specular > 0.0 {
+            let c = camera.lens_position();
+            let v = [c[0] - x, c[1] - y, c[2] - h];
+            let nv = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            let n = [-s.slope[0], -s.slope[1], 1.0];
+            let nn = (n[0] * n[0] + n[1] * n[1] + 1.0).sqrt();
+            ill.specular_scale
+                * s.material.specular
+                * blinn_phong(
+                    n.map(|a| a / nn),
+                    l,
+                    v.map(|a| a / nv),
+                    s.material.shininess,
+                )
+        } else {
+            0.0
+        };
+        let light = s.light * uneven;
+        s.albedo.map(|a| (a * diffuse + spec) * light)
+    }
+
+    /// The point's colour, illumination, slope and material.
+    fn shade(&self, x: f64, y: f64, h: f64, t: f64, sigma_mm: f64) -> Shade {
         let ill = &self.illumination;
         let r2 = (x * x + y * y) / (60.0 * 60.0);
         let light = ill.level * (1.0 - ill.falloff * r2).max(0.0);
@@ -407,11 +556,17 @@ impl Scene {
         } else {
             (self.seed, 1.0)
         };
+        let mut material = if on_block {
+            Material::MACHINED_METAL
+        } else {
+            Material::PAPER
+        };
+        let mut slope = [0.0; 2];
         let base = (self.pattern(x, y, sigma_mm, seed) * lift).min(1.0);
         let mut rgb = [base * 1.02, base, base * 0.96];
         for o in &self.organisms {
             let st = organism_state(o, self.water.as_ref(), t);
-            if let Some((_, local)) = body_at(o, &st, x, y) {
+            if let Some((top, local)) = body_at(o, &st, x, y) {
                 let body = organism_colour(
                     o.kind,
                     ill.mode,
@@ -427,9 +582,29 @@ impl Scene {
                         LightMode::Reflection => rgb[c] * (1.0 - w) + w * body[c],
                     };
                 }
+                if ill.mode == LightMode::Reflection && w > 0.0 {
+                    let g = body_slope(o, &st, x, y, top);
+                    slope = [
+                        slope[0] * (1.0 - w) + w * g[0],
+                        slope[1] * (1.0 - w) + w * g[1],
+                    ];
+                    material = Material {
+                        specular: material.specular * (1.0 - w) + w * Material::CUTICLE.specular,
+                        shininess: if w > 0.5 {
+                            Material::CUTICLE.shininess
+                        } else {
+                            material.shininess
+                        },
+                    };
+                }
             }
         }
-        rgb.map(|c| c * light)
+        Shade {
+            albedo: rgb,
+            light,
+            slope,
+            material,
+        }
     }
 
     /// The target pattern, blurred by `sigma_mm` (each octave attenuated by the Gaussian's
@@ -533,6 +708,24 @@ fn body_at(o: &Organism, st: &OrganismState, x: f64, y: f64) -> Option<(f64, (f6
             * (0.5 + 0.5 * (1.0 - rho * rho).max(0.0).sqrt())
             * half_width.clamp(0.3, 1.0);
     Some((top, (along, across, rho)))
+}
+
+/// The slope `(dh/dx, dh/dy)` of an organism's top at `(x, y)` (where its top is `top`), by
+/// differences over 10 um (one-sided at the outline), limited to 60 deg.
+fn body_slope(o: &Organism, st: &OrganismState, x: f64, y: f64, top: f64) -> [f64; 2] {
+    const E: f64 = 0.01;
+    let at = |x: f64, y: f64| body_at(o, st, x, y).map(|(t, _)| t);
+    let diff = |plus: Option<f64>, minus: Option<f64>| match (plus, minus) {
+        (Some(p), Some(m)) => (p - m) / (2.0 * E),
+        (Some(p), None) => (p - top) / E,
+        (None, Some(m)) => (top - m) / E,
+        (None, None) => 0.0,
+    };
+    let limit = 60f64.to_radians().tan();
+    [
+        diff(at(x + E, y), at(x - E, y)).clamp(-limit, limit),
+        diff(at(x, y + E), at(x, y - E)).clamp(-limit, limit),
+    ]
 }
 
 /// Body colour (reflectance, or transmittance in transmission mode).

@@ -19,6 +19,11 @@ fn ideal_camera() -> Camera {
         roll_sigma: 0.0,
         tilt_sigma: 0.0,
         k1_sigma: 0.0,
+        tangential_sigma: 0.0,
+        k3_sigma: 0.0,
+        sensor_tilt_sigma: 0.0,
+        light_off_axis_deg: [0.0, 0.0],
+        unevenness: [0.0, 0.0],
         ..ArrayConfig::default()
     };
     let mut cam = Array::new(cfg).cameras.remove(0);
