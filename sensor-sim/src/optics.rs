@@ -40,7 +40,20 @@
 //!
 //!   [`Camera::object_to_pixel_with`] and [`Camera::pixel_to_object_with`] apply the ones an
 //!   [`Effects`] selects: the exact true projection the renderer uses
-//!   ([`Effects::ALL`] unless a scene's `[optics]` section switches some off).
+//!   ([`Effects::ALL`] unless a scene's `[optics]` section switches some off). The order is
+//!   pose, then distortion (`k1`, `k2`, `k3`, `p1`, `p2` on the normalized point, exactly
+//!   OpenCV's five-coefficient model with `fx = fy = v / pitch` and the principal point at
+//!   the array's centre, `(2104, 1560)` here where pixel centres are at `+0.5`, so
+//!   `(2103.5, 1559.5)` in OpenCV's convention), then the tilted sensor (not OpenCV's `tauX`/`tauY`
+//!   parametrisation: give a peer the true geometry as remap tables built from these).
+//!
+//!   What the reconstruction's model leaves of each when it fits one camera at heights 0 and
+//!   1.5 mm over the 1x crop (`host/recon/tests/realism.rs`): decentering 0.29 px RMS, `k3`
+//!   (2 sigma) 0.005 px (a `r^7` term is nearly `r`, `r^3`, `r^5`), sensor tilt 0.17 px.
+//!
+//! Defocus: [`blur_sigma_mm`] grows the in-focus PSF as `sqrt(1 + (h / z_R)^2)` with
+//! `2 z_R` the paper's 9.4 mm depth of field (the blur is `sqrt 2` larger at +-4.7 mm); a
+//! scene's `[optics] defocus = false` keeps every height at the in-focus PSF.
 //!
 //! The per-camera lighting (the LED panel's direction and unevenness at each camera's field)
 //! is in [`crate::lighting`].
@@ -232,7 +245,9 @@ pub fn mix(mut z: u64) -> u64 {
 }
 
 impl Camera {
-    /// A camera at a nominal position with a pose error and distortion.
+    /// A camera at a nominal position with a pose error and radial distortion: the ideal model,
+    /// with no [`LensErrors`] and even on-axis light (add them with [`Camera::with_lens`] and
+    /// [`Camera::with_light`]).
     pub fn new(
         row: usize,
         col: usize,
