@@ -96,7 +96,9 @@ enum Source {
 const MAX_SNAPSHOT_BYTES: u64 = 1 << 34;
 
 impl Source {
-    fn open(path: &Path, variable: &str) -> Result<(Self, Vec<u64>, String), ImportError> {
+    /// Open the recording: the source, its array's shape, its format's name, and the
+    /// attributes the array (and, in netCDF, the file) carries.
+    fn open(path: &Path, variable: &str) -> Result<Opened, ImportError> {
         let err = |m: String| ImportError::Source {
             path: path.to_path_buf(),
             message: m,
@@ -136,7 +138,8 @@ impl Source {
                 )));
             }
             let shape = array.shape().to_vec();
-            return Ok((Self::Zarr(Box::new(array)), shape, "zarr".into()));
+            let attrs = array.attributes().clone();
+            return Ok((Self::Zarr(Box::new(array)), shape, "zarr".into(), attrs));
         }
         let file = netcdf_reader::NcFile::open(path).map_err(|e| {
             err(format!(
@@ -178,10 +181,28 @@ impl Source {
             )));
         }
         let shape = var.shape();
+        // The variable's own attributes, then the file's where the variable says nothing.
+        let mut attrs = Map::new();
+        let globals = file
+            .global_attributes()
+            .map(<[_]>::to_vec)
+            .unwrap_or_default();
+        for a in var.attributes().iter().chain(&globals) {
+            let value = match a.value.as_string() {
+                Some(s) => json!(s),
+                None => match a.value.as_f64_vec() {
+                    Some(v) if v.len() == 1 => json!(v[0]),
+                    Some(v) => json!(v),
+                    None => continue,
+                },
+            };
+            attrs.entry(a.name.clone()).or_insert(value);
+        }
         Ok((
             Self::NetCdf(Box::new(file), variable.to_string(), signed_storage),
             shape,
             format.into(),
+            attrs,
         ))
     }
 
@@ -226,14 +247,85 @@ impl Source {
     }
 }
 
+/// What [`Source::open`] gives.
+type Opened = (Source, Vec<u64>, String, Map<String, Value>);
+
+/// Where the recording describes itself (`bayer_pattern`, `binning`, `crop` as `[x, y, width,
+/// height]` or `crop_origin` as `[x, y]`, on the array or the file), the instrument file must
+/// agree: the recording's own word wins, and a contradiction names both values.
+fn check_recorded(
+    recorded: &Map<String, Value>,
+    description: &crate::instrument_file::InstrumentDescription,
+) -> Result<(), String> {
+    let ins = &description.instrument;
+    if let Some(b) = recorded.get("bayer_pattern") {
+        let name = b.as_str().unwrap_or_default().trim().to_ascii_uppercase();
+        match recon::image::BayerPattern::from_name(&name) {
+            Some(p) if p == description.bayer => {}
+            Some(_) => {
+                return Err(format!(
+                    "the recording's bayer_pattern is {name}, the instrument file's (moved by \
+                     its crop origin) {}",
+                    description.bayer.name()
+                ));
+            }
+            None => {
+                return Err(format!(
+                    "the recording's bayer_pattern {b} is not a pattern"
+                ));
+            }
+        }
+    }
+    if let Some(b) = recorded.get("binning") {
+        if b.as_f64() != Some(f64::from(ins.downsample)) {
+            return Err(format!(
+                "the recording's binning is {b}, the instrument file's {}",
+                ins.downsample
+            ));
+        }
+    }
+    let numbers =
+        |v: &Value| -> Option<Vec<f64>> { v.as_array()?.iter().map(Value::as_f64).collect() };
+    let origin = recorded
+        .get("crop")
+        .or_else(|| recorded.get("crop_origin"))
+        .map(|v| (v, numbers(v)));
+    if let Some((v, n)) = origin {
+        let (x, y) = ins.crop_origin;
+        let expect = [f64::from(x), f64::from(y)];
+        let size = [
+            f64::from(ins.frame.0 * ins.downsample),
+            f64::from(ins.frame.1 * ins.downsample),
+        ];
+        let agrees = match n.as_deref() {
+            Some([a, b]) => [*a, *b] == expect,
+            Some([a, b, w, h]) => [*a, *b] == expect && [*w, *h] == size,
+            _ => {
+                return Err(format!(
+                    "the recording's crop {v} is not [x, y, width, height]"
+                ));
+            }
+        };
+        if !agrees {
+            return Err(format!(
+                "the recording's crop is {v}, the instrument file's x = {x}, y = {y}, width = \
+                 {}, height = {}",
+                size[0], size[1]
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Import the recording `config` names.
 pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
     let path = &config.source;
-    let (source, shape, format) = Source::open(path, &config.variable)?;
+    let (source, shape, format, recorded) = Source::open(path, &config.variable)?;
     let mismatch = |m: String| ImportError::Mismatch {
         path: path.clone(),
         message: m,
     };
+    check_recorded(&recorded, &config.instrument).map_err(mismatch)?;
     let [frames, rows, cols, h, w] = shape[..] else {
         return Err(ImportError::Source {
             path: path.clone(),

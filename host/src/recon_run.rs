@@ -588,6 +588,8 @@ fn truth_cameras(run: &RunReader, ins: recon::Instrument) -> Option<Vec<recon::C
                     yaw: f(pose, "yaw")?,
                     k1: f(c, "k1")?,
                     k2: f(c, "k2")?,
+                    p1: 0.0,
+                    p2: 0.0,
                     scale: 0.0,
                     photometric: [0.0; 6],
                 },

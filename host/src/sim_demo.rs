@@ -385,8 +385,15 @@ fn run_peer(
             image,
         })
         .collect();
+    // The simulator's true projection: every lens error the scene switches on.
+    let effects = sensor_sim::scene::Scene::load(&config.scene)
+        .map(|s| s.optics.effects())
+        .unwrap_or_default();
     let project = |i: usize, x: f64, y: f64| {
-        let [px, py] = truth.cameras.get(i)?.object_to_pixel([x, y, 0.0]);
+        let [px, py] = truth
+            .cameras
+            .get(i)?
+            .object_to_pixel_with([x, y, 0.0], &effects);
         Some(ins.frame_coords(px, py))
     };
     let peer_dir = dir.join("peer");

@@ -294,6 +294,20 @@ fn bad_recordings_and_instrument_files_get_one_line_errors() {
     );
     import(&nc, &ins, &["--frames", "x..2"], &["`x`"]);
     import(&o("missing.nc"), &ins, &[], &["missing.nc", "xarray"]);
+    // The recording's own attributes (bayer_pattern, binning, crop) win over a contradicting
+    // instrument file, and both values are named.
+    import(
+        &nc,
+        &write("rggb.toml", "bayer = \"GBRG\"", "bayer = \"RGGB\""),
+        &[],
+        &["bayer_pattern is GBRG", "RGGB"],
+    );
+    import(
+        &nc,
+        &write("crop.toml", "x = 1080,", "x = 1082,"),
+        &[],
+        &["the recording's crop is [1080,792,2048,1536]", "x = 1082"],
+    );
     import(&nc, &o("missing.toml"), &[], &["missing.toml"]);
     import(
         &nc,

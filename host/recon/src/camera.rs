@@ -6,7 +6,8 @@
 //! object_distance + dz)`; its orientation is `R = Rz(roll) Ry(pitch) Rx(yaw)`; a pixel's
 //! normalized image coordinate `(x_d, y_d)` is `(array px - W/2) * pitch / v` with `v` the image
 //! distance (nominal, times `1 + scale`: the lens's focus); distortion maps ideal `r` to
-//! `r (1 + k1 r^2 + k2 r^4)`. Images are upright: pixel
+//! `r (1 + k1 r^2 + k2 r^4)` plus the decentering terms `p1`, `p2` (Brown-Conrady, as OpenCV
+//! writes them). Images are upright: pixel
 //! coordinates grow with object `x` and `y`.
 //!
 //! Orthorectification (the paper's Eq. 2): a point at height `h` seen by a pixel whose ray meets
@@ -37,6 +38,12 @@ pub struct CameraParams {
     pub k1: f64,
     /// Radial distortion, 4th order.
     pub k2: f64,
+    /// Decentering distortion (OpenCV's `p1`): `x += 2 p1 x y`, `y += p1 (r^2 + 2 y^2)`.
+    #[serde(default)]
+    pub p1: f64,
+    /// Decentering distortion (OpenCV's `p2`): `x += p2 (r^2 + 2 x^2)`, `y += 2 p2 x y`.
+    #[serde(default)]
+    pub p2: f64,
     /// Relative error of the lens-to-sensor distance (the lens's focus): the image distance is
     /// `v (1 + scale)`, which scales the image about the principal point.
     #[serde(default)]
@@ -98,8 +105,16 @@ impl Camera {
         [self.lens[0], self.lens[1]]
     }
 
-    fn distort(&self, r2: f64) -> f64 {
-        1.0 + self.params.k1 * r2 + self.params.k2 * r2 * r2
+    /// The distorted normalized image point of the ideal one `(x, y)`: radial `k1`, `k2` and
+    /// decentering `p1`, `p2` (Brown-Conrady, OpenCV's convention).
+    fn distort(&self, x: f64, y: f64) -> (f64, f64) {
+        let p = &self.params;
+        let r2 = x * x + y * y;
+        let f = 1.0 + p.k1 * r2 + p.k2 * r2 * r2;
+        (
+            x * f + 2.0 * p.p1 * x * y + p.p2 * (r2 + 2.0 * x * x),
+            y * f + p.p1 * (r2 + 2.0 * y * y) + 2.0 * p.p2 * x * y,
+        )
     }
 
     /// Output-frame coordinates `(u, v)` where object point `(x, y, h)` is imaged.
@@ -111,12 +126,11 @@ impl Camera {
             r[0][1] * w[0] + r[1][1] * w[1] + r[2][1] * w[2],
             r[0][2] * w[0] + r[1][2] * w[1] + r[2][2] * w[2],
         ];
-        let (xn, yn) = (q[0] / -q[2], q[1] / -q[2]);
-        let f = self.distort(xn * xn + yn * yn);
+        let (xd, yd) = self.distort(q[0] / -q[2], q[1] / -q[2]);
         let ins = &self.instrument;
         let k = ins.image_distance() * (1.0 + self.params.scale) / ins.pixel_pitch_mm;
-        let px = xn * f * k + f64::from(ins.array.0) / 2.0;
-        let py = yn * f * k + f64::from(ins.array.1) / 2.0;
+        let px = xd * k + f64::from(ins.array.0) / 2.0;
+        let py = yd * k + f64::from(ins.array.1) / 2.0;
         ins.frame_coords(px, py)
     }
 
@@ -127,11 +141,12 @@ impl Camera {
         let k = ins.pixel_pitch_mm / (ins.image_distance() * (1.0 + self.params.scale));
         let xd = (px - f64::from(ins.array.0) / 2.0) * k;
         let yd = (py - f64::from(ins.array.1) / 2.0) * k;
+        // Undistort by fixed-point iteration (the distortion is a small correction).
         let (mut xn, mut yn) = (xd, yd);
-        for _ in 0..5 {
-            let f = self.distort(xn * xn + yn * yn);
-            xn = xd / f;
-            yn = yd / f;
+        for _ in 0..6 {
+            let (ex, ey) = self.distort(xn, yn);
+            xn += xd - ex;
+            yn += yd - ey;
         }
         let r = &self.rot;
         let d = [

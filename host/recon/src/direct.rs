@@ -5,7 +5,9 @@
 //! normalized high-pass (which removes gain, vignetting and illumination differences), and the
 //! disagreement (variance across views) is aggregated over a window: that window is the
 //! smoothness prior. The best height per pixel is refined to sub-step precision by a parabola
-//! through its neighbours' costs.
+//! through its neighbours' costs, then by Gauss-Newton steps on the same windowed cost (the
+//! Lucas-Kanade step, with the views' derivatives along the parallax: how each view's sample
+//! moves with the height), which removes the parabola's pull toward the candidate heights.
 //!
 //! Each pixel's confidence is how distinct its best height is: `1 - best / runner_up`, with
 //! the runner-up the lowest cost more than two steps away from the best (1 for a single sharp
@@ -37,6 +39,14 @@ pub struct DirectConfig {
     /// Pixels whose confidence (`1 - best / runner-up cost`) is below this get no height.
     #[serde(default = "default_min_confidence")]
     pub min_confidence: f32,
+    /// Gauss-Newton (Lucas-Kanade) refinements of the height after the sweep (0: the
+    /// parabola's only).
+    #[serde(default = "default_refinements")]
+    pub refinements: usize,
+}
+
+fn default_refinements() -> usize {
+    2
 }
 
 fn default_min_confidence() -> f32 {
@@ -44,15 +54,16 @@ fn default_min_confidence() -> f32 {
 }
 
 impl Default for DirectConfig {
-    /// -0.4 to 2.0 mm in 50 um steps, 7 x 7 aggregation, 9 x 9 normalization.
+    /// -0.4 to 2.0 mm in 50 um steps, 13 x 13 aggregation, 9 x 9 normalization (at 4x).
     fn default() -> Self {
         Self {
             h_min: -0.4,
             h_max: 2.0,
             step: 0.05,
-            window: 3,
+            window: 6,
             high_pass: 4,
             min_confidence: default_min_confidence(),
+            refinements: default_refinements(),
         }
     }
 }
@@ -60,12 +71,20 @@ impl Default for DirectConfig {
 impl DirectConfig {
     /// The defaults for a readout binned `downsample` x: the windows cover the same
     /// millimetres as the 4x defaults (finer readouts resolve the texture over more pixels, and
-    /// a window of a few fine pixels holds too little of it to register).
+    /// a window of a few fine pixels holds too little of it to register). The 13 x 13 window
+    /// at 4x (0.5 mm) is the precision's: 7 x 7 gave 44.9 um on the realistic simulator's
+    /// gauge blocks, 9 x 9 35.3 um, 13 x 13 26.2 um, at the same accuracy (9.2 um).
     pub fn for_readout(downsample: u32) -> Self {
+        Self::for_readout_with_window(downsample, Self::default().window)
+    }
+
+    /// [`DirectConfig::for_readout`] with an aggregation window of `window_4x` at 4x (scaled
+    /// as the defaults are).
+    pub fn for_readout_with_window(downsample: u32, window_4x: usize) -> Self {
         let scale = (4 / downsample.clamp(1, 4)) as usize;
         let d = Self::default();
         Self {
-            window: d.window * scale,
+            window: window_4x * scale,
             high_pass: d.high_pass * scale,
             ..d
         }
@@ -205,12 +224,95 @@ pub fn reconstruct(
         height.data[i] =
             (config.h_min + (best_k[i] as f64 + f64::from(offset)) * config.step) as f32;
     }
+    for _ in 0..config.refinements {
+        refine(&normalized, cameras, canvas, config, &mut height);
+    }
     HeightMap {
         canvas: *canvas,
         height,
         views,
         cost,
         confidence,
+    }
+}
+
+/// One Gauss-Newton step of every pixel's height on the windowed cost: per pixel `n` the
+/// views' residuals from their mean `r_v` and their derivatives with the height `g_v` (less
+/// their mean), each at that pixel's own height `h_n`. Linearized to the window centre's
+/// height (`r(h) = r(h_n) + g (h - h_n)`) and summed over the window as the sweep's cost is,
+/// they give `h = (sum(g g h_n) - sum(g r)) / sum(g g)`, at most half a candidate step away.
+fn refine(
+    images: &[Option<Gray>],
+    cameras: &[Camera],
+    canvas: &Canvas,
+    config: &DirectConfig,
+    height: &mut Gray,
+) {
+    let mut gr = canvas.image();
+    let mut gg = canvas.image();
+    let mut ggh = canvas.image();
+    let delta = config.step / 4.0;
+    gr.data
+        .par_chunks_mut(canvas.width)
+        .zip(gg.data.par_chunks_mut(canvas.width))
+        .zip(ggh.data.par_chunks_mut(canvas.width))
+        .enumerate()
+        .for_each(|(j, ((gr_row, gg_row), ggh_row))| {
+            let mut values = Vec::with_capacity(cameras.len());
+            for i in 0..canvas.width {
+                let h = f64::from(height.data[j * canvas.width + i]);
+                if !h.is_finite() {
+                    continue;
+                }
+                let (x, y) = canvas.center(i, j);
+                values.clear();
+                for (cam, img) in cameras.iter().zip(images) {
+                    let Some(img) = img else { continue };
+                    // Where the sample moves with the height (exact geometry), times the
+                    // image's gradient there (central differences over a pixel).
+                    let (u, v) = cam.project(x, y, h);
+                    let (u1, v1) = cam.project(x, y, h + delta);
+                    let (du, dv) = ((u1 - u) / delta, (v1 - v) / delta);
+                    let s = |a: f64, b: f64| img.sample(a, b);
+                    if let (Some(mid), Some(l), Some(r), Some(t), Some(b)) = (
+                        s(u, v),
+                        s(u - 0.5, v),
+                        s(u + 0.5, v),
+                        s(u, v - 0.5),
+                        s(u, v + 0.5),
+                    ) {
+                        let g = (r - l) * du as f32 + (b - t) * dv as f32;
+                        values.push((mid, g));
+                    }
+                }
+                if values.len() < 2 {
+                    continue;
+                }
+                let m = values.len() as f32;
+                let mean = values.iter().map(|v| v.0).sum::<f32>() / m;
+                let mean_g = values.iter().map(|v| v.1).sum::<f32>() / m;
+                let (mut a, mut b) = (0f32, 0f32);
+                for (v, g) in &values {
+                    let (r, dg) = (v - mean, g - mean_g);
+                    a += dg * r;
+                    b += dg * dg;
+                }
+                gr_row[i] = a / m;
+                gg_row[i] = b / m;
+                ggh_row[i] = b / m * h as f32;
+            }
+        });
+    let (gr, gg, ggh) = (
+        box_mean(&gr, config.window),
+        box_mean(&gg, config.window),
+        box_mean(&ggh, config.window),
+    );
+    let limit = (config.step / 2.0) as f32;
+    for (k, h) in height.data.iter_mut().enumerate() {
+        if h.is_finite() && gg.data[k] > 1e-9 {
+            let new = (ggh.data[k] - gr.data[k]) / gg.data[k];
+            *h = new.clamp(*h - limit, *h + limit);
+        }
     }
 }
 

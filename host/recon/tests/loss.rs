@@ -6,13 +6,15 @@
 
 mod common;
 
-use common::{block_means, capture, descend, oracle_cameras, patches};
+use common::{block_means, capture_ideal, descend, oracle_cameras, patches};
 use recon::canvas::Canvas;
 use recon::cnn::net::Input;
 
 #[test]
 fn the_loss_is_minimal_at_the_truth_and_coarse_to_fine_reaches_it() {
-    let c = capture("230fps", 2, 3, "gauge-blocks", 1);
+    // The ideal model: the truth must be representable for the loss to be stationary there
+    // (the simulator's lens errors and specular light move it by up to 44 um).
+    let c = capture_ideal("230fps", 2, 3, "gauge-blocks", 1);
     let cams = oracle_cameras(&c);
     let canvas = Canvas::covering(&cams);
     let sharp = patches(&c, &cams, &canvas, 0, Input::Rgb);

@@ -3,10 +3,12 @@
 //! a per-camera quadratic gain) is one that this model cannot absorb exactly.
 //!
 //! Geometry: for one simulated camera with only one effect on, the reconstruction's
-//! [`CameraParams`] (dx, dy, dz, roll, pitch, yaw, k1, k2) are fitted (Levenberg-Marquardt,
+//! [`CameraParams`] (dx, dy, dz, roll, pitch, yaw, k1, k2, p1, p2) are fitted (Levenberg-Marquardt,
 //! numeric Jacobian, from all zeros) to the simulator's true projection of a grid over the 1x
 //! frame at two heights, 0 and 1.5 mm. Without the effect the fit is exact (RMS < 0.01 px: the
-//! fit works); with it a residual is left that no pose or `k1`/`k2` explains.
+//! fit works); with it a residual is left that no pose or distortion term explains. The one
+//! exception is decentering, which real lenses have: the reconstruction models it (`p1`,
+//! `p2`), and the test shows it needs them.
 //!
 //! Photometry: the reconstruction's gain polynomial fitted to the ratio of two neighbouring
 //! cameras' rendered brightness of the same object points (block tops and the target around
@@ -26,11 +28,17 @@ fn instrument_1x() -> Instrument {
     Instrument::mcam(1, 1, (56, 792), 1, (4096, 1536))
 }
 
-fn to_vec(p: &CameraParams) -> [f64; 8] {
-    [p.dx, p.dy, p.dz, p.roll, p.pitch, p.yaw, p.k1, p.k2]
+/// The reconstruction's geometric parameters fitted: pose, k1, k2 and the decentering p1, p2
+/// (the image scale is left out: at two heights it only trades with dz).
+const N: usize = 10;
+
+fn to_vec(p: &CameraParams) -> [f64; N] {
+    [
+        p.dx, p.dy, p.dz, p.roll, p.pitch, p.yaw, p.k1, p.k2, p.p1, p.p2,
+    ]
 }
 
-fn from_vec(v: &[f64; 8]) -> CameraParams {
+fn from_vec(v: &[f64; N]) -> CameraParams {
     CameraParams {
         dx: v[0],
         dy: v[1],
@@ -40,6 +48,9 @@ fn from_vec(v: &[f64; 8]) -> CameraParams {
         yaw: v[5],
         k1: v[6],
         k2: v[7],
+        p1: v[8],
+        p2: v[9],
+        scale: 0.0,
         photometric: [0.0; 6],
     }
 }
@@ -71,6 +82,11 @@ fn solve<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> [f64; N] {
 /// The RMS residual (output pixels) of the best reconstruction camera for the simulator's
 /// camera seen through `fx`, over a 33 x 13 grid of the 1x frame at heights 0 and 1.5 mm.
 fn fit_residual(lens: LensErrors, fx: Effects) -> f64 {
+    fit_residual_with(lens, fx, &[])
+}
+
+/// [`fit_residual`] with the parameters at the indices `held` held at 0.
+fn fit_residual_with(lens: LensErrors, fx: Effects, held: &[usize]) -> f64 {
     let sim = Array::new(ArrayConfig {
         rows: 1,
         cols: 1,
@@ -92,7 +108,7 @@ fn fit_residual(lens: LensErrors, fx: Effects) -> f64 {
             }
         }
     }
-    let residuals = |theta: &[f64; 8]| -> Vec<f64> {
+    let residuals = |theta: &[f64; N]| -> Vec<f64> {
         let cam = Camera::new(ins, 0, 0, from_vec(theta));
         obs.iter()
             .flat_map(|&(u, v, p)| {
@@ -102,14 +118,17 @@ fn fit_residual(lens: LensErrors, fx: Effects) -> f64 {
             .collect()
     };
     let cost = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>();
-    let steps = [1e-4, 1e-4, 1e-3, 1e-6, 1e-6, 1e-6, 1e-4, 1e-2];
+    let steps = [1e-4, 1e-4, 1e-3, 1e-6, 1e-6, 1e-6, 1e-4, 1e-2, 1e-6, 1e-6];
     let mut theta = to_vec(&CameraParams::default());
     let mut r = residuals(&theta);
     let mut lambda = 1e-3;
     for _ in 0..200 {
         // Numeric Jacobian (central differences).
-        let cols: Vec<Vec<f64>> = (0..8)
+        let cols: Vec<Vec<f64>> = (0..N)
             .map(|k| {
+                if held.contains(&k) {
+                    return vec![0.0; r.len()];
+                }
                 let (mut a, mut b) = (theta, theta);
                 a[k] += steps[k];
                 b[k] -= steps[k];
@@ -120,10 +139,10 @@ fn fit_residual(lens: LensErrors, fx: Effects) -> f64 {
                     .collect()
             })
             .collect();
-        let mut jtj = [[0.0; 8]; 8];
-        let mut jtr = [0.0; 8];
-        for a in 0..8 {
-            for b in 0..8 {
+        let mut jtj = [[0.0; N]; N];
+        let mut jtr = [0.0; N];
+        for a in 0..N {
+            for b in 0..N {
                 jtj[a][b] = cols[a].iter().zip(&cols[b]).map(|(x, y)| x * y).sum();
             }
             jtr[a] = cols[a].iter().zip(&r).map(|(x, y)| x * y).sum();
@@ -132,11 +151,11 @@ fn fit_residual(lens: LensErrors, fx: Effects) -> f64 {
         for _ in 0..12 {
             let mut damped = jtj;
             for (k, row) in damped.iter_mut().enumerate() {
-                row[k] += lambda * jtj[k][k];
+                row[k] += lambda * jtj[k][k] + if held.contains(&k) { 1.0 } else { 0.0 };
             }
             let delta = solve(damped, jtr.map(|g| -g));
             let mut next = theta;
-            for k in 0..8 {
+            for k in 0..N {
                 next[k] += delta[k];
             }
             let rn = residuals(&next);
@@ -181,16 +200,24 @@ fn sigma() -> ArrayConfig {
 }
 
 #[test]
-fn decentering_distortion_is_not_absorbed_by_the_pose_and_k1_k2() {
+fn decentering_distortion_is_what_the_reconstructions_p1_p2_model() {
+    // About 1.5 array pixels at the corners. Real lenses have it, so the reconstruction
+    // models it too (its own Brown-Conrady terms, OpenCV's convention, as the simulator's):
+    // with p1, p2 the fit is exact; without them 0.29 px RMS is left at 1x (a tilt's keystone
+    // takes up part).
     let s = sigma().tangential_sigma;
-    // About 1.5 array pixels at the corners; the pose's tilts take up part of it (a tilt's
-    // keystone has the same x^2, x y terms), the radially symmetric rest is left.
     let lens = LensErrors {
         p1: s,
         p2: -s,
         ..LensErrors::default()
     };
-    assert_not_absorbed("tangential", lens, only(|f| f.tangential = true), 0.05);
+    let fx = only(|f| f.tangential = true);
+    let with_p = fit_residual(lens, fx);
+    eprintln!("tangential: fit RMS {with_p:.2e} px with p1, p2");
+    assert!(with_p < 0.01, "{with_p}");
+    let without_p = fit_residual_with(lens, fx, &[8, 9]);
+    eprintln!("tangential: fit RMS {without_p:.4} px without p1, p2");
+    assert!(without_p > 0.05, "{without_p}");
 }
 
 #[test]

@@ -171,6 +171,11 @@ def write_nc(path, data, extra=False):
             chunksizes=(1, 1, 1, data.shape[3], data.shape[4]),
         )
         v[:] = data
+        # The recording describes itself, as the reference's files do: `mcam import` checks
+        # the instrument file against it.
+        v.setncattr("bayer_pattern", BAYER)
+        v.setncattr("binning", np.int32(BINNING))
+        nc.setncattr("crop", np.array(CROP, dtype=np.int32))
         if extra:
             nc.createVariable("as_float", "f4", ("frame", "image_y", "image_x", "y", "x"))[:] = data
             nc.createVariable("four_d", "u1", ("image_y", "image_x", "y", "x"))[:] = data[0]

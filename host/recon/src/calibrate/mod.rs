@@ -1,12 +1,12 @@
 //! Calibration from snapshots of a flat textured target: every camera's 6-DoF pose, radial
-//! distortion (k1, k2), image scale (the lens's focus) and 6-term photometric polynomial, by
+//! distortion (k1, k2, and decentering p1, p2), image scale (the lens's focus) and 6-term photometric polynomial, by
 //! minimizing the stitching loss.
 //!
 //! The loss is the paper's: backproject every camera into one composite (averaging where views
 //! overlap), reproject into each camera, mean squared difference to the measured pixels. It is
 //! minimized by alternating steps: with the composite of the *other* cameras held fixed (so a
 //! camera cannot register to itself), each camera takes a damped Gauss-Newton (Levenberg-
-//! Marquardt) step on its 15 parameters, with the analytic chain rule through bilinear sampling
+//! Marquardt) step on its 17 parameters, with the analytic chain rule through bilinear sampling
 //! (composite gradient x d(object point)/d(parameter)); then the composite is rebuilt. Coarse to
 //! fine: the first levels blur the images and start from an exhaustive search of each camera's
 //! lateral offset against its neighbours, so offsets of many pixels are found; later levels use
@@ -96,9 +96,9 @@ impl Calibration {
 }
 
 /// Parameters per camera: the geometric ones, then the photometric polynomial.
-pub(crate) const PARAMS: usize = 15;
-/// The geometric parameters: pose (6), k1, k2, image scale.
-pub(crate) const GEOMETRIC: usize = 9;
+pub(crate) const PARAMS: usize = 17;
+/// The geometric parameters: pose (6), k1, k2, image scale, p1, p2.
+pub(crate) const GEOMETRIC: usize = 11;
 
 pub(crate) fn get(p: &CameraParams, k: usize) -> f64 {
     match k {
@@ -111,6 +111,8 @@ pub(crate) fn get(p: &CameraParams, k: usize) -> f64 {
         6 => p.k1,
         7 => p.k2,
         8 => p.scale,
+        9 => p.p1,
+        10 => p.p2,
         _ => p.photometric[k - GEOMETRIC],
     }
 }
@@ -126,12 +128,16 @@ pub(crate) fn set(p: &mut CameraParams, k: usize, v: f64) {
         6 => p.k1 = v,
         7 => p.k2 = v,
         8 => p.scale = v,
+        9 => p.p1 = v,
+        10 => p.p2 = v,
         _ => p.photometric[k - GEOMETRIC] = v,
     }
 }
 
 /// Finite-difference steps of the geometric parameters.
-const STEP: [f64; GEOMETRIC] = [1e-3, 1e-3, 1e-2, 1e-5, 1e-5, 1e-5, 1e-3, 1e-3, 1e-5];
+const STEP: [f64; GEOMETRIC] = [
+    1e-3, 1e-3, 1e-2, 1e-5, 1e-5, 1e-5, 1e-3, 1e-3, 1e-5, 1e-5, 1e-5,
+];
 
 /// Per-camera splat of a (blurred) image of the flat target at the current parameters.
 pub(crate) fn splat(cam: &Camera, img: &Gray, canvas: &Canvas) -> (Vec<f32>, Vec<f32>) {
@@ -755,6 +761,8 @@ const REPORTED: [(&str, &str, f64); GEOMETRIC] = [
     ("k1", "", 1.0),
     ("k2", "", 1.0),
     ("scale", "%", 100.0),
+    ("p1", "", 1.0),
+    ("p2", "", 1.0),
 ];
 
 /// The calibration report at the parameters found: every camera's normal equations against

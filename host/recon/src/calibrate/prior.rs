@@ -12,9 +12,9 @@ use crate::instrument::Instrument;
 
 use super::{GEOMETRIC, PARAMS, get, set};
 
-/// Prior standard deviations of k1 and k2 (loose: the overlaps see distortion well, and the
-/// tolerances say nothing about it).
-const DISTORTION_SIGMA: [f64; 2] = [1.0, 0.05];
+/// Prior standard deviations of k1, k2 and of the decentering p1, p2 (loose: the overlaps see
+/// distortion well, and the tolerances say nothing about it).
+const DISTORTION_SIGMA: [f64; 4] = [1.0, 0.05, 0.02, 0.02];
 /// Prior standard deviation of the photometric terms (loose: only for cameras whose overlap
 /// does not see a direction).
 const PHOTOMETRIC_SIGMA: f64 = 1.0;
@@ -42,6 +42,8 @@ impl Prior {
         }
         sigma[6] = DISTORTION_SIGMA[0];
         sigma[7] = DISTORTION_SIGMA[1];
+        sigma[9] = DISTORTION_SIGMA[2];
+        sigma[10] = DISTORTION_SIGMA[3];
         sigma[8] = b[6] / 2.0;
         bound[8] = b[6];
         Self { mean, sigma, bound }

@@ -158,10 +158,14 @@ impl FrameViews {
 }
 
 /// The plane sweep's normalization and aggregation windows: the direct method's for
-/// `camera`'s readout.
+/// `camera`'s readout, with a 7 x 7 aggregation at 4x (the network adds the spatial context
+/// the direct method's wider window gives it).
 fn sweep_windows(camera: &Camera) -> DirectConfig {
-    DirectConfig::for_readout(camera.instrument.downsample)
+    DirectConfig::for_readout_with_window(camera.instrument.downsample, SWEEP_WINDOW_4X)
 }
+
+/// The sweep's aggregation window radius at 4x, composite pixels.
+const SWEEP_WINDOW_4X: usize = 3;
 
 /// Luminance from RGB planes: `(R + 2G + B) / 4`, as the 2 x 2 Bayer mean gives.
 pub fn gray_of(planes: &[Gray; 3]) -> Gray {

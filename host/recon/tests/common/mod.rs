@@ -35,6 +35,29 @@ pub fn capture(mode: &str, rows: usize, cols: usize, scene: &str, seed: u64) -> 
     capture_with(mode, rows, cols, scene, seed, &|_| {})
 }
 
+/// [`capture`] through the ideal model the reconstruction mirrors: the simulator's lens
+/// errors, per-camera lighting and specular reflection switched off (for tests of the
+/// reconstruction's own algebra, where the truth must be representable).
+pub fn capture_ideal(mode: &str, rows: usize, cols: usize, scene: &str, seed: u64) -> Capture {
+    let mut scene = Scene::load(scene).unwrap();
+    scene.optics = sensor_sim::scene::Optics {
+        tangential_distortion: false,
+        radial_k3: false,
+        sensor_tilt: false,
+        ..scene.optics
+    };
+    scene.illumination.per_camera_direction = false;
+    scene.illumination.per_camera_unevenness = false;
+    scene.illumination.specular = false;
+    capture_scene(mode, rows, cols, scene, seed, &|cams| {
+        for c in cams.iter_mut() {
+            *c = c
+                .clone()
+                .with_lens(sensor_sim::optics::LensErrors::default());
+        }
+    })
+}
+
 /// [`capture`] with the simulated cameras changed by `adjust` first (a fault injected).
 pub fn capture_with(
     mode: &str,
@@ -44,7 +67,17 @@ pub fn capture_with(
     seed: u64,
     adjust: &dyn Fn(&mut Vec<sensor_sim::optics::Camera>),
 ) -> Capture {
-    let scene = Scene::load(scene).unwrap();
+    capture_scene(mode, rows, cols, Scene::load(scene).unwrap(), seed, adjust)
+}
+
+fn capture_scene(
+    mode: &str,
+    rows: usize,
+    cols: usize,
+    scene: Scene,
+    seed: u64,
+    adjust: &dyn Fn(&mut Vec<sensor_sim::optics::Camera>),
+) -> Capture {
     let mut truth = Array::new(ArrayConfig {
         rows,
         cols,
@@ -57,6 +90,8 @@ pub fn capture_with(
         .iter()
         .map(|c| {
             sensor_sim::optics::Camera::new(c.row, c.col, c.center, c.pose, c.k1, c.k2, c.gain)
+                .with_lens(*c.lens())
+                .with_light(c.light)
         })
         .collect();
     let table = modes::preset(mode).unwrap();
@@ -129,6 +164,9 @@ pub fn params_of(t: &sensor_sim::optics::Camera) -> CameraParams {
         yaw: t.pose.yaw,
         k1: t.k1,
         k2: t.k2,
+        // The simulator's decentering is OpenCV's, as the reconstruction's.
+        p1: t.lens().p1,
+        p2: t.lens().p2,
         scale: 0.0,
         photometric: [0.0; 6],
     }
