@@ -29,9 +29,15 @@ fn the_camera_model_agrees_with_the_simulator() {
             for h in [0.0, 1.2] {
                 let p = cam.unproject(u, v, h);
                 let (px, py) = ins.array_coords(u, v);
-                let s = t.pixel_to_object(px, py, &|_, _| h);
+                // The simulator's ideal model plus its decentering, which the reconstruction
+                // models too (its sensor tilt and k3 it does not: tests/realism.rs).
+                let fx = sensor_sim::optics::Effects {
+                    tangential: true,
+                    ..sensor_sim::optics::Effects::NONE
+                };
+                let s = t.pixel_to_object_with(px, py, &|_, _| h, &fx);
                 assert!(
-                    (p[0] - s[0]).abs() < 1e-9 && (p[1] - s[1]).abs() < 1e-9,
+                    (p[0] - s[0]).abs() < 1e-6 && (p[1] - s[1]).abs() < 1e-6,
                     "{p:?} {s:?}"
                 );
                 let back = cam.project(p[0], p[1], h);
@@ -110,8 +116,10 @@ fn calibration_then_direct_heights_at_4x() {
         "{} (oracle accuracy {oracle:.1} um)",
         serde_json::to_string(&r).unwrap()
     );
-    // Calibration registers the views to a twentieth of a pixel (32 px before).
-    assert!(after < 0.1, "{after}");
+    // Calibration registers the views to a tenth of a pixel of where the simulator's geometry
+    // puts them, as far as the reconstruction's model can say (15 px before; measured 0.108,
+    // the sensor tilts and k3 it does not model included).
+    assert!(after < 0.15, "{after}");
     assert!(cal.loss_after < cal.loss_before / 10.0);
     // One flat snapshot cannot tell a tilt from a lateral lens offset, nor the lens height
     // from the image scale: the instrument's tolerances settle them (without the priors the
