@@ -279,7 +279,8 @@ fn check_recorded(
     if let Some(b) = recorded.get("binning") {
         if b.as_f64() != Some(f64::from(ins.downsample)) {
             return Err(format!(
-                "the recording's binning is {b}, the instrument file's {}",
+                "the recording's binning is {}, the instrument file's {}",
+                plain(b),
                 ins.downsample
             ));
         }
@@ -308,13 +309,27 @@ fn check_recorded(
         };
         if !agrees {
             return Err(format!(
-                "the recording's crop is {v}, the instrument file's x = {x}, y = {y}, width = \
+                "the recording's crop is {}, the instrument file's x = {x}, y = {y}, width = \
                  {}, height = {}",
-                size[0], size[1]
+                plain(v),
+                size[0],
+                size[1]
             ));
         }
     }
     Ok(())
+}
+
+/// An attribute as a person writes it: whole numbers without a fraction, lists in brackets.
+fn plain(v: &Value) -> String {
+    match v {
+        Value::Number(n) => match n.as_f64() {
+            Some(f) if f.fract() == 0.0 && f.abs() < 1e15 => format!("{f:.0}"),
+            _ => n.to_string(),
+        },
+        Value::Array(a) => format!("[{}]", a.iter().map(plain).collect::<Vec<_>>().join(", ")),
+        other => other.to_string(),
+    }
 }
 
 /// Import the recording `config` names.

@@ -638,14 +638,7 @@ pub fn evaluate(
     let frames = height.shape()[0];
     let mut out = Vec::new();
     for f in 0..frames {
-        let data: Vec<f32> = height
-            .retrieve_chunk(&[f, 0, 0])
-            .map_err(|e| file_err(recon_path, e))?;
-        let hm = Gray {
-            width: canvas.width,
-            height: canvas.height,
-            data,
-        };
+        let hm = height_frame(&height, &canvas, f, recon_path)?;
         // The frame's time on the sensors' clock (mid-frame is close enough for the organisms'
         // speeds; static scenes do not care).
         let t = truth
@@ -735,14 +728,7 @@ pub fn evaluate_gauges(
     }
     let mut out = Vec::new();
     for f in 0..height.shape()[0] {
-        let data: Vec<f32> = height
-            .retrieve_chunk(&[f, 0, 0])
-            .map_err(|e| file_err(recon_path, e))?;
-        let hm = Gray {
-            width: canvas.width,
-            height: canvas.height,
-            data,
-        };
+        let hm = height_frame(&height, &canvas, f, recon_path)?;
         let seg = recon::segment::gauge_blocks(
             &hm,
             &valid,
@@ -781,19 +767,29 @@ pub fn evaluate_layout(
     let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
     (0..height.shape()[0])
         .map(|f| {
-            let data: Vec<f32> = height
-                .retrieve_chunk(&[f, 0, 0])
-                .map_err(|e| file_err(recon_path, e))?;
-            let hm = Gray {
-                width: canvas.width,
-                height: canvas.height,
-                data,
-            };
+            let hm = height_frame(&height, &canvas, f, recon_path)?;
             Ok(recon::evaluate::gauge_blocks(
                 &canvas, &hm, &valid, blocks, margin_mm,
             ))
         })
         .collect()
+}
+
+/// Frame `f` of a reconstruction's `height` array, on its canvas.
+fn height_frame(
+    height: &Array<FilesystemStore>,
+    canvas: &Canvas,
+    f: u64,
+    recon_path: &Path,
+) -> Result<Gray, ReconError> {
+    let data: Vec<f32> = height
+        .retrieve_chunk(&[f, 0, 0])
+        .map_err(|e| file_err(recon_path, e))?;
+    Ok(Gray {
+        width: canvas.width,
+        height: canvas.height,
+        data,
+    })
 }
 
 /// How many cameras see each point of the reconstruction at `recon_path` (its `views`).

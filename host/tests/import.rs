@@ -270,6 +270,13 @@ fn bad_recordings_and_instrument_files_get_one_line_errors() {
         &nc,
         &write("bin.toml", "binning = 4", "binning = 2"),
         &[],
+        &["the recording's binning is 4", "the instrument file's 2"],
+    );
+    // A file that does not say its binning is checked by its frames' size.
+    import(
+        &r("target_classic.nc"),
+        &write("bin2.toml", "binning = 4", "binning = 2"),
+        &[],
         &["frames are 512 x 384", "1024 x 768"],
     );
     import(
@@ -306,7 +313,10 @@ fn bad_recordings_and_instrument_files_get_one_line_errors() {
         &nc,
         &write("crop.toml", "x = 1080,", "x = 1082,"),
         &[],
-        &["the recording's crop is [1080,792,2048,1536]", "x = 1082"],
+        &[
+            "the recording's crop is [1080, 792, 2048, 1536]",
+            "x = 1082",
+        ],
     );
     import(&nc, &o("missing.toml"), &[], &["missing.toml"]);
     import(

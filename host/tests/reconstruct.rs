@@ -182,10 +182,12 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
     }
 }
 
-/// On a simulated gauge-block run, the evaluation without ground truth (`--gauge-heights`:
-/// blocks found in the height map, matched by rank) agrees with the ground-truth evaluation.
+/// On a simulated gauge-block run, the evaluations without ground truth: the layout file the
+/// simulator's scene ships matches the blocks by position and agrees with the ground-truth
+/// evaluation exactly; matching by rank (`--gauge-heights`) refuses, since the 1.00, 1.02 and
+/// 1.05 mm blocks are measured closer together than their spread.
 #[test]
-fn gauge_heights_agree_with_the_ground_truth_on_the_simulator() {
+fn gauge_layout_matches_the_truth_and_rank_matching_refuses_close_blocks() {
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
     acquire_and_calibrate(dir.path());
@@ -207,36 +209,6 @@ fn gauge_heights_agree_with_the_ground_truth_on_the_simulator() {
         &p("run.zarr"),
         "--json",
     ]);
-    let found = ok_json(&[
-        "evaluate",
-        &p("r.zarr"),
-        "--gauge-heights",
-        "1,1.02,1.05,1.1,1.2,1.4",
-        "--png",
-        &p("png"),
-        "--json",
-    ]);
-    eprintln!("truth: {truth}\nfound: {found}");
-    let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();
-    // Measured: 68.9 / 32.9 um with the truth, 69.8 / 33.1 um without.
-    for k in ["mean_accuracy_um", "mean_precision_um"] {
-        let (a, b) = (f(&truth, k), f(&found, k));
-        assert!((a - b).abs() < 3.0, "{k}: truth {a}, found {b}");
-    }
-    let (tb, fb) = (
-        truth["gauge_blocks"].as_array().unwrap(),
-        found["gauge_blocks"].as_array().unwrap(),
-    );
-    assert_eq!(tb.len(), 7);
-    assert_eq!(fb.len(), 7);
-    for (t, b) in tb.iter().zip(fb) {
-        assert_eq!(t["nominal_mm"], b["nominal_mm"]);
-        let (a, c) = (f(t, "accuracy_um"), f(b, "accuracy_um"));
-        assert!((a - c).abs() < 10.0, "{t} vs {b}");
-    }
-    assert!(dir.path().join("png/segmentation-0000.png").is_file());
-    // The layout the simulator's scene ships matches the blocks by position: the same
-    // evaluation as against the truth.
     let layout =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../sensor-sim/scenes/gauge-blocks.layout.toml");
     let by_position = ok_json(&[
@@ -246,8 +218,28 @@ fn gauge_heights_agree_with_the_ground_truth_on_the_simulator() {
         layout.to_str().unwrap(),
         "--json",
     ]);
+    eprintln!("truth: {truth}\nby position: {by_position}");
     assert_eq!(by_position["matched_by"], "position");
     assert_eq!(by_position["gauge_blocks"], truth["gauge_blocks"]);
+    let blocks = truth["gauge_blocks"].as_array().unwrap();
+    assert_eq!(blocks.len(), 7);
+    for b in blocks {
+        for k in ["precision_um", "robust_precision_um"] {
+            assert!(b[k].as_f64().is_some(), "{b}");
+        }
+    }
+    let out = mcam(&[
+        "evaluate",
+        &p("r.zarr"),
+        "--gauge-heights",
+        "1,1.02,1.05,1.1,1.2,1.4",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("closer than their spread") && err.contains("--gauge-layout"),
+        "{err}"
+    );
 }
 
 /// The photometric-only pass as a user runs it: a back-lit zebrafish video recalibrated on its

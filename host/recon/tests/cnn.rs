@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{blocks_of, capture, oracle_cameras};
+use common::{blocks_of, capture_ideal, oracle_cameras};
 use recon::canvas::Canvas;
 use recon::cnn::train::{self, TrainConfig};
 use recon::cnn::{self, Model};
@@ -23,7 +23,11 @@ fn cnn_heights_of_gauge_blocks_at_4x() {
     // PATCHES, PATCH, DEPTH, WIDTH, LR, NORM, INPUT, REG, BLURS (a blur per round),
     // STEPS, DIAG (the network on crops at the blocks).
     let mode = std::env::var("MODE").unwrap_or_else(|_| "230fps".into());
-    let c = capture(&mode, 2, 3, "gauge-blocks", 1);
+    // The ideal model, whose truth the oracle geometry represents exactly: this is the
+    // network's training against a known geometry. On the realistic simulator (its lens
+    // errors and specular light, which no calibration of this model represents) the same
+    // training gave 18.8 / 49.9 um; `mcam demo` measures that case, calibrated.
+    let c = capture_ideal(&mode, 2, 3, "gauge-blocks", 1);
     let cams = oracle_cameras(&c);
     let canvas = Canvas::covering(&cams);
     let device = cnn::device(false).unwrap();

@@ -133,18 +133,7 @@ fn with_layout(args: &EvaluateArgs, layout: &std::path::Path) -> anyhow::Result<
     let refs: Vec<&GaugeReport> = gauges.iter().collect();
     let (mean_accuracy, mean_precision) = means(&refs);
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&serde_json::json!({
-                "mean_accuracy_um": mean_accuracy,
-                "mean_precision_um": mean_precision,
-                "gauge_blocks": gauges[0].gauge_blocks,
-                "ground_truth": false,
-                "matched_by": "position",
-                "frames": gauges,
-            }))?
-        );
-        return Ok(());
+        return print_json(&refs, "position", serde_json::to_value(&gauges)?);
     }
     print_table(&gauges[0], gauges.len(), mean_accuracy, mean_precision);
     Ok(())
@@ -172,18 +161,7 @@ fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
     let gauges: Vec<&GaugeReport> = frames.iter().map(|f| &f.gauge).collect();
     let (mean_accuracy, mean_precision) = means(&gauges);
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&serde_json::json!({
-                "mean_accuracy_um": mean_accuracy,
-                "mean_precision_um": mean_precision,
-                "gauge_blocks": gauges[0].gauge_blocks,
-                "ground_truth": false,
-                "matched_by": "rank",
-                "frames": frames,
-            }))?
-        );
-        return Ok(());
+        return print_json(&gauges, "rank", serde_json::to_value(&frames)?);
     }
     print_table(gauges[0], gauges.len(), mean_accuracy, mean_precision);
     let f = &frames[0];
@@ -195,6 +173,28 @@ fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
     for p in frames.iter().filter_map(|f| f.png.as_ref()).take(1) {
         println!("segmentation preview: {}", p.display());
     }
+    Ok(())
+}
+
+/// The evaluation without ground truth as JSON: the means over frames, the first frame's
+/// blocks, how blocks were matched (`position` or `rank`) and every frame's `frames`.
+fn print_json(
+    gauges: &[&GaugeReport],
+    matched_by: &str,
+    frames: serde_json::Value,
+) -> anyhow::Result<()> {
+    let (mean_accuracy, mean_precision) = means(gauges);
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&serde_json::json!({
+            "mean_accuracy_um": mean_accuracy,
+            "mean_precision_um": mean_precision,
+            "gauge_blocks": gauges.first().map(|g| &g.gauge_blocks),
+            "ground_truth": false,
+            "matched_by": matched_by,
+            "frames": frames,
+        }))?
+    );
     Ok(())
 }
 

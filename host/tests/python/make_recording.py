@@ -224,6 +224,10 @@ bayer = "{BAYER}"
 [readout]
 binning = {BINNING}
 crop = {{ x = {CROP[0]}, y = {CROP[1]}, width = {CROP[2]}, height = {CROP[3]} }}
+[tolerances]            # the rig's poses are drawn within these (wider than the MCAM's)
+lens_xy_mm = 0.4
+lens_z_mm = 0.5
+rotation_deg = 0.5
 [[camera]]
 row = 0
 col = 1
