@@ -531,6 +531,9 @@ pub struct ArrayConfig {
     /// If set, horizontally adjacent cameras are offset by exactly this many sensor rows
     /// vertically, alternating up and down (the paper's worst case is 100 at 1x).
     pub worst_case_misalignment_rows: Option<f64>,
+    /// Mounting errors are cut at this many standard deviations (2: within the tolerances;
+    /// infinite: plain normal draws, as before the tolerances).
+    pub cut_sigmas: f64,
 }
 
 impl Default for ArrayConfig {
@@ -553,13 +556,14 @@ impl Default for ArrayConfig {
             light_off_axis_deg: [3.0, 15.0],
             unevenness: [0.06, 0.16],
             worst_case_misalignment_rows: None,
+            cut_sigmas: 2.0,
         }
     }
 }
 
-/// A standard normal draw cut at +-2 (mounting errors are bounded by the tolerances).
-fn truncated(rng: &mut Rng) -> f64 {
-    rng.normal().clamp(-2.0, 2.0)
+/// A standard normal draw cut at +-`cut` (mounting errors are bounded by the tolerances).
+fn truncated(rng: &mut Rng, cut: f64) -> f64 {
+    rng.normal().clamp(-cut, cut)
 }
 
 /// Parse a camera grid written `ROWSxCOLS` (e.g. `2x3`), as the command lines take it.
@@ -599,12 +603,12 @@ impl Array {
                     (row as f64 - (config.rows as f64 - 1.0) / 2.0) * CAMERA_PITCH_MM,
                 ];
                 let mut pose = Pose {
-                    dx: truncated(&mut rng) * config.lateral_sigma_mm,
-                    dy: truncated(&mut rng) * config.lateral_sigma_mm,
-                    dz: truncated(&mut rng) * config.axial_sigma_mm,
-                    roll: truncated(&mut rng) * config.roll_sigma,
-                    pitch: truncated(&mut rng) * config.tilt_sigma,
-                    yaw: truncated(&mut rng) * config.tilt_sigma,
+                    dx: truncated(&mut rng, config.cut_sigmas) * config.lateral_sigma_mm,
+                    dy: truncated(&mut rng, config.cut_sigmas) * config.lateral_sigma_mm,
+                    dz: truncated(&mut rng, config.cut_sigmas) * config.axial_sigma_mm,
+                    roll: truncated(&mut rng, config.cut_sigmas) * config.roll_sigma,
+                    pitch: truncated(&mut rng, config.cut_sigmas) * config.tilt_sigma,
+                    yaw: truncated(&mut rng, config.cut_sigmas) * config.tilt_sigma,
                 };
                 let k1 = rng.normal() * config.k1_sigma;
                 let k2 = rng.normal() * config.k1_sigma * 0.1;

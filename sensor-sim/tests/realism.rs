@@ -227,7 +227,16 @@ fn each_camera_has_its_own_light() {
 
 /// FNV-1a of a 230fps frame 1 of cameras (4,2) and (3,3) of the default array.
 fn hashes(scene: &Scene) -> Vec<u64> {
-    let a = array();
+    // The instrument of a16a744, where the hashes were recorded: its mounting errors were
+    // plain normal draws with these deviations (now they lie within the MCAM's tolerances).
+    let a = Array::new(ArrayConfig {
+        lateral_sigma_mm: 0.1,
+        axial_sigma_mm: 0.2,
+        roll_sigma: 0.004,
+        tilt_sigma: 0.002,
+        cut_sigmas: f64::INFINITY,
+        ..ArrayConfig::default()
+    });
     [(4, 2), (3, 3)]
         .iter()
         .map(|&(r, c)| {

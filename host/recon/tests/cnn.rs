@@ -151,7 +151,7 @@ fn cnn_heights_of_gauge_blocks_at_4x() {
     let blocks = blocks_of(&c.scene);
     let r = evaluate::gauge_blocks(&canvas, &hm.height, &|k| hm.views[k] >= 2, &blocks, 1.0);
     eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
-    // Measured 10.6 / 25.6 um (background and blocks, Table S1; the paper at 4x: 37.1 / 74.3).
+    // Measured 10.2 / 24.1 um (background and blocks, Table S1; the paper at 4x: 37.1 / 74.3).
     // The bounds sit between that and the untrained network (the plane sweep's soft minimum
     // alone: 27.8 / 38.3 um, 98 um on the background), so that training that does nothing,
     // or harm, fails them; the paper's 9-channel input (`INPUT=rgb`) reached 30.8 / 144.6.
@@ -163,5 +163,7 @@ fn cnn_heights_of_gauge_blocks_at_4x() {
     model.save(&path).unwrap();
     let back = Model::load(&path, &device).unwrap();
     let again = back.infer(&c.rgb, &cams, &canvas, &device);
-    assert_eq!(again.height, hm.height);
+    // Bit for bit, unseen points (NaN) included.
+    let bits = |g: &recon::image::Gray| g.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&again.height), bits(&hm.height));
 }

@@ -14,7 +14,7 @@
 //! moves with it), so the mean pose over cameras is held at nominal.
 //!
 //! The instrument's mechanical tolerances ([`crate::instrument::Tolerances`]) are the priors
-//! and bounds of the pose and scale ([`prior`]): one flat snapshot leaves a tilt nearly
+//! and bounds of the pose and scale (module `prior`): one flat snapshot leaves a tilt nearly
 //! interchangeable with a lateral offset, and the lens height with the image scale, and the
 //! tolerances settle those directions. A target raised to a known height ([`RaisedTarget`])
 //! measures them. [`report`] says, per camera and parameter, which it was.
