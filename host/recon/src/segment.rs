@@ -116,14 +116,29 @@ pub fn gauge_blocks(
         Some(bg) => bg + lowest / 2.0,
         None => split,
     };
+    // Points the reconstruction left without a height (seen, but NaN) belong to whatever
+    // surrounds them: they count as both raised and low, so that they do not cut holes the
+    // erosion would grow; they add no samples.
+    let unknown: Vec<bool> = (0..w * h).map(|k| valid(k) && !ok[k]).collect();
     let raised: Vec<bool> = (0..w * h)
         .map(|k| ok[k] && f64::from(heights.data[k]) > threshold)
         .collect();
-    let low: Vec<bool> = (0..w * h).map(|k| ok[k] && !raised[k]).collect();
+    let low: Vec<bool> = (0..w * h)
+        .map(|k| (ok[k] && !raised[k]) || unknown[k])
+        .collect();
+    let raised: Vec<bool> = (0..w * h).map(|k| raised[k] || unknown[k]).collect();
     let raised = erode(&raised, w, h, erode_px);
-    let low = erode(&low, w, h, erode_px);
+    let low: Vec<bool> = erode(&low, w, h, erode_px)
+        .into_iter()
+        .zip(&ok)
+        .map(|(l, o)| l && *o)
+        .collect();
     let mut regions = components(&raised, w, h);
-    regions.retain(|r| r.len() >= min_area_px);
+    // A region must be mostly measured heights, not a patch of unknown ones.
+    regions.retain(|r| {
+        let measured = r.iter().filter(|&&k| ok[k]).count();
+        measured >= min_area_px && 2 * measured >= r.len()
+    });
     regions.sort_by_key(|r| std::cmp::Reverse(r.len()));
     if regions.len() < nominal_mm.len() {
         return Err(SegmentError::TooFew {

@@ -141,10 +141,6 @@ fn with_layout(args: &EvaluateArgs, layout: &std::path::Path) -> anyhow::Result<
 
 fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
     check_margin(args)?;
-    eprintln!(
-        "warning: --gauge-heights matches blocks by rank, which can swap blocks the height map \
-         does not separate; --gauge-layout matches them by position"
-    );
     let frames = host::recon_run::evaluate_gauges(
         &args.recon,
         &GaugeOptions {
@@ -158,6 +154,10 @@ fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
     if frames.is_empty() {
         bail!("{} holds no frames", args.recon.display());
     }
+    eprintln!(
+        "warning: --gauge-heights matches blocks by rank, which can swap blocks the height map \
+         does not separate; --gauge-layout matches them by position"
+    );
     let gauges: Vec<&GaugeReport> = frames.iter().map(|f| &f.gauge).collect();
     let (mean_accuracy, mean_precision) = means(&gauges);
     if args.json {

@@ -101,6 +101,10 @@ pub struct ReconstructArgs {
     /// `direct`'s high-pass normalization radius, camera pixels (default 4 at 4x, scaled).
     #[arg(long)]
     high_pass: Option<usize>,
+    /// `direct`'s Lucas-Kanade refinements of each height after the sweep (0: the parabola's
+    /// only).
+    #[arg(long)]
+    refinements: Option<usize>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -130,11 +134,16 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
                 bail!("--window and --high-pass must be 1 to 256 pixels");
             }
             // The windows' defaults depend on the readout, known from the calibration below.
+            if args.refinements.is_some_and(|r| r > 10) {
+                bail!("--refinements must be 0 to 10");
+            }
+            let d = DirectConfig::default();
             Method::Direct(DirectConfig {
                 h_min: args.h_min,
                 h_max: args.h_max,
                 step: args.step_mm,
-                ..DirectConfig::default()
+                refinements: args.refinements.unwrap_or(d.refinements),
+                ..d
             })
         }
         "cnn" => {
