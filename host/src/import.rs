@@ -276,14 +276,14 @@ fn check_recorded(
             }
         }
     }
-    if let Some(b) = recorded.get("binning") {
-        if b.as_f64() != Some(f64::from(ins.downsample)) {
-            return Err(format!(
-                "the recording's binning is {}, the instrument file's {}",
-                plain(b),
-                ins.downsample
-            ));
-        }
+    if let Some(b) = recorded.get("binning")
+        && b.as_f64() != Some(f64::from(ins.downsample))
+    {
+        return Err(format!(
+            "the recording's binning is {}, the instrument file's {}",
+            plain(b),
+            ins.downsample
+        ));
     }
     let numbers =
         |v: &Value| -> Option<Vec<f64>> { v.as_array()?.iter().map(Value::as_f64).collect() };
