@@ -213,7 +213,8 @@ fn an_independent_recording_imports_calibrates_reconstructs_and_evaluates() {
         let px = b["pixels"].as_u64().unwrap();
         assert!((1800..3200).contains(&px), "{b}");
     }
-    // Measured 19.8 / 77.1 um; with the nominal geometry instead of the calibration no block
+    // Measured 12.2 / 41.0 um (19.8 / 77.1 before the tolerances, the refined matcher and the
+    // holes-filled footprints); with the nominal geometry instead of the calibration no block
     // is found at all, and a wrong Bayer pattern fails the colour check below.
     assert!(f(&e, "mean_accuracy_um") < 45.0, "{e}");
     assert!(f(&e, "mean_precision_um") < 120.0, "{e}");
