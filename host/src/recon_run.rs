@@ -192,9 +192,13 @@ pub struct ReconReport {
     pub composite: (usize, usize),
     /// Composite pixel, micrometres.
     pub pixel_um: f64,
-    /// Seconds per frame.
+    /// Seconds per frame, everything included: reading and demosaicing the frame, the
+    /// heights, the RGB composite, writing them (and the previews, when asked for).
     pub seconds_per_frame: f64,
-    /// Composite megapixels per second.
+    /// Seconds per frame of the height method alone (its grey images in, its height map out:
+    /// what a peer's own clock measures).
+    pub height_seconds_per_frame: f64,
+    /// Composite megapixels per second (of `seconds_per_frame`).
     pub megapixels_per_s: f64,
     /// PNG previews written.
     pub previews: Vec<PathBuf>,
@@ -380,25 +384,27 @@ pub fn reconstruct(
     let started = std::time::Instant::now();
     let mut previews = Vec::new();
     let mut done = 0u32;
+    let mut height_seconds = 0f64;
     for f in 0..run.frames {
         let planes = run.rgb(f)?;
-        let hm: HeightMap = match &heights {
-            Heights::Cnn(model, device) => model.infer(&planes, &cameras, &canvas, device),
+        let (hm, seconds): (HeightMap, f64) = match &heights {
+            Heights::Cnn(model, device) => {
+                let clock = std::time::Instant::now();
+                let hm = model.infer(&planes, &cameras, &canvas, device);
+                (hm, clock.elapsed().as_secs_f64())
+            }
             Heights::Direct(config) => {
-                recon::direct::reconstruct(&run.gray(f)?, &cameras, &canvas, config)
+                let gray = run.gray(f)?;
+                let clock = std::time::Instant::now();
+                let hm = recon::direct::reconstruct(&gray, &cameras, &canvas, config);
+                (hm, clock.elapsed().as_secs_f64())
             }
         };
+        height_seconds += seconds;
         // The RGB composite: each colour plane backprojected through the height map (at the
         // focal plane where it has no height).
         let filled = hm.filled(0.0);
-        let mut comp: Vec<Gray> = Vec::with_capacity(3);
-        for ch in 0..3 {
-            let plane: Vec<Option<Gray>> = planes
-                .iter()
-                .map(|p| p.as_ref().map(|p| p[ch].clone()))
-                .collect();
-            comp.push(recon::stitch::composite(&plane, &cameras, &canvas, Some(&filled)).0);
-        }
+        let comp = recon::stitch::composite_rgb(&planes, &cameras, &canvas, Some(&filled));
         if f == 0 {
             writer.views(&hm.views)?;
         }
@@ -419,6 +425,7 @@ pub fn reconstruct(
         composite: (canvas.width, canvas.height),
         pixel_um: canvas.pixel_mm * 1e3,
         seconds_per_frame: secs,
+        height_seconds_per_frame: height_seconds / f64::from(done.max(1)),
         megapixels_per_s: (canvas.width * canvas.height) as f64 / 1e6 / secs.max(1e-9),
         previews,
         method: match method {

@@ -94,8 +94,10 @@ pub struct DemoReconstruction {
     pub store: PathBuf,
     /// Its previews.
     pub previews: Vec<PathBuf>,
-    /// Seconds per reconstructed frame.
+    /// Seconds per reconstructed frame, everything included.
     pub seconds_per_frame: f64,
+    /// Seconds per frame of the height method alone (what the peer's clock measures).
+    pub height_seconds_per_frame: f64,
     /// `cnn` or `direct`.
     pub method: String,
     /// The CNN's training, when it ran.
@@ -340,6 +342,7 @@ fn reconstruct(
         store,
         previews: r.previews,
         seconds_per_frame: r.seconds_per_frame,
+        height_seconds_per_frame: r.height_seconds_per_frame,
         method: r.method,
         training: r.training,
         gauge,

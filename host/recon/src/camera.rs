@@ -66,6 +66,9 @@ pub struct Camera {
     pub params: CameraParams,
     rot: [[f64; 3]; 3],
     lens: [f64; 3],
+    /// Normalized image coordinates to output-frame pixels: `u = xd * to_frame + origin.0`.
+    to_frame: f64,
+    origin: (f64, f64),
 }
 
 impl Camera {
@@ -85,6 +88,13 @@ impl Camera {
             c[1] + params.dy,
             instrument.object_distance() + params.dz,
         ];
+        let d = f64::from(instrument.downsample);
+        let to_frame =
+            instrument.image_distance() * (1.0 + params.scale) / instrument.pixel_pitch_mm / d;
+        let origin = (
+            (f64::from(instrument.array.0) / 2.0 - f64::from(instrument.crop_origin.0)) / d,
+            (f64::from(instrument.array.1) / 2.0 - f64::from(instrument.crop_origin.1)) / d,
+        );
         Self {
             instrument,
             row,
@@ -92,6 +102,8 @@ impl Camera {
             params,
             rot,
             lens,
+            to_frame,
+            origin,
         }
     }
 
@@ -126,12 +138,12 @@ impl Camera {
             r[0][1] * w[0] + r[1][1] * w[1] + r[2][1] * w[2],
             r[0][2] * w[0] + r[1][2] * w[1] + r[2][2] * w[2],
         ];
-        let (xd, yd) = self.distort(q[0] / -q[2], q[1] / -q[2]);
-        let ins = &self.instrument;
-        let k = ins.image_distance() * (1.0 + self.params.scale) / ins.pixel_pitch_mm;
-        let px = xd * k + f64::from(ins.array.0) / 2.0;
-        let py = yd * k + f64::from(ins.array.1) / 2.0;
-        ins.frame_coords(px, py)
+        let inv = -1.0 / q[2];
+        let (xd, yd) = self.distort(q[0] * inv, q[1] * inv);
+        (
+            xd * self.to_frame + self.origin.0,
+            yd * self.to_frame + self.origin.1,
+        )
     }
 
     /// Where the ray of output pixel `(u, v)` meets the focal plane.

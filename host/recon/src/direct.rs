@@ -46,7 +46,7 @@ pub struct DirectConfig {
 }
 
 fn default_refinements() -> usize {
-    2
+    3
 }
 
 fn default_min_confidence() -> f32 {
@@ -54,12 +54,19 @@ fn default_min_confidence() -> f32 {
 }
 
 impl Default for DirectConfig {
-    /// -0.4 to 2.0 mm in 50 um steps, 13 x 13 aggregation, 9 x 9 normalization (at 4x).
+    /// -0.4 to 2.0 mm in 0.1 mm steps, 13 x 13 aggregation, 9 x 9 normalization (at 4x),
+    /// three Lucas-Kanade refinements.
+    ///
+    /// A 0.1 mm step moves neighbouring views 0.14 px against each other at 4x (0.28 px at 2x):
+    /// finer than the texture resolves, so the refinements, not the sweep, set the precision.
+    /// On the realistic simulator's gauge blocks (2x3, one flat snapshot) 0.05 mm steps with
+    /// two refinements gave 9.2 / 26.2 um (accuracy / precision) at 4x and 3.3 / 9.3 um at 2x;
+    /// 0.1 mm with three gave 8.7 / 25.4 and 3.3 / 9.4 um in 0.57x and 0.74x the time.
     fn default() -> Self {
         Self {
             h_min: -0.4,
             h_max: 2.0,
-            step: 0.05,
+            step: 0.1,
             window: 6,
             high_pass: 4,
             min_confidence: default_min_confidence(),
@@ -130,77 +137,103 @@ pub fn reconstruct(
     canvas: &Canvas,
     config: &DirectConfig,
 ) -> HeightMap {
-    let normalized: Vec<Option<Gray>> = images
+    let normalized = normalize(images, config);
+    sweep(
+        &normalized,
+        cameras,
+        canvas,
+        config,
+        None,
+        (config.h_min, config.h_max),
+    )
+}
+
+/// Refine `initial` (heights on `canvas` from another method, the CNN's; NaN where it has
+/// none) by the same registration of the views: a sweep of offsets within `reach` mm of it in
+/// `config.step`s, the parabola, the confidence and the Lucas-Kanade steps, as
+/// [`reconstruct`] does over the whole range. Outliers of `initial` farther than `reach`
+/// from the surface stay outliers (or lose their confidence); the rest are registered to
+/// sub-pixel precision.
+pub fn refine_heights(
+    images: &[Option<Gray>],
+    cameras: &[Camera],
+    canvas: &Canvas,
+    config: &DirectConfig,
+    initial: &Gray,
+    reach: f64,
+) -> HeightMap {
+    let normalized = normalize(images, config);
+    let mut base = initial.clone();
+    for h in &mut base.data {
+        if !h.is_finite() {
+            *h = 0.0;
+        }
+    }
+    sweep(
+        &normalized,
+        cameras,
+        canvas,
+        config,
+        Some(&base),
+        (-reach.abs(), reach.abs()),
+    )
+}
+
+/// Every camera's grey image after the normalized high-pass the views are compared by.
+fn normalize(images: &[Option<Gray>], config: &DirectConfig) -> Vec<Option<Gray>> {
+    images
         .par_iter()
         .map(|i| {
             i.as_ref()
                 .map(|g| normalized_high_pass(g, config.high_pass))
         })
-        .collect();
-    let levels = ((config.h_max - config.h_min) / config.step)
-        .round()
-        .max(0.0) as usize
-        + 1;
+        .collect()
+}
+
+/// The sweep over heights `base + offset` (`base` 0 where `None`) for the offsets `range.0`
+/// to `range.1` in `config.step`s, then the confidence, the parabola and the refinements.
+fn sweep(
+    normalized: &[Option<Gray>],
+    cameras: &[Camera],
+    canvas: &Canvas,
+    config: &DirectConfig,
+    base: Option<&Gray>,
+    range: (f64, f64),
+) -> HeightMap {
+    let levels = ((range.1 - range.0) / config.step).round().max(0.0) as usize + 1;
     let n = canvas.width * canvas.height;
-    let mut best = vec![f32::MAX; n];
-    let mut best_k = vec![0usize; n];
-    let mut prev_at_best = vec![INVALID; n];
-    let mut next_at_best = vec![INVALID; n];
-    let mut previous = vec![INVALID; n];
-    // The runner-up: the lowest cost more than two levels from the best. Levels arrive in
-    // order, so it is the lower of the prefix minimum up to three levels below the best (kept
-    // when the best was found) and the minimum since three levels above it.
-    let mut lagged = [vec![INVALID; n], vec![INVALID; n], vec![INVALID; n]];
-    let mut prefix = vec![f32::MAX; n];
-    let mut before_best = vec![f32::MAX; n];
-    let mut after_best = vec![f32::MAX; n];
+    let mut tracks = vec![Track::default(); n];
     let mut views = vec![0u8; n];
     for k in 0..levels {
-        let h = config.h_min + k as f64 * config.step;
+        let offset = range.0 + k as f64 * config.step;
         let raw = level_cost(
-            &normalized,
+            normalized,
             cameras,
             canvas,
-            h,
+            base,
+            offset,
             if k == 0 { Some(&mut views) } else { None },
         );
         let agg = box_mean(&raw, config.window);
-        let [l1, l2, l3] = &mut lagged;
-        for i in 0..n {
-            let c = agg.data[i];
-            // prefix: the minimum over levels up to k - 3 (l3 holds level k - 3).
-            if k >= 3 {
-                prefix[i] = prefix[i].min(l3[i]);
-            }
-            if k == best_k[i] + 1 {
-                next_at_best[i] = c;
-            }
-            if c < best[i] {
-                best[i] = c;
-                best_k[i] = k;
-                prev_at_best[i] = if k == 0 { INVALID } else { previous[i] };
-                next_at_best[i] = INVALID;
-                before_best[i] = prefix[i];
-                after_best[i] = f32::MAX;
-            } else if k >= best_k[i] + 3 {
-                after_best[i] = after_best[i].min(c);
-            }
-            previous[i] = c;
-            l3[i] = l2[i];
-            l2[i] = l1[i];
-            l1[i] = c;
-        }
+        tracks
+            .par_chunks_mut(4096)
+            .zip(agg.data.par_chunks(4096))
+            .for_each(|(t, c)| {
+                for (t, c) in t.iter_mut().zip(c) {
+                    t.push(k, *c);
+                }
+            });
     }
     let mut height = canvas.image();
     let mut cost = canvas.image();
     let mut confidence = canvas.image();
-    for i in 0..n {
-        cost.data[i] = best[i];
+    for (i, t) in tracks.iter().enumerate() {
+        cost.data[i] = t.best;
         height.data[i] = f32::NAN;
         if views[i] < 2 {
             continue;
         }
-        let runner_up = before_best[i].min(after_best[i]);
+        let runner_up = t.before_best.min(t.after_best);
         let conf = if runner_up == f32::MAX {
             // No other height was tried (a range of five levels or fewer).
             1.0
@@ -208,24 +241,25 @@ pub fn reconstruct(
             // Every height registers perfectly: nothing to register (a blank patch).
             0.0
         } else {
-            (1.0 - best[i] / runner_up).clamp(0.0, 1.0)
+            (1.0 - t.best / runner_up).clamp(0.0, 1.0)
         };
         confidence.data[i] = conf;
         if conf < config.min_confidence {
             continue;
         }
-        let (a, b, c) = (prev_at_best[i], best[i], next_at_best[i]);
+        let (a, b, c) = (t.prev_at_best, t.best, t.next_at_best);
         let denom = a - 2.0 * b + c;
-        let offset = if best_k[i] > 0 && best_k[i] + 1 < levels && denom > 1e-9 {
+        let parabola = if t.best_k > 0 && t.best_k + 1 < levels && denom > 1e-9 {
             (0.5 * (a - c) / denom).clamp(-0.5, 0.5)
         } else {
             0.0
         };
+        let start = base.map_or(0.0, |b| f64::from(b.data[i]));
         height.data[i] =
-            (config.h_min + (best_k[i] as f64 + f64::from(offset)) * config.step) as f32;
+            (start + range.0 + (t.best_k as f64 + f64::from(parabola)) * config.step) as f32;
     }
     for _ in 0..config.refinements {
-        refine(&normalized, cameras, canvas, config, &mut height);
+        refine(normalized, cameras, canvas, config, &mut height);
     }
     HeightMap {
         canvas: *canvas,
@@ -233,6 +267,68 @@ pub fn reconstruct(
         views,
         cost,
         confidence,
+    }
+}
+
+/// One pixel's search so far, level by level: the best cost and its neighbours' (for the
+/// parabola), and what the runner-up needs. The runner-up is the lowest cost more than two
+/// levels from the best. Levels arrive in order, so it is the lower of the prefix minimum up to
+/// three levels below the best (kept when the best was found) and the minimum since three
+/// levels above it.
+#[derive(Debug, Clone, Copy)]
+struct Track {
+    best: f32,
+    best_k: usize,
+    prev_at_best: f32,
+    next_at_best: f32,
+    /// The previous level's cost.
+    previous: f32,
+    /// The costs of the last three levels, newest first.
+    lagged: [f32; 3],
+    /// The minimum over levels up to three below the current one.
+    prefix: f32,
+    before_best: f32,
+    after_best: f32,
+}
+
+impl Default for Track {
+    fn default() -> Self {
+        Self {
+            best: f32::MAX,
+            best_k: 0,
+            prev_at_best: INVALID,
+            next_at_best: INVALID,
+            previous: INVALID,
+            lagged: [INVALID; 3],
+            prefix: f32::MAX,
+            before_best: f32::MAX,
+            after_best: f32::MAX,
+        }
+    }
+}
+
+impl Track {
+    /// Take level `k`'s cost `c`.
+    fn push(&mut self, k: usize, c: f32) {
+        // prefix: the minimum over levels up to k - 3 (lagged[2] holds level k - 3).
+        if k >= 3 {
+            self.prefix = self.prefix.min(self.lagged[2]);
+        }
+        if k == self.best_k + 1 {
+            self.next_at_best = c;
+        }
+        if c < self.best {
+            self.best = c;
+            self.best_k = k;
+            self.prev_at_best = if k == 0 { INVALID } else { self.previous };
+            self.next_at_best = INVALID;
+            self.before_best = self.prefix;
+            self.after_best = f32::MAX;
+        } else if k >= self.best_k + 3 {
+            self.after_best = self.after_best.min(c);
+        }
+        self.previous = c;
+        self.lagged = [c, self.lagged[0], self.lagged[1]];
     }
 }
 
@@ -316,21 +412,34 @@ fn refine(
     }
 }
 
-/// Disagreement of the views of every composite pixel at height `h`.
+/// Disagreement of the views of every composite pixel at height `base + offset` (`base` 0
+/// where `None`).
 fn level_cost(
     images: &[Option<Gray>],
     cameras: &[Camera],
     canvas: &Canvas,
-    h: f64,
+    base: Option<&Gray>,
+    offset: f64,
     views: Option<&mut Vec<u8>>,
 ) -> Gray {
     let mut out = canvas.image();
     let mut counts = vec![0u8; canvas.width * canvas.height];
-    // Each camera only covers part of the composite: its footprint at this height, padded.
+    // Each camera only covers part of the composite: its footprint at these heights, padded.
+    let (lo, hi) = base.map_or((0.0, 0.0), |b| {
+        b.data.iter().fold((f64::MAX, f64::MIN), |(lo, hi), h| {
+            (lo.min(f64::from(*h)), hi.max(f64::from(*h)))
+        })
+    });
     let rects: Vec<Option<[usize; 4]>> = cameras
         .iter()
         .zip(images)
-        .map(|(cam, img)| img.as_ref().map(|_| footprint(cam, canvas, h)))
+        .map(|(cam, img)| {
+            img.as_ref().map(|_| {
+                let [a0, a1, b0, b1] = footprint(cam, canvas, lo + offset);
+                let [c0, c1, d0, d1] = footprint(cam, canvas, hi + offset);
+                [a0.min(c0), a1.max(c1), b0.min(d0), b1.max(d1)]
+            })
+        })
         .collect();
     out.data
         .par_chunks_mut(canvas.width)
@@ -339,6 +448,7 @@ fn level_cost(
         .for_each(|(j, (row, count))| {
             for (i, slot) in row.iter_mut().enumerate() {
                 let (x, y) = canvas.center(i, j);
+                let h = base.map_or(0.0, |b| f64::from(b.data[j * canvas.width + i])) + offset;
                 let (mut s, mut s2, mut m) = (0f32, 0f32, 0u8);
                 for ((cam, img), rect) in cameras.iter().zip(images).zip(&rects) {
                     let (Some(img), Some([i0, i1, j0, j1])) = (img, rect) else {

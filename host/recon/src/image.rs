@@ -1,5 +1,7 @@
 //! Raw Bayer frames to grey images, and the local normalization the height search compares.
 
+use rayon::prelude::*;
+
 /// A single-channel image, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gray {
@@ -36,7 +38,8 @@ impl Gray {
         {
             return None;
         }
-        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        // Non-negative here, so truncation is the floor.
+        let (x0, y0) = (x as usize, y as usize);
         let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
         let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
         let w = self.width;
@@ -68,27 +71,65 @@ pub fn bayer_to_gray(raw: &[u8], width: usize, height: usize) -> Gray {
     g
 }
 
-/// Box mean over a `(2r+1)^2` window (clamped at the border), by summed-area table.
+/// Box mean over a `(2r+1)^2` window (clamped at the border), by separable running sums.
 pub fn box_mean(img: &Gray, r: usize) -> Gray {
     let (w, h) = (img.width, img.height);
-    let mut sat = vec![0f64; (w + 1) * (h + 1)];
-    for y in 0..h {
-        let mut row = 0f64;
-        for x in 0..w {
-            row += f64::from(img.data[y * w + x]);
-            sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
-        }
-    }
     let mut out = Gray::new(w, h);
-    for y in 0..h {
-        let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
-        for x in 0..w {
-            let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
-            let s = sat[y1 * (w + 1) + x1] - sat[y0 * (w + 1) + x1] - sat[y1 * (w + 1) + x0]
-                + sat[y0 * (w + 1) + x0];
-            out.data[y * w + x] = (s / ((x1 - x0) * (y1 - y0)) as f64) as f32;
-        }
+    if w == 0 || h == 0 || img.data.len() < w * h {
+        return out;
     }
+    // Separable running sums (in f64, so they do not drift): each row's window sums, then
+    // down each column of those, in bands of rows in parallel.
+    let mut rows = vec![0f64; w * h];
+    rows.par_chunks_mut(w)
+        .zip(img.data.par_chunks(w))
+        .for_each(|(sums, src)| {
+            let mut s: f64 = src[..(r + 1).min(w)].iter().map(|v| f64::from(*v)).sum();
+            for x in 0..w {
+                sums[x] = s;
+                if x + r + 1 < w {
+                    s += f64::from(src[x + r + 1]);
+                }
+                if x >= r {
+                    s -= f64::from(src[x - r]);
+                }
+            }
+        });
+    let x_count: Vec<f64> = (0..w)
+        .map(|x| ((x + r + 1).min(w) - x.saturating_sub(r)) as f64)
+        .collect();
+    const BAND: usize = 16;
+    out.data
+        .par_chunks_mut(BAND * w)
+        .enumerate()
+        .for_each(|(b, band)| {
+            let first = b * BAND;
+            let mut acc = vec![0f64; w];
+            for y in first.saturating_sub(r)..(first + r + 1).min(h) {
+                for (a, v) in acc.iter_mut().zip(&rows[y * w..(y + 1) * w]) {
+                    *a += v;
+                }
+            }
+            for (k, line) in band.chunks_mut(w).enumerate() {
+                let y = first + k;
+                let count = ((y + r + 1).min(h) - y.saturating_sub(r)) as f64;
+                for ((o, a), c) in line.iter_mut().zip(&acc).zip(&x_count) {
+                    *o = (a / (c * count)) as f32;
+                }
+                if y + r + 1 < h {
+                    let add = &rows[(y + r + 1) * w..(y + r + 2) * w];
+                    for (a, v) in acc.iter_mut().zip(add) {
+                        *a += v;
+                    }
+                }
+                if y >= r {
+                    let sub = &rows[(y - r) * w..(y - r + 1) * w];
+                    for (a, v) in acc.iter_mut().zip(sub) {
+                        *a -= v;
+                    }
+                }
+            }
+        });
     out
 }
 
@@ -228,6 +269,38 @@ pub fn bayer_to_rgb_with(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The running sums agree with the definition (a clipped window's plain mean), at the
+    /// borders and for windows wider than the image.
+    #[test]
+    fn box_mean_is_the_clipped_window_mean() {
+        let (w, h) = (37, 41);
+        let mut img = Gray::new(w, h);
+        for (k, v) in img.data.iter_mut().enumerate() {
+            *v = ((k * 7919) % 101) as f32 / 101.0;
+        }
+        for r in [0, 1, 6, 20, 50] {
+            let fast = box_mean(&img, r);
+            for y in 0..h {
+                for x in 0..w {
+                    let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
+                    let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
+                    let mut s = 0f64;
+                    for yy in y0..y1 {
+                        for xx in x0..x1 {
+                            s += f64::from(img.data[yy * w + xx]);
+                        }
+                    }
+                    let want = s / ((x1 - x0) * (y1 - y0)) as f64;
+                    let got = f64::from(fast.data[y * w + x]);
+                    assert!(
+                        (got - want).abs() < 1e-6,
+                        "r {r} at ({x}, {y}): {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
 
     /// The datasheet layouts, restated as the 2 x 2 tile read row by row.
     #[test]

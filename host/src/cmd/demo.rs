@@ -167,10 +167,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             );
         }
         println!(
-            "  reconstruction        {} ({}, {:.1} s per frame)",
+            "  reconstruction        {} ({}, {:.1} s per frame, {:.1} s of it the heights)",
             rec.store.display(),
             rec.method,
-            rec.seconds_per_frame
+            rec.seconds_per_frame,
+            rec.height_seconds_per_frame
         );
         for p in &rec.previews {
             println!("  preview               {}", p.display());
@@ -203,7 +204,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 fn print_peers(rec: &host::sim_demo::DemoReconstruction) {
     println!(
         "  {:<26} {:>9} {:>10} {:>9} {:>8} {:>9} {:>8}",
-        "method (last snapshot)", "acc um", "prec um", "robust", "cover %", "s/frame", "MP/s"
+        "method (last snapshot)", "acc um", "prec um", "robust", "cover %", "heights s", "MP/s"
     );
     let mp = |s: f64| {
         rec.peers.first().map_or(f64::NAN, |p| {
@@ -215,8 +216,8 @@ fn print_peers(rec: &host::sim_demo::DemoReconstruction) {
         rows.push((
             format!("mcam {} (calibrated)", rec.method),
             g,
-            rec.seconds_per_frame,
-            mp(rec.seconds_per_frame),
+            rec.height_seconds_per_frame,
+            mp(rec.height_seconds_per_frame),
         ));
     }
     for p in &rec.peers {

@@ -92,17 +92,17 @@ pub struct ReconstructArgs {
     #[arg(long, default_value_t = 2.0)]
     h_max: f64,
     /// Step between the heights `direct` tries, mm.
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = DirectConfig::default().step)]
     step_mm: f64,
     /// `direct`'s aggregation window radius, composite pixels (its smoothness prior; default
-    /// 3 at 4x, scaled to the same millimetres at finer readouts).
+    /// 6 at 4x, scaled to the same millimetres at finer readouts).
     #[arg(long)]
     window: Option<usize>,
     /// `direct`'s high-pass normalization radius, camera pixels (default 4 at 4x, scaled).
     #[arg(long)]
     high_pass: Option<usize>,
     /// `direct`'s Lucas-Kanade refinements of each height after the sweep (0: the parabola's
-    /// only).
+    /// only; default 3).
     #[arg(long)]
     refinements: Option<usize>,
     /// Print the report as JSON.
@@ -251,7 +251,7 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
             );
         }
         println!(
-            "{} frames ({}), composite {}x{} at {:.1} um, {:.2} s per frame ({:.2} MP/s) -> {}",
+            "{} frames ({}), composite {}x{} at {:.1} um, {:.2} s per frame ({:.2} MP/s; heights {:.2} s) -> {}",
             r.frames,
             r.method,
             r.composite.0,
@@ -259,6 +259,7 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
             r.pixel_um,
             r.seconds_per_frame,
             r.megapixels_per_s,
+            r.height_seconds_per_frame,
             args.out.display()
         );
         for p in &r.previews {
