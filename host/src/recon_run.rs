@@ -217,8 +217,12 @@ pub enum Method {
     Cnn(CnnOptions),
 }
 
+/// How far from the network's heights the registration refinement searches by default, mm
+/// (see [`CnnOptions::refine_mm`]).
+pub const CNN_REFINE_MM: f64 = 0.3;
+
 /// The CNN's options.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct CnnOptions {
     /// Apply this trained model instead of training one.
     pub model: Option<PathBuf>,
@@ -230,6 +234,24 @@ pub struct CnnOptions {
     pub train_frames: Option<Vec<u64>>,
     /// Run on the GPU (needs the `wgpu` feature).
     pub gpu: bool,
+    /// Register the network's heights to the views within this many mm of them
+    /// ([`recon::direct::refine_heights`]: a local sweep of the registration cost, its
+    /// parabola, confidence and Lucas-Kanade steps); `None` keeps the network's heights as
+    /// they are.
+    pub refine_mm: Option<f64>,
+}
+
+impl Default for CnnOptions {
+    fn default() -> Self {
+        Self {
+            model: None,
+            save_model: None,
+            train: TrainConfig::default(),
+            train_frames: None,
+            gpu: false,
+            refine_mm: Some(CNN_REFINE_MM),
+        }
+    }
 }
 
 /// What training did.
@@ -367,6 +389,7 @@ pub fn reconstruct(
                             Heights::Direct(_) => None,
                         },
                         "train": o.model.is_none().then_some(&o.train),
+                        "refine_mm": o.refine_mm,
                         "training": training,
                     }),
                 );
@@ -389,8 +412,19 @@ pub fn reconstruct(
         let planes = run.rgb(f)?;
         let (hm, seconds): (HeightMap, f64) = match &heights {
             Heights::Cnn(model, device) => {
+                let reach = match method {
+                    Method::Cnn(o) => o.refine_mm.filter(|r| *r > 0.0),
+                    Method::Direct(_) => None,
+                };
+                let gray = reach.map(|_| run.gray(f)).transpose()?;
                 let clock = std::time::Instant::now();
-                let hm = model.infer(&planes, &cameras, &canvas, device);
+                let mut hm = model.infer(&planes, &cameras, &canvas, device);
+                if let (Some(reach), Some(gray)) = (reach, gray) {
+                    let config = DirectConfig::for_readout(calibration.instrument.downsample);
+                    hm = recon::direct::refine_heights(
+                        &gray, &cameras, &canvas, &config, &hm.height, reach,
+                    );
+                }
                 (hm, clock.elapsed().as_secs_f64())
             }
             Heights::Direct(config) => {

@@ -151,9 +151,11 @@ pub fn reconstruct(
 /// Refine `initial` (heights on `canvas` from another method, the CNN's; NaN where it has
 /// none) by the same registration of the views: a sweep of offsets within `reach` mm of it in
 /// `config.step`s, the parabola, the confidence and the Lucas-Kanade steps, as
-/// [`reconstruct`] does over the whole range. Outliers of `initial` farther than `reach`
-/// from the surface stay outliers (or lose their confidence); the rest are registered to
-/// sub-pixel precision.
+/// [`reconstruct`] does over the whole range. The sweep is about `initial`'s median over the
+/// aggregation window (the window shares one offset, so a surface noisy from pixel to pixel
+/// would keep its noise; the median also drops isolated outliers and keeps edges). Where
+/// `initial` is wrong by more than `reach` over a whole window, it stays wrong (or loses
+/// its confidence); the rest is registered to sub-pixel precision.
 pub fn refine_heights(
     images: &[Option<Gray>],
     cameras: &[Camera],
@@ -163,12 +165,7 @@ pub fn refine_heights(
     reach: f64,
 ) -> HeightMap {
     let normalized = normalize(images, config);
-    let mut base = initial.clone();
-    for h in &mut base.data {
-        if !h.is_finite() {
-            *h = 0.0;
-        }
-    }
+    let base = window_median(initial, config.window);
     sweep(
         &normalized,
         cameras,
@@ -177,6 +174,46 @@ pub fn refine_heights(
         Some(&base),
         (-reach.abs(), reach.abs()),
     )
+}
+
+/// The median of `g`'s finite values over a `(2r+1)^2` window, read on a grid of at most
+/// 9 x 9 of its pixels (0 where none is finite).
+fn window_median(g: &Gray, r: usize) -> Gray {
+    let (w, h) = (g.width, g.height);
+    let stride = (r / 4).max(1);
+    let mut out = Gray::new(w, h);
+    out.data
+        .par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            let mut values = Vec::with_capacity(81);
+            for (x, slot) in row.iter_mut().enumerate() {
+                values.clear();
+                let mut dy = -(r as isize);
+                while dy <= r as isize {
+                    let yy = y as isize + dy;
+                    let mut dx = -(r as isize);
+                    while dx <= r as isize {
+                        let xx = x as isize + dx;
+                        if yy >= 0 && xx >= 0 && (yy as usize) < h && (xx as usize) < w {
+                            let v = g.data[yy as usize * w + xx as usize];
+                            if v.is_finite() {
+                                values.push(v);
+                            }
+                        }
+                        dx += stride as isize;
+                    }
+                    dy += stride as isize;
+                }
+                *slot = if values.is_empty() {
+                    0.0
+                } else {
+                    let mid = values.len() / 2;
+                    *values.select_nth_unstable_by(mid, f32::total_cmp).1
+                };
+            }
+        });
+    out
 }
 
 /// Every camera's grey image after the normalized high-pass the views are compared by.
@@ -589,6 +626,58 @@ mod tests {
             within * 10 > v.len() * 9,
             "{within} of {} within 8 um",
             v.len()
+        );
+    }
+
+    #[test]
+    fn a_rough_surface_from_elsewhere_is_registered_to_the_views() {
+        // The CNN's heights stand in: 0.17 mm too high, and a band 1.5 mm off (an outlier
+        // beyond the reach, which must not be pulled to the surface by the refinement).
+        let h = 0.6123;
+        let (images, cams) = scene(h, &|_, _| true);
+        let canvas = Canvas::covering(&cams);
+        let mut initial = canvas.image();
+        for j in 0..canvas.height {
+            for i in 0..canvas.width {
+                let (x, _) = canvas.center(i, j);
+                initial.data[j * canvas.width + i] = if (1.0..2.0).contains(&x) {
+                    h + 1.5
+                } else {
+                    h + 0.17
+                } as f32;
+            }
+        }
+        let config = DirectConfig::default();
+        let hm = refine_heights(&images, &cams, &canvas, &config, &initial, 0.3);
+        let off_band = |x: f64, _: f64| !(0.5..2.5).contains(&x);
+        let v = middle(&hm, &off_band);
+        assert!(v.len() > 1000, "{}", v.len());
+        // The full sweep's answer is where the refinement must arrive from 170 um away, pixel
+        // by pixel (both sit 5.6 um low here: bilinear resampling's sub-pixel bias, 0.008 px
+        // of parallax).
+        let full = middle(&reconstruct(&images, &cams, &canvas, &config), &off_band);
+        let agree = v
+            .iter()
+            .zip(&full)
+            .filter(|(a, b)| (*a - *b).abs() < 0.002)
+            .count();
+        assert!(
+            agree * 10 > v.len() * 9,
+            "{agree} of {} within 2 um",
+            v.len()
+        );
+        let mut sorted = v.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        assert!((median - h).abs() < 0.008, "median {median}");
+        // The outlier band stays where the reach leaves it (at least 1.0 mm off) or has no
+        // height; it is never reported at the surface.
+        let band = middle(&hm, &|x, _| (1.2..1.8).contains(&x));
+        assert!(!band.is_empty());
+        assert!(
+            band.iter().all(|x| !x.is_finite() || (x - h).abs() > 1.0),
+            "{:?}",
+            band.iter().take(5).collect::<Vec<_>>()
         );
     }
 

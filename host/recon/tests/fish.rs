@@ -15,15 +15,7 @@ fn transmission_training_raises_the_fish() {
     let cams = oracle_cameras(&c);
     let canvas = Canvas::covering(&cams);
     let device = recon::cnn::device(false).unwrap();
-    let steps = std::env::var("STEPS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(150);
-    let mut config = TrainConfig::for_light(Light::Transmission).with_steps(steps);
-    // Experiments: INPUT (the network's input).
-    if let Ok(s) = std::env::var("INPUT") {
-        config.net.input = serde_json::from_value(serde_json::Value::String(s)).unwrap();
-    }
+    let config = TrainConfig::for_light(Light::Transmission).with_steps(150);
     let model = train::train(
         std::slice::from_ref(&c.rgb),
         &cams,

@@ -82,6 +82,11 @@ pub struct ReconstructArgs {
     /// Run the network on the GPU (a build with `--features wgpu`).
     #[arg(long)]
     gpu: bool,
+    /// `cnn`: register the network's heights to the views within this many mm of them (a
+    /// local sweep of `direct`'s cost, its confidence and Lucas-Kanade steps); 0 keeps the
+    /// network's heights as they are.
+    #[arg(long, default_value_t = host::recon_run::CNN_REFINE_MM)]
+    refine_mm: f64,
     /// Write PNG previews (composite, height with a scale bar) here.
     #[arg(long)]
     png: Option<PathBuf>,
@@ -222,6 +227,12 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
                     .map(|s| super::frames_arg::parse_frames(s, "--train-frames"))
                     .transpose()?,
                 gpu: args.gpu,
+                refine_mm: if !(args.refine_mm.is_finite() && (0.0..=5.0).contains(&args.refine_mm))
+                {
+                    bail!("--refine-mm must be 0 to 5 mm, got {}", args.refine_mm);
+                } else {
+                    (args.refine_mm > 0.0).then_some(args.refine_mm)
+                },
             })
         }
         m => bail!("--method must be cnn or direct, got `{m}`"),
