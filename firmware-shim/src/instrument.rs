@@ -43,10 +43,8 @@ pub struct InstrumentConfig {
     pub pixels: Pixels,
     /// Instrument seed (geometry, noise).
     pub seed: u64,
-    /// Link payload rate, bytes per second.
-    pub link_bytes_per_s: u64,
-    /// FIFO depth per camera, rows.
-    pub fifo_rows: usize,
+    /// The FIFOs, the frame buffer and the link.
+    pub buffering: crate::buffering::Buffering,
     /// What a camera failing at bring-up does: stop everything, or leave it out.
     pub on_fault: FaultPolicy,
     /// Fault injection: no sensor on this bus.
@@ -128,8 +126,7 @@ impl Instrument {
         let packetizer = Packetizer::new(PacketizerConfig {
             cameras: n as u8,
             rows_per_packet: server.stream_config().rows_per_packet,
-            fifo_rows: config.fifo_rows,
-            link_bytes_per_s: config.link_bytes_per_s,
+            buffering: config.buffering,
         });
         Ok(Self {
             server,

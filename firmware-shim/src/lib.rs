@@ -5,8 +5,10 @@
 //!   and gain, streaming), typed errors, `destroy()`.
 //! - [`parallel`]: the lockstep master over one bus per sensor; [`bringup`]: the whole array
 //!   through it, with per-camera faults and masking.
-//! - [`packetizer`]: per-camera row FIFOs and the round-robin arbiter onto the link, as
-//!   `fpga-proto` stream packets; overflow counted, never hidden.
+//! - [`buffering`]: the FPGA's FIFOs and frame buffer and the link draining them, one model for
+//!   the packetizer and the host's planner.
+//! - [`packetizer`]: per-camera row FIFOs, the shared frame buffer and the round-robin arbiter
+//!   onto the link, as `fpga-proto` stream packets; overflow counted, never hidden.
 //! - [`server`]: the command server for `fpga-proto` control requests (ids, status codes,
 //!   per-camera results, a cache that makes repeats safe); `service` (with `std`) runs it on a link.
 //! - `sim` (with `std`): `embedded-hal` peripherals and the parallel master backed by `sensor-sim`
@@ -20,6 +22,7 @@
 extern crate alloc;
 
 pub mod bringup;
+pub mod buffering;
 pub mod driver;
 pub mod packetizer;
 pub mod parallel;

@@ -1,11 +1,14 @@
 //! The row aggregator and packetizer: rows from every sensor's CSI-2 receiver land in a finite
-//! per-camera FIFO; an arbiter takes them round-robin onto the link as `fpga-proto` stream
+//! per-camera FIFO, and what a full FIFO cannot take in the frame buffer all cameras share (the
+//! [`Buffering`] model); an arbiter takes them round-robin onto the link as `fpga-proto` stream
 //! packets (frame-start record, rows packets, frame-end record per camera frame), paced by the
-//! link's payload rate.
+//! link's payload rate. A camera's rows leave in the order they came, so the FIFO always holds
+//! its oldest `fifo_rows` waiting rows and the frame buffer the rest.
 //!
 //! Time is passed in (picoseconds of the simulation or the FPGA's clock). Before anything new is
-//! accepted at time `t`, the link is run up to `t`, so FIFO occupancy is what it would be in
-//! hardware. A row that finds its camera's FIFO full is dropped and counted three ways: the
+//! accepted at time `t`, the link is run up to `t`, so occupancy is what it would be in
+//! hardware. A row that finds its camera's FIFO and the frame buffer full is dropped and
+//! counted three ways: the
 //! camera's cumulative `dropped_rows` in every later packet header, the `OVERFLOW` flag on that
 //! camera's next rows packet, and the frame-end record (`rows_dropped`, status `Overflow`).
 //! Nothing is ever hidden: rows sent + rows dropped = rows the sensor delivered.
@@ -17,6 +20,8 @@ use fpga_proto::wire::stream::{
     Flags, FrameEnd, FrameStatus, PacketType, PixelFormat, StreamRepr, encode_into,
 };
 
+pub use crate::buffering::Buffering;
+
 /// Packetizer settings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PacketizerConfig {
@@ -24,10 +29,8 @@ pub struct PacketizerConfig {
     pub cameras: u8,
     /// Rows per rows packet.
     pub rows_per_packet: u16,
-    /// FIFO depth per camera, rows.
-    pub fifo_rows: usize,
-    /// Link payload rate, bytes per second.
-    pub link_bytes_per_s: u64,
+    /// The FIFOs, the frame buffer and the link.
+    pub buffering: Buffering,
 }
 
 /// Counters.
@@ -41,12 +44,16 @@ pub struct PacketizerStats {
     pub rows_in: u64,
     /// Rows sent.
     pub rows_sent: u64,
-    /// Rows dropped at a full FIFO.
+    /// Rows dropped at a full FIFO with the frame buffer full too.
     pub rows_dropped: u64,
-    /// Times a FIFO was found full.
+    /// Times a row found its FIFO and the frame buffer full.
     pub overflows: u64,
     /// Most rows waiting in any one FIFO.
     pub fifo_high_water: u64,
+    /// Rows that waited in the frame buffer (their FIFO was full).
+    pub rows_buffered: u64,
+    /// Most bytes of pixels in the frame buffer at once.
+    pub frame_buffer_high_water: u64,
 }
 
 #[derive(Debug)]
@@ -76,6 +83,8 @@ enum Item {
 struct Camera {
     queue: VecDeque<Item>,
     rows_queued: usize,
+    /// Bytes of this camera's rows in the frame buffer (those beyond its FIFO's depth).
+    buffered_bytes: u64,
     camera_seq: u32,
     dropped_total: u32,
     overflow_pending: bool,
@@ -93,6 +102,8 @@ pub struct Packetizer {
     link_seq: u32,
     link_free_at: u64,
     next_camera: usize,
+    /// Bytes of pixels in the frame buffer, all cameras.
+    buffered_bytes: u64,
     out: Vec<u8>,
     stats: PacketizerStats,
 }
@@ -107,6 +118,7 @@ impl Packetizer {
             link_seq: 0,
             link_free_at: 0,
             next_camera: 0,
+            buffered_bytes: 0,
             out: Vec::new(),
             stats: PacketizerStats::default(),
         }
@@ -160,11 +172,14 @@ impl Packetizer {
         pixels: &[u8],
     ) {
         self.advance(at);
-        let depth = self.config.fifo_rows;
+        let depth = self.config.buffering.fifo_rows;
         let Some(c) = self.cameras.get_mut(usize::from(camera)) else {
             return;
         };
-        if c.rows_queued >= depth {
+        let bytes = pixels.len() as u64;
+        let to_frame_buffer = c.rows_queued >= depth;
+        if to_frame_buffer && self.buffered_bytes + bytes > self.config.buffering.frame_buffer_bytes
+        {
             c.dropped += 1;
             c.dropped_total = c.dropped_total.wrapping_add(1);
             c.overflow_pending = true;
@@ -174,7 +189,17 @@ impl Packetizer {
         }
         c.rows_queued += 1;
         self.stats.rows_in += 1;
-        self.stats.fifo_high_water = self.stats.fifo_high_water.max(c.rows_queued as u64);
+        if to_frame_buffer {
+            c.buffered_bytes += bytes;
+            self.buffered_bytes += bytes;
+            self.stats.rows_buffered += 1;
+            self.stats.frame_buffer_high_water =
+                self.stats.frame_buffer_high_water.max(self.buffered_bytes);
+        }
+        self.stats.fifo_high_water = self
+            .stats
+            .fifo_high_water
+            .max(c.rows_queued.min(depth) as u64);
         c.queue.push_back(Item::Row {
             frame,
             row,
@@ -225,7 +250,7 @@ impl Packetizer {
             self.next_camera = (cam + 1) % n;
             let len = self.send(cam);
             let ps = (len as u128 * 1_000_000_000_000u128)
-                .div_ceil(u128::from(self.config.link_bytes_per_s.max(1)));
+                .div_ceil(u128::from(self.config.buffering.link_bytes_per_s.max(1)));
             self.link_free_at = start + u64::try_from(ps).unwrap_or(u64::MAX);
         }
     }
@@ -351,8 +376,19 @@ impl Packetizer {
                         _ => break,
                     }
                 }
+                let depth = self.config.buffering.fifo_rows;
                 let c = &mut self.cameras[cam];
+                // The oldest rows leave the FIFO, and as many move up from the frame buffer.
+                let before = c.rows_queued.saturating_sub(depth);
                 c.rows_queued -= usize::from(count);
+                let moved = before - c.rows_queued.saturating_sub(depth);
+                let freed = if c.rows_queued <= depth {
+                    c.buffered_bytes
+                } else {
+                    (moved as u64 * width as u64).min(c.buffered_bytes)
+                };
+                c.buffered_bytes -= freed;
+                self.buffered_bytes = self.buffered_bytes.saturating_sub(freed);
                 c.sent += u32::from(count);
                 let overflow = core::mem::take(&mut c.overflow_pending);
                 self.stats.rows_sent += u64::from(count);

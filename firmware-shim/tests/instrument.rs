@@ -5,6 +5,7 @@ use std::num::NonZeroU32;
 
 use bytes::Bytes;
 use firmware_shim::bringup::FaultPolicy;
+use firmware_shim::buffering::Buffering;
 use firmware_shim::instrument::{Instrument, InstrumentConfig, Pixels};
 use fpga_proto::decoder::decode_all;
 use fpga_proto::wire::control::{Request, RequestFrame, ResponseFrame, Status, Target};
@@ -20,8 +21,10 @@ fn instrument() -> Instrument {
         mode: "230fps".into(),
         pixels: Pixels::Pattern,
         seed: 1,
-        link_bytes_per_s: 5_250_000_000,
-        fifo_rows: 64,
+        buffering: Buffering {
+            fifo_rows: 64,
+            ..Buffering::default()
+        },
         on_fault: FaultPolicy::Abort,
         missing: None,
     })

@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 
 use bytes::Bytes;
 use firmware_shim::bringup::{ArrayController, FaultPolicy};
+use firmware_shim::buffering::Buffering;
 use firmware_shim::packetizer::{Packetizer, PacketizerConfig, PacketizerStats};
 use firmware_shim::parallel::first;
 use firmware_shim::sim::SimArray;
@@ -39,7 +40,7 @@ struct Run {
 }
 
 /// Stream the 230fps preset on 6 cameras for `ms` over a link of `link_bytes_per_s`.
-fn run(link_bytes_per_s: u64, fifo_rows: usize, ms: u64) -> Run {
+fn run(link_bytes_per_s: u64, fifo_rows: usize, frame_buffer_bytes: u64, ms: u64) -> Run {
     let config = SensorConfig {
         emit_rows: true,
         ..SensorConfig::default()
@@ -54,8 +55,11 @@ fn run(link_bytes_per_s: u64, fifo_rows: usize, ms: u64) -> Run {
     let mut p = Packetizer::new(PacketizerConfig {
         cameras: CAMS,
         rows_per_packet: 8,
-        fifo_rows,
-        link_bytes_per_s,
+        buffering: Buffering {
+            fifo_rows,
+            frame_buffer_bytes,
+            link_bytes_per_s,
+        },
     });
     let mut produced = BTreeMap::new();
     let start = c.bus().now();
@@ -143,7 +147,7 @@ fn run(link_bytes_per_s: u64, fifo_rows: usize, ms: u64) -> Run {
 
 #[test]
 fn a_fast_link_delivers_every_row() {
-    let r = run(5_250_000_000, 64, 30);
+    let r = run(5_250_000_000, 64, 0, 30);
     assert_eq!(r.decoder.problems(), 0);
     assert_eq!(r.stats.rows_dropped, 0);
     let mut complete = 0;
@@ -160,8 +164,9 @@ fn a_fast_link_delivers_every_row() {
 
 #[test]
 fn a_slow_link_overflows_the_fifos_and_every_lost_row_is_counted() {
-    // 6 cameras x 1024 x 384 x 230.4 fps = 543 MB/s of pixels; the link gives 300 MB/s.
-    let r = run(300_000_000, 32, 40);
+    // 6 cameras x 1024 x 384 x 230.4 fps = 543 MB/s of pixels; the link gives 300 MB/s, and
+    // no frame buffer helps (its size is 0).
+    let r = run(300_000_000, 32, 0, 40);
     assert!(r.stats.rows_dropped > 0 && r.stats.overflows == r.stats.rows_dropped);
     assert_eq!(
         r.decoder.problems(),
@@ -194,4 +199,47 @@ fn a_slow_link_overflows_the_fifos_and_every_lost_row_is_counted() {
     // FIFO's worth.
     let sent_mb = r.stats.bytes as f64 / 1e6;
     assert!(sent_mb > 0.8 * 300.0 * 0.040, "{sent_mb} MB");
+}
+
+#[test]
+fn a_readout_burst_the_fifos_cannot_hold_waits_in_the_frame_buffer() {
+    // 580 MB/s carries the 543 MB/s average, not the 614 MB/s of the 3.84 ms readout: each
+    // snapshot leaves about 150 kB waiting, three times what 8-row FIFOs hold.
+    let link = 580_000_000;
+    let fifo_only = run(link, 8, 0, 30);
+    assert!(fifo_only.stats.rows_dropped > 0);
+    let r = run(link, 8, 1 << 20, 30);
+    assert_eq!(r.stats.rows_dropped, 0);
+    assert_eq!(r.decoder.problems(), 0);
+    assert!(r.stats.rows_buffered > 0);
+    let mut complete = 0;
+    for (key, tally) in &r.frames {
+        let Some(end) = tally.end else { continue };
+        assert_eq!(end.status, FrameStatus::Complete, "{key:?}");
+        assert_eq!(tally.rows, 384, "{key:?}");
+        complete += 1;
+    }
+    assert!(complete >= 6 * 6, "{complete}");
+    // The planner's arithmetic (the shared model) brackets what the row-by-row run held in
+    // the frame buffer: at least the burst less full FIFOs, at most the burst less the slack
+    // it counts on (a packet short of each FIFO: here none), in pixel bytes (1024 of every
+    // 1031 on the wire). Measured 143 kB, against 146 to 195 kB.
+    let model = Buffering {
+        fifo_rows: 8,
+        frame_buffer_bytes: 0,
+        link_bytes_per_s: link,
+    };
+    let per_camera = 48 * 8248 + 56 + 72;
+    let b = model.burst(u32::from(CAMS), 384, per_camera, 10e-6, 8);
+    let pixel = 1024.0 / (per_camera as f64 / 384.0);
+    let fifos = f64::from(CAMS) * 8.0 * per_camera as f64 / 384.0;
+    let (least, most) = (
+        (b.hold_bytes - fifos) * pixel,
+        (b.hold_bytes - b.capacity_bytes) * pixel,
+    );
+    let held = r.stats.frame_buffer_high_water as f64;
+    assert!(
+        held > 0.95 * least && held <= most,
+        "held {held} bytes, the model says {least} to {most}"
+    );
 }

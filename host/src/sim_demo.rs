@@ -98,6 +98,9 @@ pub struct DemoReconstruction {
     pub seconds_per_frame: f64,
     /// Seconds per frame of the height method alone (what the peer's clock measures).
     pub height_seconds_per_frame: f64,
+    /// With the CNN: the trained network's own heights (no registration refinement) on the
+    /// same last frame, and their seconds per frame.
+    pub network_alone: Option<(recon::evaluate::GaugeReport, f64)>,
     /// `cnn` or `direct`.
     pub method: String,
     /// The CNN's training, when it ran.
@@ -325,13 +328,49 @@ fn reconstruct(
                 ..*c
             })
         }
-        m => m.clone(),
+        // The trained network is kept, to show it without the refinement too.
+        crate::recon_run::Method::Cnn(o) => {
+            crate::recon_run::Method::Cnn(crate::recon_run::CnnOptions {
+                save_model: o.save_model.clone().or_else(|| Some(dir.join("net.bpk"))),
+                ..o.clone()
+            })
+        }
     };
     let r = crate::recon_run::reconstruct(run, &cal, &store, &method, Some(dir))?;
-    let gauge = crate::recon_run::evaluate(&store, run, 1.0)
-        .ok()
-        .and_then(|mut e| e.frames.pop())
-        .and_then(|f| f.gauge);
+    let last_gauge = |store: &Path| {
+        crate::recon_run::evaluate(store, run, 1.0)
+            .ok()
+            .and_then(|mut e| e.frames.pop())
+            .and_then(|f| f.gauge)
+    };
+    let gauge = last_gauge(&store);
+    // The network's own heights, before they are registered to the views.
+    let network_alone = match &method {
+        crate::recon_run::Method::Cnn(o) if o.refine_mm.is_some() => {
+            let alone = dir.join("recon-network.zarr");
+            if alone.exists() {
+                std::fs::remove_dir_all(&alone).map_err(|e| SimDemoError::Preview {
+                    path: alone.clone(),
+                    message: e.to_string(),
+                })?;
+            }
+            let options = crate::recon_run::CnnOptions {
+                model: o.save_model.clone(),
+                save_model: None,
+                refine_mm: None,
+                ..o.clone()
+            };
+            let a = crate::recon_run::reconstruct(
+                run,
+                &cal,
+                &alone,
+                &crate::recon_run::Method::Cnn(options),
+                None,
+            )?;
+            last_gauge(&alone).map(|g| (g, a.height_seconds_per_frame))
+        }
+        _ => None,
+    };
     let peers = match &config.peer {
         Some(script) => run_peer(config, script, dir, run, &cal)?,
         None => Vec::new(),
@@ -343,6 +382,7 @@ fn reconstruct(
         previews: r.previews,
         seconds_per_frame: r.seconds_per_frame,
         height_seconds_per_frame: r.height_seconds_per_frame,
+        network_alone,
         method: r.method,
         training: r.training,
         gauge,

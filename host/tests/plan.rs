@@ -191,6 +191,36 @@ fn impossible_requests_are_refused_with_their_numbers() {
     });
     assert!(matches!(e, PlanError::LinkLimit { .. }), "{e}");
     assert!(e.to_string().contains("link limit of 15.4"), "{e}");
+    // The 15fps readout burst at 9 x 6 with no frame buffer behind the FIFOs.
+    let e = refuse(ModeRequest {
+        frame_buffer_bytes: 0,
+        ..ModeRequest::preset("15fps").unwrap()
+    });
+    let PlanError::BufferOverflow {
+        line_length_pck, ..
+    } = e
+    else {
+        panic!("{e}");
+    };
+    assert_eq!(line_length_pck, 8197, "{e}");
+    for part in [
+        "340.3 MB in 30.72 ms",
+        "11.08 GB/s against 5.25 GB/s",
+        "179.9 MB to hold",
+    ] {
+        assert!(e.to_string().contains(part), "{part}: {e}");
+    }
+    // With the offered line the same FIFOs hold it; the default frame buffer holds the preset.
+    let offered = plan::plan(&ModeRequest {
+        frame_buffer_bytes: 0,
+        line_length_pck: Some(line_length_pck),
+        rate: Rate::Max,
+        ..ModeRequest::preset("15fps").unwrap()
+    })
+    .unwrap();
+    assert!(offered.readout_hold_bytes <= offered.buffer_capacity_bytes);
+    let preset = plan::plan(&ModeRequest::preset("15fps").unwrap()).unwrap();
+    assert!((preset.readout_hold_bytes / 1e6 - 179.9).abs() < 0.1);
     // Sensor over its limit (a small grid: the link is not the bound).
     let e = refuse(ModeRequest {
         grid: (1, 1),

@@ -16,6 +16,9 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use clap::Parser;
 use firmware_shim::bringup::FaultPolicy;
+use firmware_shim::buffering::{
+    Buffering, DEFAULT_FIFO_ROWS, DEFAULT_FRAME_BUFFER_BYTES, DEFAULT_LINK_BYTES_PER_S,
+};
 use firmware_shim::instrument::{Instrument, InstrumentConfig, Pixels};
 use fpga_proto::link::{LinkError, LinkRx, LinkTx, serial, unix};
 use sensor_sim::SimTime;
@@ -47,11 +50,14 @@ struct Cli {
     #[arg(long)]
     stream: String,
     /// Link payload rate, MB/s.
-    #[arg(long, default_value_t = 5250)]
+    #[arg(long, default_value_t = DEFAULT_LINK_BYTES_PER_S / 1_000_000)]
     link_mbps: u64,
     /// FIFO depth per camera, rows.
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = DEFAULT_FIFO_ROWS)]
     fifo_rows: usize,
+    /// The frame buffer (DDR) all cameras share behind their FIFOs, MiB (0: FIFOs only).
+    #[arg(long, default_value_t = DEFAULT_FRAME_BUFFER_BYTES >> 20)]
+    frame_buffer_mib: u64,
     /// A camera that fails at bring-up: `mask` (report it, carry on without it) or `abort`.
     #[arg(long, default_value = "mask")]
     on_fault: String,
@@ -104,8 +110,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         mode: cli.mode.clone(),
         pixels,
         seed: cli.seed,
-        link_bytes_per_s: cli.link_mbps * 1_000_000,
-        fifo_rows: cli.fifo_rows,
+        buffering: Buffering {
+            fifo_rows: cli.fifo_rows,
+            frame_buffer_bytes: cli.frame_buffer_mib << 20,
+            link_bytes_per_s: cli.link_mbps * 1_000_000,
+        },
         on_fault,
         missing: cli.missing,
     })?;

@@ -106,7 +106,7 @@ pub struct HeightMap {
     /// Heights, mm (NaN where fewer than two cameras see the point, or where no height is
     /// distinct enough to trust).
     pub height: Gray,
-    /// Cameras seeing each point (at the focal plane).
+    /// Cameras seeing each point (at the lowest height searched).
     pub views: Vec<u8>,
     /// Aggregated cost at the chosen height (lower is better registered).
     pub cost: Gray,

@@ -193,6 +193,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 g.mean_accuracy_um, g.mean_precision_um
             );
         }
+        if let Some((g, _)) = &rec.network_alone {
+            println!(
+                "  network alone         accuracy {:.1} um, precision {:.1} um (before the registration refinement)",
+                g.mean_accuracy_um, g.mean_precision_um
+            );
+        }
         if !rec.peers.is_empty() {
             print_peers(rec);
         }
@@ -219,6 +225,9 @@ fn print_peers(rec: &host::sim_demo::DemoReconstruction) {
             rec.height_seconds_per_frame,
             mp(rec.height_seconds_per_frame),
         ));
+    }
+    if let Some((g, s)) = &rec.network_alone {
+        rows.push(("mcam cnn, network alone".into(), g, *s, mp(*s)));
     }
     for p in &rec.peers {
         rows.push((

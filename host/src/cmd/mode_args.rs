@@ -39,6 +39,10 @@ pub struct ModeArgs {
     /// Link payload capacity, GB/s.
     #[arg(long)]
     pub link_gbps: Option<f64>,
+    /// The FPGA's frame buffer behind the per-camera FIFOs, MiB (default 1024; 0: FIFOs only).
+    /// An instrument's own buffers replace it when acquiring.
+    #[arg(long)]
+    pub frame_buffer_mib: Option<u64>,
     /// Line length, pixel clocks (default: the sensor's minimum for the line).
     #[arg(long)]
     pub line_length_pck: Option<u32>,
@@ -64,6 +68,7 @@ impl ModeArgs {
             self.start_skew_us.is_some(),
             self.grid.is_some(),
             self.link_gbps.is_some(),
+            self.frame_buffer_mib.is_some(),
             self.line_length_pck.is_some(),
             self.gain.is_some(),
         ]
@@ -131,6 +136,12 @@ impl ModeArgs {
                 bail!("--link-gbps must be a positive number, got {l}");
             }
             r.link_bytes_per_s = l * 1e9;
+        }
+        if let Some(mib) = self.frame_buffer_mib {
+            if mib > 1 << 20 {
+                bail!("--frame-buffer-mib must be 0 to 1048576, got {mib}");
+            }
+            r.frame_buffer_bytes = mib << 20;
         }
         if self.line_length_pck.is_some() {
             r.line_length_pck = self.line_length_pck;

@@ -36,6 +36,13 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         plan.link_bytes_per_s / 1e9
     );
     println!(
+        "readout burst: {:.1} MB waits in the FPGA at the end of each readout, of {:.1} MB its FIFOs ({} rows a camera) and frame buffer ({} MiB) hold",
+        plan.readout_hold_bytes / 1e6,
+        plan.buffer_capacity_bytes / 1e6,
+        plan.fifo_rows,
+        plan.frame_buffer_bytes >> 20
+    );
+    println!(
         "registers ({} writes, {:.4} ms on I2C at 100 kHz):",
         plan.registers.len(),
         plan.i2c_time_s * 1e3

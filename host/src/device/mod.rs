@@ -112,6 +112,8 @@ pub struct Mcam {
     firmware: [u16; 3],
     plan: Option<Plan>,
     truth: Option<SimTruth>,
+    /// The FPGA's buffers, as the planner must assume them.
+    buffering: firmware_shim::buffering::Buffering,
     // Dropped last: stops the simulator thread after the links are gone.
     _sim: Option<sim::SimInstrument>,
 }
@@ -134,6 +136,13 @@ impl Mcam {
     /// Open the instrument at `uri` and ask who it is.
     pub fn open(uri: &str) -> Result<Self, DeviceError> {
         let parsed = Uri::parse(uri)?;
+        let buffering = match &parsed {
+            Uri::Sim(spec) => firmware_shim::buffering::Buffering {
+                frame_buffer_bytes: spec.frame_buffer_bytes,
+                ..Default::default()
+            },
+            _ => firmware_shim::buffering::Buffering::default(),
+        };
         let Links {
             tx,
             rx,
@@ -176,6 +185,7 @@ impl Mcam {
             firmware: info.firmware,
             plan: None,
             truth,
+            buffering,
             _sim: sim,
         })
     }
@@ -242,10 +252,13 @@ impl Mcam {
             .collect())
     }
 
-    /// Plan `request` for this instrument's grid (the request's grid is replaced).
+    /// Plan `request` for this instrument's grid and buffers (the request's grid, FIFO depth
+    /// and frame buffer are replaced).
     pub fn plan_for(&self, request: &ModeRequest) -> Result<Plan, DeviceError> {
         let mut r = request.clone();
         r.grid = self.grid;
+        r.fifo_rows = self.buffering.fifo_rows;
+        r.frame_buffer_bytes = self.buffering.frame_buffer_bytes;
         Ok(plan::plan(&r)?)
     }
 
@@ -485,6 +498,8 @@ pub fn request_of(p: &Plan) -> ModeRequest {
         start_skew_s: p.start_skew_s,
         grid: p.grid,
         link_bytes_per_s: p.link_bytes_per_s,
+        fifo_rows: p.fifo_rows,
+        frame_buffer_bytes: p.frame_buffer_bytes,
         line_length_pck: Some(p.line_length_pck),
         gain: p.gain,
         rows_per_packet: p.rows_per_packet,

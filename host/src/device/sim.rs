@@ -61,8 +61,10 @@ impl SimInstrument {
                 Pixels::Pattern
             },
             seed: spec.seed,
-            link_bytes_per_s: 5_250_000_000,
-            fifo_rows: 256,
+            buffering: firmware_shim::buffering::Buffering {
+                frame_buffer_bytes: spec.frame_buffer_bytes,
+                ..Default::default()
+            },
             on_fault: FaultPolicy::MaskOut,
             missing: spec.missing,
         })

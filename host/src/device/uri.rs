@@ -61,6 +61,8 @@ pub struct SimSpec {
     pub seed: u64,
     /// A camera to leave out (fault injection).
     pub missing: Option<usize>,
+    /// The simulated FPGA's frame buffer, bytes (`frame_buffer_mib=N`; 0: FIFOs only).
+    pub frame_buffer_bytes: u64,
 }
 
 impl Default for SimSpec {
@@ -72,6 +74,7 @@ impl Default for SimSpec {
             render: true,
             seed: 1,
             missing: None,
+            frame_buffer_bytes: firmware_shim::buffering::DEFAULT_FRAME_BUFFER_BYTES,
         }
     }
 }
@@ -134,6 +137,13 @@ impl Uri {
                 spec.seed = seed
                     .parse()
                     .map_err(|_| err(format!("seed `{seed}` is not a whole number")))?;
+            }
+            if let Some(m) = take("frame_buffer_mib") {
+                let mib: u64 =
+                    m.parse().ok().filter(|v| *v <= 1 << 20).ok_or_else(|| {
+                        err(format!("frame_buffer_mib `{m}` is not 0 to 1048576"))
+                    })?;
+                spec.frame_buffer_bytes = mib << 20;
             }
             if let Some(m) = take("missing") {
                 spec.missing = Some(

@@ -23,6 +23,7 @@ pub use request::{
 };
 
 use ccs::{Register, limits, reg};
+use firmware_shim::buffering::Buffering;
 use fpga_proto::wire::stream::{FRAME_END_LEN, packet_len};
 use sensor_sim::cci;
 use sensor_sim::optics::{CAMERA_PITCH_MM, MAGNIFICATION, PIXEL_PITCH_MM};
@@ -109,6 +110,33 @@ pub enum PlanError {
         bytes: u64,
         /// Link capacity, GB/s.
         link_gb_s: f64,
+    },
+    /// Every sensor reads out at once: the snapshot arrives faster than the link sends it, and
+    /// what waits does not fit the FPGA's FIFOs and frame buffer.
+    #[error(
+        "the readout outruns the link: {cameras} cameras read {snapshot_mb:.1} MB in {readout_ms:.2} ms ({arriving_gb_s:.2} GB/s against {link_gb_s:.2} GB/s), leaving {hold_mb:.1} MB to hold where the FIFOs and the frame buffer hold {capacity_mb:.1} MB; a line length of at least {line_length_pck} pixel clocks ({line_us:.2} us a line, at most {fps_then:.3} fps) fits, or a larger --frame-buffer-mib"
+    )]
+    BufferOverflow {
+        /// Cameras.
+        cameras: usize,
+        /// Bytes per snapshot, MB.
+        snapshot_mb: f64,
+        /// The readout's duration, ms.
+        readout_ms: f64,
+        /// Rate the rows arrive at, GB/s.
+        arriving_gb_s: f64,
+        /// Link capacity, GB/s.
+        link_gb_s: f64,
+        /// What must wait, MB.
+        hold_mb: f64,
+        /// What the buffers hold, MB.
+        capacity_mb: f64,
+        /// The shortest line length that fits, pixel clocks.
+        line_length_pck: u32,
+        /// Its line time, us.
+        line_us: f64,
+        /// The fastest rate with that line (sensor and link limits).
+        fps_then: f64,
     },
     /// The requested rate is below what the frame length register can reach.
     #[error(
@@ -244,6 +272,15 @@ pub struct Plan {
     pub link_bytes_per_s: f64,
     /// Rows per stream packet.
     pub rows_per_packet: u16,
+    /// Bytes waiting in the FPGA when a snapshot's readout ends (it arrives faster than the
+    /// link sends it).
+    pub readout_hold_bytes: f64,
+    /// What the FPGA's FIFOs and frame buffer hold, bytes.
+    pub buffer_capacity_bytes: f64,
+    /// The FPGA's FIFO depth per camera assumed, rows.
+    pub fifo_rows: usize,
+    /// The FPGA's frame buffer assumed, bytes.
+    pub frame_buffer_bytes: u64,
     /// Object-side pixel, micrometres.
     pub object_pixel_um: f64,
     /// Composite width (the sensors' long axis), pixels.
@@ -454,6 +491,34 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
         }
     };
 
+    // The readout burst against the FPGA's buffers (the same model its packetizer runs).
+    let buffering = Buffering {
+        fifo_rows: req.fifo_rows,
+        frame_buffer_bytes: req.frame_buffer_bytes,
+        link_bytes_per_s: req.link_bytes_per_s as u64,
+    };
+    let per_camera = bytes_per_camera_frame(width, height, req.rows_per_packet);
+    let rpp = u32::from(req.rows_per_packet);
+    let burst = buffering.burst(cameras as u32, height, per_camera, line_time, rpp);
+    if !burst.fits() {
+        let lt = buffering.shortest_line_time_s(cameras as u32, height, per_camera, rpp);
+        let pck = ((lt * PIXEL_RATE_HZ).ceil() as u32).max(llp);
+        let fps_then =
+            (PIXEL_RATE_HZ / (f64::from(pck) * f64::from(min_fll))).min(link_limited_fps);
+        return Err(PlanError::BufferOverflow {
+            cameras,
+            snapshot_mb: burst.snapshot_bytes / 1e6,
+            readout_ms: burst.readout_s * 1e3,
+            arriving_gb_s: burst.arriving_bytes_per_s / 1e9,
+            link_gb_s: req.link_bytes_per_s / 1e9,
+            hold_mb: burst.hold_bytes / 1e6,
+            capacity_mb: burst.capacity_bytes / 1e6,
+            line_length_pck: pck,
+            line_us: f64::from(pck) / PIXEL_RATE_HZ * 1e6,
+            fps_then,
+        });
+    }
+
     // The rolling-shutter calculation.
     let misalignment = req
         .misalignment_rows
@@ -544,6 +609,10 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
         link_bytes_per_s_used: bytes_per_snapshot as f64 * fps,
         link_bytes_per_s: req.link_bytes_per_s,
         rows_per_packet: req.rows_per_packet,
+        readout_hold_bytes: burst.hold_bytes,
+        buffer_capacity_bytes: burst.capacity_bytes,
+        fifo_rows: req.fifo_rows,
+        frame_buffer_bytes: req.frame_buffer_bytes,
         object_pixel_um: object_pixel_mm * 1e3,
         composite_width: (span(cols) + f64::from(width)).round() as u32,
         composite_height: (span(rows) + f64::from(height)).round() as u32,

@@ -5,8 +5,9 @@ use serde::Serialize;
 
 /// Sensor pixel rate, pixels per second: 24 MHz / 2 x 96 / 2 / 10 x 4 parallel paths.
 pub const PIXEL_RATE_HZ: f64 = 230.4e6;
-/// Default link payload capacity, bytes per second (PCIe Gen3 x8 after DMA overhead).
-pub const DEFAULT_LINK_BYTES_PER_S: f64 = 5.25e9;
+/// Default link payload capacity, bytes per second (PCIe Gen3 x8 after DMA overhead; the
+/// firmware's [`firmware_shim::buffering::DEFAULT_LINK_BYTES_PER_S`]).
+pub const DEFAULT_LINK_BYTES_PER_S: f64 = firmware_shim::buffering::DEFAULT_LINK_BYTES_PER_S as f64;
 /// Default required overlap of neighbouring cameras' exposure windows.
 pub const DEFAULT_OVERLAP: f64 = 0.9;
 /// Worst-case misalignment of corresponding rows of neighbouring cameras at 1x, rows.
@@ -140,6 +141,10 @@ pub struct ModeRequest {
     pub grid: (usize, usize),
     /// Link payload capacity, bytes per second.
     pub link_bytes_per_s: f64,
+    /// The FPGA's FIFO depth per camera, rows.
+    pub fifo_rows: usize,
+    /// The FPGA's frame buffer shared by all cameras, bytes.
+    pub frame_buffer_bytes: u64,
     /// Line length in pixel clocks; `None` is the sensor's minimum for the line.
     pub line_length_pck: Option<u32>,
     /// Analogue gain, 1 to 16.
@@ -162,6 +167,8 @@ impl Default for ModeRequest {
             start_skew_s: DEFAULT_START_SKEW_S,
             grid: (9, 6),
             link_bytes_per_s: DEFAULT_LINK_BYTES_PER_S,
+            fifo_rows: firmware_shim::buffering::DEFAULT_FIFO_ROWS,
+            frame_buffer_bytes: firmware_shim::buffering::DEFAULT_FRAME_BUFFER_BYTES,
             line_length_pck: None,
             gain: 1.0,
             rows_per_packet: DEFAULT_ROWS_PER_PACKET,

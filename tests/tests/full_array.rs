@@ -1,0 +1,85 @@
+//! The whole instrument at its full size: 9 x 6 simulated sensors behind the simulated FPGA, in
+//! every preset (test-pattern pixels, so the renderer does not set the pace). All 54 sensors
+//! read out at once, faster than the link sends (11 GB/s against 5.25 GB/s at 1x): the FPGA's
+//! frame buffer holds the burst, and a plan the planner accepts loses no row. With the frame
+//! buffer taken away the planner refuses the same modes, naming the numbers, and offers a line
+//! length that fits; planned with that line length, the FIFOs alone carry the mode.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use host::acquire::{self, AcquireOptions, MemorySink};
+use host::device::Mcam;
+use host::plan::{ModeRequest, PRESETS, PlanError};
+
+/// Acquire `n` snapshots of `plan` into memory; (complete, incomplete, rows missing).
+fn acquire(mcam: &mut Mcam, n: u64) -> acquire::AcquireStats {
+    acquire::acquire(
+        mcam,
+        n,
+        Box::new(MemorySink::default()),
+        &AcquireOptions::default(),
+        Arc::new(AtomicBool::new(false)),
+    )
+    .unwrap()
+}
+
+#[test]
+fn every_preset_streams_whole_frames_at_the_full_array() {
+    let mut mcam = Mcam::open("sim?cameras=9x6&pixels=pattern").unwrap();
+    for name in PRESETS {
+        let plan = mcam.plan_for(&ModeRequest::preset(name).unwrap()).unwrap();
+        mcam.apply(&plan).unwrap();
+        let stats = acquire(&mut mcam, 2);
+        assert_eq!(
+            (
+                stats.snapshots,
+                stats.frames_complete,
+                stats.frames_incomplete
+            ),
+            (2, 108, 0),
+            "{name}: {stats:?}"
+        );
+        assert_eq!(stats.rows_missing, 0, "{name}");
+        assert_eq!(stats.decoder.problems(), 0, "{name}");
+    }
+}
+
+#[test]
+fn without_a_frame_buffer_the_planner_refuses_and_its_offer_streams() {
+    let mut mcam = Mcam::open("sim?cameras=9x6&pixels=pattern&frame_buffer_mib=0").unwrap();
+    let request = ModeRequest::preset("60fps").unwrap();
+    let Err(host::device::DeviceError::Plan(PlanError::BufferOverflow {
+        hold_mb,
+        capacity_mb,
+        line_length_pck,
+        ..
+    })) = mcam.plan_for(&request)
+    else {
+        panic!("the 60fps burst does not fit 256-row FIFOs, and the planner must say so");
+    };
+    // 85.2 MB arrive in 7.68 ms, 40 MB of it leave meanwhile; the FIFOs hold 27.5 MB.
+    assert!((hold_mb - 45.3).abs() < 0.5, "{hold_mb}");
+    assert!((capacity_mb - 27.5).abs() < 0.2, "{capacity_mb}");
+    // The offer: the shortest line that the FIFOs alone keep up with. Planned with it, the
+    // same array streams every row.
+    let slower = ModeRequest {
+        line_length_pck: Some(line_length_pck),
+        rate: host::plan::Rate::Max,
+        ..request
+    };
+    let plan = mcam.plan_for(&slower).unwrap();
+    assert!(plan.readout_hold_bytes <= plan.buffer_capacity_bytes);
+    mcam.apply(&plan).unwrap();
+    let stats = acquire(&mut mcam, 2);
+    assert_eq!(
+        (
+            stats.frames_complete,
+            stats.frames_incomplete,
+            stats.rows_missing
+        ),
+        (108, 0, 0),
+        "{stats:?}"
+    );
+}
