@@ -1,5 +1,6 @@
 //! The whole instrument at its full size: 9 x 6 simulated sensors behind the simulated FPGA, in
-//! every preset (test-pattern pixels, so the renderer does not set the pace). All 54 sensors
+//! every preset and a custom mode at the link's limit (test-pattern pixels, so the renderer
+//! does not set the pace). All 54 sensors
 //! read out at once, faster than the link sends (11 GB/s against 5.25 GB/s at 1x): the FPGA's
 //! frame buffer holds the burst, and a plan the planner accepts loses no row. With the frame
 //! buffer taken away the planner refuses the same modes, naming the numbers, and offers a line
@@ -11,9 +12,9 @@ use std::sync::atomic::AtomicBool;
 
 use host::acquire::{self, AcquireOptions, MemorySink};
 use host::device::Mcam;
-use host::plan::{ModeRequest, PRESETS, PlanError};
+use host::plan::{Crop, Limit, ModeRequest, PRESETS, PlanError, Rate};
 
-/// Acquire `n` snapshots of `plan` into memory; (complete, incomplete, rows missing).
+/// Acquire `n` snapshots with the applied plan, into memory.
 fn acquire(mcam: &mut Mcam, n: u64) -> acquire::AcquireStats {
     acquire::acquire(
         mcam,
@@ -44,6 +45,25 @@ fn every_preset_streams_whole_frames_at_the_full_array() {
         assert_eq!(stats.rows_missing, 0, "{name}");
         assert_eq!(stats.decoder.problems(), 0, "{name}");
     }
+    // A custom mode as fast as the link allows: 4096 x 2048 at 1x, 11.6 fps.
+    let custom = ModeRequest {
+        crop: Crop::centred(4096, 2048),
+        rate: Rate::Max,
+        ..ModeRequest::default()
+    };
+    let plan = mcam.plan_for(&custom).unwrap();
+    assert_eq!(plan.limited_by, Limit::Link, "{plan:?}");
+    mcam.apply(&plan).unwrap();
+    let stats = acquire(&mut mcam, 2);
+    assert_eq!(
+        (
+            stats.frames_complete,
+            stats.frames_incomplete,
+            stats.rows_missing
+        ),
+        (108, 0, 0),
+        "custom: {stats:?}"
+    );
 }
 
 #[test]
@@ -66,7 +86,7 @@ fn without_a_frame_buffer_the_planner_refuses_and_its_offer_streams() {
     // same array streams every row.
     let slower = ModeRequest {
         line_length_pck: Some(line_length_pck),
-        rate: host::plan::Rate::Max,
+        rate: Rate::Max,
         ..request
     };
     let plan = mcam.plan_for(&slower).unwrap();
