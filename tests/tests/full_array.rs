@@ -14,16 +14,28 @@ use host::acquire::{self, AcquireOptions, MemorySink};
 use host::device::Mcam;
 use host::plan::{Crop, Limit, ModeRequest, PRESETS, PlanError, Rate};
 
-/// Acquire `n` snapshots with the applied plan, into memory.
-fn acquire(mcam: &mut Mcam, n: u64) -> acquire::AcquireStats {
-    acquire::acquire(
+/// Acquire two snapshots with the applied plan, into memory, and check that every one of the
+/// 54 cameras' frames arrived whole, with no row missing and nothing wrong on the link.
+fn acquire_whole(mcam: &mut Mcam, what: &str) {
+    let stats = acquire::acquire(
         mcam,
-        n,
+        2,
         Box::new(MemorySink::default()),
         &AcquireOptions::default(),
         Arc::new(AtomicBool::new(false)),
     )
-    .unwrap()
+    .unwrap();
+    assert_eq!(
+        (
+            stats.snapshots,
+            stats.frames_complete,
+            stats.frames_incomplete,
+            stats.rows_missing,
+            stats.decoder.problems()
+        ),
+        (2, 108, 0, 0, 0),
+        "{what}: {stats:?}"
+    );
 }
 
 #[test]
@@ -32,18 +44,7 @@ fn every_preset_streams_whole_frames_at_the_full_array() {
     for name in PRESETS {
         let plan = mcam.plan_for(&ModeRequest::preset(name).unwrap()).unwrap();
         mcam.apply(&plan).unwrap();
-        let stats = acquire(&mut mcam, 2);
-        assert_eq!(
-            (
-                stats.snapshots,
-                stats.frames_complete,
-                stats.frames_incomplete
-            ),
-            (2, 108, 0),
-            "{name}: {stats:?}"
-        );
-        assert_eq!(stats.rows_missing, 0, "{name}");
-        assert_eq!(stats.decoder.problems(), 0, "{name}");
+        acquire_whole(&mut mcam, name);
     }
     // A custom mode as fast as the link allows: 4096 x 2048 at 1x, 11.6 fps.
     let custom = ModeRequest {
@@ -54,16 +55,7 @@ fn every_preset_streams_whole_frames_at_the_full_array() {
     let plan = mcam.plan_for(&custom).unwrap();
     assert_eq!(plan.limited_by, Limit::Link, "{plan:?}");
     mcam.apply(&plan).unwrap();
-    let stats = acquire(&mut mcam, 2);
-    assert_eq!(
-        (
-            stats.frames_complete,
-            stats.frames_incomplete,
-            stats.rows_missing
-        ),
-        (108, 0, 0),
-        "custom: {stats:?}"
-    );
+    acquire_whole(&mut mcam, "custom");
 }
 
 #[test]
@@ -92,14 +84,5 @@ fn without_a_frame_buffer_the_planner_refuses_and_its_offer_streams() {
     let plan = mcam.plan_for(&slower).unwrap();
     assert!(plan.readout_hold_bytes <= plan.buffer_capacity_bytes);
     mcam.apply(&plan).unwrap();
-    let stats = acquire(&mut mcam, 2);
-    assert_eq!(
-        (
-            stats.frames_complete,
-            stats.frames_incomplete,
-            stats.rows_missing
-        ),
-        (108, 0, 0),
-        "{stats:?}"
-    );
+    acquire_whole(&mut mcam, "the offered line");
 }
