@@ -11,7 +11,8 @@ use sensor_sim::pixels::{PixelModel, Renderer};
 use sensor_sim::scene::Scene;
 use std::sync::Arc;
 
-use sensor_sim::{Event, Frame, SensorConfig, SimTime, modes};
+use rayon::prelude::*;
+use sensor_sim::{Event, Frame, RowTiming, SensorConfig, SimTime, modes};
 
 use crate::bringup::{ArrayController, BringUpError, CameraFault, FaultPolicy};
 use crate::packetizer::{Packetizer, PacketizerConfig};
@@ -49,6 +50,101 @@ pub struct InstrumentConfig {
     pub on_fault: FaultPolicy,
     /// Fault injection: no sensor on this bus.
     pub missing: Option<usize>,
+    /// How the I2C masters' starts spread, and faults that delay one bus.
+    pub buses: BusTiming,
+}
+
+/// How the FPGA's I2C masters start a lockstep transaction: each within a stated jitter of
+/// the common start, and (fault injection) some buses late by a fixed delay.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BusTiming {
+    /// Largest lag of a master behind the common start ([`DEFAULT_START_JITTER`]).
+    pub start_jitter: SimTime,
+    /// `(camera, delay)`: that camera's bus starts every transaction this much late.
+    pub start_delays: Vec<(usize, SimTime)>,
+}
+
+/// The masters' start jitter the simulator assumes: 1 us, a tenth of the 10 us start-skew
+/// budget.
+pub const DEFAULT_START_JITTER: SimTime = SimTime::from_us(1);
+
+impl Default for BusTiming {
+    fn default() -> Self {
+        Self {
+            start_jitter: DEFAULT_START_JITTER,
+            start_delays: Vec::new(),
+        }
+    }
+}
+
+impl BusTiming {
+    /// Parse start delays written `CAMERA:MICROSECONDS[,CAMERA:MICROSECONDS...]`
+    /// (`7:50` delays camera 7 by 50 us).
+    pub fn parse_delays(text: &str) -> Result<Vec<(usize, SimTime)>, String> {
+        text.split(',')
+            .map(|item| {
+                let (cam, us) = item.split_once(':').ok_or_else(|| {
+                    format!("start delay `{item}` is not CAMERA:MICROSECONDS (as 7:50)")
+                })?;
+                let cam: usize = cam.trim().parse().ok().filter(|c| *c < 64).ok_or_else(|| {
+                    format!("start delay `{item}`: `{cam}` is not a camera index 0 to 63")
+                })?;
+                let us: u64 = us
+                    .trim()
+                    .parse()
+                    .ok()
+                    .filter(|u| *u <= 1_000_000)
+                    .ok_or_else(|| {
+                        format!("start delay `{item}`: `{us}` is not 0 to 1000000 microseconds")
+                    })?;
+                Ok((cam, SimTime::from_us(us)))
+            })
+            .collect()
+    }
+}
+
+/// What one sensor used for one frame: the simulator's truth, taken at the frame's start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameSettings {
+    /// Integration time of the frame's rows, seconds.
+    pub exposure_s: f64,
+    /// Analogue gain (from the gain code).
+    pub analogue_gain: f64,
+}
+
+/// Frames kept per camera in the [`SettingsLog`].
+pub const SETTINGS_KEPT: usize = 4096;
+
+/// The settings of each camera's most recent frames ([`SETTINGS_KEPT`] per camera; a new
+/// stream, whose frames count from 0 again, starts a camera's list afresh).
+#[derive(Debug, Default)]
+pub struct SettingsLog {
+    cameras: Vec<std::collections::VecDeque<(u64, FrameSettings)>>,
+}
+
+impl SettingsLog {
+    /// What `camera` used for its frame `frame` (the stream's 32-bit frame id), if still kept.
+    pub fn get(&self, camera: usize, frame: u32) -> Option<FrameSettings> {
+        let list = self.cameras.get(camera)?;
+        list.iter()
+            .rev()
+            .find(|(f, _)| *f as u32 == frame)
+            .map(|(_, s)| *s)
+    }
+
+    fn push(&mut self, camera: usize, frame: u64, settings: FrameSettings) {
+        if self.cameras.len() <= camera {
+            self.cameras.resize_with(camera + 1, Default::default);
+        }
+        let list = &mut self.cameras[camera];
+        if frame == 0 {
+            list.clear();
+        }
+        if list.len() == SETTINGS_KEPT {
+            list.pop_front();
+        }
+        list.push_back((frame, settings));
+    }
 }
 
 /// Why the instrument could not start.
@@ -82,6 +178,10 @@ pub struct Instrument {
     now: SimTime,
     /// The frame each camera is reading out, from the event stream.
     frames: Vec<Option<Arc<Frame>>>,
+    /// What each sensor used for its recent frames (shared with whoever asks).
+    settings: Arc<std::sync::Mutex<SettingsLog>>,
+    /// Rendered rows of the batch being packetized (reused: no allocation per row).
+    rows: Vec<Vec<u8>>,
     faults: Vec<(u8, CameraFault)>,
 }
 
@@ -104,6 +204,12 @@ impl Instrument {
         );
         if let Some(slot) = config.missing.and_then(|m| sensors.slot_mut(m)) {
             slot.sensor = None;
+        }
+        sensors.set_start_jitter(config.buses.start_jitter, config.seed);
+        for &(cam, delay) in &config.buses.start_delays {
+            if let Some(slot) = sensors.slot_mut(cam) {
+                slot.start_delay = delay;
+            }
         }
         let mut c =
             ArrayController::new(sensors, first(n), ccs::DEFAULT_I2C_ADDRESS, config.on_fault);
@@ -138,6 +244,8 @@ impl Instrument {
             control: ControlDecoder::new(),
             now,
             frames: vec![None; n],
+            rows: Vec::new(),
+            settings: Arc::default(),
             faults,
         })
     }
@@ -155,6 +263,12 @@ impl Instrument {
     /// The bring-up faults, per camera.
     pub fn faults(&self) -> &[(u8, CameraFault)] {
         &self.faults
+    }
+
+    /// The sensors' per-frame exposure and gain, as they used them (the simulator's truth),
+    /// shared: it keeps filling while the instrument runs.
+    pub fn settings_log(&self) -> Arc<std::sync::Mutex<SettingsLog>> {
+        self.settings.clone()
     }
 
     /// Simulated time.
@@ -197,6 +311,41 @@ impl Instrument {
     /// Run the sensors `step` further, render their rows and packetize them; returns the bytes
     /// for the stream link.
     pub fn step(&mut self, step: SimTime) -> Vec<u8> {
+        self.run_step(step, &mut |_| true)
+    }
+
+    /// [`Instrument::step`], answering whatever control arrives on `rx` (replies on `tx`)
+    /// between batches of rendered rows, so a request waits for at most one batch
+    /// ([`RENDER_BATCH_PIXELS`]) and never for the whole step: the control path does not wait
+    /// behind pixels. Returns the stream bytes and whether the host is still there (`false` once
+    /// it closed the control link; the step is finished either way).
+    pub fn step_serving(
+        &mut self,
+        step: SimTime,
+        rx: &mut impl LinkRx,
+        tx: &mut impl LinkTx,
+    ) -> Result<(Vec<u8>, bool), LinkError> {
+        let mut open = true;
+        let mut failed = None;
+        let bytes = self.run_step(step, &mut |inst| {
+            if open && failed.is_none() {
+                match inst.serve(rx, tx, Duration::ZERO) {
+                    Ok(o) => open = o,
+                    Err(e) => failed = Some(e),
+                }
+            }
+            true
+        });
+        match failed {
+            Some(e) => Err(e),
+            None => Ok((bytes, open)),
+        }
+    }
+
+    /// The step itself: the sensors' events up to the step's end, then batches of rows
+    /// rendered in parallel across cores and packetized in event order, `between` called after
+    /// each batch.
+    fn run_step(&mut self, step: SimTime, between: &mut dyn FnMut(&mut Self) -> bool) -> Vec<u8> {
         // The host may have changed the packetizer settings (only while not streaming).
         let rows = self.server.stream_config().rows_per_packet;
         self.packetizer.set_rows_per_packet(rows);
@@ -205,79 +354,60 @@ impl Instrument {
         let t = (self.now + step).max(bus_now);
         let mut events = self.server.bus().run_until(t);
         events.sort_by_key(|(_, e)| e.time());
-        // Reused across rows: no allocation per row on the streaming path.
-        let mut row_buf = Vec::new();
-        let mut raw: Vec<u16> = Vec::new();
+        // Each row with the frame it belongs to (a camera's next frame may start within the
+        // step while rows of its last one are still to be rendered).
+        let mut items = Vec::with_capacity(events.len());
+        let mut log = self.settings.lock().unwrap_or_else(|p| p.into_inner());
         for (cam, event) in events {
-            let c = cam as u8;
             match event {
                 Event::FrameStart(f) => {
-                    let ro = f.timing.readout;
-                    self.packetizer.frame_start(
-                        f.start().as_ps(),
-                        c,
-                        f.index as u32,
-                        ro.height,
-                        ro.width,
-                        f.start_cycle,
+                    log.push(
+                        cam,
+                        f.index,
+                        FrameSettings {
+                            exposure_s: f.clock.seconds(f.exposure_cycles),
+                            analogue_gain: sensor_sim::pixels::analogue_gain(
+                                f.timing.analogue_gain,
+                            ),
+                        },
                     );
-                    self.frames[cam] = Some(f);
+                    self.frames[cam] = Some(f.clone());
+                    items.push(Item::Start(cam, f));
                 }
                 Event::Row(r) => {
-                    let Some(frame) = self.frames[cam].clone() else {
-                        continue;
-                    };
-                    let width = usize::from(frame.timing.readout.width);
-                    row_buf.clear();
-                    match self.pixels {
-                        Pixels::Pattern => row_buf.extend(
-                            (0..width).map(|x| (cam * 31 + usize::from(r.row) * 7 + x) as u8),
-                        ),
-                        Pixels::Scene => {
-                            raw.clear();
-                            raw.resize(width, 0);
-                            let renderer = Renderer {
-                                scene: &self.scene,
-                                camera: &self.geometry.cameras[cam],
-                                model: PixelModel {
-                                    seed: self.seed,
-                                    ..PixelModel::default()
-                                },
-                                camera_index: cam as u64,
-                            };
-                            renderer.render_row(&frame, &r, &mut raw);
-                            let shift = if frame.timing.link_bits == 8 { 0 } else { 2 };
-                            row_buf.extend(raw.iter().map(|&v| (v >> shift) as u8));
-                        }
+                    if let Some(f) = self.frames[cam].clone() {
+                        items.push(Item::Row(cam, f, r));
                     }
-                    self.packetizer.row(
-                        r.readout.as_ps(),
-                        c,
-                        r.frame as u32,
-                        r.row,
-                        r.readout_cycle,
-                        &row_buf,
-                    );
                 }
                 Event::FrameEnd { frame, at } => {
-                    let Some(f) = self.frames[cam].clone() else {
-                        continue;
-                    };
-                    let ro = f.timing.readout;
-                    self.packetizer.frame_end(
-                        at.as_ps(),
-                        c,
-                        frame as u32,
-                        ro.height,
-                        ro.width,
-                        f.end_cycle(),
-                    );
+                    if let Some(f) = self.frames[cam].clone() {
+                        items.push(Item::End(cam, f, frame, at));
+                    }
                 }
                 Event::Stopped { .. } => {}
             }
         }
+        drop(log);
+        // Everything up to `t` is known: commands served between batches take effect at `t`.
+        let mut rest = &items[..];
+        while !rest.is_empty() {
+            let mut pixels = 0usize;
+            let mut n = 0;
+            while n < rest.len() && pixels < RENDER_BATCH_PIXELS {
+                if let Item::Row(_, f, _) = &rest[n] {
+                    pixels += usize::from(f.timing.readout.width);
+                }
+                n += 1;
+            }
+            let (batch, later) = rest.split_at(n);
+            rest = later;
+            self.render(batch);
+            self.packetize(batch);
+            between(self);
+        }
         self.packetizer.advance(t.as_ps());
         self.now = t;
+        self.server.set_uptime_cycles(fpga_cycles(t));
         let stats = self.packetizer.stats();
         self.server.link.packets_sent = stats.packets;
         self.server.link.bytes_sent = stats.bytes;
@@ -285,4 +415,108 @@ impl Instrument {
         self.server.link.fifo_overflows = stats.overflows;
         self.packetizer.take_output()
     }
+
+    /// Render the batch's rows into `self.rows` (one buffer per item, in order), in parallel.
+    fn render(&mut self, batch: &[Item]) {
+        if self.rows.len() < batch.len() {
+            self.rows.resize_with(batch.len(), Vec::new);
+        }
+        let (scene, geometry, pixels, seed) = (&self.scene, &self.geometry, self.pixels, self.seed);
+        self.rows[..batch.len()]
+            .par_iter_mut()
+            .zip(batch.par_iter())
+            .for_each_init(Vec::new, |raw: &mut Vec<u16>, (out, item)| {
+                let Item::Row(cam, frame, r) = item else {
+                    return;
+                };
+                let (cam, width) = (*cam, usize::from(frame.timing.readout.width));
+                out.clear();
+                match pixels {
+                    Pixels::Pattern => out
+                        .extend((0..width).map(|x| (cam * 31 + usize::from(r.row) * 7 + x) as u8)),
+                    Pixels::Scene => {
+                        raw.clear();
+                        raw.resize(width, 0);
+                        let renderer = Renderer {
+                            scene,
+                            camera: &geometry.cameras[cam],
+                            model: PixelModel {
+                                seed,
+                                ..PixelModel::default()
+                            },
+                            camera_index: cam as u64,
+                        };
+                        renderer.render_row(frame, r, raw);
+                        let shift = if frame.timing.link_bits == 8 { 0 } else { 2 };
+                        out.extend(raw.iter().map(|&v| (v >> shift) as u8));
+                    }
+                }
+            });
+    }
+
+    /// Hand the batch to the packetizer in event order (rows from `self.rows`).
+    fn packetize(&mut self, batch: &[Item]) {
+        for (item, pixels) in batch.iter().zip(&self.rows) {
+            match item {
+                // Every record is stamped with the FPGA's own free-running counter when the
+                // FPGA sees it (one clock for all sensors, [`FPGA_CLOCK_HZ`]), not with the
+                // sensor's count since its own stream-on: starts that differ between sensors
+                // show as they happened.
+                Item::Start(cam, f) => {
+                    let ro = f.timing.readout;
+                    let at = f.start();
+                    self.packetizer.frame_start(
+                        at.as_ps(),
+                        *cam as u8,
+                        f.index as u32,
+                        ro.height,
+                        ro.width,
+                        fpga_cycles(at),
+                    );
+                }
+                Item::Row(cam, _, r) => self.packetizer.row(
+                    r.readout.as_ps(),
+                    *cam as u8,
+                    r.frame as u32,
+                    r.row,
+                    fpga_cycles(r.readout),
+                    pixels,
+                ),
+                Item::End(cam, f, frame, at) => {
+                    let ro = f.timing.readout;
+                    self.packetizer.frame_end(
+                        at.as_ps(),
+                        *cam as u8,
+                        *frame as u32,
+                        ro.height,
+                        ro.width,
+                        fpga_cycles(*at),
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// The FPGA's clock: it counts at the sensors' pixel rate, 230.4 MHz.
+pub const FPGA_CLOCK_HZ: u64 = 230_400_000;
+
+/// The FPGA's free-running counter at simulated time `t` (from power-up).
+pub fn fpga_cycles(t: SimTime) -> u64 {
+    (u128::from(t.as_ps()) * u128::from(FPGA_CLOCK_HZ) / 1_000_000_000_000) as u64
+}
+
+/// Output pixels rendered between two looks at the control link: about 10 ms of rendering
+/// on two cores (a few tens of ms unoptimized), far inside the host's 500 ms control timeout.
+pub const RENDER_BATCH_PIXELS: usize = 1 << 16;
+
+/// One sensor event of a step, with the frame it belongs to.
+#[derive(Debug)]
+enum Item {
+    /// A frame started on a camera.
+    Start(usize, Arc<Frame>),
+    /// A row was read out.
+    Row(usize, Arc<Frame>, RowTiming),
+    /// A frame ended: its index and when.
+    End(usize, Arc<Frame>, u64, SimTime),
 }

@@ -30,6 +30,9 @@ pub struct Slot {
     pub nack_at: Option<u16>,
     /// XCLR is low: the sensor is held in reset and answers nothing.
     pub in_reset: bool,
+    /// This bus's master starts every lockstep transaction this much late (fault injection:
+    /// a camera whose stream-on, and so every frame, comes late).
+    pub start_delay: SimTime,
 }
 
 /// Bus counters.
@@ -47,6 +50,10 @@ pub struct SimArray {
     slots: Vec<Slot>,
     now: SimTime,
     stats: SimStats,
+    /// Largest lag of a bus's master behind the common start of a lockstep transaction.
+    jitter: SimTime,
+    /// Seed of the jitter.
+    seed: u64,
 }
 
 impl SimArray {
@@ -59,13 +66,40 @@ impl SimArray {
                 sda_shorted: false,
                 nack_at: None,
                 in_reset: false,
+                start_delay: SimTime::ZERO,
             })
             .collect();
         Self {
             slots,
             now: SimTime::ZERO,
             stats: SimStats::default(),
+            jitter: SimTime::ZERO,
+            seed: 0,
         }
+    }
+
+    /// Let each bus's master start a lockstep transaction up to `jitter` after the common
+    /// start (uniform, a fresh draw per bus and transaction from `seed`), as the FPGA's
+    /// independent I2C masters do; zero (the default) starts them all on the same edge.
+    pub fn set_start_jitter(&mut self, jitter: SimTime, seed: u64) {
+        self.jitter = jitter;
+        self.seed = seed;
+    }
+
+    /// When bus `i`'s master starts a lockstep transaction the array starts at `start`.
+    fn bus_start(&self, i: usize, start: SimTime) -> SimTime {
+        let delay = self.slots.get(i).map_or(SimTime::ZERO, |s| s.start_delay);
+        let jitter = if self.jitter == SimTime::ZERO {
+            0
+        } else {
+            let h = sensor_sim::optics::mix(
+                self.seed
+                    ^ self.stats.transactions.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                    ^ (i as u64) << 56,
+            );
+            h % (self.jitter.as_ps() + 1)
+        };
+        start + delay + SimTime(jitter)
     }
 
     /// Simulated time now (when the next transaction may start).
@@ -166,7 +200,8 @@ impl SimArray {
         let mut end = start;
         let n = self.slots.len();
         for i in bits(mask).filter(|&i| i < n) {
-            let (outcome, e) = each(self, i, start);
+            let at = self.bus_start(i, start);
+            let (outcome, e) = each(self, i, at);
             end = end.max(e);
             let bit = 1u64 << i;
             match outcome {

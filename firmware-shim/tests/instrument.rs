@@ -27,6 +27,7 @@ fn instrument() -> Instrument {
         },
         on_fault: FaultPolicy::Abort,
         missing: None,
+        buses: Default::default(),
     })
     .unwrap()
 }

@@ -77,12 +77,20 @@ fn host_drives_a_separate_firmware_process() {
             .all(|e| e.status == FrameStatus::Complete && e.rows_sent == 384)
     );
     assert_eq!(decoder.stats().problems(), 0);
-    // All six cameras start each frame on the same pixel-clock cycle.
+    // The FPGA stamps each start on its own clock: the six cameras start each frame within
+    // the I2C masters' stated start jitter (1 us, 230 cycles), and not all on one cycle.
+    let mut spreads = Vec::new();
     for (frame, ts) in &starts {
         if ts.len() == 6 {
-            assert!(ts.iter().all(|&t| t == ts[0]), "frame {frame}: {ts:?}");
+            let spread = ts.iter().max().unwrap() - ts.iter().min().unwrap();
+            assert!(spread <= 232, "frame {frame}: {ts:?}");
+            spreads.push(spread);
         }
     }
+    assert!(
+        !spreads.is_empty() && spreads.iter().all(|s| *s > 0),
+        "{spreads:?}"
+    );
     let ResponseBody::Status(st) = client.request(Request::GetStatus).unwrap().body else {
         panic!()
     };

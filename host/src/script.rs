@@ -9,6 +9,7 @@
 //! | `plan(name)` / `plan(map)` | a preset's / custom mode's plan as a map (nothing written) |
 //! | `cam.apply(name)` / `cam.apply(map)` | plan for this instrument and apply; returns the plan |
 //! | `cam.set_exposure_ms(ms)`, `cam.set_gain(g)` | change the applied mode (checked) |
+//! | `cam.set_exposure_and_gain(ms, g)` | both at once, landing in the same frame |
 //! | `cam.acquire(n, "store.zarr")` | acquire `n` snapshots into a new store; returns the account |
 //! | `cam.counters()`, `cam.identify()` | the firmware's counters, the sensors' identity |
 //! | `cam.read_register(name)` | a CCS register (by its CCS name) from every present sensor |
@@ -275,6 +276,17 @@ pub fn run_text(
     engine.register_fn("set_gain", |cam: &mut Cam, g: i64| -> Res<Dynamic> {
         plan_map(&cam.0.borrow_mut().set_gain(g as f64).or_else(fail)?)
     });
+    engine.register_fn(
+        "set_exposure_and_gain",
+        |cam: &mut Cam, ms: f64, g: f64| -> Res<Dynamic> {
+            plan_map(
+                &cam.0
+                    .borrow_mut()
+                    .set_exposure_and_gain(ms * 1e-3, g)
+                    .or_else(fail)?,
+            )
+        },
+    );
     engine.register_fn("counters", |cam: &mut Cam| -> Res<Dynamic> {
         let s = cam.0.borrow_mut().status().or_else(fail)?;
         let mut m = Map::new();

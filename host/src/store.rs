@@ -6,9 +6,11 @@
 //! | `raw` | (frame, image_y, image_x, y, x) | uint8 (Bayer) | one camera frame |
 //! | `complete` | (frame, image_y, image_x) | bool | one snapshot |
 //! | `rows_received` | (frame, image_y, image_x) | uint32 | one snapshot |
-//! | `timestamp_cycles` | (frame, image_y, image_x) | uint64 (sensor clock at frame start) | one snapshot |
-//! | `end_cycles` | (frame, image_y, image_x) | uint64 (sensor clock at frame end) | one snapshot |
+//! | `timestamp_cycles` | (frame, image_y, image_x) | uint64 (the FPGA's counter at frame start, 230.4 MHz, one clock for all sensors) | one snapshot |
+//! | `end_cycles` | (frame, image_y, image_x) | uint64 (the FPGA's counter at frame end) | one snapshot |
 //! | `host_time_ns` | (frame, image_y, image_x) | uint64 (since the acquisition began) | one snapshot |
+//! | `exposure_s` | (frame, image_y, image_x) | float64 (integration time the sensor used; NaN: unknown) | one snapshot |
+//! | `analogue_gain` | (frame, image_y, image_x) | float64 (analogue gain the sensor used; NaN: unknown) | one snapshot |
 //! | `frame_id` | (frame,) | uint64 (sensor frame counter) | one snapshot |
 //!
 //! The root group's attributes (`mcam`) hold the mode plan, the instrument's identity, its
@@ -30,7 +32,7 @@ use zarrs::array::{Array, ArrayBuilder, ArrayMetadataOptions, data_type};
 use zarrs::filesystem::FilesystemStore;
 use zarrs::group::{Group, GroupBuilder, GroupMetadataOptions};
 
-use crate::acquire::{AcquireStats, SinkError, Snapshot, SnapshotSink};
+use crate::acquire::{AcquireStats, FrameSettings, SinkError, Snapshot, SnapshotSink};
 
 /// Why the store could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -83,6 +85,8 @@ struct Bookkeeping {
     start: Vec<u64>,
     end: Vec<u64>,
     host: Vec<u64>,
+    exposure_s: Vec<f64>,
+    analogue_gain: Vec<f64>,
     frame_id: u64,
 }
 
@@ -115,6 +119,8 @@ const PER_SNAPSHOT: &[&str] = &[
     "end_cycles",
     "host_time_ns",
     "complete",
+    "exposure_s",
+    "analogue_gain",
 ];
 
 impl ZarrSink {
@@ -186,6 +192,10 @@ impl ZarrSink {
                 ),
                 "rows_received" => {
                     ArrayBuilder::new(vec![0, r, c], vec![1, r, c], data_type::uint32(), 0u32)
+                }
+                // What each sensor used for the frame; NaN where it is not known.
+                "exposure_s" | "analogue_gain" => {
+                    ArrayBuilder::new(vec![0, r, c], vec![1, r, c], data_type::float64(), f64::NAN)
                 }
                 _ => ArrayBuilder::new(vec![0, r, c], vec![1, r, c], data_type::uint64(), 0u64),
             }
@@ -276,6 +286,12 @@ impl ZarrSink {
         self.per_snapshot[1].store_chunk(&at, &b.start).map_err(e)?;
         self.per_snapshot[2].store_chunk(&at, &b.end).map_err(e)?;
         self.per_snapshot[3].store_chunk(&at, &b.host).map_err(e)?;
+        self.per_snapshot[5]
+            .store_chunk(&at, &b.exposure_s)
+            .map_err(e)?;
+        self.per_snapshot[6]
+            .store_chunk(&at, &b.analogue_gain)
+            .map_err(e)?;
         self.per_snapshot[4]
             .store_chunk(&at, &b.complete)
             .map_err(e)?;
@@ -314,6 +330,8 @@ impl ZarrSink {
             start: vec![0; n],
             end: vec![0; n],
             host: vec![0; n],
+            exposure_s: vec![f64::NAN; n],
+            analogue_gain: vec![f64::NAN; n],
             frame_id,
         };
         self.write_bookkeeping(index, &book)
@@ -383,12 +401,25 @@ impl SnapshotSink for ZarrSink {
             end[c] = f.end_cycle.unwrap_or(0);
             host[c] = f.host_time_ns;
         }
+        let used = |f: fn(&FrameSettings) -> f64| -> Vec<f64> {
+            (0..n)
+                .map(|c| {
+                    s.settings
+                        .get(c)
+                        .copied()
+                        .flatten()
+                        .map_or(f64::NAN, |k| f(&k))
+                })
+                .collect()
+        };
         let book = Bookkeeping {
             complete,
             rows_received,
             start,
             end,
             host,
+            exposure_s: used(|k| k.exposure_s),
+            analogue_gain: used(|k| k.analogue_gain),
             frame_id: u64::from(s.frame_id),
         };
         self.write_bookkeeping(index, &book)

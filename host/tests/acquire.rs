@@ -72,7 +72,12 @@ fn every_preset_acquires_whole_frames_through_sim() {
             "{name}: {stats:?}"
         );
         assert_eq!(stats.decoder.problems(), 0, "{name}");
-        assert_eq!(stats.start_skew_s, 0.0, "{name}");
+        // Measured on the FPGA's clock: within the I2C masters' 1 us start jitter, not 0.
+        assert!(
+            stats.start_skew_s > 0.0 && stats.start_skew_s <= 1.01e-6,
+            "{name}: {}",
+            stats.start_skew_s
+        );
         let s = Store::open(&path);
         let (w, h) = (plan.width as usize, plan.height as usize);
         assert_eq!(s.shape(), vec![2, 1, 2, h as u64, w as u64], "{name}");

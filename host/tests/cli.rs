@@ -112,7 +112,9 @@ fn demo_runs_the_simulated_instrument_and_writes_previews() {
     assert_eq!(v["cameras"], 2);
     assert_eq!(v["frames_incomplete"], 0, "{v}");
     assert_eq!(v["frames_complete"], 2, "{v}");
-    assert_eq!(v["start_skew_s"], 0.0);
+    // Measured on the FPGA's clock: within the I2C masters' 1 us start jitter.
+    let skew = v["start_skew_s"].as_f64().unwrap();
+    assert!(skew > 0.0 && skew <= 1.01e-6, "{skew}");
     assert_eq!(v["stats"]["decoder"]["bad_payload_crc"], 0);
     // The acquisition went into a store, with the ground truth of the simulation.
     let store = dir.join("demo.zarr");

@@ -103,7 +103,9 @@ fn every_preset_acquires_through_a_firmware_shim_process() {
             (&json!(2), &json!(4), &json!(0)),
             "{mode}: {v}"
         );
-        assert_eq!(v["start_skew_s"], json!(0.0));
+        // Measured on the FPGA's clock: within the I2C masters' 1 us start jitter.
+        let skew = v["start_skew_s"].as_f64().unwrap();
+        assert!(skew > 0.0 && skew <= 1.01e-6, "{mode}: {skew}");
         let s = Store::open(&out);
         let shape = s.shape();
         let (h, w) = (shape[3] as usize, shape[4] as usize);
@@ -174,11 +176,13 @@ fn a_corrupted_recording_replays_with_exact_counts() {
     // Inject three faults into the first four snapshots.
     let mut bytes = std::fs::read(&raw).unwrap();
     let list = packets(&bytes);
-    let frames: Vec<u32> = {
-        let mut f: Vec<u32> = list.iter().map(|(_, h)| h.frame_id).collect();
-        f.dedup();
-        f
-    };
+    // The snapshots' frame ids in order (the two cameras' packets interleave).
+    let frames: Vec<u32> = list
+        .iter()
+        .map(|(_, h)| h.frame_id)
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
     let find = |cam: u8, frame: u32, ty: PacketType, row: u16| {
         list.iter()
             .find(|(_, h)| {
@@ -195,6 +199,8 @@ fn a_corrupted_recording_replays_with_exact_counts() {
     bytes[at + 13] ^= 0x01;
     // 3. A lost frame-end record: camera 1, fourth snapshot (its rows all arrive).
     let (at, h) = find(1, frames[3], PacketType::FrameEnd, 0);
+    // A lost packet shows in the link's sequence only if a later one arrives.
+    let followed = list.last().is_some_and(|(last, _)| *last != at);
     let len = packet_len(h.payload_len as usize);
     bytes.drain(at..at + len);
     let bad = dir.path().join("bad.bin");
@@ -221,9 +227,11 @@ fn a_corrupted_recording_replays_with_exact_counts() {
     // Two row packets are not delivered: the one whose payload failed its CRC (dropped whole
     // once its header verified) and the one skipped while resynchronizing past its header.
     assert_eq!(d["bytes_skipped"], json!(2 * packet_len(8 * 1024)), "{v}");
-    // The bad-payload packet's header was sound, so its sequence number was seen; the
-    // header-damaged packet and the removed frame-end record are the two gaps, one per camera.
-    assert_eq!(d["seq_missing"], json!(2), "{v}");
+    // Gaps in the link's sequence: the header-damaged packet, the bad-payload one (dropped
+    // whole, its number unused), and the removed frame-end record when a later packet (of
+    // camera 0) reveals it. Per camera: camera 0's damaged packet and camera 1's bad-payload
+    // one; camera 1's frame end is its last packet, so nothing of camera 1 reveals its loss.
+    assert_eq!(d["seq_missing"], json!(2 + u64::from(followed)), "{v}");
     assert_eq!(d["camera_seq_gaps"], json!(2), "{v}");
     assert_eq!(v["frames_incomplete"], json!(3), "{v}");
     assert_eq!(v["frames_complete"], json!(5), "{v}");

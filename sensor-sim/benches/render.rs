@@ -43,7 +43,7 @@ fn bench(c: &mut Criterion) {
     group.sample_size(10);
     group.measurement_time(Duration::from_secs(6));
     group.throughput(Throughput::Elements((w * h) as u64));
-    for name in ["calibration-target", "gauge-blocks", "ants"] {
+    for name in ["calibration-target", "gauge-blocks", "ants", "zebrafish"] {
         let scene = Scene::load(name).unwrap();
         let renderer = Renderer {
             scene: &scene,

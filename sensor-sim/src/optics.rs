@@ -335,9 +335,9 @@ impl Camera {
         let (mut xn, mut yn) = (xd, yd);
         if !fx.tangential && !fx.radial_k3 {
             for _ in 0..4 {
-                let f = self.distort_factor(xn * xn + yn * yn);
-                xn = xd / f;
-                yn = yd / f;
+                let inv = 1.0 / self.distort_factor(xn * xn + yn * yn);
+                xn = xd * inv;
+                yn = yd * inv;
             }
             return (xn, yn);
         }

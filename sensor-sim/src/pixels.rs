@@ -90,7 +90,9 @@ impl Renderer<'_> {
         let py = f64::from(row.array_row) + step_y / 2.0;
         let gain = analogue_gain(frame.timing.analogue_gain);
         let dn_per_e = (1023.0 - self.model.dark_offset_dn) / self.model.full_well_e;
-        let height = |x: f64, y: f64| self.scene.height(x, y, t);
+        // The organisms' positions at this row's instant, once for the whole row.
+        let scene = self.scene.at(t);
+        let height = |x: f64, y: f64| scene.height(x, y);
         let fx = self.scene.optics.effects();
         let defocus = self.scene.optics.defocus;
         // Binning and skipping keep the Bayer order: the colour of an output pixel is set by its
@@ -110,9 +112,7 @@ impl Renderer<'_> {
                 PSF_SIGMA_MM
             };
             let sigma = (lens_blur.powi(2) + footprint_mm.powi(2) / 12.0).sqrt();
-            let rgb = self
-                .scene
-                .radiance_seen_by(p[0], p[1], p[2], t, sigma, self.camera);
+            let rgb = scene.radiance_seen_by(p[0], p[1], p[2], sigma, self.camera);
             // Bayer RGGB on the (binned) output grid.
             let parity_x = (ro.array_col(col) / u32::from((ro.bin_x * ro.skip_x).max(1))) % 2;
             let channel = match (array_row_parity, parity_x) {
@@ -136,7 +136,8 @@ impl Renderer<'_> {
             let dn = (self.model.dark_offset_dn + e * dn_per_e * gain / binned)
                 * f64::from(frame.timing.digital_gain[channel.min(2)])
                 / 256.0;
-            let dn10 = dn.round().clamp(0.0, 1023.0) as u16;
+            // Rounded to the nearest level (dn >= 0 after the clamp: no libm call).
+            let dn10 = (dn.clamp(0.0, 1023.0) + 0.5) as u16;
             *slot = if frame.timing.link_bits == 8 {
                 dn10 >> 2
             } else {

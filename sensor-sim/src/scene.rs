@@ -436,14 +436,18 @@ impl Scene {
 
     /// Top-surface height at `(x, y)` and time `t`, mm: the ground truth height map.
     pub fn height(&self, x: f64, y: f64, t: f64) -> f64 {
-        let mut h = self.block_height(x, y);
-        for o in &self.organisms {
-            let st = organism_state(o, self.water.as_ref(), t);
-            if let Some((top, _)) = body_at(o, &st, x, y) {
-                h = h.max(top);
-            }
+        self.at(t).height(x, y)
+    }
+
+    /// The scene frozen at time `t`: where every organism is then, worked out once, for the
+    /// many height and light lookups of one row.
+    pub fn at(&self, t: f64) -> SceneAt<'_> {
+        SceneAt {
+            scene: self,
+            t,
+            states: self.organisms_at(t),
+            cache: NoiseCache::default(),
         }
-        h
     }
 
     /// Height of the static scene (blocks only).
@@ -467,13 +471,13 @@ impl Scene {
         ny: usize,
         t: f64,
     ) -> Vec<f32> {
+        let at = self.at(t);
         let mut out = Vec::with_capacity(nx * ny);
         for j in 0..ny {
             for i in 0..nx {
-                out.push(self.height(
+                out.push(at.height(
                     origin[0] + i as f64 * step_mm,
                     origin[1] + j as f64 * step_mm,
-                    t,
                 ) as f32);
             }
         }
@@ -485,7 +489,14 @@ impl Scene {
     /// value under on-axis, even light, the same for every camera (the ideal model's scene).
     /// The renderer uses [`Scene::radiance_seen_by`].
     pub fn radiance(&self, x: f64, y: f64, h: f64, t: f64, sigma_mm: f64) -> [f64; 3] {
-        let s = self.shade(x, y, h, t, sigma_mm);
+        let s = self.shade(
+            &self.organisms_at(t),
+            &NoiseCache::default(),
+            x,
+            y,
+            h,
+            sigma_mm,
+        );
         s.albedo.map(|c| c * s.light)
     }
 
@@ -503,7 +514,21 @@ impl Scene {
         sigma_mm: f64,
         camera: &Camera,
     ) -> [f64; 3] {
-        let s = self.shade(x, y, h, t, sigma_mm);
+        self.at(t).radiance_seen_by(x, y, h, sigma_mm, camera)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn radiance_among(
+        &self,
+        states: &[OrganismState],
+        cache: &NoiseCache,
+        x: f64,
+        y: f64,
+        h: f64,
+        sigma_mm: f64,
+        camera: &Camera,
+    ) -> [f64; 3] {
+        let s = self.shade(states, cache, x, y, h, sigma_mm);
         let ill = &self.illumination;
         if ill.mode == LightMode::Transmission
             || !(ill.per_camera_direction || ill.per_camera_unevenness || ill.specular)
@@ -544,7 +569,15 @@ impl Scene {
     }
 
     /// The point's colour, illumination, slope and material.
-    fn shade(&self, x: f64, y: f64, h: f64, t: f64, sigma_mm: f64) -> Shade {
+    fn shade(
+        &self,
+        states: &[OrganismState],
+        cache: &NoiseCache,
+        x: f64,
+        y: f64,
+        h: f64,
+        sigma_mm: f64,
+    ) -> Shade {
         let ill = &self.illumination;
         let r2 = (x * x + y * y) / (60.0 * 60.0);
         let light = ill.level * (1.0 - ill.falloff * r2).max(0.0);
@@ -562,16 +595,15 @@ impl Scene {
             Material::PAPER
         };
         let mut slope = [0.0; 2];
-        let base = (self.pattern(x, y, sigma_mm, seed) * lift).min(1.0);
+        let base = (self.pattern(x, y, sigma_mm, seed, cache) * lift).min(1.0);
         let mut rgb = [base * 1.02, base, base * 0.96];
-        for o in &self.organisms {
-            let st = organism_state(o, self.water.as_ref(), t);
-            if let Some((top, local)) = body_at(o, &st, x, y) {
+        for (o, st) in self.organisms.iter().zip(states) {
+            if let Some((top, local)) = body_at(o, st, x, y) {
                 let body = organism_colour(
                     o.kind,
                     ill.mode,
                     local,
-                    self.pattern(x, y, sigma_mm, self.seed ^ 0x0A61),
+                    self.pattern(x, y, sigma_mm, self.seed ^ 0x0A61, cache),
                 );
                 let edge = (1.0 - local.2).clamp(0.0, 1.0);
                 // Soft edges over the blur width: blend toward the body colour.
@@ -583,7 +615,7 @@ impl Scene {
                     };
                 }
                 if ill.mode == LightMode::Reflection && w > 0.0 {
-                    let g = body_slope(o, &st, x, y, top);
+                    let g = body_slope(o, st, x, y, top);
                     slope = [
                         slope[0] * (1.0 - w) + w * g[0],
                         slope[1] * (1.0 - w) + w * g[1],
@@ -608,41 +640,152 @@ impl Scene {
     }
 
     /// The target pattern, blurred by `sigma_mm` (each octave attenuated by the Gaussian's
-    /// transfer function, so blur costs nothing to render).
-    fn pattern(&self, x: f64, y: f64, sigma_mm: f64, seed: u64) -> f64 {
+    /// transfer function, so blur costs nothing to render). `cache` keeps the lattice corners
+    /// last used, which neighbouring pixels share.
+    fn pattern(&self, x: f64, y: f64, sigma_mm: f64, seed: u64, cache: &NoiseCache) -> f64 {
         let s = &self.surface;
         if s.pattern == Pattern::Uniform {
             return s.brightness;
         }
-        let mut v = 0.0;
-        let mut norm = 0.0;
-        for k in 0..5 {
-            let size = s.feature_mm * f64::from(1u32 << k);
-            let f = 1.0 / (2.0 * size);
-            let mtf = (-2.0 * std::f64::consts::PI.powi(2) * sigma_mm * sigma_mm * f * f).exp();
+        // Octave k has features of feature_mm 2^k, frequency f0 / 2^k: its transfer function
+        // exp(-2 pi^2 sigma^2 f0^2 / 4^k) is the coarsest octave's raised to 4^(4-k).
+        let f0 = 1.0 / (2.0 * s.feature_mm);
+        let mut mtf = [0.0; OCTAVES];
+        mtf[OCTAVES - 1] = (-2.0 * std::f64::consts::PI.powi(2) * sigma_mm * sigma_mm * f0 * f0
+            / 4f64.powi(OCTAVES as i32 - 1))
+        .exp();
+        for k in (0..OCTAVES - 1).rev() {
+            let m = mtf[k + 1] * mtf[k + 1];
+            mtf[k] = m * m;
+        }
+        let inv = 1.0 / s.feature_mm;
+        let (mut v, mut norm, mut scale) = (0.0, 0.0, 1.0);
+        for (k, m) in mtf.iter().enumerate() {
             let amp = 1.0 / (1.0 + 0.35 * k as f64);
-            v += amp * mtf * value_noise(x / size, y / size, seed.wrapping_add(k));
+            let seed_k = seed.wrapping_add(k as u64);
+            v += amp * m * cache.value_noise(k, x * inv * scale, y * inv * scale, seed_k);
             norm += amp;
+            scale *= 0.5;
         }
         (s.brightness + s.contrast * 0.5 * 1.6 * v / norm).clamp(0.02, 1.0)
     }
 }
 
-/// Smooth value noise in [-1, 1] on a unit lattice.
-fn value_noise(x: f64, y: f64, seed: u64) -> f64 {
-    let (xf, yf) = (x.floor(), y.floor());
-    let (tx, ty) = (x - xf, y - yf);
-    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
-    let (ix, iy) = (xf as i64, yf as i64);
-    let corner = |dx: i64, dy: i64| {
-        let h = mix(seed
-            ^ ((ix + dx) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            ^ ((iy + dy) as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F));
-        (h >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-    };
-    let a = corner(0, 0) + sx * (corner(1, 0) - corner(0, 0));
-    let b = corner(0, 1) + sx * (corner(1, 1) - corner(0, 1));
-    a + sy * (b - a)
+/// A scene at one instant ([`Scene::at`]): the organisms' positions are worked out once.
+#[derive(Debug, Clone)]
+pub struct SceneAt<'a> {
+    scene: &'a Scene,
+    t: f64,
+    states: Vec<OrganismState>,
+    cache: NoiseCache,
+}
+
+impl SceneAt<'_> {
+    /// The instant, seconds.
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    /// Top-surface height at `(x, y)`, mm ([`Scene::height`] at this instant).
+    pub fn height(&self, x: f64, y: f64) -> f64 {
+        let s = self.scene;
+        let mut h = s.block_height(x, y);
+        for (o, st) in s.organisms.iter().zip(&self.states) {
+            if let Some((top, _)) = body_at(o, st, x, y) {
+                h = h.max(top);
+            }
+        }
+        h
+    }
+
+    /// Light reaching `camera` from `(x, y, h)` through a blur of `sigma_mm`
+    /// ([`Scene::radiance_seen_by`] at this instant).
+    pub fn radiance_seen_by(
+        &self,
+        x: f64,
+        y: f64,
+        h: f64,
+        sigma_mm: f64,
+        camera: &Camera,
+    ) -> [f64; 3] {
+        self.scene
+            .radiance_among(&self.states, &self.cache, x, y, h, sigma_mm, camera)
+    }
+}
+
+/// `x.floor()` without a libm call (the baseline x86-64 target has no rounding instruction),
+/// exact for |x| < 2^63: scene coordinates in lattice units are far inside that.
+fn floor(x: f64) -> f64 {
+    let i = x as i64 as f64;
+    if i > x { i - 1.0 } else { i }
+}
+
+/// Octaves of the target pattern.
+const OCTAVES: usize = 5;
+
+/// The lattice corners of the value noise last used, per octave (a few seeds each: the
+/// target's, the block tops', the organisms'): neighbouring pixels mostly fall in the same
+/// lattice cell, so most lookups hash nothing.
+#[derive(Debug, Default)]
+struct NoiseCache {
+    cells: std::cell::RefCell<[[Cell; WAYS]; OCTAVES]>,
+}
+
+/// Seeds cached per octave.
+const WAYS: usize = 3;
+
+/// One cached lattice cell: its seed and corner, and its four corner values.
+#[derive(Debug, Clone, Copy, Default)]
+struct Cell {
+    seed: u64,
+    ix: i64,
+    iy: i64,
+    valid: bool,
+    corners: [f64; 4],
+}
+
+impl Clone for NoiseCache {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl NoiseCache {
+    /// Smooth value noise in [-1, 1] on a unit lattice.
+    fn value_noise(&self, octave: usize, x: f64, y: f64, seed: u64) -> f64 {
+        let (xf, yf) = (floor(x), floor(y));
+        let (tx, ty) = (x - xf, y - yf);
+        let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
+        let (ix, iy) = (xf as i64, yf as i64);
+        let mut cells = self.cells.borrow_mut();
+        let ways = &mut cells[octave.min(OCTAVES - 1)];
+        // The way holding this seed, else one that holds nothing yet, else the first.
+        let way = ways
+            .iter()
+            .position(|c| c.valid && c.seed == seed)
+            .or_else(|| ways.iter().position(|c| !c.valid))
+            .unwrap_or(0);
+        let cell = &mut ways[way];
+        if !(cell.valid && cell.seed == seed && cell.ix == ix && cell.iy == iy) {
+            let corner = |dx: i64, dy: i64| {
+                let h = mix(seed
+                    ^ ((ix + dx) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                    ^ ((iy + dy) as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F));
+                (h >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+            };
+            *cell = Cell {
+                seed,
+                ix,
+                iy,
+                valid: true,
+                corners: [corner(0, 0), corner(1, 0), corner(0, 1), corner(1, 1)],
+            };
+        }
+        let [c00, c10, c01, c11] = cell.corners;
+        let a = c00 + sx * (c10 - c00);
+        let b = c01 + sx * (c11 - c01);
+        a + sy * (b - a)
+    }
 }
 
 fn organism_state(o: &Organism, water: Option<&Water>, t: f64) -> OrganismState {

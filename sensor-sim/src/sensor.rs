@@ -14,6 +14,9 @@
 //!   frame start after it returns to 0.
 //! - Gain written during frame N applies to frame N+1; integration time written during frame
 //!   N applies to frame N+2 (frame N+1's rows start integrating during frame N).
+//! - A grouped update (written under `grouped_parameter_hold`, released during frame N) lands
+//!   in one frame: its integration time applies to frame N+2 as always, and the sensor holds
+//!   its gain back one frame so that it applies to N+2 as well (frame N+1 keeps the old gain).
 //! - `software_reset = 1` restores every default and enters standby at once.
 //! - Each row's integration ends when its readout line begins and lasts
 //!   `coarse x line_length_pck + fine` cycles.
@@ -239,6 +242,10 @@ pub struct Sensor {
     bus_free_at: SimTime,
     stats: SensorStats,
     last_timing: Option<FrameTiming>,
+    /// The hold was released since the last frame start: the next latch defers its gain.
+    group_released: bool,
+    /// The gains (analogue code, digital) the last frame used.
+    applied_gain: Option<(u32, [u32; 4])>,
 }
 
 impl Sensor {
@@ -257,6 +264,8 @@ impl Sensor {
             bus_free_at: SimTime::ZERO,
             stats: SensorStats::default(),
             last_timing: None,
+            group_released: false,
+            applied_gain: None,
         }
     }
 
@@ -405,10 +414,13 @@ impl Sensor {
 
     /// A data byte's acknowledge at `t`: store it and apply its side effects.
     fn write_byte(&mut self, t: SimTime, addr: u16, value: u8) {
+        let held = self.regs.get(reg::GROUPED_PARAMETER_HOLD) & 1 == 1;
         if !self.regs.write_byte(addr, value) {
             return;
         }
-        if addr == reg::MODE_SELECT.addr {
+        if addr == reg::GROUPED_PARAMETER_HOLD.addr {
+            self.group_released |= held && value & 1 == 0;
+        } else if addr == reg::MODE_SELECT.addr {
             self.mode_select(t, value & 1 == 1);
         } else if addr == reg::SOFTWARE_RESET.addr && value & 1 == 1 {
             self.regs.reset();
@@ -421,6 +433,8 @@ impl Sensor {
             }
             self.state = State::Standby;
             self.last_timing = None;
+            self.group_released = false;
+            self.applied_gain = None;
         }
     }
 
@@ -476,6 +490,17 @@ impl Sensor {
         let mut timing = timing;
         timing.coarse = coarse;
         timing.fine = fine;
+        // The first frame after a grouped update keeps the gain of the frame before; the new
+        // gain comes with the new integration time, a frame later.
+        if !held
+            && std::mem::take(&mut self.group_released)
+            && prev_exposure.is_some()
+            && let Some((analogue, digital)) = self.applied_gain
+        {
+            timing.analogue_gain = analogue;
+            timing.digital_gain = digital;
+        }
+        self.applied_gain = Some((timing.analogue_gain, timing.digital_gain));
         (
             Frame {
                 index,

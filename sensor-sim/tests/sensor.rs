@@ -170,6 +170,32 @@ fn exposure_takes_two_frames_and_gain_one() {
 }
 
 #[test]
+fn a_grouped_exposure_and_gain_change_lands_in_one_frame() {
+    let (mut s, sof0) = streaming_1x();
+    // During frame 0: hold, new integration time and gain, release.
+    let mut t = write8(
+        &mut s,
+        sof0 + SimTime::from_ms(5),
+        reg::GROUPED_PARAMETER_HOLD,
+        1,
+    );
+    t = write16(&mut s, t, reg::COARSE_INTEGRATION_TIME, 500);
+    t = write16(&mut s, t, reg::ANALOGUE_GAIN_CODE_GLOBAL, 64);
+    write8(&mut s, t, reg::GROUPED_PARAMETER_HOLD, 0);
+    let f = frames(&s.run_until(sof0 + SimTime::from_ms(250)));
+    let used: Vec<(u64, u32)> = f
+        .iter()
+        .map(|f| (f.exposure_cycles, f.timing.analogue_gain))
+        .collect();
+    // Frame 1 is all old, frame 2 all new: the gain waited for its integration time.
+    assert_eq!(
+        used,
+        [(4_608_000, 0), (500 * 4608, 64), (500 * 4608, 64)],
+        "frames 1, 2, 3"
+    );
+}
+
+#[test]
 fn frame_zero_keeps_the_gain_it_latched() {
     let (mut s, sof0) = streaming_1x();
     let frame0 = s.current_frame().unwrap();

@@ -19,7 +19,7 @@ use firmware_shim::bringup::FaultPolicy;
 use firmware_shim::buffering::{
     Buffering, DEFAULT_FIFO_ROWS, DEFAULT_FRAME_BUFFER_BYTES, DEFAULT_LINK_BYTES_PER_S,
 };
-use firmware_shim::instrument::{Instrument, InstrumentConfig, Pixels};
+use firmware_shim::instrument::{BusTiming, Instrument, InstrumentConfig, Pixels};
 use fpga_proto::link::{LinkError, LinkRx, LinkTx, serial, unix};
 use sensor_sim::SimTime;
 use sensor_sim::scene::Scene;
@@ -64,6 +64,12 @@ struct Cli {
     /// Simulate a missing camera at this index (fault injection).
     #[arg(long)]
     missing: Option<usize>,
+    /// Delay cameras' I2C buses (fault injection): `CAMERA:MICROSECONDS[,...]`, as `7:50`.
+    #[arg(long)]
+    start_delay_us: Option<String>,
+    /// Largest lag of an I2C master behind the common start of a lockstep transaction, us.
+    #[arg(long, default_value_t = 1)]
+    i2c_jitter_us: u64,
 }
 
 fn unix_path(spec: &str, what: &str) -> anyhow::Result<PathBuf> {
@@ -117,6 +123,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         },
         on_fault,
         missing: cli.missing,
+        buses: BusTiming {
+            start_jitter: SimTime::from_us(cli.i2c_jitter_us),
+            start_delays: match &cli.start_delay_us {
+                Some(d) => BusTiming::parse_delays(d).map_err(anyhow::Error::msg)?,
+                None => Vec::new(),
+            },
+        },
     })?;
     let failed = inst.failed();
     if failed != 0 {
@@ -163,7 +176,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         if !inst.serve(&mut ctl_rx, &mut ctl_tx, Duration::from_millis(1))? {
             return Ok(());
         }
-        let bytes = inst.step(SimTime::from_us(500));
+        // Control is answered between batches of rendered rows as well.
+        let (bytes, open) = inst.step_serving(SimTime::from_us(500), &mut ctl_rx, &mut ctl_tx)?;
+        if !open {
+            return Ok(());
+        }
         // The host reads the stream at its own pace; while it lags, keep answering control
         // (a stop must get through), and send only what the socket has not taken yet.
         let mut rest = &bytes[..];

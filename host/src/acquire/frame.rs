@@ -68,9 +68,9 @@ pub struct CameraFrame {
     pub height: u16,
     /// Row packets, in arrival order.
     pub chunks: Vec<RowChunk>,
-    /// Sensor cycle of the frame start.
+    /// The FPGA's counter at the frame start (one clock for all sensors, 230.4 MHz).
     pub start_cycle: Option<u64>,
-    /// Sensor cycle of the frame end.
+    /// The FPGA's counter at the frame end.
     pub end_cycle: Option<u64>,
     /// The frame-end record.
     pub end: Option<FrameEnd>,
@@ -183,7 +183,7 @@ impl CameraFrame {
 }
 
 /// All cameras' frames of one frame id.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Snapshot {
     /// Sensor frame counter.
     pub frame_id: u32,
@@ -191,6 +191,9 @@ pub struct Snapshot {
     pub frames: Vec<Option<CameraFrame>>,
     /// Expected cameras that sent nothing for this frame.
     pub missing_cameras: Vec<u8>,
+    /// The exposure and gain each camera used for this frame, by camera index, where known
+    /// (see [`SettingsSource`](crate::acquire::pipeline::SettingsSource)).
+    pub settings: Vec<Option<firmware_shim::instrument::FrameSettings>>,
 }
 
 impl Snapshot {
@@ -348,6 +351,7 @@ impl Assembler {
                 frame_id: id,
                 frames: slots,
                 missing_cameras,
+                settings: Vec::new(),
             });
         }
     }

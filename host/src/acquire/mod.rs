@@ -19,10 +19,11 @@ use fpga_proto::link::clock::{Clock, SystemClock};
 use fpga_proto::link::{LinkError, LinkRx};
 
 use crate::device::{DeviceError, Mcam};
+pub use firmware_shim::instrument::FrameSettings;
 pub use frame::{CameraFrame, Defects, Snapshot};
 pub use pipeline::{
-    AcquireError, AcquireStats, MemorySink, NullSink, Outcome, PipelineConfig, SinkError,
-    SnapshotSink,
+    AcquireError, AcquireStats, MemorySink, NullSink, Outcome, PipelineConfig, SettingsSource,
+    SinkError, SnapshotSettings, SnapshotSink,
 };
 
 /// Options of an acquisition.
@@ -66,6 +67,34 @@ pub enum RunError {
 /// rendering scene pixels delivers a few snapshots per second on a small array).
 const IDLE_TIMEOUT: Duration = Duration::from_secs(30);
 
+/// Where the frames' exposure and gain come from: the simulator's sensors, or else the plan
+/// in effect (changes made during the acquisition are then not seen).
+pub fn settings_source(mcam: &Mcam, plan: &crate::plan::Plan) -> SettingsSource {
+    match mcam.truth() {
+        Some(truth) => {
+            let log = truth.frames.clone();
+            SettingsSource {
+                origin: "simulator",
+                lookup: Arc::new(move |camera, frame| {
+                    log.lock()
+                        .unwrap_or_else(|p| p.into_inner())
+                        .get(usize::from(camera), frame)
+                }),
+            }
+        }
+        None => {
+            let used = FrameSettings {
+                exposure_s: plan.exposure_s,
+                analogue_gain: plan.gain,
+            };
+            SettingsSource {
+                origin: "plan",
+                lookup: Arc::new(move |_, _| Some(used)),
+            }
+        }
+    }
+}
+
 /// Acquire `snapshots` snapshots in the applied mode into `sink`; the stop flag ends it early
 /// (the sink is finished either way).
 pub fn acquire(
@@ -86,6 +115,7 @@ pub fn acquire(
         record_raw: options.record_raw.clone(),
         progress: options.progress,
         ctrl_c: options.ctrl_c,
+        settings: Some(settings_source(mcam, &plan)),
     };
     if let Err(e) = mcam.start() {
         mcam.return_stream(link);
@@ -178,6 +208,7 @@ pub fn replay(
             record_raw: None,
             progress: false,
             ctrl_c: false,
+            settings: None,
         },
         Arc::new(AtomicBool::new(false)),
         clock,

@@ -18,6 +18,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use bytes::Bytes;
+use firmware_shim::instrument::FrameSettings;
 use fpga_proto::decoder::{Decoder, DecoderStats};
 use fpga_proto::link::clock::Clock;
 use fpga_proto::link::{LinkError, LinkRx};
@@ -100,6 +101,70 @@ pub struct PipelineConfig {
     pub progress: bool,
     /// Stop cleanly on Ctrl-C.
     pub ctrl_c: bool,
+    /// Where each frame's exposure and gain come from (none: not recorded).
+    pub settings: Option<SettingsSource>,
+}
+
+/// What each camera used for a frame: `(camera, frame id)` to its exposure and gain. The
+/// simulator answers from its sensors' truth; a real instrument from the plan in effect.
+#[derive(Clone)]
+pub struct SettingsSource {
+    /// Where the answers come from (`"simulator"`, `"plan"`), as the stats report it.
+    pub origin: &'static str,
+    /// The lookup.
+    pub lookup: Arc<dyn Fn(u8, u32) -> Option<FrameSettings> + Send + Sync>,
+}
+
+impl std::fmt::Debug for SettingsSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SettingsSource")
+            .field("origin", &self.origin)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The exposure and gain of one snapshot's frames, over its cameras.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SnapshotSettings {
+    /// Sensor frame counter.
+    pub frame_id: u32,
+    /// Shortest and longest integration time of the cameras' frames, seconds.
+    pub exposure_s: [f64; 2],
+    /// Lowest and highest analogue gain.
+    pub analogue_gain: [f64; 2],
+    /// Cameras whose settings are known.
+    pub cameras: u32,
+}
+
+impl SnapshotSettings {
+    fn of(s: &Snapshot) -> Option<Self> {
+        let known: Vec<_> = s.settings.iter().flatten().collect();
+        if known.is_empty() {
+            return None;
+        }
+        let range = |f: fn(&FrameSettings) -> f64| {
+            known
+                .iter()
+                .fold([f64::INFINITY, f64::NEG_INFINITY], |[lo, hi], k| {
+                    [lo.min(f(k)), hi.max(f(k))]
+                })
+        };
+        Some(Self {
+            frame_id: s.frame_id,
+            exposure_s: range(|k| k.exposure_s),
+            analogue_gain: range(|k| k.analogue_gain),
+            cameras: known.len() as u32,
+        })
+    }
+}
+
+/// Fill in each camera's settings for the snapshot.
+fn annotate(s: &mut Snapshot, source: Option<&SettingsSource>) {
+    if let Some(src) = source {
+        s.settings = (0..s.frames.len())
+            .map(|c| (src.lookup)(c as u8, s.frame_id))
+            .collect();
+    }
 }
 
 /// The account of an acquisition.
@@ -119,14 +184,28 @@ pub struct AcquireStats {
     pub bytes: u64,
     /// Pixels of complete frames per second of acquisition, in billions.
     pub gigapixels_per_s: f64,
-    /// Largest spread of the cameras' frame-start timestamps within one snapshot, seconds.
+    /// Largest spread of the cameras' frame starts within one snapshot, seconds, measured on
+    /// the FPGA's clock (one counter for all sensors).
     pub start_skew_s: f64,
+    /// The camera that started last in the snapshot of the largest skew.
+    pub latest_camera: Option<u8>,
+    /// Each camera's frame period, seconds, from its consecutive frame starts (`None`: fewer
+    /// than two frames).
+    pub camera_period_s: Vec<Option<f64>>,
+    /// Largest deviation of one frame-to-frame interval from its camera's mean period, seconds.
+    pub frame_jitter_s: f64,
+    /// What the acquisition should not have done (a start skew over the budget).
+    pub warnings: Vec<String>,
     /// Host seconds from start to finish.
     pub elapsed_s: f64,
     /// Stopped by the stop flag (Ctrl-C) rather than by count or end of stream.
     pub interrupted: bool,
     /// Rows missing from incomplete frames.
     pub rows_missing: u64,
+    /// Where the per-snapshot settings come from (`"simulator"`, `"plan"`; empty: none).
+    pub settings_origin: &'static str,
+    /// The exposure and gain of each released snapshot's frames.
+    pub settings: Vec<SnapshotSettings>,
     /// Decoder counters.
     pub decoder: DecoderStats,
     /// Assembly counters.
@@ -186,9 +265,83 @@ fn account(stats: &mut AcquireStats, s: &Snapshot, width_height: &mut u64) {
     if s.is_complete() {
         stats.snapshots_complete += 1;
     }
-    stats.start_skew_s = stats
-        .start_skew_s
-        .max(s.start_spread_cycles() as f64 / PIXEL_RATE_HZ);
+    stats.settings.extend(SnapshotSettings::of(s));
+    let spread = s.start_spread_cycles() as f64 / PIXEL_RATE_HZ;
+    if spread > stats.start_skew_s {
+        stats.start_skew_s = spread;
+        stats.latest_camera = s
+            .frames
+            .iter()
+            .flatten()
+            .filter_map(|f| Some((f.start_cycle?, f.camera)))
+            .max()
+            .map(|(_, c)| c);
+    }
+}
+
+/// The start skew the exposure overlap of every plan allows for (the design's 10 us).
+pub const START_SKEW_BUDGET_S: f64 = 10e-6;
+
+/// Each camera's frame period and its variation, from consecutive frame starts on the FPGA's
+/// clock.
+#[derive(Debug, Default)]
+struct Periods {
+    /// Per camera: the last frame start seen, `(frame id, FPGA cycle)`.
+    last: Vec<Option<(u32, u64)>>,
+    /// Per camera: sum, count, least and largest of the periods seen, cycles.
+    seen: Vec<(f64, u64, f64, f64)>,
+}
+
+impl Periods {
+    fn push(&mut self, s: &Snapshot) {
+        for f in s.frames.iter().flatten() {
+            let (c, Some(start)) = (usize::from(f.camera), f.start_cycle) else {
+                continue;
+            };
+            if self.last.len() <= c {
+                self.last.resize(c + 1, None);
+                self.seen
+                    .resize(c + 1, (0.0, 0, f64::INFINITY, f64::NEG_INFINITY));
+            }
+            if let Some((id, at)) = self.last[c]
+                && f.frame_id > id
+                && start > at
+            {
+                let period = (start - at) as f64 / f64::from(f.frame_id - id);
+                let e = &mut self.seen[c];
+                *e = (e.0 + period, e.1 + 1, e.2.min(period), e.3.max(period));
+            }
+            self.last[c] = Some((f.frame_id, start));
+        }
+    }
+
+    /// Fill in the stats' periods, jitter and warnings.
+    fn finish(&self, stats: &mut AcquireStats) {
+        stats.camera_period_s = self
+            .seen
+            .iter()
+            .map(|&(sum, n, _, _)| (n > 0).then(|| sum / n as f64 / PIXEL_RATE_HZ))
+            .collect();
+        stats.frame_jitter_s = self
+            .seen
+            .iter()
+            .filter(|e| e.1 > 0)
+            .map(|&(sum, n, lo, hi)| {
+                let mean = sum / n as f64;
+                (hi - mean).max(mean - lo) / PIXEL_RATE_HZ
+            })
+            .fold(0.0, f64::max);
+        if stats.start_skew_s > START_SKEW_BUDGET_S {
+            let who = stats
+                .latest_camera
+                .map_or(String::new(), |c| format!(" (camera {c} started last)"));
+            stats.warnings.push(format!(
+                "start skew {:.1} us exceeds the {:.0} us the exposure overlap allows for{who}",
+                stats.start_skew_s * 1e6,
+                START_SKEW_BUDGET_S * 1e6
+            ));
+        }
+    }
 }
 
 /// Run the pipeline on `link` into `sink` until it ends (see the module docs).
@@ -314,6 +467,9 @@ async fn pipeline(
     let mut decoder = Decoder::new();
     let mut assembler = Assembler::new(config.cameras, config.expected, config.size);
     let mut stats = AcquireStats::default();
+    let settings = config.settings.clone();
+    let mut periods = Periods::default();
+    stats.settings_origin = settings.as_ref().map_or("", |s| s.origin);
     let mut pixels = 0u64;
     let mut released = 0u64;
     let want = config.snapshots.unwrap_or(u64::MAX);
@@ -330,7 +486,9 @@ async fn pipeline(
             break;
         }
         decoder.feed(b, &mut |p| assembler.push(p, ns()));
-        while let Some(s) = assembler.pop() {
+        while let Some(mut s) = assembler.pop() {
+            annotate(&mut s, settings.as_ref());
+            periods.push(&s);
             account(&mut stats, &s, &mut pixels);
             if snap_tx.send((released, s)).await.is_err() {
                 break 'feed;
@@ -347,10 +505,12 @@ async fn pipeline(
     if released < want {
         decoder.finish(&mut |p| assembler.push(p, ns()));
         assembler.finish();
-        while let Some(s) = assembler.pop() {
+        while let Some(mut s) = assembler.pop() {
             if released >= want {
                 break;
             }
+            annotate(&mut s, settings.as_ref());
+            periods.push(&s);
             account(&mut stats, &s, &mut pixels);
             if snap_tx.send((released, s)).await.is_err() {
                 break;
@@ -367,6 +527,10 @@ async fn pipeline(
             path,
             message: e.to_string(),
         });
+    }
+    periods.finish(&mut stats);
+    for w in &stats.warnings {
+        tracing::warn!("{w}");
     }
     stats.decoder = *decoder.stats();
     stats.assembly = assembler.stats();

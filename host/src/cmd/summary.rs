@@ -64,5 +64,21 @@ pub fn print_summary(s: &Summary<'_>, json: bool) -> anyhow::Result<()> {
         d.bad_headers,
         d.bytes_skipped
     );
+    let periods: Vec<f64> = st.camera_period_s.iter().flatten().copied().collect();
+    if let (Some(lo), Some(hi)) = (
+        periods.iter().copied().reduce(f64::min),
+        periods.iter().copied().reduce(f64::max),
+    ) {
+        println!(
+            "frame period {:.3}-{:.3} ms over {} cameras, jitter {:.2} us (FPGA clock)",
+            lo * 1e3,
+            hi * 1e3,
+            periods.len(),
+            st.frame_jitter_s * 1e6
+        );
+    }
+    for w in &st.warnings {
+        println!("warning: {w}");
+    }
     Ok(())
 }

@@ -6,8 +6,10 @@
 mod sim;
 pub mod uri;
 
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use firmware_shim::instrument::SettingsLog;
 use fpga_proto::link::control::{ClientError, ControlClient};
 use fpga_proto::link::{LinkError, LinkRx, LinkTx, serial, unix, usb};
 use fpga_proto::wire::control::{
@@ -97,6 +99,8 @@ pub struct SimTruth {
     pub geometry: Array,
     /// The seed.
     pub seed: u64,
+    /// The exposure and gain each sensor actually used for its recent frames.
+    pub frames: Arc<Mutex<SettingsLog>>,
 }
 
 type Client = ControlClient<Box<dyn LinkTx>, Box<dyn LinkRx>>;
@@ -228,6 +232,12 @@ impl Mcam {
         })
     }
 
+    /// The control link's counters: requests made, resends after a timeout, stale and bad
+    /// responses.
+    pub fn control_stats(&self) -> fpga_proto::link::control::ClientStats {
+        self.client.stats()
+    }
+
     /// Read a register from every present sensor: `(camera, value)` for each that answered.
     pub fn read_register(
         &mut self,
@@ -319,15 +329,38 @@ impl Mcam {
         let mut r = request_of(&old);
         change(&mut r);
         let new = plan::plan(&r)?;
-        // Only what changed goes over the bus (the exposure and gain registers latch at the
-        // next frame, so this is safe while streaming).
-        for (a, b) in new.registers.iter().zip(&old.registers) {
-            if a.value != b.value || a.addr != b.addr {
-                self.write(a.addr, a.width, a.value)?;
-            }
+        // Only what changed goes over the bus, under grouped parameter hold: the sensors
+        // latch the whole change at one frame start, and apply integration time and gain to
+        // the same frame (safe while streaming). A failed write still releases the hold.
+        let changed: Vec<_> = new
+            .registers
+            .iter()
+            .zip(&old.registers)
+            .filter(|(a, b)| a.value != b.value || a.addr != b.addr)
+            .map(|(a, _)| *a)
+            .collect();
+        if !changed.is_empty() {
+            let hold = ccs::reg::GROUPED_PARAMETER_HOLD;
+            self.write(hold.addr, hold.width, 1)?;
+            let written = changed
+                .iter()
+                .try_for_each(|w| self.write(w.addr, w.width, w.value));
+            let released = self.write(hold.addr, hold.width, 0);
+            written?;
+            released?;
         }
         self.plan = Some(new.clone());
         Ok(new)
+    }
+
+    /// Change exposure and analogue gain of the applied mode together (checked by re-planning).
+    /// They are written under grouped parameter hold, so every sensor applies both from the
+    /// same frame. Returns the new plan.
+    pub fn set_exposure_and_gain(&mut self, seconds: f64, gain: f64) -> Result<Plan, DeviceError> {
+        self.replan(|r| {
+            r.exposure = Exposure::Seconds(seconds);
+            r.gain = gain;
+        })
     }
 
     /// Start streaming on every present camera.
@@ -420,6 +453,7 @@ fn connect(parsed: &Uri) -> Result<Links, DeviceError> {
     Ok(match parsed {
         Uri::Sim(spec) => {
             let (instrument, links, scene) = sim::SimInstrument::start(spec)?;
+            let frames = instrument.settings();
             let geometry = Array::new(ArrayConfig {
                 rows: spec.grid.0,
                 cols: spec.grid.1,
@@ -436,6 +470,7 @@ fn connect(parsed: &Uri) -> Result<Links, DeviceError> {
                     scene,
                     geometry,
                     seed: spec.seed,
+                    frames,
                 }),
             }
         }

@@ -3,13 +3,13 @@
 //! writes the packet stream into another. The host cannot tell it from a board except by the
 //! address it opened.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
 use firmware_shim::bringup::FaultPolicy;
-use firmware_shim::instrument::{Instrument, InstrumentConfig, Pixels};
+use firmware_shim::instrument::{Instrument, InstrumentConfig, Pixels, SettingsLog};
 use fpga_proto::link::ring::{self, Overflow, RingConfig, RingRx, RingTx};
 use fpga_proto::link::{LinkError, LinkTx};
 use sensor_sim::SimTime;
@@ -24,6 +24,7 @@ const STEP: SimTime = SimTime::from_us(500);
 /// The running simulated instrument: its thread and the host's ends of its links.
 #[derive(Debug)]
 pub struct SimInstrument {
+    settings: Arc<Mutex<SettingsLog>>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
 }
@@ -67,8 +68,10 @@ impl SimInstrument {
             },
             on_fault: FaultPolicy::MaskOut,
             missing: spec.missing,
+            buses: spec.buses.clone(),
         })
         .map_err(|e| DeviceError::Sim(format!("{e:#}")))?;
+        let settings = inst.settings_log();
         let (control_tx, fw_rx) = ring::channel(small_ring())?;
         let (fw_tx, control_rx) = ring::channel(small_ring())?;
         // The stream ring holds what the DMA engine would: backpressure, so a slow host
@@ -86,6 +89,7 @@ impl SimInstrument {
             .map_err(|e| DeviceError::Sim(format!("cannot start the simulator thread: {e}")))?;
         Ok((
             Self {
+                settings,
                 stop,
                 thread: Some(thread),
             },
@@ -96,6 +100,13 @@ impl SimInstrument {
             },
             scene,
         ))
+    }
+}
+
+impl SimInstrument {
+    /// The exposure and gain each sensor used for its recent frames (the simulator's truth).
+    pub fn settings(&self) -> Arc<Mutex<SettingsLog>> {
+        self.settings.clone()
     }
 }
 
@@ -131,7 +142,12 @@ fn run(
         if !serve_control(&mut inst, &mut rx, &mut tx, wait) {
             return;
         }
-        let bytes = inst.step(STEP);
+        // Control is answered between batches of rendered rows too: a stop or a status
+        // request never waits for a whole step of pixels.
+        let bytes = match inst.step_serving(STEP, &mut rx, &mut tx) {
+            Ok((bytes, true)) => bytes,
+            Ok((_, false)) | Err(_) => return,
+        };
         // Backpressure from the host: keep answering control meanwhile (a stop must get
         // through while the stream waits), give up only when the host is gone or we are told
         // to stop. A timed-out send reports how many bytes the ring took; send the rest.

@@ -1,7 +1,8 @@
 //! Instrument addresses: what `--connect` accepts.
 //!
 //! - `sim` (the in-process instrument; options `cameras=RxC`, `scene=NAME|PATH`,
-//!   `pixels=scene|pattern`, `seed=N`, `missing=I`, as `sim?cameras=2x3&pixels=pattern`),
+//!   `pixels=scene|pattern`, `seed=N`, `missing=I`, `frame_buffer_mib=N`, `i2c_jitter_us=N`,
+//!   `start_delay_us=CAMERA:US[,...]`, as `sim?cameras=2x3&pixels=pattern`),
 //! - `unix:CONTROL?stream=STREAM` (a `firmware-shim` process; the stream socket defaults to
 //!   `CONTROL.stream`),
 //! - `serial:DEVICE?stream=unix:PATH&baud=N` (control on a serial line, stream on a socket),
@@ -63,6 +64,9 @@ pub struct SimSpec {
     pub missing: Option<usize>,
     /// The simulated FPGA's frame buffer, bytes (`frame_buffer_mib=N`; 0: FIFOs only).
     pub frame_buffer_bytes: u64,
+    /// The I2C masters' start jitter (`i2c_jitter_us=N`) and cameras whose bus starts late
+    /// (`start_delay_us=CAMERA:US[,...]`, fault injection).
+    pub buses: firmware_shim::instrument::BusTiming,
 }
 
 impl Default for SimSpec {
@@ -75,6 +79,7 @@ impl Default for SimSpec {
             seed: 1,
             missing: None,
             frame_buffer_bytes: firmware_shim::buffering::DEFAULT_FRAME_BUFFER_BYTES,
+            buses: Default::default(),
         }
     }
 }
@@ -144,6 +149,16 @@ impl Uri {
                         err(format!("frame_buffer_mib `{m}` is not 0 to 1048576"))
                     })?;
                 spec.frame_buffer_bytes = mib << 20;
+            }
+            if let Some(d) = take("start_delay_us") {
+                spec.buses.start_delays =
+                    firmware_shim::instrument::BusTiming::parse_delays(&d).map_err(err)?;
+            }
+            if let Some(j) = take("i2c_jitter_us") {
+                let us: u64 = j.parse().ok().filter(|v| *v <= 1000).ok_or_else(|| {
+                    err(format!("i2c_jitter_us `{j}` is not 0 to 1000 microseconds"))
+                })?;
+                spec.buses.start_jitter = sensor_sim::SimTime::from_us(us);
             }
             if let Some(m) = take("missing") {
                 spec.missing = Some(
