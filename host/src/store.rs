@@ -13,7 +13,8 @@
 //! | `analogue_gain` | (frame, image_y, image_x) | float64 (analogue gain the sensor used; NaN: unknown) | one snapshot |
 //! | `frame_id` | (frame,) | uint64 (sensor frame counter) | one snapshot |
 //!
-//! The root group's attributes (`mcam`) hold the mode plan, the instrument's identity, its
+//! The root group's attributes (`mcam`) hold the clock of the timestamps (`timestamp_hz`), the
+//! mode plan, the instrument's identity, its
 //! geometry and, in simulation, the ground truth (scene and seed); the account of the
 //! acquisition is added when it ends.
 //!
@@ -148,6 +149,8 @@ impl ZarrSink {
         let mut attrs = Map::new();
         let mut mcam = config.attributes.clone();
         mcam.insert("format".into(), json!("mcam-raw/1"));
+        // The clock of `timestamp_cycles` and `end_cycles`: the FPGA's counter.
+        mcam.insert("timestamp_hz".into(), json!(crate::plan::PIXEL_RATE_HZ));
         mcam.insert("frames_written".into(), json!(0));
         mcam.insert("finished".into(), json!(false));
         attrs.insert("mcam".into(), Value::Object(mcam));

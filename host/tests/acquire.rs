@@ -105,6 +105,7 @@ fn every_preset_acquires_whole_frames_through_sim() {
         let attrs = s.attrs(&path);
         assert_eq!(attrs["plan"]["name"], json!(name));
         assert_eq!(attrs["frames_written"], json!(2));
+        assert_eq!(attrs["timestamp_hz"], json!(230.4e6));
         assert_eq!(attrs["ground_truth"]["simulated"], json!(true));
         assert_eq!(attrs["acquisition"]["frames_complete"], json!(4));
         if *name == "230fps" {
