@@ -311,7 +311,7 @@ impl Instrument {
     /// Run the sensors `step` further, render their rows and packetize them; returns the bytes
     /// for the stream link.
     pub fn step(&mut self, step: SimTime) -> Vec<u8> {
-        self.run_step(step, &mut |_| true)
+        self.run_step(step, &mut |_| {})
     }
 
     /// [`Instrument::step`], answering whatever control arrives on `rx` (replies on `tx`)
@@ -334,7 +334,6 @@ impl Instrument {
                     Err(e) => failed = Some(e),
                 }
             }
-            true
         });
         match failed {
             Some(e) => Err(e),
@@ -345,7 +344,7 @@ impl Instrument {
     /// The step itself: the sensors' events up to the step's end, then batches of rows
     /// rendered in parallel across cores and packetized in event order, `between` called after
     /// each batch.
-    fn run_step(&mut self, step: SimTime, between: &mut dyn FnMut(&mut Self) -> bool) -> Vec<u8> {
+    fn run_step(&mut self, step: SimTime, between: &mut dyn FnMut(&mut Self)) -> Vec<u8> {
         // The host may have changed the packetizer settings (only while not streaming).
         let rows = self.server.stream_config().rows_per_packet;
         self.packetizer.set_rows_per_packet(rows);

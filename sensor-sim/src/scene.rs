@@ -489,14 +489,7 @@ impl Scene {
     /// value under on-axis, even light, the same for every camera (the ideal model's scene).
     /// The renderer uses [`Scene::radiance_seen_by`].
     pub fn radiance(&self, x: f64, y: f64, h: f64, t: f64, sigma_mm: f64) -> [f64; 3] {
-        let s = self.shade(
-            &self.organisms_at(t),
-            &NoiseCache::default(),
-            x,
-            y,
-            h,
-            sigma_mm,
-        );
+        let s = self.shade(&self.at(t), x, y, h, sigma_mm);
         s.albedo.map(|c| c * s.light)
     }
 
@@ -517,18 +510,17 @@ impl Scene {
         self.at(t).radiance_seen_by(x, y, h, sigma_mm, camera)
     }
 
-    #[allow(clippy::too_many_arguments)]
+    /// [`Scene::radiance_seen_by`] with the instant's organisms and pattern cache in `at`.
     fn radiance_among(
         &self,
-        states: &[OrganismState],
-        cache: &NoiseCache,
+        at: &SceneAt<'_>,
         x: f64,
         y: f64,
         h: f64,
         sigma_mm: f64,
         camera: &Camera,
     ) -> [f64; 3] {
-        let s = self.shade(states, cache, x, y, h, sigma_mm);
+        let s = self.shade(at, x, y, h, sigma_mm);
         let ill = &self.illumination;
         if ill.mode == LightMode::Transmission
             || !(ill.per_camera_direction || ill.per_camera_unevenness || ill.specular)
@@ -569,15 +561,8 @@ impl Scene {
     }
 
     /// The point's colour, illumination, slope and material.
-    fn shade(
-        &self,
-        states: &[OrganismState],
-        cache: &NoiseCache,
-        x: f64,
-        y: f64,
-        h: f64,
-        sigma_mm: f64,
-    ) -> Shade {
+    fn shade(&self, at: &SceneAt<'_>, x: f64, y: f64, h: f64, sigma_mm: f64) -> Shade {
+        let cache = &at.cache;
         let ill = &self.illumination;
         let r2 = (x * x + y * y) / (60.0 * 60.0);
         let light = ill.level * (1.0 - ill.falloff * r2).max(0.0);
@@ -597,7 +582,7 @@ impl Scene {
         let mut slope = [0.0; 2];
         let base = (self.pattern(x, y, sigma_mm, seed, cache) * lift).min(1.0);
         let mut rgb = [base * 1.02, base, base * 0.96];
-        for (o, st) in self.organisms.iter().zip(states) {
+        for (o, st) in self.organisms.iter().zip(&at.states) {
             if let Some((top, local)) = body_at(o, st, x, y) {
                 let body = organism_colour(
                     o.kind,
@@ -708,8 +693,7 @@ impl SceneAt<'_> {
         sigma_mm: f64,
         camera: &Camera,
     ) -> [f64; 3] {
-        self.scene
-            .radiance_among(&self.states, &self.cache, x, y, h, sigma_mm, camera)
+        self.scene.radiance_among(self, x, y, h, sigma_mm, camera)
     }
 }
 
