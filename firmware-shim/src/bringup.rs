@@ -1,13 +1,20 @@
 //! Bringing up the whole array through the parallel master: identify every sensor, write the
 //! register tables in lockstep, start streaming on one SCL edge, and keep track of which camera
-//! failed how. With [`FaultPolicy::MaskOut`] a failing camera is reported and left out, and the
+//! failed how. A NACKed write is retried [`NACK_RETRIES`] times and a stuck bus recovered
+//! before a camera is counted failed; a software reset is followed by the driver's settle
+//! time. With [`FaultPolicy::MaskOut`] a failing camera is reported and left out, and the
 //! rest carry on; with [`FaultPolicy::Abort`] the first failure stops the bring-up.
 
 use alloc::vec::Vec;
 
 use ccs::{Register, reg};
 
+use crate::driver::{CciWrite, RESET_SETTLE_US};
 use crate::parallel::{Lockstep, ParallelI2c, bits};
+
+/// How many times a write that a camera did not acknowledge is tried again before the camera
+/// counts as failed (a busy sensor, a glitch on the line).
+pub const NACK_RETRIES: usize = 2;
 
 /// What happened to one camera.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -65,6 +72,7 @@ pub struct ArrayController<P> {
     active: u64,
     policy: FaultPolicy,
     faults: Vec<(u8, CameraFault)>,
+    retries: u64,
 }
 
 impl<P: ParallelI2c> ArrayController<P> {
@@ -77,7 +85,13 @@ impl<P: ParallelI2c> ArrayController<P> {
             active: mask & all,
             policy,
             faults: Vec::new(),
+            retries: 0,
         }
+    }
+
+    /// Writes tried again after a NACK, so far (per camera and attempt).
+    pub fn nack_retries(&self) -> u64 {
+        self.retries
     }
 
     /// Cameras still in use.
@@ -110,65 +124,77 @@ impl<P: ParallelI2c> ArrayController<P> {
         }
     }
 
-    /// Recover stuck buses once; those still stuck fail.
+    /// After attempt `attempt` of a transaction: stuck buses are recovered and run again (or
+    /// fail), NACKed ones are run again while `retry_nacks` and attempts remain (or fail).
+    /// Returns the buses to run again.
     fn settle(
         &mut self,
         result: Lockstep,
+        attempt: usize,
+        retry_nacks: bool,
         on_nack: impl Fn() -> CameraFault,
     ) -> Result<u64, BringUpError> {
-        let mut retry = 0;
+        let last = attempt >= NACK_RETRIES;
+        let mut again = 0;
         for b in bits(result.faulted) {
-            if self.bus.recover(b) {
-                retry |= 1 << b;
+            if !last && self.bus.recover(b) {
+                again |= 1 << b;
             } else {
                 self.fail(b, CameraFault::StuckBus)?;
             }
         }
         for b in bits(result.nacked) {
-            self.fail(b, on_nack())?;
+            if retry_nacks && !last {
+                self.retries += 1;
+                again |= 1 << b;
+            } else {
+                self.fail(b, on_nack())?;
+            }
         }
-        Ok(retry)
+        Ok(again)
     }
 
     /// Read the model id of every active camera; missing and wrong parts fail.
     pub fn identify(&mut self) -> Result<u64, BringUpError> {
         let mut out = [[0u8; 4]; 64];
         let mut mask = self.active;
-        for _attempt in 0..2 {
+        let mut attempt = 0;
+        while mask != 0 {
             let r = self
                 .bus
                 .read_all(mask, self.address, reg::SENSOR_MODEL_ID.addr, 2, &mut out);
-            let retry = self.settle(r, || CameraFault::Missing)?;
             for b in bits(r.acked) {
                 let found = u16::from_be_bytes([out[b][0], out[b][1]]);
                 if found != ccs::MODEL_ID_VALUE {
                     self.fail(b, CameraFault::WrongModel { found })?;
                 }
             }
-            if retry == 0 {
-                break;
-            }
-            mask = retry;
+            mask = self.settle(r, attempt, false, || CameraFault::Missing)?;
+            attempt += 1;
         }
         Ok(self.active)
     }
 
-    /// Write one register with the same value on every active camera.
+    /// Write one register with the same value on every active camera (NACKs retried).
     pub fn write(&mut self, register: Register, value: u32) -> Result<(), BringUpError> {
-        let (v, n) = register.to_bytes(value);
-        let mut buf = [0u8; 6];
-        buf[..2].copy_from_slice(&register.addr.to_be_bytes());
-        buf[2..2 + n].copy_from_slice(&v[..n]);
+        let w = CciWrite::new(register, value);
         let mut mask = self.active;
-        for _attempt in 0..2 {
-            let r = self.bus.write_all(mask, self.address, &buf[..2 + n]);
-            mask = self.settle(r, || CameraFault::Nack {
+        let mut attempt = 0;
+        while mask != 0 {
+            let r = self.bus.write_all(mask, self.address, w.as_bytes());
+            mask = self.settle(r, attempt, true, || CameraFault::Nack {
                 register: register.addr,
             })?;
-            if mask == 0 {
-                break;
-            }
+            attempt += 1;
         }
+        Ok(())
+    }
+
+    /// Software reset on every active camera, then the driver's settle time
+    /// ([`RESET_SETTLE_US`]) before anything else goes on the buses.
+    pub fn software_reset(&mut self) -> Result<(), BringUpError> {
+        self.write(reg::SOFTWARE_RESET, 1)?;
+        self.bus.delay_us(RESET_SETTLE_US);
         Ok(())
     }
 
@@ -187,7 +213,7 @@ impl<P: ParallelI2c> ArrayController<P> {
         let r = self
             .bus
             .read_all(self.active, self.address, register.addr, n, &mut out);
-        self.settle(r, || CameraFault::Nack {
+        self.settle(r, NACK_RETRIES, false, || CameraFault::Nack {
             register: register.addr,
         })?;
         for b in bits(r.acked) {
@@ -206,26 +232,31 @@ impl<P: ParallelI2c> ArrayController<P> {
         Ok(())
     }
 
-    /// A different value per camera (e.g. per-camera exposure), in lockstep.
+    /// A different value per camera (e.g. per-camera exposure), in lockstep (NACKs retried).
     pub fn write_each(
         &mut self,
         register: Register,
         values: &[(u8, u32)],
     ) -> Result<(), BringUpError> {
-        let n = register.width as usize;
-        let mut bufs: Vec<(u8, [u8; 6])> = Vec::with_capacity(values.len());
-        for &(camera, value) in values.iter().filter(|(c, _)| self.active >> c & 1 == 1) {
-            let (v, _) = register.to_bytes(value);
-            let mut buf = [0u8; 6];
-            buf[..2].copy_from_slice(&register.addr.to_be_bytes());
-            buf[2..2 + n].copy_from_slice(&v[..n]);
-            bufs.push((camera, buf));
+        let encoded: Vec<(u8, CciWrite)> = values
+            .iter()
+            .filter(|(c, _)| self.active >> c & 1 == 1)
+            .map(|&(c, v)| (c, CciWrite::new(register, v)))
+            .collect();
+        let mut mask = encoded.iter().fold(0u64, |m, (c, _)| m | 1 << c);
+        let mut attempt = 0;
+        while mask != 0 {
+            let writes: Vec<(u8, &[u8])> = encoded
+                .iter()
+                .filter(|(c, _)| mask >> c & 1 == 1)
+                .map(|(c, w)| (*c, w.as_bytes()))
+                .collect();
+            let r = self.bus.write_each(self.address, &writes);
+            mask = self.settle(r, attempt, true, || CameraFault::Nack {
+                register: register.addr,
+            })?;
+            attempt += 1;
         }
-        let writes: Vec<(u8, &[u8])> = bufs.iter().map(|(c, b)| (*c, &b[..2 + n])).collect();
-        let r = self.bus.write_each(self.address, &writes);
-        self.settle(r, || CameraFault::Nack {
-            register: register.addr,
-        })?;
         Ok(())
     }
 
@@ -240,10 +271,11 @@ impl<P: ParallelI2c> ArrayController<P> {
         self.write(reg::MODE_SELECT, u32::from(ccs::mode::STANDBY))
     }
 
-    /// The full bring-up: identify, software reset, the table, stream on.
+    /// The full bring-up: identify, software reset (and its settle time), the table, stream
+    /// on.
     pub fn bring_up(&mut self, table: &[(Register, u32)]) -> Result<u64, BringUpError> {
         self.identify()?;
-        self.write(reg::SOFTWARE_RESET, 1)?;
+        self.software_reset()?;
         self.write_table(table)?;
         self.stream_on()?;
         Ok(self.active)

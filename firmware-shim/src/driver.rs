@@ -108,6 +108,31 @@ pub fn classify<E: embedded_hal::i2c::Error>(register: u16, error: E) -> Error<E
     }
 }
 
+/// One CCI register write as it goes on the bus: the 16-bit index, then the value big-endian
+/// in the register's width. The one encoder of register writes: the driver and the array's
+/// lockstep writes both use it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CciWrite {
+    bytes: [u8; 6],
+    len: usize,
+}
+
+impl CciWrite {
+    /// `value` for `register`, truncated to the register's width.
+    pub fn new(register: Register, value: u32) -> Self {
+        let (v, n) = register.to_bytes(value);
+        let mut bytes = [0u8; 6];
+        bytes[..2].copy_from_slice(&register.addr.to_be_bytes());
+        bytes[2..2 + n].copy_from_slice(&v[..n]);
+        Self { bytes, len: 2 + n }
+    }
+
+    /// The bytes after the address byte.
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.bytes[..self.len]
+    }
+}
+
 /// One sensor on its bus.
 #[derive(Debug)]
 pub struct Sensor<I2C, D> {
@@ -159,24 +184,40 @@ impl<I2C: I2c, D: DelayNs> Sensor<I2C, D> {
         Ok(())
     }
 
+    /// Let `us` microseconds pass on this sensor's delay.
+    pub fn delay_us(&mut self, us: u32) {
+        self.delay.delay_us(us);
+    }
+
     /// Write one register (big-endian, one transaction).
     pub fn write(&mut self, register: Register, value: u32) -> Result<(), Error<I2C::Error>> {
-        let (bytes, n) = register.to_bytes(value);
-        let mut buf = [0u8; 6];
-        buf[..2].copy_from_slice(&register.addr.to_be_bytes());
-        buf[2..2 + n].copy_from_slice(&bytes[..n]);
+        self.write_raw(CciWrite::new(register, value).as_bytes())
+    }
+
+    /// Write already encoded CCI bytes (16-bit index first, as [`CciWrite`] makes them) in one
+    /// transaction.
+    pub fn write_raw(&mut self, bytes: &[u8]) -> Result<(), Error<I2C::Error>> {
+        let register = match bytes {
+            [hi, lo, ..] => u16::from_be_bytes([*hi, *lo]),
+            _ => 0,
+        };
         self.i2c
-            .write(self.address, &buf[..2 + n])
-            .map_err(|e| classify(register.addr, e))
+            .write(self.address, bytes)
+            .map_err(|e| classify(register, e))
+    }
+
+    /// Read `out.len()` bytes from register index `index` (index write, repeated START, read).
+    pub fn read_raw(&mut self, index: u16, out: &mut [u8]) -> Result<(), Error<I2C::Error>> {
+        self.i2c
+            .write_read(self.address, &index.to_be_bytes(), out)
+            .map_err(|e| classify(index, e))
     }
 
     /// Read one register.
     pub fn read(&mut self, register: Register) -> Result<u32, Error<I2C::Error>> {
         let mut buf = [0u8; 4];
-        let n = register.width as usize;
-        self.i2c
-            .write_read(self.address, &register.addr.to_be_bytes(), &mut buf[..n])
-            .map_err(|e| classify(register.addr, e))?;
+        let n = (register.width as usize).min(4);
+        self.read_raw(register.addr, &mut buf[..n])?;
         Ok(register.from_bytes(&buf[..n]))
     }
 

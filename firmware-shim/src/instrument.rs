@@ -214,7 +214,7 @@ impl Instrument {
         let mut c =
             ArrayController::new(sensors, first(n), ccs::DEFAULT_I2C_ADDRESS, config.on_fault);
         c.identify()?;
-        c.write(ccs::reg::SOFTWARE_RESET, 1)?;
+        c.software_reset()?;
         c.write_table(&table)?;
         let present = c.active();
         let failed = first(n) & !present;

@@ -4,7 +4,9 @@
 //! starts 54 sensors within one SCL period. Each bus reports its own acknowledge.
 //!
 //! [`ParallelI2c`] is that master. The simulated one (`sim::SimArray`) drives `sensor-sim`
-//! targets; on hardware it is the FPGA's gateware behind memory-mapped registers.
+//! targets on one clock; `threaded::ThreadedI2c` (with `std`) runs one thread per
+//! `embedded_hal::i2c::I2c` bus (Linux `/dev/i2c-N`, or simulated buses with their own clocks),
+//! each through the sensor driver, and measures how far apart the buses really started.
 
 /// Per-bus outcome of one lockstep transaction: bit `i` for bus `i`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -45,6 +47,9 @@ pub trait ParallelI2c {
         len: usize,
         out: &mut [[u8; 4]],
     ) -> Lockstep;
+
+    /// Wait `us` microseconds with every bus idle before the next transaction (a settle time).
+    fn delay_us(&mut self, us: u32);
 
     /// The standard bus recovery on `bus`: nine SCL clocks with SDA released (a target holding
     /// SDA low finishes its byte and lets go), then a STOP. Returns whether SDA is free after.

@@ -28,6 +28,9 @@ pub struct Slot {
     pub sda_shorted: bool,
     /// The sensor stops acknowledging when a write reaches this register index.
     pub nack_at: Option<u16>,
+    /// The next this many register writes (with data) are not acknowledged, then all are
+    /// again: a transient fault that a retry gets past.
+    pub nack_next: u32,
     /// XCLR is low: the sensor is held in reset and answers nothing.
     pub in_reset: bool,
     /// This bus's master starts every lockstep transaction this much late (fault injection:
@@ -65,6 +68,7 @@ impl SimArray {
                 sda_stuck: false,
                 sda_shorted: false,
                 nack_at: None,
+                nack_next: 0,
                 in_reset: false,
                 start_delay: SimTime::ZERO,
             })
@@ -165,7 +169,7 @@ impl SimArray {
         }
         // Only data bytes reach a register: a write whose data spans `nack_at` (the index
         // write before a read carries none).
-        let writes_nack_register = slot.nack_at.is_some_and(|r| {
+        let mut writes_nack_register = slot.nack_at.is_some_and(|r| {
             ops.iter().any(|op| {
                 matches!(op, Op::Write(b) if b.len() > 2 && {
                     let start = u16::from_be_bytes([b[0], b[1]]);
@@ -173,6 +177,11 @@ impl SimArray {
                 })
             })
         });
+        if slot.nack_next > 0 && ops.iter().any(|op| matches!(op, Op::Write(b) if b.len() > 2))
+        {
+            slot.nack_next -= 1;
+            writes_nack_register = true;
+        }
         let Some(sensor) = slot.sensor.as_mut().filter(|_| !slot.in_reset) else {
             // Nobody acknowledges the address byte.
             return (Outcome::Nack, start + cci::START + cci::BYTE + cci::STOP);
@@ -268,6 +277,10 @@ impl ParallelI2c for SimArray {
             }
             r
         })
+    }
+
+    fn delay_us(&mut self, us: u32) {
+        self.wait(SimTime::from_us(u64::from(us)));
     }
 
     fn recover(&mut self, bus: usize) -> bool {

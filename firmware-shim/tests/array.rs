@@ -163,6 +163,52 @@ fn a_nack_names_camera_and_register() {
 }
 
 #[test]
+fn a_nacked_write_is_retried_before_the_camera_counts_as_failed() {
+    use firmware_shim::bringup::NACK_RETRIES;
+    let mut c = controller(FaultPolicy::Abort);
+    c.bus().slot_mut(5).unwrap().nack_next = NACK_RETRIES as u32;
+    c.bring_up(&modes::preset("60fps").unwrap()).unwrap();
+    assert!(c.faults().is_empty(), "{:?}", c.faults());
+    assert_eq!(c.nack_retries(), NACK_RETRIES as u64);
+    assert!(c.bus().sensor(5).unwrap().is_streaming());
+    // One more refusal than the retries: the camera fails, named with the register.
+    let mut c = controller(FaultPolicy::MaskOut);
+    c.bus().slot_mut(5).unwrap().nack_next = NACK_RETRIES as u32 + 1;
+    c.bring_up(&modes::preset("60fps").unwrap()).unwrap();
+    assert_eq!(
+        c.faults(),
+        &[(5, CameraFault::Nack { register: 0x0103 })],
+        "the first write of the bring-up is the software reset"
+    );
+}
+
+#[test]
+fn a_table_written_straight_after_a_reset_is_refused_by_every_sensor() {
+    // Without the settle time every sensor is still initialising and refuses the first write
+    // of the table, even with the retries.
+    let table = modes::preset("230fps").unwrap();
+    let mut c = controller(FaultPolicy::MaskOut);
+    c.identify().unwrap();
+    c.write(reg::SOFTWARE_RESET, 1).unwrap();
+    c.write_table(&table).unwrap();
+    assert_eq!(c.active(), 0);
+    assert_eq!(c.faults().len(), 54);
+    assert_eq!(
+        c.faults()[0].1,
+        CameraFault::Nack {
+            register: table[0].0.addr
+        }
+    );
+    // With it (what `software_reset` and `bring_up` do) every sensor takes the table.
+    let mut c = controller(FaultPolicy::Abort);
+    c.identify().unwrap();
+    c.software_reset().unwrap();
+    c.write_table(&table).unwrap();
+    assert_eq!(c.active(), first(54));
+    assert_eq!(c.nack_retries(), 0);
+}
+
+#[test]
 fn a_wrong_sensor_is_caught_at_identification() {
     let mut c = controller(FaultPolicy::MaskOut);
     c.bus().slot_mut(20).unwrap().sensor = Some(Sensor::new(SensorConfig {

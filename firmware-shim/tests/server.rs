@@ -19,7 +19,7 @@ use fpga_proto::wire::control::{
     ResponseFrame, Status, StreamConfig, Target, TriggerConfig, TriggerMode, WriteRegister,
     WriteRegisterEach,
 };
-use sensor_sim::{SensorConfig, modes};
+use sensor_sim::{SensorConfig, SimTime, modes};
 
 /// Six cameras brought up in the 230fps mode, camera 4 missing.
 fn server() -> CommandServer<SimArray> {
@@ -347,6 +347,8 @@ fn state_changes_through_plain_writes_are_tracked() {
         Status::Ok
     );
     assert_eq!(s.streaming(), 0b10);
+    // A reset sensor answers again once it has settled.
+    s.bus().wait(SimTime::from_us(firmware_shim::driver::RESET_SETTLE_US.into()));
     // Two values for one camera are refused; so is a 10-bit link.
     let dup = vec![
         CameraValue {

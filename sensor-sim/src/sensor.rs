@@ -17,7 +17,11 @@
 //! - A grouped update (written under `grouped_parameter_hold`, released during frame N) lands
 //!   in one frame: its integration time applies to frame N+2 as always, and the sensor holds
 //!   its gain back one frame so that it applies to N+2 as well (frame N+1 keeps the old gain).
-//! - `software_reset = 1` restores every default and enters standby at once.
+//! - `software_reset = 1` restores every default and enters standby at once; for
+//!   [`RESET_BUSY`] after it the sensor is initialising and acknowledges nothing (a driver
+//!   waits out a settle time before the next transaction).
+//! - A sensor may stretch the clock: with [`SensorConfig::clock_stretch`] it holds SCL low that
+//!   long after each written data byte's acknowledge, and the master waits.
 //! - Each row's integration ends when its readout line begins and lasts
 //!   `coarse x line_length_pck + fine` cycles.
 
@@ -44,7 +48,14 @@ pub struct SensorConfig {
     pub emit_rows: bool,
     /// The model id the sensor reports (a wrong part is a fault the firmware must catch).
     pub model_id: u16,
+    /// Clock stretching: SCL held low this long after each written data byte's acknowledge
+    /// (zero: never).
+    pub clock_stretch: SimTime,
 }
+
+/// How long after a software reset the sensor acknowledges nothing: 500 us, the model's
+/// assumption (half the 1 ms settle that drivers of this sensor family wait).
+pub const RESET_BUSY: SimTime = SimTime::from_us(500);
 
 impl Default for SensorConfig {
     fn default() -> Self {
@@ -53,6 +64,7 @@ impl Default for SensorConfig {
             extclk_hz: 24_000_000,
             emit_rows: false,
             model_id: ccs::MODEL_ID_VALUE,
+            clock_stretch: SimTime::ZERO,
         }
     }
 }
@@ -202,6 +214,8 @@ pub struct SensorStats {
     pub bus_free_violations: u64,
     /// Frames read out.
     pub frames: u64,
+    /// Transactions not acknowledged because the sensor was still initialising after a reset.
+    pub busy_nacks: u64,
 }
 
 #[derive(Debug)]
@@ -246,6 +260,8 @@ pub struct Sensor {
     group_released: bool,
     /// The gains (analogue code, digital) the last frame used.
     applied_gain: Option<(u32, [u32; 4])>,
+    /// Initialising after a software reset until then: nothing is acknowledged.
+    busy_until: SimTime,
 }
 
 impl Sensor {
@@ -266,6 +282,7 @@ impl Sensor {
             last_timing: None,
             group_released: false,
             applied_gain: None,
+            busy_until: SimTime::ZERO,
         }
     }
 
@@ -348,6 +365,13 @@ impl Sensor {
                 self.bus_free_at = end + cci::BUS_FREE;
                 return Err(I2cError::Nack { byte, end });
             }
+            if t < self.busy_until {
+                // Still initialising after a software reset.
+                self.stats.busy_nacks += 1;
+                let end = t + cci::STOP;
+                self.bus_free_at = end + cci::BUS_FREE;
+                return Err(I2cError::Nack { byte, end });
+            }
             byte += 1;
             match op {
                 Op::Write(bytes) => {
@@ -366,6 +390,7 @@ impl Sensor {
                         self.advance(t);
                         self.write_byte(t, self.index, b);
                         self.index = self.index.wrapping_add(1);
+                        t += self.config.clock_stretch;
                     }
                     first_write = false;
                 }
@@ -424,6 +449,7 @@ impl Sensor {
             self.mode_select(t, value & 1 == 1);
         } else if addr == reg::SOFTWARE_RESET.addr && value & 1 == 1 {
             self.regs.reset();
+            self.busy_until = t + RESET_BUSY;
             self.regs
                 .set(reg::MODEL_ID, u32::from(self.config.model_id));
             self.regs

@@ -274,6 +274,44 @@ fn software_reset_restores_defaults_and_stops() {
 }
 
 #[test]
+fn after_a_software_reset_the_sensor_answers_only_once_it_has_settled() {
+    let mut s = Sensor::new(SensorConfig::default());
+    let free = write8(&mut s, SimTime::ZERO, reg::SOFTWARE_RESET, 1);
+    // The reset's data byte is acknowledged 365 us in; a read started at once is refused.
+    let mut id = [0u8; 2];
+    let early = s.read_registers(free, reg::SENSOR_MODEL_ID.addr, &mut id);
+    assert!(
+        matches!(early, Err(I2cError::Nack { byte: 0, .. })),
+        "{early:?}"
+    );
+    assert_eq!(s.stats().busy_nacks, 1);
+    // 365 us + 500 us later it answers.
+    let settled = SimTime::from_us(365) + sensor_sim::sensor::RESET_BUSY;
+    s.read_registers(settled, reg::SENSOR_MODEL_ID.addr, &mut id)
+        .unwrap();
+    assert_eq!(u16::from_be_bytes(id), 0x0214);
+}
+
+#[test]
+fn a_stretching_sensor_lengthens_each_written_byte() {
+    let mut plain = Sensor::new(SensorConfig::default());
+    let mut slow = Sensor::new(SensorConfig {
+        clock_stretch: SimTime::from_us(20),
+        ..SensorConfig::default()
+    });
+    let data = [0x01, 0x2C];
+    let a = plain
+        .write_registers(SimTime::ZERO, reg::COARSE_INTEGRATION_TIME.addr, &data)
+        .unwrap();
+    let b = slow
+        .write_registers(SimTime::ZERO, reg::COARSE_INTEGRATION_TIME.addr, &data)
+        .unwrap();
+    // Two data bytes, each held 20 us: the index bytes are not stretched.
+    assert_eq!(b - a, SimTime::from_us(40));
+    assert_eq!(slow.registers().get(reg::COARSE_INTEGRATION_TIME), 300);
+}
+
+#[test]
 fn impossible_settings_are_clamped_and_reported() {
     let mut s = Sensor::new(SensorConfig::default());
     let t = program_1x(&mut s, SimTime::ZERO);
