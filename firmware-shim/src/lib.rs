@@ -13,7 +13,8 @@
 //!   per-camera results, a cache that makes repeats safe); `service` (with `std`) runs it on a link.
 //! - `sim` (with `std`): `embedded-hal` peripherals and the parallel master backed by `sensor-sim`
 //!   targets, advancing simulated time by the exact bus timing; `linux` (with `std`, on Linux):
-//!   the real buses through `linux-embedded-hal`.
+//!   the real buses through `linux-embedded-hal`; `threaded` (with `std`): the parallel master
+//!   over one thread per `I2c` bus, through the driver, with the buses' start spread measured.
 //!
 //! The core is `no_std` + `alloc`; the default `std` feature adds the peripherals.
 
@@ -36,3 +37,5 @@ pub mod linux;
 pub mod service;
 #[cfg(feature = "std")]
 pub mod sim;
+#[cfg(feature = "std")]
+pub mod threaded;

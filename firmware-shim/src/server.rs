@@ -81,6 +81,11 @@ impl<P: ParallelI2c> CommandServer<P> {
         &mut self.bus
     }
 
+    /// Give the master back.
+    pub fn destroy(self) -> P {
+        self.bus
+    }
+
     /// Cameras streaming now.
     pub fn streaming(&self) -> u64 {
         self.streaming

@@ -38,6 +38,64 @@ pub struct Slot {
     pub start_delay: SimTime,
 }
 
+impl Slot {
+    /// A bus with `sensor` on it and no faults.
+    pub fn new(sensor: Sensor) -> Self {
+        Self {
+            sensor: Some(sensor),
+            sda_stuck: false,
+            sda_shorted: false,
+            nack_at: None,
+            nack_next: 0,
+            in_reset: false,
+            start_delay: SimTime::ZERO,
+        }
+    }
+
+    /// Run one transaction starting at `start`, with this bus's faults; returns whether it
+    /// succeeded and when the master's STOP completed.
+    fn run(&mut self, start: SimTime, address: u8, ops: &mut [Op<'_>]) -> (Outcome, SimTime) {
+        let slot = self;
+        if slot.sda_stuck || slot.sda_shorted {
+            // The master sees SDA low at START: it cannot take the bus.
+            return (Outcome::Fault, start + cci::START);
+        }
+        // Only data bytes reach a register: a write whose data spans `nack_at` (the index
+        // write before a read carries none).
+        let mut writes_nack_register = slot.nack_at.is_some_and(|r| {
+            ops.iter().any(|op| {
+                matches!(op, Op::Write(b) if b.len() > 2 && {
+                    let start = u16::from_be_bytes([b[0], b[1]]);
+                    r.wrapping_sub(start) < (b.len() - 2) as u16
+                })
+            })
+        });
+        if slot.nack_next > 0
+            && ops
+                .iter()
+                .any(|op| matches!(op, Op::Write(b) if b.len() > 2))
+        {
+            slot.nack_next -= 1;
+            writes_nack_register = true;
+        }
+        let Some(sensor) = slot.sensor.as_mut().filter(|_| !slot.in_reset) else {
+            // Nobody acknowledges the address byte.
+            return (Outcome::Nack, start + cci::START + cci::BYTE + cci::STOP);
+        };
+        if writes_nack_register {
+            // The sensor acknowledges its address and the index, then not the data byte.
+            return (
+                Outcome::Nack,
+                start + cci::START + SimTime(4 * cci::BYTE.as_ps()) + cci::STOP,
+            );
+        }
+        match sensor.transaction(start, address, ops) {
+            Ok(end) => (Outcome::Ack, end),
+            Err(I2cError::Nack { end, .. }) => (Outcome::Nack, end),
+        }
+    }
+}
+
 /// Bus counters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SimStats {
@@ -63,15 +121,7 @@ impl SimArray {
     /// `n` sensors, each on its own bus, with the same configuration.
     pub fn new(n: usize, config: SensorConfig) -> Self {
         let slots = (0..n.min(64))
-            .map(|_| Slot {
-                sensor: Some(Sensor::new(config)),
-                sda_stuck: false,
-                sda_shorted: false,
-                nack_at: None,
-                nack_next: 0,
-                in_reset: false,
-                start_delay: SimTime::ZERO,
-            })
+            .map(|_| Slot::new(Sensor::new(config)))
             .collect();
         Self {
             slots,
@@ -93,17 +143,7 @@ impl SimArray {
     /// When bus `i`'s master starts a lockstep transaction the array starts at `start`.
     fn bus_start(&self, i: usize, start: SimTime) -> SimTime {
         let delay = self.slots.get(i).map_or(SimTime::ZERO, |s| s.start_delay);
-        let jitter = if self.jitter == SimTime::ZERO {
-            0
-        } else {
-            let h = sensor_sim::optics::mix(
-                self.seed
-                    ^ self.stats.transactions.wrapping_mul(0x9E37_79B9_7F4A_7C15)
-                    ^ (i as u64) << 56,
-            );
-            h % (self.jitter.as_ps() + 1)
-        };
-        start + delay + SimTime(jitter)
+        start + delay + lag(self.jitter, self.seed, self.stats.transactions, i)
     }
 
     /// Simulated time now (when the next transaction may start).
@@ -160,42 +200,9 @@ impl SimArray {
         address: u8,
         ops: &mut [Op<'_>],
     ) -> (Outcome, SimTime) {
-        let Some(slot) = self.slots.get_mut(i) else {
-            return (Outcome::Fault, start);
-        };
-        if slot.sda_stuck || slot.sda_shorted {
-            // The master sees SDA low at START: it cannot take the bus.
-            return (Outcome::Fault, start + cci::START);
-        }
-        // Only data bytes reach a register: a write whose data spans `nack_at` (the index
-        // write before a read carries none).
-        let mut writes_nack_register = slot.nack_at.is_some_and(|r| {
-            ops.iter().any(|op| {
-                matches!(op, Op::Write(b) if b.len() > 2 && {
-                    let start = u16::from_be_bytes([b[0], b[1]]);
-                    r.wrapping_sub(start) < (b.len() - 2) as u16
-                })
-            })
-        });
-        if slot.nack_next > 0 && ops.iter().any(|op| matches!(op, Op::Write(b) if b.len() > 2))
-        {
-            slot.nack_next -= 1;
-            writes_nack_register = true;
-        }
-        let Some(sensor) = slot.sensor.as_mut().filter(|_| !slot.in_reset) else {
-            // Nobody acknowledges the address byte.
-            return (Outcome::Nack, start + cci::START + cci::BYTE + cci::STOP);
-        };
-        if writes_nack_register {
-            // The sensor acknowledges its address and the index, then not the data byte.
-            return (
-                Outcome::Nack,
-                start + cci::START + SimTime(4 * cci::BYTE.as_ps()) + cci::STOP,
-            );
-        }
-        match sensor.transaction(start, address, ops) {
-            Ok(end) => (Outcome::Ack, end),
-            Err(I2cError::Nack { end, .. }) => (Outcome::Nack, end),
+        match self.slots.get_mut(i) {
+            Some(slot) => slot.run(start, address, ops),
+            None => (Outcome::Fault, start),
         }
     }
 
@@ -223,6 +230,18 @@ impl SimArray {
         self.now = end + cci::BUS_FREE;
         result
     }
+}
+
+/// A master's lag behind a common start: uniform in `0..=jitter`, a fresh draw per bus and
+/// transaction from `seed`.
+fn lag(jitter: SimTime, seed: u64, transaction: u64, bus: usize) -> SimTime {
+    if jitter == SimTime::ZERO {
+        return SimTime::ZERO;
+    }
+    let h = sensor_sim::optics::mix(
+        seed ^ transaction.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (bus as u64) << 56,
+    );
+    SimTime(h % (jitter.as_ps() + 1))
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -414,5 +433,118 @@ impl embedded_hal::delay::DelayNs for SimDelay {
         self.array
             .borrow_mut()
             .wait(SimTime::from_ns(u64::from(ns)));
+    }
+}
+
+/// One simulated bus with its own clock, safe to hand to a thread of its own: the simulated
+/// counterpart of one `/dev/i2c-N` for [`crate::threaded::ThreadedI2c`]. Clones share the bus;
+/// the same value serves as the driver's `I2c`, its `DelayNs` and the worker's
+/// [`BusClock`](crate::threaded::BusClock).
+///
+/// Its master lags each lockstep start by the slot's `start_delay` plus a draw within the
+/// lane's jitter; its sensor stretches the clock as configured; its faults are the [`Slot`]'s.
+#[derive(Debug, Clone)]
+pub struct SimLane {
+    inner: std::sync::Arc<std::sync::Mutex<LaneState>>,
+}
+
+#[derive(Debug)]
+struct LaneState {
+    slot: Slot,
+    now: SimTime,
+    bus: usize,
+    jitter: SimTime,
+    seed: u64,
+    starts: u64,
+}
+
+impl SimLane {
+    /// Bus number `bus` (for the jitter's draws) with `sensor` on it, at time 0.
+    pub fn new(bus: usize, sensor: Sensor) -> Self {
+        Self {
+            inner: std::sync::Arc::new(std::sync::Mutex::new(LaneState {
+                slot: Slot::new(sensor),
+                now: SimTime::ZERO,
+                bus,
+                jitter: SimTime::ZERO,
+                seed: 0,
+                starts: 0,
+            })),
+        }
+    }
+
+    fn state(&self) -> std::sync::MutexGuard<'_, LaneState> {
+        // A worker that panicked mid-transaction leaves the state as it was: still usable.
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Let this bus's master start each lockstep transaction up to `jitter` late (uniform,
+    /// drawn from `seed`).
+    pub fn set_start_jitter(&self, jitter: SimTime, seed: u64) {
+        let mut s = self.state();
+        s.jitter = jitter;
+        s.seed = seed;
+    }
+
+    /// The bus (its sensor, its faults), for inspection and fault injection.
+    pub fn with_slot<R>(&self, f: impl FnOnce(&mut Slot) -> R) -> R {
+        f(&mut self.state().slot)
+    }
+
+    /// This bus's time now.
+    pub fn now(&self) -> SimTime {
+        self.state().now
+    }
+}
+
+impl ErrorType for SimLane {
+    type Error = SimI2cError;
+}
+
+impl embedded_hal::i2c::I2c for SimLane {
+    fn transaction(
+        &mut self,
+        address: u8,
+        operations: &mut [Operation<'_>],
+    ) -> Result<(), Self::Error> {
+        let mut ops: Vec<Op<'_>> = operations
+            .iter_mut()
+            .map(|op| match op {
+                Operation::Write(b) => Op::Write(b),
+                Operation::Read(b) => Op::Read(b),
+            })
+            .collect();
+        let mut s = self.state();
+        let start = s.now;
+        let (outcome, end) = s.slot.run(start, address, &mut ops);
+        s.now = end + cci::BUS_FREE;
+        match outcome {
+            Outcome::Ack => Ok(()),
+            Outcome::Nack => Err(SimI2cError(ErrorKind::NoAcknowledge(
+                NoAcknowledgeSource::Unknown,
+            ))),
+            Outcome::Fault => Err(SimI2cError(ErrorKind::Bus)),
+        }
+    }
+}
+
+impl embedded_hal::delay::DelayNs for SimLane {
+    fn delay_ns(&mut self, ns: u32) {
+        let mut s = self.state();
+        s.now += SimTime::from_ns(u64::from(ns));
+    }
+}
+
+impl crate::threaded::BusClock for SimLane {
+    fn now_ns(&mut self) -> u64 {
+        self.state().now.as_ps() / 1_000
+    }
+
+    fn wait_until_ns(&mut self, t: u64) {
+        let mut s = self.state();
+        let at = s.now.max(SimTime::from_ns(t));
+        let late = s.slot.start_delay + lag(s.jitter, s.seed, s.starts, s.bus);
+        s.starts += 1;
+        s.now = at + late;
     }
 }

@@ -125,3 +125,58 @@ fn power_up_drives_xclr_with_the_delays_then_resets() {
     delay.done();
     xclr.done();
 }
+
+/// The threaded master on the host's clock, each bus scripted: the lockstep bring-up puts the
+/// same driver-encoded bytes on every bus, a NACK on one bus is retried on that bus only, and
+/// the master reports how far apart the threads really started.
+#[test]
+fn the_threaded_master_drives_scripted_buses_through_the_driver() {
+    use firmware_shim::bringup::{ArrayController, FaultPolicy};
+    use firmware_shim::threaded::{HostClock, ThreadedI2c};
+    let nack = ErrorKind::NoAcknowledge(NoAcknowledgeSource::Data);
+    let script = |bus: usize| {
+        let mut t = vec![
+            I2c::write_read(A, vec![0x00, 0x16], vec![0x02, 0x14]),
+            I2c::write(A, vec![0x01, 0x03, 0x01]),
+            I2c::write(A, vec![0x02, 0x02, 0x01, 0x2C]),
+        ];
+        if bus == 2 {
+            // Refused once, then taken.
+            t.insert(
+                2,
+                I2c::write(A, vec![0x02, 0x02, 0x01, 0x2C]).with_error(nack),
+            );
+        }
+        t.push(I2c::write(A, vec![0x01, 0x00, 0x01]));
+        t
+    };
+    let mocks: Vec<I2cMock> = (0..4).map(|b| I2cMock::new(&script(b))).collect();
+    let clock = HostClock::new();
+    let mut now = clock;
+    let buses = mocks
+        .iter()
+        .map(|m| (Sensor::new(m.clone(), NoopDelay::new(), A), clock))
+        .collect();
+    let master = ThreadedI2c::new(
+        buses,
+        Box::new(move || firmware_shim::threaded::BusClock::now_ns(&mut now)),
+        200_000,
+    );
+    let mut c = ArrayController::new(master, 0b1111, A, FaultPolicy::Abort);
+    c.identify().unwrap();
+    c.software_reset().unwrap();
+    c.write(reg::COARSE_INTEGRATION_TIME, 300).unwrap();
+    assert_eq!(c.nack_retries(), 1);
+    c.stream_on().unwrap();
+    let spread = c.bus().stream_on_spread().unwrap();
+    assert_eq!(spread.buses, 4);
+    // Real threads on this host: whatever they measured, it is a measurement of four buses
+    // (printed for the record; no timing bound in a test).
+    println!("host threads started {} ns apart", spread.start_ns);
+    for (sensor, _) in c.destroy().destroy() {
+        let (_, _) = sensor.destroy();
+    }
+    for mut m in mocks {
+        m.done();
+    }
+}

@@ -151,3 +151,86 @@ fn bad_options_fail_with_one_line() {
         out
     );
 }
+
+/// `--i2c sim:N`: the hardware path (a thread per bus, the embedded-hal driver) in its own
+/// process, driven by the host's control client; it reports the measured stream-on spread, and
+/// a bus started 50 us late shows in it.
+#[test]
+fn the_hardware_path_runs_over_simulated_buses_and_reports_the_start_spread() {
+    use std::io::Read;
+    let dir = std::env::temp_dir().join(format!("fw-shim-i2c-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let ctl = dir.join("ctl.sock");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_firmware-shim"))
+        .args([
+            "--i2c",
+            "sim:6",
+            "--mode",
+            "60fps",
+            "--start-delay-us",
+            "2:50",
+        ])
+        .arg("--control")
+        .arg(format!("unix:{}", ctl.display()))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    assert!(lines.next().unwrap().unwrap().starts_with("control: unix:"));
+    let (tx, rx) = unix::connect(&ctl).unwrap();
+    let mut client = ControlClient::new(tx, rx, Duration::from_secs(5), 2);
+    let ResponseBody::Ping(p) = client.request(Request::Ping).unwrap().body else {
+        panic!()
+    };
+    assert_eq!(p.present, 0b11_1111);
+    let r = client.request(Request::StreamStart(Target::All)).unwrap();
+    assert_eq!(r.status, Status::Ok);
+    // Give the server a poll to log the spread, then hang up: the firmware exits.
+    std::thread::sleep(Duration::from_millis(200));
+    drop(client);
+    let status = child.wait().unwrap();
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    assert!(status.success(), "{err}");
+    assert!(
+        err.contains("6 of 6 cameras up over the driver path"),
+        "{err}"
+    );
+    let line = err
+        .lines()
+        .find(|l| l.contains("stream on: 6 buses started within"))
+        .unwrap_or_else(|| panic!("{err}"));
+    let within: f64 = line
+        .split("within ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap();
+    assert!((50.0..52.0).contains(&within), "{line}");
+    assert!(line.ends_with("last bus 2)"), "{line}");
+}
+
+#[test]
+fn a_missing_i2c_device_is_named() {
+    let out = Command::new(env!("CARGO_BIN_EXE_firmware-shim"))
+        .args([
+            "--i2c",
+            "/dev/i2c-mcam-none",
+            "--control",
+            "unix:/tmp/fw-none.sock",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("/dev/i2c-mcam-none") && err.contains("no such device"),
+        "{err}"
+    );
+}

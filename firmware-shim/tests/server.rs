@@ -348,7 +348,9 @@ fn state_changes_through_plain_writes_are_tracked() {
     );
     assert_eq!(s.streaming(), 0b10);
     // A reset sensor answers again once it has settled.
-    s.bus().wait(SimTime::from_us(firmware_shim::driver::RESET_SETTLE_US.into()));
+    s.bus().wait(SimTime::from_us(
+        firmware_shim::driver::RESET_SETTLE_US.into(),
+    ));
     // Two values for one camera are refused; so is a 10-bit link.
     let dup = vec![
         CameraValue {

@@ -1,5 +1,7 @@
 //! `firmware-shim`: the firmware with a simulated sensor array, in its own process, so the host
-//! can be tested against a separate process exactly as against hardware.
+//! can be tested against a separate process exactly as against hardware. With `--i2c` it is the
+//! firmware's hardware path instead: real (or simulated) I2C buses, one thread each, through
+//! the embedded-hal driver, serving control only (see `buses`).
 //!
 //! Control requests are served on a pseudo-terminal (`--control pty`, the default; the path the
 //! host opens is printed) or a Unix socket (`--control unix:PATH`); the stream goes out on a Unix
@@ -15,6 +17,9 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::Parser;
+#[path = "firmware_shim/buses.rs"]
+mod buses;
+
 use firmware_shim::bringup::FaultPolicy;
 use firmware_shim::buffering::{
     Buffering, DEFAULT_FIFO_ROWS, DEFAULT_FRAME_BUFFER_BYTES, DEFAULT_LINK_BYTES_PER_S,
@@ -46,9 +51,14 @@ struct Cli {
     /// Control link: `pty` or `unix:PATH`.
     #[arg(long, default_value = "pty")]
     control: String,
-    /// Stream link: `unix:PATH`.
+    /// Stream link: `unix:PATH` (needed with the simulated array; not with `--i2c`).
     #[arg(long)]
-    stream: String,
+    stream: Option<String>,
+    /// The sensors' I2C buses, one per camera, driven one thread per bus through the
+    /// embedded-hal driver: `/dev/i2c-1,/dev/i2c-2,...` on the instrument's board, or `sim:N`
+    /// for N simulated buses. Control only: pixels go from the FPGA to the host.
+    #[arg(long)]
+    i2c: Option<String>,
     /// Link payload rate, MB/s.
     #[arg(long, default_value_t = DEFAULT_LINK_BYTES_PER_S / 1_000_000)]
     link_mbps: u64,
@@ -87,6 +97,38 @@ fn listen(path: &PathBuf) -> anyhow::Result<UnixListener> {
     Ok(l)
 }
 
+type Link = (Box<dyn LinkTx>, Box<dyn LinkRx>);
+
+/// Open the control link and print where it (and the stream, if any) is. With a pty the host's
+/// end is leaked open, so that the terminal exists until this process exits.
+fn control_link(control: &str, stream: Option<&PathBuf>) -> anyhow::Result<Link> {
+    let mut out = std::io::stdout();
+    let link: Link = if control == "pty" {
+        let (ours, theirs) = serial::pty_pair()?;
+        let name = serialport::SerialPort::name(&theirs).unwrap_or_default();
+        writeln!(out, "control: {name}")?;
+        std::mem::forget(theirs);
+        if let Some(s) = stream {
+            writeln!(out, "stream: unix:{}", s.display())?;
+        }
+        out.flush()?;
+        let (tx, rx) = serial::split(ours)?;
+        (Box::new(tx), Box::new(rx))
+    } else {
+        let path = unix_path(control, "control")?;
+        let l = listen(&path)?;
+        writeln!(out, "control: unix:{}", path.display())?;
+        if let Some(s) = stream {
+            writeln!(out, "stream: unix:{}", s.display())?;
+        }
+        out.flush()?;
+        l.set_nonblocking(false)?;
+        let (tx, rx) = unix::accept(&l)?;
+        (Box::new(tx), Box::new(rx))
+    };
+    Ok(link)
+}
+
 fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
@@ -108,6 +150,25 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         "abort" => FaultPolicy::Abort,
         other => bail!("--on-fault must be mask or abort, got `{other}`"),
     };
+    let start_delays = match &cli.start_delay_us {
+        Some(d) => BusTiming::parse_delays(d).map_err(anyhow::Error::msg)?,
+        None => Vec::new(),
+    };
+    if let Some(spec) = &cli.i2c {
+        let buses = buses::Buses::parse(spec)?;
+        let control = cli.control.clone();
+        return buses::run(
+            &buses,
+            &cli.mode,
+            on_fault,
+            SimTime::from_us(cli.i2c_jitter_us),
+            &start_delays,
+            &mut || control_link(&control, None),
+        );
+    }
+    let Some(stream) = &cli.stream else {
+        bail!("--stream unix:PATH is needed (or --i2c for the hardware path)");
+    };
     let scene = Scene::load(&cli.scene)?;
     let mut inst = Instrument::new(InstrumentConfig {
         rows: cli.cameras.0,
@@ -125,10 +186,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         missing: cli.missing,
         buses: BusTiming {
             start_jitter: SimTime::from_us(cli.i2c_jitter_us),
-            start_delays: match &cli.start_delay_us {
-                Some(d) => BusTiming::parse_delays(d).map_err(anyhow::Error::msg)?,
-                None => Vec::new(),
-            },
+            start_delays,
         },
     })?;
     let failed = inst.failed();
@@ -138,32 +196,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             inst.faults()
         );
     }
-    let stream_path = unix_path(&cli.stream, "stream")?;
+    let stream_path = unix_path(stream, "stream")?;
     let stream_listener = listen(&stream_path)?;
-    let mut out = std::io::stdout();
-    // With a pty, the host's end stays open here too, so the terminal exists until we exit.
-    let mut _host_end = None;
-    let (mut ctl_tx, mut ctl_rx): (Box<dyn LinkTx>, Box<dyn LinkRx>) = if cli.control == "pty" {
-        let (ours, theirs) = serial::pty_pair()?;
-        let name = serialport::SerialPort::name(&theirs).unwrap_or_default();
-        writeln!(out, "control: {name}")?;
-        _host_end = Some(theirs);
-        let (tx, rx) = serial::split(ours)?;
-        (Box::new(tx), Box::new(rx))
-    } else {
-        let path = unix_path(&cli.control, "control")?;
-        let l = listen(&path)?;
-        writeln!(out, "control: unix:{}", path.display())?;
-        writeln!(out, "stream: unix:{}", stream_path.display())?;
-        out.flush()?;
-        l.set_nonblocking(false)?;
-        let (tx, rx) = unix::accept(&l)?;
-        (Box::new(tx), Box::new(rx))
-    };
-    if cli.control == "pty" {
-        writeln!(out, "stream: unix:{}", stream_path.display())?;
-    }
-    out.flush()?;
+    let (mut ctl_tx, mut ctl_rx) = control_link(&cli.control, Some(&stream_path))?;
     let mut stream: Option<Box<dyn LinkTx>> = None;
     loop {
         if stream.is_none()
