@@ -62,7 +62,18 @@ pub struct BusTiming {
     pub start_jitter: SimTime,
     /// `(camera, delay)`: that camera's bus starts every transaction this much late.
     pub start_delays: Vec<(usize, SimTime)>,
+    /// `(camera, delay)`: the trigger edge reaches that camera this much late (a long or
+    /// damaged trace; fault injection for the trigger mode).
+    pub trigger_delays: Vec<(usize, SimTime)>,
 }
+
+/// How far apart the sensors' EXTCLK edges lie (one oscillator, a clock tree): the
+/// simulator's assumption, 1 ns.
+pub const CLOCK_TREE_SKEW: SimTime = SimTime::from_ns(1);
+
+/// How far apart the trigger edge reaches the sensors' XVS inputs (board traces): the
+/// simulator's assumption, 2 ns.
+pub const TRIGGER_TRACE_SKEW: SimTime = SimTime::from_ns(2);
 
 /// The masters' start jitter the simulator assumes: 1 us, a tenth of the 10 us start-skew
 /// budget.
@@ -73,6 +84,7 @@ impl Default for BusTiming {
         Self {
             start_jitter: DEFAULT_START_JITTER,
             start_delays: Vec::new(),
+            trigger_delays: Vec::new(),
         }
     }
 }
@@ -81,26 +93,40 @@ impl BusTiming {
     /// Parse start delays written `CAMERA:MICROSECONDS[,CAMERA:MICROSECONDS...]`
     /// (`7:50` delays camera 7 by 50 us).
     pub fn parse_delays(text: &str) -> Result<Vec<(usize, SimTime)>, String> {
-        text.split(',')
-            .map(|item| {
-                let (cam, us) = item.split_once(':').ok_or_else(|| {
-                    format!("start delay `{item}` is not CAMERA:MICROSECONDS (as 7:50)")
-                })?;
-                let cam: usize = cam.trim().parse().ok().filter(|c| *c < 64).ok_or_else(|| {
-                    format!("start delay `{item}`: `{cam}` is not a camera index 0 to 63")
-                })?;
-                let us: u64 = us
-                    .trim()
-                    .parse()
-                    .ok()
-                    .filter(|u| *u <= 1_000_000)
-                    .ok_or_else(|| {
-                        format!("start delay `{item}`: `{us}` is not 0 to 1000000 microseconds")
-                    })?;
-                Ok((cam, SimTime::from_us(us)))
-            })
-            .collect()
+        parse_delays(text, "MICROSECONDS", "microseconds", SimTime::from_us)
     }
+
+    /// Parse trigger delays written `CAMERA:NANOSECONDS[,...]` (`7:100`: the edge reaches
+    /// camera 7 100 ns late).
+    pub fn parse_trigger_delays(text: &str) -> Result<Vec<(usize, SimTime)>, String> {
+        parse_delays(text, "NANOSECONDS", "nanoseconds", SimTime::from_ns)
+    }
+}
+
+fn parse_delays(
+    text: &str,
+    unit: &str,
+    units: &str,
+    to_time: fn(u64) -> SimTime,
+) -> Result<Vec<(usize, SimTime)>, String> {
+    text.split(',')
+        .map(|item| {
+            let (cam, v) = item
+                .split_once(':')
+                .ok_or_else(|| format!("delay `{item}` is not CAMERA:{unit} (as 7:50)"))?;
+            let cam: usize =
+                cam.trim().parse().ok().filter(|c| *c < 64).ok_or_else(|| {
+                    format!("delay `{item}`: `{cam}` is not a camera index 0 to 63")
+                })?;
+            let n: u64 = v
+                .trim()
+                .parse()
+                .ok()
+                .filter(|u| *u <= 1_000_000)
+                .ok_or_else(|| format!("delay `{item}`: `{v}` is not 0 to 1000000 {units}"))?;
+            Ok((cam, to_time(n)))
+        })
+        .collect()
 }
 
 /// What one sensor used for one frame: the simulator's truth, taken at the frame's start.
@@ -195,13 +221,24 @@ impl Instrument {
         let table = modes::preset(&config.mode)
             .ok_or_else(|| InstrumentError::Mode(config.mode.clone()))?;
         let n = config.rows * config.cols;
-        let mut sensors = SimArray::new(
-            n,
+        let mut sensors = SimArray::from_configs((0..n).map(|i| {
+            let draw = |k: u64, range: SimTime| {
+                let h = sensor_sim::optics::mix(config.seed ^ (i as u64) << 32 ^ k);
+                SimTime(h % (range.as_ps() + 1))
+            };
+            let injected = config
+                .buses
+                .trigger_delays
+                .iter()
+                .find(|(c, _)| *c == i)
+                .map_or(SimTime::ZERO, |(_, d)| *d);
             SensorConfig {
                 emit_rows: true,
+                extclk_phase: draw(1, CLOCK_TREE_SKEW),
+                trigger_delay: draw(2, TRIGGER_TRACE_SKEW) + injected,
                 ..SensorConfig::default()
-            },
-        );
+            }
+        }));
         if let Some(slot) = config.missing.and_then(|m| sensors.slot_mut(m)) {
             slot.sensor = None;
         }

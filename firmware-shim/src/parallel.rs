@@ -51,6 +51,18 @@ pub trait ParallelI2c {
     /// Wait `us` microseconds with every bus idle before the next transaction (a settle time).
     fn delay_us(&mut self, us: u32);
 
+    /// Whether this master drives a trigger line to the sensors' XVS inputs.
+    fn has_trigger(&self) -> bool {
+        false
+    }
+
+    /// One rising edge on the trigger line of the sensors in `mask`, `delay_ns` after the
+    /// buses are idle. Returns whether an edge went out (false without a trigger line).
+    fn fire_trigger(&mut self, mask: u64, delay_ns: u32) -> bool {
+        let _ = (mask, delay_ns);
+        false
+    }
+
     /// The standard bus recovery on `bus`: nine SCL clocks with SDA released (a target holding
     /// SDA low finishes its byte and lets go), then a STOP. Returns whether SDA is free after.
     fn recover(&mut self, bus: usize) -> bool;

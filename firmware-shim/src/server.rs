@@ -15,10 +15,11 @@ use core::num::NonZeroU32;
 use fpga_proto::wire::control::{
     CameraResult, CameraResults, DeviceStatus, Frame, ModifyRegister, Opcode, PingInfo,
     ReadRegister, Request, RequestFrame, ResponseBody, ResponseFrame, Status, StreamConfig, Target,
-    TriggerMode, WriteRegister, WriteRegisterEach,
+    TriggerConfig, TriggerMode, WriteRegister, WriteRegisterEach,
 };
 use fpga_proto::wire::stream::PixelFormat;
 
+use crate::driver::CciWrite;
 use crate::parallel::{Lockstep, ParallelI2c, bits};
 
 /// Responses kept for repeated requests.
@@ -46,7 +47,9 @@ pub struct CommandServer<P> {
     failed: u64,
     streaming: u64,
     stream: StreamConfig,
-    trigger: TriggerMode,
+    trigger: TriggerConfig,
+    /// Cameras whose `external_trigger` bit is set.
+    trigger_bit: u64,
     cache: VecDeque<(u32, Vec<u8>, Vec<u8>)>,
     stats: ServerStats,
     /// Link counters from the packetizer, reported as they are.
@@ -68,7 +71,11 @@ impl<P: ParallelI2c> CommandServer<P> {
                 pixel_format: PixelFormat::Raw8 as u8,
                 enabled: present,
             },
-            trigger: TriggerMode::FreeRun,
+            trigger: TriggerConfig {
+                mode: TriggerMode::FreeRun,
+                delay_ns: 0,
+            },
+            trigger_bit: 0,
             cache: VecDeque::new(),
             stats: ServerStats::default(),
             link: DeviceStatus::default(),
@@ -298,6 +305,8 @@ impl<P: ParallelI2c> CommandServer<P> {
                 };
                 let r = if todo == 0 {
                     Lockstep::default()
+                } else if on {
+                    self.start(todo, &bytes)
                 } else {
                     self.bus.write_all(todo, self.address, &bytes)
                 };
@@ -332,12 +341,18 @@ impl<P: ParallelI2c> CommandServer<P> {
                 done(Status::Ok, 0, ResponseBody::Empty)
             }
             Request::SetTrigger(t) => {
-                // The sensors free-run in lockstep; triggered capture needs the FPGA's trigger
-                // input, which this firmware does not drive.
-                if t.mode != TriggerMode::FreeRun {
+                // Free-run: started by the lockstep stream-on write. External: armed, then
+                // started by one edge of the FPGA's trigger line, if this master drives one.
+                // One frame per software trigger is not implemented.
+                let supported = match t.mode {
+                    TriggerMode::FreeRun => true,
+                    TriggerMode::External => self.bus.has_trigger(),
+                    TriggerMode::Software => false,
+                };
+                if !supported {
                     return done(Status::NotImplemented, 0, ResponseBody::Empty);
                 }
-                self.trigger = t.mode;
+                self.trigger = t;
                 done(Status::Ok, 0, ResponseBody::Empty)
             }
             Request::SoftwareTrigger(_) => done(Status::NotImplemented, 0, ResponseBody::Empty),
@@ -372,6 +387,45 @@ impl<P: ParallelI2c> CommandServer<P> {
         (r, out.map(|b| big_endian(&b[..w])))
     }
 
+    /// Start the cameras in `todo`: in free-run by the stream-on write itself; with the
+    /// external trigger by arming them (the trigger bit, then stream-on) and firing one edge.
+    fn start(&mut self, todo: u64, stream_on: &[u8]) -> Lockstep {
+        let external = self.trigger.mode == TriggerMode::External;
+        let flip = if external {
+            todo & !self.trigger_bit
+        } else {
+            todo & self.trigger_bit
+        };
+        let mut failed = Lockstep::default();
+        let mut ready = todo;
+        if flip != 0 {
+            let bit = CciWrite::new(ccs::vendor::EXTERNAL_TRIGGER, u32::from(external));
+            let r = self.bus.write_all(flip, self.address, bit.as_bytes());
+            if external {
+                self.trigger_bit |= r.acked;
+            } else {
+                self.trigger_bit &= !r.acked;
+            }
+            ready &= !r.failed();
+            failed.nacked |= r.nacked;
+            failed.faulted |= r.faulted;
+        }
+        let r = self.bus.write_all(ready, self.address, stream_on);
+        if external && r.acked != 0 {
+            self.bus.fire_trigger(r.acked, self.trigger.delay_ns);
+        }
+        Lockstep {
+            acked: r.acked,
+            nacked: r.nacked | failed.nacked,
+            faulted: r.faulted | failed.faulted,
+        }
+    }
+
+    /// The trigger mode the next stream start uses.
+    pub fn trigger(&self) -> TriggerConfig {
+        self.trigger
+    }
+
     /// A plain register write that covers `mode_select` or `software_reset` changes what is
     /// streaming; keep track so later stream requests stay truthful.
     fn note_state_writes(&mut self, addr: u16, data: &[u8], acked: u64) {
@@ -389,6 +443,14 @@ impl<P: ParallelI2c> CommandServer<P> {
         }
         if byte_at(ccs::reg::SOFTWARE_RESET.addr).is_some_and(|v| v & 1 == 1) {
             self.streaming &= !acked;
+            self.trigger_bit &= !acked;
+        }
+        if let Some(v) = byte_at(ccs::vendor::EXTERNAL_TRIGGER.addr) {
+            if v & 1 == 1 {
+                self.trigger_bit |= acked;
+            } else {
+                self.trigger_bit &= !acked;
+            }
         }
     }
 

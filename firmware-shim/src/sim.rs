@@ -115,6 +115,8 @@ pub struct SimArray {
     jitter: SimTime,
     /// Seed of the jitter.
     seed: u64,
+    /// When the trigger line last went high.
+    last_trigger: Option<SimTime>,
 }
 
 impl SimArray {
@@ -129,7 +131,24 @@ impl SimArray {
             stats: SimStats::default(),
             jitter: SimTime::ZERO,
             seed: 0,
+            last_trigger: None,
         }
+    }
+
+    /// When the trigger line last went high, if it has.
+    pub fn last_trigger(&self) -> Option<SimTime> {
+        self.last_trigger
+    }
+
+    /// One bus per configuration, sensor `i` wired as `configs[i]` (at most 64).
+    pub fn from_configs(configs: impl IntoIterator<Item = SensorConfig>) -> Self {
+        let mut a = Self::new(0, SensorConfig::default());
+        a.slots = configs
+            .into_iter()
+            .take(64)
+            .map(|c| Slot::new(Sensor::new(c)))
+            .collect();
+        a
     }
 
     /// Let each bus's master start a lockstep transaction up to `jitter` after the common
@@ -300,6 +319,28 @@ impl ParallelI2c for SimArray {
 
     fn delay_us(&mut self, us: u32) {
         self.wait(SimTime::from_us(u64::from(us)));
+    }
+
+    fn has_trigger(&self) -> bool {
+        true
+    }
+
+    /// The edge leaves the FPGA on its first clock edge (230.4 MHz) at least `delay_ns`
+    /// after the buses are idle; each sensor takes it as its wiring says
+    /// ([`sensor_sim::Sensor::trigger`]).
+    fn fire_trigger(&mut self, mask: u64, delay_ns: u32) -> bool {
+        let earliest = self.now + SimTime::from_ns(u64::from(delay_ns));
+        let hz = u128::from(crate::instrument::FPGA_CLOCK_HZ);
+        let ps = 1_000_000_000_000u128;
+        let cycle = (u128::from(earliest.as_ps()) * hz).div_ceil(ps);
+        let at = SimTime(u64::try_from((cycle * ps).div_ceil(hz)).unwrap_or(u64::MAX));
+        for i in bits(mask) {
+            if let Some(s) = self.slots.get_mut(i).and_then(|s| s.sensor.as_mut()) {
+                s.trigger(at);
+            }
+        }
+        self.last_trigger = Some(at);
+        true
     }
 
     fn recover(&mut self, bus: usize) -> bool {

@@ -240,10 +240,69 @@ fn streaming_is_idempotent_and_repeats_come_from_the_cache() {
 }
 
 #[test]
-fn bad_requests_get_status_codes() {
+fn the_external_trigger_arms_the_sensors_and_starts_them_on_one_edge() {
     let mut s = server();
     let t = TriggerConfig {
         mode: TriggerMode::External,
+        delay_ns: 2_000,
+    };
+    assert_eq!(ask(&mut s, 1, Request::SetTrigger(t)).status, Status::Ok);
+    assert_eq!(s.trigger(), t);
+    assert_eq!(
+        ask(&mut s, 2, Request::StreamStart(Target::All)).status,
+        Status::Ok,
+        "the present cameras (4 is missing)"
+    );
+    let edge = s.bus().last_trigger().expect("the edge went out");
+    let idle = s.bus().now();
+    assert!(
+        edge >= idle + SimTime::from_us(2),
+        "{edge} after the buses at {idle}"
+    );
+    for cam in [0, 1, 2, 3, 5] {
+        let sensor = s.bus().sensor(cam).unwrap();
+        assert_eq!(
+            sensor.registers().get(ccs::vendor::EXTERNAL_TRIGGER),
+            1,
+            "camera {cam}"
+        );
+        assert!(!sensor.is_armed(), "camera {cam} took the edge");
+    }
+    let events = s.bus().run_until(edge + SimTime::from_ms(10));
+    let starts: Vec<SimTime> = events
+        .iter()
+        .filter_map(|(_, e)| match e {
+            sensor_sim::Event::FrameStart(f) if f.index == 0 => Some(f.start()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(starts.len(), 5);
+    let spread = *starts.iter().max().unwrap() - *starts.iter().min().unwrap();
+    assert!(spread < SimTime::from_ns(42), "one EXTCLK period: {spread}");
+    // Back to free-run: the next start clears the trigger bit and starts at once.
+    assert_eq!(
+        ask(&mut s, 3, Request::StreamStop(Target::All)).status,
+        Status::Ok
+    );
+    let t = TriggerConfig {
+        mode: TriggerMode::FreeRun,
+        delay_ns: 0,
+    };
+    assert_eq!(ask(&mut s, 4, Request::SetTrigger(t)).status, Status::Ok);
+    let now = s.bus().now();
+    s.bus().run_until(now + SimTime::from_ms(10));
+    ask(&mut s, 5, Request::StreamStart(Target::All));
+    let sensor = s.bus().sensor(0).unwrap();
+    assert_eq!(sensor.registers().get(ccs::vendor::EXTERNAL_TRIGGER), 0);
+    assert!(sensor.is_streaming() && !sensor.is_armed());
+}
+
+#[test]
+fn bad_requests_get_status_codes() {
+    let mut s = server();
+    // One frame per software trigger is not implemented.
+    let t = TriggerConfig {
+        mode: TriggerMode::Software,
         delay_ns: 0,
     };
     assert_eq!(

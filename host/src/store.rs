@@ -472,6 +472,8 @@ pub fn acquisition_attributes(
         "plan".into(),
         serde_json::to_value(plan).unwrap_or(Value::Null),
     );
+    // How the sensors were started together (free-run or trigger).
+    m.insert("sync".into(), json!(plan.sync.name()));
     m.insert(
         "dimensions".into(),
         json!(["frame", "image_y", "image_x", "y", "x"]),

@@ -22,6 +22,10 @@
 //!   waits out a settle time before the next transaction).
 //! - A sensor may stretch the clock: with [`SensorConfig::clock_stretch`] it holds SCL low that
 //!   long after each written data byte's acknowledge, and the master waits.
+//! - With the vendor register `external_trigger` set, `mode_select = 1` arms the sensor instead
+//!   (PLL locked, no frames) and [`Sensor::trigger`], a rising edge on its XVS input, starts it:
+//!   the edge is sampled on the sensor's next EXTCLK edge ([`SensorConfig::extclk_phase`]) and
+//!   the first frame follows as after a stream-on acknowledge. Frames then free-run.
 //! - Each row's integration ends when its readout line begins and lasts
 //!   `coarse x line_length_pck + fine` cycles.
 
@@ -51,6 +55,11 @@ pub struct SensorConfig {
     /// Clock stretching: SCL held low this long after each written data byte's acknowledge
     /// (zero: never).
     pub clock_stretch: SimTime,
+    /// Where this sensor's EXTCLK edges lie: at this offset plus whole periods from time 0
+    /// (clock-tree skew between sensors sharing one oscillator).
+    pub extclk_phase: SimTime,
+    /// How long the trigger edge takes from the FPGA's pin to this sensor's XVS input.
+    pub trigger_delay: SimTime,
 }
 
 /// How long after a software reset the sensor acknowledges nothing: 500 us, the model's
@@ -65,6 +74,8 @@ impl Default for SensorConfig {
             emit_rows: false,
             model_id: ccs::MODEL_ID_VALUE,
             clock_stretch: SimTime::ZERO,
+            extclk_phase: SimTime::ZERO,
+            trigger_delay: SimTime::ZERO,
         }
     }
 }
@@ -233,6 +244,10 @@ struct Streaming {
 #[derive(Debug)]
 enum State {
     Standby,
+    /// Streaming requested with the external trigger enabled: waiting for the XVS edge.
+    Armed {
+        clock: PixelClock,
+    },
     /// Between the stream-on acknowledge and the first frame start.
     Starting {
         anchor: SimTime,
@@ -304,6 +319,33 @@ impl Sensor {
     /// Whether frames are being read out (or about to be).
     pub fn is_streaming(&self) -> bool {
         !matches!(self.state, State::Standby)
+    }
+
+    /// Whether the sensor is armed, waiting for its trigger edge.
+    pub fn is_armed(&self) -> bool {
+        matches!(self.state, State::Armed { .. })
+    }
+
+    /// A rising edge on the XVS (trigger) input leaves the FPGA at `at`: an armed sensor starts
+    /// on the first EXTCLK edge after it arrives. Returns when the sensor took it (`None` if it
+    /// was not armed and the edge did nothing).
+    pub fn trigger(&mut self, at: SimTime) -> Option<SimTime> {
+        let arrives = at + self.config.trigger_delay;
+        self.advance(arrives);
+        let State::Armed { clock } = self.state else {
+            return None;
+        };
+        let period = 1_000_000_000_000u64.div_ceil(self.config.extclk_hz.max(1));
+        let phase = self.config.extclk_phase.as_ps() % period;
+        let t = arrives.as_ps();
+        let edge = if t <= phase {
+            phase
+        } else {
+            phase + (t - phase).div_ceil(period) * period
+        };
+        let anchor = SimTime(edge);
+        self.state = State::Starting { anchor, clock };
+        Some(anchor)
     }
 
     /// The frame being read out now, if any.
@@ -469,8 +511,16 @@ impl Sensor {
             (State::Standby, true) => {
                 // The PLL locks on the programmed dividers; a nonsensical PLL does not start.
                 if let Some(clock) = self.pll().pixel_clock() {
-                    self.state = State::Starting { anchor: t, clock };
+                    self.state = if self.regs.get(ccs::vendor::EXTERNAL_TRIGGER) & 1 == 1 {
+                        State::Armed { clock }
+                    } else {
+                        State::Starting { anchor: t, clock }
+                    };
                 }
+            }
+            (State::Armed { .. }, false) => {
+                self.state = State::Standby;
+                self.pending.push_back(Event::Stopped { at: t });
             }
             (State::Starting { .. }, false) => {
                 self.state = State::Standby;
@@ -548,7 +598,7 @@ impl Sensor {
         }
         loop {
             match &mut self.state {
-                State::Standby => break,
+                State::Standby | State::Armed { .. } => break,
                 State::Starting { anchor, clock } => {
                     let (anchor, clock) = (*anchor, *clock);
                     if t < anchor || clock.cycles_in(t - anchor) < limits::STREAM_ON_DELAY_PCK {

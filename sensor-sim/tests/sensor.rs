@@ -312,6 +312,45 @@ fn a_stretching_sensor_lengthens_each_written_byte() {
 }
 
 #[test]
+fn an_armed_sensor_starts_on_the_first_extclk_edge_after_its_trigger() {
+    let mut s = Sensor::new(SensorConfig {
+        extclk_phase: SimTime(10_000),
+        trigger_delay: SimTime(1_500),
+        ..SensorConfig::default()
+    });
+    let t = program_1x(&mut s, SimTime::ZERO);
+    let t = write8(&mut s, t, ccs::vendor::EXTERNAL_TRIGGER, 1);
+    let t = write8(&mut s, t, reg::MODE_SELECT, 1);
+    assert!(s.is_armed());
+    // Armed, no frame however long we wait.
+    assert!(frames(&s.run_until(t + SimTime::from_ms(200))).is_empty());
+    let edge = t + SimTime::from_ms(200);
+    let took = s.trigger(edge).unwrap();
+    // EXTCLK is 24 MHz (41,667 ps, rounded up) from 10 ns: the first edge at or after the
+    // arrival (1.5 ns after the FPGA's edge).
+    let period = 41_667;
+    let arrival = edge.as_ps() + 1_500;
+    assert!(
+        took.as_ps() >= arrival && took.as_ps() < arrival + period,
+        "{took}"
+    );
+    assert_eq!((took.as_ps() - 10_000) % period, 0);
+    let f = frames(&s.run_until(edge + SimTime::from_ms(100)));
+    assert_eq!(f[0].anchor, took);
+    assert_eq!(f[0].start_cycle, 2304, "the stream-on delay after the edge");
+    assert!(
+        s.trigger(edge + SimTime::from_ms(150)).is_none(),
+        "only an armed sensor starts"
+    );
+    // Without the vendor bit, stream-on starts at once, as before.
+    let mut plain = Sensor::new(SensorConfig::default());
+    let t = program_1x(&mut plain, SimTime::ZERO);
+    write8(&mut plain, t, reg::MODE_SELECT, 1);
+    assert!(!plain.is_armed());
+    assert_eq!(frames(&plain.run_until(t + SimTime::from_ms(80))).len(), 2);
+}
+
+#[test]
 fn impossible_settings_are_clamped_and_reported() {
     let mut s = Sensor::new(SensorConfig::default());
     let t = program_1x(&mut s, SimTime::ZERO);

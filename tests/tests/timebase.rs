@@ -10,12 +10,19 @@ use std::sync::atomic::AtomicBool;
 
 use host::acquire::{self, AcquireOptions, AcquireStats, NullSink};
 use host::device::Mcam;
-use host::plan::ModeRequest;
+use host::plan::{ModeRequest, Sync};
 
 fn acquire(uri: &str) -> (AcquireStats, f64) {
+    acquire_with(uri, Sync::FreeRun)
+}
+
+fn acquire_with(uri: &str, sync: Sync) -> (AcquireStats, f64) {
     let mut mcam = Mcam::open(uri).unwrap();
     let plan = mcam
-        .plan_for(&ModeRequest::preset("230fps").unwrap())
+        .plan_for(&ModeRequest {
+            sync,
+            ..ModeRequest::preset("230fps").unwrap()
+        })
         .unwrap();
     mcam.apply(&plan).unwrap();
     let stats = acquire::acquire(
@@ -92,4 +99,51 @@ fn with_the_jitter_off_the_buses_start_on_one_edge() {
         "{}",
         stats.start_skew_s
     );
+}
+
+#[test]
+fn the_trigger_starts_every_sensor_within_an_extclk_period_late_bus_or_not() {
+    // Free-run: the stream-on write starts each sensor, so a bus 50 us late is a 50 us skew.
+    // Trigger: the writes only arm the sensors; one edge of the FPGA's trigger line starts
+    // them all, each on its next 24 MHz EXTCLK edge (41.7 ns), whatever its bus did.
+    let uri = "sim?cameras=3x3&pixels=pattern&start_delay_us=7:50";
+    let (free, _) = acquire_with(uri, Sync::FreeRun);
+    let (triggered, period) = acquire_with(uri, Sync::Trigger);
+    assert_eq!((free.sync, triggered.sync), ("free-run", "trigger"));
+    assert!(free.start_skew_s >= 49e-6, "{}", free.start_skew_s);
+    assert!(
+        triggered.start_skew_s <= 1.0 / 24e6 + 2.0 / 230.4e6,
+        "{}",
+        triggered.start_skew_s
+    );
+    assert!(triggered.warnings.is_empty(), "{:?}", triggered.warnings);
+    // Triggered sensors then free-run at the plan's period.
+    for p in &triggered.camera_period_s {
+        assert!((p.unwrap() - period).abs() < 1e-8);
+    }
+}
+
+#[test]
+fn a_trigger_edge_that_reaches_one_camera_late_shows_in_the_triggered_skew() {
+    // Undelayed, the sensors take the edge on the same EXTCLK edge (their traces and clock
+    // tree differ by a few ns, under one FPGA cycle): the skew reads below one cycle. The
+    // measurement is not blind there: an edge 100 ns late at camera 4 is taken two or three
+    // EXTCLK periods later (83-125 ns), and shows.
+    let (plain, _) = acquire_with("sim?cameras=3x3&pixels=pattern", Sync::Trigger);
+    assert!(
+        plain.start_skew_s < 1.0 / 230.4e6 + 1e-12,
+        "{}",
+        plain.start_skew_s
+    );
+    let (late, _) = acquire_with(
+        "sim?cameras=3x3&pixels=pattern&trigger_delay_ns=4:100",
+        Sync::Trigger,
+    );
+    assert!(
+        (83e-9..=130e-9).contains(&late.start_skew_s),
+        "{}",
+        late.start_skew_s
+    );
+    assert_eq!(late.latest_camera, Some(4));
+    assert!(late.warnings.is_empty(), "well inside the 10 us budget");
 }

@@ -77,6 +77,9 @@ struct Cli {
     /// Delay cameras' I2C buses (fault injection): `CAMERA:MICROSECONDS[,...]`, as `7:50`.
     #[arg(long)]
     start_delay_us: Option<String>,
+    /// Delay the trigger edge to cameras (fault injection): `CAMERA:NANOSECONDS[,...]`.
+    #[arg(long)]
+    trigger_delay_ns: Option<String>,
     /// Largest lag of an I2C master behind the common start of a lockstep transaction, us.
     #[arg(long, default_value_t = 1)]
     i2c_jitter_us: u64,
@@ -187,6 +190,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         buses: BusTiming {
             start_jitter: SimTime::from_us(cli.i2c_jitter_us),
             start_delays,
+            trigger_delays: match &cli.trigger_delay_ns {
+                Some(d) => BusTiming::parse_trigger_delays(d).map_err(anyhow::Error::msg)?,
+                None => Vec::new(),
+            },
         },
     })?;
     let failed = inst.failed();

@@ -127,12 +127,15 @@ pub fn acquire(
     let stopped = mcam.stop();
     out.result?;
     stopped?;
+    let mut stats = out.stats;
+    stats.sync = plan.sync.name();
     tracing::info!(
-        complete = out.stats.frames_complete,
-        incomplete = out.stats.frames_incomplete,
+        complete = stats.frames_complete,
+        incomplete = stats.frames_incomplete,
+        sync = stats.sync,
         "acquired"
     );
-    Ok(out.stats)
+    Ok(stats)
 }
 
 /// A raw link recording read as a link: chunks of the file, then `Closed`.

@@ -204,6 +204,9 @@ pub struct AcquireStats {
     pub rows_missing: u64,
     /// Where the per-snapshot settings come from (`"simulator"`, `"plan"`; empty: none).
     pub settings_origin: &'static str,
+    /// How the sensors were started together (`"free-run"`, `"trigger"`; empty: not known,
+    /// as in a replay).
+    pub sync: &'static str,
     /// The exposure and gain of each released snapshot's frames.
     pub settings: Vec<SnapshotSettings>,
     /// Decoder counters.

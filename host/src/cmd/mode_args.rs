@@ -49,12 +49,16 @@ pub struct ModeArgs {
     /// Analogue gain, 1 to 16.
     #[arg(long)]
     pub gain: Option<f64>,
+    /// How the sensors start together: `free-run` (one lockstep stream-on write) or `trigger`
+    /// (armed, then started by one edge of the FPGA's trigger line).
+    #[arg(long, value_enum)]
+    pub sync: Option<plan::Sync>,
 }
 
 impl ModeArgs {
     /// True when no option was given at all.
     pub fn is_empty(&self) -> bool {
-        self.mode.is_none() && self.custom_fields() == 0
+        self.mode.is_none() && self.custom_fields() == 0 && self.sync.is_none()
     }
 
     fn custom_fields(&self) -> usize {
@@ -151,6 +155,9 @@ impl ModeArgs {
         }
         if let Some(g) = self.gain {
             r.gain = g;
+        }
+        if let Some(s) = self.sync {
+            r.sync = s;
         }
         Ok(r)
     }

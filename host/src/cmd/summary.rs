@@ -50,10 +50,15 @@ pub fn print_summary(s: &Summary<'_>, json: bool) -> anyhow::Result<()> {
         st.frames_complete, st.frames_incomplete, st.frames_dropped, st.rows_missing
     );
     println!(
-        "{} bytes, {:.4} GP/s, start skew {:.2} us{}",
+        "{} bytes, {:.4} GP/s, start skew {:.3} us{}{}",
         st.bytes,
         st.gigapixels_per_s,
         st.start_skew_s * 1e6,
+        if st.sync.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", st.sync)
+        },
         if st.interrupted { ", interrupted" } else { "" }
     );
     println!(

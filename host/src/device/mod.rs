@@ -13,14 +13,15 @@ use firmware_shim::instrument::SettingsLog;
 use fpga_proto::link::control::{ClientError, ControlClient};
 use fpga_proto::link::{LinkError, LinkRx, LinkTx, serial, unix, usb};
 use fpga_proto::wire::control::{
-    DeviceStatus, Request, ResponseBody, ResponseFrame, Status, StreamConfig, Target, WriteRegister,
+    DeviceStatus, Request, ResponseBody, ResponseFrame, Status, StreamConfig, Target,
+    TriggerConfig, TriggerMode, WriteRegister,
 };
 use fpga_proto::wire::stream::PixelFormat;
 use sensor_sim::optics::{Array, ArrayConfig};
 use sensor_sim::scene::Scene;
 use serde::Serialize;
 
-use crate::plan::{self, Exposure, ModeRequest, Plan, PlanError};
+use crate::plan::{self, Exposure, ModeRequest, Plan, PlanError, Sync};
 pub use uri::{SimSpec, Uri, UriError};
 
 /// Why a device operation failed.
@@ -363,8 +364,19 @@ impl Mcam {
         })
     }
 
-    /// Start streaming on every present camera.
+    /// Start streaming on every present camera, the way the applied plan says: free-running
+    /// from the stream-on write, or armed and started by the FPGA's trigger edge.
     pub fn start(&mut self) -> Result<(), DeviceError> {
+        let sync = self.plan.as_ref().map_or(Sync::FreeRun, |p| p.sync);
+        let mode = match sync {
+            Sync::FreeRun => TriggerMode::FreeRun,
+            Sync::Trigger => TriggerMode::External,
+        };
+        ask(
+            &mut self.client,
+            Request::SetTrigger(TriggerConfig { mode, delay_ns: 0 }),
+            "SetTrigger",
+        )?;
         ask(
             &mut self.client,
             Request::StreamStart(Target::All),
@@ -538,6 +550,7 @@ pub fn request_of(p: &Plan) -> ModeRequest {
         line_length_pck: Some(p.line_length_pck),
         gain: p.gain,
         rows_per_packet: p.rows_per_packet,
+        sync: p.sync,
     }
 }
 

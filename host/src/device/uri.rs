@@ -65,7 +65,8 @@ pub struct SimSpec {
     /// The simulated FPGA's frame buffer, bytes (`frame_buffer_mib=N`; 0: FIFOs only).
     pub frame_buffer_bytes: u64,
     /// The I2C masters' start jitter (`i2c_jitter_us=N`) and cameras whose bus starts late
-    /// (`start_delay_us=CAMERA:US[,...]`, fault injection).
+    /// (`start_delay_us=CAMERA:US[,...]`), and cameras the trigger edge reaches late
+    /// (`trigger_delay_ns=CAMERA:NS[,...]`); fault injection.
     pub buses: firmware_shim::instrument::BusTiming,
 }
 
@@ -153,6 +154,10 @@ impl Uri {
             if let Some(d) = take("start_delay_us") {
                 spec.buses.start_delays =
                     firmware_shim::instrument::BusTiming::parse_delays(&d).map_err(err)?;
+            }
+            if let Some(d) = take("trigger_delay_ns") {
+                spec.buses.trigger_delays =
+                    firmware_shim::instrument::BusTiming::parse_trigger_delays(&d).map_err(err)?;
             }
             if let Some(j) = take("i2c_jitter_us") {
                 let us: u64 = j.parse().ok().filter(|v| *v <= 1000).ok_or_else(|| {

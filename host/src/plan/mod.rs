@@ -19,7 +19,7 @@ mod request;
 
 pub use request::{
     Crop, DEFAULT_LINK_BYTES_PER_S, DEFAULT_OVERLAP, DEFAULT_ROWS_PER_PACKET, DEFAULT_START_SKEW_S,
-    Exposure, MISALIGNMENT_ROWS_1X, ModeRequest, PIXEL_RATE_HZ, PRESETS, Rate,
+    Exposure, MISALIGNMENT_ROWS_1X, ModeRequest, PIXEL_RATE_HZ, PRESETS, Rate, Sync,
 };
 
 use ccs::{Register, limits, reg};
@@ -256,6 +256,8 @@ pub struct Plan {
     pub misalignment_rows: f64,
     /// Cross-sensor start skew assumed, seconds.
     pub start_skew_s: f64,
+    /// How the sensors are started together.
+    pub sync: Sync,
     /// Analogue gain.
     pub gain: f64,
     /// Cameras.
@@ -601,6 +603,7 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
         required_exposure_s: required,
         misalignment_rows: misalignment,
         start_skew_s: req.start_skew_s,
+        sync: req.sync,
         gain: 512.0 / (512.0 - f64::from(gain_code)),
         cameras,
         grid: req.grid,

@@ -116,6 +116,29 @@ pub enum Exposure {
     Preferred(f64),
 }
 
+/// How the sensors' frames are started together.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Sync {
+    /// One lockstep stream-on write on every bus: the sensors start on its acknowledge,
+    /// within the I2C masters' start spread (a microsecond in simulation).
+    #[default]
+    FreeRun,
+    /// Armed by the stream-on write, then started by one edge of the FPGA's trigger line on
+    /// every sensor's XVS input (within an EXTCLK period, 42 ns).
+    Trigger,
+}
+
+impl Sync {
+    /// Its name as the CLI, `--json` and the store spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::FreeRun => "free-run",
+            Self::Trigger => "trigger",
+        }
+    }
+}
+
 /// A mode request: everything the planner needs.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ModeRequest {
@@ -151,6 +174,8 @@ pub struct ModeRequest {
     pub gain: f64,
     /// Rows per stream packet.
     pub rows_per_packet: u16,
+    /// How the sensors are started together.
+    pub sync: Sync,
 }
 
 impl Default for ModeRequest {
@@ -172,6 +197,7 @@ impl Default for ModeRequest {
             line_length_pck: None,
             gain: 1.0,
             rows_per_packet: DEFAULT_ROWS_PER_PACKET,
+            sync: Sync::FreeRun,
         }
     }
 }

@@ -254,6 +254,18 @@ pub mod reg {
         Register::ro(0x114A, 2, "min_frame_blanking_lines");
 }
 
+/// Vendor-specific registers the MCAM uses (above [`VENDOR_BASE`]; not in [`ALL`], which holds
+/// the standard map). Sony's IMX datasheets, which define the external-sync (XVS) input, are not
+/// public: this address and its meaning are the simulator's and the firmware's shared choice,
+/// to be replaced by the datasheet's on a real part.
+pub mod vendor {
+    use super::Register;
+
+    /// Bit 0: start on the trigger input. With it set, `mode_select = 1` arms the sensor (PLL
+    /// locked, no frames) and the first rising edge on XVS starts it; frames then free-run.
+    pub const EXTERNAL_TRIGGER: Register = Register::rw(0x3F00, 1, "external_trigger");
+}
+
 /// Every register above, in address order.
 pub const ALL: &[Register] = &[
     reg::MODEL_ID,
