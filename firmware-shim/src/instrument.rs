@@ -270,6 +270,7 @@ impl Instrument {
             cameras: n as u8,
             rows_per_packet: server.stream_config().rows_per_packet,
             buffering: config.buffering,
+            clock_hz: FPGA_CLOCK_HZ as u32,
         });
         Ok(Self {
             server,

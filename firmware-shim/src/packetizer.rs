@@ -31,6 +31,8 @@ pub struct PacketizerConfig {
     pub rows_per_packet: u16,
     /// The FIFOs, the frame buffer and the link.
     pub buffering: Buffering,
+    /// Frequency of the counter the timestamps count, stated in every frame end, Hz.
+    pub clock_hz: u32,
 }
 
 /// Counters.
@@ -336,6 +338,7 @@ impl Packetizer {
                     status,
                     rows_sent: self.cameras[cam].sent,
                     rows_dropped: dropped,
+                    clock_hz: self.config.clock_hz,
                 };
                 let h = StreamRepr {
                     row_count: rows,

@@ -60,6 +60,7 @@ fn run(link_bytes_per_s: u64, fifo_rows: usize, frame_buffer_bytes: u64, ms: u64
             frame_buffer_bytes,
             link_bytes_per_s,
         },
+        clock_hz: 230_400_000,
     });
     let mut produced = BTreeMap::new();
     let start = c.bus().now();

@@ -44,7 +44,8 @@
 //! ```
 //!
 //! Frame-end payload: `status u8` (0 complete, 1 rows dropped, 2 FIFO overflow, 3 aborted),
-//! 3 reserved bytes, `rows_sent u32`, `rows_dropped u32`, 4 reserved bytes.
+//! 3 reserved bytes, `rows_sent u32`, `rows_dropped u32`, `clock_hz u32` (the frequency of the
+//! counter the timestamps count, so the stream states its own timebase; 0: not stated).
 //!
 //! Per camera frame the FPGA sends a frame start, the rows packets, and a frame end. The header
 //! CRC lets a decoder trust the length before the payload has arrived; the magic lets it find the

@@ -10,6 +10,10 @@ use crate::wire::stream::{
     Flags, FrameEnd, FrameStatus, PacketType, PixelFormat, StreamRepr, encode_into,
 };
 
+/// The clock the synthetic timestamps count (the MCAM's 230.4 MHz pixel clock), stated in
+/// every frame end.
+pub const CLOCK_HZ: u32 = 230_400_000;
+
 /// Shape of a synthetic stream.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SynthConfig {
@@ -165,6 +169,7 @@ pub fn build(config: &SynthConfig) -> Result<SynthStream, WireError> {
                 status: FrameStatus::Complete,
                 rows_sent: u32::from(config.height),
                 rows_dropped: 0,
+                clock_hz: CLOCK_HZ,
             };
             let repr = StreamRepr {
                 timestamp: sof + frame_cycles,

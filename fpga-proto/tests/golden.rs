@@ -73,6 +73,7 @@ fn frame_end() -> FrameEnd {
         status: FrameStatus::RowsDropped,
         rows_sent: 1530,
         rows_dropped: 6,
+        clock_hz: 230_400_000,
     }
 }
 

@@ -429,7 +429,14 @@ impl SnapshotSink for ZarrSink {
     }
 
     fn finish(&mut self, stats: &AcquireStats) -> Result<(), SinkError> {
+        // The timestamps' clock as the stream stated it (the MCAM's until it does).
+        let clock = if stats.timestamp_hz > 0.0 {
+            stats.timestamp_hz
+        } else {
+            crate::plan::PIXEL_RATE_HZ
+        };
         self.set_attrs([
+            ("timestamp_hz", json!(clock)),
             (
                 "acquisition",
                 serde_json::to_value(stats).unwrap_or(Value::Null),

@@ -47,6 +47,8 @@ fn the_array_starts_within_the_bus_jitter_and_frames_keep_their_period() {
         stats.start_skew_s
     );
     assert!(stats.warnings.is_empty(), "{:?}", stats.warnings);
+    // The stream states its clock in every frame end; the timings use it.
+    assert_eq!(stats.timestamp_hz, 230.4e6);
     // Every camera's period is the plan's; intervals vary by at most a cycle of rounding.
     assert_eq!(stats.camera_period_s.len(), 9);
     for p in &stats.camera_period_s {
@@ -126,12 +128,13 @@ fn the_trigger_starts_every_sensor_within_an_extclk_period_late_bus_or_not() {
 #[test]
 fn a_trigger_edge_that_reaches_one_camera_late_shows_in_the_triggered_skew() {
     // Undelayed, the sensors take the edge on the same EXTCLK edge (their traces and clock
-    // tree differ by a few ns, under one FPGA cycle): the skew reads below one cycle. The
-    // measurement is not blind there: an edge 100 ns late at camera 4 is taken two or three
-    // EXTCLK periods later (83-125 ns), and shows.
+    // tree differ by a few ns), or, when the edge lands within those few ns of an EXTCLK edge,
+    // some take the next one: at most one EXTCLK period. The measurement is not blind below
+    // that: an edge 100 ns late at camera 4 is taken two or three EXTCLK periods later
+    // (83-125 ns, read to the FPGA cycle of 4.34 ns), and shows.
     let (plain, _) = acquire_with("sim?cameras=3x3&pixels=pattern", Sync::Trigger);
     assert!(
-        plain.start_skew_s < 1.0 / 230.4e6 + 1e-12,
+        plain.start_skew_s <= 1.0 / 24e6 + 2.0 / 230.4e6,
         "{}",
         plain.start_skew_s
     );
@@ -140,7 +143,7 @@ fn a_trigger_edge_that_reaches_one_camera_late_shows_in_the_triggered_skew() {
         Sync::Trigger,
     );
     assert!(
-        (83e-9..=130e-9).contains(&late.start_skew_s),
+        (78e-9..=130e-9).contains(&late.start_skew_s),
         "{}",
         late.start_skew_s
     );

@@ -171,7 +171,7 @@ impl FrameStatus {
 }
 
 /// Payload of a frame-end record (16 bytes: status, 3 reserved, rows sent, rows dropped,
-/// 4 reserved; little-endian).
+/// the timestamps' clock; little-endian).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct FrameEnd {
     /// How the frame ended.
@@ -180,6 +180,9 @@ pub struct FrameEnd {
     pub rows_sent: u32,
     /// Rows of this frame that the FPGA dropped.
     pub rows_dropped: u32,
+    /// Frequency of the counter the packets' timestamps count, Hz (one clock for every
+    /// camera; 0: the firmware does not say).
+    pub clock_hz: u32,
 }
 
 impl FrameEnd {
@@ -195,6 +198,7 @@ impl FrameEnd {
             status: FrameStatus::from_u8(payload[0])?,
             rows_sent: get_u32(payload, 4..8),
             rows_dropped: get_u32(payload, 8..12),
+            clock_hz: get_u32(payload, 12..16),
         })
     }
 
@@ -204,6 +208,7 @@ impl FrameEnd {
         b[0] = self.status as u8;
         put_u32(&mut b, 4..8, self.rows_sent);
         put_u32(&mut b, 8..12, self.rows_dropped);
+        put_u32(&mut b, 12..16, self.clock_hz);
         b
     }
 }

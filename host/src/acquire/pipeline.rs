@@ -194,8 +194,12 @@ pub struct AcquireStats {
     pub camera_period_s: Vec<Option<f64>>,
     /// Largest deviation of one frame-to-frame interval from its camera's mean period, seconds.
     pub frame_jitter_s: f64,
-    /// What the acquisition should not have done (a start skew over the budget).
+    /// What the acquisition should not have done (a start skew over the budget), or could
+    /// not be sure of (a stream that does not state its clock).
     pub warnings: Vec<String>,
+    /// The clock the stream's timestamps count, Hz, as its frame ends state it (0: no frame
+    /// end said; the skew and periods then assume the MCAM's 230.4 MHz, with a warning).
+    pub timestamp_hz: f64,
     /// Host seconds from start to finish.
     pub elapsed_s: f64,
     /// Stopped by the stop flag (Ctrl-C) rather than by count or end of stream.
@@ -248,8 +252,28 @@ pub struct Outcome {
     pub result: Result<(), AcquireError>,
 }
 
+/// The timestamps' clock: what the stream stated, else the MCAM's.
+fn clock_of(stats: &AcquireStats) -> f64 {
+    if stats.timestamp_hz > 0.0 {
+        stats.timestamp_hz
+    } else {
+        PIXEL_RATE_HZ
+    }
+}
+
 fn account(stats: &mut AcquireStats, s: &Snapshot, width_height: &mut u64) {
     stats.snapshots += 1;
+    for end in s.frames.iter().flatten().filter_map(|f| f.end) {
+        let hz = f64::from(end.clock_hz);
+        if hz > 0.0 && stats.timestamp_hz == 0.0 {
+            stats.timestamp_hz = hz;
+        } else if hz > 0.0 && hz != stats.timestamp_hz && stats.warnings.len() < 16 {
+            stats.warnings.push(format!(
+                "the stream's clock changed from {} Hz to {hz} Hz (timings use the first)",
+                stats.timestamp_hz
+            ));
+        }
+    }
     stats.frames_dropped += s.missing_cameras.len() as u64;
     for f in s.frames.iter().flatten() {
         if f.is_complete() {
@@ -269,7 +293,7 @@ fn account(stats: &mut AcquireStats, s: &Snapshot, width_height: &mut u64) {
         stats.snapshots_complete += 1;
     }
     stats.settings.extend(SnapshotSettings::of(s));
-    let spread = s.start_spread_cycles() as f64 / PIXEL_RATE_HZ;
+    let spread = s.start_spread_cycles() as f64 / clock_of(stats);
     if spread > stats.start_skew_s {
         stats.start_skew_s = spread;
         stats.latest_camera = s
@@ -320,10 +344,17 @@ impl Periods {
 
     /// Fill in the stats' periods, jitter and warnings.
     fn finish(&self, stats: &mut AcquireStats) {
+        let hz = clock_of(stats);
+        if stats.timestamp_hz == 0.0 && stats.snapshots > 0 {
+            stats.warnings.push(format!(
+                "the stream did not state its timestamps' clock; skew and periods assume {} MHz",
+                PIXEL_RATE_HZ / 1e6
+            ));
+        }
         stats.camera_period_s = self
             .seen
             .iter()
-            .map(|&(sum, n, _, _)| (n > 0).then(|| sum / n as f64 / PIXEL_RATE_HZ))
+            .map(|&(sum, n, _, _)| (n > 0).then(|| sum / n as f64 / hz))
             .collect();
         stats.frame_jitter_s = self
             .seen
@@ -331,7 +362,7 @@ impl Periods {
             .filter(|e| e.1 > 0)
             .map(|&(sum, n, lo, hi)| {
                 let mean = sum / n as f64;
-                (hi - mean).max(mean - lo) / PIXEL_RATE_HZ
+                (hi - mean).max(mean - lo) / hz
             })
             .fold(0.0, f64::max);
         if stats.start_skew_s > START_SKEW_BUDGET_S {
