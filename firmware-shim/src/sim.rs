@@ -270,6 +270,30 @@ enum Outcome {
     Fault,
 }
 
+impl Outcome {
+    /// As an embedded-hal bus reports it.
+    fn into_result(self) -> Result<(), SimI2cError> {
+        match self {
+            Self::Ack => Ok(()),
+            Self::Nack => Err(SimI2cError(ErrorKind::NoAcknowledge(
+                NoAcknowledgeSource::Unknown,
+            ))),
+            Self::Fault => Err(SimI2cError(ErrorKind::Bus)),
+        }
+    }
+}
+
+/// embedded-hal's operations as the simulated sensor takes them.
+fn sim_ops<'a>(operations: &'a mut [Operation<'_>]) -> Vec<Op<'a>> {
+    operations
+        .iter_mut()
+        .map(|op| match op {
+            Operation::Write(b) => Op::Write(b),
+            Operation::Read(b) => Op::Read(b),
+        })
+        .collect()
+}
+
 impl ParallelI2c for SimArray {
     fn buses(&self) -> usize {
         self.slots.len()
@@ -394,25 +418,13 @@ impl embedded_hal::i2c::I2c for SimBus {
         address: u8,
         operations: &mut [Operation<'_>],
     ) -> Result<(), Self::Error> {
-        let mut ops: Vec<Op<'_>> = operations
-            .iter_mut()
-            .map(|op| match op {
-                Operation::Write(b) => Op::Write(b),
-                Operation::Read(b) => Op::Read(b),
-            })
-            .collect();
+        let mut ops = sim_ops(operations);
         let mut array = self.array.borrow_mut();
         let start = array.now;
         let (outcome, end) = array.run_on(self.bus, start, address, &mut ops);
         array.now = end + cci::BUS_FREE;
         array.stats.transactions += 1;
-        match outcome {
-            Outcome::Ack => Ok(()),
-            Outcome::Nack => Err(SimI2cError(ErrorKind::NoAcknowledge(
-                NoAcknowledgeSource::Unknown,
-            ))),
-            Outcome::Fault => Err(SimI2cError(ErrorKind::Bus)),
-        }
+        outcome.into_result()
     }
 }
 
@@ -548,24 +560,12 @@ impl embedded_hal::i2c::I2c for SimLane {
         address: u8,
         operations: &mut [Operation<'_>],
     ) -> Result<(), Self::Error> {
-        let mut ops: Vec<Op<'_>> = operations
-            .iter_mut()
-            .map(|op| match op {
-                Operation::Write(b) => Op::Write(b),
-                Operation::Read(b) => Op::Read(b),
-            })
-            .collect();
+        let mut ops = sim_ops(operations);
         let mut s = self.state();
         let start = s.now;
         let (outcome, end) = s.slot.run(start, address, &mut ops);
         s.now = end + cci::BUS_FREE;
-        match outcome {
-            Outcome::Ack => Ok(()),
-            Outcome::Nack => Err(SimI2cError(ErrorKind::NoAcknowledge(
-                NoAcknowledgeSource::Unknown,
-            ))),
-            Outcome::Fault => Err(SimI2cError(ErrorKind::Bus)),
-        }
+        outcome.into_result()
     }
 }
 

@@ -2,7 +2,8 @@
 //!
 //! - `sim` (the in-process instrument; options `cameras=RxC`, `scene=NAME|PATH`,
 //!   `pixels=scene|pattern`, `seed=N`, `missing=I`, `frame_buffer_mib=N`, `i2c_jitter_us=N`,
-//!   `start_delay_us=CAMERA:US[,...]`, as `sim?cameras=2x3&pixels=pattern`),
+//!   `start_delay_us=CAMERA:US[,...]`, `trigger_delay_ns=CAMERA:NS[,...]`, as
+//!   `sim?cameras=2x3&pixels=pattern`),
 //! - `unix:CONTROL?stream=STREAM` (a `firmware-shim` process; the stream socket defaults to
 //!   `CONTROL.stream`),
 //! - `serial:DEVICE?stream=unix:PATH&baud=N` (control on a serial line, stream on a socket),
