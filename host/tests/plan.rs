@@ -301,3 +301,36 @@ fn max_rate_with_a_long_auto_exposure_lengthens_the_frame() {
     assert_eq!(p.limited_by, Limit::Exposure);
     assert_eq!(p.frame_length_lines, p.exposure_lines + 10);
 }
+
+#[test]
+fn an_absurd_exposure_is_refused_not_wrapped_into_the_register() {
+    // 1e9 s is 4.6e13 lines at 230fps: the planner once cast it to u32 (saturating), added the
+    // margin (wrapping) and programmed 0xFFFFFFFF into the 16-bit integration register.
+    for (preset, seconds) in [("230fps", 1e9), ("15fps", 1e9), ("60fps", 30.0)] {
+        for rate in [Rate::Max, Rate::Fps(5.0)] {
+            let e = plan::plan(&ModeRequest {
+                exposure: Exposure::Seconds(seconds),
+                rate,
+                ..ModeRequest::preset(preset).unwrap()
+            })
+            .unwrap_err();
+            let PlanError::ExposureTooLong {
+                max_lines, max_ms, ..
+            } = e
+            else {
+                panic!("{preset} {seconds} s: {e}")
+            };
+            assert!(max_lines <= 0xFFFF, "{preset}: {max_lines}");
+            assert!(max_ms > 0.0 && max_ms < 2_000.0, "{preset}: {max_ms} ms");
+            assert!(e.to_string().contains("longer than the frame"), "{e}");
+        }
+    }
+    // A long exposure the frame register allows is still planned, and fits its register.
+    let longest = plan::plan(&ModeRequest {
+        exposure: Exposure::Seconds(0.5),
+        rate: Rate::Fps(1.6),
+        ..ModeRequest::preset("230fps").unwrap()
+    })
+    .unwrap();
+    assert!(longest.exposure_lines <= 0xFFFF && longest.frame_length_lines <= 0xFFFF);
+}

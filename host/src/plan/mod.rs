@@ -535,7 +535,22 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
             if !(s.is_finite() && s > 0.0) {
                 return Err(range("exposure", s, "a positive number of seconds"));
             }
-            let lines = ((s / line_time).round() as u32).max(1);
+            // Longer than the longest frame can hold: refused before any integer conversion
+            // (a float-to-int cast would saturate, and adding the margin would wrap).
+            let margin = u32::from(limits::COARSE_INTEGRATION_TIME_MAX_MARGIN);
+            let longest = max_fll - margin;
+            let asked_lines = (s / line_time).round();
+            if asked_lines > f64::from(longest) {
+                return Err(PlanError::ExposureTooLong {
+                    lines: asked_lines.min(f64::from(u32::MAX)) as u32,
+                    exposure_ms: s * 1e3,
+                    frame_lines: max_fll,
+                    margin,
+                    max_lines: longest,
+                    max_ms: f64::from(longest) * line_time * 1e3,
+                });
+            }
+            let lines = (asked_lines as u32).max(1);
             let given = f64::from(lines) * line_time;
             if given + 1e-15 >= required {
                 lines
@@ -553,12 +568,13 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
         }
     };
     let margin = u32::from(limits::COARSE_INTEGRATION_TIME_MAX_MARGIN);
-    if exposure_lines + margin > fll {
+    let needed = exposure_lines.saturating_add(margin);
+    if needed > fll {
         let lengthen = matches!(req.rate, Rate::Max)
             && !matches!(req.exposure, Exposure::Seconds(_))
-            && exposure_lines + margin <= max_fll;
+            && needed <= max_fll;
         if lengthen {
-            fll = exposure_lines + margin;
+            fll = needed;
             limited_by = Limit::Exposure;
         } else {
             let max_lines = fll.saturating_sub(margin);
