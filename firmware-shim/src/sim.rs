@@ -122,11 +122,17 @@ pub struct SimArray {
 impl SimArray {
     /// `n` sensors, each on its own bus, with the same configuration.
     pub fn new(n: usize, config: SensorConfig) -> Self {
-        let slots = (0..n.min(64))
-            .map(|_| Slot::new(Sensor::new(config)))
-            .collect();
+        Self::from_configs(std::iter::repeat_n(config, n))
+    }
+
+    /// One bus per configuration, sensor `i` wired as `configs[i]` (at most 64).
+    pub fn from_configs(configs: impl IntoIterator<Item = SensorConfig>) -> Self {
         Self {
-            slots,
+            slots: configs
+                .into_iter()
+                .take(64)
+                .map(|c| Slot::new(Sensor::new(c)))
+                .collect(),
             now: SimTime::ZERO,
             stats: SimStats::default(),
             jitter: SimTime::ZERO,
@@ -138,17 +144,6 @@ impl SimArray {
     /// When the trigger line last went high, if it has.
     pub fn last_trigger(&self) -> Option<SimTime> {
         self.last_trigger
-    }
-
-    /// One bus per configuration, sensor `i` wired as `configs[i]` (at most 64).
-    pub fn from_configs(configs: impl IntoIterator<Item = SensorConfig>) -> Self {
-        let mut a = Self::new(0, SensorConfig::default());
-        a.slots = configs
-            .into_iter()
-            .take(64)
-            .map(|c| Slot::new(Sensor::new(c)))
-            .collect();
-        a
     }
 
     /// Let each bus's master start a lockstep transaction up to `jitter` after the common

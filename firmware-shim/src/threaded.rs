@@ -316,8 +316,7 @@ where
         }
         // Buses whose worker died before answering.
         let answered = reports.iter().fold(0u64, |m, d| m | 1 << d.bus);
-        result.faulted |=
-            mask & !answered & !result.faulted & crate::parallel::first(self.tasks.len());
+        result.faulted |= mask & !answered & crate::parallel::first(self.tasks.len());
         self.last = spread;
         (result, reports)
     }

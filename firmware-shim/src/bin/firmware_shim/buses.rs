@@ -125,12 +125,17 @@ fn devices(
     bail!("--i2c with device paths needs Linux (i2c-dev); use --i2c sim:N here")
 }
 
-fn serve<P: ParallelI2c + StreamOnSpread>(
-    master: P,
+fn serve<B, D, C>(
+    master: ThreadedI2c<B, D, C>,
     table: &[(ccs::Register, u32)],
     on_fault: FaultPolicy,
     link: OpenLink<'_>,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<()>
+where
+    B: embedded_hal::i2c::I2c + Send + 'static,
+    D: embedded_hal::delay::DelayNs + Send + 'static,
+    C: BusClock,
+{
     let n = master.buses();
     let mut c = ArrayController::new(master, first(n), ccs::DEFAULT_I2C_ADDRESS, on_fault);
     c.identify().context("bring-up: identify")?;
@@ -157,7 +162,7 @@ fn serve<P: ParallelI2c + StreamOnSpread>(
         &mut rx,
         Duration::from_millis(50),
         |s| {
-            let spread = s.bus().spread();
+            let spread = s.bus().stream_on_spread();
             if spread.is_some() && spread != reported {
                 reported = spread;
                 if let Some(sp) = spread {
@@ -177,22 +182,6 @@ fn serve<P: ParallelI2c + StreamOnSpread>(
         },
     )?;
     Ok(())
-}
-
-/// The master's measured spread of its last stream-on.
-trait StreamOnSpread {
-    fn spread(&self) -> Option<firmware_shim::threaded::Spread>;
-}
-
-impl<B, D, C> StreamOnSpread for ThreadedI2c<B, D, C>
-where
-    B: embedded_hal::i2c::I2c + Send + 'static,
-    D: embedded_hal::delay::DelayNs + Send + 'static,
-    C: BusClock,
-{
-    fn spread(&self) -> Option<firmware_shim::threaded::Spread> {
-        self.stream_on_spread()
-    }
 }
 
 #[cfg(test)]
