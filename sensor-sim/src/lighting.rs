@@ -142,7 +142,13 @@ pub fn blinn_phong(normal: [f64; 3], light: [f64; 3], view: [f64; 3], shininess:
     if norm == 0.0 {
         return 0.0;
     }
-    (dot(normal, h) / norm).max(0.0).powf(shininess)
+    let cos = (dot(normal, h) / norm).max(0.0);
+    // The materials' exponents are whole numbers: repeated squaring, not libm's pow.
+    if shininess.fract() == 0.0 && (0.0..=1024.0).contains(&shininess) {
+        cos.powi(shininess as i32)
+    } else {
+        cos.powf(shininess)
+    }
 }
 
 #[cfg(test)]

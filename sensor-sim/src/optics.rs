@@ -237,6 +237,18 @@ impl Rng {
     }
 }
 
+impl rand::RngCore for Rng {
+    fn next_u32(&mut self) -> u32 {
+        (Rng::next_u64(self) >> 32) as u32
+    }
+    fn next_u64(&mut self) -> u64 {
+        Rng::next_u64(self)
+    }
+    fn fill_bytes(&mut self, dst: &mut [u8]) {
+        rand::rand_core::impls::fill_bytes_via_next(self, dst);
+    }
+}
+
 /// The splitmix64 finalizer: a good 64-bit hash.
 pub fn mix(mut z: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -330,7 +342,11 @@ impl Camera {
         }
     }
 
-    /// The ideal normalized point that the lens bends to `(xd, yd)` (fixed-point iteration).
+    /// The ideal normalized point that the lens bends to `(xd, yd)`. The ideal model (radial
+    /// `k1`, `k2` only) by fixed-point iteration; with decentering or `k3`, by Newton's method
+    /// from `(xd, yd)`: the lens bends points by at most a few 1e-4 of the normalized radius
+    /// (0.099 at the corners), and the error squares each step, so two steps leave under 1e-9
+    /// array pixels (five fixed-point iterations left 7.5e-7 and cost more).
     fn undistort(&self, xd: f64, yd: f64, fx: &Effects) -> (f64, f64) {
         let (mut xn, mut yn) = (xd, yd);
         if !fx.tangential && !fx.radial_k3 {
@@ -341,12 +357,38 @@ impl Camera {
             }
             return (xn, yn);
         }
-        for _ in 0..5 {
-            let (x, y) = self.distort(xn, yn, fx);
-            xn += xd - x;
-            yn += yd - y;
+        for _ in 0..2 {
+            let ((x, y), [[a, b], [c, d]]) = self.distort_with_jacobian(xn, yn, fx);
+            let (ex, ey) = (xd - x, yd - y);
+            let inv_det = 1.0 / (a * d - b * c);
+            xn += (d * ex - b * ey) * inv_det;
+            yn += (a * ey - c * ex) * inv_det;
         }
         (xn, yn)
+    }
+
+    /// [`Camera::distort`] and its Jacobian `[[dx'/dx, dx'/dy], [dy'/dx, dy'/dy]]`.
+    fn distort_with_jacobian(&self, x: f64, y: f64, fx: &Effects) -> ((f64, f64), [[f64; 2]; 2]) {
+        let r2 = x * x + y * y;
+        let k3 = if fx.radial_k3 { self.lens.k3 } else { 0.0 };
+        let f = self.distort_factor(r2) + k3 * r2 * r2 * r2;
+        // d f / d r^2.
+        let df = self.k1 + 2.0 * self.k2 * r2 + 3.0 * k3 * r2 * r2;
+        let (p1, p2) = if fx.tangential {
+            (self.lens.p1, self.lens.p2)
+        } else {
+            (0.0, 0.0)
+        };
+        let point = (
+            x * f + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+            y * f + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+        );
+        let cross = 2.0 * x * y * df + 2.0 * p1 * x + 2.0 * p2 * y;
+        let jacobian = [
+            [f + 2.0 * x * x * df + 2.0 * p1 * y + 6.0 * p2 * x, cross],
+            [cross, f + 2.0 * y * y * df + 6.0 * p1 * y + 2.0 * p2 * x],
+        ];
+        (point, jacobian)
     }
 
     /// Sensor-plane coordinates (mm from the sensor's centre, along its rows and columns) of the
@@ -407,6 +449,13 @@ impl Camera {
         height: &impl Fn(f64, f64) -> f64,
         fx: &Effects,
     ) -> [f64; 3] {
+        self.ray_to_surface(self.pixel_ray_with(px, py, fx), height)
+    }
+
+    /// The direction (object space, from the lens centre) of the ray that array pixel
+    /// `(px, py)` sees, with the lens errors `fx` selects; [`Camera::ray_to_surface`] follows
+    /// it to the scene.
+    pub fn pixel_ray_with(&self, px: f64, py: f64, fx: &Effects) -> [f64; 3] {
         let v = image_distance();
         let (xd, yd) = if fx.sensor_tilt {
             let (sx, sy) = Self::pixel_to_sensor(px, py);
@@ -420,11 +469,16 @@ impl Camera {
         // Undistort: the ideal normalized point that the lens maps to (xd, yd).
         let (xn, yn) = self.undistort(xd, yd, fx);
         let r = &self.rot;
-        let d = [
+        [
             r[0][0] * xn + r[0][1] * yn - r[0][2],
             r[1][0] * xn + r[1][1] * yn - r[1][2],
             r[2][0] * xn + r[2][1] * yn - r[2][2],
-        ];
+        ]
+    }
+
+    /// Where the ray from the lens centre along `d` ([`Camera::pixel_ray_with`]) meets the
+    /// surface `height(x, y)`: returns `(x, y, h)`.
+    pub fn ray_to_surface(&self, d: [f64; 3], height: &impl Fn(f64, f64) -> f64) -> [f64; 3] {
         let c = self.lens_position();
         let mut h = 0.0;
         let mut p = [0.0; 3];
@@ -747,6 +801,26 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_true_projection_round_trips_to_rounding_at_every_corner() {
+        // The realistic lens (decentering, k3, tilted sensor) inverted by Newton's method: back
+        // through the forward model to 1e-8 array pixels at the corners (two steps leave 8e-10;
+        // one leaves 7.5e-3, the fixed-point iteration it replaced 7.5e-7).
+        let array = Array::new(ArrayConfig::default());
+        let flat = |_: f64, _: f64| 0.0;
+        let mut worst: f64 = 0.0;
+        for cam in &array.cameras {
+            for px in [0.5, 1000.0, 2104.0, 3500.0, 4207.5] {
+                for py in [0.5, 1560.0, 3119.5] {
+                    let p = cam.pixel_to_object_with(px, py, &flat, &Effects::ALL);
+                    let back = cam.object_to_pixel_with(p, &Effects::ALL);
+                    worst = worst.max((back[0] - px).abs()).max((back[1] - py).abs());
+                }
+            }
+        }
+        assert!(worst < 1e-8, "{worst} px");
     }
 
     #[test]

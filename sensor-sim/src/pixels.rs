@@ -17,8 +17,12 @@
 //! analogue gain, a dark offset, a 10-bit ADC (the binned sum at the single-pixel scale),
 //! digital gain, and is sent as 10 or 8 bits as `csi_data_format` says.
 //!
-//! Noise is a hash of (seed, camera, frame, row, column): deterministic, independent per pixel,
-//! and the same whatever order rows are rendered in.
+//! Shot and read noise are independent Gaussians, so each pixel draws one Gaussian of their
+//! summed variance (`rand_distr`'s ziggurat, no libm call in 99 % of draws) from a splitmix64
+//! stream seeded by a hash of (seed, camera, frame, row, column): deterministic, independent per
+//! pixel, and the same whatever order rows are rendered in.
+
+use rand_distr::{Distribution, StandardNormal};
 
 use crate::optics::{Camera, PIXEL_PITCH_MM, PSF_SIGMA_MM, Rng, blur_sigma_mm, mix};
 use crate::scene::Scene;
@@ -102,33 +106,69 @@ impl Renderer<'_> {
             test_pattern(frame, row, &mut out[..width]);
             return;
         }
-        for (col, slot) in out[..width].iter_mut().enumerate() {
-            let col = col as u16;
-            let px = f64::from(ro.array_col(col)) + step_x / 2.0;
-            let p = self.camera.pixel_to_object_with(px, py, &height, &fx);
+        // Passes over the row, each over every pixel, so that the processor overlaps
+        // neighbouring pixels' independent work (one pixel's chain of dependent steps is long).
+        // Geometry: where each pixel's ray meets the scene.
+        let xs: Vec<f64> = (0..width as u16)
+            .map(|col| f64::from(ro.array_col(col)) + step_x / 2.0)
+            .collect();
+        let rays: Vec<[f64; 3]> = xs
+            .iter()
+            .map(|&px| self.camera.pixel_ray_with(px, py, &fx))
+            .collect();
+        let mut points: Vec<[f64; 4]> = rays
+            .iter()
+            .map(|&d| {
+                let [x, y, h] = self.camera.ray_to_surface(d, &height);
+                [x, y, h, 0.0]
+            })
+            .collect();
+        // Its blur: the lens's at that distance from focus, and the pixel's footprint.
+        for (p, &px) in points.iter_mut().zip(&xs) {
             let lens_blur = if defocus {
                 blur_sigma_mm(p[2] - self.camera.focus_height_with(px, py, &fx))
             } else {
                 PSF_SIGMA_MM
             };
-            let sigma = (lens_blur.powi(2) + footprint_mm.powi(2) / 12.0).sqrt();
-            let rgb = scene.radiance_seen_by(p[0], p[1], p[2], sigma, self.camera);
-            // Bayer RGGB on the (binned) output grid.
-            let parity_x = (ro.array_col(col) / u32::from((ro.bin_x * ro.skip_x).max(1))) % 2;
-            let channel = match (array_row_parity, parity_x) {
-                (0, 0) => 0,
-                (1, 1) => 2,
-                _ => 1,
-            };
-            let light = rgb[channel] * self.camera.vignetting(px, py) * self.camera.gain;
-            let mut e = light * self.model.electrons_per_ms * exposure_s * 1e3 * binned;
+            p[3] = (lens_blur.powi(2) + footprint_mm.powi(2) / 12.0).sqrt();
+        }
+        // Light: the scene's radiance in each pixel's colour, vignetted, in electrons.
+        let mut rgb = Vec::with_capacity(width);
+        scene.radiance_row(&points, self.camera, &mut rgb);
+        let electrons: Vec<(f64, usize)> = rgb
+            .iter()
+            .zip(&xs)
+            .enumerate()
+            .map(|(col, (rgb, &px))| {
+                // Bayer RGGB on the (binned) output grid.
+                let parity_x =
+                    (ro.array_col(col as u16) / u32::from((ro.bin_x * ro.skip_x).max(1))) % 2;
+                let channel = match (array_row_parity, parity_x) {
+                    (0, 0) => 0,
+                    (1, 1) => 2,
+                    _ => 1,
+                };
+                let light = rgb[channel] * self.camera.vignetting(px, py) * self.camera.gain;
+                (
+                    light * self.model.electrons_per_ms * exposure_s * 1e3 * binned,
+                    channel,
+                )
+            })
+            .collect();
+        // Electronics: noise, clipping, gain, digitization.
+        for (col, (slot, &(mut e, channel))) in out[..width].iter_mut().zip(&electrons).enumerate()
+        {
             if !self.model.noiseless {
                 let mut rng = Rng::new(mix(self.model.seed
                     ^ self.camera_index.wrapping_mul(0x1000_0000_01B3)
                     ^ row.frame.wrapping_mul(0x9E37_79B9)
                     ^ u64::from(row.row) << 20
-                    ^ u64::from(col)));
-                e += rng.normal() * e.max(0.0).sqrt() + rng.normal() * self.model.read_noise_e;
+                    ^ col as u64));
+                // Shot noise (variance e) plus read noise (variance read_noise^2): independent
+                // Gaussians, so one Gaussian of the summed variance (ziggurat-drawn).
+                let sd = (e.max(0.0) + self.model.read_noise_e * self.model.read_noise_e).sqrt();
+                let z: f64 = StandardNormal.sample(&mut rng);
+                e += sd * z;
             }
             let e = e.clamp(0.0, self.model.full_well_e * binned);
             // The binned sum is digitized at the single-pixel scale (an averaged output), so

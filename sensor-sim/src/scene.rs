@@ -520,7 +520,11 @@ impl Scene {
         sigma_mm: f64,
         camera: &Camera,
     ) -> [f64; 3] {
-        let s = self.shade(at, x, y, h, sigma_mm);
+        self.seen_by(self.shade(at, x, y, h, sigma_mm), x, y, h, camera)
+    }
+
+    /// The light of the shaded point `(x, y, h)` toward `camera`.
+    fn seen_by(&self, s: Shade, x: f64, y: f64, h: f64, camera: &Camera) -> [f64; 3] {
         let ill = &self.illumination;
         if ill.mode == LightMode::Transmission
             || !(ill.per_camera_direction || ill.per_camera_unevenness || ill.specular)
@@ -560,27 +564,42 @@ impl Scene {
         s.albedo.map(|a| (a * diffuse + spec) * light)
     }
 
+    /// Which pattern the surface under the point `(x, y, h)` carries: a block top's or the
+    /// target's.
+    fn surface_layer(&self, x: f64, y: f64, h: f64) -> Layer {
+        if h > self.surface.height_mm && (self.block_height(x, y) - h).abs() < 1e-9 {
+            Layer::Block
+        } else {
+            Layer::Target
+        }
+    }
+
     /// The point's colour, illumination, slope and material.
     fn shade(&self, at: &SceneAt<'_>, x: f64, y: f64, h: f64, sigma_mm: f64) -> Shade {
+        let layer = self.surface_layer(x, y, h);
+        let pattern = self.pattern(x, y, sigma_mm, layer, &at.cache);
+        self.shade_with(at, [x, y, h, sigma_mm], layer, pattern)
+    }
+
+    /// [`Scene::shade`] of `[x, y, h, sigma_mm]` on the surface `layer` whose pattern there is
+    /// `pattern`.
+    fn shade_with(&self, at: &SceneAt<'_>, point: [f64; 4], layer: Layer, pattern: f64) -> Shade {
+        let [x, y, _, sigma_mm] = point;
         let cache = &at.cache;
         let ill = &self.illumination;
         let r2 = (x * x + y * y) / (60.0 * 60.0);
         let light = ill.level * (1.0 - ill.falloff * r2).max(0.0);
-        let on_block = h > self.surface.height_mm && (self.block_height(x, y) - h).abs() < 1e-9;
+        let on_block = layer == Layer::Block;
         // Block tops carry their own pattern, a little brighter than the target (as the paper's
         // blocks stand out from their background).
-        let (seed, lift) = if on_block {
-            (self.seed ^ 0xB10C, 1.25)
-        } else {
-            (self.seed, 1.0)
-        };
+        let lift = if on_block { 1.25 } else { 1.0 };
         let mut material = if on_block {
             Material::MACHINED_METAL
         } else {
             Material::PAPER
         };
         let mut slope = [0.0; 2];
-        let base = (self.pattern(x, y, sigma_mm, seed, cache) * lift).min(1.0);
+        let base = (pattern * lift).min(1.0);
         let mut rgb = [base * 1.02, base, base * 0.96];
         for (o, st) in self.organisms.iter().zip(&at.states) {
             if let Some((top, local)) = body_at(o, st, x, y) {
@@ -588,7 +607,7 @@ impl Scene {
                     o.kind,
                     ill.mode,
                     local,
-                    self.pattern(x, y, sigma_mm, self.seed ^ 0x0A61, cache),
+                    self.pattern(x, y, sigma_mm, Layer::Organism, cache),
                 );
                 let edge = (1.0 - local.2).clamp(0.0, 1.0);
                 // Soft edges over the blur width: blend toward the body colour.
@@ -626,33 +645,81 @@ impl Scene {
 
     /// The target pattern, blurred by `sigma_mm` (each octave attenuated by the Gaussian's
     /// transfer function, so blur costs nothing to render). `cache` keeps the lattice corners
-    /// last used, which neighbouring pixels share.
-    fn pattern(&self, x: f64, y: f64, sigma_mm: f64, seed: u64, cache: &NoiseCache) -> f64 {
+    /// last used per layer (target, block tops, organisms), which neighbouring pixels share, and
+    /// the transfer function of the last blur.
+    fn pattern(&self, x: f64, y: f64, sigma_mm: f64, layer: Layer, cache: &NoiseCache) -> f64 {
         let s = &self.surface;
         if s.pattern == Pattern::Uniform {
             return s.brightness;
         }
-        // Octave k has features of feature_mm 2^k, frequency f0 / 2^k: its transfer function
-        // exp(-2 pi^2 sigma^2 f0^2 / 4^k) is the coarsest octave's raised to 4^(4-k).
-        let f0 = 1.0 / (2.0 * s.feature_mm);
-        let mut mtf = [0.0; OCTAVES];
-        mtf[OCTAVES - 1] = (-2.0 * std::f64::consts::PI.powi(2) * sigma_mm * sigma_mm * f0 * f0
-            / 4f64.powi(OCTAVES as i32 - 1))
-        .exp();
-        for k in (0..OCTAVES - 1).rev() {
-            let m = mtf[k + 1] * mtf[k + 1];
-            mtf[k] = m * m;
-        }
+        let mut cache = cache.inner.borrow_mut();
+        let mtf = cache.mtf(sigma_mm, s.feature_mm);
+        let cells = &mut cache.cells[layer as usize];
         let inv = 1.0 / s.feature_mm;
-        let (mut v, mut norm, mut scale) = (0.0, 0.0, 1.0);
-        for (k, m) in mtf.iter().enumerate() {
-            let amp = 1.0 / (1.0 + 0.35 * k as f64);
-            let seed_k = seed.wrapping_add(k as u64);
-            v += amp * m * cache.value_noise(k, x * inv * scale, y * inv * scale, seed_k);
-            norm += amp;
-            scale *= 0.5;
+        let (xs, ys) = (x * inv, y * inv);
+        let mut v = 0.0;
+        for k in 0..OCTAVES {
+            let n = cells[k].value_noise(
+                xs * OCTAVE_SCALE[k],
+                ys * OCTAVE_SCALE[k],
+                self.layer_seed(layer).wrapping_add(k as u64),
+            );
+            v += OCTAVE_AMP[k] * mtf[k] * n;
         }
-        (s.brightness + s.contrast * 0.5 * 1.6 * v / norm).clamp(0.02, 1.0)
+        self.pattern_level(v)
+    }
+
+    /// [`Scene::pattern`] of many points (`[x, y, h, sigma_mm]`, on the surfaces `layers`) into
+    /// `out`, bit for bit the same, one octave at a time over all of them: the work of
+    /// neighbouring points is independent, so the processor overlaps it.
+    fn pattern_row(
+        &self,
+        points: &[[f64; 4]],
+        layers: &[Layer],
+        cache: &NoiseCache,
+        out: &mut Vec<f64>,
+    ) {
+        let s = &self.surface;
+        out.clear();
+        if s.pattern == Pattern::Uniform {
+            out.resize(points.len(), s.brightness);
+            return;
+        }
+        let mut cache = cache.inner.borrow_mut();
+        let mtf: Vec<[f64; OCTAVES]> = points
+            .iter()
+            .map(|p| cache.mtf(p[3], s.feature_mm))
+            .collect();
+        let inv = 1.0 / s.feature_mm;
+        out.resize(points.len(), 0.0);
+        for k in 0..OCTAVES {
+            for (((v, p), layer), m) in out.iter_mut().zip(points).zip(layers).zip(&mtf) {
+                let n = cache.cells[*layer as usize][k].value_noise(
+                    p[0] * inv * OCTAVE_SCALE[k],
+                    p[1] * inv * OCTAVE_SCALE[k],
+                    self.layer_seed(*layer).wrapping_add(k as u64),
+                );
+                *v += OCTAVE_AMP[k] * m[k] * n;
+            }
+        }
+        for v in out.iter_mut() {
+            *v = self.pattern_level(*v);
+        }
+    }
+
+    /// The seed of a pattern layer.
+    fn layer_seed(&self, layer: Layer) -> u64 {
+        match layer {
+            Layer::Target => self.seed,
+            Layer::Block => self.seed ^ 0xB10C,
+            Layer::Organism => self.seed ^ 0x0A61,
+        }
+    }
+
+    /// The pattern's brightness from the octaves' weighted sum `v`.
+    fn pattern_level(&self, v: f64) -> f64 {
+        let s = &self.surface;
+        (s.brightness + s.contrast * 0.5 * 1.6 * v / OCTAVE_NORM).clamp(0.02, 1.0)
     }
 }
 
@@ -695,6 +762,34 @@ impl SceneAt<'_> {
     ) -> [f64; 3] {
         self.scene.radiance_among(self, x, y, h, sigma_mm, camera)
     }
+
+    /// [`SceneAt::radiance_seen_by`] of many points `[x, y, h, sigma_mm]` into `out`, bit for
+    /// bit the same, faster: the target's pattern is worked out for all of them together.
+    pub fn radiance_row(&self, points: &[[f64; 4]], camera: &Camera, out: &mut Vec<[f64; 3]>) {
+        let s = self.scene;
+        let layers: Vec<Layer> = points
+            .iter()
+            .map(|p| s.surface_layer(p[0], p[1], p[2]))
+            .collect();
+        let mut patterns = Vec::with_capacity(points.len());
+        s.pattern_row(points, &layers, &self.cache, &mut patterns);
+        out.clear();
+        out.extend(
+            points
+                .iter()
+                .zip(&layers)
+                .zip(&patterns)
+                .map(|((p, layer), pattern)| {
+                    s.seen_by(
+                        s.shade_with(self, *p, *layer, *pattern),
+                        p[0],
+                        p[1],
+                        p[2],
+                        camera,
+                    )
+                }),
+        );
+    }
 }
 
 /// `x.floor()` without a libm call (the baseline x86-64 target has no rounding instruction),
@@ -707,16 +802,57 @@ fn floor(x: f64) -> f64 {
 /// Octaves of the target pattern.
 const OCTAVES: usize = 5;
 
-/// The lattice corners of the value noise last used, per octave (a few seeds each: the
-/// target's, the block tops', the organisms'): neighbouring pixels mostly fall in the same
-/// lattice cell, so most lookups hash nothing.
-#[derive(Debug, Default)]
-struct NoiseCache {
-    cells: std::cell::RefCell<[[Cell; WAYS]; OCTAVES]>,
+/// Amplitude of each octave: 1 / (1 + 0.35 k).
+const OCTAVE_AMP: [f64; OCTAVES] = {
+    let mut a = [0.0; OCTAVES];
+    let mut k = 0;
+    while k < OCTAVES {
+        a[k] = 1.0 / (1.0 + 0.35 * k as f64);
+        k += 1;
+    }
+    a
+};
+
+/// The amplitudes' sum.
+const OCTAVE_NORM: f64 = {
+    let (mut n, mut k) = (0.0, 0);
+    while k < OCTAVES {
+        n += OCTAVE_AMP[k];
+        k += 1;
+    }
+    n
+};
+
+/// Lattice scale of each octave: 2^-k.
+const OCTAVE_SCALE: [f64; OCTAVES] = [1.0, 0.5, 0.25, 0.125, 0.0625];
+
+/// The pattern's layers, each with its own seed and cache.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Layer {
+    /// The target's surface.
+    Target = 0,
+    /// The gauge blocks' tops.
+    Block = 1,
+    /// The organisms' texture.
+    Organism = 2,
 }
 
-/// Seeds cached per octave.
-const WAYS: usize = 3;
+/// What [`Scene::pattern`] keeps between neighbouring pixels: per layer and octave the lattice
+/// cell of the value noise last used (neighbouring pixels mostly fall in the same cell, so most
+/// lookups hash nothing), and the octaves' transfer functions for the last blur.
+#[derive(Debug, Default)]
+struct NoiseCache {
+    inner: std::cell::RefCell<CacheInner>,
+}
+
+/// The contents of a [`NoiseCache`].
+#[derive(Debug, Default)]
+struct CacheInner {
+    cells: [[Cell; OCTAVES]; 3],
+    /// `(sigma_mm, feature_mm)` bits of `mtf`, if computed.
+    mtf_key: Option<(u64, u64)>,
+    mtf: [f64; OCTAVES],
+}
 
 /// One cached lattice cell: its seed and corner, and its four corner values.
 #[derive(Debug, Clone, Copy, Default)]
@@ -734,42 +870,70 @@ impl Clone for NoiseCache {
     }
 }
 
-impl NoiseCache {
-    /// Smooth value noise in [-1, 1] on a unit lattice.
-    fn value_noise(&self, octave: usize, x: f64, y: f64, seed: u64) -> f64 {
+impl CacheInner {
+    /// The octaves' Gaussian transfer functions for a blur of `sigma_mm`: octave k has features
+    /// of feature_mm 2^k, frequency f0 / 2^k, so its exp(-2 pi^2 sigma^2 f0^2 / 4^k) is the
+    /// coarsest octave's raised to 4^(4-k).
+    fn mtf(&mut self, sigma_mm: f64, feature_mm: f64) -> [f64; OCTAVES] {
+        let key = (sigma_mm.to_bits(), feature_mm.to_bits());
+        if self.mtf_key != Some(key) {
+            let f0 = 1.0 / (2.0 * feature_mm);
+            let mut mtf = [0.0; OCTAVES];
+            mtf[OCTAVES - 1] =
+                (-2.0 * std::f64::consts::PI.powi(2) * sigma_mm * sigma_mm * f0 * f0
+                    / 4f64.powi(OCTAVES as i32 - 1))
+                .exp();
+            for k in (0..OCTAVES - 1).rev() {
+                let m = mtf[k + 1] * mtf[k + 1];
+                mtf[k] = m * m;
+            }
+            self.mtf = mtf;
+            self.mtf_key = Some(key);
+        }
+        self.mtf
+    }
+}
+
+impl Cell {
+    /// Smooth value noise in [-1, 1] on a unit lattice, from this cell if `(x, y)` and `seed`
+    /// fall in it, else after refilling it.
+    fn value_noise(&mut self, x: f64, y: f64, seed: u64) -> f64 {
         let (xf, yf) = (floor(x), floor(y));
         let (tx, ty) = (x - xf, y - yf);
-        let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
         let (ix, iy) = (xf as i64, yf as i64);
-        let mut cells = self.cells.borrow_mut();
-        let ways = &mut cells[octave.min(OCTAVES - 1)];
-        // The way holding this seed, else one that holds nothing yet, else the first.
-        let way = ways
-            .iter()
-            .position(|c| c.valid && c.seed == seed)
-            .or_else(|| ways.iter().position(|c| !c.valid))
-            .unwrap_or(0);
-        let cell = &mut ways[way];
-        if !(cell.valid && cell.seed == seed && cell.ix == ix && cell.iy == iy) {
-            let corner = |dx: i64, dy: i64| {
-                let h = mix(seed
-                    ^ ((ix + dx) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-                    ^ ((iy + dy) as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F));
-                (h >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-            };
-            *cell = Cell {
+        if !(self.valid && self.seed == seed && self.ix == ix && self.iy == iy) {
+            *self = Cell {
                 seed,
                 ix,
                 iy,
                 valid: true,
-                corners: [corner(0, 0), corner(1, 0), corner(0, 1), corner(1, 1)],
+                corners: [
+                    lattice_value(seed, ix, iy),
+                    lattice_value(seed, ix + 1, iy),
+                    lattice_value(seed, ix, iy + 1),
+                    lattice_value(seed, ix + 1, iy + 1),
+                ],
             };
         }
-        let [c00, c10, c01, c11] = cell.corners;
-        let a = c00 + sx * (c10 - c00);
-        let b = c01 + sx * (c11 - c01);
-        a + sy * (b - a)
+        smooth_lerp(self.corners, tx, ty)
     }
+}
+
+/// The value noise's lattice value at corner `(ix, iy)`, in [-1, 1).
+fn lattice_value(seed: u64, ix: i64, iy: i64) -> f64 {
+    let h = mix(seed
+        ^ (ix as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (iy as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F));
+    (h >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+}
+
+/// The value noise inside a lattice cell with corners `[c00, c10, c01, c11]` at `(tx, ty)` in
+/// [0, 1)^2: bilinear in smoothstepped coordinates.
+fn smooth_lerp([c00, c10, c01, c11]: [f64; 4], tx: f64, ty: f64) -> f64 {
+    let (sx, sy) = (tx * tx * (3.0 - 2.0 * tx), ty * ty * (3.0 - 2.0 * ty));
+    let a = c00 + sx * (c10 - c00);
+    let b = c01 + sx * (c11 - c01);
+    a + sy * (b - a)
 }
 
 fn organism_state(o: &Organism, water: Option<&Water>, t: f64) -> OrganismState {

@@ -121,6 +121,18 @@ fn noise_is_shot_plus_read_noise() {
         (s / expected - 1.0).abs() < 0.1,
         "std {s}, expected {expected}"
     );
+    // And Gaussian: the share within one and two deviations, and no excess kurtosis (each
+    // bound about 4 standard errors for these 8192 pixels; uniform noise has kurtosis -1.2).
+    let v: Vec<f64> = (0..f.height)
+        .flat_map(|y| (0..f.width).map(move |x| (x, y)))
+        .filter(|(x, y)| (x + y) % 2 == 1)
+        .map(|(x, y)| (f64::from(f.data[y * f.width + x]) - m) / s)
+        .collect();
+    let share = |k: f64| v.iter().filter(|z| z.abs() < k).count() as f64 / v.len() as f64;
+    let kurtosis = v.iter().map(|z| z.powi(4)).sum::<f64>() / v.len() as f64 - 3.0;
+    assert!((share(1.0) - 0.683).abs() < 0.02, "{}", share(1.0));
+    assert!((share(2.0) - 0.954).abs() < 0.01, "{}", share(2.0));
+    assert!(kurtosis.abs() < 0.25, "excess kurtosis {kurtosis}");
 }
 
 #[test]

@@ -227,6 +227,11 @@ fn each_camera_has_its_own_light() {
 
 /// FNV-1a of a 230fps frame 1 of cameras (4,2) and (3,3) of the default array.
 fn hashes(scene: &Scene) -> Vec<u64> {
+    hashes_with(scene, PixelModel::default())
+}
+
+/// [`hashes`] with the pixel electronics `model`.
+fn hashes_with(scene: &Scene, model: PixelModel) -> Vec<u64> {
     // The instrument of a16a744, where the hashes were recorded: its mounting errors were
     // plain normal draws with these deviations (now they lie within the MCAM's tolerances).
     let a = Array::new(ArrayConfig {
@@ -243,7 +248,7 @@ fn hashes(scene: &Scene) -> Vec<u64> {
             let renderer = Renderer {
                 scene,
                 camera: a.camera(r, c).unwrap(),
-                model: PixelModel::default(),
+                model,
                 camera_index: (r * 6 + c) as u64,
             };
             let mut sensor = Sensor::new(SensorConfig::default());
@@ -272,25 +277,39 @@ fn all_off(preset: &str) -> Scene {
 
 #[test]
 fn with_everything_off_the_renderer_is_the_ideal_model_bit_for_bit() {
-    // Recorded with the renderer before these effects existed (commit a16a744).
-    let recorded: [(&str, [u64; 2]); 3] = [
+    // The light without noise, recorded at commit fd84124, whose noisy frames were still bit
+    // for bit those of a16a744 (the renderer before these effects existed): so this is the
+    // ideal model's light, and any change of geometry, optics or shading shows here.
+    let noiseless: [(&str, [u64; 2]); 3] = [
         (
             "gauge-blocks",
-            [0x5ce4_f3af_b3b3_bdcd, 0x8974_61b3_1ea7_f7dd],
+            [0x239b_eb51_8742_078b, 0xf9c9_b462_9f62_90ca],
         ),
-        ("flies", [0x6439_207f_15ca_107f, 0x8c13_8614_c9f4_9b0d]),
+        ("flies", [0x6233_e6a9_f19e_ad00, 0x0d3d_22cd_5385_7a5c]),
         (
             "calibration-target",
-            [0xf417_9325_aeec_ba06, 0xb6b5_c37c_b7e5_8cd6],
+            [0x052b_264d_058a_fa3d, 0x7685_4284_2094_9842],
         ),
     ];
-    for (name, want) in recorded {
+    // With noise, re-recorded when the noise became one ziggurat-drawn Gaussian of the summed
+    // shot and read variance (it was two Box-Muller draws): the noise's bits, pinned.
+    let noisy: [[u64; 2]; 3] = [
+        [0x77d3_e27c_427e_7dbf, 0x2596_5da4_5332_6ca7],
+        [0x05f1_3c47_225e_5c44, 0x1446_202f_415b_884d],
+        [0xad4c_2327_c495_7623, 0x0621_0166_6d35_d56a],
+    ];
+    let quiet = PixelModel {
+        noiseless: true,
+        ..PixelModel::default()
+    };
+    for ((name, want), want_noisy) in noiseless.into_iter().zip(noisy) {
         let off = all_off(name);
         assert!(!off.optics.sensor_tilt && !off.illumination.specular);
-        assert_eq!(hashes(&off), want, "{name}");
+        assert_eq!(hashes_with(&off, quiet), want, "{name}");
+        assert_eq!(hashes(&off), want_noisy, "{name}");
         // And on (the default), the same instrument renders differently.
         let on = Scene::load(name).unwrap();
-        let got = hashes(&on);
+        let got = hashes_with(&on, quiet);
         assert!(got[0] != want[0] && got[1] != want[1], "{name}");
     }
 }
