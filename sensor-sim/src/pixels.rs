@@ -3,8 +3,8 @@
 //!
 //! For output pixel `(col, row)` of a frame: the array pixel block it reads (binning and
 //! skipping from the frame's [`Readout`](crate::readout::Readout)) is projected through the
-//! camera's true projection ([`Camera::pixel_to_object_with`], with the lens errors the scene's
-//! `[optics]` switches on) onto the scene's surface at the time of the row's exposure (its
+//! camera's true projection ([`Camera::pixel_to_object_with`], a row at a time with
+//! [`Camera::pixel_rays_with`], with the lens errors the scene's `[optics]` switches on) onto the scene's surface at the time of the row's exposure (its
 //! middle: each row at its own time, so moving animals show real rolling-shutter skew); the
 //! scene's light toward this camera ([`Scene::radiance_seen_by`]: its own light direction,
 //! unevenness and specular reflection toward its lens) is blurred by the lens PSF at that
@@ -15,7 +15,9 @@
 //! scale it; it becomes electrons in proportion to the integration time (binned pixels sum
 //! their charge, so their shot noise is that of the sum), gets photon shot noise and read noise,
 //! analogue gain, a dark offset, a 10-bit ADC (the binned sum at the single-pixel scale),
-//! digital gain, and is sent as 10 or 8 bits as `csi_data_format` says.
+//! digital gain, and is sent as 10 or 8 bits as `csi_data_format` says. A row is rendered in
+//! passes over all its pixels (rays, surface points, blur, light, electronics) rather than pixel
+//! by pixel, which lets the processor overlap neighbouring pixels' work.
 //!
 //! Shot and read noise are independent Gaussians, so each pixel draws one Gaussian of their
 //! summed variance (`rand_distr`'s ziggurat, no libm call in 99 % of draws) from a splitmix64
@@ -112,10 +114,8 @@ impl Renderer<'_> {
         let xs: Vec<f64> = (0..width as u16)
             .map(|col| f64::from(ro.array_col(col)) + step_x / 2.0)
             .collect();
-        let rays: Vec<[f64; 3]> = xs
-            .iter()
-            .map(|&px| self.camera.pixel_ray_with(px, py, &fx))
-            .collect();
+        let mut rays = Vec::with_capacity(width);
+        self.camera.pixel_rays_with(&xs, py, &fx, &mut rays);
         let mut points: Vec<[f64; 4]> = rays
             .iter()
             .map(|&d| {
