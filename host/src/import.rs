@@ -66,6 +66,8 @@ pub struct ImportConfig {
     pub instrument: InstrumentDescription,
     /// The store to write (must not exist, or be empty).
     pub out: PathBuf,
+    /// Whether an existing store at `out` is replaced.
+    pub overwrite: crate::output::Overwrite,
 }
 
 /// What an import did.
@@ -431,6 +433,7 @@ pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
         width: ins.frame.0,
         height: ins.frame.1,
         attributes: attrs,
+        overwrite: config.overwrite,
     })
     .map_err(|e| ImportError::Store(e.to_string()))?;
     let mut bytes = 0u64;

@@ -13,7 +13,8 @@
 //! - [`sim_demo`] and [`demo`]: the demonstrations (the simulated instrument end to end; the
 //!   synthetic link with fault injection).
 //!
-//! - [`recon_run`] and [`preview`]: calibration, reconstruction and evaluation on stores.
+//! - [`recon_run`] and [`preview`]: calibration, reconstruction and evaluation on stores;
+//!   [`recon_store`]: `RECON.zarr`; [`output`]: the write protocol of everything written.
 //! - [`instrument_file`] and [`import`]: recordings `mcam` did not capture (netCDF or Zarr,
 //!   with an instrument description), turned into stores the reconstruction reads.
 
@@ -25,10 +26,12 @@ pub mod device;
 pub mod gauge_layout;
 pub mod import;
 pub mod instrument_file;
+pub mod output;
 pub mod peer;
 pub mod plan;
 pub mod preview;
 pub mod recon_run;
+pub mod recon_store;
 pub mod run_reader;
 pub mod script;
 pub mod sim_demo;

@@ -2,16 +2,9 @@
 //! heights and composites of every frame of a run into `RECON.zarr` (with PNG previews), and
 //! evaluate a reconstruction against the simulator's ground truth.
 //!
-//! `RECON.zarr` holds `height` (frame, y, x; float32 mm, NaN where no height was found: fewer
-//! than two cameras see the point, or, with `direct`, no height was distinct enough),
-//! `confidence` (frame, y, x; float32 0..1: how distinct the chosen height was for `direct`,
-//! how well the cameras' own heights agree for `cnn`), `composite` (frame, y, x, channel;
-//! float32 RGB, 0..1, backprojected with 0 where the height is NaN) and `views` (y, x; uint8:
-//! cameras seeing each point), all in composite coordinates, and attributes under `recon`: the canvas (origin and pixel size in mm), the
-//! calibration, the method and its settings, the source run.
+//! `RECON.zarr`'s layout and write protocol are [`crate::recon_store`]'s.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use recon::calibrate::{CalibrateConfig, Calibration};
 use recon::canvas::Canvas;
@@ -21,11 +14,10 @@ use recon::direct::{DirectConfig, HeightMap};
 use recon::evaluate::GaugeReport;
 use recon::image::Gray;
 use serde::Serialize;
-use serde_json::{Map, Value, json};
-use zarrs::array::{Array, ArrayBuilder, data_type};
-use zarrs::filesystem::FilesystemStore;
-use zarrs::group::GroupBuilder;
+use serde_json::{Value, json};
 
+use crate::output::Overwrite;
+use crate::recon_store::{ReconStore, ReconWriter};
 use crate::run_reader::RunReader;
 use crate::store::StoreError;
 
@@ -352,6 +344,19 @@ pub fn reconstruct(
     method: &Method,
     png: Option<&Path>,
 ) -> Result<ReconReport, ReconError> {
+    reconstruct_into(run_path, calibration, out, Overwrite::Refuse, method, png)
+}
+
+/// [`reconstruct`], replacing an existing `out` where `overwrite` says so. The output is claimed
+/// before any work (a second writer, or an existing output, fails at once).
+pub fn reconstruct_into(
+    run_path: &Path,
+    calibration: &Calibration,
+    out: &Path,
+    overwrite: Overwrite,
+    method: &Method,
+    png: Option<&Path>,
+) -> Result<ReconReport, ReconError> {
     let run = RunReader::open(run_path)?;
     let ins = run.instrument()?;
     if let Some((cal, run)) = readout_mismatch(&calibration.instrument, &ins) {
@@ -359,6 +364,7 @@ pub fn reconstruct(
             "the calibration is for a {cal}, the run is a {run}"
         )));
     }
+    let claim = crate::recon_store::claim(out, overwrite)?;
     let cameras = calibration.cameras();
     let canvas = Canvas::covering(&cameras);
     let (heights, training) = match method {
@@ -368,7 +374,7 @@ pub fn reconstruct(
         }
         Method::Direct(c) => (Heights::Direct(*c), None),
     };
-    let writer = ReconWriter::create(out, &canvas, run.frames, |m| {
+    let mut writer = ReconWriter::create(claim, &canvas, run.frames, |m| {
         m.insert("source".into(), json!(run_path.display().to_string()));
         match method {
             Method::Direct(config) => {
@@ -453,6 +459,7 @@ pub fn reconstruct(
         }
         done += 1;
     }
+    writer.finish()?;
     let secs = started.elapsed().as_secs_f64() / f64::from(done.max(1));
     Ok(ReconReport {
         frames: u64::from(done),
@@ -470,119 +477,11 @@ pub fn reconstruct(
     })
 }
 
-struct ReconWriter {
-    height: Array<FilesystemStore>,
-    confidence: Array<FilesystemStore>,
-    composite: Array<FilesystemStore>,
-    views: Array<FilesystemStore>,
-}
-
-impl ReconWriter {
-    fn create(
-        path: &Path,
-        canvas: &Canvas,
-        frames: u64,
-        attrs: impl FnOnce(&mut Map<String, Value>),
-    ) -> Result<Self, ReconError> {
-        let err = |e: &dyn std::fmt::Display| {
-            ReconError::Store(StoreError {
-                path: path.to_path_buf(),
-                message: e.to_string(),
-            })
-        };
-        if path.exists() {
-            return Err(err(&"already exists (refusing to overwrite)"));
-        }
-        std::fs::create_dir_all(path).map_err(|e| err(&e))?;
-        let store = Arc::new(FilesystemStore::new(path).map_err(|e| err(&e))?);
-        let mut recon = Map::new();
-        attrs(&mut recon);
-        let mut root = Map::new();
-        root.insert("recon".into(), Value::Object(recon));
-        GroupBuilder::new()
-            .attributes(root)
-            .build(store.clone(), "/")
-            .and_then(|g| g.store_metadata().map_err(Into::into))
-            .map_err(|e| err(&e))?;
-        let (w, h) = (canvas.width as u64, canvas.height as u64);
-        let height = ArrayBuilder::new(
-            vec![frames, h, w],
-            vec![1, h, w],
-            data_type::float32(),
-            f32::NAN,
-        )
-        .dimension_names(Some(["frame", "y", "x"]))
-        .build(store.clone(), "/height")
-        .map_err(|e| err(&e))?;
-        let confidence = ArrayBuilder::new(
-            vec![frames, h, w],
-            vec![1, h, w],
-            data_type::float32(),
-            0f32,
-        )
-        .dimension_names(Some(["frame", "y", "x"]))
-        .build(store.clone(), "/confidence")
-        .map_err(|e| err(&e))?;
-        let composite = ArrayBuilder::new(
-            vec![frames, h, w, 3],
-            vec![1, h, w, 3],
-            data_type::float32(),
-            0f32,
-        )
-        .dimension_names(Some(["frame", "y", "x", "channel"]))
-        .build(store.clone(), "/composite")
-        .map_err(|e| err(&e))?;
-        let views = ArrayBuilder::new(vec![h, w], vec![h, w], data_type::uint8(), 0u8)
-            .dimension_names(Some(["y", "x"]))
-            .build(store.clone(), "/views")
-            .map_err(|e| err(&e))?;
-        for a in [&height, &confidence, &composite, &views] {
-            a.store_metadata().map_err(|e| err(&e))?;
-        }
-        Ok(Self {
-            height,
-            confidence,
-            composite,
-            views,
-        })
-    }
-
-    fn frame(
-        &self,
-        f: u64,
-        height: &Gray,
-        confidence: &Gray,
-        rgb: &[Gray],
-    ) -> Result<(), ReconError> {
-        let e = |e: zarrs::array::ArrayError| ReconError::Input(format!("writing frame {f}: {e}"));
-        self.height
-            .store_chunk(&[f, 0, 0], &height.data)
-            .map_err(e)?;
-        self.confidence
-            .store_chunk(&[f, 0, 0], &confidence.data)
-            .map_err(e)?;
-        let n = height.data.len();
-        let mut interleaved = vec![0f32; n * 3];
-        for (c, plane) in rgb.iter().enumerate().take(3) {
-            for (k, v) in plane.data.iter().enumerate().take(n) {
-                interleaved[k * 3 + c] = *v;
-            }
-        }
-        self.composite
-            .store_chunk(&[f, 0, 0, 0], &interleaved)
-            .map_err(e)
-    }
-
-    fn views(&self, views: &[u8]) -> Result<(), ReconError> {
-        self.views
-            .store_chunk(&[0, 0], views)
-            .map_err(|e| ReconError::Input(format!("writing views: {e}")))
-    }
-}
-
 /// One frame's evaluation.
 #[derive(Debug, Clone, Serialize)]
 pub struct FrameEvaluation {
+    /// The frame of the reconstruction.
+    pub frame: u64,
     /// Gauge blocks (Table S1), when the scene has them.
     pub gauge: Option<GaugeReport>,
     /// Height RMSE against the scene's true heights, micrometres.
@@ -606,8 +505,10 @@ pub struct FrameEvaluation {
 pub struct Evaluation {
     /// Calibration registration error against the true geometry, pixels RMS in overlaps.
     pub registration_rms_px: Option<f64>,
-    /// Per frame.
+    /// Per frame marked done.
     pub frames: Vec<FrameEvaluation>,
+    /// The frames not marked done (not evaluated: the reconstruction did not finish them).
+    pub frames_not_done: Vec<u64>,
 }
 
 fn truth_cameras(run: &RunReader, ins: recon::Instrument) -> Option<Vec<recon::Camera>> {
@@ -667,8 +568,10 @@ pub fn evaluate(
             ))
         })?;
     let blocks = truth.truth_blocks().filter(|b| !b.is_empty());
-    let (canvas, attrs, height, views) = open_recon(recon_path)?;
-    let calibration: Option<Calibration> = attrs
+    let store = ReconStore::open(recon_path)?;
+    let (canvas, views) = (&store.canvas, &store.views);
+    let calibration: Option<Calibration> = store
+        .attrs
         .get("calibration")
         .and_then(|c| serde_json::from_value(c.clone()).ok());
     let registration_rms_px = calibration.as_ref().and_then(|cal| {
@@ -676,10 +579,9 @@ pub fn evaluate(
         Some(recon::evaluate::registration_rms(&cal.cameras(), &t))
     });
     let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
-    let frames = height.shape()[0];
     let mut out = Vec::new();
-    for f in 0..frames {
-        let hm = height_frame(&height, &canvas, f, recon_path)?;
+    for &f in &store.done {
+        let hm = store.height(f)?;
         // The frame's time on the sensors' clock (mid-frame is close enough for the organisms'
         // speeds; static scenes do not care).
         let t = truth
@@ -709,9 +611,10 @@ pub fn evaluate(
             * 1e3
             / organism_points.max(1) as f64;
         out.push(FrameEvaluation {
+            frame: f,
             gauge: blocks
                 .as_ref()
-                .map(|b| recon::evaluate::gauge_blocks(&canvas, &hm, &valid, b, margin_mm)),
+                .map(|b| recon::evaluate::gauge_blocks(canvas, &hm, &valid, b, margin_mm)),
             height_rmse_um: rmse,
             height_rmse_offset_removed_um: centred,
             points,
@@ -723,6 +626,7 @@ pub fn evaluate(
     Ok(Evaluation {
         registration_rms_px,
         frames: out,
+        frames_not_done: store.not_done(),
     })
 }
 
@@ -754,13 +658,14 @@ pub struct GaugeOptions {
     pub png_dir: Option<PathBuf>,
 }
 
-/// Evaluate the gauge blocks of every frame of the reconstruction at `recon_path` without
-/// ground truth: segment each height map ([`recon::segment`]) and report Table S1.
+/// Evaluate the gauge blocks of every frame marked done of the reconstruction at `recon_path`
+/// without ground truth: segment each height map ([`recon::segment`]) and report Table S1.
 pub fn evaluate_gauges(
     recon_path: &Path,
     options: &GaugeOptions,
 ) -> Result<Vec<FrameGauges>, ReconError> {
-    let (canvas, _, height, views) = open_recon(recon_path)?;
+    let store = ReconStore::open(recon_path)?;
+    let (canvas, views) = (&store.canvas, &store.views);
     let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
     let erode_px = (options.margin_mm / canvas.pixel_mm).round().max(0.0) as usize; // saturates
     let min_area_px = (options.min_area_mm2 / (canvas.pixel_mm * canvas.pixel_mm)).ceil() as usize;
@@ -768,8 +673,8 @@ pub fn evaluate_gauges(
         std::fs::create_dir_all(d).map_err(|e| file_err(d, e))?;
     }
     let mut out = Vec::new();
-    for f in 0..height.shape()[0] {
-        let hm = height_frame(&height, &canvas, f, recon_path)?;
+    for &f in &store.done {
+        let hm = store.height(f)?;
         let seg = recon::segment::gauge_blocks(
             &hm,
             &valid,
@@ -797,81 +702,30 @@ pub fn evaluate_gauges(
     Ok(out)
 }
 
-/// Evaluate the gauge blocks of every frame of the reconstruction at `recon_path` at the
-/// positions of `blocks` (a layout file's), edges eroded by `margin_mm`.
+/// Evaluate the gauge blocks of every frame marked done of the reconstruction at `recon_path`
+/// at the positions of `blocks` (a layout file's), edges eroded by `margin_mm`: each frame with
+/// its report.
 pub fn evaluate_layout(
     recon_path: &Path,
     blocks: &[recon::evaluate::Block],
     margin_mm: f64,
-) -> Result<Vec<GaugeReport>, ReconError> {
-    let (canvas, _, height, views) = open_recon(recon_path)?;
-    let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
-    (0..height.shape()[0])
-        .map(|f| {
-            let hm = height_frame(&height, &canvas, f, recon_path)?;
-            Ok(recon::evaluate::gauge_blocks(
-                &canvas, &hm, &valid, blocks, margin_mm,
+) -> Result<Vec<(u64, GaugeReport)>, ReconError> {
+    let store = ReconStore::open(recon_path)?;
+    let valid = |k: usize| store.views.get(k).is_some_and(|v| *v >= 2);
+    store
+        .done
+        .iter()
+        .map(|&f| {
+            let hm = store.height(f)?;
+            Ok((
+                f,
+                recon::evaluate::gauge_blocks(&store.canvas, &hm, &valid, blocks, margin_mm),
             ))
         })
         .collect()
 }
 
-/// Frame `f` of a reconstruction's `height` array, on its canvas.
-fn height_frame(
-    height: &Array<FilesystemStore>,
-    canvas: &Canvas,
-    f: u64,
-    recon_path: &Path,
-) -> Result<Gray, ReconError> {
-    let data: Vec<f32> = height
-        .retrieve_chunk(&[f, 0, 0])
-        .map_err(|e| file_err(recon_path, e))?;
-    Ok(Gray {
-        width: canvas.width,
-        height: canvas.height,
-        data,
-    })
-}
-
 /// How many cameras see each point of the reconstruction at `recon_path` (its `views`).
 pub fn views(recon_path: &Path) -> Result<Vec<u8>, ReconError> {
-    Ok(open_recon(recon_path)?.3)
-}
-
-/// A reconstruction's canvas, `recon` attributes, `height` array and `views` (cameras per
-/// composite point), checked against each other.
-fn open_recon(
-    recon_path: &Path,
-) -> Result<(Canvas, Value, Array<FilesystemStore>, Vec<u8>), ReconError> {
-    let root = std::fs::read_to_string(recon_path.join("zarr.json"))
-        .map_err(|e| file_err(recon_path, e))?;
-    let root: Value = serde_json::from_str(&root).map_err(|e| file_err(recon_path, e))?;
-    let attrs = root
-        .get("attributes")
-        .and_then(|a| a.get("recon"))
-        .cloned()
-        .ok_or_else(|| {
-            ReconError::Input(format!("{} is not a reconstruction", recon_path.display()))
-        })?;
-    let canvas: Canvas = attrs
-        .get("canvas")
-        .and_then(|c| serde_json::from_value(c.clone()).ok())
-        .ok_or_else(|| ReconError::Input(format!("{} has no canvas", recon_path.display())))?;
-    let store = Arc::new(FilesystemStore::new(recon_path).map_err(|e| file_err(recon_path, e))?);
-    let height = Array::open(store.clone(), "/height").map_err(|e| file_err(recon_path, e))?;
-    let views = Array::open(store, "/views").map_err(|e| file_err(recon_path, e))?;
-    let views: Vec<u8> = views
-        .retrieve_chunk(&[0, 0])
-        .map_err(|e| file_err(recon_path, e))?;
-    let shape = height.shape();
-    if views.len() != canvas.width * canvas.height
-        || shape.len() != 3
-        || shape[1..] != [canvas.height as u64, canvas.width as u64]
-    {
-        return Err(ReconError::Input(format!(
-            "{}: its height and views arrays do not match its canvas",
-            recon_path.display()
-        )));
-    }
-    Ok((canvas, attrs, height, views))
+    Ok(ReconStore::open(recon_path)?.views)
 }

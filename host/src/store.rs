@@ -34,6 +34,7 @@ use zarrs::filesystem::FilesystemStore;
 use zarrs::group::{Group, GroupBuilder, GroupMetadataOptions};
 
 use crate::acquire::{AcquireStats, FrameSettings, SinkError, Snapshot, SnapshotSink};
+use crate::output::{Overwrite, StoreClaim};
 
 /// Why the store could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -48,7 +49,7 @@ pub struct StoreError {
 /// What the store is for.
 #[derive(Debug, Clone)]
 pub struct StoreConfig {
-    /// Directory of the store (created; must not exist or be empty).
+    /// Directory of the store (claimed by [`StoreClaim`]: created, or found empty, and locked).
     pub path: PathBuf,
     /// Camera grid, rows x columns.
     pub grid: (usize, usize),
@@ -58,6 +59,8 @@ pub struct StoreConfig {
     pub height: u32,
     /// Attributes of the root group under `mcam` (plan, identity, geometry, truth).
     pub attributes: Map<String, Value>,
+    /// Whether an existing store at `path` is replaced (`--force`) or refused.
+    pub overwrite: Overwrite,
 }
 
 impl StoreConfig {
@@ -75,6 +78,7 @@ impl StoreConfig {
             width: plan.width,
             height: plan.height,
             attributes: acquisition_attributes(mcam, identity, plan),
+            overwrite: Overwrite::Refuse,
         }
     }
 }
@@ -103,6 +107,8 @@ pub struct ZarrSink {
     frame_id: Array<FilesystemStore>,
     written: u64,
     buf: Vec<u8>,
+    /// The store's claim: its writer's lock, held while the sink lives.
+    _claim: StoreClaim,
 }
 
 impl std::fmt::Debug for ZarrSink {
@@ -132,19 +138,11 @@ impl ZarrSink {
             path: path.clone(),
             message: m.to_string(),
         };
-        if path.exists()
-            && std::fs::read_dir(&path)
-                .map(|mut d| d.next().is_some())
-                .unwrap_or(true)
-        {
-            return Err(err(
-                &"already exists and is not empty (refusing to overwrite)",
-            ));
-        }
         if config.width == 0 || config.height == 0 || config.grid.0 == 0 || config.grid.1 == 0 {
             return Err(err(&"empty frame size or grid"));
         }
-        std::fs::create_dir_all(&path).map_err(|e| err(&e))?;
+        // Claimed exclusively (a second writer fails here, naming this one), before any write.
+        let claim = StoreClaim::new(&path, config.overwrite).map_err(|e| err(&e))?;
         let store = Arc::new(FilesystemStore::new(&path).map_err(|e| err(&e))?);
         let mut attrs = Map::new();
         let mut mcam = config.attributes.clone();
@@ -224,6 +222,7 @@ impl ZarrSink {
             frame_id,
             written: 0,
             buf: Vec::new(),
+            _claim: claim,
         })
     }
 

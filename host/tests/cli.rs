@@ -384,7 +384,94 @@ fn acquire_and_replay_refuse_bad_arguments_in_one_line() {
         s,
     ]);
     assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("refusing to overwrite"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("already exists (use --force to replace it)"),
+        "{err}"
+    );
+    assert!(store.join("raw").exists());
+    // Nor is a directory that is not a store, even with --force.
+    let mut forced = args_1x1(s);
+    forced.push("--force");
+    let out = mcam(&forced);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("not a Zarr store"), "{err}");
     assert!(store.join("raw").exists());
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `mcam acquire` of one 1x1 snapshot into `out`.
+fn args_1x1(out: &str) -> Vec<&str> {
+    vec![
+        "acquire",
+        "--connect",
+        "sim?pixels=pattern&cameras=1x1",
+        "--mode",
+        "230fps",
+        "--frames",
+        "1",
+        "--out",
+        out,
+    ]
+}
+
+#[test]
+fn two_acquisitions_into_one_store_one_wins_and_the_other_is_refused() {
+    // Issue 19, case 1: both used to pass the exists-check, and the loser's metadata over the
+    // winner's left a store neither mcam nor Python could open.
+    let dir = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_mcam");
+    for attempt in 0..6 {
+        let store = dir.path().join(format!("s{attempt}.zarr"));
+        let s = store.to_str().unwrap();
+        let run = |grid: &str| {
+            std::process::Command::new(bin)
+                .args([
+                    "acquire",
+                    "--connect",
+                    &format!("sim?pixels=pattern&cameras={grid}"),
+                    "--mode",
+                    "230fps",
+                    "--frames",
+                    "20",
+                    "--out",
+                    s,
+                    "--json",
+                ])
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        };
+        let (a, b) = (run("2x3"), run("2x2"));
+        let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+        let won: Vec<_> = [&a, &b]
+            .into_iter()
+            .filter(|o| o.status.success())
+            .collect();
+        assert_eq!(won.len(), 1, "attempt {attempt}: exactly one writer wins");
+        let lost = if a.status.success() { &b } else { &a };
+        assert_eq!(lost.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&lost.stderr);
+        assert!(
+            err.contains("is being written by pid") || err.contains("already exists"),
+            "{err}"
+        );
+        // The winner's store is whole: its grid throughout, every snapshot readable.
+        let v: serde_json::Value = serde_json::from_slice(&won[0].stdout).unwrap();
+        assert_eq!(v["snapshots_complete"], 20, "{v}");
+        let st = common::Store::open(&store);
+        let shape = st.shape();
+        assert_eq!(shape[0], 20);
+        for f in 0..20 {
+            let complete = st.complete(f);
+            assert_eq!(complete.len() as u64, shape[1] * shape[2]);
+            assert!(complete.iter().all(|c| *c));
+        }
+        assert!(
+            !store.join(host::output::LOCK_FILE).exists(),
+            "the lock is released"
+        );
+    }
 }

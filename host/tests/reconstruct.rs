@@ -87,6 +87,69 @@ fn calibrate_train_save_load_and_evaluate_on_the_simulator() {
     let gauge = &ea["frames"][0]["gauge"];
     assert!(gauge["mean_accuracy_um"].as_f64().is_some(), "{ea}");
     assert_eq!(ea["frames"], eb["frames"]);
+    assert_eq!(ea["frames_not_done"], serde_json::json!([]));
+    let a = common::recon_attrs(&dir.path().join("a.zarr"));
+    assert_eq!(
+        (&a["finished"], &a["frames_done"]),
+        (&serde_json::json!(true), &serde_json::json!(2))
+    );
+
+    // Issue 19, case 2: a reconstruction that fails part-way used to evaluate its unwritten
+    // frames as NaN (averaged into -0.0 um, exit 0). Frame 1 of the run made unreadable: the
+    // reconstruction fails after frame 0, which alone is marked done and evaluated.
+    let chunk = dir.path().join("run.zarr/raw/c/1/0/1/0/0");
+    assert!(chunk.exists(), "{}", chunk.display());
+    std::fs::write(&chunk, b"torn").unwrap();
+    let out = mcam(&[
+        "reconstruct",
+        &p("run.zarr"),
+        "--calibration",
+        &p("calib.json"),
+        "--out",
+        &p("torn.zarr"),
+        "--method",
+        "direct",
+    ]);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "the reconstruction fails at frame 1"
+    );
+    let torn = common::recon_attrs(&dir.path().join("torn.zarr"));
+    assert_eq!(torn["finished"], false, "{torn}");
+    let out = mcam(&[
+        "evaluate",
+        &p("torn.zarr"),
+        "--truth",
+        &p("run.zarr"),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(e["frames_not_done"], serde_json::json!([1]), "{e}");
+    assert_eq!(e["frames"].as_array().map(Vec::len), Some(1), "{e}");
+    assert_eq!(e["frames"][0]["frame"], 0);
+    let rmse = e["height_rmse_um"].as_f64().unwrap();
+    assert!(
+        rmse.is_finite() && rmse > 1.0,
+        "a real error, not -0.0: {rmse}"
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("1 of 2 frames"));
+    // A second writer into a store being written, or an existing one, is refused at once.
+    let out = mcam(&[
+        "reconstruct",
+        &p("run.zarr"),
+        "--calibration",
+        &p("calib.json"),
+        "--out",
+        &p("torn.zarr"),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("already exists"));
 }
 
 /// `args` exit 1 with one line of stderr containing `needle`.

@@ -33,6 +33,9 @@ pub struct AcquireArgs {
     /// Print the account as JSON.
     #[arg(long)]
     json: bool,
+    /// Replace the output if it exists (only a store or an empty directory is replaced).
+    #[arg(long)]
+    force: bool,
 }
 
 /// Run `mcam acquire`.
@@ -47,12 +50,10 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     let identity = mcam.identify().context("identify")?;
     let plan = mcam.plan_for(&args.mode.request()?)?;
     mcam.apply(&plan).context("apply the mode")?;
-    let sink = ZarrSink::create(StoreConfig::for_acquisition(
-        args.out.clone(),
-        &mcam,
-        &identity,
-        &plan,
-    ))?;
+    let sink = ZarrSink::create(StoreConfig {
+        overwrite: host::output::Overwrite::from_force(args.force),
+        ..StoreConfig::for_acquisition(args.out.clone(), &mcam, &identity, &plan)
+    })?;
     if let Some(raw) = &args.record_raw {
         super::replay::write_sidecar(raw, &mcam, &plan)?;
     }

@@ -40,11 +40,17 @@ pub struct CalibrateArgs {
     /// Print the result as JSON.
     #[arg(long)]
     json: bool,
+    /// Replace the output file if it exists.
+    #[arg(long)]
+    force: bool,
 }
 
 /// Run `mcam calibrate`.
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let t = std::time::Instant::now();
+    // The output's place is checked before any work (and the file written whole at the end).
+    let out =
+        host::output::FileClaim::new(&args.out, host::output::Overwrite::from_force(args.force))?;
     let cal = if args.photometric_only {
         let Some(path) = &args.calibration else {
             bail!("--photometric-only needs --calibration");
@@ -71,8 +77,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             .with_context(|| format!("calibration from {}", args.target.display()))?
     };
     let text = serde_json::to_string_pretty(&cal)?;
-    std::fs::write(&args.out, &text)
-        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    out.publish(text.as_bytes())?;
     if args.json {
         println!("{text}");
     } else if let Some(p) = &cal.photometric_pass {

@@ -71,12 +71,23 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     check_margin(args)?;
     let e = host::recon_run::evaluate(&args.recon, truth, args.margin_mm)
         .with_context(|| format!("evaluation of {}", args.recon.display()))?;
-    if e.frames.is_empty() {
-        bail!("{} holds no frames", args.recon.display());
-    }
+    warn_not_done(args, &e.frames_not_done, e.frames.len())?;
     let gauges: Vec<&GaugeReport> = e.frames.iter().filter_map(|f| f.gauge.as_ref()).collect();
     let (mean_accuracy, mean_precision) = means(&gauges);
-    let rmse = e.frames.iter().map(|f| f.height_rmse_um).sum::<f64>() / e.frames.len() as f64;
+    // Over the frames where any point was compared (a frame without one has no figure).
+    let measured: Vec<f64> = e
+        .frames
+        .iter()
+        .filter(|f| f.points > 0)
+        .map(|f| f.height_rmse_um)
+        .collect();
+    if measured.is_empty() {
+        bail!(
+            "no point of {} is seen by two cameras: nothing to evaluate",
+            args.recon.display()
+        );
+    }
+    let rmse = measured.iter().sum::<f64>() / measured.len() as f64;
     let organisms: Vec<f64> = e.frames.iter().filter_map(|f| f.organism_rmse_um).collect();
     let organism_rmse =
         (!organisms.is_empty()).then(|| organisms.iter().sum::<f64>() / organisms.len() as f64);
@@ -91,6 +102,7 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
                 "height_rmse_um": rmse,
                 "organism_rmse_um": organism_rmse,
                 "frames": e.frames,
+                "frames_not_done": e.frames_not_done,
             }))?
         );
         return Ok(());
@@ -112,6 +124,35 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The frames of the reconstruction not marked done, said on stderr; an error if no frame is.
+fn frames_not_done(args: &EvaluateArgs) -> anyhow::Result<Vec<u64>> {
+    let store = host::recon_store::ReconStore::open(&args.recon)?;
+    let not_done = store.not_done();
+    warn_not_done(args, &not_done, store.done.len())?;
+    Ok(not_done)
+}
+
+/// Say which frames were not evaluated for not being marked done; fail if `done` is 0.
+fn warn_not_done(args: &EvaluateArgs, not_done: &[u64], done: usize) -> anyhow::Result<()> {
+    if done == 0 {
+        bail!(
+            "no frame of {} is marked done (the reconstruction finished none of its {} frames)",
+            args.recon.display(),
+            not_done.len()
+        );
+    }
+    if !not_done.is_empty() {
+        eprintln!(
+            "warning: {} of {} frames of {} are not marked done (the reconstruction did not \
+             finish them) and are not evaluated: {not_done:?}",
+            not_done.len(),
+            not_done.len() + done,
+            args.recon.display()
+        );
+    }
+    Ok(())
+}
+
 fn check_margin(args: &EvaluateArgs) -> anyhow::Result<()> {
     if !(args.margin_mm.is_finite() && (0.0..=100.0).contains(&args.margin_mm)) {
         bail!(
@@ -127,13 +168,12 @@ fn with_layout(args: &EvaluateArgs, layout: &std::path::Path) -> anyhow::Result<
     let blocks = host::gauge_layout::load(layout)?;
     let gauges = host::recon_run::evaluate_layout(&args.recon, &blocks, args.margin_mm)
         .with_context(|| format!("gauge evaluation of {}", args.recon.display()))?;
-    if gauges.is_empty() {
-        bail!("{} holds no frames", args.recon.display());
-    }
+    let not_done = frames_not_done(args)?;
+    let (_, gauges): (Vec<u64>, Vec<GaugeReport>) = gauges.into_iter().unzip();
     let refs: Vec<&GaugeReport> = gauges.iter().collect();
     let (mean_accuracy, mean_precision) = means(&refs);
     if args.json {
-        return print_json(&refs, "position", serde_json::to_value(&gauges)?);
+        return print_json(&refs, "position", serde_json::to_value(&gauges)?, &not_done);
     }
     print_table(&gauges[0], gauges.len(), mean_accuracy, mean_precision);
     Ok(())
@@ -151,9 +191,7 @@ fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
         },
     )
     .with_context(|| format!("gauge evaluation of {}", args.recon.display()))?;
-    if frames.is_empty() {
-        bail!("{} holds no frames", args.recon.display());
-    }
+    let not_done = frames_not_done(args)?;
     eprintln!(
         "warning: --gauge-heights matches blocks by rank, which can swap blocks the height map \
          does not separate; --gauge-layout matches them by position"
@@ -161,7 +199,7 @@ fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
     let gauges: Vec<&GaugeReport> = frames.iter().map(|f| &f.gauge).collect();
     let (mean_accuracy, mean_precision) = means(&gauges);
     if args.json {
-        return print_json(&gauges, "rank", serde_json::to_value(&frames)?);
+        return print_json(&gauges, "rank", serde_json::to_value(&frames)?, &not_done);
     }
     print_table(gauges[0], gauges.len(), mean_accuracy, mean_precision);
     let f = &frames[0];
@@ -182,6 +220,7 @@ fn print_json(
     gauges: &[&GaugeReport],
     matched_by: &str,
     frames: serde_json::Value,
+    not_done: &[u64],
 ) -> anyhow::Result<()> {
     let (mean_accuracy, mean_precision) = means(gauges);
     println!(
@@ -193,6 +232,7 @@ fn print_json(
             "ground_truth": false,
             "matched_by": matched_by,
             "frames": frames,
+            "frames_not_done": not_done,
         }))?
     );
     Ok(())

@@ -28,6 +28,9 @@ pub struct ImportArgs {
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
+    /// Replace the output if it exists (only a store or an empty directory is replaced).
+    #[arg(long)]
+    force: bool,
 }
 
 /// `A..B`, half open and not empty.
@@ -57,6 +60,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<()> {
         frames,
         instrument,
         out: args.out.clone(),
+        overwrite: host::output::Overwrite::from_force(args.force),
     })
     .with_context(|| format!("import of {}", args.source.display()))?;
     if args.json {

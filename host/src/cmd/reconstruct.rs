@@ -113,6 +113,9 @@ pub struct ReconstructArgs {
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
+    /// Replace the output if it exists (only a store or an empty directory is replaced).
+    #[arg(long)]
+    force: bool,
 }
 
 /// Run `mcam reconstruct`.
@@ -247,8 +250,15 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
         cfg.window = args.window.unwrap_or(d.window);
         cfg.high_pass = args.high_pass.unwrap_or(d.high_pass);
     }
-    let r = host::recon_run::reconstruct(&args.run, &cal, &args.out, &method, args.png.as_deref())
-        .with_context(|| format!("reconstruction of {}", args.run.display()))?;
+    let r = host::recon_run::reconstruct_into(
+        &args.run,
+        &cal,
+        &args.out,
+        host::output::Overwrite::from_force(args.force),
+        &method,
+        args.png.as_deref(),
+    )
+    .with_context(|| format!("reconstruction of {}", args.run.display()))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {

@@ -40,6 +40,9 @@ pub struct ReplayArgs {
     /// Print the account as JSON.
     #[arg(long)]
     json: bool,
+    /// Replace the output if it exists (only a store or an empty directory is replaced).
+    #[arg(long)]
+    force: bool,
 }
 
 /// What `acquire --record-raw` writes beside the recording.
@@ -130,6 +133,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         width,
         height,
         attributes,
+        overwrite: host::output::Overwrite::from_force(args.force),
     })?;
     let stats = acquire::replay(
         &args.recording,

@@ -121,3 +121,10 @@ pub fn python_check(store: &Path, expect: &serde_json::Value) {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// The `recon` attributes of the reconstruction at `path`.
+pub fn recon_attrs(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path.join("zarr.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["attributes"]["recon"].clone()
+}

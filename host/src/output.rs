@@ -1,0 +1,335 @@
+//! The one write protocol for everything `mcam` writes (acquisition, import and replay stores,
+//! RECON.zarr, calibration files, PNG previews, recordings):
+//!
+//! - **Claimed before any work.** A store (a directory) is claimed by creating it atomically
+//!   (`mkdir`, which exactly one of two racing writers wins) and then a writer's lock file
+//!   inside it ([`LOCK_FILE`], created exclusively, naming the process and its command),
+//!   held for the writer's life. A second writer fails at once, naming the first; a directory
+//!   left by a killed writer names its last writer and needs `--force`. A file is claimed by
+//!   checking its place (missing parent directories are created) and that nothing is there.
+//! - **Published whole.** A file is written beside its name and then renamed over it (or, where
+//!   overwriting was not asked for, hard-linked to it, which fails if the name appeared since),
+//!   so a reader sees the old file, the new one or none, never a torn one. Store metadata goes
+//!   the same way (`store.rs`).
+//! - **Never overwritten unasked.** Without [`Overwrite::Replace`] (`--force`) an existing
+//!   output is refused; with it, only an empty directory or a Zarr store (a directory with a
+//!   `zarr.json`) is replaced, never any other directory.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// The writer's lock file in a store being written.
+pub const LOCK_FILE: &str = ".mcam-writer.json";
+
+/// What to do where an output exists already.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Overwrite {
+    /// Refuse (the default).
+    #[default]
+    Refuse,
+    /// Replace it (`--force`).
+    Replace,
+}
+
+impl Overwrite {
+    /// [`Overwrite::Replace`] where `force` is set.
+    pub fn from_force(force: bool) -> Self {
+        if force { Self::Replace } else { Self::Refuse }
+    }
+}
+
+/// Why an output could not be claimed or written.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// Something is there already and overwriting was not asked for.
+    #[error("{path} already exists{holder} (use --force to replace it)")]
+    Exists {
+        /// The output.
+        path: PathBuf,
+        /// Who wrote or writes it, where known (", written by ...").
+        holder: String,
+    },
+    /// Another writer holds the store now.
+    #[error("{path} is being written by {holder}")]
+    Busy {
+        /// The store.
+        path: PathBuf,
+        /// The other writer.
+        holder: String,
+    },
+    /// `--force` was given for something that is not a store.
+    #[error("{path} is a directory but not a Zarr store (no zarr.json); not replacing it")]
+    NotAStore {
+        /// The directory.
+        path: PathBuf,
+    },
+    /// The filesystem refused.
+    #[error("{path}: {source}")]
+    Io {
+        /// The path involved.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
+    move |source| OutputError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Who holds a lock file, in words ("pid 123 (mcam acquire ...)").
+fn holder(lock: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(lock).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let pid = v.get("pid")?.as_u64()?;
+    let command = v.get("command").and_then(|c| c.as_str()).unwrap_or("?");
+    let alive = Path::new("/proc")
+        .exists()
+        .then(|| Path::new(&format!("/proc/{pid}")).exists());
+    let state = match alive {
+        Some(false) => ", no longer running",
+        _ => "",
+    };
+    Some(format!("pid {pid} ({command}){state}"))
+}
+
+/// A store directory claimed for writing: created (or found empty) and locked. Dropping it
+/// removes the lock (the store's own attributes say whether the writer finished), and the
+/// directory too if the claim created it and nothing was written into it.
+#[derive(Debug)]
+pub struct StoreClaim {
+    path: PathBuf,
+    lock: PathBuf,
+    created: bool,
+}
+
+impl StoreClaim {
+    /// Claim the store directory `path` (missing parents are created); the lock names this
+    /// process and its command line.
+    pub fn new(path: &Path, overwrite: Overwrite) -> Result<Self, OutputError> {
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(io(parent))?;
+        }
+        let lock = path.join(LOCK_FILE);
+        let mut created = true;
+        match std::fs::create_dir(path) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                if !path.is_dir() {
+                    return Err(OutputError::Exists {
+                        path: path.to_path_buf(),
+                        holder: " (a file)".into(),
+                    });
+                }
+                let empty = std::fs::read_dir(path).map_err(io(path))?.next().is_none();
+                // An empty directory the user made stays theirs; a replaced store is remade.
+                created = !empty;
+                if !empty {
+                    if let Some(h) = holder(&lock).filter(|h| !h.ends_with("no longer running")) {
+                        return Err(OutputError::Busy {
+                            path: path.to_path_buf(),
+                            holder: h,
+                        });
+                    }
+                    if overwrite == Overwrite::Refuse {
+                        return Err(OutputError::Exists {
+                            path: path.to_path_buf(),
+                            holder: holder(&lock)
+                                .map(|h| format!(", left by {h}"))
+                                .unwrap_or_default(),
+                        });
+                    }
+                    if !path.join("zarr.json").is_file() {
+                        return Err(OutputError::NotAStore {
+                            path: path.to_path_buf(),
+                        });
+                    }
+                    // Moved aside first, so that the name is free in one step, then removed.
+                    let aside =
+                        path.with_extension(format!("mcam-replaced-{}", std::process::id()));
+                    std::fs::rename(path, &aside).map_err(io(path))?;
+                    std::fs::remove_dir_all(&aside).map_err(io(&aside))?;
+                    std::fs::create_dir(path).map_err(io(path))?;
+                }
+            }
+            Err(e) => return Err(io(path)(e)),
+        }
+        let mut file = match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&lock)
+        {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                return Err(OutputError::Busy {
+                    path: path.to_path_buf(),
+                    holder: holder(&lock).unwrap_or_else(|| "another writer".into()),
+                });
+            }
+            Err(e) => return Err(io(&lock)(e)),
+        };
+        let command: Vec<String> = std::env::args().collect();
+        let record = serde_json::json!({
+            "pid": std::process::id(),
+            "command": command.join(" "),
+        });
+        file.write_all(record.to_string().as_bytes())
+            .map_err(io(&lock))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            lock,
+            created,
+        })
+    }
+
+    /// The store's directory.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for StoreClaim {
+    fn drop(&mut self) {
+        // Nothing to report it to: a lock left behind names its writer, which is not running.
+        let _ = std::fs::remove_file(&self.lock);
+        if self.created {
+            // Removes only an empty directory: a claim whose writer failed before writing.
+            let _ = std::fs::remove_dir(&self.path);
+        }
+    }
+}
+
+/// A file output checked before any work, written by [`FileClaim::publish`].
+#[derive(Debug, Clone)]
+pub struct FileClaim {
+    path: PathBuf,
+    overwrite: Overwrite,
+}
+
+impl FileClaim {
+    /// Claim `path` (missing parent directories are created): it must not exist unless
+    /// `overwrite` replaces it, and must not be a directory.
+    pub fn new(path: &Path, overwrite: Overwrite) -> Result<Self, OutputError> {
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(io(parent))?;
+        }
+        if path.is_dir() {
+            return Err(OutputError::Exists {
+                path: path.to_path_buf(),
+                holder: " (a directory)".into(),
+            });
+        }
+        if path.exists() && overwrite == Overwrite::Refuse {
+            return Err(OutputError::Exists {
+                path: path.to_path_buf(),
+                holder: String::new(),
+            });
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            overwrite,
+        })
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Write `bytes` whole under the claimed name.
+    pub fn publish(&self, bytes: &[u8]) -> Result<(), OutputError> {
+        publish(&self.path, bytes, self.overwrite)
+    }
+}
+
+/// Write `bytes` to `path` whole: into a temporary file beside it, then renamed over it
+/// ([`Overwrite::Replace`]) or hard-linked to it, which fails if `path` exists
+/// ([`Overwrite::Refuse`]).
+pub fn publish(path: &Path, bytes: &[u8], overwrite: Overwrite) -> Result<(), OutputError> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
+    let done = match overwrite {
+        Overwrite::Replace => std::fs::rename(&tmp, path),
+        Overwrite::Refuse => std::fs::hard_link(&tmp, path),
+    };
+    let _ = std::fs::remove_file(&tmp);
+    match done {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(OutputError::Exists {
+            path: path.to_path_buf(),
+            holder: String::new(),
+        }),
+        Err(e) => Err(io(path)(e)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_second_writer_is_refused_at_once_naming_the_first() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = dir.path().join("a/b/s.zarr");
+        let first = StoreClaim::new(&store, Overwrite::Refuse).unwrap();
+        for overwrite in [Overwrite::Refuse, Overwrite::Replace] {
+            let e = StoreClaim::new(&store, overwrite).unwrap_err().to_string();
+            let me = format!("is being written by pid {}", std::process::id());
+            assert!(e.contains(&me), "{e}");
+        }
+        std::fs::write(store.join("zarr.json"), "{}").unwrap();
+        drop(first);
+        // Released, the store is an ordinary existing output.
+        let e = StoreClaim::new(&store, Overwrite::Refuse).unwrap_err();
+        assert!(matches!(e, OutputError::Exists { .. }), "{e}");
+        let again = StoreClaim::new(&store, Overwrite::Replace).unwrap();
+        assert!(!again.path().join("zarr.json").exists());
+    }
+
+    #[test]
+    fn force_replaces_only_stores_and_empty_directories() {
+        let dir = tempfile::tempdir().unwrap();
+        let home = dir.path().join("home");
+        std::fs::create_dir(&home).unwrap();
+        std::fs::write(home.join("thesis.tex"), "precious").unwrap();
+        let e = StoreClaim::new(&home, Overwrite::Replace).unwrap_err();
+        assert!(matches!(e, OutputError::NotAStore { .. }), "{e}");
+        assert!(home.join("thesis.tex").exists());
+        let empty = dir.path().join("empty");
+        std::fs::create_dir(&empty).unwrap();
+        drop(StoreClaim::new(&empty, Overwrite::Refuse).unwrap());
+        assert!(empty.is_dir(), "a directory the user made stays");
+        // One the claim made and nothing was written into goes with the claim.
+        let unused = dir.path().join("unused.zarr");
+        drop(StoreClaim::new(&unused, Overwrite::Refuse).unwrap());
+        assert!(!unused.exists());
+    }
+
+    #[test]
+    fn files_are_published_whole_and_not_over_what_exists() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("new/dir/cal.json");
+        let claim = FileClaim::new(&f, Overwrite::Refuse).unwrap();
+        claim.publish(b"one").unwrap();
+        assert_eq!(std::fs::read(&f).unwrap(), b"one");
+        // Appeared after the claim: still not overwritten.
+        let e = claim.publish(b"two").unwrap_err();
+        assert!(matches!(e, OutputError::Exists { .. }), "{e}");
+        assert!(FileClaim::new(&f, Overwrite::Refuse).is_err());
+        FileClaim::new(&f, Overwrite::Replace)
+            .unwrap()
+            .publish(b"three")
+            .unwrap();
+        assert_eq!(std::fs::read(&f).unwrap(), b"three");
+        // No temporary file is left beside it.
+        assert_eq!(std::fs::read_dir(f.parent().unwrap()).unwrap().count(), 1);
+        assert!(FileClaim::new(dir.path(), Overwrite::Replace).is_err());
+    }
+}

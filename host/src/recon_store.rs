@@ -1,0 +1,300 @@
+//! `RECON.zarr`, written and read under the project's write protocol ([`crate::output`]).
+//!
+//! It holds `height` (frame, y, x; float32 mm, NaN where no height was found: fewer than two
+//! cameras see the point, or, with `direct`, no height was distinct enough), `confidence`
+//! (frame, y, x; float32 0..1: how distinct the chosen height was for `direct`, how well the
+//! cameras' own heights agree for `cnn`), `composite` (frame, y, x, channel; float32 RGB, 0..1,
+//! backprojected with 0 where the height is NaN), `views` (y, x; uint8: cameras seeing each
+//! point), all in composite coordinates, and `done` (frame; bool): set for a frame only after
+//! all its chunks are written, so a reader counts a frame only where it is set (the arrays have
+//! every frame from the start; the others read as NaN and zeros). Attributes under `recon`: the
+//! canvas (origin and pixel size in mm), the calibration, the method and its settings, the
+//! source run, and `finished` with `frames_done` when the writer ended.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use recon::canvas::Canvas;
+use recon::image::Gray;
+use serde_json::{Map, Value, json};
+use zarrs::array::{Array, ArrayBuilder, data_type};
+use zarrs::filesystem::FilesystemStore;
+use zarrs::group::GroupBuilder;
+
+use crate::output::{Overwrite, StoreClaim};
+use crate::recon_run::ReconError;
+use crate::store::StoreError;
+
+fn file_err(path: &Path, e: impl std::fmt::Display) -> ReconError {
+    ReconError::File {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// A `RECON.zarr` being written.
+pub struct ReconWriter {
+    claim: StoreClaim,
+    root: Map<String, Value>,
+    height: Array<FilesystemStore>,
+    confidence: Array<FilesystemStore>,
+    composite: Array<FilesystemStore>,
+    views: Array<FilesystemStore>,
+    done: Array<FilesystemStore>,
+    frames_done: u64,
+}
+
+impl std::fmt::Debug for ReconWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReconWriter")
+            .field("path", &self.claim.path())
+            .field("frames_done", &self.frames_done)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Claim `path` for a reconstruction, before any work ([`StoreClaim`]).
+pub fn claim(path: &Path, overwrite: Overwrite) -> Result<StoreClaim, ReconError> {
+    StoreClaim::new(path, overwrite).map_err(|e| {
+        ReconError::Store(StoreError {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+    })
+}
+
+impl ReconWriter {
+    /// Write the metadata of a reconstruction of `frames` frames on `canvas` into the claimed
+    /// store, its `recon` attributes filled by `attrs`.
+    pub fn create(
+        claim: StoreClaim,
+        canvas: &Canvas,
+        frames: u64,
+        attrs: impl FnOnce(&mut Map<String, Value>),
+    ) -> Result<Self, ReconError> {
+        let path = claim.path().to_path_buf();
+        let err = |e: &dyn std::fmt::Display| {
+            ReconError::Store(StoreError {
+                path: path.clone(),
+                message: e.to_string(),
+            })
+        };
+        let store = Arc::new(FilesystemStore::new(&path).map_err(|e| err(&e))?);
+        let mut recon = Map::new();
+        attrs(&mut recon);
+        recon.insert("finished".into(), json!(false));
+        recon.insert("frames_done".into(), json!(0));
+        let mut root = Map::new();
+        root.insert("recon".into(), Value::Object(recon));
+        GroupBuilder::new()
+            .attributes(root.clone())
+            .build(store.clone(), "/")
+            .and_then(|g| g.store_metadata().map_err(Into::into))
+            .map_err(|e| err(&e))?;
+        let (w, h) = (canvas.width as u64, canvas.height as u64);
+        let plane = |name: &str, fill: f32| {
+            ArrayBuilder::new(
+                vec![frames, h, w],
+                vec![1, h, w],
+                data_type::float32(),
+                fill,
+            )
+            .dimension_names(Some(["frame", "y", "x"]))
+            .build(store.clone(), name)
+        };
+        let height = plane("/height", f32::NAN).map_err(|e| err(&e))?;
+        let confidence = plane("/confidence", 0.0).map_err(|e| err(&e))?;
+        let composite = ArrayBuilder::new(
+            vec![frames, h, w, 3],
+            vec![1, h, w, 3],
+            data_type::float32(),
+            0f32,
+        )
+        .dimension_names(Some(["frame", "y", "x", "channel"]))
+        .build(store.clone(), "/composite")
+        .map_err(|e| err(&e))?;
+        let views = ArrayBuilder::new(vec![h, w], vec![h, w], data_type::uint8(), 0u8)
+            .dimension_names(Some(["y", "x"]))
+            .build(store.clone(), "/views")
+            .map_err(|e| err(&e))?;
+        let done = ArrayBuilder::new(
+            vec![frames],
+            vec![1],
+            data_type::bool(),
+            zarrs::array::FillValueMetadata::Bool(false),
+        )
+        .dimension_names(Some(["frame"]))
+        .build(store, "/done")
+        .map_err(|e| err(&e))?;
+        for a in [&height, &confidence, &composite, &views, &done] {
+            a.store_metadata().map_err(|e| err(&e))?;
+        }
+        Ok(Self {
+            claim,
+            root,
+            height,
+            confidence,
+            composite,
+            views,
+            done,
+            frames_done: 0,
+        })
+    }
+
+    /// Write frame `f`'s height, confidence and RGB composite planes, then mark it done.
+    pub fn frame(
+        &mut self,
+        f: u64,
+        height: &Gray,
+        confidence: &Gray,
+        rgb: &[Gray],
+    ) -> Result<(), ReconError> {
+        let e = |e: zarrs::array::ArrayError| ReconError::Input(format!("writing frame {f}: {e}"));
+        self.height
+            .store_chunk(&[f, 0, 0], &height.data)
+            .map_err(e)?;
+        self.confidence
+            .store_chunk(&[f, 0, 0], &confidence.data)
+            .map_err(e)?;
+        let n = height.data.len();
+        let mut interleaved = vec![0f32; n * 3];
+        for (c, plane) in rgb.iter().enumerate().take(3) {
+            for (k, v) in plane.data.iter().enumerate().take(n) {
+                interleaved[k * 3 + c] = *v;
+            }
+        }
+        self.composite
+            .store_chunk(&[f, 0, 0, 0], &interleaved)
+            .map_err(e)?;
+        // Last: the frame counts only from here on.
+        self.done.store_chunk(&[f], &[true]).map_err(e)?;
+        self.frames_done += 1;
+        Ok(())
+    }
+
+    /// Write the cameras seeing each point.
+    pub fn views(&self, views: &[u8]) -> Result<(), ReconError> {
+        self.views
+            .store_chunk(&[0, 0], views)
+            .map_err(|e| ReconError::Input(format!("writing views: {e}")))
+    }
+
+    /// Mark the reconstruction finished with its account (the root metadata replaced whole)
+    /// and release the store.
+    pub fn finish(mut self) -> Result<u64, ReconError> {
+        let path = self.claim.path().to_path_buf();
+        if let Some(Value::Object(m)) = self.root.get_mut("recon") {
+            m.insert("finished".into(), json!(true));
+            m.insert("frames_done".into(), json!(self.frames_done));
+        }
+        let md = json!({"zarr_format": 3, "node_type": "group", "attributes": self.root});
+        let bytes = serde_json::to_vec_pretty(&md).map_err(|e| file_err(&path, e))?;
+        crate::output::publish(&path.join("zarr.json"), &bytes, Overwrite::Replace)
+            .map_err(|e| file_err(&path, e))?;
+        Ok(self.frames_done)
+    }
+}
+
+/// A `RECON.zarr` opened for reading: its canvas, `recon` attributes, `height` array, `views`
+/// (cameras per composite point), checked against each other, and the frames marked done.
+pub struct ReconStore {
+    /// The composite's canvas.
+    pub canvas: Canvas,
+    /// The `recon` attributes.
+    pub attrs: Value,
+    height: Array<FilesystemStore>,
+    /// Cameras seeing each point.
+    pub views: Vec<u8>,
+    /// The frames marked done, ascending.
+    pub done: Vec<u64>,
+    /// The frames the arrays have room for.
+    pub frames: u64,
+}
+
+impl std::fmt::Debug for ReconStore {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReconStore")
+            .field("frames", &self.frames)
+            .field("done", &self.done.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl ReconStore {
+    /// Open the reconstruction at `path`.
+    pub fn open(path: &Path) -> Result<Self, ReconError> {
+        let root =
+            std::fs::read_to_string(path.join("zarr.json")).map_err(|e| file_err(path, e))?;
+        let root: Value = serde_json::from_str(&root).map_err(|e| file_err(path, e))?;
+        let attrs = root
+            .get("attributes")
+            .and_then(|a| a.get("recon"))
+            .cloned()
+            .ok_or_else(|| {
+                ReconError::Input(format!("{} is not a reconstruction", path.display()))
+            })?;
+        let canvas: Canvas = attrs
+            .get("canvas")
+            .and_then(|c| serde_json::from_value(c.clone()).ok())
+            .ok_or_else(|| ReconError::Input(format!("{} has no canvas", path.display())))?;
+        let store = Arc::new(FilesystemStore::new(path).map_err(|e| file_err(path, e))?);
+        let height = Array::open(store.clone(), "/height").map_err(|e| file_err(path, e))?;
+        let views = Array::open(store.clone(), "/views").map_err(|e| file_err(path, e))?;
+        let views: Vec<u8> = views
+            .retrieve_chunk(&[0, 0])
+            .map_err(|e| file_err(path, e))?;
+        let done = Array::open(store, "/done").map_err(|_| {
+            ReconError::Input(format!(
+                "{} has no per-frame done marker (written by an older mcam, or interrupted \
+                 while being created): reconstruct it again",
+                path.display()
+            ))
+        })?;
+        let shape = height.shape().to_vec();
+        if views.len() != canvas.width * canvas.height
+            || shape.len() != 3
+            || shape[1..] != [canvas.height as u64, canvas.width as u64]
+            || done.shape() != [shape[0]]
+        {
+            return Err(ReconError::Input(format!(
+                "{}: its height, views and done arrays do not match its canvas",
+                path.display()
+            )));
+        }
+        let mut marked = Vec::new();
+        for f in 0..shape[0] {
+            let mark: Vec<bool> = done.retrieve_chunk(&[f]).map_err(|e| file_err(path, e))?;
+            if mark.first() == Some(&true) {
+                marked.push(f);
+            }
+        }
+        Ok(Self {
+            canvas,
+            attrs,
+            height,
+            views,
+            done: marked,
+            frames: shape[0],
+        })
+    }
+
+    /// The frames not marked done.
+    pub fn not_done(&self) -> Vec<u64> {
+        (0..self.frames)
+            .filter(|f| self.done.binary_search(f).is_err())
+            .collect()
+    }
+
+    /// Frame `f`'s height map, on the canvas.
+    pub fn height(&self, f: u64) -> Result<Gray, ReconError> {
+        let data: Vec<f32> = self
+            .height
+            .retrieve_chunk(&[f, 0, 0])
+            .map_err(|e| ReconError::Input(format!("height of frame {f}: {e}")))?;
+        Ok(Gray {
+            width: self.canvas.width,
+            height: self.canvas.height,
+            data,
+        })
+    }
+}
