@@ -69,6 +69,8 @@ pub struct ScriptReport {
     pub log: Vec<String>,
     /// Stores it wrote.
     pub stores: Vec<PathBuf>,
+    /// Its acquisitions that did not get every snapshot whole, one line each.
+    pub incomplete: Vec<String>,
 }
 
 #[derive(Clone)]
@@ -167,7 +169,9 @@ fn plan_map(p: &Plan) -> Res<Dynamic> {
     to_dyn(p)
 }
 
-fn acquire_into(cam: &Cam, frames: i64, path: PathBuf) -> Res<Dynamic> {
+/// Acquire into `path`: the account, and a line saying what was missing unless every
+/// snapshot arrived whole.
+fn acquire_into(cam: &Cam, frames: i64, path: PathBuf) -> Res<(Dynamic, Option<String>)> {
     let Ok(frames) = u64::try_from(frames) else {
         return fail(format!("frames must be positive, got {frames}"));
     };
@@ -198,7 +202,16 @@ fn acquire_into(cam: &Cam, frames: i64, path: PathBuf) -> Res<Dynamic> {
     if let Some(map) = out.write_lock::<Map>().as_deref_mut() {
         map.insert("store".into(), path.display().to_string().into());
     }
-    Ok(out)
+    let missing = (stats.snapshots_complete < frames).then(|| {
+        format!(
+            "{}: {} of {frames} snapshots whole ({} camera frames incomplete, {} dropped)",
+            path.display(),
+            stats.snapshots_complete,
+            stats.frames_incomplete,
+            stats.frames_dropped
+        )
+    });
+    Ok((out, missing))
 }
 
 /// Run the script at `path`.
@@ -332,11 +345,11 @@ pub fn run_text(
             } else {
                 out_dir.join(p)
             };
-            let r = acquire_into(cam, frames, path.clone());
-            if r.is_ok() {
-                stores.borrow_mut().stores.push(path);
-            }
-            r
+            let (account, missing) = acquire_into(cam, frames, path.clone())?;
+            let mut report = stores.borrow_mut();
+            report.stores.push(path);
+            report.incomplete.extend(missing);
+            Ok(account)
         },
     );
     let args = config.args.clone();

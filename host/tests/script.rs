@@ -133,3 +133,77 @@ fn a_script_error_names_file_and_line_and_keeps_stores_whole() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains(":2:") && err.contains("pixel array"), "{err}");
 }
+
+/// Run the script `text` (written to `dir`), with `extra` arguments.
+fn script_text(dir: &Path, text: &str, extra: &[&str]) -> std::process::Output {
+    let file = dir.join("s.rhai");
+    std::fs::write(&file, text).unwrap();
+    Command::new(env!("CARGO_BIN_EXE_mcam"))
+        .arg("script")
+        .arg(&file)
+        .arg("--out-dir")
+        .arg(dir)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn consecutive_acquisitions_on_one_connection_each_start_whole() {
+    // Issue 19, case 3: the second acquisition's first snapshot was the tail of a frame the
+    // first one's stop left in flight (6 of 12 camera frames incomplete). Scene pixels, so
+    // that the renderer is slow enough to leave one.
+    let dir = tempfile::tempdir().unwrap();
+    let out = script_text(
+        dir.path(),
+        r#"
+        let cam = connect("sim");
+        cam.apply("230fps");
+        for name in ["a.zarr", "b.zarr", "c.zarr"] {
+            let s = cam.acquire(2, name);
+            log(`${name} ${s.snapshots_complete} ${s.assembly.stale_packets}`);
+        }
+        "#,
+        &["--json"],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for name in ["a.zarr", "b.zarr", "c.zarr"] {
+        let s = Store::open(&dir.path().join(name));
+        for f in 0..2 {
+            assert_eq!(s.complete(f), vec![true; 6], "{name} snapshot {f}");
+        }
+    }
+}
+
+#[test]
+fn a_script_whose_acquisition_was_incomplete_does_not_exit_0_unless_allowed() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = r#"
+        let cam = connect("sim?cameras=1x2&pixels=pattern&link_ber=1e-5");
+        cam.apply("230fps");
+        cam.acquire(2, "bad.zarr");
+    "#;
+    let out = script_text(dir.path(), text, &[]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("1 acquisition(s) incomplete")
+            && err.contains("bad.zarr: 0 of 2 snapshots whole"),
+        "{err}"
+    );
+    // Asked to tolerate it, the script succeeds; the store holds what arrived either way.
+    let _ = std::fs::remove_dir_all(dir.path().join("bad.zarr"));
+    let out = script_text(dir.path(), text, &["--allow-incomplete", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["incomplete"].as_array().map(Vec::len), Some(1), "{v}");
+    assert_eq!(Store::open(&dir.path().join("bad.zarr")).shape()[0], 2);
+}

@@ -224,6 +224,10 @@ pub struct AssemblyStats {
     pub unexpected_packets: u64,
     /// Snapshots released because too many were pending.
     pub forced_releases: u64,
+    /// Packets of frames that began before this acquisition did (a camera's packets before
+    /// its first frame-start record, or of earlier frames): what the previous run left on the
+    /// link, discarded so that the first snapshot starts whole.
+    pub stale_packets: u64,
 }
 
 /// Builds camera frames and snapshots from verified packets.
@@ -234,6 +238,8 @@ pub struct Assembler {
     size: Option<(u16, u16)>,
     open: BTreeMap<u32, BTreeMap<u8, CameraFrame>>,
     latest: Vec<Option<u32>>,
+    /// Each camera's first frame in this acquisition (its first frame-start record).
+    first: Vec<Option<u32>>,
     released_up_to: Option<u32>,
     ready: VecDeque<Snapshot>,
     stats: AssemblyStats,
@@ -249,6 +255,7 @@ impl Assembler {
             size,
             open: BTreeMap::new(),
             latest: vec![None; cameras],
+            first: vec![None; cameras],
             released_up_to: None,
             ready: VecDeque::new(),
             stats: AssemblyStats::default(),
@@ -267,6 +274,20 @@ impl Assembler {
         if c >= self.cameras || self.expected & (1 << c) == 0 {
             self.stats.unexpected_packets += 1;
             return;
+        }
+        // Resynchronization: a camera's stream begins at its first frame-start record; what
+        // comes before it (the tail of a frame begun before the acquisition) is not a frame.
+        match (h.packet_type, self.first[c]) {
+            (PacketType::FrameStart, None) => self.first[c] = Some(h.frame_id),
+            (_, Some(first)) if h.frame_id < first => {
+                self.stats.stale_packets += 1;
+                return;
+            }
+            (PacketType::Rows | PacketType::FrameEnd, None) => {
+                self.stats.stale_packets += 1;
+                return;
+            }
+            _ => {}
         }
         if self.released_up_to.is_some_and(|r| h.frame_id <= r) {
             self.stats.late_packets += 1;
@@ -364,5 +385,68 @@ impl Assembler {
     /// The stream ended: release everything still open (marked as it is).
     pub fn finish(&mut self) {
         self.release(true);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use fpga_proto::decoder::Decoder;
+    use fpga_proto::synth::{self, SynthConfig};
+
+    use super::*;
+
+    /// Snapshots assembled from a synthetic stream of 3 snapshots of 2 cameras, starting at
+    /// byte `skip` (a packet boundary).
+    fn assemble(skip: usize) -> (Vec<Snapshot>, AssemblyStats) {
+        let s = synth::build(&SynthConfig {
+            cameras: 2,
+            frames: 3,
+            ..SynthConfig::default()
+        })
+        .unwrap();
+        let mut d = Decoder::new();
+        let mut a = Assembler::new(2, 0b11, Some((256, 64)));
+        d.feed(Bytes::from(s.bytes[skip..].to_vec()), &mut |p| a.push(p, 0));
+        d.finish(&mut |p| a.push(p, 0));
+        a.finish();
+        let mut out = Vec::new();
+        while let Some(snap) = a.pop() {
+            out.push(snap);
+        }
+        (out, a.stats())
+    }
+
+    #[test]
+    fn what_a_previous_run_left_on_the_link_is_not_a_snapshot() {
+        // Issue 19, case 3: the tail of a frame begun before the acquisition (its start record
+        // and first rows drained by the last stop) became the next acquisition's first,
+        // incomplete, snapshot.
+        let s = synth::build(&SynthConfig {
+            cameras: 2,
+            frames: 3,
+            ..SynthConfig::default()
+        })
+        .unwrap();
+        let (whole, stats) = assemble(0);
+        assert_eq!(whole.len(), 3);
+        assert!(whole.iter().all(Snapshot::is_complete));
+        assert_eq!(stats.stale_packets, 0);
+        // Cut inside frame 0: both cameras' start records and first rows are gone.
+        let cut = s
+            .packets
+            .iter()
+            .filter(|p| p.header.frame_id == 0 && p.header.packet_type == PacketType::Rows)
+            .nth(3)
+            .unwrap();
+        let (rest, stats) = assemble(cut.offset);
+        let ids: Vec<u32> = rest.iter().map(|s| s.frame_id).collect();
+        assert_eq!(ids, [1, 2], "frame 0's tail is discarded, not released");
+        assert!(rest.iter().all(Snapshot::is_complete));
+        let tail = s.packets.iter().filter(|p| p.header.frame_id == 0).count()
+            - s.packets
+                .iter()
+                .take_while(|p| p.offset < cut.offset)
+                .count();
+        assert_eq!(stats.stale_packets as usize, tail);
     }
 }

@@ -21,6 +21,9 @@ pub struct ScriptArgs {
     /// Print what the script did as JSON.
     #[arg(long)]
     json: bool,
+    /// Exit 0 even if an acquisition did not get every snapshot whole.
+    #[arg(long)]
+    allow_incomplete: bool,
 }
 
 /// Run `mcam script`.
@@ -48,7 +51,15 @@ pub fn run(args: &ScriptArgs) -> anyhow::Result<()> {
             serde_json::to_string_pretty(&serde_json::json!({
                 "log": report.log,
                 "stores": report.stores,
+                "incomplete": report.incomplete,
             }))?
+        );
+    }
+    if !report.incomplete.is_empty() && !args.allow_incomplete {
+        anyhow::bail!(
+            "{} acquisition(s) incomplete (--allow-incomplete accepts that): {}",
+            report.incomplete.len(),
+            report.incomplete.join("; ")
         );
     }
     Ok(())

@@ -475,7 +475,19 @@ fn connect(parsed: &Uri) -> Result<Links, DeviceError> {
             Links {
                 tx: Box::new(links.control_tx),
                 rx: Box::new(links.control_rx),
-                stream: Box::new(links.stream_rx),
+                stream: match spec.link_faults {
+                    None => Box::new(links.stream_rx),
+                    Some(f) => Box::new(
+                        fpga_proto::link::fault::FaultyRx::new(
+                            links.stream_rx,
+                            f,
+                            Arc::new(fpga_proto::link::clock::SystemClock::new(
+                                std::time::Instant::now(),
+                            )),
+                        )
+                        .map_err(|e| DeviceError::Sim(format!("link faults: {e}")))?,
+                    ),
+                },
                 grid: Some(spec.grid),
                 sim: Some(instrument),
                 truth: Some(SimTruth {

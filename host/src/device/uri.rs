@@ -2,7 +2,8 @@
 //!
 //! - `sim` (the in-process instrument; options `cameras=RxC`, `scene=NAME|PATH`,
 //!   `pixels=scene|pattern`, `seed=N`, `missing=I`, `frame_buffer_mib=N`, `i2c_jitter_us=N`,
-//!   `start_delay_us=CAMERA:US[,...]`, `trigger_delay_ns=CAMERA:NS[,...]`, as
+//!   `start_delay_us=CAMERA:US[,...]`, `trigger_delay_ns=CAMERA:NS[,...]`, and faults on the
+//!   stream link `link_ber=RATE` (bit errors per bit) and `link_drop=P` (buffers lost), as
 //!   `sim?cameras=2x3&pixels=pattern`),
 //! - `unix:CONTROL?stream=STREAM` (a `firmware-shim` process; the stream socket defaults to
 //!   `CONTROL.stream`),
@@ -15,7 +16,7 @@
 use std::path::PathBuf;
 
 /// A parsed instrument address.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Uri {
     /// The in-process simulated instrument.
     Sim(SimSpec),
@@ -51,7 +52,7 @@ pub enum Uri {
 }
 
 /// Options of the simulated instrument.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct SimSpec {
     /// Camera grid.
     pub grid: (usize, usize),
@@ -69,6 +70,9 @@ pub struct SimSpec {
     /// (`start_delay_us=CAMERA:US[,...]`), and cameras the trigger edge reaches late
     /// (`trigger_delay_ns=CAMERA:NS[,...]`); fault injection.
     pub buses: firmware_shim::instrument::BusTiming,
+    /// Faults on the stream link, seeded by the instrument's seed (`link_ber=RATE`, bit errors
+    /// per bit; `link_drop=P`, buffers lost): fault injection.
+    pub link_faults: Option<fpga_proto::link::fault::FaultConfig>,
 }
 
 impl Default for SimSpec {
@@ -82,6 +86,7 @@ impl Default for SimSpec {
             missing: None,
             frame_buffer_bytes: firmware_shim::buffering::DEFAULT_FRAME_BUFFER_BYTES,
             buses: Default::default(),
+            link_faults: None,
         }
     }
 }
@@ -165,6 +170,23 @@ impl Uri {
                     err(format!("i2c_jitter_us `{j}` is not 0 to 1000 microseconds"))
                 })?;
                 spec.buses.start_jitter = sensor_sim::SimTime::from_us(us);
+            }
+            let rate = |key: &str, v: &str| -> Result<f64, UriError> {
+                v.parse::<f64>()
+                    .ok()
+                    .filter(|r| (0.0..=1.0).contains(r))
+                    .ok_or_else(|| err(format!("{key} `{v}` is not a probability from 0 to 1")))
+            };
+            let ber = take("link_ber").map(|v| rate("link_ber", &v)).transpose()?;
+            let drop = take("link_drop")
+                .map(|v| rate("link_drop", &v))
+                .transpose()?;
+            if ber.is_some() || drop.is_some() {
+                spec.link_faults = Some(fpga_proto::link::fault::FaultConfig {
+                    bit_error_rate: ber.unwrap_or(0.0),
+                    drop: drop.unwrap_or(0.0),
+                    ..fpga_proto::link::fault::FaultConfig::seeded(spec.seed)
+                });
             }
             if let Some(m) = take("missing") {
                 spec.missing = Some(
