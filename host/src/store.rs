@@ -391,13 +391,20 @@ impl SnapshotSink for ZarrSink {
             let (gy, gx) = ((c / cols) as u64, (c % cols) as u64);
             self.buf.clear();
             self.buf.resize(w * h, 0);
-            let fits = usize::from(f.width) == w && usize::from(f.height) == h;
-            if fits && f.copy_into(&mut self.buf) {
+            // A frame of another size than the store's is the stream contradicting the plan
+            // (or `replay --size`): an error, not a frame silently left out.
+            if usize::from(f.width) != w || usize::from(f.height) != h {
+                return Err(self.err(&format!(
+                    "camera {c} of snapshot {index} sends {}x{} frames; the store holds {w}x{h}",
+                    f.width, f.height
+                )));
+            }
+            if f.copy_into(&mut self.buf) {
                 self.raw
                     .store_chunk(&[index, gy, gx, 0, 0], &self.buf)
                     .map_err(|e| SinkError(e.to_string()))?;
             }
-            complete[c] = fits && f.is_complete();
+            complete[c] = f.is_complete();
             rows_received[c] = f.rows_received();
             start[c] = f.start_cycle.unwrap_or(0);
             end[c] = f.end_cycle.unwrap_or(0);

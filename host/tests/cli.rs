@@ -475,3 +475,80 @@ fn two_acquisitions_into_one_store_one_wins_and_the_other_is_refused() {
         );
     }
 }
+
+#[test]
+fn replay_refuses_sizes_the_recording_or_the_instrument_cannot_have() {
+    // Issue 19, cases 4 and 5: a --size smaller than the recorded frames printed "complete"
+    // and wrote no pixel; a sidecar claiming 1e9 or 4e9 pixel rows aborted or panicked.
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let out = mcam(&[
+        "acquire",
+        "--connect",
+        "sim?pixels=pattern&cameras=1x2",
+        "--mode",
+        "230fps",
+        "--frames",
+        "2",
+        "--out",
+        &p("live.zarr"),
+        "--record-raw",
+        &p("rec.bin"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let one_line = |args: &[&str], needle: &str| {
+        let out = mcam(args);
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    };
+    one_line(
+        &[
+            "replay",
+            &p("rec.bin"),
+            "--size",
+            "512x384",
+            "--out",
+            &p("small.zarr"),
+        ],
+        "holds 1024x384 frames, not 512x384 (--size)",
+    );
+    assert!(!dir.path().join("small.zarr").exists());
+    one_line(
+        &[
+            "replay",
+            &p("rec.bin"),
+            "--size",
+            "5000x384",
+            "--out",
+            &p("wide.zarr"),
+        ],
+        "is not a frame dimension (1 to 4208)",
+    );
+    let sidecar: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("rec.bin.json")).unwrap()).unwrap();
+    for width in [1_000_000_000u64, 4_000_000_000] {
+        let mut s = sidecar.clone();
+        s["width"] = width.into();
+        let name = format!("big{width}.bin");
+        std::fs::copy(p("rec.bin"), p(&name)).unwrap();
+        std::fs::write(p(&format!("{name}.json")), s.to_string()).unwrap();
+        one_line(
+            &["replay", &p(&name), "--out", &p("big.zarr")],
+            &format!("frames of {width}x384 are not 1x1 to the sensor's 4208x3120"),
+        );
+        assert!(!dir.path().join("big.zarr").exists());
+    }
+    // And a correct replay still works.
+    let out = mcam(&["replay", &p("rec.bin"), "--out", &p("ok.zarr"), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

@@ -60,6 +60,38 @@ pub struct Sidecar {
     pub plan: Value,
 }
 
+impl Sidecar {
+    /// Check what the sidecar says against what the instrument can produce, before anything
+    /// is allocated from it.
+    fn validate(&self, path: &Path) -> anyhow::Result<()> {
+        let (rows, cols) = self.grid;
+        let bad = |what: String| anyhow::anyhow!("{}: {what}", path.display());
+        if !(1..=9).contains(&rows) || !(1..=6).contains(&cols) {
+            return Err(bad(format!(
+                "a {rows}x{cols} grid does not fit the 9x6 MCAM"
+            )));
+        }
+        let n = rows * cols;
+        if self.present == 0 || self.present >> n != 0 {
+            return Err(bad(format!(
+                "present cameras {:#x} are not a non-empty subset of the {n} cameras",
+                self.present
+            )));
+        }
+        let (max_w, max_h) = (
+            u32::from(ccs::limits::PIXEL_ARRAY_WIDTH),
+            u32::from(ccs::limits::PIXEL_ARRAY_HEIGHT),
+        );
+        if !(1..=max_w).contains(&self.width) || !(1..=max_h).contains(&self.height) {
+            return Err(bad(format!(
+                "frames of {}x{} are not 1x1 to the sensor's {max_w}x{max_h}",
+                self.width, self.height
+            )));
+        }
+        Ok(())
+    }
+}
+
 fn sidecar_path(raw: &Path) -> PathBuf {
     let mut s = raw.as_os_str().to_owned();
     s.push(".json");
@@ -84,13 +116,35 @@ fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
     let (w, h) = s
         .split_once(['x', 'X'])
         .with_context(|| format!("--size `{s}` is not WIDTHxHEIGHT"))?;
-    let n = |v: &str| {
+    let n = |v: &str, max: u16| {
         v.parse::<u32>()
             .ok()
-            .filter(|n| (1..=u32::from(u16::MAX)).contains(n))
-            .with_context(|| format!("--size `{s}`: `{v}` is not a frame dimension"))
+            .filter(|n| (1..=u32::from(max)).contains(n))
+            .with_context(|| format!("--size `{s}`: `{v}` is not a frame dimension (1 to {max})"))
     };
-    Ok((n(w)?, n(h)?))
+    Ok((
+        n(w, ccs::limits::PIXEL_ARRAY_WIDTH)?,
+        n(h, ccs::limits::PIXEL_ARRAY_HEIGHT)?,
+    ))
+}
+
+/// The size of the first frame whose start record is in the first MiB of `recording`.
+fn first_frame_size(recording: &Path) -> anyhow::Result<Option<(u16, u16)>> {
+    use std::io::Read;
+    let mut head = Vec::new();
+    std::fs::File::open(recording)
+        .and_then(|f| f.take(1 << 20).read_to_end(&mut head))
+        .with_context(|| format!("cannot read {}", recording.display()))?;
+    let mut size = None;
+    let mut decoder = fpga_proto::decoder::Decoder::new();
+    decoder.feed(bytes::Bytes::from(head), &mut |p| {
+        if size.is_none()
+            && p.header.packet_type == fpga_proto::wire::stream::PacketType::FrameStart
+        {
+            size = Some((p.header.row_width, p.header.row_count));
+        }
+    });
+    Ok(size)
 }
 
 /// Run `mcam replay`.
@@ -102,10 +156,10 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     let sidecar: Option<Sidecar> = if side_path.is_file() {
         let text = std::fs::read_to_string(&side_path)
             .with_context(|| format!("cannot read {}", side_path.display()))?;
-        Some(
-            serde_json::from_str(&text)
-                .with_context(|| format!("{} is not a recording sidecar", side_path.display()))?,
-        )
+        let sidecar: Sidecar = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a recording sidecar", side_path.display()))?;
+        sidecar.validate(&side_path)?;
+        Some(sidecar)
     } else {
         None
     };
@@ -118,6 +172,21 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         (None, Some(s)) => (s.width, s.height),
         (None, None) => bail!("no sidecar beside the recording: give --size WxH"),
     };
+    // The recording's own frames must be what the store will hold: checked on its first
+    // frame-start record, before the store is made.
+    if let Some((w, h)) = first_frame_size(&args.recording)?
+        && (u32::from(w), u32::from(h)) != (width, height)
+    {
+        bail!(
+            "{} holds {w}x{h} frames, not {width}x{height}{}",
+            args.recording.display(),
+            if args.size.is_some() {
+                " (--size)"
+            } else {
+                " (its sidecar)"
+            }
+        );
+    }
     let cameras = grid.0 * grid.1;
     let mut attributes = Map::new();
     attributes.insert(
