@@ -73,8 +73,22 @@ pub fn calibrate(
                 p.display()
             )));
         }
+        let raised_images = whole_snapshot(&r, p, r.frames.saturating_sub(1))?;
+        // The flat target given again (the same store or a copy) would fit lenses far off.
+        if raised_images
+            .iter()
+            .zip(&images)
+            .all(|(a, b)| a.data == b.data)
+        {
+            return Err(ReconError::Input(format!(
+                "{} holds the same pixels as the flat target {}: a raised target must be the \
+                 target raised by {h} mm",
+                p.display(),
+                path.display()
+            )));
+        }
         targets.push(recon::calibrate::RaisedTarget {
-            images: whole_snapshot(&r, p, r.frames.saturating_sub(1))?,
+            images: raised_images,
             height_mm: *h,
         });
     }
@@ -120,6 +134,9 @@ pub fn calibrate_photometric(
     calibration: &Calibration,
     frames: Option<&[u64]>,
 ) -> Result<Calibration, ReconError> {
+    calibration
+        .validate()
+        .map_err(|e| ReconError::Input(format!("the calibration is not usable: {e}")))?;
     let run = RunReader::open(path)?;
     let ins = run.instrument()?;
     if let Some((cal, video)) = readout_mismatch(&calibration.instrument, &ins) {
@@ -357,6 +374,9 @@ pub fn reconstruct_into(
     method: &Method,
     png: Option<&Path>,
 ) -> Result<ReconReport, ReconError> {
+    calibration
+        .validate()
+        .map_err(|e| ReconError::Input(format!("the calibration is not usable: {e}")))?;
     let run = RunReader::open(run_path)?;
     let ins = run.instrument()?;
     if let Some((cal, run)) = readout_mismatch(&calibration.instrument, &ins) {
@@ -574,6 +594,34 @@ pub fn evaluate(
         .attrs
         .get("calibration")
         .and_then(|c| serde_json::from_value(c.clone()).ok());
+    // The truth must be of the instrument and the scene that were reconstructed.
+    if let Some(cal) = &calibration
+        && let Some((ours, theirs)) = readout_mismatch(&cal.instrument, &truth.instrument()?)
+    {
+        return Err(ReconError::Input(format!(
+            "{} is a {theirs}, the reconstruction's calibration a {ours}",
+            truth_path.display()
+        )));
+    }
+    let source = store
+        .attrs
+        .get("source")
+        .and_then(Value::as_str)
+        .and_then(|s| RunReader::open(Path::new(s)).ok());
+    if let Some(source) = source {
+        let truth_of = |r: &RunReader| r.attrs.get("ground_truth").cloned();
+        if truth_of(&source) != truth_of(&truth) {
+            return Err(ReconError::Input(format!(
+                "{} is the truth of another scene or instrument than the run reconstructed ({})",
+                truth_path.display(),
+                store
+                    .attrs
+                    .get("source")
+                    .and_then(Value::as_str)
+                    .unwrap_or("?")
+            )));
+        }
+    }
     let registration_rms_px = calibration.as_ref().and_then(|cal| {
         let t = truth_cameras(&truth, cal.instrument)?;
         Some(recon::evaluate::registration_rms(&cal.cameras(), &t))

@@ -88,6 +88,11 @@ fn calibrate_train_save_load_and_evaluate_on_the_simulator() {
     assert!(gauge["mean_accuracy_um"].as_f64().is_some(), "{ea}");
     assert_eq!(ea["frames"], eb["frames"]);
     assert_eq!(ea["frames_not_done"], serde_json::json!([]));
+    // Issue 19, case 6: the truth of another scene was accepted.
+    fails_with(
+        &["evaluate", &p("a.zarr"), "--truth", &p("target.zarr")].map(String::from),
+        "is the truth of another scene or instrument than the run reconstructed",
+    );
     let a = common::recon_attrs(&dir.path().join("a.zarr"));
     assert_eq!(
         (&a["finished"], &a["frames_done"]),
@@ -243,6 +248,74 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
         fails_with(&args, needle);
         assert!(!dir.path().join("r.zarr").exists(), "{args:?} left a store");
     }
+    // Issue 19, case 6: calibration files were checked only for their header (2 or 12
+    // entries, dx = 1e308, pitch_mm = 0 all ran, one panicked).
+    let good: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("calib.json")).unwrap()).unwrap();
+    let edits: [(&str, fn(&mut serde_json::Value), &str); 4] = [
+        (
+            "two.json",
+            |c| {
+                c["cameras"].as_array_mut().unwrap().truncate(2);
+            },
+            "2 camera entries for a 1x3 grid (need 3)",
+        ),
+        (
+            "twelve.json",
+            |c| {
+                let one = c["cameras"][0].clone();
+                c["cameras"] = serde_json::Value::Array(vec![one; 12]);
+            },
+            "12 camera entries for a 1x3 grid",
+        ),
+        (
+            "far.json",
+            |c| c["cameras"][1]["dx"] = 1e308.into(),
+            "camera (0, 1): dx = 1e308 is outside",
+        ),
+        (
+            "pitch.json",
+            |c| c["instrument"]["pitch_mm"] = 0.0.into(),
+            "pitch_mm = 0 is not a positive length",
+        ),
+    ];
+    for (name, edit, needle) in edits {
+        let mut c = good.clone();
+        edit(&mut c);
+        std::fs::write(p(name), c.to_string()).unwrap();
+        let mut args = base(&["--method", "direct"]);
+        args[3] = p(name);
+        fails_with(&args, needle);
+        assert!(!dir.path().join("r.zarr").exists(), "{name} left a store");
+    }
+    // The flat target given as the raised one.
+    fails_with(
+        &[
+            "calibrate",
+            &p("target.zarr"),
+            "--raised",
+            &p("target.zarr"),
+            "--raised-mm",
+            "1.0",
+            "--out",
+            &p("raised.json"),
+        ]
+        .map(String::from),
+        "holds the same pixels as the flat target",
+    );
+    // An output that exists is refused before any work; a missing directory is made.
+    fails_with(
+        &["calibrate", &p("target.zarr"), "--out", &p("calib.json")].map(String::from),
+        "calib.json already exists (use --force to replace it)",
+    );
+    ok_json(&[
+        "calibrate",
+        &p("target.zarr"),
+        "--out",
+        &p("new/dir/cal.json"),
+        "--json",
+    ]);
+    assert!(dir.path().join("new/dir/cal.json").is_file());
 }
 
 /// On a simulated gauge-block run, the evaluations without ground truth: the layout file the

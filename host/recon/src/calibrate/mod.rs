@@ -30,6 +30,7 @@ use crate::canvas::Canvas;
 use crate::image::{Gray, box_mean};
 use crate::instrument::Instrument;
 
+pub mod check;
 mod prior;
 pub mod report;
 
