@@ -252,7 +252,8 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
     // entries, dx = 1e308, pitch_mm = 0 all ran, one panicked).
     let good: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(p("calib.json")).unwrap()).unwrap();
-    let edits: [(&str, fn(&mut serde_json::Value), &str); 4] = [
+    type Edit = fn(&mut serde_json::Value);
+    let edits: [(&str, Edit, &str); 4] = [
         (
             "two.json",
             |c| {
