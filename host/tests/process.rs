@@ -287,12 +287,25 @@ fn wait_for_snapshots(store: &Path, n: u64) {
 
 #[test]
 fn ctrl_c_stops_cleanly_and_finalizes_the_store() {
+    stops_cleanly_on("INT");
+}
+
+#[test]
+fn sigterm_and_sighup_stop_cleanly_and_finalize_the_store() {
+    // Issue 19: a scheduler's SIGTERM or a closed terminal's SIGHUP killed the process with
+    // the store unfinished.
+    stops_cleanly_on("TERM");
+    stops_cleanly_on("HUP");
+}
+
+/// An acquisition sent `signal` stops, exits 1 saying so, and finishes its store.
+fn stops_cleanly_on(signal: &str) {
     let dir = tempfile::tempdir().unwrap();
     let store = dir.path().join("run.zarr");
     let child = long_acquisition(&store);
     wait_for_snapshots(&store, 3);
     let status = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
+        .args([&format!("-{signal}"), &child.id().to_string()])
         .status()
         .unwrap();
     assert!(status.success());

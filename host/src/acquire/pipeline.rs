@@ -99,10 +99,30 @@ pub struct PipelineConfig {
     pub record_raw: Option<std::path::PathBuf>,
     /// Show a progress bar on the terminal.
     pub progress: bool,
-    /// Stop cleanly on Ctrl-C.
+    /// Stop cleanly, finalizing the store, on SIGINT (Ctrl-C), SIGTERM or SIGHUP.
     pub ctrl_c: bool,
     /// Where each frame's exposure and gain come from (none: not recorded).
     pub settings: Option<SettingsSource>,
+}
+
+/// The first of SIGINT (Ctrl-C), SIGTERM (a scheduler or `kill`) and SIGHUP (the terminal
+/// closed) to arrive, by name; `None` if none can be listened for.
+async fn stop_signal() -> Option<&'static str> {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        if let (Ok(mut term), Ok(mut hup)) = (
+            signal(SignalKind::terminate()),
+            signal(SignalKind::hangup()),
+        ) {
+            return tokio::select! {
+                r = tokio::signal::ctrl_c() => r.ok().map(|()| "SIGINT"),
+                _ = term.recv() => Some("SIGTERM"),
+                _ = hup.recv() => Some("SIGHUP"),
+            };
+        }
+    }
+    tokio::signal::ctrl_c().await.ok().map(|()| "SIGINT")
 }
 
 /// What each camera used for a frame: `(camera, frame id)` to its exposure and gain. The
@@ -433,8 +453,8 @@ async fn pipeline(
     if config.ctrl_c {
         let flag = stop.clone();
         tokio::spawn(async move {
-            if tokio::signal::ctrl_c().await.is_ok() {
-                tracing::warn!("interrupted: stopping and finalizing the store");
+            if let Some(signal) = stop_signal().await {
+                tracing::warn!(signal, "interrupted: stopping and finalizing the store");
                 flag.store(true, Ordering::Relaxed);
             }
         });
