@@ -65,6 +65,10 @@ pub struct BusTiming {
     /// `(camera, delay)`: the trigger edge reaches that camera this much late (a long or
     /// damaged trace; fault injection for the trigger mode).
     pub trigger_delays: Vec<(usize, SimTime)>,
+    /// `(camera, n)`: that camera's sensor does not acknowledge its next `n` register writes
+    /// (a transient I2C fault; bring-up retries each write [`crate::bringup::NACK_RETRIES`]
+    /// times, so more than that loses the camera).
+    pub nacks: Vec<(usize, u32)>,
 }
 
 /// How far apart the sensors' EXTCLK edges lie (one oscillator, a clock tree): the
@@ -85,6 +89,7 @@ impl Default for BusTiming {
             start_jitter: DEFAULT_START_JITTER,
             start_delays: Vec::new(),
             trigger_delays: Vec::new(),
+            nacks: Vec::new(),
         }
     }
 }
@@ -94,6 +99,13 @@ impl BusTiming {
     /// (`7:50` delays camera 7 by 50 us).
     pub fn parse_delays(text: &str) -> Result<Vec<(usize, SimTime)>, String> {
         parse_delays(text, "MICROSECONDS", "microseconds", SimTime::from_us)
+    }
+
+    /// Parse transient NACKs written `CAMERA:WRITES[,...]` (`3:2`: camera 3 refuses its next
+    /// two register writes).
+    pub fn parse_nacks(text: &str) -> Result<Vec<(usize, u32)>, String> {
+        let pairs = parse_pairs(text, "WRITES", "writes")?;
+        Ok(pairs.into_iter().map(|(c, n)| (c, n as u32)).collect())
     }
 
     /// Parse trigger delays written `CAMERA:NANOSECONDS[,...]` (`7:100`: the edge reaches
@@ -109,22 +121,30 @@ fn parse_delays(
     units: &str,
     to_time: fn(u64) -> SimTime,
 ) -> Result<Vec<(usize, SimTime)>, String> {
+    let pairs = parse_pairs(text, unit, units)?;
+    Ok(pairs.into_iter().map(|(c, n)| (c, to_time(n))).collect())
+}
+
+/// `CAMERA:N[,CAMERA:N...]`, each N 0 to 1000000 `units`.
+fn parse_pairs(text: &str, unit: &str, units: &str) -> Result<Vec<(usize, u64)>, String> {
     text.split(',')
         .map(|item| {
             let (cam, v) = item
                 .split_once(':')
-                .ok_or_else(|| format!("delay `{item}` is not CAMERA:{unit} (as 7:50)"))?;
-            let cam: usize =
-                cam.trim().parse().ok().filter(|c| *c < 64).ok_or_else(|| {
-                    format!("delay `{item}`: `{cam}` is not a camera index 0 to 63")
-                })?;
+                .ok_or_else(|| format!("`{item}` is not CAMERA:{unit} (as 7:50)"))?;
+            let cam: usize = cam
+                .trim()
+                .parse()
+                .ok()
+                .filter(|c| *c < 64)
+                .ok_or_else(|| format!("`{item}`: `{cam}` is not a camera index 0 to 63"))?;
             let n: u64 = v
                 .trim()
                 .parse()
                 .ok()
                 .filter(|u| *u <= 1_000_000)
-                .ok_or_else(|| format!("delay `{item}`: `{v}` is not 0 to 1000000 {units}"))?;
-            Ok((cam, to_time(n)))
+                .ok_or_else(|| format!("`{item}`: `{v}` is not 0 to 1000000 {units}"))?;
+            Ok((cam, n))
         })
         .collect()
 }
@@ -246,6 +266,11 @@ impl Instrument {
         for &(cam, delay) in &config.buses.start_delays {
             if let Some(slot) = sensors.slot_mut(cam) {
                 slot.start_delay = delay;
+            }
+        }
+        for &(cam, n) in &config.buses.nacks {
+            if let Some(slot) = sensors.slot_mut(cam) {
+                slot.nack_next = n;
             }
         }
         let mut c =

@@ -402,3 +402,159 @@ fn control_over_a_serial_line_with_the_stream_on_a_socket() {
     ]);
     assert_eq!(v["frames_complete"], json!(4), "{v}");
 }
+
+/// One run of the fault campaign: what was injected and what came of it.
+#[derive(Debug, Default)]
+struct CampaignTally {
+    runs: usize,
+    killed: usize,
+    frames_checked: u64,
+    frames_incomplete: u64,
+    cameras_lost: usize,
+}
+
+/// Check a store the campaign wrote: every camera frame marked complete is exactly the
+/// fault-free run's (the firmware's pattern, which a clean run reproduces byte for byte), and
+/// with the run's account, every other frame is counted as incomplete, dropped or absent.
+fn check_campaign_store(store: &Path, account: Option<&Value>, tally: &mut CampaignTally) {
+    let raw = store.join("raw/zarr.json");
+    if !raw.exists() {
+        // Killed before the store's metadata was written: nothing claimed to be there.
+        assert!(account.is_none());
+        return;
+    }
+    let s = Store::open(store);
+    let shape = s.shape();
+    let (n, cams, h, w) = (
+        shape[0],
+        (shape[1] * shape[2]) as usize,
+        shape[3] as usize,
+        shape[4] as usize,
+    );
+    let mut complete = 0u64;
+    for f in 0..n {
+        for (c, ok) in s.complete(f).into_iter().enumerate() {
+            if !ok {
+                continue;
+            }
+            complete += 1;
+            let px = s.frame(f, 0, c as u64);
+            for row in 0..h {
+                for x in 0..w {
+                    assert_eq!(
+                        px[row * w + x],
+                        pattern(c, row, x),
+                        "{}: snapshot {f} camera {c} marked complete differs at row {row}, x {x}",
+                        store.display()
+                    );
+                }
+            }
+        }
+    }
+    tally.frames_checked += complete;
+    if let Some(v) = account {
+        let get = |k: &str| v[k].as_u64().unwrap();
+        assert_eq!(get("snapshots"), n, "{v}");
+        assert_eq!(get("frames_complete"), complete, "{v}");
+        let absent = v["cameras_absent"].as_array().unwrap().len() as u64;
+        assert_eq!(
+            get("frames_complete") + get("frames_incomplete") + get("frames_dropped") + absent * n,
+            n * cams as u64,
+            "every camera frame of every snapshot accounted for: {v}"
+        );
+        tally.frames_incomplete += get("frames_incomplete") + get("frames_dropped");
+        tally.cameras_lost += absent as usize;
+    }
+}
+
+#[test]
+fn a_seeded_fault_campaign_keeps_complete_frames_exact_and_accounts_for_the_rest() {
+    // Issue 19: acquisitions with link bit errors and lost buffers, transient I2C NACKs (up to
+    // the retries, and beyond them, which loses the camera) and kills at random instants.
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(19);
+    let dir = tempfile::tempdir().unwrap();
+    let mut tally = CampaignTally::default();
+    for run in 0..16 {
+        let clean = run == 0;
+        let ber = if clean {
+            0.0
+        } else {
+            [0.0, 1e-7, 1e-6][rng.random_range(0..3)]
+        };
+        let drop = if clean {
+            0.0
+        } else {
+            [0.0, 0.0, 0.01][rng.random_range(0..3)]
+        };
+        // Run 1 always loses a camera (more NACKs than bring-up retries).
+        let nacks = match run {
+            0 => 0,
+            1 => 3,
+            _ => [0, 0, 1, 2, 3][rng.random_range(0..5)],
+        };
+        let kill_ms = (run > 1 && rng.random_bool(0.3)).then(|| rng.random_range(20..600));
+        let uri = format!(
+            "sim?cameras=1x2&pixels=pattern&seed={}&link_ber={ber}&link_drop={drop}&i2c_nacks={}:{nacks}",
+            rng.random_range(1..1000u32),
+            rng.random_range(0..2u32),
+        );
+        let store = dir.path().join(format!("run{run}.zarr"));
+        let child = Command::new(env!("CARGO_BIN_EXE_mcam"))
+            .args([
+                "acquire",
+                "--connect",
+                &uri,
+                "--mode",
+                "230fps",
+                "--frames",
+                "8",
+            ])
+            .args(["--json", "--out"])
+            .arg(&store)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        tally.runs += 1;
+        let account = match kill_ms {
+            Some(ms) => {
+                let mut child = child;
+                std::thread::sleep(std::time::Duration::from_millis(ms));
+                let _ = child.kill();
+                let out = child.wait_with_output().unwrap();
+                // It may have finished first; then its account must hold too.
+                if out.status.success() {
+                    Some(serde_json::from_slice::<Value>(&out.stdout).unwrap())
+                } else {
+                    tally.killed += 1;
+                    None
+                }
+            }
+            None => {
+                let out = child.wait_with_output().unwrap();
+                assert!(
+                    out.status.success(),
+                    "{uri}: {}",
+                    String::from_utf8_lossy(&out.stderr)
+                );
+                Some(serde_json::from_slice::<Value>(&out.stdout).unwrap())
+            }
+        };
+        if clean {
+            let v = account.as_ref().unwrap();
+            assert_eq!(
+                v["frames_complete"],
+                json!(16),
+                "the fault-free run is whole: {v}"
+            );
+        }
+        check_campaign_store(&store, account.as_ref(), &mut tally);
+    }
+    // The campaign did hit what it set out to: damaged frames, a lost camera, kills.
+    assert!(tally.frames_incomplete > 0, "{tally:?}");
+    assert!(tally.cameras_lost > 0, "{tally:?}");
+    assert!(tally.killed > 0, "{tally:?}");
+    assert!(tally.frames_checked > 100, "{tally:?}");
+    eprintln!("fault campaign: {tally:?}");
+}

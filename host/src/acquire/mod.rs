@@ -106,9 +106,10 @@ pub fn acquire(
 ) -> Result<AcquireStats, RunError> {
     let plan = mcam.plan().cloned().ok_or(DeviceError::NoPlan)?;
     let link = mcam.take_stream()?;
+    let config_expected = mcam.present();
     let config = PipelineConfig {
         cameras: plan.cameras,
-        expected: mcam.present(),
+        expected: config_expected,
         size: Some((plan.width as u16, plan.height as u16)),
         snapshots: Some(snapshots),
         idle_timeout: Some(IDLE_TIMEOUT),
@@ -129,6 +130,16 @@ pub fn acquire(
     stopped?;
     let mut stats = out.stats;
     stats.sync = plan.sync.name();
+    stats.cameras_absent = (0..plan.cameras)
+        .filter(|&c| config_expected & (1 << c) == 0)
+        .collect();
+    if !stats.cameras_absent.is_empty() {
+        stats.warnings.push(format!(
+            "cameras {:?} of the {}x{} grid are not streaming (absent, or lost at bring-up): \
+             none of their frames is in the store",
+            stats.cameras_absent, plan.grid.0, plan.grid.1
+        ));
+    }
     tracing::info!(
         complete = stats.frames_complete,
         incomplete = stats.frames_incomplete,

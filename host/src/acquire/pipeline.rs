@@ -217,6 +217,9 @@ pub struct AcquireStats {
     /// What the acquisition should not have done (a start skew over the budget), or could
     /// not be sure of (a stream that does not state its clock).
     pub warnings: Vec<String>,
+    /// Cameras of the grid that did not stream (absent, or lost at bring-up): none of their
+    /// frames is in the store.
+    pub cameras_absent: Vec<usize>,
     /// The clock the stream's timestamps count, Hz, as its frame ends state it (0: no frame
     /// end said; the skew and periods then assume the MCAM's 230.4 MHz, with a warning).
     pub timestamp_hz: f64,

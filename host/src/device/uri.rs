@@ -2,7 +2,8 @@
 //!
 //! - `sim` (the in-process instrument; options `cameras=RxC`, `scene=NAME|PATH`,
 //!   `pixels=scene|pattern`, `seed=N`, `missing=I`, `frame_buffer_mib=N`, `i2c_jitter_us=N`,
-//!   `start_delay_us=CAMERA:US[,...]`, `trigger_delay_ns=CAMERA:NS[,...]`, and faults on the
+//!   `start_delay_us=CAMERA:US[,...]`, `trigger_delay_ns=CAMERA:NS[,...]`, transient I2C
+//!   faults `i2c_nacks=CAMERA:WRITES[,...]` (the sensor refuses its next register writes), faults on the
 //!   stream link `link_ber=RATE` (bit errors per bit) and `link_drop=P` (buffers lost), as
 //!   `sim?cameras=2x3&pixels=pattern`),
 //! - `unix:CONTROL?stream=STREAM` (a `firmware-shim` process; the stream socket defaults to
@@ -164,6 +165,10 @@ impl Uri {
             if let Some(d) = take("trigger_delay_ns") {
                 spec.buses.trigger_delays =
                     firmware_shim::instrument::BusTiming::parse_trigger_delays(&d).map_err(err)?;
+            }
+            if let Some(n) = take("i2c_nacks") {
+                spec.buses.nacks =
+                    firmware_shim::instrument::BusTiming::parse_nacks(&n).map_err(err)?;
             }
             if let Some(j) = take("i2c_jitter_us") {
                 let us: u64 = j.parse().ok().filter(|v| *v <= 1000).ok_or_else(|| {
