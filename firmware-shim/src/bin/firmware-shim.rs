@@ -80,6 +80,10 @@ struct Cli {
     /// Delay the trigger edge to cameras (fault injection): `CAMERA:NANOSECONDS[,...]`.
     #[arg(long)]
     trigger_delay_ns: Option<String>,
+    /// Cameras whose sensor refuses its next register writes (transient I2C fault injection;
+    /// more than the bring-up's retries loses the camera): `CAMERA:WRITES[,...]`.
+    #[arg(long)]
+    i2c_nacks: Option<String>,
     /// Largest lag of an I2C master behind the common start of a lockstep transaction, us.
     #[arg(long, default_value_t = 1)]
     i2c_jitter_us: u64,
@@ -192,6 +196,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             start_delays,
             trigger_delays: match &cli.trigger_delay_ns {
                 Some(d) => BusTiming::parse_trigger_delays(d).map_err(anyhow::Error::msg)?,
+                None => Vec::new(),
+            },
+            nacks: match &cli.i2c_nacks {
+                Some(n) => BusTiming::parse_nacks(n).map_err(anyhow::Error::msg)?,
                 None => Vec::new(),
             },
         },
