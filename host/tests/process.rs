@@ -558,3 +558,35 @@ fn a_seeded_fault_campaign_keeps_complete_frames_exact_and_accounts_for_the_rest
     assert!(tally.frames_checked > 100, "{tally:?}");
     eprintln!("fault campaign: {tally:?}");
 }
+
+#[test]
+fn when_the_firmware_dies_the_account_is_printed_and_the_store_finished() {
+    // Issue 19: every exit path prints the acquisition's account, the link dying included.
+    let dir = tempfile::tempdir().unwrap();
+    let mut shim = spawn_shim(dir.path(), "1x2");
+    let store = dir.path().join("run.zarr");
+    let child = Command::new(env!("CARGO_BIN_EXE_mcam"))
+        .args(["acquire", "--connect", &shim.uri, "--mode", "230fps"])
+        .args(["--frames", "10000000", "--json", "--out"])
+        .arg(&store)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_snapshots(&store, 3);
+    shim.child.kill().unwrap();
+    let _ = shim.child.wait();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("failed after") && err.contains("the store holds them"),
+        "{err}"
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).expect("the account, as JSON");
+    let s = Store::open(&store);
+    let n = s.shape()[0];
+    assert!(n >= 3);
+    assert_eq!(v["snapshots"], json!(n), "{v}");
+    assert_eq!(s.attrs(&store)["finished"], json!(true));
+}

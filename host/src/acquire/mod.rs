@@ -53,6 +53,15 @@ pub enum RunError {
     /// The pipeline failed (the store holds what arrived before).
     #[error(transparent)]
     Acquire(#[from] AcquireError),
+    /// The acquisition ran and then failed: the error, and its account up to then (the store
+    /// holds and says what arrived before).
+    #[error("{error} (after {} snapshots)", stats.snapshots)]
+    Partial {
+        /// What failed.
+        error: Box<RunError>,
+        /// The account of what arrived.
+        stats: Box<AcquireStats>,
+    },
     /// A raw recording could not be read.
     #[error("cannot read {path}: {message}")]
     Read {
@@ -126,8 +135,17 @@ pub fn acquire(
     let out = pipeline::run(link, sink, config, stop, clock_or_now(&options.clock));
     mcam.return_stream(out.link);
     let stopped = mcam.stop();
-    out.result?;
-    stopped?;
+    let failed = match (out.result, stopped) {
+        (Err(e), _) => Some(RunError::from(e)),
+        (Ok(()), Err(e)) => Some(RunError::from(e)),
+        (Ok(()), Ok(())) => None,
+    };
+    if let Some(error) = failed {
+        return Err(RunError::Partial {
+            error: Box::new(error),
+            stats: Box::new(out.stats),
+        });
+    }
     let mut stats = out.stats;
     stats.sync = plan.sync.name();
     stats.cameras_absent = (0..plan.cameras)

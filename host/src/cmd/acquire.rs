@@ -63,14 +63,29 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         ctrl_c: true,
         clock: None,
     };
-    let stats = acquire::acquire(
+    let stats = match acquire::acquire(
         &mut mcam,
         args.frames,
         Box::new(sink),
         &options,
         Arc::new(AtomicBool::new(false)),
-    )
-    .with_context(|| format!("acquisition into {}", args.out.display()))?;
+    ) {
+        Ok(stats) => stats,
+        // The account of what arrived is printed on this exit path too (the link dying).
+        Err(acquire::RunError::Partial { error, stats }) => {
+            print_summary(&Summary::new(&stats, Some(&plan), &args.out), args.json)?;
+            return Err(anyhow::Error::new(*error)).with_context(|| {
+                format!(
+                    "acquisition into {} failed after {} snapshots (the store holds them)",
+                    args.out.display(),
+                    stats.snapshots
+                )
+            });
+        }
+        Err(e) => {
+            return Err(e).with_context(|| format!("acquisition into {}", args.out.display()));
+        }
+    };
     print_summary(&Summary::new(&stats, Some(&plan), &args.out), args.json)?;
     if stats.interrupted {
         // The store is finished and holds what arrived; the run still did not do what it was
