@@ -73,6 +73,22 @@ pub enum OutputError {
     },
 }
 
+impl OutputError {
+    /// What is wrong, without the path (for messages that name it already).
+    pub fn reason(&self) -> String {
+        match self {
+            Self::Exists { holder, .. } => {
+                format!("already exists{holder} (use --force to replace it)")
+            }
+            Self::Busy { holder, .. } => format!("is being written by {holder}"),
+            Self::NotAStore { .. } => {
+                "is a directory but not a Zarr store (no zarr.json); not replacing it".into()
+            }
+            Self::Io { path, source } => format!("{}: {source}", path.display()),
+        }
+    }
+}
+
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
     move |source| OutputError::Io {
         path: path.to_path_buf(),
@@ -96,6 +112,14 @@ fn holder(lock: &Path) -> Option<String> {
     Some(format!("pid {pid} ({command}){state}"))
 }
 
+/// Create the missing parent directories of `path`.
+fn make_parent(path: &Path) -> Result<(), OutputError> {
+    match path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        Some(parent) => std::fs::create_dir_all(parent).map_err(io(parent)),
+        None => Ok(()),
+    }
+}
+
 /// A store directory claimed for writing: created (or found empty) and locked. Dropping it
 /// removes the lock (the store's own attributes say whether the writer finished), and the
 /// directory too if the claim created it and nothing was written into it.
@@ -110,9 +134,7 @@ impl StoreClaim {
     /// Claim the store directory `path` (missing parents are created); the lock names this
     /// process and its command line.
     pub fn new(path: &Path, overwrite: Overwrite) -> Result<Self, OutputError> {
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(io(parent))?;
-        }
+        make_parent(path)?;
         let lock = path.join(LOCK_FILE);
         let mut created = true;
         match std::fs::create_dir(path) {
@@ -213,9 +235,7 @@ impl FileClaim {
     /// Claim `path` (missing parent directories are created): it must not exist unless
     /// `overwrite` replaces it, and must not be a directory.
     pub fn new(path: &Path, overwrite: Overwrite) -> Result<Self, OutputError> {
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(io(parent))?;
-        }
+        make_parent(path)?;
         if path.is_dir() {
             return Err(OutputError::Exists {
                 path: path.to_path_buf(),

@@ -58,7 +58,7 @@ pub fn claim(path: &Path, overwrite: Overwrite) -> Result<StoreClaim, ReconError
     StoreClaim::new(path, overwrite).map_err(|e| {
         ReconError::Store(StoreError {
             path: path.to_path_buf(),
-            message: e.to_string(),
+            message: e.reason(),
         })
     })
 }

@@ -55,11 +55,32 @@ impl RunReader {
         let complete = Array::open(store.clone(), "/complete").map_err(|e| err(&e))?;
         let starts = Array::open(store, "/timestamp_cycles").map_err(|e| err(&e))?;
         let shape = raw.shape().to_vec();
-        let [frames, rows, cols, h, w] = shape[..] else {
+        let [raw_frames, rows, cols, h, w] = shape[..] else {
             return Err(err(&format!(
                 "raw has shape {shape:?}, not (frame, image_y, image_x, y, x)"
             )));
         };
+        // The bookkeeping must be of the same grid; it may be a snapshot longer than `raw`
+        // (written first), never shorter: the reader trims to the shortest and says so.
+        let mut frames = raw_frames;
+        for (name, a) in [("complete", &complete), ("timestamp_cycles", &starts)] {
+            match a.shape() {
+                [n, r, c] if [*r, *c] == [rows, cols] => frames = frames.min(*n),
+                other => {
+                    return Err(err(&format!(
+                        "{name} has shape {other:?}, raw is a {rows}x{cols} grid"
+                    )));
+                }
+            }
+        }
+        if frames < raw_frames {
+            tracing::warn!(
+                path = %path.display(),
+                raw = raw_frames,
+                frames,
+                "the bookkeeping arrays are shorter than raw: reading the first {frames} snapshots"
+            );
+        }
         let bayer = match attrs.get("bayer_pattern").and_then(Value::as_str) {
             None => recon::image::BayerPattern::Rggb,
             Some(name) => recon::image::BayerPattern::from_name(name)

@@ -142,7 +142,7 @@ impl ZarrSink {
             return Err(err(&"empty frame size or grid"));
         }
         // Claimed exclusively (a second writer fails here, naming this one), before any write.
-        let claim = StoreClaim::new(&path, config.overwrite).map_err(|e| err(&e))?;
+        let claim = StoreClaim::new(&path, config.overwrite).map_err(|e| err(&e.reason()))?;
         let store = Arc::new(FilesystemStore::new(&path).map_err(|e| err(&e))?);
         let mut attrs = Map::new();
         let mut mcam = config.attributes.clone();

@@ -234,6 +234,14 @@ fn a_missing_camera_is_named_in_every_snapshot() {
     mcam.apply(&plan).unwrap();
     let (stats, snapshots) = acquire_in_memory(&mut mcam, 2);
     assert_eq!((stats.frames_complete, stats.frames_incomplete), (4, 0));
+    // The account names it.
+    assert_eq!(stats.cameras_absent, vec![1]);
+    assert!(
+        stats
+            .warnings
+            .iter()
+            .any(|w| w.contains("cameras [1] of the 1x3 grid"))
+    );
     for s in snapshots {
         assert!(s.frames[1].is_none());
         assert!(s.is_complete(), "only present cameras are expected");

@@ -372,17 +372,7 @@ fn acquire_and_replay_refuse_bad_arguments_in_one_line() {
     }
     // A store that exists is never overwritten.
     std::fs::create_dir_all(store.join("raw")).unwrap();
-    let out = mcam(&[
-        "acquire",
-        "--connect",
-        "sim?pixels=pattern&cameras=1x1",
-        "--mode",
-        "230fps",
-        "--frames",
-        "1",
-        "--out",
-        s,
-    ]);
+    let out = mcam(&args_1x1(s));
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(

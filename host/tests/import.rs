@@ -362,7 +362,7 @@ fn bad_recordings_and_instrument_files_get_one_line_errors() {
             "--out",
             s(&o("full.zarr")),
         ],
-        &["not empty"],
+        &["already exists (use --force to replace it)"],
     );
     assert!(o("full.zarr").join("keep").exists());
     // Evaluation without truth: heights that are not numbers, a store that is not there.

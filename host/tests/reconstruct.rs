@@ -105,16 +105,19 @@ fn calibrate_train_save_load_and_evaluate_on_the_simulator() {
     let chunk = dir.path().join("run.zarr/raw/c/1/0/1/0/0");
     assert!(chunk.exists(), "{}", chunk.display());
     std::fs::write(&chunk, b"torn").unwrap();
-    let out = mcam(&[
-        "reconstruct",
-        &p("run.zarr"),
-        "--calibration",
-        &p("calib.json"),
-        "--out",
-        &p("torn.zarr"),
-        "--method",
-        "direct",
-    ]);
+    let into_torn = |extra: &[&str]| {
+        let mut args = vec![
+            "reconstruct".to_string(),
+            p("run.zarr"),
+            "--calibration".into(),
+            p("calib.json"),
+            "--out".into(),
+            p("torn.zarr"),
+        ];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        mcam(&args.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let out = into_torn(&["--method", "direct"]);
     assert_eq!(
         out.status.code(),
         Some(1),
@@ -145,14 +148,7 @@ fn calibrate_train_save_load_and_evaluate_on_the_simulator() {
     );
     assert!(String::from_utf8_lossy(&out.stderr).contains("1 of 2 frames"));
     // A second writer into a store being written, or an existing one, is refused at once.
-    let out = mcam(&[
-        "reconstruct",
-        &p("run.zarr"),
-        "--calibration",
-        &p("calib.json"),
-        "--out",
-        &p("torn.zarr"),
-    ]);
+    let out = into_torn(&[]);
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("already exists"));
 }
@@ -486,8 +482,10 @@ fn photometric_pass_flattens_a_transmission_video() {
         v.extend(extra.iter().map(|s| s.to_string()));
         v
     };
+    // A valid calibration of another grid (one camera entry per camera of its 1x2 grid).
     let mut other = written.clone();
     other["instrument"]["cols"] = serde_json::json!(2);
+    other["cameras"].as_array_mut().unwrap().truncate(2);
     std::fs::write(p("other.json"), other.to_string()).unwrap();
     for (args, needle) in [
         (

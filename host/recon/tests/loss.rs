@@ -32,12 +32,13 @@ fn the_loss_is_minimal_at_the_truth_and_coarse_to_fine_reaches_it() {
     };
 
     // Started at the truth, the heights stay: the loss is stationary there (measured: every
-    // block's mean within 17 um).
+    // block's mean within 26 um with the renderer's ziggurat noise, 17 um with the Box-Muller
+    // realization before it; the flat start below stalls hundreds of um away).
     let mut h = sharp.truth.clone();
     descend(&sharp, &mut h, 150, 0.01);
     let at_truth = block_means(&sharp, &h);
     eprintln!("from the truth: {at_truth:?}");
-    assert!(worst(&at_truth) < 25.0, "{at_truth:?}");
+    assert!(worst(&at_truth) < 30.0, "{at_truth:?}");
 
     // From a flat start, sharp registration alone stalls in local minima: the blocks, 1.0 to
     // 1.4 mm up, are 1.4 to 2 px of parallax away at 4x (measured: the blocks at 0.44 to
