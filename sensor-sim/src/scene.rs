@@ -648,30 +648,14 @@ impl Scene {
     /// last used per layer (target, block tops, organisms), which neighbouring pixels share, and
     /// the transfer function of the last blur.
     fn pattern(&self, x: f64, y: f64, sigma_mm: f64, layer: Layer, cache: &NoiseCache) -> f64 {
-        let s = &self.surface;
-        if s.pattern == Pattern::Uniform {
-            return s.brightness;
-        }
-        let mut cache = cache.inner.borrow_mut();
-        let mtf = cache.mtf(sigma_mm, s.feature_mm);
-        let cells = &mut cache.cells[layer as usize];
-        let inv = 1.0 / s.feature_mm;
-        let (xs, ys) = (x * inv, y * inv);
-        let mut v = 0.0;
-        for k in 0..OCTAVES {
-            let n = cells[k].value_noise(
-                xs * OCTAVE_SCALE[k],
-                ys * OCTAVE_SCALE[k],
-                self.layer_seed(layer).wrapping_add(k as u64),
-            );
-            v += OCTAVE_AMP[k] * mtf[k] * n;
-        }
-        self.pattern_level(v)
+        let mut out = Vec::with_capacity(1);
+        self.pattern_row(&[[x, y, 0.0, sigma_mm]], &[layer], cache, &mut out);
+        out.first().copied().unwrap_or(self.surface.brightness)
     }
 
-    /// [`Scene::pattern`] of many points (`[x, y, h, sigma_mm]`, on the surfaces `layers`) into
-    /// `out`, bit for bit the same, one octave at a time over all of them: the work of
-    /// neighbouring points is independent, so the processor overlaps it.
+    /// The pattern at many points (`[x, y, h, sigma_mm]`, on the surfaces `layers`) into `out`,
+    /// one octave at a time over all of them: the work of neighbouring points is independent,
+    /// so the processor overlaps it. [`Scene::pattern`] is this for one point.
     fn pattern_row(
         &self,
         points: &[[f64; 4]],
