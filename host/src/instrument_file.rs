@@ -180,10 +180,10 @@ impl InstrumentDescription {
         let cameras = g
             .rows
             .checked_mul(g.cols)
-            .filter(|n| (1..=256).contains(n))
+            .filter(|n| (1..=64).contains(n))
             .ok_or_else(|| {
                 err(format!(
-                    "grid.rows x grid.cols must be 1 to 256 cameras, not {} x {}",
+                    "grid.rows x grid.cols must be 1 to 64 cameras, not {} x {}",
                     g.rows, g.cols
                 ))
             })?;
@@ -310,7 +310,11 @@ impl InstrumentDescription {
                 roll: o.roll_deg.to_radians(),
                 ..CameraParams::default()
             };
+            recon::calibrate::check::check_camera(&initial[k], pitch)
+                .map_err(|e| err(format!("[[camera]] row {} col {}: {e}", o.row, o.col)))?;
         }
+        // What the reconstruction will check of any calibration made from this file.
+        instrument.validate().map_err(|e| err(e.to_string()))?;
         Ok(Self {
             name: f.name,
             instrument,
@@ -381,6 +385,13 @@ mod tests {
                 "readout.crop is required",
             ),
             ("tilt_deg = 0.15", "tilt_deg = 0", "tolerances.tilt_deg"),
+            // What a calibration of this instrument could not be (issue 19).
+            ("pitch_mm = 13.5", "pitch_mm = 1e300", "no MCAM"),
+            (
+                "dx_mm = 0.2",
+                "dx_mm = 100",
+                "[[camera]] row 0 col 1: dx = 100 is outside -6.75..6.75",
+            ),
             (
                 "lens_z_mm = 0.3",
                 "lens_z_mm = 0.3\nlens_x = 1",
@@ -401,7 +412,7 @@ mod tests {
             parse(&t)
                 .unwrap_err()
                 .to_string()
-                .contains("1 to 256 cameras")
+                .contains("1 to 64 cameras")
         );
     }
 

@@ -6,7 +6,8 @@
 //!   inside it ([`LOCK_FILE`], created exclusively, naming the process and its command),
 //!   held for the writer's life. A second writer fails at once, naming the first; a directory
 //!   left by a killed writer names its last writer and needs `--force`. A file is claimed by
-//!   checking its place (missing parent directories are created) and that nothing is there.
+//!   checking its place (missing parent directories are created) and that nothing is there;
+//!   a recording, which is written as it streams, by creating it empty and exclusively.
 //! - **Published whole.** A file is written beside its name and then renamed over it (or, where
 //!   overwriting was not asked for, hard-linked to it, which fails if the name appeared since),
 //!   so a reader sees the old file, the new one or none, never a torn one. Store metadata goes
@@ -262,6 +263,72 @@ impl FileClaim {
     /// Write `bytes` whole under the claimed name.
     pub fn publish(&self, bytes: &[u8]) -> Result<(), OutputError> {
         publish(&self.path, bytes, self.overwrite)
+    }
+}
+
+/// A raw link recording (`acquire --record-raw`) claimed before the acquisition: the file is
+/// created empty (exclusively, unless replacing), so a second writer, an existing recording
+/// or an unwritable place fails before any store is made, and its sidecar's name is claimed
+/// with it. Dropped before [`keep`](Self::keep), it removes the empty file it created.
+#[derive(Debug)]
+pub struct RecordingClaim {
+    path: PathBuf,
+    sidecar: FileClaim,
+    kept: bool,
+}
+
+impl RecordingClaim {
+    /// Claim the recording `path` and its `sidecar`.
+    pub fn new(path: &Path, sidecar: &Path, overwrite: Overwrite) -> Result<Self, OutputError> {
+        let sidecar = FileClaim::new(sidecar, overwrite)?;
+        make_parent(path)?;
+        if path.is_dir() {
+            return Err(OutputError::Exists {
+                path: path.to_path_buf(),
+                holder: " (a directory)".into(),
+            });
+        }
+        let mut options = std::fs::OpenOptions::new();
+        options.write(true);
+        match overwrite {
+            Overwrite::Refuse => options.create_new(true),
+            Overwrite::Replace => options.create(true).truncate(true),
+        };
+        match options.open(path) {
+            Ok(_) => Ok(Self {
+                path: path.to_path_buf(),
+                sidecar,
+                kept: false,
+            }),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(OutputError::Exists {
+                path: path.to_path_buf(),
+                holder: String::new(),
+            }),
+            Err(e) => Err(io(path)(e)),
+        }
+    }
+
+    /// The recording's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The sidecar's claim.
+    pub fn sidecar(&self) -> &FileClaim {
+        &self.sidecar
+    }
+
+    /// The acquisition has started writing it: keep the file whatever happens next.
+    pub fn keep(mut self) {
+        self.kept = true;
+    }
+}
+
+impl Drop for RecordingClaim {
+    fn drop(&mut self) {
+        if !self.kept && std::fs::metadata(&self.path).is_ok_and(|m| m.len() == 0) {
+            let _ = std::fs::remove_file(&self.path);
+        }
     }
 }
 

@@ -16,6 +16,11 @@
 //! | `arg(name, default)` | a `--set name=value` from the command line |
 //! | `sleep_ms(ms)`, `log(msg)` | wait; write a log line (stderr, and `tracing`) |
 //!
+//! `log` always logs, numbers included (Rhai's base-10 `log(x)` is shadowed; `log(x, 10.0)`
+//! and `ln(x)` remain). Scripts are bounded: [`MAX_STRING`] bytes a string,
+//! [`MAX_ARRAY`] elements an array or map, [`MAX_OPERATIONS`] operations in all; going past
+//! one stops the script with an error naming the limit instead of exhausting memory.
+//!
 //! A custom mode map takes `crop` (`"WxH"` or `"X,Y,WxH"`), `downsample`, `fps` (number or
 //! `"max"`), `exposure_ms` (number or `"auto"`), `overlap`, `gain`. Relative store paths are
 //! under the output directory. Any error stops the script with `FILE:LINE:COL: message`; an
@@ -36,6 +41,13 @@ use crate::acquire::{self, AcquireOptions};
 use crate::device::Mcam;
 use crate::plan::{self, Crop, Exposure, ModeRequest, Plan, Rate};
 use crate::store::{StoreConfig, ZarrSink};
+
+/// Longest string a script may build, bytes.
+pub const MAX_STRING: usize = 1 << 20;
+/// Most elements in one array or map of a script.
+pub const MAX_ARRAY: usize = 1 << 20;
+/// Most operations a script may run (a runaway loop ends without a kill -9).
+pub const MAX_OPERATIONS: u64 = 50_000_000;
 
 /// Why a script failed.
 #[derive(Debug, thiserror::Error)]
@@ -234,8 +246,17 @@ pub fn run_text(
 ) -> Result<ScriptReport, ScriptError> {
     let report = Rc::new(RefCell::new(ScriptReport::default()));
     let mut engine = Engine::new();
-    // Scripts are the user's, but a runaway loop should not need a kill -9.
-    engine.set_max_operations(50_000_000);
+    // Scripts are the user's, but a runaway loop or a doubling string should not need a
+    // kill -9 or exhaust memory.
+    engine.set_max_operations(MAX_OPERATIONS);
+    engine.set_max_string_size(MAX_STRING);
+    engine.set_max_array_size(MAX_ARRAY);
+    engine.set_max_map_size(MAX_ARRAY);
+    // `print` goes to stdout without panicking when its reader has gone (`| head`).
+    engine.on_print(|text| {
+        use std::io::Write;
+        let _ = writeln!(std::io::stdout().lock(), "{text}");
+    });
     engine.register_type_with_name::<Cam>("Mcam");
     engine.register_fn("connect", |uri: &str| -> Res<Cam> {
         Mcam::open(uri)
@@ -375,13 +396,23 @@ pub fn run_text(
     });
     let log = report.clone();
     let echo = config.echo;
-    engine.register_fn("log", move |msg: Dynamic| {
-        let line = msg.to_string();
+    let write_log = Rc::new(move |line: String| {
         tracing::info!(target: "mcam::script", "{line}");
         if echo {
             eprintln!("{line}");
         }
         log.borrow_mut().log.push(line);
+    });
+    let w = write_log.clone();
+    engine.register_fn("log", move |msg: Dynamic| w(msg.to_string()));
+    // Exact-type overloads, so that Rhai's base-10 logarithm does not take numbers.
+    let w = write_log.clone();
+    engine.register_fn("log", move |x: rhai::INT| {
+        w(Dynamic::from_int(x).to_string())
+    });
+    let w = write_log;
+    engine.register_fn("log", move |x: rhai::FLOAT| {
+        w(Dynamic::from_float(x).to_string())
     });
     let result = engine.run(text);
     drop(engine);

@@ -17,6 +17,33 @@ fn version_and_help() {
 }
 
 #[test]
+fn a_closed_pipe_ends_the_output_quietly_and_usage_errors_exit_1() {
+    // Issue 19, case 9: `mcam modes | head -1` panicked on the broken pipe (exit 101). The
+    // reader is gone before `mcam` has started, so its first line already meets the pipe.
+    for args in [
+        &["modes"][..],
+        &["modes", "--json"],
+        &["plan", "--mode", "60fps"],
+    ] {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_mcam"))
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    // The README promises exit 1 for every failure, clap's usage errors included.
+    let out = mcam(&["modes", "--no-such-flag"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--no-such-flag"));
+}
+
+#[test]
 fn demo_json_reports_complete_frames_on_a_clean_link() {
     let out = mcam(&[
         "demo",
@@ -534,11 +561,100 @@ fn replay_refuses_sizes_the_recording_or_the_instrument_cannot_have() {
         );
         assert!(!dir.path().join("big.zarr").exists());
     }
+    // Case 9: `--cameras 99x99` exited 0, `--frames 0` wrote one snapshot.
+    one_line(
+        &[
+            "replay",
+            &p("rec.bin"),
+            "--cameras",
+            "99x99",
+            "--out",
+            &p("grid.zarr"),
+        ],
+        "--cameras 99x99 does not fit the 9x6 MCAM",
+    );
+    let out = mcam(&[
+        "replay",
+        &p("rec.bin"),
+        "--frames",
+        "0",
+        "--out",
+        &p("none.zarr"),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("'0' for '--frames"), "{err}");
+    for name in ["grid.zarr", "none.zarr"] {
+        assert!(!dir.path().join(name).exists(), "{name}");
+    }
     // And a correct replay still works.
     let out = mcam(&["replay", &p("rec.bin"), "--out", &p("ok.zarr"), "--json"]);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn record_raw_never_overwrites_a_recording_unasked_and_a_failed_one_blocks_nothing() {
+    // Issue 19, case 8: `--record-raw` overwrote an existing recording and its sidecar without
+    // a word, and a failed one left an empty store that blocked the retry.
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let acquire = |raw: &str, out: &str, force: bool| {
+        let mut args = vec![
+            "acquire",
+            "--connect",
+            "sim?pixels=pattern&cameras=1x2",
+            "--mode",
+            "230fps",
+            "--frames",
+            "2",
+            "--out",
+            out,
+            "--record-raw",
+            raw,
+        ];
+        if force {
+            args.push("--force");
+        }
+        mcam(&args)
+    };
+    std::fs::write(p("old.bin"), b"keep").unwrap();
+    std::fs::write(p("side.bin.json"), b"keep").unwrap();
+    for raw in ["old.bin", "side.bin"] {
+        let out = acquire(&p(raw), &p("a.zarr"), false);
+        assert_eq!(out.status.code(), Some(1), "{raw}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("--record-raw") && err.contains("already exists"),
+            "{raw}: {err}"
+        );
+        assert!(
+            !dir.path().join("a.zarr").exists(),
+            "{raw}: a store was left"
+        );
+    }
+    assert_eq!(std::fs::read(p("old.bin")).unwrap(), b"keep");
+    assert_eq!(std::fs::read(p("side.bin.json")).unwrap(), b"keep");
+    assert!(!dir.path().join("side.bin").exists());
+    // A recording that cannot be made (its directory is a file) leaves nothing behind.
+    std::fs::write(p("file"), b"").unwrap();
+    let out = acquire(&p("file/rec.bin"), &p("a.zarr"), false);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(!dir.path().join("a.zarr").exists());
+    // The retry into the same store works, and --force replaces a recording.
+    let out = acquire(&p("old.bin"), &p("a.zarr"), true);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(std::fs::metadata(p("old.bin")).unwrap().len() > 4);
+    assert!(
+        std::fs::read_to_string(p("old.bin.json"))
+            .unwrap()
+            .contains("\"grid\"")
     );
 }

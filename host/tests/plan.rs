@@ -179,7 +179,7 @@ fn impossible_requests_are_refused_with_their_numbers() {
         ..ModeRequest::default()
     });
     assert!(
-        matches!(e, PlanError::ExposureTooLong { lines: 1000, .. }),
+        matches!(e, PlanError::ExposureTooLong { lines, .. } if lines == 1000.0),
         "{e}"
     );
     assert!(e.to_string().contains("longer than the frame"), "{e}");
@@ -315,11 +315,16 @@ fn an_absurd_exposure_is_refused_not_wrapped_into_the_register() {
             })
             .unwrap_err();
             let PlanError::ExposureTooLong {
-                max_lines, max_ms, ..
+                lines,
+                max_lines,
+                max_ms,
+                ..
             } = e
             else {
                 panic!("{preset} {seconds} s: {e}")
             };
+            // The message says what was asked, not a saturated u32.
+            assert!(lines > f64::from(u32::MAX) || seconds < 1e3, "{e}");
             assert!(max_lines <= 0xFFFF, "{preset}: {max_lines}");
             assert!(max_ms > 0.0 && max_ms < 2_000.0, "{preset}: {max_ms} ms");
             assert!(e.to_string().contains("longer than the frame"), "{e}");

@@ -590,3 +590,45 @@ fn when_the_firmware_dies_the_account_is_printed_and_the_store_finished() {
     assert_eq!(v["snapshots"], json!(n), "{v}");
     assert_eq!(s.attrs(&store)["finished"], json!(true));
 }
+
+#[test]
+fn when_the_firmware_stalls_it_is_reported_in_seconds_and_the_store_finished() {
+    // Issue 19: a hung board (here the firmware process stopped with SIGSTOP) used to be
+    // noticed only after the 30 s idle timeout, as "no response to StreamStop". The quiet
+    // stream now makes the host ask for the instrument's status, which gets no answer.
+    let dir = tempfile::tempdir().unwrap();
+    let shim = spawn_shim(dir.path(), "1x2");
+    let store = dir.path().join("run.zarr");
+    let child = Command::new(env!("CARGO_BIN_EXE_mcam"))
+        .args(["acquire", "--connect", &shim.uri, "--mode", "230fps"])
+        .args(["--frames", "10000000", "--json", "--out"])
+        .arg(&store)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_snapshots(&store, 3);
+    let pid = shim.child.id().to_string();
+    assert!(
+        Command::new("kill")
+            .args(["-STOP", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let stalled = std::time::Instant::now();
+    let out = child.wait_with_output().unwrap();
+    let took = stalled.elapsed();
+    let _ = Command::new("kill").args(["-CONT", &pid]).status();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("stopped responding"), "{err}");
+    // Two seconds of quiet, a status request's retries, a stop's retries: well inside the
+    // 30 s idle timeout that used to be the only limit.
+    assert!(took.as_secs_f64() < 15.0, "reported after {took:?}: {err}");
+    let v: Value = serde_json::from_slice(&out.stdout).expect("the account, as JSON");
+    let s = Store::open(&store);
+    assert!(s.shape()[0] >= 3);
+    assert_eq!(v["snapshots"], json!(s.shape()[0]), "{v}");
+    assert_eq!(s.attrs(&store)["finished"], json!(true));
+}

@@ -207,3 +207,34 @@ fn a_script_whose_acquisition_was_incomplete_does_not_exit_0_unless_allowed() {
     assert_eq!(v["incomplete"].as_array().map(Vec::len), Some(1), "{v}");
     assert_eq!(Store::open(&dir.path().join("bad.zarr")).shape()[0], 2);
 }
+
+#[test]
+fn log_takes_numbers_and_scripts_are_bounded() {
+    // Issue 19, case 9: Rhai's base-10 `log` took numbers (`log(100)` was 2, logged nowhere),
+    // and a doubling string grew until the process was killed for memory.
+    let dir = tempfile::tempdir().unwrap();
+    let out = script_text(
+        dir.path(),
+        r#"log(100); log(2.5); log("text"); log(ln(1.0));"#,
+        &["--json"],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["log"], json!(["100", "2.5", "text", "0.0"]), "{v}");
+    for (text, limit) in [
+        (r#"let s = "x"; loop { s += s; }"#, "string"),
+        (r#"let a = [0]; loop { a += a; }"#, "array"),
+    ] {
+        let out = script_text(dir.path(), text, &[]);
+        assert_eq!(out.status.code(), Some(1), "{text}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("s.rhai:1:") && err.to_lowercase().contains(limit),
+            "{text}: {err}"
+        );
+    }
+}

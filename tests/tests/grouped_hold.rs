@@ -27,6 +27,7 @@ fn an_exposure_and_gain_change_lands_in_one_frame_on_every_sensor() {
         size: Some((plan.width as u16, plan.height as u16)),
         snapshots: Some(60),
         idle_timeout: Some(Duration::from_secs(20)),
+        watchdog: None,
         record_raw: None,
         progress: false,
         ctrl_c: false,
@@ -43,6 +44,7 @@ fn an_exposure_and_gain_change_lands_in_one_frame_on_every_sensor() {
                 config,
                 Arc::new(AtomicBool::new(false)),
                 clock,
+                None,
             )
         });
         std::thread::sleep(Duration::from_millis(40));

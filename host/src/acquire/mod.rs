@@ -76,6 +76,10 @@ pub enum RunError {
 /// rendering scene pixels delivers a few snapshots per second on a small array).
 const IDLE_TIMEOUT: Duration = Duration::from_secs(30);
 
+/// Seconds of link silence after which the instrument is asked, on its control link, whether
+/// it is still there: a stalled board is reported in a few seconds, not after the idle timeout.
+const WATCHDOG: Duration = Duration::from_secs(2);
+
 /// Where the frames' exposure and gain come from: the simulator's sensors, or else the plan
 /// in effect (changes made during the acquisition are then not seen).
 pub fn settings_source(mcam: &Mcam, plan: &crate::plan::Plan) -> SettingsSource {
@@ -122,6 +126,7 @@ pub fn acquire(
         size: Some((plan.width as u16, plan.height as u16)),
         snapshots: Some(snapshots),
         idle_timeout: Some(IDLE_TIMEOUT),
+        watchdog: Some(WATCHDOG),
         record_raw: options.record_raw.clone(),
         progress: options.progress,
         ctrl_c: options.ctrl_c,
@@ -132,7 +137,9 @@ pub fn acquire(
         return Err(e.into());
     }
     tracing::info!(mode = %plan.name, snapshots, "acquiring");
-    let out = pipeline::run(link, sink, config, stop, clock_or_now(&options.clock));
+    let clock = clock_or_now(&options.clock);
+    let mut probe = || mcam.status().map(|_| ()).map_err(|e| e.to_string());
+    let out = pipeline::run(link, sink, config, stop, clock, Some(&mut probe));
     mcam.return_stream(out.link);
     let stopped = mcam.stop();
     let failed = match (out.result, stopped) {
@@ -237,6 +244,7 @@ pub fn replay(
             size: config.size,
             snapshots: config.snapshots,
             idle_timeout: None,
+            watchdog: None,
             record_raw: None,
             progress: false,
             ctrl_c: false,
@@ -244,6 +252,7 @@ pub fn replay(
         },
         Arc::new(AtomicBool::new(false)),
         clock,
+        None,
     );
     out.result?;
     Ok(out.stats)

@@ -95,6 +95,11 @@ pub struct PipelineConfig {
     pub snapshots: Option<u64>,
     /// End when the link has been quiet this long (`None`: wait for it to close).
     pub idle_timeout: Option<Duration>,
+    /// When the stream has been quiet this long, ask the instrument (the probe given to
+    /// [`run`]) whether it is still there, and fail at once if it does not answer. A slow
+    /// simulator answers and is waited for up to the idle timeout; a stalled or hung board
+    /// does not, and is reported in seconds.
+    pub watchdog: Option<Duration>,
     /// Write every byte fed to the decoder here.
     pub record_raw: Option<std::path::PathBuf>,
     /// Show a progress bar on the terminal.
@@ -262,7 +267,22 @@ pub enum AcquireError {
     /// The runtime could not start or a stage panicked.
     #[error("pipeline: {0}")]
     Runtime(String),
+    /// The stream went quiet and the instrument did not answer on its control link either.
+    #[error(
+        "the instrument stopped responding: no stream data for {:.1} s and no answer to a status request ({cause})",
+        quiet.as_secs_f64()
+    )]
+    Stalled {
+        /// How long the stream had been quiet when the instrument was asked.
+        quiet: Duration,
+        /// What the status request got.
+        cause: String,
+    },
 }
+
+/// Asks the instrument, over its control link, whether it is still there (a status request);
+/// called when the stream has been quiet for [`PipelineConfig::watchdog`].
+pub type Probe<'a> = &'a mut dyn FnMut() -> Result<(), String>;
 
 /// What a pipeline run gives back, whatever happened: its account, the link, and how it ended
 /// (what was captured before an error is in the sink, which has been finished).
@@ -401,20 +421,23 @@ impl Periods {
     }
 }
 
-/// Run the pipeline on `link` into `sink` until it ends (see the module docs).
+/// Run the pipeline on `link` into `sink` until it ends (see the module docs). `probe`, if
+/// given, is asked whether the instrument is alive when the stream goes quiet (see
+/// [`PipelineConfig::watchdog`]).
 pub fn run(
     link: Box<dyn LinkRx>,
     sink: Box<dyn SnapshotSink>,
     config: PipelineConfig,
     stop: Arc<AtomicBool>,
     clock: Arc<dyn Clock>,
+    probe: Option<Probe<'_>>,
 ) -> Outcome {
     match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
     {
-        Ok(rt) => rt.block_on(pipeline(link, sink, config, stop, clock)),
+        Ok(rt) => rt.block_on(pipeline(link, sink, config, stop, clock, probe)),
         Err(e) => Outcome {
             stats: AcquireStats::default(),
             link,
@@ -429,6 +452,7 @@ async fn pipeline(
     config: PipelineConfig,
     stop: Arc<AtomicBool>,
     clock: Arc<dyn Clock>,
+    mut probe: Option<Probe<'_>>,
 ) -> Outcome {
     let mut recorder = match &config.record_raw {
         Some(path) => match std::fs::File::create(path) {
@@ -469,7 +493,8 @@ async fn pipeline(
         let poll = Duration::from_millis(20);
         let mut quiet = Duration::ZERO;
         let result = loop {
-            if reader_stop.load(Ordering::Relaxed) {
+            // Stopped, or the decoder has all it wants (a quiet link never sees a send fail).
+            if reader_stop.load(Ordering::Relaxed) || raw_tx.is_closed() {
                 break Ok(());
             }
             match link.recv(poll) {
@@ -531,7 +556,28 @@ async fn pipeline(
     let mut released = 0u64;
     let want = config.snapshots.unwrap_or(u64::MAX);
     let mut record_error = None;
-    'feed: while let Some(b) = raw_rx.recv().await {
+    let mut stalled = None;
+    let watchdog = config.watchdog.filter(|_| probe.is_some());
+    'feed: loop {
+        let next = match watchdog {
+            Some(after) => match tokio::time::timeout(after, raw_rx.recv()).await {
+                Ok(next) => next,
+                Err(_quiet) => {
+                    if let Some(p) = probe.as_mut()
+                        && let Err(cause) = tokio::task::block_in_place(p)
+                    {
+                        stalled = Some(AcquireError::Stalled {
+                            quiet: after,
+                            cause,
+                        });
+                        break 'feed;
+                    }
+                    continue 'feed;
+                }
+            },
+            None => raw_rx.recv().await,
+        };
+        let Some(b) = next else { break };
         stats.bytes += b.len() as u64;
         if let Some((path, w)) = recorder.as_mut()
             && let Err(e) = tokio::task::block_in_place(|| w.write_all(&b))
@@ -610,9 +656,9 @@ async fn pipeline(
     progress.finish_and_clear();
     // The sink is finished whatever went wrong, so the store is consistent.
     let finished = sink.finish(&stats);
-    let result = wrote
-        .and(finished)
-        .map_err(AcquireError::from)
+    let result = stalled
+        .map_or(Ok(()), Err)
+        .and(wrote.and(finished).map_err(AcquireError::from))
         .and(record_error.map_or(Ok(()), Err))
         .and(read.map_err(AcquireError::Link));
     Outcome {

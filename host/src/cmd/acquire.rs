@@ -33,7 +33,8 @@ pub struct AcquireArgs {
     /// Print the account as JSON.
     #[arg(long)]
     json: bool,
-    /// Replace the output if it exists (only a store or an empty directory is replaced).
+    /// Replace the output (and the --record-raw recording) if it exists (only a store or an
+    /// empty directory is replaced).
     #[arg(long)]
     force: bool,
 }
@@ -50,12 +51,23 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     let identity = mcam.identify().context("identify")?;
     let plan = mcam.plan_for(&args.mode.request()?)?;
     mcam.apply(&plan).context("apply the mode")?;
+    let overwrite = host::output::Overwrite::from_force(args.force);
+    // The recording and its sidecar are claimed before the store: an existing recording is
+    // refused (or, with --force, replaced) before anything is made that would block a retry.
+    let recording = args
+        .record_raw
+        .as_deref()
+        .map(|raw| {
+            host::output::RecordingClaim::new(raw, &super::replay::sidecar_path(raw), overwrite)
+                .context("--record-raw")
+        })
+        .transpose()?;
     let sink = ZarrSink::create(StoreConfig {
-        overwrite: host::output::Overwrite::from_force(args.force),
+        overwrite,
         ..StoreConfig::for_acquisition(args.out.clone(), &mcam, &identity, &plan)
     })?;
-    if let Some(raw) = &args.record_raw {
-        super::replay::write_sidecar(raw, &mcam, &plan)?;
+    if let Some(claim) = &recording {
+        super::replay::write_sidecar(claim, &mcam, &plan)?;
     }
     let options = AcquireOptions {
         record_raw: args.record_raw.clone(),
@@ -63,13 +75,17 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         ctrl_c: true,
         clock: None,
     };
-    let stats = match acquire::acquire(
+    let result = acquire::acquire(
         &mut mcam,
         args.frames,
         Box::new(sink),
         &options,
         Arc::new(AtomicBool::new(false)),
-    ) {
+    );
+    if let Some(claim) = recording {
+        claim.keep();
+    }
+    let stats = match result {
         Ok(stats) => stats,
         // The account of what arrived is printed on this exit path too (the link dying).
         Err(acquire::RunError::Partial { error, stats }) => {

@@ -67,7 +67,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 input,
             })?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
                 return Ok(());
             }
             if !r.optimized {
@@ -75,7 +75,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                     "mcam: warning: unoptimized host build; run `cargo run --release -p host -- bench cnn`"
                 );
             }
-            println!(
+            outln!(
                 "{} ({:?} input): training {:.3} s per step ({:.1} crops of {} px); inference {:.2} MP/s, direct {:.2} MP/s ({:.2} x) on a {}x{} composite",
                 r.device,
                 r.input,
@@ -104,7 +104,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 ..IngestConfig::default()
             })?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                outln!("{}", serde_json::to_string_pretty(&r)?);
                 return Ok(());
             }
             if !r.optimized {
@@ -113,19 +113,21 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 );
             }
             let gb = |v: f64| v / 1e9;
-            println!(
+            outln!(
                 "{} bytes, {} packets, {} snapshots of 54 cameras (one core, 4 MiB buffers)",
-                r.bytes, r.packets, r.snapshots
+                r.bytes,
+                r.packets,
+                r.snapshots
             );
-            println!(
+            outln!(
                 "ingest  {:>7.2} GB/s  ({:.2} x the CRC pass; target >= 0.8)",
                 gb(r.ingest_bytes_per_s),
                 r.ingest_vs_crc
             );
-            println!("crc32c  {:>7.2} GB/s", gb(r.crc_bytes_per_s));
-            println!("memcpy  {:>7.2} GB/s", gb(r.memcpy_bytes_per_s));
+            outln!("crc32c  {:>7.2} GB/s", gb(r.crc_bytes_per_s));
+            outln!("memcpy  {:>7.2} GB/s", gb(r.memcpy_bytes_per_s));
             for (name, need) in &r.required {
-                println!(
+                outln!(
                     "needs   {:>7.2} GB/s  {name} ({:.2}x headroom)",
                     gb(*need),
                     r.ingest_bytes_per_s / need

@@ -62,8 +62,8 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             .transpose()?;
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read {}", path.display()))?;
-        let geometry: Calibration = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a calibration", path.display()))?;
+        let geometry =
+            Calibration::parse(&text).with_context(|| format!("calibration {}", path.display()))?;
         host::recon_run::calibrate_photometric(&args.target, &geometry, frames.as_deref())
             .with_context(|| format!("photometric calibration from {}", args.target.display()))?
     } else {
@@ -79,9 +79,9 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let text = serde_json::to_string_pretty(&cal)?;
     out.publish(text.as_bytes())?;
     if args.json {
-        println!("{text}");
+        outln!("{text}");
     } else if let Some(p) = &cal.photometric_pass {
-        println!(
+        outln!(
             "{} cameras' photometry refitted on the maximum of {} snapshots in {:.1} s: \
              background non-uniformity {:.2} % -> {:.2} %, stitching loss {:.3e} -> {:.3e}; {}",
             cal.cameras.len(),
@@ -94,7 +94,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             args.out.display()
         );
     } else {
-        println!(
+        outln!(
             "{} cameras calibrated in {:.1} s: stitching loss {:.3e} -> {:.3e}; {}",
             cal.cameras.len(),
             t.elapsed().as_secs_f64(),
@@ -103,7 +103,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             args.out.display()
         );
         if let Some(r) = &cal.report {
-            print!("{}", report_table(r));
+            out!("{}", report_table(r));
         }
     }
     if let Some(r) = &cal.report {

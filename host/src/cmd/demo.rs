@@ -121,28 +121,34 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     };
     let r = host::sim_demo::run(&config).context("demo on the simulated instrument failed")?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "MCAM demo: {} cameras ({}x{}), {} ({:.1} fps), scene {}",
-        r.cameras, args.grid.0, args.grid.1, r.mode, r.fps, args.scene
+        r.cameras,
+        args.grid.0,
+        args.grid.1,
+        r.mode,
+        r.fps,
+        args.scene
     );
-    println!("  bytes on the link     {:>12}", r.bytes);
-    println!(
+    outln!("  bytes on the link     {:>12}", r.bytes);
+    outln!(
         "  camera frames         {:>12} complete, {} incomplete",
-        r.frames_complete, r.frames_incomplete
+        r.frames_complete,
+        r.frames_incomplete
     );
-    println!("  start skew            {:>12.3} us", r.start_skew_s * 1e6);
-    println!("  link problems         {:>12}", r.stats.decoder.problems());
+    outln!("  start skew            {:>12.3} us", r.start_skew_s * 1e6);
+    outln!("  link problems         {:>12}", r.stats.decoder.problems());
     if let Some(s) = &r.store {
-        println!("  zarr store            {}", s.display());
+        outln!("  zarr store            {}", s.display());
     }
     for p in &r.previews {
-        println!("  preview               {}", p.display());
+        outln!("  preview               {}", p.display());
     }
     if let Some(rec) = &r.reconstruction {
-        println!(
+        outln!(
             "  calibration           {} ({}, {:.1} s, stitching loss {:.2e} -> {:.2e})",
             rec.calibration.display(),
             if args.flat_only {
@@ -155,18 +161,20 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             rec.calibration_loss.1
         );
         if let Some(s) = &rec.calibration_summary {
-            println!("  calibration sources   {s}");
+            outln!("  calibration sources   {s}");
         }
         for w in &rec.calibration_warnings {
-            println!("  calibration warning   {w}");
+            outln!("  calibration warning   {w}");
         }
         if let Some(t) = &rec.training {
-            println!(
+            outln!(
                 "  cnn training          {} steps in {:.1} s ({:.2} s per step)",
-                t.steps, t.seconds, t.seconds_per_step
+                t.steps,
+                t.seconds,
+                t.seconds_per_step
             );
         }
-        println!(
+        outln!(
             "  reconstruction        {} ({}, {:.1} s per frame, {:.1} s of it the heights)",
             rec.store.display(),
             rec.method,
@@ -174,7 +182,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             rec.height_seconds_per_frame
         );
         for p in &rec.previews {
-            println!("  preview               {}", p.display());
+            outln!("  preview               {}", p.display());
         }
         if let Some(g) = &rec.gauge {
             for b in &g.gauge_blocks {
@@ -183,20 +191,23 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 } else {
                     format!("gauge block {:.3}", b.nominal_mm)
                 };
-                println!(
+                outln!(
                     "  {what} mm   accuracy {:>5.1} um, precision {:>5.1} um",
-                    b.accuracy_um, b.precision_um
+                    b.accuracy_um,
+                    b.precision_um
                 );
             }
-            println!(
+            outln!(
                 "  Table S1 (mean)       accuracy {:.1} um, precision {:.1} um (paper at 4x: 37.1 / 74.3)",
-                g.mean_accuracy_um, g.mean_precision_um
+                g.mean_accuracy_um,
+                g.mean_precision_um
             );
         }
         if let Some((g, _)) = &rec.network_alone {
-            println!(
+            outln!(
                 "  network alone         accuracy {:.1} um, precision {:.1} um (before the registration refinement)",
-                g.mean_accuracy_um, g.mean_precision_um
+                g.mean_accuracy_um,
+                g.mean_precision_um
             );
         }
         if !rec.peers.is_empty() {
@@ -208,9 +219,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 
 /// The reconstruction and the OpenCV peer side by side on the last gauge snapshot.
 fn print_peers(rec: &host::sim_demo::DemoReconstruction) {
-    println!(
+    outln!(
         "  {:<26} {:>9} {:>10} {:>9} {:>8} {:>9} {:>8}",
-        "method (last snapshot)", "acc um", "prec um", "robust", "cover %", "heights s", "MP/s"
+        "method (last snapshot)",
+        "acc um",
+        "prec um",
+        "robust",
+        "cover %",
+        "heights s",
+        "MP/s"
     );
     let mp = |s: f64| {
         rec.peers.first().map_or(f64::NAN, |p| {
@@ -238,7 +255,7 @@ fn print_peers(rec: &host::sim_demo::DemoReconstruction) {
         ));
     }
     for (name, g, s, m) in rows {
-        println!(
+        outln!(
             "  {name:<26} {:>9.1} {:>10.1} {:>9.1} {:>8.1} {s:>9.2} {m:>8.3}",
             g.mean_accuracy_um,
             g.mean_precision_um,
@@ -294,7 +311,7 @@ fn run_synthetic(args: &Args) -> anyhow::Result<()> {
     };
     let report = demo::run(&config).context("demo over the PCIe link model failed")?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print_report(&report);
     }
@@ -303,21 +320,23 @@ fn run_synthetic(args: &Args) -> anyhow::Result<()> {
 
 fn print_report(r: &DemoReport) {
     let d = &r.decoder;
-    println!(
+    outln!(
         "MCAM link demo: {} cameras x {} snapshots over the PCIe link model",
-        r.cameras, r.snapshots
+        r.cameras,
+        r.snapshots
     );
-    println!("  bytes on the link     {:>12}", r.bytes);
-    println!(
+    outln!("  bytes on the link     {:>12}", r.bytes);
+    outln!(
         "  decoded at            {:>12.2} GB/s (wall time, both ends on this machine)",
         r.bytes_per_s / 1e9
     );
-    println!(
+    outln!(
         "  camera frames         {:>12} complete, {} incomplete",
-        r.frames_complete, r.frames_incomplete
+        r.frames_complete,
+        r.frames_incomplete
     );
-    println!("  packets delivered     {:>12}", d.packets);
-    println!(
+    outln!("  packets delivered     {:>12}", d.packets);
+    outln!(
         "  problems              {:>12} (bad headers {}, bad payload CRC {}, truncated {}, missing {}, duplicates {}, reordered {})",
         d.problems(),
         d.bad_headers,
@@ -328,10 +347,11 @@ fn print_report(r: &DemoReport) {
         d.reordered
     );
     if let Some(f) = &r.faults {
-        println!(
+        outln!(
             "  injected bit flips    {:>12} in {} buffers",
-            f.bits_flipped, f.buffers_corrupted
+            f.bits_flipped,
+            f.buffers_corrupted
         );
     }
-    println!("  ring overflows        {:>12}", r.ring.buffers_overwritten);
+    outln!("  ring overflows        {:>12}", r.ring.buffers_overwritten);
 }

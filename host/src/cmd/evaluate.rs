@@ -92,7 +92,7 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     let organism_rmse =
         (!organisms.is_empty()).then(|| organisms.iter().sum::<f64>() / organisms.len() as f64);
     if args.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "mean_accuracy_um": gauges.first().map(|_| mean_accuracy),
@@ -110,16 +110,16 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     if let Some(first) = gauges.first() {
         print_table(first, gauges.len(), mean_accuracy, mean_precision);
     }
-    println!("height RMSE {rmse:.1} um over points two cameras see");
+    outln!("height RMSE {rmse:.1} um over points two cameras see");
     if let Some(r) = organism_rmse {
-        println!(
+        outln!(
             "height RMSE {r:.1} um on the organisms ({} of {} frames show one)",
             organisms.len(),
             e.frames.len()
         );
     }
     if let Some(r) = e.registration_rms_px {
-        println!("calibration registration error {r:.3} px RMS in overlaps");
+        outln!("calibration registration error {r:.3} px RMS in overlaps");
     }
     Ok(())
 }
@@ -203,13 +203,13 @@ fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
     }
     print_table(gauges[0], gauges.len(), mean_accuracy, mean_precision);
     let f = &frames[0];
-    println!(
+    outln!(
         "blocks found above {:.3} mm; {} other raised region(s) left out",
         f.threshold_mm,
         f.ignored_regions.len()
     );
     for p in frames.iter().filter_map(|f| f.png.as_ref()).take(1) {
-        println!("segmentation preview: {}", p.display());
+        outln!("segmentation preview: {}", p.display());
     }
     Ok(())
 }
@@ -223,7 +223,7 @@ fn print_json(
     not_done: &[u64],
 ) -> anyhow::Result<()> {
     let (mean_accuracy, mean_precision) = means(gauges);
-    println!(
+    outln!(
         "{}",
         serde_json::to_string_pretty(&serde_json::json!({
             "mean_accuracy_um": mean_accuracy,
@@ -248,12 +248,17 @@ fn means(gauges: &[&GaugeReport]) -> (f64, f64) {
 }
 
 fn print_table(first: &GaugeReport, frames: usize, accuracy: f64, precision: f64) {
-    println!(
+    outln!(
         "{:>10} {:>12} {:>13} {:>10} {:>8} {:>8}",
-        "nominal mm", "accuracy um", "precision um", "robust um", "pixels", "missing"
+        "nominal mm",
+        "accuracy um",
+        "precision um",
+        "robust um",
+        "pixels",
+        "missing"
     );
     for b in &first.gauge_blocks {
-        println!(
+        outln!(
             "{:>10.3} {:>12.1} {:>13.1} {:>10.1} {:>8} {:>8}{}",
             b.nominal_mm,
             b.accuracy_um,
@@ -268,7 +273,7 @@ fn print_table(first: &GaugeReport, frames: usize, accuracy: f64, precision: f64
             }
         );
     }
-    println!(
+    outln!(
         "gauge blocks and background, mean over {frames} frame(s): accuracy {accuracy:.1} um, \
          precision {precision:.1} um (robust {:.1} um, first frame), {:.1} % of the footprints \
          with a height",

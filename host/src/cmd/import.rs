@@ -64,9 +64,9 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<()> {
     })
     .with_context(|| format!("import of {}", args.source.display()))?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", serde_json::to_string_pretty(&r)?);
     } else {
-        println!(
+        outln!(
             "{} frame(s) of {} x {} cameras ({}, shape {:?}) -> {} ({:.1} MB; no timestamps)",
             r.frames.end - r.frames.start,
             r.shape[1],

@@ -1,5 +1,21 @@
 //! The `mcam` verbs, one file each.
 
+/// `outln!` for a verb's output (see [`out`]).
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::cmd::out::write(format_args!($($arg)*), true)
+    };
+}
+
+/// `print!` for a verb's output (see [`out`]).
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::cmd::out::write(format_args!($($arg)*), false)
+    };
+}
+
+pub(crate) mod out;
+
 mod acquire;
 mod bench;
 mod calibrate;

@@ -63,10 +63,10 @@ pub fn run(args: &ModesArgs) -> anyhow::Result<()> {
                 v
             })
             .collect();
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        outln!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
-        print!("{}", table(&plans));
-        println!(
+        out!("{}", table(&plans));
+        outln!(
             "(54 cameras, link {:.2} GB/s, {} % exposure overlap; `mcam plan --mode NAME` for registers)",
             plan::DEFAULT_LINK_BYTES_PER_S / 1e9,
             plan::DEFAULT_OVERLAP * 100.0

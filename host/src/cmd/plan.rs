@@ -22,11 +22,11 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     }
     let plan = args.mode.plan()?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&plan)?);
+        outln!("{}", serde_json::to_string_pretty(&plan)?);
         return Ok(());
     }
-    print!("{}", table(std::slice::from_ref(&plan)));
-    println!(
+    out!("{}", table(std::slice::from_ref(&plan)));
+    outln!(
         "limited by {:?}; skew {:.1} us needs >= {:.3} ms; {} bytes per snapshot ({:.2} of {:.2} GB/s)",
         plan.limited_by,
         plan.skew_s * 1e6,
@@ -35,20 +35,20 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         plan.link_bytes_per_s_used / 1e9,
         plan.link_bytes_per_s / 1e9
     );
-    println!(
+    outln!(
         "readout burst: {:.1} MB waits in the FPGA at the end of each readout, of {:.1} MB its FIFOs ({} rows a camera) and frame buffer ({} MiB) hold",
         plan.readout_hold_bytes / 1e6,
         plan.buffer_capacity_bytes / 1e6,
         plan.fifo_rows,
         plan.frame_buffer_bytes >> 20
     );
-    println!(
+    outln!(
         "registers ({} writes, {:.4} ms on I2C at 100 kHz):",
         plan.registers.len(),
         plan.i2c_time_s * 1e3
     );
     for r in &plan.registers {
-        println!("  0x{:04X} {:<28} = {}", r.addr, r.name, r.value);
+        outln!("  0x{:04X} {:<28} = {}", r.addr, r.name, r.value);
     }
     Ok(())
 }

@@ -242,8 +242,8 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
     };
     let text = std::fs::read_to_string(&args.calibration)
         .with_context(|| format!("cannot read {}", args.calibration.display()))?;
-    let cal: Calibration = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a calibration", args.calibration.display()))?;
+    let cal = Calibration::parse(&text)
+        .with_context(|| format!("calibration {}", args.calibration.display()))?;
     let mut method = method;
     if let Method::Direct(cfg) = &mut method {
         let d = DirectConfig::for_readout(cal.instrument.downsample);
@@ -260,10 +260,10 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
     )
     .with_context(|| format!("reconstruction of {}", args.run.display()))?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", serde_json::to_string_pretty(&r)?);
     } else {
         if let Some(t) = &r.training {
-            println!(
+            outln!(
                 "trained {} steps on {} frames in {:.1} s ({:.3} s per step)",
                 t.steps,
                 t.frames.len(),
@@ -271,7 +271,7 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
                 t.seconds_per_step
             );
         }
-        println!(
+        outln!(
             "{} frames ({}), composite {}x{} at {:.1} um, {:.2} s per frame ({:.2} MP/s; heights {:.2} s) -> {}",
             r.frames,
             r.method,
@@ -284,7 +284,7 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
             args.out.display()
         );
         for p in &r.previews {
-            println!("  preview {}", p.display());
+            outln!("  preview {}", p.display());
         }
     }
     Ok(())

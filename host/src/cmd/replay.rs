@@ -34,8 +34,8 @@ pub struct ReplayArgs {
     /// Frame size `WIDTHxHEIGHT` (default: from the sidecar).
     #[arg(long)]
     size: Option<String>,
-    /// Stop after this many snapshots.
-    #[arg(long)]
+    /// Stop after this many snapshots (at least 1).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     frames: Option<u64>,
     /// Print the account as JSON.
     #[arg(long)]
@@ -66,7 +66,7 @@ impl Sidecar {
     fn validate(&self, path: &Path) -> anyhow::Result<()> {
         let (rows, cols) = self.grid;
         let bad = |what: String| anyhow::anyhow!("{}: {what}", path.display());
-        if !(1..=9).contains(&rows) || !(1..=6).contains(&cols) {
+        if !host::plan::grid_fits(self.grid) {
             return Err(bad(format!(
                 "a {rows}x{cols} grid does not fit the 9x6 MCAM"
             )));
@@ -92,14 +92,19 @@ impl Sidecar {
     }
 }
 
-fn sidecar_path(raw: &Path) -> PathBuf {
+/// Where the sidecar of recording `raw` goes (`RAW.json`).
+pub fn sidecar_path(raw: &Path) -> PathBuf {
     let mut s = raw.as_os_str().to_owned();
     s.push(".json");
     PathBuf::from(s)
 }
 
-/// Write the sidecar of a recording.
-pub fn write_sidecar(raw: &Path, mcam: &Mcam, plan: &Plan) -> anyhow::Result<()> {
+/// Write the sidecar of a recording (its name claimed with the recording).
+pub fn write_sidecar(
+    claim: &host::output::RecordingClaim,
+    mcam: &Mcam,
+    plan: &Plan,
+) -> anyhow::Result<()> {
     let s = Sidecar {
         grid: mcam.grid(),
         present: mcam.present(),
@@ -107,9 +112,10 @@ pub fn write_sidecar(raw: &Path, mcam: &Mcam, plan: &Plan) -> anyhow::Result<()>
         height: plan.height,
         plan: serde_json::to_value(plan)?,
     };
-    let path = sidecar_path(raw);
-    std::fs::write(&path, serde_json::to_string_pretty(&s)?)
-        .with_context(|| format!("cannot write {}", path.display()))
+    claim
+        .sidecar()
+        .publish(serde_json::to_string_pretty(&s)?.as_bytes())?;
+    Ok(())
 }
 
 fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
@@ -167,6 +173,9 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         .cameras
         .or(sidecar.as_ref().map(|s| s.grid))
         .context("no sidecar beside the recording: give --cameras RxC and --size WxH")?;
+    if !host::plan::grid_fits(grid) {
+        bail!("--cameras {}x{} does not fit the 9x6 MCAM", grid.0, grid.1);
+    }
     let (width, height) = match (&args.size, &sidecar) {
         (Some(s), _) => parse_size(s)?,
         (None, Some(s)) => (s.width, s.height),

@@ -46,7 +46,7 @@ pub fn run(args: &ScriptArgs) -> anyhow::Result<()> {
         },
     )?;
     if args.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "log": report.log,

@@ -34,22 +34,25 @@ impl<'a> Summary<'a> {
 /// Print a summary as JSON or as a few lines.
 pub fn print_summary(s: &Summary<'_>, json: bool) -> anyhow::Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(s)?);
+        outln!("{}", serde_json::to_string_pretty(s)?);
         return Ok(());
     }
     let st = s.stats;
     let d = &st.decoder;
-    println!(
+    outln!(
         "{} snapshots ({} complete) -> {}",
         st.snapshots,
         st.snapshots_complete,
         s.store.display()
     );
-    println!(
+    outln!(
         "camera frames: {} complete, {} incomplete, {} never arrived; {} rows missing",
-        st.frames_complete, st.frames_incomplete, st.frames_dropped, st.rows_missing
+        st.frames_complete,
+        st.frames_incomplete,
+        st.frames_dropped,
+        st.rows_missing
     );
-    println!(
+    outln!(
         "{} bytes, {:.4} GP/s, start skew {:.3} us{}{}",
         st.bytes,
         st.gigapixels_per_s,
@@ -61,7 +64,7 @@ pub fn print_summary(s: &Summary<'_>, json: bool) -> anyhow::Result<()> {
         },
         if st.interrupted { ", interrupted" } else { "" }
     );
-    println!(
+    outln!(
         "decoder: {} packets, {} problems ({} bad payload CRC, {} bad headers, {} bytes skipped)",
         d.packets,
         d.problems(),
@@ -74,7 +77,7 @@ pub fn print_summary(s: &Summary<'_>, json: bool) -> anyhow::Result<()> {
         periods.iter().copied().reduce(f64::min),
         periods.iter().copied().reduce(f64::max),
     ) {
-        println!(
+        outln!(
             "frame period {:.3}-{:.3} ms over {} cameras, jitter {:.2} us (FPGA clock)",
             lo * 1e3,
             hi * 1e3,
@@ -83,7 +86,7 @@ pub fn print_summary(s: &Summary<'_>, json: bool) -> anyhow::Result<()> {
         );
     }
     for w in &st.warnings {
-        println!("warning: {w}");
+        outln!("warning: {w}");
     }
     Ok(())
 }

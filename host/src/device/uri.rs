@@ -126,7 +126,7 @@ impl Uri {
         let grid = match take("cameras") {
             Some(g) => {
                 let (r, c) = sensor_sim::optics::parse_grid(&g).map_err(err)?;
-                if r == 0 || c == 0 || r > 9 || c > 6 {
+                if !crate::plan::grid_fits((r, c)) {
                     return Err(err(format!("a {r}x{c} grid does not fit the 9x6 MCAM")));
                 }
                 Some((r, c))

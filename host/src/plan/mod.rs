@@ -152,11 +152,11 @@ pub enum PlanError {
     },
     /// The exposure does not fit the frame.
     #[error(
-        "exposure of {lines} lines ({exposure_ms:.3} ms) is longer than the frame allows: {frame_lines} lines less the margin of {margin} = {max_lines} lines ({max_ms:.3} ms)"
+        "exposure of {lines:.0} lines ({exposure_ms:.3} ms) is longer than the frame allows: {frame_lines} lines less the margin of {margin} = {max_lines} lines ({max_ms:.3} ms)"
     )]
     ExposureTooLong {
-        /// Exposure, lines.
-        lines: u32,
+        /// Exposure, lines (as asked: it may be beyond any register).
+        lines: f64,
         /// Exposure, ms.
         exposure_ms: f64,
         /// Frame length, lines.
@@ -303,6 +303,14 @@ fn range(field: &'static str, value: impl ToString, allowed: &str) -> PlanError 
     }
 }
 
+/// The MCAM's camera grid, rows x columns.
+pub const MCAM_GRID: (usize, usize) = (9, 6);
+
+/// Whether a `rows x cols` grid of cameras fits the MCAM ([`MCAM_GRID`]).
+pub fn grid_fits((rows, cols): (usize, usize)) -> bool {
+    (1..=MCAM_GRID.0).contains(&rows) && (1..=MCAM_GRID.1).contains(&cols)
+}
+
 /// Bytes one camera frame takes on the link: frame start, row packets, frame end.
 pub fn bytes_per_camera_frame(width: u32, height: u32, rows_per_packet: u16) -> u64 {
     let rpp = u32::from(rows_per_packet.max(1));
@@ -373,7 +381,7 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
         return Err(range("overlap", req.overlap, "0 <= overlap < 1"));
     }
     let (rows, cols) = req.grid;
-    if rows == 0 || cols == 0 || rows > 9 || cols > 6 {
+    if !grid_fits(req.grid) {
         return Err(range(
             "cameras",
             format!("{rows}x{cols}"),
@@ -542,7 +550,7 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
             let asked_lines = (s / line_time).round();
             if asked_lines > f64::from(longest) {
                 return Err(PlanError::ExposureTooLong {
-                    lines: asked_lines.min(f64::from(u32::MAX)) as u32,
+                    lines: asked_lines,
                     exposure_ms: s * 1e3,
                     frame_lines: max_fll,
                     margin,
@@ -579,7 +587,7 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
         } else {
             let max_lines = fll.saturating_sub(margin);
             return Err(PlanError::ExposureTooLong {
-                lines: exposure_lines,
+                lines: f64::from(exposure_lines),
                 exposure_ms: f64::from(exposure_lines) * line_time * 1e3,
                 frame_lines: fll,
                 margin,

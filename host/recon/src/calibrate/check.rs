@@ -4,6 +4,7 @@
 //! than the instrument's tolerances, which calibration itself keeps to).
 
 use super::Calibration;
+use crate::camera::CameraParams;
 use crate::instrument::Instrument;
 
 /// What is wrong with a calibration.
@@ -21,6 +22,9 @@ const MAX_ROLL_RAD: f64 = 0.5;
 const MAX_TILT_RAD: f64 = 0.2;
 /// Largest relative image-distance error.
 const MAX_SCALE: f64 = 0.1;
+/// Largest composite side, pixels, the nominal grid may cover (a 9 x 6 MCAM at 1x is about
+/// 8,500 x 13,000): anything the reconstruction sizes from a calibration stays allocatable.
+pub const MAX_COMPOSITE_SIDE: f64 = 1_048_576.0;
 
 /// A number as a person reads it: plain, or in exponent form when very large or small.
 fn num(v: f64) -> String {
@@ -36,7 +40,10 @@ impl Instrument {
     /// finite optics, a readout that fits its array.
     pub fn validate(&self) -> Result<(), InvalidCalibration> {
         let bad = |m: String| Err(InvalidCalibration(m));
-        if self.rows == 0 || self.cols == 0 || self.rows * self.cols > 64 {
+        if self.rows == 0
+            || self.cols == 0
+            || self.rows.checked_mul(self.cols).is_none_or(|n| n > 64)
+        {
             return bad(format!("a {}x{} camera grid", self.rows, self.cols));
         }
         for (name, v) in [
@@ -54,6 +61,23 @@ impl Instrument {
         }
         if !(1..=16).contains(&self.downsample) {
             return bad(format!("downsample {} is not 1 to 16", self.downsample));
+        }
+        // The nominal composite, in object pixels: the grid's extent plus one field of view.
+        let px = self.object_pixel_mm();
+        for (axis, cameras, frame) in [
+            ("x", self.cols, self.frame.0),
+            ("y", self.rows, self.frame.1),
+        ] {
+            let side = (cameras as f64 - 1.0) * self.pitch_mm / px + f64::from(frame);
+            if !(side.is_finite() && side <= MAX_COMPOSITE_SIDE) {
+                return bad(format!(
+                    "a composite {} pixels along {axis} (pitch {} mm, object pixel {} mm): \
+                     more than {MAX_COMPOSITE_SIDE} is no MCAM",
+                    num(side),
+                    num(self.pitch_mm),
+                    num(px)
+                ));
+            }
         }
         let (fw, fh) = self.frame;
         let reach = |origin: u32, size: u32| {
@@ -88,7 +112,56 @@ impl Instrument {
     }
 }
 
+/// Check one camera's parameters: finite, and within what a lens mounted at `pitch_mm` can
+/// be (the error names the parameter and its range).
+pub fn check_camera(p: &CameraParams, pitch_mm: f64) -> Result<(), String> {
+    let lateral = MAX_LATERAL_PITCHES * pitch_mm;
+    let limits = [
+        ("dx", p.dx, lateral),
+        ("dy", p.dy, lateral),
+        ("dz", p.dz, MAX_AXIAL_MM),
+        ("roll", p.roll, MAX_ROLL_RAD),
+        ("pitch", p.pitch, MAX_TILT_RAD),
+        ("yaw", p.yaw, MAX_TILT_RAD),
+        ("k1", p.k1, 10.0),
+        ("k2", p.k2, 100.0),
+        ("p1", p.p1, 0.1),
+        ("p2", p.p2, 0.1),
+        ("scale", p.scale, MAX_SCALE),
+    ];
+    for (name, v, max) in limits {
+        if !(v.is_finite() && v.abs() <= max) {
+            return Err(format!(
+                "{name} = {} is outside -{}..{}",
+                num(v),
+                num(max),
+                num(max)
+            ));
+        }
+    }
+    if let Some(v) = p
+        .photometric
+        .iter()
+        .find(|v| !(v.is_finite() && v.abs() <= 10.0))
+    {
+        return Err(format!(
+            "photometric coefficient {} is outside -10..10",
+            num(*v)
+        ));
+    }
+    Ok(())
+}
+
 impl Calibration {
+    /// Read a calibration file's text (`calib.json`) and [`validate`](Self::validate) it:
+    /// what `mcam reconstruct` and `mcam calibrate --photometric-only` do with `--calibration`.
+    pub fn parse(text: &str) -> Result<Self, InvalidCalibration> {
+        let cal: Self = serde_json::from_str(text)
+            .map_err(|e| InvalidCalibration(format!("not a calibration: {e}")))?;
+        cal.validate()?;
+        Ok(cal)
+    }
+
     /// Check a calibration (typically read from a file) before use: its instrument, one entry
     /// per camera of its grid, every parameter finite and physically possible, and losses that
     /// are numbers. The error names the camera and the parameter.
@@ -104,40 +177,10 @@ impl Calibration {
                 ins.cols
             )));
         }
-        let lateral = MAX_LATERAL_PITCHES * ins.pitch_mm;
         for (i, p) in self.cameras.iter().enumerate() {
             let (row, col) = (i / ins.cols, i % ins.cols);
-            let limits = [
-                ("dx", p.dx, lateral),
-                ("dy", p.dy, lateral),
-                ("dz", p.dz, MAX_AXIAL_MM),
-                ("roll", p.roll, MAX_ROLL_RAD),
-                ("pitch", p.pitch, MAX_TILT_RAD),
-                ("yaw", p.yaw, MAX_TILT_RAD),
-                ("k1", p.k1, 10.0),
-                ("k2", p.k2, 100.0),
-                ("p1", p.p1, 0.1),
-                ("p2", p.p2, 0.1),
-                ("scale", p.scale, MAX_SCALE),
-            ];
-            for (name, v, max) in limits {
-                if !(v.is_finite() && v.abs() <= max) {
-                    return Err(InvalidCalibration(format!(
-                        "camera ({row}, {col}): {name} = {} is outside -{max}..{max}",
-                        num(v)
-                    )));
-                }
-            }
-            if let Some(v) = p
-                .photometric
-                .iter()
-                .find(|v| !(v.is_finite() && v.abs() <= 10.0))
-            {
-                return Err(InvalidCalibration(format!(
-                    "camera ({row}, {col}): photometric coefficient {} is outside -10..10",
-                    num(*v)
-                )));
-            }
+            check_camera(p, ins.pitch_mm)
+                .map_err(|e| InvalidCalibration(format!("camera ({row}, {col}): {e}")))?;
         }
         if let Some(h) = self
             .raised_mm
@@ -156,7 +199,6 @@ impl Calibration {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::CameraParams;
 
     fn good() -> Calibration {
         let instrument = Instrument::mcam(2, 3, (56, 792), 2, (2048, 768));
@@ -198,5 +240,24 @@ mod tests {
         let mut c = good();
         c.instrument.frame = (5000, 384);
         assert!(c.validate().unwrap_err().0.contains("does not fit"));
+        // Found by thinking like the fuzzer: sizes that overflow or that no memory holds.
+        let mut c = good();
+        c.instrument.pitch_mm = 1e300;
+        let e = c.validate().unwrap_err().0;
+        assert!(e.contains("along x") && e.contains("no MCAM"), "{e}");
+        let mut c = good();
+        c.instrument.pixel_pitch_mm = 1e-300;
+        assert!(c.validate().unwrap_err().0.contains("no MCAM"));
+        let mut c = good();
+        (c.instrument.rows, c.instrument.cols) = (usize::MAX, 2);
+        assert!(c.validate().unwrap_err().0.contains("camera grid"));
+        // And the text a file holds, through serde.
+        let text = serde_json::to_string(&good()).unwrap();
+        assert_eq!(Calibration::parse(&text), Ok(good()));
+        let e = Calibration::parse(&text.replace("\"cameras\"", "\"camera\"")).unwrap_err();
+        assert!(
+            e.0.starts_with("not a calibration: ") && e.0.contains("cameras"),
+            "{e}"
+        );
     }
 }

@@ -137,7 +137,11 @@ impl Model {
             .metadata()
             .get(CONFIG_KEY)
             .ok_or_else(|| err("not an mcam height network (no network shape)".into()))?;
-        let config: NetConfig = serde_json::from_str(text).map_err(|e| err(e.to_string()))?;
+        let config: NetConfig = serde_json::from_str(text)
+            .map_err(|e| err(format!("its network shape is not readable: {e}")))?;
+        config
+            .validate()
+            .map_err(|e| err(format!("its network shape is impossible: {e}")))?;
         let mut net = Net::new(&config, device);
         let mut store = BurnpackStore::from_file(path).auto_extension(false);
         let applied = net.load_from(&mut store).map_err(|e| err(e.to_string()))?;
@@ -245,5 +249,56 @@ impl Model {
             cost: canvas.image(),
             confidence,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn a_model_file_with_an_impossible_shape_is_refused_before_it_is_built() {
+        // Issue 19: the shape in a model file's metadata sizes the network built from it; a
+        // depth of 60 overflowed the padding's shift, a width of 10^9 exhausted memory.
+        let device = device(false).unwrap();
+        let small = NetConfig {
+            depth: 1,
+            width: 2,
+            ..NetConfig::default()
+        };
+        let mut model = Model {
+            net: Net::new(&small, &device).valid(),
+            config: small,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let cases = [
+            ("depth 60", NetConfig { depth: 60, ..small }),
+            (
+                "width 1000000000",
+                NetConfig {
+                    width: 1_000_000_000,
+                    ..small
+                },
+            ),
+            (
+                "height scale -1 mm",
+                NetConfig {
+                    height_scale_mm: -1.0,
+                    ..small
+                },
+            ),
+        ];
+        for (i, (needle, bad)) in cases.into_iter().enumerate() {
+            model.config = bad;
+            let path = dir.path().join(format!("{i}.bpk"));
+            model.save(&path).unwrap();
+            let e = Model::load(&path, &device).unwrap_err().to_string();
+            assert!(e.contains("impossible") && e.contains(needle), "{e}");
+        }
+        model.config = small;
+        let path = dir.path().join("ok.bpk");
+        model.save(&path).unwrap();
+        assert_eq!(Model::load(&path, &device).unwrap().config, model.config);
     }
 }

@@ -124,7 +124,33 @@ impl Default for NetConfig {
     }
 }
 
+/// Deepest network accepted (inputs must be multiples of `2^depth` pixels).
+pub const MAX_DEPTH: usize = 7;
+/// Most filters per layer accepted.
+pub const MAX_WIDTH: usize = 512;
+
 impl NetConfig {
+    /// Check a network shape read from a file before anything is built from it: a depth of 1
+    /// to [`MAX_DEPTH`], 1 to [`MAX_WIDTH`] filters, a positive finite height scale.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(1..=MAX_DEPTH).contains(&self.depth) {
+            return Err(format!("depth {} is not 1 to {MAX_DEPTH}", self.depth));
+        }
+        if !(1..=MAX_WIDTH).contains(&self.width) {
+            return Err(format!(
+                "width {} is not 1 to {MAX_WIDTH} filters",
+                self.width
+            ));
+        }
+        if !(self.height_scale_mm.is_finite() && self.height_scale_mm > 0.0) {
+            return Err(format!(
+                "height scale {} mm is not a positive number",
+                self.height_scale_mm
+            ));
+        }
+        Ok(())
+    }
+
     /// The input size a `w x h` image is padded to: the next multiples of `2^depth`.
     pub fn padded(&self, w: usize, h: usize) -> (usize, usize) {
         let m = 1usize << self.depth;
