@@ -4,7 +4,7 @@
 //! than the instrument's tolerances, which calibration itself keeps to).
 
 use super::Calibration;
-use crate::camera::CameraParams;
+use crate::camera::{Camera, CameraParams};
 use crate::instrument::Instrument;
 
 /// What is wrong with a calibration.
@@ -152,6 +152,42 @@ pub fn check_camera(p: &CameraParams, pitch_mm: f64) -> Result<(), String> {
     Ok(())
 }
 
+/// Largest round-trip error, output pixels, of a lens model that maps its frame one to one.
+const MAX_ROUND_TRIP_PX: f64 = 0.05;
+
+/// Check that `camera`'s lens model maps its frame one to one: points across the frame, taken
+/// to the focal plane and projected back, land where they started. Distortion coefficients
+/// each within range can still fold the image over far off the axis (found by fuzzing: a
+/// frame cropped far from the centre of a tall array with `k1 = -1`), where undistortion
+/// diverges and the composite would be sized from infinities.
+pub fn check_mapping(camera: &Camera) -> Result<(), String> {
+    let (w, h) = camera.instrument.frame;
+    for i in 0..=4 {
+        for j in 0..=4 {
+            let (u, v) = (
+                f64::from(w) * f64::from(i) / 4.0,
+                f64::from(h) * f64::from(j) / 4.0,
+            );
+            let p = camera.to_plane(u, v);
+            let (u2, v2) = camera.project(p[0], p[1], 0.0);
+            let off = (u2 - u).hypot(v2 - v);
+            if !(off <= MAX_ROUND_TRIP_PX) {
+                return Err(format!(
+                    "its lens model does not map the frame one to one: pixel ({u}, {v}) comes \
+                     back at ({}, {}) (k1 = {}, k2 = {}, p1 = {}, p2 = {})",
+                    num(u2),
+                    num(v2),
+                    num(camera.params.k1),
+                    num(camera.params.k2),
+                    num(camera.params.p1),
+                    num(camera.params.p2)
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 impl Calibration {
     /// Read a calibration file's text (`calib.json`) and [`validate`](Self::validate) it:
     /// what `mcam reconstruct` and `mcam calibrate --photometric-only` do with `--calibration`.
@@ -180,6 +216,7 @@ impl Calibration {
         for (i, p) in self.cameras.iter().enumerate() {
             let (row, col) = (i / ins.cols, i % ins.cols);
             check_camera(p, ins.pitch_mm)
+                .and_then(|()| check_mapping(&Camera::new(*ins, row, col, *p)))
                 .map_err(|e| InvalidCalibration(format!("camera ({row}, {col}): {e}")))?;
         }
         if let Some(h) = self
@@ -251,6 +288,15 @@ mod tests {
         let mut c = good();
         (c.instrument.rows, c.instrument.cols) = (usize::MAX, 2);
         assert!(c.validate().unwrap_err().0.contains("camera grid"));
+        // Found by fuzzing: coefficients each in range whose model folds the frame over.
+        let mut c = good();
+        c.instrument.array.1 = 31_120;
+        c.cameras[2].k1 = -1.02;
+        let e = c.validate().unwrap_err().0;
+        assert!(
+            e.contains("camera (0, 2): its lens model does not map"),
+            "{e}"
+        );
         // And the text a file holds, through serde.
         let text = serde_json::to_string(&good()).unwrap();
         assert_eq!(Calibration::parse(&text), Ok(good()));
