@@ -523,7 +523,7 @@ fn photometric_pass_flattens_a_transmission_video() {
             "{args:?} wrote a calibration"
         );
     }
-    // Flags that only make sense together are refused by the parser (exit 2).
+    // Flags that only make sense together are refused by the parser (exit 1, as every failure).
     for args in [
         photometric(&["--photometric-only"]),
         photometric(&["--frames", "0..2"]),
@@ -536,7 +536,7 @@ fn photometric_pass_flattens_a_transmission_video() {
         ]),
     ] {
         let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-        assert_eq!(mcam(&refs).status.code(), Some(2), "{args:?}");
+        assert_eq!(mcam(&refs).status.code(), Some(1), "{args:?}");
     }
 }
 
@@ -616,6 +616,6 @@ fn raised_target_calibration_from_the_command_line() {
             &p("x.json"),
         ],
     ] {
-        assert_eq!(mcam(&args).status.code(), Some(2), "{args:?}");
+        assert_eq!(mcam(&args).status.code(), Some(1), "{args:?}");
     }
 }
