@@ -559,21 +559,28 @@ fn a_seeded_fault_campaign_keeps_complete_frames_exact_and_accounts_for_the_rest
     eprintln!("fault campaign: {tally:?}");
 }
 
+/// An acquisition from `shim` into `store` that runs until something stops it, with its
+/// account as JSON on stdout, once it has written 3 snapshots.
+fn endless_acquisition(shim: &Shim, store: &Path) -> Child {
+    let child = Command::new(env!("CARGO_BIN_EXE_mcam"))
+        .args(["acquire", "--connect", &shim.uri, "--mode", "230fps"])
+        .args(["--frames", "10000000", "--json", "--out"])
+        .arg(store)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_snapshots(store, 3);
+    child
+}
+
 #[test]
 fn when_the_firmware_dies_the_account_is_printed_and_the_store_finished() {
     // Issue 19: every exit path prints the acquisition's account, the link dying included.
     let dir = tempfile::tempdir().unwrap();
     let mut shim = spawn_shim(dir.path(), "1x2");
     let store = dir.path().join("run.zarr");
-    let child = Command::new(env!("CARGO_BIN_EXE_mcam"))
-        .args(["acquire", "--connect", &shim.uri, "--mode", "230fps"])
-        .args(["--frames", "10000000", "--json", "--out"])
-        .arg(&store)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    wait_for_snapshots(&store, 3);
+    let child = endless_acquisition(&shim, &store);
     shim.child.kill().unwrap();
     let _ = shim.child.wait();
     let out = child.wait_with_output().unwrap();
@@ -599,15 +606,7 @@ fn when_the_firmware_stalls_it_is_reported_in_seconds_and_the_store_finished() {
     let dir = tempfile::tempdir().unwrap();
     let shim = spawn_shim(dir.path(), "1x2");
     let store = dir.path().join("run.zarr");
-    let child = Command::new(env!("CARGO_BIN_EXE_mcam"))
-        .args(["acquire", "--connect", &shim.uri, "--mode", "230fps"])
-        .args(["--frames", "10000000", "--json", "--out"])
-        .arg(&store)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    wait_for_snapshots(&store, 3);
+    let child = endless_acquisition(&shim, &store);
     let pid = shim.child.id().to_string();
     assert!(
         Command::new("kill")
