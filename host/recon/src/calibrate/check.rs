@@ -171,7 +171,7 @@ pub fn check_mapping(camera: &Camera) -> Result<(), String> {
             let p = camera.to_plane(u, v);
             let (u2, v2) = camera.project(p[0], p[1], 0.0);
             let off = (u2 - u).hypot(v2 - v);
-            if !(off <= MAX_ROUND_TRIP_PX) {
+            if !(off.is_finite() && off <= MAX_ROUND_TRIP_PX) {
                 return Err(format!(
                     "its lens model does not map the frame one to one: pixel ({u}, {v}) comes \
                      back at ({}, {}) (k1 = {}, k2 = {}, p1 = {}, p2 = {})",
