@@ -8,9 +8,10 @@
 //! marks. Nothing is dropped silently on the host.
 //!
 //! The pipeline ends when the requested number of snapshots has been released, when the link
-//! closes (a replayed file ends), after the link has been quiet for the idle timeout, or when
-//! the stop flag (Ctrl-C) is raised; then whatever is still open is released, marked, and the
-//! sink is finished.
+//! closes (a replayed file ends), after the link has been quiet for the idle timeout, when the
+//! instrument does not answer the status request a quiet stream sends it (the watchdog), or
+//! when the stop flag (Ctrl-C) is raised; then whatever is still open is released, marked, and
+//! the sink is finished.
 
 use std::io::Write;
 use std::sync::Arc;
