@@ -18,7 +18,7 @@ use fpga_proto::wire::stream::{
 use fpga_proto::{RequestFrame, ResponseFrame, decoder};
 
 #[path = "fixtures/bytes.rs"]
-mod golden;
+mod fixture;
 
 fn rows_repr() -> StreamRepr {
     StreamRepr {
@@ -79,7 +79,7 @@ fn frame_end() -> FrameEnd {
 
 #[test]
 fn rows_packet_parses() {
-    let p = Packet::new_checked(&golden::ROWS[..]).unwrap();
+    let p = Packet::new_checked(&fixture::ROWS[..]).unwrap();
     assert_eq!(StreamRepr::parse(&p).unwrap(), rows_repr());
     assert!(p.payload_crc_ok());
     assert_eq!(
@@ -98,34 +98,34 @@ fn rows_packet_emits() {
         &mut out,
     )
     .unwrap();
-    assert_eq!(out, golden::ROWS);
+    assert_eq!(out, fixture::ROWS);
 }
 
 #[test]
 fn frame_start_round_trips() {
-    let p = Packet::new_checked(&golden::FRAME_START[..]).unwrap();
+    let p = Packet::new_checked(&fixture::FRAME_START[..]).unwrap();
     assert_eq!(StreamRepr::parse(&p).unwrap(), start_repr());
     let mut out = Vec::new();
     encode_into(&start_repr(), &[], &mut out).unwrap();
-    assert_eq!(out, golden::FRAME_START);
+    assert_eq!(out, fixture::FRAME_START);
 }
 
 #[test]
 fn frame_end_round_trips() {
-    let p = Packet::new_checked(&golden::FRAME_END[..]).unwrap();
+    let p = Packet::new_checked(&fixture::FRAME_END[..]).unwrap();
     assert_eq!(StreamRepr::parse(&p).unwrap(), end_repr());
     assert_eq!(FrameEnd::parse(p.payload()).unwrap(), frame_end());
     let mut out = Vec::new();
     encode_into(&end_repr(), &frame_end().to_bytes(), &mut out).unwrap();
-    assert_eq!(out, golden::FRAME_END);
+    assert_eq!(out, fixture::FRAME_END);
 }
 
 #[test]
 fn golden_stream_decodes_without_problems() {
     let stream = [
-        &golden::FRAME_START[..],
-        &golden::ROWS[..],
-        &golden::FRAME_END[..],
+        &fixture::FRAME_START[..],
+        &fixture::ROWS[..],
+        &fixture::FRAME_END[..],
     ]
     .concat();
     let (packets, stats) = decoder::decode_all(Bytes::from(stream));
@@ -154,15 +154,15 @@ fn view_setters_reproduce_the_golden_header() {
     let mut buf = [0u8; 64];
     let mut p = Packet::new_unchecked(&mut buf[..]);
     rows_repr().emit(&mut p);
-    p.payload_mut().copy_from_slice(&golden::ROWS[48..56]);
+    p.payload_mut().copy_from_slice(&fixture::ROWS[48..56]);
     p.fill_trailer();
-    assert_eq!(buf, golden::ROWS);
+    assert_eq!(buf, fixture::ROWS);
 }
 
 #[test]
 fn short_buffers_are_refused_by_check_len() {
     for cut in [0, 10, 47, 48, 59] {
-        let err = Packet::new_checked(&golden::ROWS[..cut]).unwrap_err();
+        let err = Packet::new_checked(&fixture::ROWS[..cut]).unwrap_err();
         assert!(err.to_string().starts_with("truncated"), "cut {cut}: {err}");
     }
 }
@@ -175,14 +175,14 @@ fn requests() -> Vec<(&'static [u8], RequestFrame)> {
     let all54 = (1u64 << 54) - 1;
     vec![
         (
-            &golden::REQ_PING[..],
+            &fixture::REQ_PING[..],
             RequestFrame {
                 id: id(1),
                 request: Request::Ping,
             },
         ),
         (
-            &golden::REQ_READ[..],
+            &fixture::REQ_READ[..],
             RequestFrame {
                 id: id(2),
                 request: Request::ReadRegister(ReadRegister {
@@ -193,7 +193,7 @@ fn requests() -> Vec<(&'static [u8], RequestFrame)> {
             },
         ),
         (
-            &golden::REQ_WRITE[..],
+            &fixture::REQ_WRITE[..],
             RequestFrame {
                 id: id(3),
                 request: Request::WriteRegister(WriteRegister {
@@ -204,7 +204,7 @@ fn requests() -> Vec<(&'static [u8], RequestFrame)> {
             },
         ),
         (
-            &golden::REQ_WRITE_EACH[..],
+            &fixture::REQ_WRITE_EACH[..],
             RequestFrame {
                 id: id(4),
                 request: Request::WriteRegisterEach(WriteRegisterEach {
@@ -224,7 +224,7 @@ fn requests() -> Vec<(&'static [u8], RequestFrame)> {
             },
         ),
         (
-            &golden::REQ_MODIFY[..],
+            &fixture::REQ_MODIFY[..],
             RequestFrame {
                 id: id(5),
                 request: Request::ModifyRegister(ModifyRegister {
@@ -237,21 +237,21 @@ fn requests() -> Vec<(&'static [u8], RequestFrame)> {
             },
         ),
         (
-            &golden::REQ_START[..],
+            &fixture::REQ_START[..],
             RequestFrame {
                 id: id(6),
                 request: Request::StreamStart(Target::All),
             },
         ),
         (
-            &golden::REQ_STOP[..],
+            &fixture::REQ_STOP[..],
             RequestFrame {
                 id: id(7),
                 request: Request::StreamStop(Target::Set(0x30_0000_0000_0003)),
             },
         ),
         (
-            &golden::REQ_CONFIGURE[..],
+            &fixture::REQ_CONFIGURE[..],
             RequestFrame {
                 id: id(8),
                 request: Request::ConfigureStream(StreamConfig {
@@ -262,7 +262,7 @@ fn requests() -> Vec<(&'static [u8], RequestFrame)> {
             },
         ),
         (
-            &golden::REQ_TRIGGER[..],
+            &fixture::REQ_TRIGGER[..],
             RequestFrame {
                 id: id(9),
                 request: Request::SetTrigger(TriggerConfig {
@@ -272,21 +272,21 @@ fn requests() -> Vec<(&'static [u8], RequestFrame)> {
             },
         ),
         (
-            &golden::REQ_SOFT_TRIGGER[..],
+            &fixture::REQ_SOFT_TRIGGER[..],
             RequestFrame {
                 id: id(10),
                 request: Request::SoftwareTrigger(Target::All),
             },
         ),
         (
-            &golden::REQ_STATUS[..],
+            &fixture::REQ_STATUS[..],
             RequestFrame {
                 id: id(11),
                 request: Request::GetStatus,
             },
         ),
         (
-            &golden::REQ_RESET[..],
+            &fixture::REQ_RESET[..],
             RequestFrame {
                 id: id(12),
                 request: Request::ResetCounters,
@@ -298,7 +298,7 @@ fn requests() -> Vec<(&'static [u8], RequestFrame)> {
 fn responses() -> Vec<(&'static [u8], ResponseFrame)> {
     vec![
         (
-            &golden::RESP_PING[..],
+            &fixture::RESP_PING[..],
             ResponseFrame {
                 id: id(1),
                 opcode: Opcode::Ping,
@@ -314,7 +314,7 @@ fn responses() -> Vec<(&'static [u8], ResponseFrame)> {
             },
         ),
         (
-            &golden::RESP_READ_NACK[..],
+            &fixture::RESP_READ_NACK[..],
             ResponseFrame {
                 id: id(2),
                 opcode: Opcode::ReadRegister,
@@ -337,7 +337,7 @@ fn responses() -> Vec<(&'static [u8], ResponseFrame)> {
             },
         ),
         (
-            &golden::RESP_STATUS[..],
+            &fixture::RESP_STATUS[..],
             ResponseFrame {
                 id: id(11),
                 opcode: Opcode::GetStatus,
@@ -358,7 +358,7 @@ fn responses() -> Vec<(&'static [u8], ResponseFrame)> {
             },
         ),
         (
-            &golden::RESP_BUSY[..],
+            &fixture::RESP_BUSY[..],
             ResponseFrame {
                 id: id(8),
                 opcode: Opcode::ConfigureStream,
@@ -402,7 +402,7 @@ fn every_response_parses_and_emits_its_golden_bytes() {
 
 #[test]
 fn a_request_is_not_a_response() {
-    let err = ResponseFrame::parse(&golden::REQ_PING).unwrap_err();
+    let err = ResponseFrame::parse(&fixture::REQ_PING).unwrap_err();
     assert!(
         err.to_string().contains("expected a Response frame"),
         "{err}"

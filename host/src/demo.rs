@@ -2,8 +2,9 @@
 //! through the PCIe link model (optionally through the fault injector) into the host's decoder,
 //! and every camera frame is checked for completeness.
 //!
-//! This is what `mcam demo` runs until the simulator and firmware exist; it exercises the real
-//! protocol, link and decoder code paths end to end.
+//! `mcam demo --synthetic` runs it: no sensors and no firmware, only the real protocol, link and
+//! decoder code paths end to end under the fault injector. The demo on the simulated instrument
+//! (sensors, firmware, acquisition, calibration, reconstruction) is [`crate::sim_demo`].
 
 use std::collections::BTreeMap;
 use std::sync::Arc;

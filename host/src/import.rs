@@ -24,6 +24,7 @@ use zarrs::array::{Array, ArraySubset};
 use zarrs::filesystem::FilesystemStore;
 
 use crate::instrument_file::InstrumentDescription;
+use crate::schema::acquisition::{Attributes, Geometry, ImportRecord};
 use crate::store::{StoreConfig, ZarrSink};
 
 /// The variable name the reference code's files use.
@@ -393,40 +394,31 @@ pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
             ),
         });
     }
-    let mut attrs = Map::new();
-    attrs.insert("instrument".into(), json!(ins));
-    attrs.insert(
-        "bayer_pattern".into(),
-        json!(config.instrument.bayer.name()),
-    );
-    attrs.insert("initial_cameras".into(), json!(config.instrument.initial));
-    attrs.insert(
-        "dimensions".into(),
-        json!(["frame", "image_y", "image_x", "y", "x"]),
-    );
-    attrs.insert(
-        "geometry".into(),
-        json!({
-            "pitch_mm": ins.pitch_mm,
-            "focal_mm": ins.focal_mm,
-            "magnification": ins.magnification,
-            "pixel_pitch_mm": ins.pixel_pitch_mm,
-            "nominal": true,
+    let attrs = Attributes {
+        instrument: Some(*ins),
+        bayer_pattern: Some(config.instrument.bayer.name().to_string()),
+        initial_cameras: Some(config.instrument.initial.clone()),
+        geometry: Some(Geometry {
+            pitch_mm: ins.pitch_mm,
+            focal_mm: ins.focal_mm,
+            magnification: ins.magnification,
+            pixel_pitch_mm: ins.pixel_pitch_mm,
+            nominal: true,
+            cameras: None,
         }),
-    );
-    attrs.insert(
-        "import".into(),
-        json!({
-            "source": path.display().to_string(),
-            "format": format,
-            "variable": config.variable,
-            "source_shape": shape,
-            "frames": [range.start, range.end],
-            "instrument_name": config.instrument.name,
-            "timestamps": "absent: the source records none; timestamp arrays hold 0",
-            "complete": true,
+        import: Some(ImportRecord {
+            source: path.display().to_string(),
+            format: format.clone(),
+            variable: Some(config.variable.clone()),
+            source_shape: shape.clone(),
+            frames: [range.start, range.end],
+            instrument_name: config.instrument.name.clone(),
+            timestamps: "absent: the source records none; timestamp arrays hold 0".into(),
+            complete: true,
+            error: None,
         }),
-    );
+        ..Attributes::new()
+    };
     let mut sink = ZarrSink::create(StoreConfig {
         path: config.out.clone(),
         grid: (ins.rows, ins.cols),
@@ -462,7 +454,7 @@ pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
             Err(e) => return Err(abandon(sink, config, &range, f, &e)),
         }
     }
-    sink.finish_with(Map::new())
+    sink.finish_with(|_| ())
         .map_err(|e| ImportError::Store(e.to_string()))?;
     Ok(ImportReport {
         source: path.clone(),
@@ -493,14 +485,15 @@ fn abandon(
             message: format!("frame {f}: {e}"),
         };
     }
-    let mut attrs = Map::new();
-    if let Some(Value::Object(mut import)) = sink.attribute("import") {
-        import.insert("frames".into(), json!([range.start, range.start + kept]));
-        import.insert("complete".into(), json!(false));
-        import.insert("error".into(), json!(format!("frame {f}: {e}")));
-        attrs.insert("import".into(), Value::Object(import));
-    }
-    let marked = sink.finish_with(attrs).is_ok();
+    let marked = sink
+        .finish_with(|a| {
+            if let Some(import) = &mut a.import {
+                import.frames = [range.start, range.start + kept];
+                import.complete = false;
+                import.error = Some(format!("frame {f}: {e}"));
+            }
+        })
+        .is_ok();
     ImportError::Source {
         path,
         message: format!(

@@ -10,7 +10,8 @@
 //! pitch_mm = 13.5
 //! [optics]
 //! focal_mm = 26.23
-//! magnification = 0.1146             # or: working_distance_mm = 255.1 (lens to focal plane)
+//! object_pixel_um = 9.6              # what one sensor pixel sees; or: magnification = 0.1146,
+//!                                     # or working_distance_mm = 255.1 (lens to focal plane)
 //! [sensor]
 //! pixel_pitch_um = 1.1
 //! array = [4208, 3120]               # columns, rows
@@ -88,6 +89,7 @@ struct Optics {
     focal_mm: f64,
     magnification: Option<f64>,
     working_distance_mm: Option<f64>,
+    object_pixel_um: Option<f64>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -189,9 +191,24 @@ impl InstrumentDescription {
             })?;
         let pitch = positive(g.pitch_mm, "grid.pitch_mm")?;
         let focal = positive(f.optics.focal_mm, "optics.focal_mm")?;
-        let magnification = match (f.optics.magnification, f.optics.working_distance_mm) {
-            (Some(m), None) => positive(m, "optics.magnification")?,
-            (None, Some(wd)) => {
+        let pixel_um = positive(f.sensor.pixel_pitch_um, "sensor.pixel_pitch_um")?;
+        let o = &f.optics;
+        let given = [
+            o.magnification.is_some(),
+            o.working_distance_mm.is_some(),
+            o.object_pixel_um.is_some(),
+        ];
+        let magnification = match (o.magnification, o.working_distance_mm, o.object_pixel_um) {
+            _ if given.iter().filter(|g| **g).count() > 1 => {
+                return Err(err(
+                    "give one of optics.magnification, optics.working_distance_mm and \
+                     optics.object_pixel_um, not several"
+                        .into(),
+                ));
+            }
+            (Some(m), _, _) => positive(m, "optics.magnification")?,
+            (_, _, Some(op)) => pixel_um / positive(op, "optics.object_pixel_um")?,
+            (_, Some(wd), _) => {
                 let wd = positive(wd, "optics.working_distance_mm")?;
                 if wd <= focal {
                     return Err(err(format!(
@@ -200,18 +217,12 @@ impl InstrumentDescription {
                 }
                 focal / (wd - focal)
             }
-            (Some(_), Some(_)) => {
+            (None, None, None) => {
                 return Err(err(
-                    "give optics.magnification or optics.working_distance_mm, not both".into(),
-                ));
-            }
-            (None, None) => {
-                return Err(err(
-                    "optics needs magnification or working_distance_mm".into()
+                    "optics needs object_pixel_um, magnification or working_distance_mm".into(),
                 ));
             }
         };
-        let pixel_um = positive(f.sensor.pixel_pitch_um, "sensor.pixel_pitch_um")?;
         let bayer = BayerPattern::from_name(&f.sensor.bayer).ok_or_else(|| {
             err(format!(
                 "sensor.bayer {:?} is not one of RGGB, BGGR, GRBG, GBRG",
@@ -342,13 +353,22 @@ mod tests {
         assert_eq!((d.instrument.rows, d.instrument.cols), (9, 6));
         assert_eq!(d.bayer, BayerPattern::Gbrg);
         assert_eq!(d.instrument.frame, (1024, 768));
-        assert!((d.instrument.magnification - 0.1146).abs() < 1e-12);
         assert!((d.initial[1].dx - 0.2).abs() < 1e-12);
+        // The example describes the datasheet's MCAM exactly, not a rounding of it.
+        let nominal = recon::Instrument::mcam(9, 6, (56, 24), 4, (1024, 768));
+        assert_eq!(d.instrument, nominal);
+    }
+
+    #[test]
+    fn magnification_may_be_given_directly() {
+        let t = EXAMPLE.replace("object_pixel_um = 9.6", "magnification = 0.1146");
+        let d = parse(&t).unwrap();
+        assert_eq!(d.instrument.magnification, 0.1146);
     }
 
     #[test]
     fn working_distance_gives_the_magnification() {
-        let t = EXAMPLE.replace("magnification = 0.1146", "working_distance_mm = 254.9");
+        let t = EXAMPLE.replace("object_pixel_um = 9.6", "working_distance_mm = 254.9");
         let d = parse(&t).unwrap();
         let m = 26.23 / (254.9 - 26.23);
         assert!((d.instrument.magnification - m).abs() < 1e-12);
@@ -364,14 +384,19 @@ mod tests {
             ("pitch_mm = 13.5", "pitch_mm = -1", "grid.pitch_mm"),
             ("rows = 9", "rows = 0", "grid.rows"),
             (
-                "magnification = 0.1146",
+                "object_pixel_um = 9.6",
                 "",
-                "magnification or working_distance_mm",
+                "object_pixel_um, magnification or working_distance_mm",
             ),
             (
-                "magnification = 0.1146",
-                "magnification = 0.1146\nworking_distance_mm = 250",
-                "not both",
+                "object_pixel_um = 9.6",
+                "object_pixel_um = 9.6\nworking_distance_mm = 250",
+                "not several",
+            ),
+            (
+                "object_pixel_um = 9.6",
+                "object_pixel_um = 0",
+                "optics.object_pixel_um",
             ),
             ("row = 0", "row = 12", "outside"),
             (

@@ -33,6 +33,7 @@ pub mod preview;
 pub mod recon_run;
 pub mod recon_store;
 pub mod run_reader;
+pub mod schema;
 pub mod script;
 pub mod sim_demo;
 pub mod store;

@@ -100,9 +100,8 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
 /// Who holds a lock file, in words ("pid 123 (mcam acquire ...)").
 fn holder(lock: &Path) -> Option<String> {
     let text = std::fs::read_to_string(lock).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    let pid = v.get("pid")?.as_u64()?;
-    let command = v.get("command").and_then(|c| c.as_str()).unwrap_or("?");
+    let crate::schema::writer::WriterLock { pid, command } =
+        crate::schema::writer::WriterLock::parse(&text)?;
     let alive = Path::new("/proc")
         .exists()
         .then(|| Path::new(&format!("/proc/{pid}")).exists());
@@ -194,13 +193,9 @@ impl StoreClaim {
             }
             Err(e) => return Err(io(&lock)(e)),
         };
-        let command: Vec<String> = std::env::args().collect();
-        let record = serde_json::json!({
-            "pid": std::process::id(),
-            "command": command.join(" "),
-        });
-        file.write_all(record.to_string().as_bytes())
-            .map_err(io(&lock))?;
+        let record = crate::schema::writer::WriterLock::of_this_process();
+        let text = serde_json::to_string(&record).unwrap_or_default();
+        file.write_all(text.as_bytes()).map_err(io(&lock))?;
         Ok(Self {
             path: path.to_path_buf(),
             lock,

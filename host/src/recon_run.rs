@@ -14,7 +14,7 @@ use recon::direct::{DirectConfig, HeightMap};
 use recon::evaluate::GaugeReport;
 use recon::image::Gray;
 use serde::Serialize;
-use serde_json::{Value, json};
+use serde_json::json;
 
 use crate::output::Overwrite;
 use crate::recon_store::{ReconStore, ReconWriter};
@@ -394,42 +394,38 @@ pub fn reconstruct_into(
         }
         Method::Direct(c) => (Heights::Direct(*c), None),
     };
-    let mut writer = ReconWriter::create(claim, &canvas, run.frames, |m| {
-        m.insert("source".into(), json!(run_path.display().to_string()));
-        match method {
-            Method::Direct(config) => {
-                m.insert("method".into(), json!("direct"));
-                m.insert(
-                    "direct".into(),
-                    serde_json::to_value(config).unwrap_or(Value::Null),
-                );
-            }
-            Method::Cnn(o) => {
-                m.insert("method".into(), json!("cnn"));
-                m.insert(
-                    "cnn".into(),
-                    json!({
-                        "model": o.model.as_ref().map(|p| p.display().to_string()),
-                        "net": match &heights {
-                            Heights::Cnn(m, _) => Some(m.config),
-                            Heights::Direct(_) => None,
-                        },
-                        "train": o.model.is_none().then_some(&o.train),
-                        "refine_mm": o.refine_mm,
-                        "training": training,
-                    }),
-                );
-            }
+    let (direct, cnn) = match method {
+        Method::Direct(config) => (serde_json::to_value(config).ok(), None),
+        Method::Cnn(o) => (
+            None,
+            Some(json!({
+                "model": o.model.as_ref().map(|p| p.display().to_string()),
+                "net": match &heights {
+                    Heights::Cnn(m, _) => Some(m.config),
+                    Heights::Direct(_) => None,
+                },
+                "train": o.model.is_none().then_some(&o.train),
+                "refine_mm": o.refine_mm,
+                "training": training,
+            })),
+        ),
+    };
+    let attributes = crate::schema::reconstruction::Attributes {
+        format: None,
+        source: run_path.display().to_string(),
+        method: match method {
+            Method::Direct(_) => "direct",
+            Method::Cnn(_) => "cnn",
         }
-        m.insert(
-            "canvas".into(),
-            serde_json::to_value(canvas).unwrap_or(Value::Null),
-        );
-        m.insert(
-            "calibration".into(),
-            serde_json::to_value(calibration).unwrap_or(Value::Null),
-        );
-    })?;
+        .into(),
+        direct,
+        cnn,
+        canvas,
+        calibration: calibration.clone(),
+        finished: false,
+        frames_done: 0,
+    };
+    let mut writer = ReconWriter::create(claim, attributes, run.frames)?;
     let started = std::time::Instant::now();
     let mut previews = Vec::new();
     let mut done = 0u32;
@@ -531,25 +527,55 @@ pub struct Evaluation {
     pub frames_not_done: Vec<u64>,
 }
 
+/// The simulated scene of a store with ground truth, in the simulator's scene format; `None`
+/// for a store without (a real instrument's).
+pub fn truth_scene(
+    run: &RunReader,
+    path: &Path,
+) -> Result<Option<sensor_sim::scene::Scene>, ReconError> {
+    let Some(scene) = run.truth_scene() else {
+        return Ok(None);
+    };
+    crate::schema::parse(
+        scene.clone(),
+        &path.join("zarr.json"),
+        "mcam.ground_truth.scene",
+    )
+    .map(Some)
+    .map_err(|e| ReconError::Input(e.to_string()))
+}
+
+/// The gauge blocks of a simulated scene, as the evaluation takes them.
+pub fn truth_blocks(scene: &sensor_sim::scene::Scene) -> Vec<recon::evaluate::Block> {
+    scene
+        .blocks
+        .iter()
+        .map(|b| recon::evaluate::Block {
+            center_mm: b.center_mm,
+            size_mm: b.size_mm,
+            nominal_mm: b.height_mm,
+        })
+        .collect()
+}
+
 fn truth_cameras(run: &RunReader, ins: recon::Instrument) -> Option<Vec<recon::Camera>> {
-    let cams = run.attrs.get("geometry")?.get("cameras")?.as_array()?;
+    let cams = run.attributes.geometry.as_ref()?.cameras.as_ref()?;
     cams.iter()
         .map(|c| {
-            let f = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64);
-            let pose = c.get("pose")?;
+            let p = c.pose;
             Some(recon::Camera::new(
                 ins,
-                c.get("row")?.as_u64()? as usize,
-                c.get("col")?.as_u64()? as usize,
+                c.row,
+                c.col,
                 recon::CameraParams {
-                    dx: f(pose, "dx")?,
-                    dy: f(pose, "dy")?,
-                    dz: f(pose, "dz")?,
-                    roll: f(pose, "roll")?,
-                    pitch: f(pose, "pitch")?,
-                    yaw: f(pose, "yaw")?,
-                    k1: f(c, "k1")?,
-                    k2: f(c, "k2")?,
+                    dx: p.dx,
+                    dy: p.dy,
+                    dz: p.dz,
+                    roll: p.roll,
+                    pitch: p.pitch,
+                    yaw: p.yaw,
+                    k1: c.k1,
+                    k2: c.k2,
                     p1: 0.0,
                     p2: 0.0,
                     scale: 0.0,
@@ -570,32 +596,18 @@ pub fn evaluate(
     margin_mm: f64,
 ) -> Result<Evaluation, ReconError> {
     let truth = RunReader::open(truth_path)?;
-    let scene_json = truth
-        .attrs
-        .get("ground_truth")
-        .and_then(|g| g.get("scene"))
-        .ok_or_else(|| {
-            ReconError::Input(format!(
-                "{} has no simulator ground truth (for real gauge blocks use --gauge-heights)",
-                truth_path.display()
-            ))
-        })?;
-    let scene: sensor_sim::scene::Scene =
-        serde_json::from_value(scene_json.clone()).map_err(|e| {
-            ReconError::Input(format!(
-                "ground-truth scene in {}: {e}",
-                truth_path.display()
-            ))
-        })?;
-    let blocks = truth.truth_blocks().filter(|b| !b.is_empty());
+    let scene = truth_scene(&truth, truth_path)?.ok_or_else(|| {
+        ReconError::Input(format!(
+            "{} has no simulator ground truth (for real gauge blocks use --gauge-heights)",
+            truth_path.display()
+        ))
+    })?;
+    let blocks = Some(truth_blocks(&scene)).filter(|b| !b.is_empty());
     let store = ReconStore::open(recon_path)?;
     let (canvas, views) = (&store.canvas, &store.views);
-    let calibration: Option<Calibration> = store
-        .attrs
-        .get("calibration")
-        .and_then(|c| serde_json::from_value(c.clone()).ok());
+    let calibration = Some(&store.attributes.calibration);
     // The truth must be of the instrument and the scene that were reconstructed.
-    if let Some(cal) = &calibration
+    if let Some(cal) = calibration
         && let Some((ours, theirs)) = readout_mismatch(&cal.instrument, &truth.instrument()?)
     {
         return Err(ReconError::Input(format!(
@@ -603,22 +615,20 @@ pub fn evaluate(
             truth_path.display()
         )));
     }
-    let source = store
-        .attrs
-        .get("source")
-        .and_then(Value::as_str)
-        .and_then(|s| RunReader::open(Path::new(s)).ok());
+    // The run reconstructed, where it still is (a moved run cannot be compared, only its
+    // readout, above).
+    let source_path = Path::new(&store.attributes.source);
+    let source = source_path
+        .exists()
+        .then(|| RunReader::open(source_path))
+        .transpose()?;
     if let Some(source) = source {
-        let truth_of = |r: &RunReader| r.attrs.get("ground_truth").cloned();
+        let truth_of = |r: &RunReader| r.attributes.ground_truth.clone();
         if truth_of(&source) != truth_of(&truth) {
             return Err(ReconError::Input(format!(
                 "{} is the truth of another scene or instrument than the run reconstructed ({})",
                 truth_path.display(),
-                store
-                    .attrs
-                    .get("source")
-                    .and_then(Value::as_str)
-                    .unwrap_or("?")
+                store.attributes.source
             )));
         }
     }

@@ -17,6 +17,8 @@ use std::sync::Arc;
 use recon::canvas::Canvas;
 use recon::image::Gray;
 use serde_json::{Map, Value, json};
+
+use crate::schema::reconstruction::{Attributes, FORMAT};
 use zarrs::array::{Array, ArrayBuilder, data_type};
 use zarrs::filesystem::FilesystemStore;
 use zarrs::group::GroupBuilder;
@@ -35,7 +37,7 @@ fn file_err(path: &Path, e: impl std::fmt::Display) -> ReconError {
 /// A `RECON.zarr` being written.
 pub struct ReconWriter {
     claim: StoreClaim,
-    root: Map<String, Value>,
+    attributes: Attributes,
     height: Array<FilesystemStore>,
     confidence: Array<FilesystemStore>,
     composite: Array<FilesystemStore>,
@@ -64,14 +66,14 @@ pub fn claim(path: &Path, overwrite: Overwrite) -> Result<StoreClaim, ReconError
 }
 
 impl ReconWriter {
-    /// Write the metadata of a reconstruction of `frames` frames on `canvas` into the claimed
-    /// store, its `recon` attributes filled by `attrs`.
+    /// Write the metadata of a reconstruction of `frames` frames on `attributes.canvas` into
+    /// the claimed store (the format, `finished` and `frames_done` are the writer's).
     pub fn create(
         claim: StoreClaim,
-        canvas: &Canvas,
+        mut attributes: Attributes,
         frames: u64,
-        attrs: impl FnOnce(&mut Map<String, Value>),
     ) -> Result<Self, ReconError> {
+        let canvas = attributes.canvas;
         let path = claim.path().to_path_buf();
         let err = |e: &dyn std::fmt::Display| {
             ReconError::Store(StoreError {
@@ -80,14 +82,13 @@ impl ReconWriter {
             })
         };
         let store = Arc::new(FilesystemStore::new(&path).map_err(|e| err(&e))?);
-        let mut recon = Map::new();
-        attrs(&mut recon);
-        recon.insert("finished".into(), json!(false));
-        recon.insert("frames_done".into(), json!(0));
+        attributes.format = Some(FORMAT.into());
+        attributes.finished = false;
+        attributes.frames_done = 0;
         let mut root = Map::new();
-        root.insert("recon".into(), Value::Object(recon));
+        root.insert("recon".into(), Value::Object(attributes.to_map()));
         GroupBuilder::new()
-            .attributes(root.clone())
+            .attributes(root)
             .build(store.clone(), "/")
             .and_then(|g| g.store_metadata().map_err(Into::into))
             .map_err(|e| err(&e))?;
@@ -131,7 +132,7 @@ impl ReconWriter {
         }
         Ok(Self {
             claim,
-            root,
+            attributes,
             height,
             confidence,
             composite,
@@ -183,11 +184,13 @@ impl ReconWriter {
     /// and release the store.
     pub fn finish(mut self) -> Result<u64, ReconError> {
         let path = self.claim.path().to_path_buf();
-        if let Some(Value::Object(m)) = self.root.get_mut("recon") {
-            m.insert("finished".into(), json!(true));
-            m.insert("frames_done".into(), json!(self.frames_done));
-        }
-        let md = json!({"zarr_format": 3, "node_type": "group", "attributes": self.root});
+        self.attributes.finished = true;
+        self.attributes.frames_done = self.frames_done;
+        let md = json!({
+            "zarr_format": 3,
+            "node_type": "group",
+            "attributes": {"recon": self.attributes.to_map()},
+        });
         let bytes = serde_json::to_vec_pretty(&md).map_err(|e| file_err(&path, e))?;
         crate::output::publish(&path.join("zarr.json"), &bytes, Overwrite::Replace)
             .map_err(|e| file_err(&path, e))?;
@@ -201,7 +204,7 @@ pub struct ReconStore {
     /// The composite's canvas.
     pub canvas: Canvas,
     /// The `recon` attributes.
-    pub attrs: Value,
+    pub attributes: Attributes,
     height: Array<FilesystemStore>,
     /// Cameras seeing each point.
     pub views: Vec<u8>,
@@ -223,20 +226,8 @@ impl std::fmt::Debug for ReconStore {
 impl ReconStore {
     /// Open the reconstruction at `path`.
     pub fn open(path: &Path) -> Result<Self, ReconError> {
-        let root =
-            std::fs::read_to_string(path.join("zarr.json")).map_err(|e| file_err(path, e))?;
-        let root: Value = serde_json::from_str(&root).map_err(|e| file_err(path, e))?;
-        let attrs = root
-            .get("attributes")
-            .and_then(|a| a.get("recon"))
-            .cloned()
-            .ok_or_else(|| {
-                ReconError::Input(format!("{} is not a reconstruction", path.display()))
-            })?;
-        let canvas: Canvas = attrs
-            .get("canvas")
-            .and_then(|c| serde_json::from_value(c.clone()).ok())
-            .ok_or_else(|| ReconError::Input(format!("{} has no canvas", path.display())))?;
+        let attributes = Attributes::read(path).map_err(|e| ReconError::Input(e.to_string()))?;
+        let canvas = attributes.canvas;
         let store = Arc::new(FilesystemStore::new(path).map_err(|e| file_err(path, e))?);
         let height = Array::open(store.clone(), "/height").map_err(|e| file_err(path, e))?;
         let views = Array::open(store.clone(), "/views").map_err(|e| file_err(path, e))?;
@@ -270,7 +261,7 @@ impl ReconStore {
         }
         Ok(Self {
             canvas,
-            attrs,
+            attributes,
             height,
             views,
             done: marked,

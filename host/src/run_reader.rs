@@ -7,11 +7,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use serde_json::{Map, Value};
 use zarrs::array::Array;
 use zarrs::filesystem::FilesystemStore;
 
-use crate::store::{StoreError, read_attributes};
+use crate::schema::acquisition::Attributes;
+use crate::store::StoreError;
 
 /// An acquisition store opened for reading.
 pub struct RunReader {
@@ -20,7 +20,7 @@ pub struct RunReader {
     complete: Array<FilesystemStore>,
     starts: Array<FilesystemStore>,
     /// The `mcam` attributes.
-    pub attrs: Map<String, Value>,
+    pub attributes: Attributes,
     /// Snapshots.
     pub frames: u64,
     /// Camera grid.
@@ -49,7 +49,7 @@ impl RunReader {
             path: path.to_path_buf(),
             message: m.to_string(),
         };
-        let attrs = read_attributes(path)?;
+        let attributes = Attributes::read(path).map_err(|e| err(&e))?;
         let store = Arc::new(FilesystemStore::new(path).map_err(|e| err(&e))?);
         let raw = Array::open(store.clone(), "/raw").map_err(|e| err(&e))?;
         let complete = Array::open(store.clone(), "/complete").map_err(|e| err(&e))?;
@@ -81,7 +81,7 @@ impl RunReader {
                 "the bookkeeping arrays are shorter than raw: reading the first {frames} snapshots"
             );
         }
-        let bayer = match attrs.get("bayer_pattern").and_then(Value::as_str) {
+        let bayer = match &attributes.bayer_pattern {
             None => recon::image::BayerPattern::Rggb,
             Some(name) => recon::image::BayerPattern::from_name(name)
                 .ok_or_else(|| err(&format!("unknown bayer_pattern {name:?}")))?,
@@ -92,7 +92,7 @@ impl RunReader {
             raw,
             complete,
             starts,
-            attrs,
+            attributes,
             frames,
             grid: (rows as usize, cols as usize),
             width: w as usize,
@@ -130,16 +130,15 @@ impl RunReader {
             })
     }
 
-    /// The nominal instrument of this store: optics from its geometry, readout from its plan.
+    /// The nominal instrument of this store: optics from its geometry, readout from its plan
+    /// (an import's: the instrument it was imported with).
     pub fn instrument(&self) -> Result<recon::Instrument, StoreError> {
         let err = |m: &str| StoreError {
             path: self.path.clone(),
             message: m.to_string(),
         };
-        // Imported stores carry the instrument description itself.
-        if let Some(v) = self.attrs.get("instrument") {
-            let ins: recon::Instrument = serde_json::from_value(v.clone())
-                .map_err(|e| err(&format!("instrument attribute: {e}")))?;
+        let a = &self.attributes;
+        if let Some(ins) = a.instrument {
             if (ins.rows, ins.cols) != self.grid
                 || (ins.frame.0 as usize, ins.frame.1 as usize) != (self.width, self.height)
             {
@@ -147,38 +146,21 @@ impl RunReader {
             }
             return Ok(ins);
         }
-        let plan = self
-            .attrs
-            .get("plan")
-            .ok_or_else(|| err("no plan in the store's attributes"))?;
-        let n = |v: &Value, k: &str| {
-            v.get(k)
-                .and_then(Value::as_f64)
-                .ok_or_else(|| err(&format!("plan has no {k}")))
-        };
-        let crop = plan.get("crop").ok_or_else(|| err("plan has no crop"))?;
+        let plan = a.plan.as_ref().ok_or_else(|| {
+            err("mcam.plan: missing (a store needs the plan it was acquired in, or an instrument)")
+        })?;
         let mut ins = recon::Instrument::mcam(
             self.grid.0,
             self.grid.1,
-            (n(crop, "x")? as u32, n(crop, "y")? as u32),
-            n(plan, "downsample")? as u32,
+            (plan.crop.x, plan.crop.y),
+            plan.downsample,
             (self.width as u32, self.height as u32),
         );
-        if let Some(g) = self.attrs.get("geometry") {
-            let get = |k: &str| g.get(k).and_then(Value::as_f64);
-            if let Some(v) = get("pitch_mm") {
-                ins.pitch_mm = v;
-            }
-            if let Some(v) = get("focal_mm") {
-                ins.focal_mm = v;
-            }
-            if let Some(v) = get("magnification") {
-                ins.magnification = v;
-            }
-            if let Some(v) = get("pixel_pitch_mm") {
-                ins.pixel_pitch_mm = v;
-            }
-        }
+        let g = a.geometry_or_nominal();
+        ins.pitch_mm = g.pitch_mm;
+        ins.focal_mm = g.focal_mm;
+        ins.magnification = g.magnification;
+        ins.pixel_pitch_mm = g.pixel_pitch_mm;
         Ok(ins)
     }
 
@@ -220,45 +202,23 @@ impl RunReader {
     /// nominal offsets for imported stores, else the nominal grid (all zero).
     pub fn initial_cameras(&self) -> Result<Vec<recon::camera::CameraParams>, StoreError> {
         let n = self.grid.0 * self.grid.1;
-        let Some(v) = self.attrs.get("initial_cameras") else {
+        let Some(params) = &self.attributes.initial_cameras else {
             return Ok(vec![recon::camera::CameraParams::default(); n]);
         };
-        let err = |m: String| StoreError {
-            path: self.path.clone(),
-            message: m,
-        };
-        let params: Vec<recon::camera::CameraParams> = serde_json::from_value(v.clone())
-            .map_err(|e| err(format!("initial_cameras attribute: {e}")))?;
         if params.len() != n {
-            return Err(err(format!(
-                "initial_cameras has {} cameras, the grid {n}",
-                params.len()
-            )));
+            return Err(StoreError {
+                path: self.path.clone(),
+                message: format!(
+                    "mcam.initial_cameras: {} cameras, the grid {n}",
+                    params.len()
+                ),
+            });
         }
-        Ok(params)
+        Ok(params.clone())
     }
 
-    /// The gauge blocks of the simulated scene, if the store has ground truth.
-    pub fn truth_blocks(&self) -> Option<Vec<recon::evaluate::Block>> {
-        let blocks = self
-            .attrs
-            .get("ground_truth")?
-            .get("scene")?
-            .get("blocks")?
-            .as_array()?;
-        blocks
-            .iter()
-            .map(|b| {
-                let pair = |k: &str| -> Option<[f64; 2]> {
-                    let a = b.get(k)?.as_array()?;
-                    Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?])
-                };
-                Some(recon::evaluate::Block {
-                    center_mm: pair("center_mm")?,
-                    size_mm: pair("size_mm")?,
-                    nominal_mm: b.get("height_mm")?.as_f64()?,
-                })
-            })
-            .collect()
+    /// The simulated scene, if the store has ground truth.
+    pub fn truth_scene(&self) -> Option<&serde_json::Value> {
+        self.attributes.ground_truth.as_ref().map(|t| &t.scene)
     }
 }

@@ -70,8 +70,9 @@ pub struct ScriptConfig {
     pub out_dir: PathBuf,
     /// `--set name=value` pairs, read with `arg(name, default)`.
     pub args: BTreeMap<String, String>,
-    /// Log lines are also kept here (tests read them).
-    pub echo: bool,
+    /// Where each log line also goes as it is logged (the CLI prints it to stderr); every
+    /// line is kept in the report and traced under `mcam::script` either way.
+    pub echo: Option<fn(&str)>,
 }
 
 /// What a script did.
@@ -398,8 +399,8 @@ pub fn run_text(
     let echo = config.echo;
     let write_log = Rc::new(move |line: String| {
         tracing::info!(target: "mcam::script", "{line}");
-        if echo {
-            eprintln!("{line}");
+        if let Some(echo) = echo {
+            echo(&line);
         }
         log.borrow_mut().log.push(line);
     });

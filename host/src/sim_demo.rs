@@ -86,6 +86,8 @@ pub struct SimDemoReport {
 /// What the reconstruction part of the demo did.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DemoReconstruction {
+    /// The readout's binning (1, 2 or 4): which of the paper's Table S1 columns applies.
+    pub downsample: u32,
     /// The calibration file.
     pub calibration: PathBuf,
     /// Stitching loss before and after calibration.
@@ -295,8 +297,9 @@ fn reconstruct(
         let path = dir.join("target-raised.zarr");
         acquire_target(config, RAISED_SCENE, &path)?;
         let height = sensor_sim::scene::Scene::load(RAISED_SCENE)
-            .map(|s| s.surface.height_mm)
-            .unwrap_or(3.0);
+            .map_err(|e| SimDemoError::Config(format!("scene {RAISED_SCENE}: {e}")))?
+            .surface
+            .height_mm;
         raised.push((path, height));
     }
     let started = std::time::Instant::now();
@@ -337,13 +340,14 @@ fn reconstruct(
         }
     };
     let r = crate::recon_run::reconstruct(run, &cal, &store, &method, Some(dir))?;
-    let last_gauge = |store: &Path| {
-        crate::recon_run::evaluate(store, run, 1.0)
-            .ok()
-            .and_then(|mut e| e.frames.pop())
-            .and_then(|f| f.gauge)
+    // The scene's truth is in the run; a scene without gauge blocks has no gauge figures.
+    let last_gauge = |store: &Path| -> Result<_, SimDemoError> {
+        Ok(crate::recon_run::evaluate(store, run, 1.0)?
+            .frames
+            .pop()
+            .and_then(|f| f.gauge))
     };
-    let gauge = last_gauge(&store);
+    let gauge = last_gauge(&store)?;
     // The network's own heights, before they are registered to the views.
     let network_alone = match &method {
         crate::recon_run::Method::Cnn(o) if o.refine_mm.is_some() => {
@@ -367,7 +371,7 @@ fn reconstruct(
                 &crate::recon_run::Method::Cnn(options),
                 None,
             )?;
-            last_gauge(&alone).map(|g| (g, a.height_seconds_per_frame))
+            last_gauge(&alone)?.map(|g| (g, a.height_seconds_per_frame))
         }
         _ => None,
     };
@@ -376,6 +380,7 @@ fn reconstruct(
         None => Vec::new(),
     };
     Ok(DemoReconstruction {
+        downsample: cal.instrument.downsample,
         calibration,
         calibration_loss: (cal.loss_before, cal.loss_after),
         store,
@@ -430,8 +435,9 @@ fn run_peer(
         .collect();
     // The simulator's true projection: every lens error the scene switches on.
     let effects = sensor_sim::scene::Scene::load(&config.scene)
-        .map(|s| s.optics.effects())
-        .unwrap_or_default();
+        .map_err(|e| SimDemoError::Config(format!("scene {}: {e}", config.scene)))?
+        .optics
+        .effects();
     let project = |i: usize, x: f64, y: f64| {
         let [px, py] = truth
             .cameras
@@ -442,7 +448,9 @@ fn run_peer(
     let peer_dir = dir.join("peer");
     let peer_err = |e: crate::peer::PeerError| SimDemoError::Config(e.to_string());
     crate::peer::export(&peer_dir, &canvas, &cameras, (-0.4, 2.0), &project).map_err(peer_err)?;
-    let blocks = reader.truth_blocks().unwrap_or_default();
+    let blocks = crate::recon_run::truth_scene(&reader, run)?
+        .map(|s| crate::recon_run::truth_blocks(&s))
+        .unwrap_or_default();
     // The same points as the reconstruction's evaluation: those two cameras see.
     let views = crate::recon_run::views(&dir.join("recon.zarr"))?;
     let mut out = Vec::new();
@@ -465,8 +473,7 @@ fn remove_previous_demo(path: &Path) -> Result<(), SimDemoError> {
     if !path.exists() {
         return Ok(());
     }
-    let ours = crate::store::read_attributes(path)
-        .is_ok_and(|a| a.get("format").and_then(|f| f.as_str()) == Some("mcam-raw/1"));
+    let ours = crate::schema::acquisition::Attributes::read(path).is_ok();
     if !ours {
         return Err(SimDemoError::Config(format!(
             "{} exists and is not a store the demo wrote; move it away",

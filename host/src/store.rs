@@ -25,10 +25,12 @@
 //! between the metadata writes can leave the bookkeeping arrays one snapshot longer, never
 //! shorter). Missing rows and missing cameras read as 0 with `complete` false.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use serde_json::{Map, Value, json};
+
+use crate::schema::acquisition::{Attributes, FORMAT, Geometry, PlanRecord};
 use zarrs::array::{Array, ArrayBuilder, ArrayMetadataOptions, data_type};
 use zarrs::filesystem::FilesystemStore;
 use zarrs::group::{Group, GroupBuilder, GroupMetadataOptions};
@@ -57,8 +59,9 @@ pub struct StoreConfig {
     pub width: u32,
     /// Frame height, rows.
     pub height: u32,
-    /// Attributes of the root group under `mcam` (plan, identity, geometry, truth).
-    pub attributes: Map<String, Value>,
+    /// Attributes of the root group under `mcam` (plan, identity, geometry, truth); the sink
+    /// sets the format and its own bookkeeping fields.
+    pub attributes: Attributes,
     /// Whether an existing store at `path` is replaced (`--force`) or refused.
     pub overwrite: Overwrite,
 }
@@ -106,6 +109,7 @@ pub struct ZarrSink {
     per_snapshot: Vec<Array<FilesystemStore>>,
     frame_id: Array<FilesystemStore>,
     written: u64,
+    attributes: Attributes,
     buf: Vec<u8>,
     /// The store's claim: its writer's lock, held while the sink lives.
     _claim: StoreClaim,
@@ -144,14 +148,14 @@ impl ZarrSink {
         // Claimed exclusively (a second writer fails here, naming this one), before any write.
         let claim = StoreClaim::new(&path, config.overwrite).map_err(|e| err(&e.reason()))?;
         let store = Arc::new(FilesystemStore::new(&path).map_err(|e| err(&e))?);
-        let mut attrs = Map::new();
-        let mut mcam = config.attributes.clone();
-        mcam.insert("format".into(), json!("mcam-raw/1"));
+        let mut attributes = config.attributes.clone();
+        attributes.format = FORMAT.into();
         // The clock of `timestamp_cycles` and `end_cycles`: the FPGA's counter.
-        mcam.insert("timestamp_hz".into(), json!(crate::plan::PIXEL_RATE_HZ));
-        mcam.insert("frames_written".into(), json!(0));
-        mcam.insert("finished".into(), json!(false));
-        attrs.insert("mcam".into(), Value::Object(mcam));
+        attributes.timestamp_hz = crate::plan::PIXEL_RATE_HZ;
+        attributes.frames_written = 0;
+        attributes.finished = false;
+        let mut attrs = Map::new();
+        attrs.insert("mcam".into(), Value::Object(attributes.to_map()));
         let group = GroupBuilder::new()
             .attributes(attrs)
             .build(store.clone(), "/")
@@ -162,10 +166,9 @@ impl ZarrSink {
         // The sensor's colour filter layout: the simulator's RGGB unless the attributes name one.
         let bayer = config
             .attributes
-            .get("bayer_pattern")
-            .and_then(Value::as_str)
-            .unwrap_or("RGGB")
-            .to_string();
+            .bayer_pattern
+            .clone()
+            .unwrap_or_else(|| "RGGB".into());
         let raw = ArrayBuilder::new(
             vec![0, r, c, h, w],
             vec![1, r.min(1), c.min(1), h, w],
@@ -221,6 +224,7 @@ impl ZarrSink {
             per_snapshot,
             frame_id,
             written: 0,
+            attributes,
             buf: Vec::new(),
             _claim: claim,
         })
@@ -339,32 +343,25 @@ impl ZarrSink {
         self.write_bookkeeping(index, &book)
     }
 
-    /// An `mcam` attribute as written so far.
-    pub fn attribute(&self, key: &str) -> Option<Value> {
-        self.group.attributes().get("mcam")?.get(key).cloned()
+    /// The `mcam` attributes as written so far.
+    pub fn attributes(&self) -> &Attributes {
+        &self.attributes
     }
 
-    /// Add (or replace) `mcam` attributes and mark the store finished (`mcam import`'s end).
-    pub fn finish_with(&mut self, attrs: Map<String, Value>) -> Result<(), SinkError> {
-        let attrs_mut = self.group.attributes_mut();
-        if let Some(Value::Object(m)) = attrs_mut.get_mut("mcam") {
-            m.extend(attrs);
-        }
-        let written = self.written;
-        self.set_attrs([
-            ("frames_written", json!(written)),
-            ("finished", json!(true)),
-        ])
+    /// Change the `mcam` attributes and mark the store finished (`mcam import`'s end).
+    pub fn finish_with(&mut self, update: impl FnOnce(&mut Attributes)) -> Result<(), SinkError> {
+        update(&mut self.attributes);
+        self.attributes.frames_written = self.written;
+        self.attributes.finished = true;
+        self.store_attributes()
     }
 
-    /// Set `mcam` attributes and write the root metadata once.
-    fn set_attrs<const N: usize>(&mut self, kv: [(&str, Value); N]) -> Result<(), SinkError> {
-        let attrs = self.group.attributes_mut();
-        if let Some(Value::Object(m)) = attrs.get_mut("mcam") {
-            for (k, v) in kv {
-                m.insert(k.into(), v);
-            }
-        }
+    /// Write the `mcam` attributes into the root metadata, once.
+    fn store_attributes(&mut self) -> Result<(), SinkError> {
+        let map = self.attributes.to_map();
+        self.group
+            .attributes_mut()
+            .insert("mcam".into(), Value::Object(map));
         let md = self.group.metadata_opt(&GroupMetadataOptions::default());
         self.replace_metadata("/", &md)
     }
@@ -441,31 +438,12 @@ impl SnapshotSink for ZarrSink {
         } else {
             crate::plan::PIXEL_RATE_HZ
         };
-        self.set_attrs([
-            ("timestamp_hz", json!(clock)),
-            (
-                "acquisition",
-                serde_json::to_value(stats).unwrap_or(Value::Null),
-            ),
-            ("frames_written", json!(self.written)),
-            ("finished", json!(true)),
-        ])
+        self.attributes.timestamp_hz = clock;
+        self.attributes.acquisition = serde_json::to_value(stats).ok();
+        self.attributes.frames_written = self.written;
+        self.attributes.finished = true;
+        self.store_attributes()
     }
-}
-
-/// The `mcam` attributes of a store, read back.
-pub fn read_attributes(path: &Path) -> Result<Map<String, Value>, StoreError> {
-    let err = |m: &dyn std::fmt::Display| StoreError {
-        path: path.to_path_buf(),
-        message: m.to_string(),
-    };
-    let text = std::fs::read_to_string(path.join("zarr.json")).map_err(|e| err(&e))?;
-    let v: Value = serde_json::from_str(&text).map_err(|e| err(&e))?;
-    v.get("attributes")
-        .and_then(|a| a.get("mcam"))
-        .and_then(Value::as_object)
-        .cloned()
-        .ok_or_else(|| err(&"no mcam attributes"))
 }
 
 /// The root attributes of an acquisition from `mcam` in `plan`: the plan, the identity, the
@@ -474,55 +452,24 @@ pub fn acquisition_attributes(
     mcam: &crate::device::Mcam,
     identity: &crate::device::Identity,
     plan: &crate::plan::Plan,
-) -> Map<String, Value> {
-    let mut m = Map::new();
-    m.insert("uri".into(), json!(mcam.uri()));
-    m.insert(
-        "identity".into(),
-        serde_json::to_value(identity).unwrap_or(Value::Null),
-    );
-    m.insert(
-        "plan".into(),
-        serde_json::to_value(plan).unwrap_or(Value::Null),
-    );
-    // How the sensors were started together (free-run or trigger).
-    m.insert("sync".into(), json!(plan.sync.name()));
-    m.insert(
-        "dimensions".into(),
-        json!(["frame", "image_y", "image_x", "y", "x"]),
-    );
-    m.insert("pixel_rate_hz".into(), json!(crate::plan::PIXEL_RATE_HZ));
-    let mut geometry = json!({
-        "pitch_mm": sensor_sim::optics::CAMERA_PITCH_MM,
-        "focal_mm": sensor_sim::optics::FOCAL_MM,
-        "magnification": sensor_sim::optics::MAGNIFICATION,
-        "pixel_pitch_mm": sensor_sim::optics::PIXEL_PITCH_MM,
-        "nominal": true,
-    });
-    if let Some(t) = mcam.truth() {
-        // The simulated instrument's actual poses and distortion (fixed by its seed).
-        let cameras: Vec<Value> = t
-            .geometry
-            .cameras
-            .iter()
-            .map(|c| {
-                json!({
-                    "row": c.row, "col": c.col, "center_mm": c.center,
-                    "pose": c.pose, "k1": c.k1, "k2": c.k2, "gain": c.gain,
-                })
-            })
-            .collect();
-        geometry["nominal"] = json!(false);
-        geometry["cameras"] = json!(cameras);
-        m.insert(
-            "ground_truth".into(),
-            json!({
-                "simulated": true,
-                "seed": t.seed,
-                "scene": serde_json::to_value(&t.scene).unwrap_or(Value::Null),
-            }),
-        );
+) -> Attributes {
+    // The MCAM's nominal geometry, from its datasheet, unless the backend knows the actual
+    // one (the simulator: its cameras' poses and distortion).
+    let provenance = mcam.provenance();
+    let mut geometry = Geometry::nominal();
+    if let Some(cameras) = &provenance.cameras {
+        geometry.nominal = false;
+        geometry.cameras = Some(cameras.clone());
     }
-    m.insert("geometry".into(), geometry);
-    m
+    Attributes {
+        uri: Some(mcam.uri().to_string()),
+        identity: Some(identity.clone()),
+        plan: PlanRecord::of(plan).ok(),
+        // How the sensors were started together (free-run or trigger).
+        sync: Some(plan.sync.name().to_string()),
+        pixel_rate_hz: Some(crate::plan::PIXEL_RATE_HZ),
+        geometry: Some(geometry),
+        ground_truth: provenance.ground_truth.clone(),
+        ..Attributes::new()
+    }
 }

@@ -2,7 +2,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
 
-mod common;
+use crate::common;
 
 use common::mcam;
 
@@ -145,7 +145,7 @@ fn demo_runs_the_simulated_instrument_and_writes_previews() {
     assert_eq!(v["stats"]["decoder"]["bad_payload_crc"], 0);
     // The acquisition went into a store, with the ground truth of the simulation.
     let store = dir.join("demo.zarr");
-    let attrs = host::store::read_attributes(&store).unwrap();
+    let attrs = crate::common::raw_attributes(&store);
     assert_eq!(attrs["ground_truth"]["scene"]["name"], "gauge-blocks");
     assert_eq!(attrs["frames_written"], 1);
     // Then calibration on the target and the reconstruction with previews.

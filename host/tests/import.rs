@@ -8,7 +8,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -133,7 +133,7 @@ fn an_independent_recording_imports_calibrates_reconstructs_and_evaluates() {
     assert_eq!(run.frames, 2);
     assert!(run.complete(1).unwrap().iter().all(|c| *c));
     assert_eq!(run.bayer, recon::image::BayerPattern::Gbrg);
-    let said = run.attrs["import"]["timestamps"].as_str().unwrap();
+    let said = &run.attributes.import.as_ref().unwrap().timestamps;
     assert!(said.starts_with("absent"), "{said}");
     assert_eq!(run.instrument().unwrap().frame, (512, 384));
 
@@ -340,12 +340,12 @@ fn bad_recordings_and_instrument_files_get_one_line_errors() {
     );
     let partial = RunReader::open(&out).unwrap();
     assert_eq!(partial.frames, 1);
-    let said = &partial.attrs["import"];
-    assert_eq!(said["complete"], false, "{said}");
-    assert_eq!(said["frames"], serde_json::json!([0, 1]), "{said}");
+    let said = partial.attributes.import.as_ref().unwrap();
+    assert!(!said.complete, "{said:?}");
+    assert_eq!(said.frames, [0, 1], "{said:?}");
     assert!(
-        said["error"].as_str().unwrap().contains("frame 1"),
-        "{said}"
+        said.error.as_deref().unwrap().contains("frame 1"),
+        "{said:?}"
     );
     std::fs::remove_dir_all(&out).unwrap();
     // Errors found while copying leave no empty store behind either.

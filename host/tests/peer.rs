@@ -6,7 +6,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

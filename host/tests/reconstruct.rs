@@ -4,7 +4,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

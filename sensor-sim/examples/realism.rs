@@ -123,7 +123,7 @@ fn main() -> anyhow::Result<()> {
             .context("usage: realism OUT_DIR [ROW,COL ...]")?,
     );
     let mut cams: Vec<(usize, usize)> = args
-        .map(|a| sensor_sim::optics::parse_grid(&a.replace(',', "x")).map_err(anyhow::Error::msg))
+        .map(|a| datasheet::grid::parse(&a.replace(',', "x")).map_err(anyhow::Error::from))
         .collect::<Result<_, _>>()?;
     if cams.is_empty() {
         cams = vec![(4, 2), (4, 3), (3, 2)];

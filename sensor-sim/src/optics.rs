@@ -62,28 +62,19 @@ use ccs::limits::{PIXEL_ARRAY_HEIGHT, PIXEL_ARRAY_WIDTH};
 
 pub use crate::lighting::CameraLight;
 
-/// Effective focal length, mm.
-pub const FOCAL_MM: f64 = 26.23;
-/// Linear magnification: 1.1 um / 9.6 um.
-pub const MAGNIFICATION: f64 = 1.1 / 9.6;
-/// Sensor pixel pitch, mm.
-pub const PIXEL_PITCH_MM: f64 = 0.0011;
-/// Camera pitch, mm.
-pub const CAMERA_PITCH_MM: f64 = 13.5;
-/// Depth of field (2 z_R, where the blur has grown by sqrt 2), mm.
-pub const DEPTH_OF_FIELD_MM: f64 = 9.4;
-/// In-focus blur of the lens, object space, standard deviation in mm (a Gaussian PSF whose
-/// full-pitch resolution is ~25 um).
-pub const PSF_SIGMA_MM: f64 = 0.008;
+pub use datasheet::optics::{
+    CAMERA_PITCH_MM, DEPTH_OF_FIELD_MM, FOCAL_MM, MAGNIFICATION, PSF_SIGMA_MM,
+};
+pub use datasheet::sensor::PIXEL_PITCH_MM;
 
-/// Object distance, lens to focal plane, mm.
+/// Object distance, lens to focal plane, mm (the datasheet's conjugate).
 pub fn object_distance() -> f64 {
-    FOCAL_MM * (1.0 + 1.0 / MAGNIFICATION)
+    datasheet::optics::object_distance_mm()
 }
 
-/// Image distance, lens to sensor, mm.
+/// Image distance, lens to sensor, mm (the datasheet's conjugate).
 pub fn image_distance() -> f64 {
-    FOCAL_MM * (1.0 + MAGNIFICATION)
+    datasheet::optics::image_distance_mm()
 }
 
 /// Object-space blur (standard deviation, mm) of a point at height `h`: the lens PSF growing
@@ -671,19 +662,6 @@ impl Default for ArrayConfig {
 /// A standard normal draw cut at +-`cut` (mounting errors are bounded by the tolerances).
 fn truncated(rng: &mut Rng, cut: f64) -> f64 {
     rng.normal().clamp(-cut, cut)
-}
-
-/// Parse a camera grid written `ROWSxCOLS` (e.g. `2x3`), as the command lines take it.
-pub fn parse_grid(s: &str) -> Result<(usize, usize), String> {
-    let (r, c) = s
-        .split_once('x')
-        .ok_or_else(|| format!("expected ROWSxCOLS, got `{s}`"))?;
-    let n = |v: &str| {
-        v.trim()
-            .parse::<usize>()
-            .map_err(|_| format!("`{v}` is not a number of cameras"))
-    };
-    Ok((n(r)?, n(c)?))
 }
 
 /// The array: its cameras, row-major.

@@ -75,9 +75,10 @@ pub struct Renderer<'a> {
     pub camera_index: u64,
 }
 
-/// Analogue gain of an IMX214-style gain code: 512 / (512 - code).
+/// Analogue gain of an IMX214-style gain code: 512 / (512 - code) (the datasheet's,
+/// [`datasheet::gain::of_code`]).
 pub fn analogue_gain(code: u32) -> f64 {
-    512.0 / (512.0 - f64::from(code.min(480)))
+    datasheet::gain::of_code(code)
 }
 
 impl Renderer<'_> {

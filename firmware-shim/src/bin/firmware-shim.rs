@@ -34,7 +34,7 @@ use sensor_sim::scene::Scene;
 #[command(name = "firmware-shim", version, about)]
 struct Cli {
     /// Camera grid `ROWSxCOLS` (at most 9x6).
-    #[arg(long, default_value = "2x3", value_parser = sensor_sim::optics::parse_grid)]
+    #[arg(long, default_value = "2x3", value_parser = datasheet::grid::parse)]
     cameras: (usize, usize),
     /// Scene preset or TOML file.
     #[arg(long, default_value = "calibration-target")]

@@ -177,9 +177,6 @@ mod tests {
     #[test]
     fn missing_device_is_a_clear_error() {
         let result = context().and_then(|ctx| open(&ctx, UsbConfig::new(0x1d50, 0x6a4d)));
-        if let Err(e) = &result {
-            eprintln!("as a user sees it: {e}");
-        }
         match result {
             Err(LinkError::NoDevice(msg)) => {
                 assert!(

@@ -61,6 +61,17 @@ pub struct GaugeReport {
     pub gauge_blocks: Vec<BlockResult>,
 }
 
+/// The paper's Table S1 means (accuracy, precision, um) at a readout binning of 1, 2 or 4:
+/// 1x 18.4 / 16.7, 2x 9.8 / 26.9, 4x 37.1 / 74.3. `None` for other binnings.
+pub fn paper_table_s1(downsample: u32) -> Option<(f64, f64)> {
+    match downsample {
+        1 => Some((18.4, 16.7)),
+        2 => Some((9.8, 26.9)),
+        4 => Some((37.1, 74.3)),
+        _ => None,
+    }
+}
+
 /// Evaluate `heights` (mm, on `canvas`) at `blocks`, eroding each by `margin_mm`; pixels where
 /// `valid` is false (fewer than two cameras see them) are skipped. The background (nominal 0)
 /// is every valid pixel farther than `margin_mm` from all blocks: it is the first entry of the

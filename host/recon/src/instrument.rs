@@ -53,14 +53,16 @@ pub struct Tolerances {
 }
 
 impl Default for Tolerances {
-    /// The MCAM's: +-0.2 mm, +-0.3 mm, +-0.15 deg, +-0.3 deg, and +-0.3 % of focus.
+    /// The MCAM's ([`datasheet::tolerances`]): +-0.2 mm, +-0.3 mm, +-0.15 deg, +-0.3 deg,
+    /// and +-0.3 % of focus.
     fn default() -> Self {
+        use datasheet::tolerances as t;
         Self {
-            lens_xy_mm: 0.2,
-            lens_z_mm: 0.3,
-            tilt_deg: 0.15,
-            rotation_deg: 0.3,
-            image_distance_pct: 0.3,
+            lens_xy_mm: t::LENS_XY_MM,
+            lens_z_mm: t::LENS_Z_MM,
+            tilt_deg: t::TILT_DEG,
+            rotation_deg: t::ROTATION_DEG,
+            image_distance_pct: t::IMAGE_DISTANCE_PCT,
         }
     }
 }
@@ -148,11 +150,14 @@ impl Instrument {
         Self {
             rows,
             cols,
-            pitch_mm: 13.5,
-            focal_mm: 26.23,
-            magnification: 1.1 / 9.6,
-            pixel_pitch_mm: 0.0011,
-            array: (4208, 3120),
+            pitch_mm: datasheet::optics::CAMERA_PITCH_MM,
+            focal_mm: datasheet::optics::FOCAL_MM,
+            magnification: datasheet::optics::MAGNIFICATION,
+            pixel_pitch_mm: datasheet::sensor::PIXEL_PITCH_MM,
+            array: (
+                u32::from(datasheet::sensor::PIXEL_ARRAY_WIDTH),
+                u32::from(datasheet::sensor::PIXEL_ARRAY_HEIGHT),
+            ),
             crop_origin,
             downsample,
             frame,

@@ -2,7 +2,7 @@
 //! simulator's geometry, trained for a few steps on 2 CPU cores.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
+use crate::common;
 
 use common::{blocks_of, capture_ideal, oracle_cameras};
 use recon::canvas::Canvas;

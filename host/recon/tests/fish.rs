@@ -3,7 +3,7 @@
 //! everywhere (what the paper's intensity recipe gave in this many steps) fails.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
+use crate::common;
 
 use common::{capture, oracle_cameras};
 use recon::canvas::Canvas;

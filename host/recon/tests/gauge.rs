@@ -3,7 +3,7 @@
 //! what calibration has to reach), evaluated as the paper's Table S1 does.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
+use crate::common;
 
 use common::{blocks_of, capture, capture_with, oracle_cameras, params_of};
 use recon::camera::{Camera, CameraParams};

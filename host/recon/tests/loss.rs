@@ -4,7 +4,7 @@
 //! reach them from a flat start: that is what the network's training rounds rely on.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
+use crate::common;
 
 use common::{block_means, capture_ideal, descend, oracle_cameras, patches};
 use recon::canvas::Canvas;

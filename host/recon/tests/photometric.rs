@@ -5,7 +5,7 @@
 //! background must come out flat.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-mod common;
+use crate::common;
 
 use common::{capture, params_of};
 use recon::calibrate::Calibration;
@@ -53,6 +53,7 @@ fn the_refitted_gains_are_the_simulators_light() {
         let input = Calibration {
             instrument: c.instrument,
             cameras: start,
+            format: recon::calibrate::FORMAT.into(),
             loss_before: 0.0,
             loss_after: 0.0,
             photometric_pass: None,

@@ -83,18 +83,11 @@ const WATCHDOG: Duration = Duration::from_secs(2);
 /// Where the frames' exposure and gain come from: the simulator's sensors, or else the plan
 /// in effect (changes made during the acquisition are then not seen).
 pub fn settings_source(mcam: &Mcam, plan: &crate::plan::Plan) -> SettingsSource {
-    match mcam.truth() {
-        Some(truth) => {
-            let log = truth.frames.clone();
-            SettingsSource {
-                origin: "simulator",
-                lookup: Arc::new(move |camera, frame| {
-                    log.lock()
-                        .unwrap_or_else(|p| p.into_inner())
-                        .get(usize::from(camera), frame)
-                }),
-            }
-        }
+    match &mcam.provenance().settings {
+        Some(lookup) => SettingsSource {
+            origin: "simulator",
+            lookup: lookup.clone(),
+        },
         None => {
             let used = FrameSettings {
                 exposure_s: plan.exposure_s,

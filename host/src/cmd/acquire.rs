@@ -58,7 +58,7 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         .record_raw
         .as_deref()
         .map(|raw| {
-            host::output::RecordingClaim::new(raw, &super::replay::sidecar_path(raw), overwrite)
+            host::output::RecordingClaim::new(raw, &host::schema::sidecar::path_of(raw), overwrite)
                 .context("--record-raw")
         })
         .transpose()?;

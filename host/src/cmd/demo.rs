@@ -22,7 +22,7 @@ pub struct Args {
     #[arg(long, default_value = "gauge-blocks")]
     scene: String,
     /// Camera grid `ROWSxCOLS` of the simulated instrument (at most 9x6).
-    #[arg(long, default_value = "2x3", value_parser = sensor_sim::optics::parse_grid)]
+    #[arg(long, default_value = "2x3", value_parser = datasheet::grid::parse)]
     grid: (usize, usize),
     /// Sensor mode of the simulated instrument.
     #[arg(long, default_value = "230fps")]
@@ -105,11 +105,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                     bail!("--steps must be at least 1");
                 }
                 // The scene says how it is lit (a real sample: the user says, `--light`).
-                let light = match sensor_sim::scene::Scene::load(&args.scene)
-                    .map(|s| s.illumination.mode)
-                {
-                    Ok(sensor_sim::scene::LightMode::Transmission) => Light::Transmission,
-                    _ => Light::Reflection,
+                let scene = sensor_sim::scene::Scene::load(&args.scene)
+                    .with_context(|| format!("scene `{}`", args.scene))?;
+                let light = match scene.illumination.mode {
+                    sensor_sim::scene::LightMode::Transmission => Light::Transmission,
+                    sensor_sim::scene::LightMode::Reflection => Light::Reflection,
                 };
                 Method::Cnn(CnnOptions {
                     train: TrainConfig::for_light(light).with_steps(args.steps),
@@ -197,8 +197,13 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                     b.precision_um
                 );
             }
+            let ds = rec.downsample;
+            let paper = match recon::evaluate::paper_table_s1(ds) {
+                Some((a, p)) => format!("paper at {ds}x: {a} / {p}"),
+                None => format!("the paper has no {ds}x column"),
+            };
             outln!(
-                "  Table S1 (mean)       accuracy {:.1} um, precision {:.1} um (paper at 4x: 37.1 / 74.3)",
+                "  Table S1 (mean)       accuracy {:.1} um, precision {:.1} um ({paper})",
                 g.mean_accuracy_um,
                 g.mean_precision_um
             );

@@ -34,7 +34,7 @@ pub struct ModeArgs {
     #[arg(long)]
     pub start_skew_us: Option<f64>,
     /// Camera grid to plan for, `ROWSxCOLS` (default 9x6).
-    #[arg(long = "plan-cameras", value_parser = sensor_sim::optics::parse_grid)]
+    #[arg(long = "plan-cameras", value_parser = datasheet::grid::parse)]
     pub grid: Option<(usize, usize)>,
     /// Link payload capacity, GB/s.
     #[arg(long)]

@@ -14,9 +14,8 @@ use fpga_proto::link::clock::SystemClock;
 use host::acquire::{self, ReplayConfig};
 use host::device::Mcam;
 use host::plan::Plan;
+use host::schema::sidecar::{self, Sidecar};
 use host::store::{StoreConfig, ZarrSink};
-use serde::{Deserialize, Serialize};
-use serde_json::{Map, Value, json};
 
 use super::summary::{Summary, print_summary};
 
@@ -29,7 +28,7 @@ pub struct ReplayArgs {
     #[arg(long)]
     out: PathBuf,
     /// Camera grid `ROWSxCOLS` (default: from the recording's sidecar).
-    #[arg(long, value_parser = sensor_sim::optics::parse_grid)]
+    #[arg(long, value_parser = datasheet::grid::parse)]
     cameras: Option<(usize, usize)>,
     /// Frame size `WIDTHxHEIGHT` (default: from the sidecar).
     #[arg(long)]
@@ -45,73 +44,13 @@ pub struct ReplayArgs {
     force: bool,
 }
 
-/// What `acquire --record-raw` writes beside the recording.
-#[derive(Debug, Serialize, Deserialize)]
-pub struct Sidecar {
-    /// Camera grid.
-    pub grid: (usize, usize),
-    /// Cameras that streamed (bit per camera).
-    pub present: u64,
-    /// Frame width.
-    pub width: u32,
-    /// Frame height.
-    pub height: u32,
-    /// Snapshots the acquisition asked for.
-    pub plan: Value,
-}
-
-impl Sidecar {
-    /// Check what the sidecar says against what the instrument can produce, before anything
-    /// is allocated from it.
-    fn validate(&self, path: &Path) -> anyhow::Result<()> {
-        let (rows, cols) = self.grid;
-        let bad = |what: String| anyhow::anyhow!("{}: {what}", path.display());
-        if !host::plan::grid_fits(self.grid) {
-            return Err(bad(format!(
-                "a {rows}x{cols} grid does not fit the 9x6 MCAM"
-            )));
-        }
-        let n = rows * cols;
-        if self.present == 0 || self.present >> n != 0 {
-            return Err(bad(format!(
-                "present cameras {:#x} are not a non-empty subset of the {n} cameras",
-                self.present
-            )));
-        }
-        let (max_w, max_h) = (
-            u32::from(ccs::limits::PIXEL_ARRAY_WIDTH),
-            u32::from(ccs::limits::PIXEL_ARRAY_HEIGHT),
-        );
-        if !(1..=max_w).contains(&self.width) || !(1..=max_h).contains(&self.height) {
-            return Err(bad(format!(
-                "frames of {}x{} are not 1x1 to the sensor's {max_w}x{max_h}",
-                self.width, self.height
-            )));
-        }
-        Ok(())
-    }
-}
-
-/// Where the sidecar of recording `raw` goes (`RAW.json`).
-pub fn sidecar_path(raw: &Path) -> PathBuf {
-    let mut s = raw.as_os_str().to_owned();
-    s.push(".json");
-    PathBuf::from(s)
-}
-
 /// Write the sidecar of a recording (its name claimed with the recording).
 pub fn write_sidecar(
     claim: &host::output::RecordingClaim,
     mcam: &Mcam,
     plan: &Plan,
 ) -> anyhow::Result<()> {
-    let s = Sidecar {
-        grid: mcam.grid(),
-        present: mcam.present(),
-        width: plan.width,
-        height: plan.height,
-        plan: serde_json::to_value(plan)?,
-    };
+    let s = Sidecar::new(mcam.grid(), mcam.present(), plan)?;
     claim
         .sidecar()
         .publish(serde_json::to_string_pretty(&s)?.as_bytes())?;
@@ -158,14 +97,9 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     if !args.recording.is_file() {
         bail!("no recording at {}", args.recording.display());
     }
-    let side_path = sidecar_path(&args.recording);
-    let sidecar: Option<Sidecar> = if side_path.is_file() {
-        let text = std::fs::read_to_string(&side_path)
-            .with_context(|| format!("cannot read {}", side_path.display()))?;
-        let sidecar: Sidecar = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a recording sidecar", side_path.display()))?;
-        sidecar.validate(&side_path)?;
-        Some(sidecar)
+    let side_path = sidecar::path_of(&args.recording);
+    let sidecar = if side_path.is_file() {
+        Some(Sidecar::read(&side_path)?)
     } else {
         None
     };
@@ -173,7 +107,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         .cameras
         .or(sidecar.as_ref().map(|s| s.grid))
         .context("no sidecar beside the recording: give --cameras RxC and --size WxH")?;
-    if !host::plan::grid_fits(grid) {
+    if !datasheet::grid::fits(grid) {
         bail!("--cameras {}x{} does not fit the 9x6 MCAM", grid.0, grid.1);
     }
     let (width, height) = match (&args.size, &sidecar) {
@@ -197,14 +131,16 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         );
     }
     let cameras = grid.0 * grid.1;
-    let mut attributes = Map::new();
-    attributes.insert(
-        "replayed_from".into(),
-        json!(args.recording.display().to_string()),
-    );
-    if let Some(s) = &sidecar {
-        attributes.insert("plan".into(), s.plan.clone());
-    }
+    // A recording of the MCAM: its plan (from the sidecar) and the nominal geometry.
+    let plan = sidecar.as_ref().map(|s| s.plan.clone());
+    let attributes = host::schema::acquisition::Attributes {
+        replayed_from: Some(args.recording.display().to_string()),
+        geometry: plan
+            .is_some()
+            .then(host::schema::acquisition::Geometry::nominal),
+        plan,
+        ..Default::default()
+    };
     let sink = ZarrSink::create(StoreConfig {
         path: args.out.clone(),
         grid,

@@ -42,7 +42,7 @@ pub fn run(args: &ScriptArgs) -> anyhow::Result<()> {
         &ScriptConfig {
             out_dir: args.out_dir.clone(),
             args: values,
-            echo: !args.json,
+            echo: (!args.json).then_some(print_log as fn(&str)),
         },
     )?;
     if args.json {
@@ -63,4 +63,9 @@ pub fn run(args: &ScriptArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// A script's log line, as it happens, on stderr (stdout carries the results).
+fn print_log(line: &str) {
+    eprintln!("{line}");
 }

@@ -6,10 +6,10 @@
 mod sim;
 pub mod uri;
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 
-use firmware_shim::instrument::SettingsLog;
+use firmware_shim::instrument::FrameSettings;
 use fpga_proto::link::control::{ClientError, ControlClient};
 use fpga_proto::link::{LinkError, LinkRx, LinkTx, serial, unix, usb};
 use fpga_proto::wire::control::{
@@ -17,8 +17,6 @@ use fpga_proto::wire::control::{
     TriggerConfig, TriggerMode, WriteRegister,
 };
 use fpga_proto::wire::stream::PixelFormat;
-use sensor_sim::optics::{Array, ArrayConfig};
-use sensor_sim::scene::Scene;
 use serde::Serialize;
 
 use crate::plan::{self, Exposure, ModeRequest, Plan, PlanError, Sync};
@@ -75,7 +73,7 @@ fn camera_note(status: Status, detail: u8) -> String {
 }
 
 /// What the instrument says about itself.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct Identity {
     /// The address it was opened with.
     pub uri: String,
@@ -91,17 +89,32 @@ pub struct Identity {
     pub grid: (usize, usize),
 }
 
-/// What a simulated instrument is looking at: the ground truth a store keeps.
-#[derive(Debug, Clone)]
-pub struct SimTruth {
-    /// The scene.
-    pub scene: Scene,
-    /// The instrument's geometry (fixed by the seed).
-    pub geometry: Array,
-    /// The seed.
-    pub seed: u64,
-    /// The exposure and gain each sensor actually used for its recent frames.
-    pub frames: Arc<Mutex<SettingsLog>>,
+/// The exposure and gain camera `c` actually used for frame `f`, where a backend sees them.
+pub type SettingsLookup = Arc<dyn Fn(u8, u32) -> Option<FrameSettings> + Send + std::marker::Sync>;
+
+/// What a backend knows of its instrument beyond what the control link reports, for the store
+/// to keep. A board knows nothing more; the simulator knows what it is looking at. It is
+/// plain data (the store's attributes), so that nothing outside the simulator's backend
+/// handles the simulator's types.
+#[derive(Clone, Default)]
+pub struct Provenance {
+    /// The ground truth a store keeps under `ground_truth` (the simulator's scene and seed).
+    pub ground_truth: Option<crate::schema::acquisition::GroundTruth>,
+    /// The cameras' actual geometry, kept under `geometry.cameras` (the simulator's poses and
+    /// distortion, fixed by its seed); `None` where only the nominal geometry is known.
+    pub cameras: Option<Vec<crate::schema::acquisition::CameraTruth>>,
+    /// The exposure and gain each sensor actually used, frame by frame.
+    pub settings: Option<SettingsLookup>,
+}
+
+impl std::fmt::Debug for Provenance {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Provenance")
+            .field("ground_truth", &self.ground_truth.is_some())
+            .field("cameras", &self.cameras.as_ref().map(Vec::len))
+            .field("settings", &self.settings.is_some())
+            .finish()
+    }
 }
 
 type Client = ControlClient<Box<dyn LinkTx>, Box<dyn LinkRx>>;
@@ -116,7 +129,7 @@ pub struct Mcam {
     present: u64,
     firmware: [u16; 3],
     plan: Option<Plan>,
-    truth: Option<SimTruth>,
+    provenance: Provenance,
     /// The FPGA's buffers, as the planner must assume them.
     buffering: firmware_shim::buffering::Buffering,
     // Dropped last: stops the simulator thread after the links are gone.
@@ -154,7 +167,7 @@ impl Mcam {
             stream,
             grid,
             sim,
-            truth,
+            provenance,
         } = connect(&parsed)?;
         let mut client = ControlClient::new(tx, rx, CONTROL_TIMEOUT, CONTROL_ATTEMPTS);
         let ping = ask(&mut client, Request::Ping, "Ping")?;
@@ -189,7 +202,7 @@ impl Mcam {
             present: info.present,
             firmware: info.firmware,
             plan: None,
-            truth,
+            provenance,
             buffering,
             _sim: sim,
         })
@@ -215,9 +228,10 @@ impl Mcam {
         self.plan.as_ref()
     }
 
-    /// Ground truth, for a simulated instrument.
-    pub fn truth(&self) -> Option<&SimTruth> {
-        self.truth.as_ref()
+    /// What the backend knows beyond the control link (the simulator's ground truth; nothing
+    /// for a board).
+    pub fn provenance(&self) -> &Provenance {
+        &self.provenance
     }
 
     /// Ping and read every present sensor's model id.
@@ -433,7 +447,7 @@ struct Links {
     stream: Box<dyn LinkRx>,
     grid: Option<(usize, usize)>,
     sim: Option<sim::SimInstrument>,
-    truth: Option<SimTruth>,
+    provenance: Provenance,
 }
 
 impl Links {
@@ -450,7 +464,7 @@ impl Links {
             stream,
             grid,
             sim: None,
-            truth: None,
+            provenance: Provenance::default(),
         }
     }
 }
@@ -464,14 +478,8 @@ fn stream_socket(path: &std::path::Path) -> Result<Box<dyn LinkRx>, DeviceError>
 fn connect(parsed: &Uri) -> Result<Links, DeviceError> {
     Ok(match parsed {
         Uri::Sim(spec) => {
-            let (instrument, links, scene) = sim::SimInstrument::start(spec)?;
-            let frames = instrument.settings();
-            let geometry = Array::new(ArrayConfig {
-                rows: spec.grid.0,
-                cols: spec.grid.1,
-                seed: spec.seed,
-                ..ArrayConfig::default()
-            });
+            let (instrument, links) = sim::SimInstrument::start(spec)?;
+            let provenance = instrument.provenance();
             Links {
                 tx: Box::new(links.control_tx),
                 rx: Box::new(links.control_rx),
@@ -490,12 +498,7 @@ fn connect(parsed: &Uri) -> Result<Links, DeviceError> {
                 },
                 grid: Some(spec.grid),
                 sim: Some(instrument),
-                truth: Some(SimTruth {
-                    scene,
-                    geometry,
-                    seed: spec.seed,
-                    frames,
-                }),
+                provenance,
             }
         }
         Uri::Unix {

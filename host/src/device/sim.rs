@@ -13,10 +13,13 @@ use firmware_shim::instrument::{Instrument, InstrumentConfig, Pixels, SettingsLo
 use fpga_proto::link::ring::{self, Overflow, RingConfig, RingRx, RingTx};
 use fpga_proto::link::{LinkError, LinkTx};
 use sensor_sim::SimTime;
+use sensor_sim::optics::{Array, ArrayConfig};
 use sensor_sim::scene::Scene;
+use serde_json::Value;
 
-use super::DeviceError;
 use super::uri::SimSpec;
+use super::{DeviceError, Provenance};
+use crate::schema::acquisition::{CameraTruth, GroundTruth, PoseRecord};
 
 /// Simulated time run per loop turn.
 const STEP: SimTime = SimTime::from_us(500);
@@ -25,6 +28,9 @@ const STEP: SimTime = SimTime::from_us(500);
 #[derive(Debug)]
 pub struct SimInstrument {
     settings: Arc<Mutex<SettingsLog>>,
+    scene: Scene,
+    geometry: Array,
+    seed: u64,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
 }
@@ -49,7 +55,7 @@ fn small_ring() -> RingConfig {
 
 impl SimInstrument {
     /// Build the instrument `spec` describes (bring-up included) and start its thread.
-    pub fn start(spec: &SimSpec) -> Result<(Self, SimLinks, Scene), DeviceError> {
+    pub fn start(spec: &SimSpec) -> Result<(Self, SimLinks), DeviceError> {
         let scene = Scene::load(&spec.scene).map_err(|e| DeviceError::Sim(e.to_string()))?;
         let inst = Instrument::new(InstrumentConfig {
             rows: spec.grid.0,
@@ -87,9 +93,18 @@ impl SimInstrument {
             .name("mcam-sim".into())
             .spawn(move || run(inst, fw_rx, fw_tx, stream_tx, &flag))
             .map_err(|e| DeviceError::Sim(format!("cannot start the simulator thread: {e}")))?;
+        let geometry = Array::new(ArrayConfig {
+            rows: spec.grid.0,
+            cols: spec.grid.1,
+            seed: spec.seed,
+            ..ArrayConfig::default()
+        });
         Ok((
             Self {
                 settings,
+                scene,
+                geometry,
+                seed: spec.seed,
                 stop,
                 thread: Some(thread),
             },
@@ -98,15 +113,50 @@ impl SimInstrument {
                 control_rx,
                 stream_rx,
             },
-            scene,
         ))
     }
 }
 
 impl SimInstrument {
-    /// The exposure and gain each sensor used for its recent frames (the simulator's truth).
-    pub fn settings(&self) -> Arc<Mutex<SettingsLog>> {
-        self.settings.clone()
+    /// What the simulator knows and a board could not report: the scene, the seed, the
+    /// cameras' true geometry, and the exposure and gain each sensor used for its recent
+    /// frames. The store keeps it as the run's ground truth.
+    pub fn provenance(&self) -> Provenance {
+        let cameras = self
+            .geometry
+            .cameras
+            .iter()
+            .map(|c| CameraTruth {
+                row: c.row,
+                col: c.col,
+                center_mm: c.center,
+                pose: PoseRecord {
+                    dx: c.pose.dx,
+                    dy: c.pose.dy,
+                    dz: c.pose.dz,
+                    roll: c.pose.roll,
+                    pitch: c.pose.pitch,
+                    yaw: c.pose.yaw,
+                },
+                k1: c.k1,
+                k2: c.k2,
+                gain: c.gain,
+            })
+            .collect();
+        let log = self.settings.clone();
+        Provenance {
+            ground_truth: Some(GroundTruth {
+                simulated: true,
+                seed: self.seed,
+                scene: serde_json::to_value(&self.scene).unwrap_or(Value::Null),
+            }),
+            cameras: Some(cameras),
+            settings: Some(Arc::new(move |camera, frame| {
+                log.lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .get(usize::from(camera), frame)
+            })),
+        }
     }
 }
 

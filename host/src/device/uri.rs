@@ -125,8 +125,9 @@ impl Uri {
         };
         let grid = match take("cameras") {
             Some(g) => {
-                let (r, c) = sensor_sim::optics::parse_grid(&g).map_err(err)?;
-                if !crate::plan::grid_fits((r, c)) {
+                let (r, c) =
+                    datasheet::grid::parse(&g).map_err(|e| err(format!("cameras={g}: {e}")))?;
+                if !datasheet::grid::fits((r, c)) {
                     return Err(err(format!("a {r}x{c} grid does not fit the 9x6 MCAM")));
                 }
                 Some((r, c))

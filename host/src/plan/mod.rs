@@ -23,10 +23,11 @@ pub use request::{
 };
 
 use ccs::{Register, limits, reg};
+use datasheet::optics::{CAMERA_PITCH_MM, MAGNIFICATION};
+use datasheet::sensor::PIXEL_PITCH_MM;
+use datasheet::{cci, gain};
 use firmware_shim::buffering::Buffering;
 use fpga_proto::wire::stream::{FRAME_END_LEN, packet_len};
-use sensor_sim::cci;
-use sensor_sim::optics::{CAMERA_PITCH_MM, MAGNIFICATION, PIXEL_PITCH_MM};
 use serde::Serialize;
 
 /// Why a request cannot be planned. Each names the constraint and its numbers.
@@ -303,14 +304,6 @@ fn range(field: &'static str, value: impl ToString, allowed: &str) -> PlanError 
     }
 }
 
-/// The MCAM's camera grid, rows x columns.
-pub const MCAM_GRID: (usize, usize) = (9, 6);
-
-/// Whether a `rows x cols` grid of cameras fits the MCAM ([`MCAM_GRID`]).
-pub fn grid_fits((rows, cols): (usize, usize)) -> bool {
-    (1..=MCAM_GRID.0).contains(&rows) && (1..=MCAM_GRID.1).contains(&cols)
-}
-
 /// Bytes one camera frame takes on the link: frame start, row packets, frame end.
 pub fn bytes_per_camera_frame(width: u32, height: u32, rows_per_packet: u16) -> u64 {
     let rpp = u32::from(rows_per_packet.max(1));
@@ -381,7 +374,7 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
         return Err(range("overlap", req.overlap, "0 <= overlap < 1"));
     }
     let (rows, cols) = req.grid;
-    if !grid_fits(req.grid) {
+    if !datasheet::grid::fits(req.grid) {
         return Err(range(
             "cameras",
             format!("{rows}x{cols}"),
@@ -403,7 +396,7 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
     {
         return Err(range("misalignment rows", m, "0 to 1000"));
     }
-    if !(req.gain.is_finite() && (1.0..=16.0).contains(&req.gain)) {
+    if gain::code_for(req.gain).is_none() {
         return Err(range("gain", req.gain, "1 to 16"));
     }
     if !(1..=1024).contains(&req.rows_per_packet) {
@@ -598,11 +591,12 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
     }
     let fps = fps_of(fll);
     let exposure_s = f64::from(exposure_lines) * line_time;
-    let gain_code = (512.0 - 512.0 / req.gain).round() as u32;
+    // Checked above.
+    let gain_code = gain::code_for(req.gain).unwrap_or(0);
     let registers = registers(req, width, height, llp, fll, exposure_lines, gain_code);
     let i2c_ps: u64 = registers
         .iter()
-        .map(|r| cci::write_duration(2 + u64::from(r.width)).0 + cci::BUS_FREE.0)
+        .map(|r| cci::register_write_ps(r.width))
         .sum();
     let object_pixel_mm = f64::from(ds) * PIXEL_PITCH_MM / MAGNIFICATION;
     let span = |n: usize| (n.saturating_sub(1)) as f64 * CAMERA_PITCH_MM / object_pixel_mm;
@@ -628,7 +622,7 @@ pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
         misalignment_rows: misalignment,
         start_skew_s: req.start_skew_s,
         sync: req.sync,
-        gain: 512.0 / (512.0 - f64::from(gain_code)),
+        gain: gain::of_code(gain_code),
         cameras,
         grid: req.grid,
         raw_pixel_rate: cameras as f64 * f64::from(width) * f64::from(height) * fps,

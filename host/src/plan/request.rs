@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 /// Sensor pixel rate, pixels per second: 24 MHz / 2 x 96 / 2 / 10 x 4 parallel paths.
-pub const PIXEL_RATE_HZ: f64 = 230.4e6;
+pub const PIXEL_RATE_HZ: f64 = datasheet::sensor::PIXEL_RATE_HZ as f64;
 /// Default link payload capacity, bytes per second (PCIe Gen3 x8 after DMA overhead; the
 /// firmware's [`firmware_shim::buffering::DEFAULT_LINK_BYTES_PER_S`]).
 pub const DEFAULT_LINK_BYTES_PER_S: f64 = firmware_shim::buffering::DEFAULT_LINK_BYTES_PER_S as f64;

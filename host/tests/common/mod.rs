@@ -77,7 +77,7 @@ impl Store {
 
     /// The `mcam` attributes.
     pub fn attrs(&self, path: &Path) -> serde_json::Map<String, serde_json::Value> {
-        host::store::read_attributes(path).unwrap()
+        raw_attributes(path)
     }
 }
 
@@ -127,4 +127,12 @@ pub fn recon_attrs(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path.join("zarr.json")).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     v["attributes"]["recon"].clone()
+}
+
+/// The `mcam` attributes of the store at `path`, read from its `zarr.json` as plain JSON: what
+/// a user's own reader sees, independent of the product's schema types.
+pub fn raw_attributes(path: &Path) -> serde_json::Map<String, serde_json::Value> {
+    let text = std::fs::read_to_string(path.join("zarr.json")).unwrap();
+    let root: serde_json::Value = serde_json::from_str(&text).unwrap();
+    root["attributes"]["mcam"].as_object().unwrap().clone()
 }

@@ -1,7 +1,8 @@
 //! The register map of the MCAM's image sensors: MIPI CCS (SMIA++) standard addresses, as an
-//! IMX214-like sensor implements them. This is the datasheet, not the simulator: the simulated
+//! IMX214-like sensor implements them. This is the register map, not the simulator: the simulated
 //! sensor (`sensor-sim`) and the firmware's sensor driver (`firmware-shim`) both use these
-//! definitions, and nothing else defines an address. `no_std`, no dependencies.
+//! definitions, and nothing else defines an address. The values the sensor's limit registers
+//! hold are the `datasheet` crate's, re-exported as [`limits`]. `no_std`.
 //!
 //! Addresses are 16-bit CCI register indices. Multi-byte registers are big-endian: the byte at
 //! `addr` is the most significant. Writing a single byte of a 16-bit register (as real drivers

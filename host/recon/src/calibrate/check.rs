@@ -192,8 +192,18 @@ impl Calibration {
     /// Read a calibration file's text (`calib.json`) and [`validate`](Self::validate) it:
     /// what `mcam reconstruct` and `mcam calibrate --photometric-only` do with `--calibration`.
     pub fn parse(text: &str) -> Result<Self, InvalidCalibration> {
-        let cal: Self = serde_json::from_str(text)
-            .map_err(|e| InvalidCalibration(format!("not a calibration: {e}")))?;
+        let cal: Self =
+            serde_path_to_error::deserialize(&mut serde_json::Deserializer::from_str(text))
+                .map_err(|e| {
+                    InvalidCalibration(format!("not a calibration: {}: {}", e.path(), e.inner()))
+                })?;
+        if cal.format != super::FORMAT {
+            return Err(InvalidCalibration(format!(
+                "format: `{}` is not a calibration format this mcam reads ({})",
+                cal.format,
+                super::FORMAT
+            )));
+        }
         cal.validate()?;
         Ok(cal)
     }
@@ -240,6 +250,7 @@ mod tests {
     fn good() -> Calibration {
         let instrument = Instrument::mcam(2, 3, (56, 792), 2, (2048, 768));
         Calibration {
+            format: super::super::FORMAT.into(),
             instrument,
             cameras: vec![CameraParams::default(); 6],
             loss_before: 0.1,

@@ -61,9 +61,19 @@ impl Default for CalibrateConfig {
     }
 }
 
-/// The result.
+/// The format a calibration file (`calib.json`) is written in.
+pub const FORMAT: &str = "mcam-calibration/1";
+
+fn format_v1() -> String {
+    FORMAT.into()
+}
+
+/// The result, and what a calibration file holds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Calibration {
+    /// [`FORMAT`]; files written before it was named have none and are read as it.
+    #[serde(default = "format_v1")]
+    pub format: String,
     /// The instrument calibrated.
     pub instrument: Instrument,
     /// Per camera, `row * cols + col`.
@@ -975,13 +985,12 @@ fn refine(
                 }
             }
             fix_gauge(&mut params, prior);
-            if std::env::var_os("MCAM_RECON_TRACE").is_some() {
-                eprintln!("calibrate: level {li} blur {blur}: mean residual {sse:.6}");
-            }
+            tracing::debug!(target: "recon::calibrate", "level {li} blur {blur}: mean residual {sse:.6}");
         }
     }
     let loss_after = loss_of(&params, images);
     Calibration {
+        format: FORMAT.into(),
         instrument: *instrument,
         cameras: params,
         loss_before,
