@@ -14,13 +14,15 @@ fn main() -> ExitCode {
     // --version print to stdout and exit 0.
     let cli = match cmd::Cli::try_parse() {
         Ok(cli) => cli,
+        Err(e) if e.use_stderr() => {
+            // One line, like every other failure: clap's message and its possible values,
+            // without the usage block (`--help` has it).
+            eprintln!("mcam: {}", one_line(&e.to_string()));
+            return ExitCode::FAILURE;
+        }
         Err(e) => {
             let _ = e.print();
-            return if e.use_stderr() {
-                ExitCode::FAILURE
-            } else {
-                ExitCode::SUCCESS
-            };
+            return ExitCode::SUCCESS;
         }
     };
     // Logs go to stderr, filtered by RUST_LOG (default: warnings and errors only).
@@ -39,4 +41,17 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// A clap error's text on one line: its lines joined, the usage and the pointer to `--help`
+/// left out.
+fn one_line(message: &str) -> String {
+    message
+        .lines()
+        .map(str::trim)
+        .filter(|l| {
+            !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more information")
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }

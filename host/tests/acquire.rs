@@ -25,7 +25,7 @@ fn store_for(mcam: &mut Mcam, path: &std::path::Path) -> ZarrSink {
         width: plan.width,
         height: plan.height,
         attributes: acquisition_attributes(mcam, &identity, plan),
-        overwrite: host::output::Overwrite::Refuse,
+        overwrite: host::store::output::Overwrite::Refuse,
     })
     .unwrap()
 }

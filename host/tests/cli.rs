@@ -487,7 +487,7 @@ fn two_acquisitions_into_one_store_one_wins_and_the_other_is_refused() {
             assert!(complete.iter().all(|c| *c));
         }
         assert!(
-            !store.join(host::output::LOCK_FILE).exists(),
+            !store.join(host::store::output::LOCK_FILE).exists(),
             "the lock is released"
         );
     }

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use common::{mcam, mcam_json as ok_json};
-use host::run_reader::RunReader;
+use host::store::reader::RunReader;
 
 /// The script's recording in a temporary directory, or `None` (skipped) without Python.
 fn recording() -> Option<(tempfile::TempDir, PathBuf)> {

@@ -1,6 +1,6 @@
 //! The OpenCV peer (`tests/python/peer_sgbm.py`): its own synthetic self-test, and the Rust
 //! side's export read back through it: a textured plane at a known height seen by three ideal
-//! cameras in a row, rectified with the maps `host::peer::export` writes, must come back at
+//! cameras in a row, rectified with the maps `host::reconstruction::peer::export` writes, must come back at
 //! that height on the composite grid. Skipped without python3's cv2 and numpy unless
 //! `MCAM_REQUIRE_PYTHON` is set, as `.ci/run` does.
 
@@ -10,7 +10,7 @@ use crate::common;
 
 use std::path::Path;
 
-use host::peer::{PeerCamera, export, run};
+use host::reconstruction::peer::{PeerCamera, export, run};
 use recon::camera::{Camera, CameraParams};
 use recon::canvas::Canvas;
 use recon::image::Gray;

@@ -188,16 +188,16 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
     for (args, needle) in [
         (
             base(&["--method", "magic"]),
-            "--method must be cnn or direct",
+            "[possible values: cnn, direct]",
         ),
         (base(&["--steps", "0"]), "--steps must be at least 1"),
         (
             base(&["--norm", "group"]),
-            "--norm must be encoder, batch or none",
+            "[possible values: encoder, batch, none]",
         ),
         (
             base(&["--input", "grey"]),
-            "--input must be sweep, rgb or high-pass",
+            "[possible values: sweep, rgb, high-pass]",
         ),
         (
             base(&["--lambda-height", "-1"]),
@@ -214,7 +214,7 @@ fn bad_reconstruction_arguments_fail_in_one_line() {
         (base(&["--depth", "9"]), "--depth must be 1 to 7"),
         (
             base(&["--registration", "rgb"]),
-            "--registration must be high-pass or intensity",
+            "[possible values: high-pass, intensity]",
         ),
         (base(&["--train-frames", "3..1"]), "is empty"),
         (base(&["--train-frames", "x"]), "is not a frame number"),

@@ -4,8 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
-use host::run_reader::RunReader;
 use host::schema::acquisition::{Attributes, FORMAT, FORMAT_V1};
+use host::store::reader::RunReader;
 use serde_json::{Value, json};
 
 /// `mcam acquire --scene gauge-blocks --cameras 1x2 --mode 230fps --crop 256x192 --frames 2`,
@@ -161,7 +161,8 @@ fn fixtures() -> PathBuf {
 
 #[test]
 fn a_reconstruction_and_a_calibration_from_before_the_typed_schema_open() {
-    let store = host::recon_store::ReconStore::open(&fixtures().join("recon-v0.zarr")).unwrap();
+    let store =
+        host::reconstruction::store::ReconStore::open(&fixtures().join("recon-v0.zarr")).unwrap();
     let a = &store.attributes;
     assert_eq!(a.format, None);
     assert_eq!(

@@ -5,7 +5,7 @@
 
 use fpga_proto::link::fault::FaultConfig;
 use fpga_proto::synth::SynthConfig;
-use host::demo::{DemoConfig, run};
+use host::demo::link::{DemoConfig, run};
 
 fn config(faults: Option<FaultConfig>) -> DemoConfig {
     DemoConfig {

@@ -76,7 +76,7 @@ pub fn paper_table_s1(downsample: u32) -> Option<(f64, f64)> {
 /// `valid` is false (fewer than two cameras see them) are skipped. The background (nominal 0)
 /// is every valid pixel farther than `margin_mm` from all blocks: it is the first entry of the
 /// report's blocks, as in Table S1. Points within `margin_mm` of an invalid one (the edge of
-/// what two cameras see) are left out too, as [`crate::segment::gauge_blocks`] leaves them out.
+/// what two cameras see) are left out too, as [`crate::segment::find_blocks`] leaves them out.
 /// Valid pixels whose height is not finite count as missing.
 pub fn gauge_blocks(
     canvas: &Canvas,
@@ -92,7 +92,7 @@ pub fn gauge_blocks(
     let r = (margin_mm / canvas.pixel_mm)
         .round()
         .clamp(0.0, (canvas.width + canvas.height) as f64) as usize;
-    let inner = crate::segment::erode(
+    let inner = crate::image::erode(
         &(0..canvas.width * canvas.height)
             .map(valid)
             .collect::<Vec<_>>(),

@@ -266,6 +266,37 @@ pub fn bayer_to_rgb_with(
     out
 }
 
+/// `mask` (row-major, `w x h`) eroded by a `(2r+1)^2` square: a pixel stays if its whole
+/// window is set (outside the image counts as unset).
+pub fn erode(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
+    if r == 0 {
+        return mask.to_vec();
+    }
+    if 2 * r.min(w.max(h)) + 1 > w.min(h) {
+        return vec![false; w * h];
+    }
+    let mut sat = vec![0u32; (w + 1) * (h + 1)];
+    for y in 0..h {
+        let mut row = 0u32;
+        for x in 0..w {
+            row += u32::from(mask[y * w + x]);
+            sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
+        }
+    }
+    let full = ((2 * r + 1) * (2 * r + 1)) as u32;
+    let mut out = vec![false; w * h];
+    for y in r..h.saturating_sub(r) {
+        for x in r..w.saturating_sub(r) {
+            let (x0, y0, x1, y1) = (x - r, y - r, x + r + 1, y + r + 1);
+            let n = sat[y1 * (w + 1) + x1] + sat[y0 * (w + 1) + x0]
+                - sat[y0 * (w + 1) + x1]
+                - sat[y1 * (w + 1) + x0];
+            out[y * w + x] = n == full;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

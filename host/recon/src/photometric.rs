@@ -21,11 +21,13 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::calibrate::{
-    Calibration, Parts, cameras_of, corrected_mean, residual_sums, sample_with_weight, solve, splat,
-};
+use crate::calibration::Calibration;
+pub use crate::calibration::PhotometricReport;
 use crate::camera::Camera;
 use crate::canvas::Canvas;
+use crate::fit::{
+    Parts, cameras_of, corrected_mean, residual_sums, sample_with_weight, solve, splat,
+};
 use crate::image::{Gray, box_mean};
 
 /// How to refit the photometry.
@@ -50,22 +52,6 @@ impl Default for PhotometricConfig {
             blur: 2,
         }
     }
-}
-
-/// What the pass did (stored in the calibration it returns).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PhotometricReport {
-    /// Video frames in the maximum projection.
-    pub frames: usize,
-    /// Stitching loss (MSE, grey 0..1) of the backgrounds with the input photometry.
-    pub loss_before: f64,
-    /// With the refitted photometry.
-    pub loss_after: f64,
-    /// Non-uniformity of the stitched background with the input photometry: the coefficient of
-    /// variation (percent) of its low-pass (see [`nonuniformity`]).
-    pub nonuniformity_before_pct: f64,
-    /// With the refitted photometry.
-    pub nonuniformity_after_pct: f64,
 }
 
 /// The per-pixel maximum of a video over time, camera by camera.

@@ -10,7 +10,7 @@
 //! then [`crate::evaluate::report`], the same Table S1 as with ground truth.
 
 use crate::evaluate::{GaugeReport, Samples, report, robust_sigma};
-use crate::image::Gray;
+use crate::image::{Gray, erode};
 
 /// Why the blocks could not be found.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -84,7 +84,7 @@ pub struct Segmentation {
 /// Find the blocks of `nominal_mm` (any order) in `heights` (`valid` pixels only), eroding
 /// the block and background regions by `erode_px`, keeping raised regions of at least
 /// `min_area_px` pixels after erosion.
-pub fn gauge_blocks(
+pub fn find_blocks(
     heights: &Gray,
     valid: &dyn Fn(usize) -> bool,
     nominal_mm: &[f64],
@@ -292,37 +292,6 @@ fn otsu(values: &[f64]) -> f64 {
     lo + (split as f64 + 1.0) / BINS as f64 * (hi - lo)
 }
 
-/// `mask` (row-major, `w x h`) eroded by a `(2r+1)^2` square: a pixel stays if its whole
-/// window is set (outside the image counts as unset).
-pub fn erode(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
-    if r == 0 {
-        return mask.to_vec();
-    }
-    if 2 * r.min(w.max(h)) + 1 > w.min(h) {
-        return vec![false; w * h];
-    }
-    let mut sat = vec![0u32; (w + 1) * (h + 1)];
-    for y in 0..h {
-        let mut row = 0u32;
-        for x in 0..w {
-            row += u32::from(mask[y * w + x]);
-            sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
-        }
-    }
-    let full = ((2 * r + 1) * (2 * r + 1)) as u32;
-    let mut out = vec![false; w * h];
-    for y in r..h.saturating_sub(r) {
-        for x in r..w.saturating_sub(r) {
-            let (x0, y0, x1, y1) = (x - r, y - r, x + r + 1, y + r + 1);
-            let n = sat[y1 * (w + 1) + x1] + sat[y0 * (w + 1) + x0]
-                - sat[y0 * (w + 1) + x1]
-                - sat[y1 * (w + 1) + x0];
-            out[y * w + x] = n == full;
-        }
-    }
-    out
-}
-
 /// The 4-connected regions of `mask`, each as its pixel indices.
 fn components(mask: &[bool], w: usize, h: usize) -> Vec<Vec<usize>> {
     let mut seen = vec![false; w * h];
@@ -388,7 +357,7 @@ mod tests {
     #[test]
     fn finds_blocks_by_rank_and_removes_the_offset() {
         let g = map();
-        let s = gauge_blocks(&g, &|_| true, &[1.4, 1.0, 1.2], 3, 100).unwrap();
+        let s = find_blocks(&g, &|_| true, &[1.4, 1.0, 1.2], 3, 100).unwrap();
         let r = &s.report;
         assert_eq!(r.gauge_blocks.len(), 4);
         assert_eq!(r.gauge_blocks[0].nominal_mm, 0.0);
@@ -409,7 +378,7 @@ mod tests {
     #[test]
     fn a_wrong_count_or_height_is_an_error() {
         let g = map();
-        let e = gauge_blocks(&g, &|_| true, &[1.0, 1.1, 1.2, 1.4], 3, 100).unwrap_err();
+        let e = find_blocks(&g, &|_| true, &[1.0, 1.1, 1.2, 1.4], 3, 100).unwrap_err();
         assert!(
             matches!(
                 e,
@@ -421,14 +390,14 @@ mod tests {
             ),
             "{e}"
         );
-        assert!(gauge_blocks(&g, &|_| true, &[], 3, 100).is_err());
-        assert!(gauge_blocks(&g, &|_| true, &[1.0, -2.0], 3, 100).is_err());
+        assert!(find_blocks(&g, &|_| true, &[], 3, 100).is_err());
+        assert!(find_blocks(&g, &|_| true, &[1.0, -2.0], 3, 100).is_err());
         assert!(matches!(
-            gauge_blocks(&g, &|_| false, &[1.0], 3, 100),
+            find_blocks(&g, &|_| false, &[1.0], 3, 100),
             Err(SegmentError::Empty(0))
         ));
         // Fewer heights than regions: the largest are kept, the rest reported.
-        let s = gauge_blocks(&g, &|_| true, &[1.0, 1.2], 3, 100).unwrap();
+        let s = find_blocks(&g, &|_| true, &[1.0, 1.2], 3, 100).unwrap();
         assert_eq!(s.ignored_regions.len(), 1);
     }
 
@@ -441,7 +410,7 @@ mod tests {
                 g.data[y * 200 + x] = 0.05;
             }
         }
-        let s = gauge_blocks(&g, &|_| true, &[1.4, 1.0, 1.2], 3, 100).unwrap();
+        let s = find_blocks(&g, &|_| true, &[1.4, 1.0, 1.2], 3, 100).unwrap();
         let b = &s.report.gauge_blocks[1];
         // The hole (grown by the erosion) is filled: the whole interior counts.
         assert_eq!(b.pixels, 34 * 54, "{b:?}");
@@ -460,7 +429,7 @@ mod tests {
                 g.data[y * 200 + x] = 1.24 + noise;
             }
         }
-        let e = gauge_blocks(&g, &|_| true, &[1.4, 1.0, 1.2], 3, 100).unwrap_err();
+        let e = find_blocks(&g, &|_| true, &[1.4, 1.0, 1.2], 3, 100).unwrap_err();
         assert!(matches!(e, SegmentError::Ambiguous { .. }), "{e}");
         assert!(e.to_string().contains("--gauge-layout"), "{e}");
     }

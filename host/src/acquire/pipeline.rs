@@ -37,10 +37,23 @@ pub trait SnapshotSink: Send {
     fn finish(&mut self, stats: &AcquireStats) -> Result<(), SinkError>;
 }
 
-/// A sink failed.
+/// A sink failed: its own error, sources kept.
 #[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct SinkError(pub String);
+#[error(transparent)]
+pub struct SinkError(pub Box<dyn std::error::Error + Send + Sync>);
+
+impl SinkError {
+    /// A sink error that is only a message.
+    pub fn msg(message: impl Into<String>) -> Self {
+        Self(message.into().into())
+    }
+}
+
+impl From<crate::store::StoreError> for SinkError {
+    fn from(e: crate::store::StoreError) -> Self {
+        Self(Box::new(e))
+    }
+}
 
 /// A sink that keeps nothing (benchmarks, link tests).
 #[derive(Debug, Default)]

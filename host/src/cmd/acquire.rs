@@ -51,15 +51,19 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     let identity = mcam.identify().context("identify")?;
     let plan = mcam.plan_for(&args.mode.request()?)?;
     mcam.apply(&plan).context("apply the mode")?;
-    let overwrite = host::output::Overwrite::from_force(args.force);
+    let overwrite = host::store::output::Overwrite::from_force(args.force);
     // The recording and its sidecar are claimed before the store: an existing recording is
     // refused (or, with --force, replaced) before anything is made that would block a retry.
     let recording = args
         .record_raw
         .as_deref()
         .map(|raw| {
-            host::output::RecordingClaim::new(raw, &host::schema::sidecar::path_of(raw), overwrite)
-                .context("--record-raw")
+            host::store::output::RecordingClaim::new(
+                raw,
+                &host::schema::sidecar::path_of(raw),
+                overwrite,
+            )
+            .context("--record-raw")
         })
         .transpose()?;
     let sink = ZarrSink::create(StoreConfig {

@@ -1,5 +1,6 @@
 //! `mcam bench`: performance measurements, each against a baseline taken in the same run.
 
+use super::choices::InputArg;
 use clap::{Args, Subcommand};
 use host::bench::{self, IngestConfig};
 use recon::cnn::net::Input;
@@ -36,9 +37,9 @@ enum What {
         /// Run on the GPU (a build with `--features wgpu`).
         #[arg(long)]
         gpu: bool,
-        /// The network's input: `sweep` (the default) or `rgb` (the paper's).
-        #[arg(long, default_value = "sweep")]
-        input: String,
+        /// The network's input: `sweep` (the default), `rgb` (the paper's) or `high-pass`.
+        #[arg(long, value_enum, default_value_t = InputArg::Sweep)]
+        input: InputArg,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -52,15 +53,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             steps,
             patch,
             gpu,
-            ref input,
+            input,
             json,
         } => {
-            let input = match input.as_str() {
-                "sweep" => Input::Sweep,
-                "rgb" => Input::Rgb,
-                i => anyhow::bail!("--input must be sweep or rgb, got `{i}`"),
-            };
-            let r = host::bench_cnn::cnn(&host::bench_cnn::CnnBenchConfig {
+            let input = Input::from(input);
+            let r = host::bench::cnn::cnn(&host::bench::cnn::CnnBenchConfig {
                 steps,
                 patch,
                 gpu,

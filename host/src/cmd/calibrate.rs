@@ -49,8 +49,10 @@ pub struct CalibrateArgs {
 pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let t = std::time::Instant::now();
     // The output's place is checked before any work (and the file written whole at the end).
-    let out =
-        host::output::FileClaim::new(&args.out, host::output::Overwrite::from_force(args.force))?;
+    let out = host::store::output::FileClaim::new(
+        &args.out,
+        host::store::output::Overwrite::from_force(args.force),
+    )?;
     let cal = if args.photometric_only {
         let Some(path) = &args.calibration else {
             bail!("--photometric-only needs --calibration");
@@ -64,7 +66,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot read {}", path.display()))?;
         let geometry =
             Calibration::parse(&text).with_context(|| format!("calibration {}", path.display()))?;
-        host::recon_run::calibrate_photometric(&args.target, &geometry, frames.as_deref())
+        host::reconstruction::calibrate_photometric(&args.target, &geometry, frames.as_deref())
             .with_context(|| format!("photometric calibration from {}", args.target.display()))?
     } else {
         let raised: Vec<(PathBuf, f64)> = args
@@ -73,7 +75,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             .zip(args.raised_mm)
             .map(|(p, h)| (p.clone(), h))
             .collect();
-        host::recon_run::calibrate(&args.target, args.frame, &raised)
+        host::reconstruction::calibrate(&args.target, args.frame, &raised)
             .with_context(|| format!("calibration from {}", args.target.display()))?
     };
     let text = serde_json::to_string_pretty(&cal)?;

@@ -5,11 +5,12 @@
 
 use std::io::IsTerminal;
 
+use super::choices::MethodArg;
 use anyhow::{Context, bail};
 use fpga_proto::link::fault::FaultConfig;
 use fpga_proto::synth::SynthConfig;
-use host::demo::{self, DemoConfig, DemoReport};
-use host::recon_run::{CnnOptions, Method};
+use host::demo::link::{self, DemoConfig, DemoReport};
+use host::reconstruction::{CnnOptions, Method};
 use recon::cnn::train::{Light, TrainConfig};
 
 /// Options of `mcam demo`.
@@ -55,8 +56,8 @@ pub struct Args {
     #[arg(long)]
     no_reconstruction: bool,
     /// Height method of the reconstruction: `cnn` (trained on the run) or `direct`.
-    #[arg(long, default_value = "cnn")]
-    method: String,
+    #[arg(long, value_enum, default_value_t = MethodArg::Cnn)]
+    method: MethodArg,
     /// Training steps of the CNN.
     #[arg(long, default_value_t = 300)]
     steps: usize,
@@ -82,7 +83,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     if args.synthetic {
         return run_synthetic(args);
     }
-    let config = host::sim_demo::SimDemoConfig {
+    let config = host::demo::instrument::SimDemoConfig {
         rows: args.grid.0,
         cols: args.grid.1,
         scene: args.scene.clone(),
@@ -98,9 +99,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/peer_sgbm.py")
             })
         }),
-        method: match args.method.as_str() {
-            "direct" => Method::Direct(Default::default()),
-            "cnn" => {
+        method: match args.method {
+            MethodArg::Direct => Method::Direct(Default::default()),
+            MethodArg::Cnn => {
                 if args.steps == 0 {
                     bail!("--steps must be at least 1");
                 }
@@ -116,10 +117,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                     ..CnnOptions::default()
                 })
             }
-            m => bail!("--method must be cnn or direct, got `{m}`"),
         },
     };
-    let r = host::sim_demo::run(&config).context("demo on the simulated instrument failed")?;
+    let r =
+        host::demo::instrument::run(&config).context("demo on the simulated instrument failed")?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(());
@@ -223,7 +224,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 }
 
 /// The reconstruction and the OpenCV peer side by side on the last gauge snapshot.
-fn print_peers(rec: &host::sim_demo::DemoReconstruction) {
+fn print_peers(rec: &host::demo::instrument::DemoReconstruction) {
     outln!(
         "  {:<26} {:>9} {:>10} {:>9} {:>8} {:>9} {:>8}",
         "method (last snapshot)",
@@ -314,7 +315,7 @@ fn run_synthetic(args: &Args) -> anyhow::Result<()> {
         link_bytes_per_s: 5.25e9,
         dma_buffer: 256 * 1024,
     };
-    let report = demo::run(&config).context("demo over the PCIe link model failed")?;
+    let report = link::run(&config).context("demo over the PCIe link model failed")?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use host::recon_run::GaugeOptions;
+use host::reconstruction::GaugeOptions;
 use recon::evaluate::GaugeReport;
 
 /// Options of `mcam evaluate`.
@@ -69,7 +69,7 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
         );
     };
     check_margin(args)?;
-    let e = host::recon_run::evaluate(&args.recon, truth, args.margin_mm)
+    let e = host::reconstruction::evaluate(&args.recon, truth, args.margin_mm)
         .with_context(|| format!("evaluation of {}", args.recon.display()))?;
     warn_not_done(args, &e.frames_not_done, e.frames.len())?;
     let gauges: Vec<&GaugeReport> = e.frames.iter().filter_map(|f| f.gauge.as_ref()).collect();
@@ -126,7 +126,7 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
 
 /// The frames of the reconstruction not marked done, said on stderr; an error if no frame is.
 fn frames_not_done(args: &EvaluateArgs) -> anyhow::Result<Vec<u64>> {
-    let store = host::recon_store::ReconStore::open(&args.recon)?;
+    let store = host::reconstruction::store::ReconStore::open(&args.recon)?;
     let not_done = store.not_done();
     warn_not_done(args, &not_done, store.done.len())?;
     Ok(not_done)
@@ -165,8 +165,8 @@ fn check_margin(args: &EvaluateArgs) -> anyhow::Result<()> {
 
 fn with_layout(args: &EvaluateArgs, layout: &std::path::Path) -> anyhow::Result<()> {
     check_margin(args)?;
-    let blocks = host::gauge_layout::load(layout)?;
-    let gauges = host::recon_run::evaluate_layout(&args.recon, &blocks, args.margin_mm)
+    let blocks = host::reconstruction::gauge_layout::load(layout)?;
+    let gauges = host::reconstruction::evaluate_layout(&args.recon, &blocks, args.margin_mm)
         .with_context(|| format!("gauge evaluation of {}", args.recon.display()))?;
     let not_done = frames_not_done(args)?;
     let (_, gauges): (Vec<u64>, Vec<GaugeReport>) = gauges.into_iter().unzip();
@@ -181,7 +181,7 @@ fn with_layout(args: &EvaluateArgs, layout: &std::path::Path) -> anyhow::Result<
 
 fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
     check_margin(args)?;
-    let frames = host::recon_run::evaluate_gauges(
+    let frames = host::reconstruction::evaluate_gauges(
         &args.recon,
         &GaugeOptions {
             heights_mm: heights.to_vec(),

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Args;
+use host::import::instrument_file::InstrumentDescription;
 use host::import::{DEFAULT_VARIABLE, ImportConfig};
-use host::instrument_file::InstrumentDescription;
 
 /// Options of `mcam import`.
 #[derive(Debug, Args)]
@@ -60,7 +60,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<()> {
         frames,
         instrument,
         out: args.out.clone(),
-        overwrite: host::output::Overwrite::from_force(args.force),
+        overwrite: host::store::output::Overwrite::from_force(args.force),
     })
     .with_context(|| format!("import of {}", args.source.display()))?;
     if args.json {

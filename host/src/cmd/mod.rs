@@ -19,6 +19,7 @@ pub(crate) mod out;
 mod acquire;
 mod bench;
 mod calibrate;
+mod choices;
 mod connect_args;
 mod demo;
 mod evaluate;

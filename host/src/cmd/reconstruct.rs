@@ -2,9 +2,10 @@
 
 use std::path::PathBuf;
 
+use super::choices::{InputArg, LightArg, MethodArg, NormArg, RegistrationArg};
 use anyhow::{Context, bail};
 use clap::Args;
-use host::recon_run::{CnnOptions, Method};
+use host::reconstruction::{CnnOptions, Method};
 use recon::calibrate::Calibration;
 use recon::cnn::net::{Input, Norm};
 use recon::cnn::train::{Light, Rejection, TrainConfig};
@@ -24,8 +25,8 @@ pub struct ReconstructArgs {
     out: PathBuf,
     /// Method: `cnn` (train the height network on the run, or apply `--model`, then infer every
     /// frame) or `direct` (per-frame height search).
-    #[arg(long, default_value = "cnn")]
-    method: String,
+    #[arg(long, value_enum, default_value_t = MethodArg::Cnn)]
+    method: MethodArg,
     /// Apply this trained network (from `--save-model`) instead of training one.
     #[arg(long)]
     model: Option<PathBuf>,
@@ -40,23 +41,23 @@ pub struct ReconstructArgs {
     steps: usize,
     /// How the sample was lit: `reflection` (gauge blocks, insects) or `transmission`
     /// (back-lit zebrafish: high-pass input, training on patches with organisms).
-    #[arg(long, default_value = "reflection")]
-    light: String,
+    #[arg(long, value_enum, default_value_t = LightArg::Reflection)]
+    light: LightArg,
     /// Where the network normalizes over the batch: `encoder` (default), `batch` (every block,
     /// the reference's layout; compresses heights with small batches) or `none`.
-    #[arg(long, default_value = "encoder")]
-    norm: String,
+    #[arg(long, value_enum, default_value_t = NormArg::Encoder)]
+    norm: NormArg,
     /// What the network sees of each camera: `sweep` (its RGB and a plane-sweep cost volume,
     /// its disagreement with its row neighbours at 25 heights from -0.4 to 2.0 mm; beyond the
     /// paper, and the default), `rgb` (the paper's input: its RGB and its neighbours'
     /// resampled as if flat) or `high-pass` (the paper's layout, each colour plane normalized
     /// by its local mean and contrast).
-    #[arg(long)]
-    input: Option<String>,
+    #[arg(long, value_enum)]
+    input: Option<InputArg>,
     /// What the registration compares, every round: `high-pass` or `intensity` (RGB with the
     /// cameras' gains divided out, the paper's choice for transmission). Default: `high-pass`.
-    #[arg(long)]
-    registration: Option<String>,
+    #[arg(long, value_enum)]
+    registration: Option<RegistrationArg>,
     /// Train only on patches where organisms are: at least 10 % of the patch darker than
     /// 130/255 (the reference's patch rejection, for sparse organisms on a bright background).
     #[arg(long)]
@@ -85,7 +86,7 @@ pub struct ReconstructArgs {
     /// `cnn`: register the network's heights to the views within this many mm of them (a
     /// local sweep of `direct`'s cost, its confidence and Lucas-Kanade steps); 0 keeps the
     /// network's heights as they are.
-    #[arg(long, default_value_t = host::recon_run::CNN_REFINE_MM)]
+    #[arg(long, default_value_t = host::reconstruction::CNN_REFINE_MM)]
     refine_mm: f64,
     /// Write PNG previews (composite, height with a scale bar) here.
     #[arg(long)]
@@ -120,8 +121,8 @@ pub struct ReconstructArgs {
 
 /// Run `mcam reconstruct`.
 pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
-    let method = match args.method.as_str() {
-        "direct" => {
+    let method = match args.method {
+        MethodArg::Direct => {
             if !(args.h_min.is_finite() && args.h_max.is_finite() && args.h_max > args.h_min) {
                 bail!("--h-min must be below --h-max");
             }
@@ -154,24 +155,15 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
                 ..d
             })
         }
-        "cnn" => {
+        MethodArg::Cnn => {
             if args.steps == 0 {
                 bail!("--steps must be at least 1");
             }
             if !(1..=7).contains(&args.depth) {
                 bail!("--depth must be 1 to 7, got {}", args.depth);
             }
-            let light = match args.light.as_str() {
-                "reflection" => Light::Reflection,
-                "transmission" => Light::Transmission,
-                l => bail!("--light must be reflection or transmission, got `{l}`"),
-            };
-            let norm = match args.norm.as_str() {
-                "encoder" => Norm::Encoder,
-                "batch" => Norm::Batch,
-                "none" => Norm::None,
-                n => bail!("--norm must be encoder, batch or none, got `{n}`"),
-            };
+            let light = Light::from(args.light);
+            let norm = Norm::from(args.norm);
             let mut train = TrainConfig {
                 patch: args.patch,
                 ..TrainConfig::for_light(light)
@@ -179,19 +171,10 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
             .with_steps(args.steps);
             train.net.norm = norm;
             train.net.depth = args.depth;
-            match args.input.as_deref() {
-                None => {}
-                Some("sweep") => train.net.input = Input::Sweep,
-                Some("rgb") => train.net.input = Input::Rgb,
-                Some("high-pass") => train.net.input = Input::HighPass,
-                Some(i) => bail!("--input must be sweep, rgb or high-pass, got `{i}`"),
+            if let Some(i) = args.input {
+                train.net.input = Input::from(i);
             }
-            let registration = match args.registration.as_deref() {
-                None => None,
-                Some("high-pass") => Some(Registration::HighPass),
-                Some("intensity") => Some(Registration::Intensity),
-                Some(r) => bail!("--registration must be high-pass or intensity, got `{r}`"),
-            };
+            let registration = args.registration.map(Registration::from);
             if args.organism_patches {
                 train.rejection = Some(Rejection::reference());
             }
@@ -238,7 +221,6 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
                 },
             })
         }
-        m => bail!("--method must be cnn or direct, got `{m}`"),
     };
     let text = std::fs::read_to_string(&args.calibration)
         .with_context(|| format!("cannot read {}", args.calibration.display()))?;
@@ -250,11 +232,11 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
         cfg.window = args.window.unwrap_or(d.window);
         cfg.high_pass = args.high_pass.unwrap_or(d.high_pass);
     }
-    let r = host::recon_run::reconstruct_into(
+    let r = host::reconstruction::reconstruct_into(
         &args.run,
         &cal,
         &args.out,
-        host::output::Overwrite::from_force(args.force),
+        host::store::output::Overwrite::from_force(args.force),
         &method,
         args.png.as_deref(),
     )

@@ -46,7 +46,7 @@ pub struct ReplayArgs {
 
 /// Write the sidecar of a recording (its name claimed with the recording).
 pub fn write_sidecar(
-    claim: &host::output::RecordingClaim,
+    claim: &host::store::output::RecordingClaim,
     mcam: &Mcam,
     plan: &Plan,
 ) -> anyhow::Result<()> {
@@ -147,7 +147,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         width,
         height,
         attributes,
-        overwrite: host::output::Overwrite::from_force(args.force),
+        overwrite: host::store::output::Overwrite::from_force(args.force),
     })?;
     let stats = acquire::replay(
         &args.recording,

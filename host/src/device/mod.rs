@@ -73,7 +73,7 @@ fn camera_note(status: Status, detail: u8) -> String {
 }
 
 /// What the instrument says about itself.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct Identity {
     /// The address it was opened with.
     pub uri: String,

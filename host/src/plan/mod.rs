@@ -15,18 +15,19 @@
 //!   less the sensor's margin. With `Rate::Max` a long automatic exposure lengthens the frame.
 //! - Everything is checked before a register value exists: a refused request writes nothing.
 
+mod exposure;
+mod geometry;
 mod request;
+mod timing;
+mod validate;
 
 pub use request::{
     Crop, DEFAULT_LINK_BYTES_PER_S, DEFAULT_OVERLAP, DEFAULT_ROWS_PER_PACKET, DEFAULT_START_SKEW_S,
     Exposure, MISALIGNMENT_ROWS_1X, ModeRequest, PIXEL_RATE_HZ, PRESETS, Rate, Sync,
 };
 
-use ccs::{Register, limits, reg};
-use datasheet::optics::{CAMERA_PITCH_MM, MAGNIFICATION};
-use datasheet::sensor::PIXEL_PITCH_MM;
+use ccs::{Register, reg};
 use datasheet::{cci, gain};
-use firmware_shim::buffering::Buffering;
 use fpga_proto::wire::stream::{FRAME_END_LEN, packet_len};
 use serde::Serialize;
 
@@ -323,320 +324,61 @@ pub fn preset(name: &str) -> Result<Plan, PlanError> {
     plan(&request)
 }
 
-/// Plan `req`, or say which constraint it violates.
+/// Plan `req`, or say which constraint it violates: [validation](validate), [timing],
+/// [exposure] and [geometry], in that order, before any register value exists.
 pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
-    let array_w = u32::from(limits::PIXEL_ARRAY_WIDTH);
-    let array_h = u32::from(limits::PIXEL_ARRAY_HEIGHT);
+    validate::request(req)?;
+    let mut t = timing::timing(req)?;
+    let e = exposure::exposure(req, &mut t)?;
     let ds = req.downsample;
-    if ![1, 2, 4].contains(&ds) {
-        return Err(range("downsample", ds, "1, 2 or 4"));
-    }
-    let c = req.crop;
-    if c.width == 0 || c.height == 0 {
-        return Err(range(
-            "crop",
-            format!("{}x{}", c.width, c.height),
-            "a non-empty window",
-        ));
-    }
-    let (x_end, y_end) = (
-        u64::from(c.x) + u64::from(c.width),
-        u64::from(c.y) + u64::from(c.height),
-    );
-    if x_end > u64::from(array_w) || y_end > u64::from(array_h) {
-        return Err(PlanError::CropOutside {
-            x: c.x,
-            y: c.y,
-            width: c.width,
-            height: c.height,
-            array_w,
-            array_h,
-            x_end,
-            y_end,
-        });
-    }
-    if !c.x.is_multiple_of(2) || !c.y.is_multiple_of(2) {
-        return Err(range(
-            "crop start",
-            format!("({}, {})", c.x, c.y),
-            "even column and row (the Bayer phase)",
-        ));
-    }
-    let step = 2 * ds;
-    if !c.width.is_multiple_of(step) || !c.height.is_multiple_of(step) {
-        return Err(range(
-            "crop size",
-            format!("{}x{}", c.width, c.height),
-            &format!("multiples of {step} at {ds}x downsampling"),
-        ));
-    }
-    if !(0.0..1.0).contains(&req.overlap) {
-        return Err(range("overlap", req.overlap, "0 <= overlap < 1"));
-    }
-    let (rows, cols) = req.grid;
-    if !datasheet::grid::fits(req.grid) {
-        return Err(range(
-            "cameras",
-            format!("{rows}x{cols}"),
-            "1x1 to 9x6 (the MCAM grid)",
-        ));
-    }
-    if !(req.link_bytes_per_s.is_finite() && req.link_bytes_per_s > 0.0) {
-        return Err(range(
-            "link capacity",
-            req.link_bytes_per_s,
-            "a positive byte rate",
-        ));
-    }
-    if !(req.start_skew_s.is_finite() && (0.0..=0.001).contains(&req.start_skew_s)) {
-        return Err(range("start skew", req.start_skew_s, "0 to 1 ms"));
-    }
-    if let Some(m) = req.misalignment_rows
-        && !(m.is_finite() && (0.0..=1_000.0).contains(&m))
-    {
-        return Err(range("misalignment rows", m, "0 to 1000"));
-    }
-    if gain::code_for(req.gain).is_none() {
-        return Err(range("gain", req.gain, "1 to 16"));
-    }
-    if !(1..=1024).contains(&req.rows_per_packet) {
-        return Err(range("rows per packet", req.rows_per_packet, "1 to 1024"));
-    }
-
-    let width = c.width / ds;
-    let height = c.height / ds;
-    let blanking = u32::from(limits::MIN_LINE_BLANKING_PCK);
-    let floor = u32::from(limits::MIN_LINE_LENGTH_PCK);
-    let min_llp = floor.max(width + blanking);
-    let llp = req.line_length_pck.unwrap_or(min_llp);
-    if llp < min_llp {
-        return Err(PlanError::LineTooShort {
-            asked: llp,
-            min: min_llp,
-            width,
-            blanking,
-            floor,
-        });
-    }
-    if llp > u32::from(limits::MAX_LINE_LENGTH_PCK) {
-        return Err(range(
-            "line_length_pck",
-            llp,
-            &format!("at most {}", limits::MAX_LINE_LENGTH_PCK),
-        ));
-    }
-    let line_time = f64::from(llp) / PIXEL_RATE_HZ;
-    let min_fll = (height + u32::from(limits::MIN_FRAME_BLANKING_LINES))
-        .max(u32::from(limits::MIN_FRAME_LENGTH_LINES));
-    let max_fll = u32::from(limits::MAX_FRAME_LENGTH_LINES);
-    let fps_of = |fll: u32| PIXEL_RATE_HZ / (f64::from(llp) * f64::from(fll));
-    let sensor_limited_fps = fps_of(min_fll);
-    let cameras = req.cameras();
-    let bytes_per_snapshot =
-        cameras as u64 * bytes_per_camera_frame(width, height, req.rows_per_packet);
-    let link_limited_fps = req.link_bytes_per_s / bytes_per_snapshot as f64;
-    let max_fps = sensor_limited_fps.min(link_limited_fps);
-    // The longest frame whose rate is still within the limits.
-    let fll_for = |fps: f64| -> u32 {
-        let exact = PIXEL_RATE_HZ / (f64::from(llp) * fps);
-        let mut fll = exact.ceil().max(f64::from(min_fll)).min(f64::from(max_fll)) as u32;
-        while fll < max_fll && fps_of(fll) > max_fps * (1.0 + 1e-12) {
-            fll += 1;
-        }
-        fll
-    };
-    let (mut fll, mut limited_by) = match req.rate {
-        Rate::Max => (
-            fll_for(max_fps),
-            if sensor_limited_fps <= link_limited_fps {
-                Limit::Sensor
-            } else {
-                Limit::Link
-            },
-        ),
-        Rate::Fps(asked) => {
-            if !(asked.is_finite() && asked > 0.0) {
-                return Err(range("frame rate", asked, "a positive number of fps"));
-            }
-            // Small tolerance: "15 fps" is met by 14.999..., refused only when truly over.
-            let tol = 1.0 + 1e-9;
-            if asked > sensor_limited_fps * tol && sensor_limited_fps <= link_limited_fps {
-                return Err(PlanError::SensorLimit {
-                    asked,
-                    limit: sensor_limited_fps,
-                    lines: min_fll,
-                    line_us: line_time * 1e6,
-                });
-            }
-            if asked > link_limited_fps * tol {
-                return Err(PlanError::LinkLimit {
-                    asked,
-                    limit: link_limited_fps,
-                    bytes: bytes_per_snapshot,
-                    link_gb_s: req.link_bytes_per_s / 1e9,
-                });
-            }
-            if asked < fps_of(max_fll) {
-                return Err(PlanError::TooSlow {
-                    asked,
-                    slowest: fps_of(max_fll),
-                    max_lines: max_fll,
-                });
-            }
-            // Nearest frame length at or above the requested rate (floor of the exact
-            // length), unless that would pass a limit.
-            let exact = PIXEL_RATE_HZ / (f64::from(llp) * asked);
-            let mut fll = ((exact + 1e-9).floor() as u32).clamp(min_fll, max_fll);
-            while fll < max_fll && fps_of(fll) > max_fps * (1.0 + 1e-12) {
-                fll += 1;
-            }
-            (fll, Limit::Request)
-        }
-    };
-
-    // The readout burst against the FPGA's buffers (the same model its packetizer runs).
-    let buffering = Buffering {
-        fifo_rows: req.fifo_rows,
-        frame_buffer_bytes: req.frame_buffer_bytes,
-        link_bytes_per_s: req.link_bytes_per_s as u64,
-    };
-    let per_camera = bytes_per_camera_frame(width, height, req.rows_per_packet);
-    let rpp = u32::from(req.rows_per_packet);
-    let burst = buffering.burst(cameras as u32, height, per_camera, line_time, rpp);
-    if !burst.fits() {
-        let lt = buffering.shortest_line_time_s(cameras as u32, height, per_camera, rpp);
-        let pck = ((lt * PIXEL_RATE_HZ).ceil() as u32).max(llp);
-        let fps_then =
-            (PIXEL_RATE_HZ / (f64::from(pck) * f64::from(min_fll))).min(link_limited_fps);
-        return Err(PlanError::BufferOverflow {
-            cameras,
-            snapshot_mb: burst.snapshot_bytes / 1e6,
-            readout_ms: burst.readout_s * 1e3,
-            arriving_gb_s: burst.arriving_bytes_per_s / 1e9,
-            link_gb_s: req.link_bytes_per_s / 1e9,
-            hold_mb: burst.hold_bytes / 1e6,
-            capacity_mb: burst.capacity_bytes / 1e6,
-            line_length_pck: pck,
-            line_us: f64::from(pck) / PIXEL_RATE_HZ * 1e6,
-            fps_then,
-        });
-    }
-
-    // The rolling-shutter calculation.
-    let misalignment = req
-        .misalignment_rows
-        .unwrap_or(MISALIGNMENT_ROWS_1X / f64::from(ds));
-    let skew = misalignment * line_time + req.start_skew_s;
-    let required = skew / (1.0 - req.overlap);
-    let lines_of = |s: f64| (s / line_time - 1e-9).ceil().max(1.0) as u32;
-    let auto_lines = lines_of(required);
-    let exposure_lines = match req.exposure {
-        Exposure::Auto => auto_lines,
-        Exposure::Seconds(s) | Exposure::Preferred(s) => {
-            if !(s.is_finite() && s > 0.0) {
-                return Err(range("exposure", s, "a positive number of seconds"));
-            }
-            // Longer than the longest frame can hold: refused before any integer conversion
-            // (a float-to-int cast would saturate, and adding the margin would wrap).
-            let margin = u32::from(limits::COARSE_INTEGRATION_TIME_MAX_MARGIN);
-            let longest = max_fll - margin;
-            let asked_lines = (s / line_time).round();
-            if asked_lines > f64::from(longest) {
-                return Err(PlanError::ExposureTooLong {
-                    lines: asked_lines,
-                    exposure_ms: s * 1e3,
-                    frame_lines: max_fll,
-                    margin,
-                    max_lines: longest,
-                    max_ms: f64::from(longest) * line_time * 1e3,
-                });
-            }
-            let lines = (asked_lines as u32).max(1);
-            let given = f64::from(lines) * line_time;
-            if given + 1e-15 >= required {
-                lines
-            } else if matches!(req.exposure, Exposure::Preferred(_)) {
-                auto_lines
-            } else {
-                return Err(PlanError::OverlapMissed {
-                    exposure_ms: given * 1e3,
-                    overlap_pct: 100.0 * (1.0 - skew / given).max(0.0),
-                    required_pct: 100.0 * req.overlap,
-                    skew_us: skew * 1e6,
-                    needed_ms: f64::from(auto_lines) * line_time * 1e3,
-                });
-            }
-        }
-    };
-    let margin = u32::from(limits::COARSE_INTEGRATION_TIME_MAX_MARGIN);
-    let needed = exposure_lines.saturating_add(margin);
-    if needed > fll {
-        let lengthen = matches!(req.rate, Rate::Max)
-            && !matches!(req.exposure, Exposure::Seconds(_))
-            && needed <= max_fll;
-        if lengthen {
-            fll = needed;
-            limited_by = Limit::Exposure;
-        } else {
-            let max_lines = fll.saturating_sub(margin);
-            return Err(PlanError::ExposureTooLong {
-                lines: f64::from(exposure_lines),
-                exposure_ms: f64::from(exposure_lines) * line_time * 1e3,
-                frame_lines: fll,
-                margin,
-                max_lines,
-                max_ms: f64::from(max_lines) * line_time * 1e3,
-            });
-        }
-    }
-    let fps = fps_of(fll);
-    let exposure_s = f64::from(exposure_lines) * line_time;
-    // Checked above.
+    let (width, height, fll) = (t.width, t.height, t.fll);
+    let fps = t.fps_of(fll);
+    let exposure_s = f64::from(e.lines) * t.line_time;
+    // Validated: the gain has a code.
     let gain_code = gain::code_for(req.gain).unwrap_or(0);
-    let registers = registers(req, width, height, llp, fll, exposure_lines, gain_code);
+    let registers = registers(req, width, height, t.llp, fll, e.lines, gain_code);
     let i2c_ps: u64 = registers
         .iter()
         .map(|r| cci::register_write_ps(r.width))
         .sum();
-    let object_pixel_mm = f64::from(ds) * PIXEL_PITCH_MM / MAGNIFICATION;
-    let span = |n: usize| (n.saturating_sub(1)) as f64 * CAMERA_PITCH_MM / object_pixel_mm;
+    let g = geometry::geometry(req.grid, ds, width, height);
     Ok(Plan {
         name: req.name.clone(),
         downsample: ds,
         width,
         height,
-        crop: c,
+        crop: req.crop,
         fps,
         exposure_s,
-        exposure_lines,
-        line_time_s: line_time,
-        line_length_pck: llp,
+        exposure_lines: e.lines,
+        line_time_s: t.line_time,
+        line_length_pck: t.llp,
         frame_length_lines: fll,
-        sensor_limited_fps,
-        link_limited_fps,
-        limited_by,
-        exposure_overlap: (1.0 - skew / exposure_s).max(0.0),
+        sensor_limited_fps: t.sensor_limited_fps,
+        link_limited_fps: t.link_limited_fps,
+        limited_by: t.limited_by,
+        exposure_overlap: (1.0 - e.skew / exposure_s).max(0.0),
         required_overlap: req.overlap,
-        skew_s: skew,
-        required_exposure_s: required,
-        misalignment_rows: misalignment,
+        skew_s: e.skew,
+        required_exposure_s: e.required,
+        misalignment_rows: e.misalignment,
         start_skew_s: req.start_skew_s,
         sync: req.sync,
         gain: gain::of_code(gain_code),
-        cameras,
+        cameras: t.cameras,
         grid: req.grid,
-        raw_pixel_rate: cameras as f64 * f64::from(width) * f64::from(height) * fps,
-        bytes_per_snapshot,
-        link_bytes_per_s_used: bytes_per_snapshot as f64 * fps,
+        raw_pixel_rate: t.cameras as f64 * f64::from(width) * f64::from(height) * fps,
+        bytes_per_snapshot: t.bytes_per_snapshot,
+        link_bytes_per_s_used: t.bytes_per_snapshot as f64 * fps,
         link_bytes_per_s: req.link_bytes_per_s,
         rows_per_packet: req.rows_per_packet,
-        readout_hold_bytes: burst.hold_bytes,
-        buffer_capacity_bytes: burst.capacity_bytes,
+        readout_hold_bytes: t.burst.hold_bytes,
+        buffer_capacity_bytes: t.burst.capacity_bytes,
         fifo_rows: req.fifo_rows,
         frame_buffer_bytes: req.frame_buffer_bytes,
-        object_pixel_um: object_pixel_mm * 1e3,
-        composite_width: (span(cols) + f64::from(width)).round() as u32,
-        composite_height: (span(rows) + f64::from(height)).round() as u32,
+        object_pixel_um: g.object_pixel_mm * 1e3,
+        composite_width: g.composite_width,
+        composite_height: g.composite_height,
         registers,
         i2c_time_s: i2c_ps as f64 * 1e-12,
     })

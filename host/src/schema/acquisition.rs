@@ -48,7 +48,7 @@ pub struct Attributes {
     pub uri: Option<String>,
     /// What the instrument said about itself.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub identity: Option<crate::device::Identity>,
+    pub identity: Option<IdentityRecord>,
     /// The mode the sensors ran in.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan: Option<PlanRecord>,
@@ -82,6 +82,23 @@ pub struct Attributes {
     /// The link recording a replay decoded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub replayed_from: Option<String>,
+}
+
+/// What the instrument said about itself when the acquisition began.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct IdentityRecord {
+    /// The address it was opened with.
+    pub uri: String,
+    /// Camera slots the firmware drives.
+    pub slots: u8,
+    /// Cameras present and streaming-capable (bit per camera).
+    pub present: u64,
+    /// Firmware version.
+    pub firmware: [u16; 3],
+    /// Model id read from each present camera, `(camera, model_id)`.
+    pub models: Vec<(u8, u32)>,
+    /// Camera grid, rows x columns.
+    pub grid: (usize, usize),
 }
 
 /// What the store keeps of the plan: the readout it needs, and the rest as the planner wrote it.

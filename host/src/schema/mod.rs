@@ -11,7 +11,7 @@
 //! | a link recording's sidecar (`REC.mcamraw.json`) | [`sidecar::Sidecar`] | `mcam-rawlink/1` |
 //! | a store's writer lock (`.mcam-writer.json`) | [`writer::WriterLock`] | `pid`, `command` |
 //! | a calibration (`calib.json`) | `recon::calibrate::Calibration` | `mcam-calibration/1` |
-//! | an instrument file (TOML) | [`crate::instrument_file`] | its keys, unknown ones refused |
+//! | an instrument file (TOML) | [`crate::import::instrument_file`] | its keys, unknown ones refused |
 //!
 //! The README's data section describes each for users.
 

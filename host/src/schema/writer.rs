@@ -1,4 +1,4 @@
-//! A store's writer lock (`.mcam-writer.json` in a store being written, [`crate::output`]):
+//! A store's writer lock (`.mcam-writer.json` in a store being written, [`crate::store::output`]):
 //! which process holds the store, so that a second writer is told who.
 
 use serde::{Deserialize, Serialize};

@@ -10,7 +10,7 @@
 use crate::camera::{Camera, CameraParams};
 use crate::instrument::Instrument;
 
-use super::{GEOMETRIC, PARAMS, get, set};
+use crate::fit::{GEOMETRIC, PARAMS, get, set};
 
 /// Prior standard deviations of k1, k2 and of the decentering p1, p2 (loose: the overlaps see
 /// distortion well, and the tolerances say nothing about it).

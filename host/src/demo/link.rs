@@ -4,7 +4,7 @@
 //!
 //! `mcam demo --synthetic` runs it: no sensors and no firmware, only the real protocol, link and
 //! decoder code paths end to end under the fault injector. The demo on the simulated instrument
-//! (sensors, firmware, acquisition, calibration, reconstruction) is [`crate::sim_demo`].
+//! (sensors, firmware, acquisition, calibration, reconstruction) is [`crate::demo::instrument`].
 
 use std::collections::BTreeMap;
 use std::sync::Arc;

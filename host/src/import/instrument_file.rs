@@ -341,7 +341,7 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
 
-    const EXAMPLE: &str = include_str!("../../examples/instrument.toml");
+    const EXAMPLE: &str = include_str!("../../../examples/instrument.toml");
 
     fn parse(text: &str) -> Result<InstrumentDescription, InstrumentFileError> {
         InstrumentDescription::parse(text, Path::new("t.toml"))

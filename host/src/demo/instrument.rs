@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
-use sensor_sim::pixels::debayer;
+use recon::image::BayerPattern;
 use serde::Serialize;
 
 use crate::acquire::{
@@ -47,11 +47,11 @@ pub struct SimDemoConfig {
     pub reconstruct: bool,
     /// How the reconstruction finds heights (the direct method's windows are sized for the
     /// readout, [`recon::direct::DirectConfig::for_readout`]).
-    pub method: crate::recon_run::Method,
+    pub method: crate::reconstruction::Method,
     /// Calibrate from the one flat snapshot of the target only (no raised snapshot): the
     /// lens heights and the tilt-against-offset split come from the tolerances.
     pub flat_only: bool,
-    /// Also run the OpenCV peer (this script, [`crate::peer`]) on the last gauge snapshot with
+    /// Also run the OpenCV peer (this script, [`crate::reconstruction::peer`]) on the last gauge snapshot with
     /// the simulator's true geometry, and evaluate it the same way.
     pub peer: Option<PathBuf>,
 }
@@ -106,7 +106,7 @@ pub struct DemoReconstruction {
     /// `cnn` or `direct`.
     pub method: String,
     /// The CNN's training, when it ran.
-    pub training: Option<crate::recon_run::TrainingReport>,
+    pub training: Option<crate::reconstruction::TrainingReport>,
     /// Gauge-block evaluation of the last frame against the simulator's truth.
     pub gauge: Option<recon::evaluate::GaugeReport>,
     /// Seconds the calibration took.
@@ -146,7 +146,7 @@ pub enum SimDemoError {
     Run(#[from] RunError),
     /// Calibration or reconstruction failed.
     #[error(transparent)]
-    Recon(#[from] crate::recon_run::ReconError),
+    Recon(#[from] crate::reconstruction::ReconError),
     /// The store could not be created.
     #[error(transparent)]
     Store(#[from] StoreError),
@@ -303,7 +303,7 @@ fn reconstruct(
         raised.push((path, height));
     }
     let started = std::time::Instant::now();
-    let cal = crate::recon_run::calibrate(&target, None, &raised)?;
+    let cal = crate::reconstruction::calibrate(&target, None, &raised)?;
     let calibration_seconds = started.elapsed().as_secs_f64();
     let calibration = dir.join("calib.json");
     std::fs::write(
@@ -323,26 +323,26 @@ fn reconstruct(
     }
     // The direct method's windows follow the readout, as `mcam reconstruct` sizes them.
     let method = match &config.method {
-        crate::recon_run::Method::Direct(c) => {
+        crate::reconstruction::Method::Direct(c) => {
             let d = recon::direct::DirectConfig::for_readout(cal.instrument.downsample);
-            crate::recon_run::Method::Direct(recon::direct::DirectConfig {
+            crate::reconstruction::Method::Direct(recon::direct::DirectConfig {
                 window: d.window,
                 high_pass: d.high_pass,
                 ..*c
             })
         }
         // The trained network is kept, to show it without the refinement too.
-        crate::recon_run::Method::Cnn(o) => {
-            crate::recon_run::Method::Cnn(crate::recon_run::CnnOptions {
+        crate::reconstruction::Method::Cnn(o) => {
+            crate::reconstruction::Method::Cnn(crate::reconstruction::CnnOptions {
                 save_model: o.save_model.clone().or_else(|| Some(dir.join("net.bpk"))),
                 ..o.clone()
             })
         }
     };
-    let r = crate::recon_run::reconstruct(run, &cal, &store, &method, Some(dir))?;
+    let r = crate::reconstruction::reconstruct(run, &cal, &store, &method, Some(dir))?;
     // The scene's truth is in the run; a scene without gauge blocks has no gauge figures.
     let last_gauge = |store: &Path| -> Result<_, SimDemoError> {
-        Ok(crate::recon_run::evaluate(store, run, 1.0)?
+        Ok(crate::reconstruction::evaluate(store, run, 1.0)?
             .frames
             .pop()
             .and_then(|f| f.gauge))
@@ -350,7 +350,7 @@ fn reconstruct(
     let gauge = last_gauge(&store)?;
     // The network's own heights, before they are registered to the views.
     let network_alone = match &method {
-        crate::recon_run::Method::Cnn(o) if o.refine_mm.is_some() => {
+        crate::reconstruction::Method::Cnn(o) if o.refine_mm.is_some() => {
             let alone = dir.join("recon-network.zarr");
             if alone.exists() {
                 std::fs::remove_dir_all(&alone).map_err(|e| SimDemoError::Preview {
@@ -358,17 +358,17 @@ fn reconstruct(
                     message: e.to_string(),
                 })?;
             }
-            let options = crate::recon_run::CnnOptions {
+            let options = crate::reconstruction::CnnOptions {
                 model: o.save_model.clone(),
                 save_model: None,
                 refine_mm: None,
                 ..o.clone()
             };
-            let a = crate::recon_run::reconstruct(
+            let a = crate::reconstruction::reconstruct(
                 run,
                 &cal,
                 &alone,
-                &crate::recon_run::Method::Cnn(options),
+                &crate::reconstruction::Method::Cnn(options),
                 None,
             )?;
             last_gauge(&alone)?.map(|g| (g, a.height_seconds_per_frame))
@@ -411,7 +411,7 @@ fn run_peer(
     run: &Path,
     cal: &recon::calibrate::Calibration,
 ) -> Result<Vec<PeerRun>, SimDemoError> {
-    let reader = crate::run_reader::RunReader::open(run)?;
+    let reader = crate::store::reader::RunReader::open(run)?;
     let frame = reader.frames.saturating_sub(1);
     let images = reader.gray(frame)?;
     let truth = sensor_sim::optics::Array::new(sensor_sim::optics::ArrayConfig {
@@ -422,11 +422,11 @@ fn run_peer(
     });
     let ins = cal.instrument;
     let canvas = recon::canvas::Canvas::covering(&cal.cameras());
-    let cameras: Vec<crate::peer::PeerCamera> = truth
+    let cameras: Vec<crate::reconstruction::peer::PeerCamera> = truth
         .cameras
         .iter()
         .zip(images)
-        .map(|(c, image)| crate::peer::PeerCamera {
+        .map(|(c, image)| crate::reconstruction::peer::PeerCamera {
             row: c.row,
             col: c.col,
             lens_mm: c.lens_position(),
@@ -446,16 +446,18 @@ fn run_peer(
         Some(ins.frame_coords(px, py))
     };
     let peer_dir = dir.join("peer");
-    let peer_err = |e: crate::peer::PeerError| SimDemoError::Config(e.to_string());
-    crate::peer::export(&peer_dir, &canvas, &cameras, (-0.4, 2.0), &project).map_err(peer_err)?;
-    let blocks = crate::recon_run::truth_scene(&reader, run)?
-        .map(|s| crate::recon_run::truth_blocks(&s))
+    let peer_err = |e: crate::reconstruction::peer::PeerError| SimDemoError::Config(e.to_string());
+    crate::reconstruction::peer::export(&peer_dir, &canvas, &cameras, (-0.4, 2.0), &project)
+        .map_err(peer_err)?;
+    let blocks = crate::reconstruction::truth_scene(&reader, run)?
+        .map(|s| crate::reconstruction::truth_blocks(&s))
         .unwrap_or_default();
     // The same points as the reconstruction's evaluation: those two cameras see.
-    let views = crate::recon_run::views(&dir.join("recon.zarr"))?;
+    let views = crate::reconstruction::views(&dir.join("recon.zarr"))?;
     let mut out = Vec::new();
     for refine in ["none", "lk"] {
-        let r = crate::peer::run(script, &peer_dir, refine, &canvas).map_err(peer_err)?;
+        let r = crate::reconstruction::peer::run(script, &peer_dir, refine, &canvas)
+            .map_err(peer_err)?;
         let gauge =
             recon::evaluate::gauge_blocks(&canvas, &r.height, &|k| views[k] >= 2, &blocks, 1.0);
         out.push(PeerRun {
@@ -497,14 +499,8 @@ fn write_preview(path: &Path, f: &CameraFrame) -> Result<(), SimDemoError> {
     let (w, h) = (usize::from(f.width), usize::from(f.height));
     let mut pixels = vec![0u8; w * h];
     f.copy_into(&mut pixels);
-    let raw: Vec<u16> = pixels.iter().map(|&v| u16::from(v)).collect();
-    let rgb = debayer(&raw, w, h, 255);
-    let file = std::fs::File::create(path).map_err(|e| err(&e))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    enc.write_header()
-        .and_then(|mut w| w.write_image_data(&rgb))
+    // The simulated sensors' colour filter, as their stores record it.
+    crate::reconstruction::preview::raw_png(path, &pixels, w, h, BayerPattern::Rggb)
         .map_err(|e| err(&e))
 }
 

@@ -1,18 +1,69 @@
-//! PNG previews of reconstructions for a person to look at: the grey composite, and the height
-//! map in a perceptual colormap (viridis) with a labelled scale bar.
+//! PNG previews for a person to look at: the grey composite, the height map in a perceptual
+//! colormap (viridis) with a labelled scale bar, the gauge segmentation, and a camera's raw
+//! frame demosaiced by its Bayer pattern. This is the project's one PNG writer
+//! ([`write_rgb`]); the demosaic is the reconstruction's ([`recon::image::bayer_to_rgb_with`]).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use recon::image::Gray;
+use recon::image::{BayerPattern, Gray, bayer_to_rgb_with};
 
-fn write_rgb(path: &Path, w: usize, h: usize, rgb: &[u8]) -> Result<(), String> {
-    let file = std::fs::File::create(path).map_err(|e| e.to_string())?;
+/// Why a preview was not written.
+#[derive(Debug, thiserror::Error)]
+pub enum PreviewError {
+    /// The file could not be created or written.
+    #[error("cannot write {}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The PNG encoder refused the image.
+    #[error("cannot encode {}", path.display())]
+    Png {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: png::EncodingError,
+    },
+    /// An RGB preview was given other than three planes.
+    #[error("an RGB preview needs three planes, not {0}")]
+    Planes(usize),
+}
+
+/// Write `rgb` (8-bit, `w x h`, interleaved) as a PNG at `path`.
+pub fn write_rgb(path: &Path, w: usize, h: usize, rgb: &[u8]) -> Result<(), PreviewError> {
+    let file = std::fs::File::create(path).map_err(|source| PreviewError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
     enc.write_header()
         .and_then(|mut wr| wr.write_image_data(rgb))
-        .map_err(|e| e.to_string())
+        .map_err(|source| PreviewError::Png {
+            path: path.to_path_buf(),
+            source,
+        })
+}
+
+/// A camera's raw Bayer frame (`w x h`, 8-bit), demosaiced by `pattern`, as a PNG.
+pub fn raw_png(
+    path: &Path,
+    raw: &[u8],
+    w: usize,
+    h: usize,
+    pattern: BayerPattern,
+) -> Result<(), PreviewError> {
+    let [r, g, b] = bayer_to_rgb_with(raw, w, h, pattern);
+    let q = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    let rgb: Vec<u8> = (0..w * h)
+        .flat_map(|k| [q(r.data[k]), q(g.data[k]), q(b.data[k])])
+        .collect();
+    write_rgb(path, w, h, &rgb)
 }
 
 /// The 1st and 99th percentiles of `values` (a display range; never empty).
@@ -28,7 +79,7 @@ fn stretch(mut values: Vec<f32>) -> (f32, f32) {
 }
 
 /// The composite, grey, stretched to its 1st..99th percentile.
-pub fn gray_png(path: &Path, img: &Gray) -> Result<(), String> {
+pub fn gray_png(path: &Path, img: &Gray) -> Result<(), PreviewError> {
     let (lo, hi) = stretch(img.data.iter().copied().filter(|v| *v > 0.0).collect());
     let rgb: Vec<u8> = img
         .data
@@ -42,9 +93,9 @@ pub fn gray_png(path: &Path, img: &Gray) -> Result<(), String> {
 }
 
 /// The RGB composite, all channels stretched together to their 1st..99th percentile.
-pub fn rgb_png(path: &Path, planes: &[Gray]) -> Result<(), String> {
+pub fn rgb_png(path: &Path, planes: &[Gray]) -> Result<(), PreviewError> {
     let [r, g, b] = planes else {
-        return Err("an RGB preview needs three planes".into());
+        return Err(PreviewError::Planes(planes.len()));
     };
     let (lo, hi) = stretch(
         planes
@@ -129,7 +180,7 @@ fn text(rgb: &mut [u8], w: usize, x0: usize, y0: usize, s: &str, scale: usize) {
 
 /// The height map in viridis over its 1st..99th percentile (points seen by fewer than two
 /// cameras black), with a scale bar on the right labelled in millimetres.
-pub fn height_png(path: &Path, heights: &Gray, views: &[u8]) -> Result<(), String> {
+pub fn height_png(path: &Path, heights: &Gray, views: &[u8]) -> Result<(), PreviewError> {
     let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2) && heights.data[k].is_finite();
     let (lo, hi) = stretch(
         (0..heights.data.len())
@@ -178,7 +229,7 @@ pub fn segmentation_png(
     path: &Path,
     heights: &Gray,
     seg: &recon::segment::Segmentation,
-) -> Result<(), String> {
+) -> Result<(), PreviewError> {
     use recon::segment::Label;
     const COLOURS: [[u8; 3]; 8] = [
         [230, 25, 75],

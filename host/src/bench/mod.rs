@@ -5,6 +5,8 @@
 //! The stream is handed over in 4 MiB buffers, as the DMA ring delivers them, on one thread
 //! (one core). Each measurement is the best of `repeats` passes.
 
+pub mod cnn;
+
 use std::collections::BTreeMap;
 use std::hint::black_box;
 use std::time::Instant;

@@ -45,18 +45,17 @@ impl std::fmt::Debug for RunReader {
 impl RunReader {
     /// Open `path`.
     pub fn open(path: &Path) -> Result<Self, StoreError> {
-        let err = |m: &dyn std::fmt::Display| StoreError {
-            path: path.to_path_buf(),
-            message: m.to_string(),
-        };
-        let attributes = Attributes::read(path).map_err(|e| err(&e))?;
-        let store = Arc::new(FilesystemStore::new(path).map_err(|e| err(&e))?);
-        let raw = Array::open(store.clone(), "/raw").map_err(|e| err(&e))?;
-        let complete = Array::open(store.clone(), "/complete").map_err(|e| err(&e))?;
-        let starts = Array::open(store, "/timestamp_cycles").map_err(|e| err(&e))?;
+        let err = |m: String| StoreError::invalid(path, m);
+        let attributes = Attributes::read(path)?;
+        let store = Arc::new(FilesystemStore::new(path).map_err(|e| StoreError::zarr(path, e))?);
+        let raw = Array::open(store.clone(), "/raw").map_err(|e| StoreError::zarr(path, e))?;
+        let complete =
+            Array::open(store.clone(), "/complete").map_err(|e| StoreError::zarr(path, e))?;
+        let starts =
+            Array::open(store, "/timestamp_cycles").map_err(|e| StoreError::zarr(path, e))?;
         let shape = raw.shape().to_vec();
         let [raw_frames, rows, cols, h, w] = shape[..] else {
-            return Err(err(&format!(
+            return Err(err(format!(
                 "raw has shape {shape:?}, not (frame, image_y, image_x, y, x)"
             )));
         };
@@ -67,7 +66,7 @@ impl RunReader {
             match a.shape() {
                 [n, r, c] if [*r, *c] == [rows, cols] => frames = frames.min(*n),
                 other => {
-                    return Err(err(&format!(
+                    return Err(err(format!(
                         "{name} has shape {other:?}, raw is a {rows}x{cols} grid"
                     )));
                 }
@@ -84,7 +83,7 @@ impl RunReader {
         let bayer = match &attributes.bayer_pattern {
             None => recon::image::BayerPattern::Rggb,
             Some(name) => recon::image::BayerPattern::from_name(name)
-                .ok_or_else(|| err(&format!("unknown bayer_pattern {name:?}")))?,
+                .ok_or_else(|| err(format!("unknown bayer_pattern {name:?}")))?,
         };
         Ok(Self {
             bayer,
@@ -104,9 +103,8 @@ impl RunReader {
     pub fn frame(&self, f: u64, gy: usize, gx: usize) -> Result<Vec<u8>, StoreError> {
         self.raw
             .retrieve_chunk(&[f, gy as u64, gx as u64, 0, 0])
-            .map_err(|e| StoreError {
-                path: self.path.clone(),
-                message: format!("frame {f} camera ({gy}, {gx}): {e}"),
+            .map_err(|e| {
+                StoreError::zarr(&self.path, format!("frame {f} camera ({gy}, {gx}): {e}"))
             })
     }
 
@@ -114,29 +112,20 @@ impl RunReader {
     pub fn complete(&self, f: u64) -> Result<Vec<bool>, StoreError> {
         self.complete
             .retrieve_chunk(&[f, 0, 0])
-            .map_err(|e| StoreError {
-                path: self.path.clone(),
-                message: format!("complete of frame {f}: {e}"),
-            })
+            .map_err(|e| StoreError::zarr(&self.path, format!("complete of frame {f}: {e}")))
     }
 
     /// The sensor-clock cycles at which each camera's frame `f` started.
     pub fn start_cycles(&self, f: u64) -> Result<Vec<u64>, StoreError> {
         self.starts
             .retrieve_chunk(&[f, 0, 0])
-            .map_err(|e| StoreError {
-                path: self.path.clone(),
-                message: format!("timestamps of frame {f}: {e}"),
-            })
+            .map_err(|e| StoreError::zarr(&self.path, format!("timestamps of frame {f}: {e}")))
     }
 
     /// The nominal instrument of this store: optics from its geometry, readout from its plan
     /// (an import's: the instrument it was imported with).
     pub fn instrument(&self) -> Result<recon::Instrument, StoreError> {
-        let err = |m: &str| StoreError {
-            path: self.path.clone(),
-            message: m.to_string(),
-        };
+        let err = |m: &str| StoreError::invalid(&self.path, m);
         let a = &self.attributes;
         if let Some(ins) = a.instrument {
             if (ins.rows, ins.cols) != self.grid
@@ -206,13 +195,13 @@ impl RunReader {
             return Ok(vec![recon::camera::CameraParams::default(); n]);
         };
         if params.len() != n {
-            return Err(StoreError {
-                path: self.path.clone(),
-                message: format!(
+            return Err(StoreError::invalid(
+                &self.path,
+                format!(
                     "mcam.initial_cameras: {} cameras, the grid {n}",
                     params.len()
                 ),
-            });
+            ));
         }
         Ok(params.clone())
     }

@@ -100,7 +100,7 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
 
-    const SHIPPED: &str = include_str!("../../sensor-sim/scenes/gauge-blocks.layout.toml");
+    const SHIPPED: &str = include_str!("../../../sensor-sim/scenes/gauge-blocks.layout.toml");
 
     #[test]
     fn the_shipped_layout_is_the_scenes() {

@@ -1,4 +1,4 @@
-//! `RECON.zarr`, written and read under the project's write protocol ([`crate::output`]).
+//! `RECON.zarr`, written and read under the project's write protocol ([`crate::store::output`]).
 //!
 //! It holds `height` (frame, y, x; float32 mm, NaN where no height was found: fewer than two
 //! cameras see the point, or, with `direct`, no height was distinct enough), `confidence`
@@ -23,9 +23,9 @@ use zarrs::array::{Array, ArrayBuilder, data_type};
 use zarrs::filesystem::FilesystemStore;
 use zarrs::group::GroupBuilder;
 
-use crate::output::{Overwrite, StoreClaim};
-use crate::recon_run::ReconError;
+use crate::reconstruction::ReconError;
 use crate::store::StoreError;
+use crate::store::output::{Overwrite, StoreClaim};
 
 fn file_err(path: &Path, e: impl std::fmt::Display) -> ReconError {
     ReconError::File {
@@ -57,12 +57,8 @@ impl std::fmt::Debug for ReconWriter {
 
 /// Claim `path` for a reconstruction, before any work ([`StoreClaim`]).
 pub fn claim(path: &Path, overwrite: Overwrite) -> Result<StoreClaim, ReconError> {
-    StoreClaim::new(path, overwrite).map_err(|e| {
-        ReconError::Store(StoreError {
-            path: path.to_path_buf(),
-            message: e.reason(),
-        })
-    })
+    StoreClaim::new(path, overwrite)
+        .map_err(|e| ReconError::Store(StoreError::invalid(path, e.reason())))
 }
 
 impl ReconWriter {
@@ -75,12 +71,8 @@ impl ReconWriter {
     ) -> Result<Self, ReconError> {
         let canvas = attributes.canvas;
         let path = claim.path().to_path_buf();
-        let err = |e: &dyn std::fmt::Display| {
-            ReconError::Store(StoreError {
-                path: path.clone(),
-                message: e.to_string(),
-            })
-        };
+        let err =
+            |e: &dyn std::fmt::Display| ReconError::Store(StoreError::zarr(&path, e.to_string()));
         let store = Arc::new(FilesystemStore::new(&path).map_err(|e| err(&e))?);
         attributes.format = Some(FORMAT.into());
         attributes.finished = false;
@@ -192,7 +184,7 @@ impl ReconWriter {
             "attributes": {"recon": self.attributes.to_map()},
         });
         let bytes = serde_json::to_vec_pretty(&md).map_err(|e| file_err(&path, e))?;
-        crate::output::publish(&path.join("zarr.json"), &bytes, Overwrite::Replace)
+        crate::store::output::publish(&path.join("zarr.json"), &bytes, Overwrite::Replace)
             .map_err(|e| file_err(&path, e))?;
         Ok(self.frames_done)
     }
@@ -226,7 +218,7 @@ impl std::fmt::Debug for ReconStore {
 impl ReconStore {
     /// Open the reconstruction at `path`.
     pub fn open(path: &Path) -> Result<Self, ReconError> {
-        let attributes = Attributes::read(path).map_err(|e| ReconError::Input(e.to_string()))?;
+        let attributes = Attributes::read(path)?;
         let canvas = attributes.canvas;
         let store = Arc::new(FilesystemStore::new(path).map_err(|e| file_err(path, e))?);
         let height = Array::open(store.clone(), "/height").map_err(|e| file_err(path, e))?;

@@ -25,27 +25,63 @@
 //! between the metadata writes can leave the bookkeeping arrays one snapshot longer, never
 //! shorter). Missing rows and missing cameras read as 0 with `complete` false.
 
-use std::path::PathBuf;
+pub mod output;
+pub mod reader;
+
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use serde_json::{Map, Value, json};
 
-use crate::schema::acquisition::{Attributes, FORMAT, Geometry, PlanRecord};
+use crate::schema::acquisition::{Attributes, FORMAT, Geometry, IdentityRecord, PlanRecord};
 use zarrs::array::{Array, ArrayBuilder, ArrayMetadataOptions, data_type};
 use zarrs::filesystem::FilesystemStore;
 use zarrs::group::{Group, GroupBuilder, GroupMetadataOptions};
 
 use crate::acquire::{AcquireStats, FrameSettings, SinkError, Snapshot, SnapshotSink};
-use crate::output::{Overwrite, StoreClaim};
+use crate::store::output::{Overwrite, StoreClaim};
 
-/// Why the store could not be written.
+/// Why a store could not be written or read.
 #[derive(Debug, thiserror::Error)]
-#[error("zarr store {path}: {message}")]
-pub struct StoreError {
-    /// Store path.
-    pub path: PathBuf,
-    /// What failed.
-    pub message: String,
+pub enum StoreError {
+    /// Its record (the root attributes) is missing a field or has a malformed one.
+    #[error(transparent)]
+    Schema(#[from] crate::schema::SchemaError),
+    /// Zarr, or the file system under it, failed on it.
+    #[error("zarr store {}", path.display())]
+    Zarr {
+        /// The store.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// What it holds is not what it should be.
+    #[error("zarr store {}: {message}", path.display())]
+    Invalid {
+        /// The store.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl StoreError {
+    /// Zarr (or the file system) failed on the store at `path`.
+    pub fn zarr(path: &Path, source: impl Into<Box<dyn std::error::Error + Send + Sync>>) -> Self {
+        Self::Zarr {
+            path: path.to_path_buf(),
+            source: source.into(),
+        }
+    }
+
+    /// The store at `path` holds something it should not.
+    pub fn invalid(path: &Path, message: impl Into<String>) -> Self {
+        Self::Invalid {
+            path: path.to_path_buf(),
+            message: message.into(),
+        }
+    }
 }
 
 /// What the store is for.
@@ -138,16 +174,13 @@ impl ZarrSink {
     /// Create the store and write its metadata (zero frames so far).
     pub fn create(config: StoreConfig) -> Result<Self, StoreError> {
         let path = config.path.clone();
-        let err = |m: &dyn std::fmt::Display| StoreError {
-            path: path.clone(),
-            message: m.to_string(),
-        };
         if config.width == 0 || config.height == 0 || config.grid.0 == 0 || config.grid.1 == 0 {
-            return Err(err(&"empty frame size or grid"));
+            return Err(StoreError::invalid(&path, "empty frame size or grid"));
         }
         // Claimed exclusively (a second writer fails here, naming this one), before any write.
-        let claim = StoreClaim::new(&path, config.overwrite).map_err(|e| err(&e.reason()))?;
-        let store = Arc::new(FilesystemStore::new(&path).map_err(|e| err(&e))?);
+        let claim = StoreClaim::new(&path, config.overwrite)
+            .map_err(|e| StoreError::invalid(&path, e.reason()))?;
+        let store = Arc::new(FilesystemStore::new(&path).map_err(|e| StoreError::zarr(&path, e))?);
         let mut attributes = config.attributes.clone();
         attributes.format = FORMAT.into();
         // The clock of `timestamp_cycles` and `end_cycles`: the FPGA's counter.
@@ -159,8 +192,10 @@ impl ZarrSink {
         let group = GroupBuilder::new()
             .attributes(attrs)
             .build(store.clone(), "/")
-            .map_err(|e| err(&e))?;
-        group.store_metadata().map_err(|e| err(&e))?;
+            .map_err(|e| StoreError::zarr(&path, e))?;
+        group
+            .store_metadata()
+            .map_err(|e| StoreError::zarr(&path, e))?;
         let (r, c) = (config.grid.0 as u64, config.grid.1 as u64);
         let (w, h) = (u64::from(config.width), u64::from(config.height));
         // The sensor's colour filter layout: the simulator's RGGB unless the attributes name one.
@@ -183,8 +218,9 @@ impl ZarrSink {
                 .unwrap_or_default(),
         )
         .build(store.clone(), "/raw")
-        .map_err(|e| err(&e))?;
-        raw.store_metadata().map_err(|e| err(&e))?;
+        .map_err(|e| StoreError::zarr(&path, e))?;
+        raw.store_metadata()
+            .map_err(|e| StoreError::zarr(&path, e))?;
         let mut per_snapshot = Vec::new();
         for name in PER_SNAPSHOT {
             let b = match *name {
@@ -205,15 +241,17 @@ impl ZarrSink {
             }
             .dimension_names(Some(["frame", "image_y", "image_x"]))
             .build(store.clone(), &format!("/{name}"))
-            .map_err(|e| err(&e))?;
-            b.store_metadata().map_err(|e| err(&e))?;
+            .map_err(|e| StoreError::zarr(&path, e))?;
+            b.store_metadata().map_err(|e| StoreError::zarr(&path, e))?;
             per_snapshot.push(b);
         }
         let frame_id = ArrayBuilder::new(vec![0], vec![1], data_type::uint64(), 0u64)
             .dimension_names(Some(["frame"]))
             .build(store.clone(), "/frame_id")
-            .map_err(|e| err(&e))?;
-        frame_id.store_metadata().map_err(|e| err(&e))?;
+            .map_err(|e| StoreError::zarr(&path, e))?;
+        frame_id
+            .store_metadata()
+            .map_err(|e| StoreError::zarr(&path, e))?;
         Ok(Self {
             path: config.path,
             grid: config.grid,
@@ -235,8 +273,12 @@ impl ZarrSink {
         self.written
     }
 
-    fn err(&self, m: &dyn std::fmt::Display) -> SinkError {
-        SinkError(format!("zarr store {}: {m}", self.path.display()))
+    fn err(&self, m: impl std::fmt::Display) -> SinkError {
+        StoreError::invalid(&self.path, m.to_string()).into()
+    }
+
+    fn zarr_err(&self, e: impl Into<Box<dyn std::error::Error + Send + Sync>>) -> SinkError {
+        StoreError::zarr(&self.path, e).into()
     }
 
     fn grow(&mut self, frames: u64) -> Result<(), SinkError> {
@@ -249,14 +291,15 @@ impl ZarrSink {
             }
         }
         if let Some(e) = fail {
-            return Err(self.err(&e));
+            return Err(self.zarr_err(e));
         }
+        let path = self.path.clone();
         self.raw
             .set_shape(vec![frames, r, c, h, w])
-            .map_err(|e| SinkError(e.to_string()))?;
+            .map_err(|e| StoreError::zarr(&path, e))?;
         self.frame_id
             .set_shape(vec![frames])
-            .map_err(|e| SinkError(e.to_string()))?;
+            .map_err(|e| StoreError::zarr(&path, e))?;
         // `raw` grows last: its frame dimension is the count of snapshots written whole (after
         // a crash between these writes, the bookkeeping arrays may show one more).
         for a in self
@@ -275,17 +318,17 @@ impl ZarrSink {
     /// new metadata, never a torn file (the filesystem store truncates and writes in place).
     fn replace_metadata(&self, node: &str, md: &impl serde::Serialize) -> Result<(), SinkError> {
         let dir = self.path.join(node.trim_start_matches('/'));
-        let json = serde_json::to_vec_pretty(md).map_err(|e| self.err(&e))?;
+        let json = serde_json::to_vec_pretty(md).map_err(|e| self.zarr_err(e))?;
         let tmp = dir.join("zarr.json.tmp");
         std::fs::write(&tmp, json)
             .and_then(|()| std::fs::rename(&tmp, dir.join("zarr.json")))
-            .map_err(|e| self.err(&format!("{}: {e}", dir.display())))
+            .map_err(|e| self.err(format!("{}: {e}", dir.display())))
     }
 
     /// Write snapshot `index`'s per-snapshot chunks (`complete` last), then grow the arrays.
     fn write_bookkeeping(&mut self, index: u64, b: &Bookkeeping) -> Result<(), SinkError> {
         let at = [index, 0, 0];
-        let e = |e: zarrs::array::ArrayError| SinkError(e.to_string());
+        let e = |e: zarrs::array::ArrayError| StoreError::zarr(&self.path, e);
         self.per_snapshot[0]
             .store_chunk(&at, &b.rows_received)
             .map_err(e)?;
@@ -318,17 +361,17 @@ impl ZarrSink {
         let n = rows * cols;
         let size = self.width as usize * self.height as usize;
         if frames.len() != n {
-            return Err(self.err(&format!("{} camera frames for a grid of {n}", frames.len())));
+            return Err(self.err(format!("{} camera frames for a grid of {n}", frames.len())));
         }
         let index = self.written;
         for (c, f) in frames.iter().enumerate() {
             if f.len() != size {
-                return Err(self.err(&format!("camera {c} has {} bytes, not {size}", f.len())));
+                return Err(self.err(format!("camera {c} has {} bytes, not {size}", f.len())));
             }
             let (gy, gx) = ((c / cols) as u64, (c % cols) as u64);
             self.raw
                 .store_chunk(&[index, gy, gx, 0, 0], *f)
-                .map_err(|e| SinkError(e.to_string()))?;
+                .map_err(|e| self.zarr_err(e))?;
         }
         let book = Bookkeeping {
             complete: vec![true; n],
@@ -370,7 +413,7 @@ impl ZarrSink {
 impl SnapshotSink for ZarrSink {
     fn write(&mut self, index: u64, s: &Snapshot) -> Result<(), SinkError> {
         if index != self.written {
-            return Err(self.err(&format!(
+            return Err(self.err(format!(
                 "snapshot {index} arrived when {} were written",
                 self.written
             )));
@@ -391,7 +434,7 @@ impl SnapshotSink for ZarrSink {
             // A frame of another size than the store's is the stream contradicting the plan
             // (or `replay --size`): an error, not a frame silently left out.
             if usize::from(f.width) != w || usize::from(f.height) != h {
-                return Err(self.err(&format!(
+                return Err(self.err(format!(
                     "camera {c} of snapshot {index} sends {}x{} frames; the store holds {w}x{h}",
                     f.width, f.height
                 )));
@@ -399,7 +442,7 @@ impl SnapshotSink for ZarrSink {
             if f.copy_into(&mut self.buf) {
                 self.raw
                     .store_chunk(&[index, gy, gx, 0, 0], &self.buf)
-                    .map_err(|e| SinkError(e.to_string()))?;
+                    .map_err(|e| self.zarr_err(e))?;
             }
             complete[c] = f.is_complete();
             rows_received[c] = f.rows_received();
@@ -463,7 +506,14 @@ pub fn acquisition_attributes(
     }
     Attributes {
         uri: Some(mcam.uri().to_string()),
-        identity: Some(identity.clone()),
+        identity: Some(IdentityRecord {
+            uri: identity.uri.clone(),
+            slots: identity.slots,
+            present: identity.present,
+            firmware: identity.firmware,
+            models: identity.models.clone(),
+            grid: identity.grid,
+        }),
         plan: PlanRecord::of(plan).ok(),
         // How the sensors were started together (free-run or trigger).
         sync: Some(plan.sync.name().to_string()),

@@ -9,10 +9,12 @@
 //!   array itself or a group holding it under the variable's name (what `xarray`'s `to_zarr`
 //!   writes).
 //!
-//! The geometry comes from an instrument description (see [`crate::instrument_file`]); the
+//! The geometry comes from an instrument description (see [`crate::import::instrument_file`]); the
 //! frames' grid and size must match it. Every camera is marked complete; the recording has no
 //! sensor timestamps, and the store's attributes say so. Frames are copied one snapshot at a
 //! time, so a recording larger than memory imports.
+
+pub mod instrument_file;
 
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -23,7 +25,7 @@ use zarrs::array::data_type::UInt8DataType;
 use zarrs::array::{Array, ArraySubset};
 use zarrs::filesystem::FilesystemStore;
 
-use crate::instrument_file::InstrumentDescription;
+use crate::import::instrument_file::InstrumentDescription;
 use crate::schema::acquisition::{Attributes, Geometry, ImportRecord};
 use crate::store::{StoreConfig, ZarrSink};
 
@@ -68,7 +70,7 @@ pub struct ImportConfig {
     /// The store to write (must not exist, or be empty).
     pub out: PathBuf,
     /// Whether an existing store at `out` is replaced.
-    pub overwrite: crate::output::Overwrite,
+    pub overwrite: crate::store::output::Overwrite,
 }
 
 /// What an import did.
@@ -258,7 +260,7 @@ type Opened = (Source, Vec<u64>, String, Map<String, Value>);
 /// agree: the recording's own word wins, and a contradiction names both values.
 fn check_recorded(
     recorded: &Map<String, Value>,
-    description: &crate::instrument_file::InstrumentDescription,
+    description: &crate::import::instrument_file::InstrumentDescription,
 ) -> Result<(), String> {
     let ins = &description.instrument;
     if let Some(b) = recorded.get("bayer_pattern") {

@@ -1,0 +1,136 @@
+//! `mcam calibrate`: poses, distortion and photometry from a target acquisition, and the
+//! photometric-only refit on a video's background.
+
+use super::*;
+
+/// Calibrate from snapshot `frame` (default: the last) of the target acquisition at `path`,
+/// and from the last snapshot of each `raised` acquisition (the same target raised to a known
+/// height in mm, e.g. on a stage), if any.
+pub fn calibrate(
+    path: &Path,
+    frame: Option<u64>,
+    raised: &[(PathBuf, f64)],
+) -> Result<Calibration, ReconError> {
+    let run = RunReader::open(path)?;
+    let f = frame.unwrap_or(run.frames.saturating_sub(1));
+    let images = whole_snapshot(&run, path, f)?;
+    let instrument = run.instrument()?;
+    let mut targets = Vec::with_capacity(raised.len());
+    for (p, h) in raised {
+        if !(h.is_finite() && *h != 0.0 && h.abs() <= 20.0) {
+            return Err(ReconError::Input(format!(
+                "the raised target's height must be non-zero and within 20 mm, got {h}"
+            )));
+        }
+        let r = RunReader::open(p)?;
+        if let Some((theirs, ours)) = readout_mismatch(&r.instrument()?, &instrument) {
+            return Err(ReconError::Input(format!(
+                "{} is a {theirs}, the target a {ours}",
+                p.display()
+            )));
+        }
+        let raised_images = whole_snapshot(&r, p, r.frames.saturating_sub(1))?;
+        // The flat target given again (the same store or a copy) would fit lenses far off.
+        if raised_images
+            .iter()
+            .zip(&images)
+            .all(|(a, b)| a.data == b.data)
+        {
+            return Err(ReconError::Input(format!(
+                "{} holds the same pixels as the flat target {}: a raised target must be the \
+                 target raised by {h} mm",
+                p.display(),
+                path.display()
+            )));
+        }
+        targets.push(recon::calibrate::RaisedTarget {
+            images: raised_images,
+            height_mm: *h,
+        });
+    }
+    Ok(recon::calibrate::calibrate_with(
+        &instrument,
+        &images,
+        &targets,
+        &CalibrateConfig::default(),
+        &run.initial_cameras()?,
+    ))
+}
+
+/// Snapshot `f` of `run` with every camera whole, for calibration.
+fn whole_snapshot(run: &RunReader, path: &Path, f: u64) -> Result<Vec<Gray>, ReconError> {
+    if run.frames == 0 {
+        return Err(ReconError::Input(format!(
+            "{} holds no snapshots",
+            path.display()
+        )));
+    }
+    if f >= run.frames {
+        return Err(ReconError::Input(format!(
+            "snapshot {f} does not exist ({} in {})",
+            run.frames,
+            path.display()
+        )));
+    }
+    let images = run.gray(f)?;
+    if let Some(c) = images.iter().position(Option::is_none) {
+        return Err(ReconError::Input(format!(
+            "camera {c} of snapshot {f} of {} is incomplete: calibration needs every camera whole",
+            path.display()
+        )));
+    }
+    Ok(images.into_iter().flatten().collect())
+}
+
+/// The photometric-only pass: refit the photometry of `calibration` on the maximum projection
+/// over `frames` (default: every snapshot) of the transmission-lit video at `path`, keeping
+/// its geometry. Incomplete cameras of a snapshot are left out of that snapshot.
+pub fn calibrate_photometric(
+    path: &Path,
+    calibration: &Calibration,
+    frames: Option<&[u64]>,
+) -> Result<Calibration, ReconError> {
+    calibration
+        .validate()
+        .map_err(|e| ReconError::Input(format!("the calibration is not usable: {e}")))?;
+    let run = RunReader::open(path)?;
+    let ins = run.instrument()?;
+    if let Some((cal, video)) = readout_mismatch(&calibration.instrument, &ins) {
+        return Err(ReconError::Input(format!(
+            "the calibration is for a {cal}, {} is a {video}",
+            path.display()
+        )));
+    }
+    let all: Vec<u64> = (0..run.frames).collect();
+    let frames = frames.unwrap_or(&all);
+    if frames.is_empty() {
+        return Err(ReconError::Input(format!(
+            "{} holds no snapshots",
+            path.display()
+        )));
+    }
+    let mut max = recon::photometric::MaxProjection::new();
+    for &f in frames {
+        if f >= run.frames {
+            return Err(ReconError::Input(format!(
+                "snapshot {f} does not exist ({} in {})",
+                run.frames,
+                path.display()
+            )));
+        }
+        max.add(&run.gray(f)?)
+            .map_err(|e| ReconError::Input(format!("snapshot {f}: {e}")))?;
+    }
+    let count = max.frames();
+    let background = max.finish(ins.rows * ins.cols).map_err(|c| {
+        ReconError::Input(format!(
+            "camera {c} is incomplete in every snapshot used: the background needs each camera whole at least once"
+        ))
+    })?;
+    Ok(recon::photometric::photometric(
+        calibration,
+        &background,
+        count,
+        &recon::photometric::PhotometricConfig::default(),
+    ))
+}

@@ -1,0 +1,92 @@
+//! The reconstruction stage on stores: the verbs `mcam calibrate` ([`calibrate`]), `mcam
+//! reconstruct` ([`reconstruct`]) and `mcam evaluate` ([`evaluate`]), `RECON.zarr` ([`store`]),
+//! its PNG previews ([`preview`]), the OpenCV peer ([`peer`]), measured gauge layouts
+//! ([`gauge_layout`]), and the simulator's ground truth as stores keep it ([`truth`]). The
+//! algorithms are the `recon` crate's; this module runs them on stores and files.
+
+pub mod calibrate;
+pub mod evaluate;
+pub mod gauge_layout;
+pub mod peer;
+pub mod preview;
+pub mod reconstruct;
+pub mod store;
+pub mod truth;
+
+pub use calibrate::{calibrate, calibrate_photometric};
+pub use evaluate::{
+    Evaluation, FrameEvaluation, FrameGauges, GaugeOptions, evaluate, evaluate_gauges,
+    evaluate_layout, views,
+};
+pub use reconstruct::{
+    CNN_REFINE_MM, CnnOptions, Method, ReconReport, TrainingReport, reconstruct, reconstruct_into,
+};
+pub use truth::{truth_blocks, truth_scene};
+
+use std::path::{Path, PathBuf};
+
+use recon::calibrate::{CalibrateConfig, Calibration};
+use recon::canvas::Canvas;
+use recon::cnn::Model;
+use recon::cnn::train::TrainConfig;
+use recon::direct::{DirectConfig, HeightMap};
+use recon::evaluate::GaugeReport;
+use recon::image::Gray;
+use serde::Serialize;
+use serde_json::json;
+
+use crate::reconstruction::store::{ReconStore, ReconWriter};
+use crate::store::StoreError;
+use crate::store::output::Overwrite;
+use crate::store::reader::RunReader;
+
+/// Why a reconstruction verb failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReconError {
+    /// A store could not be read or written.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// A file could not be read or written.
+    #[error("{path}: {message}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// A preview could not be written.
+    #[error(transparent)]
+    Preview(#[from] preview::PreviewError),
+    /// A calibration file is not one this reconstruction can use.
+    #[error(transparent)]
+    Calibration(#[from] recon::calibration::check::InvalidCalibration),
+    /// A store's or file's record is missing a field or has a malformed one.
+    #[error(transparent)]
+    Schema(#[from] crate::schema::SchemaError),
+    /// The height network could not be built, trained, loaded or saved.
+    #[error(transparent)]
+    Cnn(#[from] recon::cnn::CnnError),
+    /// The input does not allow it.
+    #[error("{0}")]
+    Input(String),
+}
+
+fn file_err(path: &Path, e: impl std::fmt::Display) -> ReconError {
+    ReconError::File {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// `None` when `a` and `b` read the same cameras the same way (grid, frame size, binning,
+/// crop); otherwise each described as "RxC grid of WxH frames at Nx".
+fn readout_mismatch(a: &recon::Instrument, b: &recon::Instrument) -> Option<(String, String)> {
+    let key = |i: &recon::Instrument| (i.rows, i.cols, i.frame, i.downsample, i.crop_origin);
+    let describe = |i: &recon::Instrument| {
+        format!(
+            "{}x{} grid of {}x{} frames at {}x",
+            i.rows, i.cols, i.frame.0, i.frame.1, i.downsample
+        )
+    };
+    (key(a) != key(b)).then(|| (describe(a), describe(b)))
+}

@@ -1,0 +1,302 @@
+//! `mcam reconstruct`: heights and composites of every frame of a run into `RECON.zarr`
+//! (with PNG previews), by the direct method or the CNN (trained here or loaded).
+
+use super::*;
+
+/// What a reconstruction did.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReconReport {
+    /// Frames reconstructed.
+    pub frames: u64,
+    /// Composite size, columns x rows.
+    pub composite: (usize, usize),
+    /// Composite pixel, micrometres.
+    pub pixel_um: f64,
+    /// Seconds per frame, everything included: reading and demosaicing the frame, the
+    /// heights, the RGB composite, writing them (and the previews, when asked for).
+    pub seconds_per_frame: f64,
+    /// Seconds per frame of the height method alone (its grey images in, its height map out:
+    /// what a peer's own clock measures).
+    pub height_seconds_per_frame: f64,
+    /// Composite megapixels per second (of `seconds_per_frame`).
+    pub megapixels_per_s: f64,
+    /// PNG previews written.
+    pub previews: Vec<PathBuf>,
+    /// `direct` or `cnn`.
+    pub method: String,
+    /// The CNN's training, when it was trained here.
+    pub training: Option<TrainingReport>,
+}
+
+/// How heights are found.
+#[derive(Debug, Clone)]
+pub enum Method {
+    /// The per-frame height search.
+    Direct(DirectConfig),
+    /// The CNN.
+    Cnn(CnnOptions),
+}
+
+/// How far from the network's heights the registration refinement searches by default, mm
+/// (see [`CnnOptions::refine_mm`]).
+pub const CNN_REFINE_MM: f64 = 0.3;
+
+/// The CNN's options.
+#[derive(Debug, Clone)]
+pub struct CnnOptions {
+    /// Apply this trained model instead of training one.
+    pub model: Option<PathBuf>,
+    /// Save the trained model here.
+    pub save_model: Option<PathBuf>,
+    /// How to train.
+    pub train: TrainConfig,
+    /// Frames to train on (default: up to 16 complete snapshots evenly spread).
+    pub train_frames: Option<Vec<u64>>,
+    /// Run on the GPU (needs the `wgpu` feature).
+    pub gpu: bool,
+    /// Register the network's heights to the views within this many mm of them
+    /// ([`recon::direct::refine_heights`]: a local sweep of the registration cost, its
+    /// parabola, confidence and Lucas-Kanade steps); `None` keeps the network's heights as
+    /// they are.
+    pub refine_mm: Option<f64>,
+}
+
+impl Default for CnnOptions {
+    fn default() -> Self {
+        Self {
+            model: None,
+            save_model: None,
+            train: TrainConfig::default(),
+            train_frames: None,
+            gpu: false,
+            refine_mm: Some(CNN_REFINE_MM),
+        }
+    }
+}
+
+/// What training did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrainingReport {
+    /// Frames trained on.
+    pub frames: Vec<u64>,
+    /// Adam steps.
+    pub steps: usize,
+    /// Seconds of training.
+    pub seconds: f64,
+    /// Seconds per step.
+    pub seconds_per_step: f64,
+    /// Registration MSE averaged over the last tenth of the steps.
+    pub final_registration: f64,
+    /// Where the model was saved.
+    pub model: Option<PathBuf>,
+}
+
+/// The height method, ready to run.
+enum Heights {
+    Direct(DirectConfig),
+    Cnn(Box<Model>, burn::prelude::Device),
+}
+
+/// Up to `n` frames of `0..frames`, evenly spread.
+fn spread(frames: u64, n: u64) -> Vec<u64> {
+    let n = n.min(frames).max(1);
+    (0..n).map(|k| k * frames / n).collect()
+}
+
+/// Train (or load) the CNN for a run.
+fn prepare_cnn(
+    run: &RunReader,
+    cameras: &[recon::Camera],
+    options: &CnnOptions,
+) -> Result<(Model, burn::prelude::Device, Option<TrainingReport>), ReconError> {
+    let device = recon::cnn::device(options.gpu)?;
+    if let Some(path) = &options.model {
+        let model = Model::load(path, &device)?;
+        return Ok((model, device, None));
+    }
+    let frames = match &options.train_frames {
+        Some(f) => f.clone(),
+        None => spread(run.frames, 16),
+    };
+    let mut data = Vec::with_capacity(frames.len());
+    for &f in &frames {
+        if f >= run.frames {
+            return Err(ReconError::Input(format!(
+                "training frame {f} does not exist (the run holds {})",
+                run.frames
+            )));
+        }
+        data.push(run.rgb(f)?);
+    }
+    let started = std::time::Instant::now();
+    let mut recent = Vec::new();
+    let steps: usize = options.train.rounds.iter().map(|r| r.steps).sum();
+    let model = recon::cnn::train::train(&data, cameras, &options.train, &device, &mut |r| {
+        if r.step + steps / 10 + 1 > steps {
+            recent.push(r.registration);
+        }
+        tracing::debug!(
+            step = r.step,
+            registration = r.registration,
+            gradient_norm = r.gradient_norm,
+            height = r.height,
+            "train"
+        );
+    })?;
+    let seconds = started.elapsed().as_secs_f64();
+    if let Some(path) = &options.save_model {
+        model.save(path)?;
+    }
+    Ok((
+        model,
+        device,
+        Some(TrainingReport {
+            frames,
+            steps,
+            seconds,
+            seconds_per_step: seconds / steps.max(1) as f64,
+            final_registration: recent.iter().sum::<f64>() / recent.len().max(1) as f64,
+            model: options.save_model.clone(),
+        }),
+    ))
+}
+
+/// Reconstruct every complete snapshot of `run_path` with `calibration` into `out`.
+pub fn reconstruct(
+    run_path: &Path,
+    calibration: &Calibration,
+    out: &Path,
+    method: &Method,
+    png: Option<&Path>,
+) -> Result<ReconReport, ReconError> {
+    reconstruct_into(run_path, calibration, out, Overwrite::Refuse, method, png)
+}
+
+/// [`reconstruct`], replacing an existing `out` where `overwrite` says so. The output is claimed
+/// before any work (a second writer, or an existing output, fails at once).
+pub fn reconstruct_into(
+    run_path: &Path,
+    calibration: &Calibration,
+    out: &Path,
+    overwrite: Overwrite,
+    method: &Method,
+    png: Option<&Path>,
+) -> Result<ReconReport, ReconError> {
+    calibration
+        .validate()
+        .map_err(|e| ReconError::Input(format!("the calibration is not usable: {e}")))?;
+    let run = RunReader::open(run_path)?;
+    let ins = run.instrument()?;
+    if let Some((cal, run)) = readout_mismatch(&calibration.instrument, &ins) {
+        return Err(ReconError::Input(format!(
+            "the calibration is for a {cal}, the run is a {run}"
+        )));
+    }
+    let claim = crate::reconstruction::store::claim(out, overwrite)?;
+    let cameras = calibration.cameras();
+    let canvas = Canvas::covering(&cameras);
+    let (heights, training) = match method {
+        Method::Cnn(o) => {
+            let (model, device, report) = prepare_cnn(&run, &cameras, o)?;
+            (Heights::Cnn(Box::new(model), device), report)
+        }
+        Method::Direct(c) => (Heights::Direct(*c), None),
+    };
+    let (direct, cnn) = match method {
+        Method::Direct(config) => (serde_json::to_value(config).ok(), None),
+        Method::Cnn(o) => (
+            None,
+            Some(json!({
+                "model": o.model.as_ref().map(|p| p.display().to_string()),
+                "net": match &heights {
+                    Heights::Cnn(m, _) => Some(m.config),
+                    Heights::Direct(_) => None,
+                },
+                "train": o.model.is_none().then_some(&o.train),
+                "refine_mm": o.refine_mm,
+                "training": training,
+            })),
+        ),
+    };
+    let attributes = crate::schema::reconstruction::Attributes {
+        format: None,
+        source: run_path.display().to_string(),
+        method: match method {
+            Method::Direct(_) => "direct",
+            Method::Cnn(_) => "cnn",
+        }
+        .into(),
+        direct,
+        cnn,
+        canvas,
+        calibration: calibration.clone(),
+        finished: false,
+        frames_done: 0,
+    };
+    let mut writer = ReconWriter::create(claim, attributes, run.frames)?;
+    let started = std::time::Instant::now();
+    let mut previews = Vec::new();
+    let mut done = 0u32;
+    let mut height_seconds = 0f64;
+    for f in 0..run.frames {
+        let planes = run.rgb(f)?;
+        let (hm, seconds): (HeightMap, f64) = match &heights {
+            Heights::Cnn(model, device) => {
+                let reach = match method {
+                    Method::Cnn(o) => o.refine_mm.filter(|r| *r > 0.0),
+                    Method::Direct(_) => None,
+                };
+                let gray = reach.map(|_| run.gray(f)).transpose()?;
+                let clock = std::time::Instant::now();
+                let mut hm = model.infer(&planes, &cameras, &canvas, device);
+                if let (Some(reach), Some(gray)) = (reach, gray) {
+                    let config = DirectConfig::for_readout(calibration.instrument.downsample);
+                    hm = recon::direct::refine_heights(
+                        &gray, &cameras, &canvas, &config, &hm.height, reach,
+                    );
+                }
+                (hm, clock.elapsed().as_secs_f64())
+            }
+            Heights::Direct(config) => {
+                let gray = run.gray(f)?;
+                let clock = std::time::Instant::now();
+                let hm = recon::direct::reconstruct(&gray, &cameras, &canvas, config);
+                (hm, clock.elapsed().as_secs_f64())
+            }
+        };
+        height_seconds += seconds;
+        // The RGB composite: each colour plane backprojected through the height map (at the
+        // focal plane where it has no height).
+        let filled = hm.filled(0.0);
+        let comp = recon::stitch::composite_rgb(&planes, &cameras, &canvas, Some(&filled));
+        if f == 0 {
+            writer.views(&hm.views)?;
+        }
+        writer.frame(f, &hm.height, &hm.confidence, &comp)?;
+        if let Some(dir) = png {
+            std::fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
+            let c = dir.join(format!("composite-{f:04}.png"));
+            crate::reconstruction::preview::rgb_png(&c, &comp)?;
+            let h = dir.join(format!("height-{f:04}.png"));
+            crate::reconstruction::preview::height_png(&h, &hm.height, &hm.views)?;
+            previews.extend([c, h]);
+        }
+        done += 1;
+    }
+    writer.finish()?;
+    let secs = started.elapsed().as_secs_f64() / f64::from(done.max(1));
+    Ok(ReconReport {
+        frames: u64::from(done),
+        composite: (canvas.width, canvas.height),
+        pixel_um: canvas.pixel_mm * 1e3,
+        seconds_per_frame: secs,
+        height_seconds_per_frame: height_seconds / f64::from(done.max(1)),
+        megapixels_per_s: (canvas.width * canvas.height) as f64 / 1e6 / secs.max(1e-9),
+        previews,
+        method: match method {
+            Method::Direct(_) => "direct".into(),
+            Method::Cnn(_) => "cnn".into(),
+        },
+        training,
+    })
+}
