@@ -1,6 +1,8 @@
 //! A whole simulated instrument: the firmware (command server, packetizer) driving a simulated
 //! array of sensors that render a scene, stepped in simulated time. The `firmware-shim` binary
 //! runs one in its own process; tests can run one in-process.
+//!
+//! One file, long: the simulated instrument is one loop (sensors, FIFOs, packetizer, command server) whose parts share its simulated clock.
 
 use std::time::Duration;
 

@@ -7,6 +7,8 @@
 //! request (same id, same bytes) is answered from a cache of recent responses without touching
 //! the buses again. A frame whose header is intact but whose body fails its CRC is answered with
 //! [`Status::CrcError`] under the header's id; one whose header is not intact cannot be answered.
+//!
+//! One file, long: the command server answers every control opcode, and each answer's checks sit beside it.
 
 use alloc::collections::VecDeque;
 use alloc::vec::Vec;

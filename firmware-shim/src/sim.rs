@@ -7,6 +7,8 @@
 //! the longest has ended and the bus-free time has passed. Faults are injected per bus: a missing
 //! sensor, one that stops acknowledging at a register, and SDA held low (cleared by the
 //! nine-clock recovery).
+//!
+//! One file, long: the simulated I2C buses, delay and reset lines implement embedded-hal's traits together, over one shared array.
 
 use std::cell::RefCell;
 use std::rc::Rc;

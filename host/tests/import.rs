@@ -148,7 +148,7 @@ fn an_independent_recording_imports_calibrates_reconstructs_and_evaluates() {
         s(&o("c.json")),
         "--json",
     ]);
-    let cal: recon::calibrate::Calibration = serde_json::from_value(cal).unwrap();
+    let cal: recon::calibration::Calibration = serde_json::from_value(cal).unwrap();
     let truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(r("truth.json")).unwrap()).unwrap();
     let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();

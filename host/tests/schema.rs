@@ -178,16 +178,16 @@ fn a_reconstruction_and_a_calibration_from_before_the_typed_schema_open() {
 
     let text = std::fs::read_to_string(fixtures().join("calib-v0.json")).unwrap();
     assert!(!text.contains("\"format\""));
-    let cal = recon::calibrate::Calibration::parse(&text).unwrap();
-    assert_eq!(cal.format, recon::calibrate::FORMAT);
+    let cal = recon::calibration::Calibration::parse(&text).unwrap();
+    assert_eq!(cal.format, recon::calibration::FORMAT);
     assert_eq!(cal, a.calibration);
     // A malformed field is named.
     let bad = text.replacen("\"loss_after\":", "\"loss_after\": \"x\", \"was\":", 1);
-    let e = recon::calibrate::Calibration::parse(&bad)
+    let e = recon::calibration::Calibration::parse(&bad)
         .unwrap_err()
         .to_string();
     assert!(e.contains("loss_after"), "{e}");
-    let e = recon::calibrate::Calibration::parse(&text.replacen(
+    let e = recon::calibration::Calibration::parse(&text.replacen(
         '{',
         "{\"format\": \"mcam-calibration/7\",",
         1,

@@ -57,6 +57,8 @@
 //!
 //! The per-camera lighting (the LED panel's direction and unevenness at each camera's field)
 //! is in [`crate::lighting`].
+//!
+//! One file, long: a camera's projection, its inverse and its error layers must stay exact inverses of each other, and are tested together.
 
 use ccs::limits::{PIXEL_ARRAY_HEIGHT, PIXEL_ARRAY_WIDTH};
 

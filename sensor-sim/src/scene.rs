@@ -55,6 +55,8 @@
 //! off, a scene renders exactly as the ideal model (pose, `k1`, `k2`, Lambertian) does. Ground truth: [`Scene::height`]
 //! (top surface height at a point and time, mm), [`Scene::organisms_at`] (each organism's position,
 //! heading and height over time), [`Scene::height_map`] (a sampled grid).
+//!
+//! One file, long: the scene format and its evaluation (surfaces, procedural texture, organisms) are read together by the renderer and by the ground truth.
 
 use serde::Deserialize;
 

@@ -28,6 +28,8 @@
 //!   the first frame follows as after a stream-on acknowledge. Frames then free-run.
 //! - Each row's integration ends when its readout line begins and lasts
 //!   `coarse x line_length_pck + fine` cycles.
+//!
+//! One file, long: the sensor is one state machine (CCI target, register file, grouped hold, streaming) on one timebase.
 
 use std::collections::VecDeque;
 use std::sync::Arc;

@@ -5,6 +5,8 @@
 //! header fields and the body (so a body never passes under another frame's header).
 //! [`RequestFrame`] and [`ResponseFrame`] parse and emit whole frames. The layout and
 //! the retry rules are documented in the crate root.
+//!
+//! One file, long, as smoltcp keeps one file per wire format: every request's and response's layout, view and representation.
 
 use alloc::vec::Vec;
 use core::num::NonZeroU32;

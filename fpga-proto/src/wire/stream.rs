@@ -4,6 +4,8 @@
 //! [`Packet`] is a zero-copy view over any byte buffer with named field offsets ([`field`]);
 //! [`StreamRepr`] is the parsed, validated header with [`StreamRepr::parse`] and
 //! [`StreamRepr::emit`]. The layout is documented in the crate root.
+//!
+//! One file, long, as smoltcp keeps one file per wire format: the packet view, its fields, the parsed representation, emit and parse.
 
 use super::{WireError, get_u16, get_u32, get_u64, put_u16, put_u32, put_u64};
 use crate::crc::crc32c;

@@ -4,8 +4,8 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use recon::calibrate::Calibration;
-use recon::calibrate::check::MAX_COMPOSITE_SIDE;
+use recon::calibration::Calibration;
+use recon::calibration::check::MAX_COMPOSITE_SIDE;
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {

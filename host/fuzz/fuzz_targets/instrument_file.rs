@@ -6,9 +6,9 @@
 
 use std::path::Path;
 
-use host::instrument_file::InstrumentDescription;
+use host::import::instrument_file::InstrumentDescription;
 use libfuzzer_sys::fuzz_target;
-use recon::calibrate::check::{MAX_COMPOSITE_SIDE, check_camera};
+use recon::calibration::check::{MAX_COMPOSITE_SIDE, check_camera};
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {

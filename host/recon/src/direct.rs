@@ -15,6 +15,8 @@
 //! the views disagree at every height). Pixels fewer than two cameras see, and pixels whose
 //! confidence is below [`DirectConfig::min_confidence`], get no height: NaN, never a filled
 //! value.
+//!
+//! One file, long: the direct method's sweep, refinement and registration of heights share its cost functions.
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

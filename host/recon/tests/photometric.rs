@@ -8,7 +8,7 @@
 use crate::common;
 
 use common::{capture, params_of};
-use recon::calibrate::Calibration;
+use recon::calibration::Calibration;
 use recon::camera::CameraParams;
 use recon::photometric::{MaxProjection, PhotometricConfig, photometric};
 
@@ -53,7 +53,7 @@ fn the_refitted_gains_are_the_simulators_light() {
         let input = Calibration {
             instrument: c.instrument,
             cameras: start,
-            format: recon::calibrate::FORMAT.into(),
+            format: recon::calibration::FORMAT.into(),
             loss_before: 0.0,
             loss_after: 0.0,
             photometric_pass: None,

@@ -12,6 +12,8 @@
 //! instrument does not answer the status request a quiet stream sends it (the watchdog), or
 //! when the stop flag (Ctrl-C) is raised; then whatever is still open is released, marked, and
 //! the sink is finished.
+//!
+//! One file, long: the pipeline's tasks (reader, decoder, assembler, sink) share one account and one shutdown path.
 
 use std::io::Write;
 use std::sync::Arc;

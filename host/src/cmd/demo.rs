@@ -11,7 +11,7 @@ use fpga_proto::link::fault::FaultConfig;
 use fpga_proto::synth::SynthConfig;
 use host::demo::link::{self, DemoConfig, DemoReport};
 use host::reconstruction::{CnnOptions, Method};
-use recon::cnn::train::{Light, TrainConfig};
+use recon::cnn::train::TrainConfig;
 
 /// Options of `mcam demo`.
 #[derive(Debug, clap::Args)]
@@ -106,12 +106,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                     bail!("--steps must be at least 1");
                 }
                 // The scene says how it is lit (a real sample: the user says, `--light`).
-                let scene = sensor_sim::scene::Scene::load(&args.scene)
-                    .with_context(|| format!("scene `{}`", args.scene))?;
-                let light = match scene.illumination.mode {
-                    sensor_sim::scene::LightMode::Transmission => Light::Transmission,
-                    sensor_sim::scene::LightMode::Reflection => Light::Reflection,
-                };
+                let truth = host::reconstruction::truth::scene(&args.scene)?;
+                let light = host::reconstruction::truth::light_of(&truth);
                 Method::Cnn(CnnOptions {
                     train: TrainConfig::for_light(light).with_steps(args.steps),
                     ..CnnOptions::default()

@@ -6,7 +6,7 @@ use super::choices::{InputArg, LightArg, MethodArg, NormArg, RegistrationArg};
 use anyhow::{Context, bail};
 use clap::Args;
 use host::reconstruction::{CnnOptions, Method};
-use recon::calibrate::Calibration;
+use recon::calibration::Calibration;
 use recon::cnn::net::{Input, Norm};
 use recon::cnn::train::{Light, Rejection, TrainConfig};
 use recon::cnn::views::Registration;

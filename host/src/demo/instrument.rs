@@ -8,6 +8,8 @@
 //! blocks against the simulator's truth.
 //!
 //! This is what `mcam demo` runs.
+//!
+//! One file, long: the demo is one sequence (acquire, calibrate, reconstruct, compare with the peer) whose steps share its configuration and its report.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -296,8 +298,7 @@ fn reconstruct(
     if !config.flat_only {
         let path = dir.join("target-raised.zarr");
         acquire_target(config, RAISED_SCENE, &path)?;
-        let height = sensor_sim::scene::Scene::load(RAISED_SCENE)
-            .map_err(|e| SimDemoError::Config(format!("scene {RAISED_SCENE}: {e}")))?
+        let height = crate::reconstruction::truth::scene(RAISED_SCENE)?
             .surface
             .height_mm;
         raised.push((path, height));
@@ -409,17 +410,12 @@ fn run_peer(
     script: &Path,
     dir: &Path,
     run: &Path,
-    cal: &recon::calibrate::Calibration,
+    cal: &recon::calibration::Calibration,
 ) -> Result<Vec<PeerRun>, SimDemoError> {
     let reader = crate::store::reader::RunReader::open(run)?;
     let frame = reader.frames.saturating_sub(1);
     let images = reader.gray(frame)?;
-    let truth = sensor_sim::optics::Array::new(sensor_sim::optics::ArrayConfig {
-        rows: config.rows,
-        cols: config.cols,
-        seed: config.seed,
-        ..sensor_sim::optics::ArrayConfig::default()
-    });
+    let truth = crate::reconstruction::truth::true_array(config.rows, config.cols, config.seed);
     let ins = cal.instrument;
     let canvas = recon::canvas::Canvas::covering(&cal.cameras());
     let cameras: Vec<crate::reconstruction::peer::PeerCamera> = truth
@@ -434,8 +430,7 @@ fn run_peer(
         })
         .collect();
     // The simulator's true projection: every lens error the scene switches on.
-    let effects = sensor_sim::scene::Scene::load(&config.scene)
-        .map_err(|e| SimDemoError::Config(format!("scene {}: {e}", config.scene)))?
+    let effects = crate::reconstruction::truth::scene(&config.scene)?
         .optics
         .effects();
     let project = |i: usize, x: f64, y: f64| {

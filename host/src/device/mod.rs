@@ -2,6 +2,8 @@
 //! simulated instrument, a `firmware-shim` process, a serial control line and a USB board:
 //! identify the sensors, apply a [`Plan`], set exposure and gain, start, stop, read counters,
 //! and hand the stream link to the acquisition pipeline.
+//!
+//! One file, long: the `Mcam` handle has one method per control request, each with the checks of its answer.
 
 mod sim;
 pub mod uri;

@@ -321,7 +321,7 @@ impl InstrumentDescription {
                 roll: o.roll_deg.to_radians(),
                 ..CameraParams::default()
             };
-            recon::calibrate::check::check_camera(&initial[k], pitch)
+            recon::calibration::check::check_camera(&initial[k], pitch)
                 .map_err(|e| err(format!("[[camera]] row {} col {}: {e}", o.row, o.col)))?;
         }
         // What the reconstruction will check of any calibration made from this file.

@@ -1,6 +1,7 @@
-//! The simulator's ground truth as a store keeps it, read for evaluation: its scene, gauge
-//! blocks and true cameras. With the simulator backend ([`crate::device`]'s `sim`) and the demo
-//! on it, the only place the host reads the simulator's types.
+//! The simulator's ground truth, for evaluation: a store's scene, gauge blocks and true
+//! cameras, and the scenes and true cameras the demo on the simulator needs. With the simulator
+//! backend (the `sim` address and backend of [`crate::device`]), the only place the host uses
+//! the simulator's types.
 
 use super::*;
 
@@ -61,4 +62,28 @@ pub(super) fn truth_cameras(run: &RunReader, ins: recon::Instrument) -> Option<V
             ))
         })
         .collect()
+}
+
+/// A simulator scene, by preset name or TOML file.
+pub fn scene(name: &str) -> Result<sensor_sim::scene::Scene, ReconError> {
+    sensor_sim::scene::Scene::load(name)
+        .map_err(|e| ReconError::Input(format!("scene {name}: {e}")))
+}
+
+/// How a scene is lit, as the CNN's training takes it.
+pub fn light_of(scene: &sensor_sim::scene::Scene) -> recon::cnn::train::Light {
+    match scene.illumination.mode {
+        sensor_sim::scene::LightMode::Transmission => recon::cnn::train::Light::Transmission,
+        sensor_sim::scene::LightMode::Reflection => recon::cnn::train::Light::Reflection,
+    }
+}
+
+/// The simulated instrument's true cameras: the poses and lens errors its seed fixes.
+pub fn true_array(rows: usize, cols: usize, seed: u64) -> sensor_sim::optics::Array {
+    sensor_sim::optics::Array::new(sensor_sim::optics::ArrayConfig {
+        rows,
+        cols,
+        seed,
+        ..sensor_sim::optics::ArrayConfig::default()
+    })
 }

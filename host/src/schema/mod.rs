@@ -10,7 +10,7 @@
 //! | a reconstruction store's root attributes (`RECON.zarr/zarr.json`, `attributes.recon`) | [`reconstruction::Attributes`] | `mcam-recon/1` |
 //! | a link recording's sidecar (`REC.mcamraw.json`) | [`sidecar::Sidecar`] | `mcam-rawlink/1` |
 //! | a store's writer lock (`.mcam-writer.json`) | [`writer::WriterLock`] | `pid`, `command` |
-//! | a calibration (`calib.json`) | `recon::calibrate::Calibration` | `mcam-calibration/1` |
+//! | a calibration (`calib.json`) | `recon::calibration::Calibration` | `mcam-calibration/1` |
 //! | an instrument file (TOML) | [`crate::import::instrument_file`] | its keys, unknown ones refused |
 //!
 //! The README's data section describes each for users.

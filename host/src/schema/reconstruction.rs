@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-use recon::calibrate::Calibration;
+use recon::calibration::Calibration;
 use recon::canvas::Canvas;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};

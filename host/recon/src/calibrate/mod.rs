@@ -18,6 +18,8 @@
 //! interchangeable with a lateral offset, and the lens height with the image scale, and the
 //! tolerances settle those directions. A target raised to a known height ([`RaisedTarget`])
 //! measures them. [`report`] says, per camera and parameter, which it was.
+//!
+//! One file, long: the Levenberg-Marquardt fit, its coarse-to-fine levels and its offset search share their state; the machinery the photometric pass shares is in `crate::fit`, the file format in `crate::calibration`.
 
 // Index loops read as the algebra they implement.
 #![allow(clippy::needless_range_loop)]
