@@ -272,7 +272,10 @@ fn impossible_plans_fail_with_one_line_naming_the_constraint() {
             &["plan", "--crop", "9000x100"][..],
             "leaves the 4208x3120 pixel array",
         ),
-        (&["plan", "--mode", "120fps"][..], "unknown mode"),
+        (
+            &["plan", "--mode", "120fps"][..],
+            "[possible values: 15fps, 60fps, 230fps, full]",
+        ),
         (&["plan", "--fps", "fast"][..], "neither a number nor `max`"),
         (&["plan"][..], "give --mode"),
     ] {

@@ -131,7 +131,11 @@ pub fn acquire(
     }
     tracing::info!(mode = %plan.name, snapshots, "acquiring");
     let clock = clock_or_now(&options.clock);
-    let mut probe = || mcam.status().map(|_| ()).map_err(|e| e.to_string());
+    let mut probe = || {
+        mcam.status()
+            .map(|_| ())
+            .map_err(pipeline::ProbeError::from)
+    };
     let out = pipeline::run(link, sink, config, stop, clock, Some(&mut probe));
     mcam.return_stream(out.link);
     let stopped = mcam.stop();

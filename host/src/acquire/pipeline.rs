@@ -51,12 +51,6 @@ impl SinkError {
     }
 }
 
-impl From<crate::store::StoreError> for SinkError {
-    fn from(e: crate::store::StoreError) -> Self {
-        Self(Box::new(e))
-    }
-}
-
 /// A sink that keeps nothing (benchmarks, link tests).
 #[derive(Debug, Default)]
 pub struct NullSink;
@@ -285,20 +279,24 @@ pub enum AcquireError {
     Runtime(String),
     /// The stream went quiet and the instrument did not answer on its control link either.
     #[error(
-        "the instrument stopped responding: no stream data for {:.1} s and no answer to a status request ({cause})",
+        "the instrument stopped responding: no stream data for {:.1} s and no answer to a status request",
         quiet.as_secs_f64()
     )]
     Stalled {
         /// How long the stream had been quiet when the instrument was asked.
         quiet: Duration,
         /// What the status request got.
-        cause: String,
+        #[source]
+        cause: ProbeError,
     },
 }
 
 /// Asks the instrument, over its control link, whether it is still there (a status request);
 /// called when the stream has been quiet for [`PipelineConfig::watchdog`].
-pub type Probe<'a> = &'a mut dyn FnMut() -> Result<(), String>;
+pub type Probe<'a> = &'a mut dyn FnMut() -> Result<(), ProbeError>;
+
+/// Why a [`Probe`] got no answer (the control link's error).
+pub type ProbeError = Box<dyn std::error::Error + Send + Sync>;
 
 /// What a pipeline run gives back, whatever happened: its account, the link, and how it ended
 /// (what was captured before an error is in the sink, which has been finished).

@@ -25,8 +25,9 @@ pub struct Args {
     /// Camera grid `ROWSxCOLS` of the simulated instrument (at most 9x6).
     #[arg(long, default_value = "2x3", value_parser = datasheet::grid::parse)]
     grid: (usize, usize),
-    /// Sensor mode of the simulated instrument.
-    #[arg(long, default_value = "230fps")]
+    /// Sensor mode of the simulated instrument (a preset).
+    #[arg(long, default_value = "230fps",
+          value_parser = clap::builder::PossibleValuesParser::new(host::plan::PRESETS))]
     mode: String,
     /// Snapshots to acquire.
     #[arg(long, default_value_t = 2)]

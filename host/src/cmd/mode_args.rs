@@ -9,7 +9,7 @@ use host::plan::{self, Crop, Exposure, ModeRequest, Plan, Rate};
 #[derive(Debug, Clone, Args)]
 pub struct ModeArgs {
     /// Preset: 15fps, 60fps, 230fps or full. Other options override its values.
-    #[arg(long)]
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(plan::PRESETS))]
     pub mode: Option<String>,
     /// Readout window: `WxH` (centred) or `X,Y,WxH`, array pixels.
     #[arg(long, value_parser = Crop::parse)]

@@ -19,7 +19,6 @@ use fpga_proto::wire::control::{
     TriggerConfig, TriggerMode, WriteRegister,
 };
 use fpga_proto::wire::stream::PixelFormat;
-use serde::Serialize;
 
 use crate::plan::{self, Exposure, ModeRequest, Plan, PlanError, Sync};
 pub use uri::{SimSpec, Uri, UriError};
@@ -74,22 +73,8 @@ fn camera_note(status: Status, detail: u8) -> String {
     }
 }
 
-/// What the instrument says about itself.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-pub struct Identity {
-    /// The address it was opened with.
-    pub uri: String,
-    /// Camera slots the firmware drives.
-    pub slots: u8,
-    /// Cameras present and streaming-capable.
-    pub present: u64,
-    /// Firmware version.
-    pub firmware: [u16; 3],
-    /// Model id read from each present camera, `(camera, model_id)`.
-    pub models: Vec<(u8, u32)>,
-    /// Camera grid, rows x columns.
-    pub grid: (usize, usize),
-}
+/// What the instrument says about itself (the record an acquisition store keeps of it).
+pub use crate::schema::acquisition::IdentityRecord as Identity;
 
 /// The exposure and gain camera `c` actually used for frame `f`, where a backend sees them.
 pub type SettingsLookup = Arc<dyn Fn(u8, u32) -> Option<FrameSettings> + Send + std::marker::Sync>;

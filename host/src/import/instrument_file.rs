@@ -3,6 +3,7 @@
 //! calibration finds each camera's actual pose, distortion and photometry.
 //!
 //! ```toml
+//! format = "mcam-instrument/1"        # optional (files without one are read as it)
 //! name = "MCAM bench unit 3"          # optional
 //! [grid]
 //! rows = 9                            # along object y (the sensors' short axis)
@@ -57,6 +58,10 @@ pub struct InstrumentFileError {
     pub message: String,
 }
 
+/// The format of instrument files this code reads (the optional `format` key; files without
+/// one are read as it).
+pub const FORMAT: &str = "mcam-instrument/1";
+
 /// Largest sensor array side accepted, pixels.
 pub const MAX_ARRAY: u32 = 65_536;
 
@@ -64,6 +69,7 @@ pub const MAX_ARRAY: u32 = 65_536;
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct File {
+    format: Option<String>,
     name: Option<String>,
     grid: Grid,
     optics: Optics,
@@ -171,6 +177,13 @@ impl InstrumentDescription {
                 None => message.trim().to_string(),
             })
         })?;
+        if let Some(format) = &f.format
+            && format != FORMAT
+        {
+            return Err(err(format!(
+                "format `{format}` is not an instrument file format this mcam reads ({FORMAT})"
+            )));
+        }
         let positive = |v: f64, what: &str| {
             if v.is_finite() && v > 0.0 {
                 Ok(v)
@@ -410,6 +423,11 @@ mod tests {
                 "readout.crop is required",
             ),
             ("tilt_deg = 0.15", "tilt_deg = 0", "tolerances.tilt_deg"),
+            (
+                "format = \"mcam-instrument/1\"",
+                "format = \"mcam-instrument/2\"",
+                "not an instrument file format",
+            ),
             // What a calibration of this instrument could not be (issue 19).
             ("pitch_mm = 13.5", "pitch_mm = 1e300", "no MCAM"),
             (

@@ -51,9 +51,12 @@ pub enum ImportError {
         /// What differs.
         message: String,
     },
-    /// The store could not be written.
-    #[error("{0}")]
-    Store(String),
+    /// The store could not be created.
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
+    /// The store could not be finished.
+    #[error(transparent)]
+    Sink(#[from] crate::acquire::SinkError),
 }
 
 /// What to import.
@@ -428,8 +431,7 @@ pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
         height: ins.frame.1,
         attributes: attrs,
         overwrite: config.overwrite,
-    })
-    .map_err(|e| ImportError::Store(e.to_string()))?;
+    })?;
     let mut bytes = 0u64;
     for f in range.clone() {
         let step = source
@@ -456,8 +458,7 @@ pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
             Err(e) => return Err(abandon(sink, config, &range, f, &e)),
         }
     }
-    sink.finish_with(|_| ())
-        .map_err(|e| ImportError::Store(e.to_string()))?;
+    sink.finish_with(|_| ())?;
     Ok(ImportReport {
         source: path.clone(),
         format,

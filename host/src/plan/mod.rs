@@ -324,8 +324,9 @@ pub fn preset(name: &str) -> Result<Plan, PlanError> {
     plan(&request)
 }
 
-/// Plan `req`, or say which constraint it violates: [validation](validate), [timing],
-/// [exposure] and [geometry], in that order, before any register value exists.
+/// Plan `req`, or say which constraint it violates: the request's ranges (`validate.rs`), the
+/// line and frame timing (`timing.rs`), the exposure (`exposure.rs`) and the object-side
+/// geometry (`geometry.rs`), in that order, before any register value exists.
 pub fn plan(req: &ModeRequest) -> Result<Plan, PlanError> {
     validate::request(req)?;
     let mut t = timing::timing(req)?;

@@ -1,5 +1,6 @@
-//! The reconstruction stage on stores: the verbs `mcam calibrate` ([`calibrate`]), `mcam
-//! reconstruct` ([`reconstruct`]) and `mcam evaluate` ([`evaluate`]), `RECON.zarr` ([`store`]),
+//! The reconstruction stage on stores: the verbs `mcam calibrate` ([`calibrate`](mod@calibrate)),
+//! `mcam reconstruct` ([`reconstruct`](mod@reconstruct)) and `mcam evaluate`
+//! ([`evaluate`](mod@evaluate)), `RECON.zarr` ([`store`]),
 //! its PNG previews ([`preview`]), the OpenCV peer ([`peer`]), measured gauge layouts
 //! ([`gauge_layout`]), and the simulator's ground truth as stores keep it ([`truth`]). The
 //! algorithms are the `recon` crate's; this module runs them on stores and files.
@@ -47,12 +48,13 @@ pub enum ReconError {
     #[error(transparent)]
     Store(#[from] StoreError),
     /// A file could not be read or written.
-    #[error("{path}: {message}")]
+    #[error("{}", path.display())]
     File {
         /// The file.
         path: PathBuf,
         /// Why.
-        message: String,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// A preview could not be written.
     #[error(transparent)]
@@ -71,10 +73,10 @@ pub enum ReconError {
     Input(String),
 }
 
-fn file_err(path: &Path, e: impl std::fmt::Display) -> ReconError {
+fn file_err(path: &Path, e: impl Into<Box<dyn std::error::Error + Send + Sync>>) -> ReconError {
     ReconError::File {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        source: e.into(),
     }
 }
 

@@ -172,7 +172,7 @@ pub fn reconstruct(
     reconstruct_into(run_path, calibration, out, Overwrite::Refuse, method, png)
 }
 
-/// [`reconstruct`], replacing an existing `out` where `overwrite` says so. The output is claimed
+/// [`reconstruct()`], replacing an existing `out` where `overwrite` says so. The output is claimed
 /// before any work (a second writer, or an existing output, fails at once).
 pub fn reconstruct_into(
     run_path: &Path,

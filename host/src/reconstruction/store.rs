@@ -27,12 +27,7 @@ use crate::reconstruction::ReconError;
 use crate::store::StoreError;
 use crate::store::output::{Overwrite, StoreClaim};
 
-fn file_err(path: &Path, e: impl std::fmt::Display) -> ReconError {
-    ReconError::File {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    }
-}
+use super::file_err;
 
 /// A `RECON.zarr` being written.
 pub struct ReconWriter {

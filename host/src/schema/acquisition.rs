@@ -272,18 +272,7 @@ impl Attributes {
     /// Read the attributes of the store at `store` (`zarr.json`'s `attributes.mcam`) and check
     /// them.
     pub fn read(store: &Path) -> Result<Self, SchemaError> {
-        let file = store.join("zarr.json");
-        let text = std::fs::read_to_string(&file)
-            .map_err(|e| SchemaError::new(&file, "(file)", e.to_string()))?;
-        let mut root: Value = serde_json::from_str(&text)
-            .map_err(|e| SchemaError::new(&file, "(file)", e.to_string()))?;
-        let mcam = root
-            .get_mut("attributes")
-            .and_then(|a| a.get_mut("mcam"))
-            .map(Value::take)
-            .ok_or_else(|| {
-                SchemaError::new(&file, "attributes.mcam", "missing: not a store mcam wrote")
-            })?;
+        let (mcam, file) = super::read_group_attributes(store, "mcam", "a store")?;
         let a: Self = parse(mcam, &file, "mcam")?;
         a.check(&file)?;
         Ok(a)

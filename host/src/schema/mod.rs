@@ -11,7 +11,7 @@
 //! | a link recording's sidecar (`REC.mcamraw.json`) | [`sidecar::Sidecar`] | `mcam-rawlink/1` |
 //! | a store's writer lock (`.mcam-writer.json`) | [`writer::WriterLock`] | `pid`, `command` |
 //! | a calibration (`calib.json`) | `recon::calibration::Calibration` | `mcam-calibration/1` |
-//! | an instrument file (TOML) | [`crate::import::instrument_file`] | its keys, unknown ones refused |
+//! | an instrument file (TOML) | [`crate::import::instrument_file`] | `mcam-instrument/1` (optional) |
 //!
 //! The README's data section describes each for users.
 
@@ -45,6 +45,28 @@ impl SchemaError {
             field: field.into(),
             message: message.into(),
         }
+    }
+}
+
+/// The `key` attributes of the Zarr group at `store` (`zarr.json`'s `attributes.<key>`), and
+/// the file they came from; `what` says what the store would have been.
+pub fn read_group_attributes(
+    store: &Path,
+    key: &str,
+    what: &str,
+) -> Result<(serde_json::Value, PathBuf), SchemaError> {
+    let file = store.join("zarr.json");
+    let text = std::fs::read_to_string(&file)
+        .map_err(|e| SchemaError::new(&file, "(file)", e.to_string()))?;
+    let mut root: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| SchemaError::new(&file, "(file)", e.to_string()))?;
+    match root.get_mut("attributes").and_then(|a| a.get_mut(key)) {
+        Some(v) => Ok((v.take(), file)),
+        None => Err(SchemaError::new(
+            &file,
+            format!("attributes.{key}"),
+            format!("missing: not {what} mcam wrote"),
+        )),
     }
 }
 

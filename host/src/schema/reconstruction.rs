@@ -47,22 +47,7 @@ pub struct Attributes {
 impl Attributes {
     /// Read the attributes of the reconstruction at `store` and check them.
     pub fn read(store: &Path) -> Result<Self, SchemaError> {
-        let file = store.join("zarr.json");
-        let text = std::fs::read_to_string(&file)
-            .map_err(|e| SchemaError::new(&file, "(file)", e.to_string()))?;
-        let mut root: Value = serde_json::from_str(&text)
-            .map_err(|e| SchemaError::new(&file, "(file)", e.to_string()))?;
-        let recon = root
-            .get_mut("attributes")
-            .and_then(|a| a.get_mut("recon"))
-            .map(Value::take)
-            .ok_or_else(|| {
-                SchemaError::new(
-                    &file,
-                    "attributes.recon",
-                    "missing: not a reconstruction mcam wrote",
-                )
-            })?;
+        let (recon, file) = super::read_group_attributes(store, "recon", "a reconstruction")?;
         let a: Self = parse(recon, &file, "recon")?;
         if let Some(f) = &a.format
             && f != FORMAT

@@ -33,7 +33,7 @@ use std::sync::Arc;
 
 use serde_json::{Map, Value, json};
 
-use crate::schema::acquisition::{Attributes, FORMAT, Geometry, IdentityRecord, PlanRecord};
+use crate::schema::acquisition::{Attributes, FORMAT, Geometry, PlanRecord};
 use zarrs::array::{Array, ArrayBuilder, ArrayMetadataOptions, data_type};
 use zarrs::filesystem::FilesystemStore;
 use zarrs::group::{Group, GroupBuilder, GroupMetadataOptions};
@@ -64,6 +64,12 @@ pub enum StoreError {
         /// What is wrong.
         message: String,
     },
+}
+
+impl From<StoreError> for SinkError {
+    fn from(e: StoreError) -> Self {
+        Self(Box::new(e))
+    }
 }
 
 impl StoreError {
@@ -506,14 +512,7 @@ pub fn acquisition_attributes(
     }
     Attributes {
         uri: Some(mcam.uri().to_string()),
-        identity: Some(IdentityRecord {
-            uri: identity.uri.clone(),
-            slots: identity.slots,
-            present: identity.present,
-            firmware: identity.firmware,
-            models: identity.models.clone(),
-            grid: identity.grid,
-        }),
+        identity: Some(identity.clone()),
         plan: PlanRecord::of(plan).ok(),
         // How the sensors were started together (free-run or trigger).
         sync: Some(plan.sync.name().to_string()),

@@ -68,7 +68,7 @@ pub struct PhotometricReport {
     /// With the refitted photometry.
     pub loss_after: f64,
     /// Non-uniformity of the stitched background with the input photometry: the coefficient of
-    /// variation (percent) of its low-pass (see [`nonuniformity`]).
+    /// variation (percent) of its low-pass (see [`crate::photometric::nonuniformity`]).
     pub nonuniformity_before_pct: f64,
     /// With the refitted photometry.
     pub nonuniformity_after_pct: f64,
