@@ -57,11 +57,9 @@ pub fn evaluate(
     let blocks = Some(truth_blocks(&scene)).filter(|b| !b.is_empty());
     let store = ReconStore::open(recon_path)?;
     let (canvas, views) = (&store.canvas, &store.views);
-    let calibration = Some(&store.attributes.calibration);
+    let calibration = &store.attributes.calibration;
     // The truth must be of the instrument and the scene that were reconstructed.
-    if let Some(cal) = calibration
-        && let Some((ours, theirs)) = readout_mismatch(&cal.instrument, &truth.instrument()?)
-    {
+    if let Some((ours, theirs)) = readout_mismatch(&calibration.instrument, &truth.instrument()?) {
         return Err(ReconError::Input(format!(
             "{} is a {theirs}, the reconstruction's calibration a {ours}",
             truth_path.display()
@@ -84,10 +82,8 @@ pub fn evaluate(
             )));
         }
     }
-    let registration_rms_px = calibration.as_ref().and_then(|cal| {
-        let t = truth_cameras(&truth, cal.instrument)?;
-        Some(recon::evaluate::registration_rms(&cal.cameras(), &t))
-    });
+    let registration_rms_px = truth_cameras(&truth, calibration.instrument)
+        .map(|t| recon::evaluate::registration_rms(&calibration.cameras(), &t));
     let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2);
     let mut out = Vec::new();
     for &f in &store.done {

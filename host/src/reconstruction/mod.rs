@@ -59,9 +59,6 @@ pub enum ReconError {
     /// A preview could not be written.
     #[error(transparent)]
     Preview(#[from] preview::PreviewError),
-    /// A calibration file is not one this reconstruction can use.
-    #[error(transparent)]
-    Calibration(#[from] recon::calibration::check::InvalidCalibration),
     /// A store's or file's record is missing a field or has a malformed one.
     #[error(transparent)]
     Schema(#[from] crate::schema::SchemaError),
