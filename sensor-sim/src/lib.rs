@@ -16,6 +16,7 @@ pub mod clock;
 pub mod lighting;
 pub mod modes;
 pub mod optics;
+pub mod organism;
 pub mod pixels;
 pub mod readout;
 pub mod regs;

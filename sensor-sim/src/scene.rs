@@ -62,6 +62,8 @@ use serde::Deserialize;
 
 use crate::lighting::{COMMON_LIGHT, Material, blinn_phong};
 use crate::optics::{Camera, Effects, mix};
+use crate::organism::{body_at, body_slope};
+pub use crate::organism::{Organism, OrganismKind, OrganismState};
 
 /// The built-in scenes, by name.
 pub const PRESETS: &[(&str, &str)] = &[
@@ -260,64 +262,6 @@ pub struct Water {
     pub depth_mm: f64,
 }
 
-/// Kind of animal.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum OrganismKind {
-    /// Zebrafish larva, swimming.
-    Zebrafish,
-    /// Fruit fly, walking.
-    Fly,
-    /// Ant, walking.
-    Ant,
-}
-
-/// One animal and its motion.
-#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct Organism {
-    /// Kind.
-    pub kind: OrganismKind,
-    /// Body centre at t = 0, mm.
-    pub start_mm: [f64; 2],
-    /// Direction of travel at t = 0, degrees from +x.
-    #[serde(default)]
-    pub heading_deg: f64,
-    /// Speed, mm/s.
-    #[serde(default)]
-    pub speed_mm_s: f64,
-    /// Turning rate, degrees/s.
-    #[serde(default)]
-    pub turn_deg_s: f64,
-    /// Body length, mm.
-    pub length_mm: f64,
-    /// Body width, mm.
-    pub width_mm: f64,
-    /// Body thickness, mm.
-    pub thickness_mm: f64,
-    /// Underside height at t = 0, mm.
-    #[serde(default)]
-    pub start_height_mm: f64,
-    /// Rise rate, mm/s (zebrafish toward the surface).
-    #[serde(default)]
-    pub rise_mm_s: f64,
-}
-
-/// Where an organism is at some time: the ground truth of tracking.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct OrganismState {
-    /// Kind.
-    pub kind: OrganismKind,
-    /// Body centre, mm.
-    pub position_mm: [f64; 2],
-    /// Heading, radians from +x.
-    pub heading_rad: f64,
-    /// Underside height, mm.
-    pub height_mm: f64,
-    /// Top of the body, mm.
-    pub top_mm: f64,
-}
-
 /// A scene.
 #[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
@@ -419,10 +363,8 @@ impl Scene {
             }
         }
         for (i, o) in self.organisms.iter().enumerate() {
-            if !(o.length_mm > 0.0 && o.width_mm > 0.0 && o.thickness_mm > 0.0) {
-                return bad(format!(
-                    "organisms[{i}]: length, width and thickness must be positive"
-                ));
+            if let Err(message) = o.check() {
+                return bad(format!("organisms[{i}]: {message}"));
             }
         }
         Ok(())
@@ -432,7 +374,11 @@ impl Scene {
     pub fn organisms_at(&self, t: f64) -> Vec<OrganismState> {
         self.organisms
             .iter()
-            .map(|o| organism_state(o, self.water.as_ref(), t))
+            .enumerate()
+            .map(|(i, o)| {
+                let seed = mix(self.seed ^ (i as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F));
+                crate::organism::state(o, seed, self.water.as_ref().map(|w| w.depth_mm), t)
+            })
             .collect()
     }
 
@@ -605,9 +551,9 @@ impl Scene {
         let mut rgb = [base * 1.02, base, base * 0.96];
         for (o, st) in self.organisms.iter().zip(&at.states) {
             if let Some((top, local)) = body_at(o, st, x, y) {
-                let body = organism_colour(
-                    o.kind,
-                    ill.mode,
+                let body = crate::organism::colour(
+                    o,
+                    st,
                     local,
                     self.pattern(x, y, sigma_mm, Layer::Organism, cache),
                 );
@@ -920,128 +866,6 @@ fn smooth_lerp([c00, c10, c01, c11]: [f64; 4], tx: f64, ty: f64) -> f64 {
     let a = c00 + sx * (c10 - c00);
     let b = c01 + sx * (c11 - c01);
     a + sy * (b - a)
-}
-
-fn organism_state(o: &Organism, water: Option<&Water>, t: f64) -> OrganismState {
-    let theta0 = o.heading_deg.to_radians();
-    let omega = o.turn_deg_s.to_radians();
-    let (dx, dy) = if omega.abs() < 1e-9 {
-        (
-            o.speed_mm_s * t * theta0.cos(),
-            o.speed_mm_s * t * theta0.sin(),
-        )
-    } else {
-        let r = o.speed_mm_s / omega;
-        (
-            r * ((theta0 + omega * t).sin() - theta0.sin()),
-            -r * ((theta0 + omega * t).cos() - theta0.cos()),
-        )
-    };
-    let ceiling = water.map_or(f64::INFINITY, |w| w.depth_mm - o.thickness_mm);
-    let height = (o.start_height_mm + o.rise_mm_s * t).clamp(0.0, ceiling.max(0.0));
-    OrganismState {
-        kind: o.kind,
-        position_mm: [o.start_mm[0] + dx, o.start_mm[1] + dy],
-        heading_rad: theta0 + omega * t,
-        height_mm: height,
-        top_mm: height + o.thickness_mm,
-    }
-}
-
-/// If `(x, y)` is on the body: its top height there and the body-frame point
-/// `(along, across, rho)` (rho = 0 on the axis, 1 at the outline).
-fn body_at(o: &Organism, st: &OrganismState, x: f64, y: f64) -> Option<(f64, (f64, f64, f64))> {
-    let (s, c) = st.heading_rad.sin_cos();
-    let (rx, ry) = (x - st.position_mm[0], y - st.position_mm[1]);
-    if rx.abs().max(ry.abs()) > o.length_mm {
-        return None;
-    }
-    let along = (rx * c + ry * s) / (o.length_mm / 2.0);
-    let across = (-rx * s + ry * c) / (o.width_mm / 2.0);
-    // Body plan: tapering toward the tail for fish, three segments for ants, a plain
-    // ellipsoid (with wings) for flies.
-    let half_width = match o.kind {
-        // A wide head (eyes, yolk) and a tail tapering to a quarter of the head's width.
-        OrganismKind::Zebrafish if along > 0.3 => {
-            (1.0 - ((along - 0.3) / 0.7).powi(2)).max(0.0).sqrt()
-        }
-        OrganismKind::Zebrafish => 0.25 + 0.75 * (along + 1.0) / 1.3,
-        OrganismKind::Ant => {
-            let seg = |centre: f64, len: f64, w: f64| {
-                (w * (1.0 - ((along - centre) / len).powi(2)).max(0.0).sqrt()).max(0.0)
-            };
-            seg(0.7, 0.3, 0.8)
-                .max(seg(0.15, 0.3, 0.55))
-                .max(seg(-0.5, 0.5, 1.0))
-        }
-        OrganismKind::Fly => (1.0 - along.powi(2)).max(0.0).sqrt(),
-    };
-    if along.abs() > 1.0 || half_width <= 0.0 || across.abs() > half_width {
-        return None;
-    }
-    let rho = (across / half_width).abs();
-    let top = st.height_mm
-        + o.thickness_mm
-            * (0.5 + 0.5 * (1.0 - rho * rho).max(0.0).sqrt())
-            * half_width.clamp(0.3, 1.0);
-    Some((top, (along, across, rho)))
-}
-
-/// The slope `(dh/dx, dh/dy)` of an organism's top at `(x, y)` (where its top is `top`), by
-/// differences over 10 um (one-sided at the outline), limited to 60 deg.
-fn body_slope(o: &Organism, st: &OrganismState, x: f64, y: f64, top: f64) -> [f64; 2] {
-    const E: f64 = 0.01;
-    let at = |x: f64, y: f64| body_at(o, st, x, y).map(|(t, _)| t);
-    let diff = |plus: Option<f64>, minus: Option<f64>| match (plus, minus) {
-        (Some(p), Some(m)) => (p - m) / (2.0 * E),
-        (Some(p), None) => (p - top) / E,
-        (None, Some(m)) => (top - m) / E,
-        (None, None) => 0.0,
-    };
-    let limit = 60f64.to_radians().tan();
-    [
-        diff(at(x + E, y), at(x - E, y)).clamp(-limit, limit),
-        diff(at(x, y + E), at(x, y - E)).clamp(-limit, limit),
-    ]
-}
-
-/// Body colour (reflectance, or transmittance in transmission mode).
-fn organism_colour(
-    kind: OrganismKind,
-    mode: LightMode,
-    (along, across, _): (f64, f64, f64),
-    texture: f64,
-) -> [f64; 3] {
-    let t = 0.85 + 0.3 * (texture - 0.5);
-    match (kind, mode) {
-        (OrganismKind::Zebrafish, _) => {
-            // Eyes: two dark spots near the head; pigment stripes along the body.
-            let eye = ((along - 0.72).powi(2) + (across.abs() - 0.5).powi(2)) < 0.05;
-            if eye {
-                [0.04, 0.04, 0.05]
-            } else {
-                let stripe = if (across.abs() - 0.55).abs() < 0.12 {
-                    0.55
-                } else {
-                    1.0
-                };
-                [0.32 * stripe * t, 0.3 * stripe * t, 0.27 * stripe * t]
-            }
-        }
-        (OrganismKind::Ant, _) => [0.12 * t, 0.08 * t, 0.05 * t],
-        (OrganismKind::Fly, _) => {
-            // Large red compound eyes on the head; folded wings lighter over the abdomen.
-            let eye = along > 0.55 && across.abs() > 0.35;
-            let wing = along < 0.1 && across.abs() < 0.8;
-            if eye {
-                [0.6, 0.1, 0.06]
-            } else if wing {
-                [0.5 * t, 0.48 * t, 0.45 * t]
-            } else {
-                [0.22 * t, 0.19 * t, 0.15 * t]
-            }
-        }
-    }
 }
 
 #[cfg(test)]
