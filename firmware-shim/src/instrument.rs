@@ -169,6 +169,64 @@ pub struct FrameSettings {
     pub exposure_s: f64,
     /// Analogue gain (from the gain code).
     pub analogue_gain: f64,
+    /// When the frame's rows saw the scene (`None` where only the plan is known).
+    pub rows: Option<RowSpan>,
+}
+
+/// When a frame's rows saw the scene: the array rows its first and last output rows start
+/// at, and their mid-exposure instants (simulated time, seconds), and the array columns of
+/// its first and last output column. The rolling shutter is linear between them, so the
+/// instant at which any array row was exposed follows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RowSpan {
+    /// Array rows of the first and the last output row.
+    pub array_rows: [f64; 2],
+    /// Array columns of the first and the last output column.
+    pub array_cols: [f64; 2],
+    /// Mid-exposure times of the first and the last output row, seconds.
+    pub mid_exposure_s: [f64; 2],
+}
+
+impl RowSpan {
+    /// The span of frame `f`.
+    pub fn of(f: &sensor_sim::sensor::Frame) -> Self {
+        let ro = &f.timing.readout;
+        let last = ro.height.saturating_sub(1);
+        let mid = |r: sensor_sim::sensor::RowTiming| {
+            (r.exposure_start.as_secs_f64() + r.readout.as_secs_f64()) / 2.0
+        };
+        let (a, b) = (f.row(0), f.row(last));
+        Self {
+            array_rows: [f64::from(a.array_row), f64::from(b.array_row)],
+            array_cols: [
+                f64::from(ro.array_col(0)),
+                f64::from(ro.array_col(ro.width.saturating_sub(1))),
+            ],
+            mid_exposure_s: [mid(a), mid(b)],
+        }
+    }
+
+    /// Whether array column `col` (fractional) is among the frame's columns.
+    pub fn has_col(&self, col: f64) -> bool {
+        let [a, b] = self.array_cols;
+        (a.min(b) - 0.5..=a.max(b) + 0.5).contains(&col)
+    }
+
+    /// The instant array row `row` (fractional) was exposed, `None` outside the frame's rows.
+    pub fn time_of_row(&self, row: f64) -> Option<f64> {
+        let [a, b] = self.array_rows;
+        let [ta, tb] = self.mid_exposure_s;
+        if (b - a).abs() < 1e-9 {
+            return ((row - a).abs() <= 1.0).then_some(ta);
+        }
+        let u = (row - a) / (b - a);
+        (-1e-6..=1.0 + 1e-6).contains(&u).then(|| ta + u * (tb - ta))
+    }
+
+    /// The mid-exposure instant of the frame's middle row.
+    pub fn middle_s(&self) -> f64 {
+        (self.mid_exposure_s[0] + self.mid_exposure_s[1]) / 2.0
+    }
 }
 
 /// Frames kept per camera in the [`SettingsLog`].
@@ -444,6 +502,7 @@ impl Instrument {
                             analogue_gain: sensor_sim::pixels::analogue_gain(
                                 f.timing.analogue_gain,
                             ),
+                            rows: Some(RowSpan::of(&f)),
                         },
                     );
                     self.frames[cam] = Some(f.clone());

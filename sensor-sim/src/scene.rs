@@ -48,13 +48,19 @@
 //! thickness_mm = 0.6
 //! start_height_mm = 0.3         # height of the body's underside at t = 0
 //! rise_mm_s = 0.5               # zebrafish rise toward the surface (to depth - thickness)
+//! meander_mm = 0.5              # seeded sideways meander about that path (crossings), mm
+//! meander_period_s = 3.0        # its longest period
+//! pitch_deg = 30.0              # largest elevation, where the floor and the surface allow it
+//! pitch_period_s = 4.0
+//! vergence_deg = [20.0, 60.0]   # zebrafish eye vergence, swinging between the two
+//! vergence_period_s = 2.5
 //! ```
 //!
 //! Everything has a default except `name`; unknown keys are errors. Every effect above is on
 //! unless switched off; with all of `[optics]` but `defocus` and the three lighting switches
 //! off, a scene renders exactly as the ideal model (pose, `k1`, `k2`, Lambertian) does. Ground truth: [`Scene::height`]
 //! (top surface height at a point and time, mm), [`Scene::organisms_at`] (each organism's position,
-//! heading and height over time), [`Scene::height_map`] (a sampled grid).
+//! heading, height, elevation and eyes over time; motion in [`crate::organism`]), [`Scene::height_map`] (a sampled grid).
 //!
 //! One file, long: the scene format and its evaluation (surfaces, procedural texture, organisms) are read together by the renderer and by the ground truth.
 
@@ -77,6 +83,10 @@ pub const PRESETS: &[(&str, &str)] = &[
     ),
     ("gauge-blocks", include_str!("../scenes/gauge-blocks.toml")),
     ("zebrafish", include_str!("../scenes/zebrafish.toml")),
+    (
+        "zebrafish-tracking",
+        include_str!("../scenes/zebrafish-tracking.toml"),
+    ),
     ("flies", include_str!("../scenes/flies.toml")),
     ("ants", include_str!("../scenes/ants.toml")),
 ];
@@ -372,14 +382,41 @@ impl Scene {
 
     /// Each organism's state at time `t` (seconds).
     pub fn organisms_at(&self, t: f64) -> Vec<OrganismState> {
-        self.organisms
-            .iter()
-            .enumerate()
-            .map(|(i, o)| {
-                let seed = mix(self.seed ^ (i as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F));
-                crate::organism::state(o, seed, self.water.as_ref().map(|w| w.depth_mm), t)
-            })
+        (0..self.organisms.len())
+            .filter_map(|i| self.organism_at(i, t))
             .collect()
+    }
+
+    /// Organism `i`'s state at time `t` (seconds); `None` if there is no organism `i`.
+    pub fn organism_at(&self, i: usize, t: f64) -> Option<OrganismState> {
+        let o = self.organisms.get(i)?;
+        let seed = mix(self.seed ^ (i as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F));
+        Some(crate::organism::state(
+            o,
+            seed,
+            self.water.as_ref().map(|w| w.depth_mm),
+            t,
+        ))
+    }
+
+    /// Organism `i` as a rolling-shutter camera saw it: the camera exposed the scene point
+    /// `[x, y, h]` at `exposed_at(point)` (`None`: outside its field). From `t0`, the instant
+    /// at which the camera exposed the organism's centre, found by following it (three
+    /// rounds: the organism moves little within a frame), and its state then; `None` where
+    /// the camera did not see its centre.
+    pub fn organism_seen(
+        &self,
+        i: usize,
+        t0: f64,
+        exposed_at: impl Fn([f64; 3]) -> Option<f64>,
+    ) -> Option<(f64, OrganismState)> {
+        let mut t = t0;
+        for _ in 0..3 {
+            let st = self.organism_at(i, t)?;
+            let mid = (st.height_mm + self.organisms[i].thickness_mm / 2.0).max(0.0);
+            t = exposed_at([st.position_mm[0], st.position_mm[1], mid])?;
+        }
+        Some((t, self.organism_at(i, t)?))
     }
 
     /// Top-surface height at `(x, y)` and time `t`, mm: the ground truth height map.

@@ -194,6 +194,8 @@ pub struct Snapshot {
     /// The exposure and gain each camera used for this frame, by camera index, where known
     /// (see [`SettingsSource`](crate::acquire::pipeline::SettingsSource)).
     pub settings: Vec<Option<firmware_shim::instrument::FrameSettings>>,
+    /// The organisms' ground truth for this snapshot, where the backend knows it.
+    pub truth: Vec<crate::store::truth::OrganismTruth>,
 }
 
 impl Snapshot {
@@ -373,6 +375,7 @@ impl Assembler {
                 frames: slots,
                 missing_cameras,
                 settings: Vec::new(),
+                truth: Vec::new(),
             });
         }
     }

@@ -88,15 +88,18 @@ pub fn settings_source(mcam: &Mcam, plan: &crate::plan::Plan) -> SettingsSource 
         Some(lookup) => SettingsSource {
             origin: "simulator",
             lookup: lookup.clone(),
+            truth: mcam.provenance().organisms.clone(),
         },
         None => {
             let used = FrameSettings {
                 exposure_s: plan.exposure_s,
                 analogue_gain: plan.gain,
+                rows: None,
             };
             SettingsSource {
                 origin: "plan",
                 lookup: Arc::new(move |_, _| Some(used)),
+                truth: None,
             }
         }
     }

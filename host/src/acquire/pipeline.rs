@@ -148,6 +148,8 @@ pub struct SettingsSource {
     pub origin: &'static str,
     /// The lookup.
     pub lookup: Arc<dyn Fn(u8, u32) -> Option<FrameSettings> + Send + Sync>,
+    /// The organisms' ground truth from the snapshot's settings (the simulator's).
+    pub truth: Option<crate::device::TruthLookup>,
 }
 
 impl std::fmt::Debug for SettingsSource {
@@ -199,6 +201,9 @@ fn annotate(s: &mut Snapshot, source: Option<&SettingsSource>) {
         s.settings = (0..s.frames.len())
             .map(|c| (src.lookup)(c as u8, s.frame_id))
             .collect();
+        if let Some(truth) = &src.truth {
+            s.truth = truth(&s.settings);
+        }
     }
 }
 

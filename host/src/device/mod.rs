@@ -98,6 +98,14 @@ pub use crate::schema::acquisition::IdentityRecord as Identity;
 /// The exposure and gain camera `c` actually used for frame `f`, where a backend sees them.
 pub type SettingsLookup = Arc<dyn Fn(u8, u32) -> Option<FrameSettings> + Send + std::marker::Sync>;
 
+/// The organisms' ground truth of one snapshot, from each camera's settings for it (their
+/// rolling shutters' timing), where a backend knows it.
+pub type TruthLookup = Arc<
+    dyn Fn(&[Option<FrameSettings>]) -> Vec<crate::store::truth::OrganismTruth>
+        + Send
+        + std::marker::Sync,
+>;
+
 /// What a backend knows of its instrument beyond what the control link reports, for the store
 /// to keep. A board knows nothing more; the simulator knows what it is looking at. It is
 /// plain data (the store's attributes), so that nothing outside the simulator's backend
@@ -111,6 +119,8 @@ pub struct Provenance {
     pub cameras: Option<Vec<crate::schema::acquisition::CameraTruth>>,
     /// The exposure and gain each sensor actually used, frame by frame.
     pub settings: Option<SettingsLookup>,
+    /// The organisms' ground truth, snapshot by snapshot.
+    pub organisms: Option<TruthLookup>,
 }
 
 impl std::fmt::Debug for Provenance {
@@ -119,6 +129,7 @@ impl std::fmt::Debug for Provenance {
             .field("ground_truth", &self.ground_truth.is_some())
             .field("cameras", &self.cameras.as_ref().map(Vec::len))
             .field("settings", &self.settings.is_some())
+            .field("organisms", &self.organisms.is_some())
             .finish()
     }
 }

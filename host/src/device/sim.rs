@@ -9,7 +9,9 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use firmware_shim::bringup::FaultPolicy;
-use firmware_shim::instrument::{Instrument, InstrumentConfig, Pixels, SettingsLog};
+use firmware_shim::instrument::{
+    FrameSettings, Instrument, InstrumentConfig, Pixels, RowSpan, SettingsLog,
+};
 use fpga_proto::link::ring::{self, Overflow, RingConfig, RingRx, RingTx};
 use fpga_proto::link::{LinkError, LinkTx};
 use sensor_sim::SimTime;
@@ -20,6 +22,7 @@ use serde_json::Value;
 use super::uri::SimSpec;
 use super::{DeviceError, Provenance};
 use crate::schema::acquisition::{CameraTruth, GroundTruth, PoseRecord};
+use crate::store::truth::{OrganismTruth, Visibility};
 
 /// Simulated time run per loop turn.
 const STEP: SimTime = SimTime::from_us(500);
@@ -144,6 +147,7 @@ impl SimInstrument {
             })
             .collect();
         let log = self.settings.clone();
+        let (scene, geometry) = (self.scene.clone(), self.geometry.clone());
         Provenance {
             ground_truth: Some(GroundTruth {
                 simulated: true,
@@ -156,8 +160,98 @@ impl SimInstrument {
                     .unwrap_or_else(|p| p.into_inner())
                     .get(usize::from(camera), frame)
             })),
+            organisms: Some(Arc::new(move |settings| {
+                organism_truth(&scene, &geometry, settings)
+            })),
         }
     }
+}
+
+/// Every organism of `scene` in one snapshot whose cameras (`geometry`) ran with `settings`:
+/// as the camera that saw its centre nearest its own centre saw it, at the instant that
+/// camera's rolling shutter exposed it; whole when both ends of the body are in some camera's
+/// view, partly when its centre or an end is.
+fn organism_truth(
+    scene: &Scene,
+    geometry: &Array,
+    settings: &[Option<FrameSettings>],
+) -> Vec<OrganismTruth> {
+    let spans: Vec<(usize, RowSpan)> = settings
+        .iter()
+        .enumerate()
+        .filter_map(|(c, s)| Some((c, (*s)?.rows?)))
+        .collect();
+    let Some(middle) = spans.first().map(|(_, s)| s.middle_s()) else {
+        return Vec::new();
+    };
+    // The instant camera `c` exposed the point `p`, where it saw it.
+    let exposed = |c: usize, span: &RowSpan, p: [f64; 3]| -> Option<f64> {
+        let px = geometry.cameras.get(c)?.object_to_pixel(p);
+        if span.has_col(px[0]) {
+            span.time_of_row(px[1])
+        } else {
+            None
+        }
+    };
+    // How far from the centre of camera `c`'s frame the point `p` is imaged (0 at the
+    // centre, 1 at an edge).
+    let off_centre = |c: usize, span: &RowSpan, p: [f64; 3]| -> f64 {
+        let Some(cam) = geometry.cameras.get(c) else {
+            return f64::INFINITY;
+        };
+        let px = cam.object_to_pixel(p);
+        let half = |[a, b]: [f64; 2], v: f64| (v - (a + b) / 2.0).abs() / ((b - a).abs() / 2.0).max(1.0);
+        half(span.array_cols, px[0]).max(half(span.array_rows, px[1]))
+    };
+    (0..scene.organisms.len())
+        .filter_map(|i| {
+            let o = &scene.organisms[i];
+            let best = spans
+                .iter()
+                .filter_map(|(c, span)| {
+                    let (t, st) = scene.organism_seen(i, span.middle_s(), |p| exposed(*c, span, p))?;
+                    let mid = [st.position_mm[0], st.position_mm[1], st.height_mm];
+                    Some((off_centre(*c, span, mid), *c, t, st))
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            let (camera, t, st) = match best {
+                Some((_, c, t, st)) => (Some(c as u16), t, st),
+                None => (None, middle, scene.organism_at(i, middle)?),
+            };
+            // The body's ends on the focal plane.
+            let reach = o.length_mm / 2.0 * st.elevation_rad.cos();
+            let (s, c) = st.heading_rad.sin_cos();
+            let end = |k: f64| {
+                [
+                    st.position_mm[0] + k * reach * c,
+                    st.position_mm[1] + k * reach * s,
+                    st.height_mm,
+                ]
+            };
+            let seen = |p: [f64; 3]| spans.iter().any(|(c, span)| exposed(*c, span, p).is_some());
+            let (head, tail) = (seen(end(1.0)), seen(end(-1.0)));
+            let visible = if head && tail {
+                Visibility::Whole
+            } else if head || tail || camera.is_some() {
+                Visibility::Partly
+            } else {
+                Visibility::Out
+            };
+            Some(OrganismTruth {
+                time_s: t,
+                visible,
+                camera,
+                position_mm: st.position_mm,
+                heading_rad: st.heading_rad,
+                elevation_rad: st.elevation_rad,
+                height_mm: st.height_mm,
+                head_mm: [st.head_mm[0], st.head_mm[1]],
+                head_height_mm: st.head_mm[2],
+                eyes_rad: st.eyes_rad,
+                vergence_rad: st.vergence_rad,
+            })
+        })
+        .collect()
 }
 
 impl Drop for SimInstrument {

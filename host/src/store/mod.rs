@@ -12,6 +12,7 @@
 //! | `exposure_s` | (frame, image_y, image_x) | float64 (integration time the sensor used; NaN: unknown) | one snapshot |
 //! | `analogue_gain` | (frame, image_y, image_x) | float64 (analogue gain the sensor used; NaN: unknown) | one snapshot |
 //! | `frame_id` | (frame,) | uint64 (sensor frame counter) | one snapshot |
+//! | `organisms` | (frame, organism, field) | float64 (simulator only: the organisms' ground truth, [`truth`]) | one snapshot |
 //!
 //! The root group's attributes (`mcam`) hold the clock of the timestamps (`timestamp_hz`), the
 //! mode plan, the instrument's identity, its
@@ -27,6 +28,7 @@
 
 pub mod output;
 pub mod reader;
+pub mod truth;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -150,6 +152,8 @@ pub struct ZarrSink {
     raw: Array<FilesystemStore>,
     per_snapshot: Vec<Array<FilesystemStore>>,
     frame_id: Array<FilesystemStore>,
+    /// The organisms' ground truth, made with the first snapshot that has one.
+    organisms: Option<Array<FilesystemStore>>,
     written: u64,
     attributes: Attributes,
     buf: Vec<u8>,
@@ -267,6 +271,7 @@ impl ZarrSink {
             raw,
             per_snapshot,
             frame_id,
+            organisms: None,
             written: 0,
             attributes,
             buf: Vec::new(),
@@ -306,6 +311,14 @@ impl ZarrSink {
         self.frame_id
             .set_shape(vec![frames])
             .map_err(|e| StoreError::zarr(&path, e))?;
+        if let Some(a) = self.organisms.as_mut() {
+            let mut shape = a.shape().to_vec();
+            shape[0] = frames;
+            a.set_shape(shape).map_err(|e| StoreError::zarr(&path, e))?;
+            let md = a.metadata_opt(&ArrayMetadataOptions::default());
+            let node = a.path().as_str().to_string();
+            self.replace_metadata(&node, &md)?;
+        }
         // `raw` grows last: its frame dimension is the count of snapshots written whole (after
         // a crash between these writes, the bookkeeping arrays may show one more).
         for a in self
@@ -392,6 +405,65 @@ impl ZarrSink {
         self.write_bookkeeping(index, &book)
     }
 
+    /// Write snapshot `index`'s organism ground truth (the array made on first use).
+    fn write_truth(&mut self, index: u64, truth: &[truth::OrganismTruth]) -> Result<(), SinkError> {
+        let n = truth.len() as u64;
+        let fields = truth::FIELDS.len() as u64;
+        if self.organisms.is_none() {
+            let kinds: Vec<Value> = self
+                .attributes
+                .ground_truth
+                .as_ref()
+                .and_then(|g| g.scene.get("organisms"))
+                .and_then(Value::as_array)
+                .map(|os| os.iter().map(|o| o["kind"].clone()).collect())
+                .unwrap_or_default();
+            let store = Arc::new(
+                FilesystemStore::new(&self.path).map_err(|e| self.zarr_err(e))?,
+            );
+            let a = ArrayBuilder::new(
+                vec![index + 1, n, fields],
+                vec![1, n.max(1), fields],
+                data_type::float64(),
+                f64::NAN,
+            )
+            .dimension_names(Some(["frame", "organism", "field"]))
+            .attributes(
+                json!({
+                    "description": "the organisms' ground truth (the simulator's): each as the camera that saw it best saw it",
+                    "fields": truth::FIELDS,
+                    "kinds": kinds,
+                })
+                .as_object()
+                .cloned()
+                .unwrap_or_default(),
+            )
+            .build(store, "/organisms")
+            .map_err(|e| self.zarr_err(e))?;
+            a.store_metadata().map_err(|e| self.zarr_err(e))?;
+            self.organisms = Some(a);
+        }
+        let path = self.path.clone();
+        let Some(a) = self.organisms.as_mut() else {
+            return Ok(());
+        };
+        if a.shape().get(1) != Some(&n) {
+            let held = a.shape().get(1).copied().unwrap_or(0);
+            return Err(StoreError::invalid(
+                &path,
+                format!("snapshot {index} has the truth of {n} organisms, the store {held}"),
+            )
+            .into());
+        }
+        // Room for this snapshot (the metadata follows in `grow`).
+        a.set_shape(vec![index + 1, n, fields])
+            .map_err(|e| StoreError::zarr(&path, e))?;
+        let data: Vec<f64> = truth.iter().flat_map(|t| t.to_row()).collect();
+        a.store_chunk(&[index, 0, 0], &data)
+            .map_err(|e| StoreError::zarr(&path, e))?;
+        Ok(())
+    }
+
     /// The `mcam` attributes as written so far.
     pub fn attributes(&self) -> &Attributes {
         &self.attributes
@@ -467,6 +539,9 @@ impl SnapshotSink for ZarrSink {
                 })
                 .collect()
         };
+        if !s.truth.is_empty() {
+            self.write_truth(index, &s.truth)?;
+        }
         let book = Bookkeeping {
             complete,
             rows_received,
