@@ -258,7 +258,7 @@ fn fill_holes(region: &[usize], w: usize, h: usize) -> Vec<usize> {
 
 /// Otsu's threshold of `values`: the split of a 256-bin histogram (between the 0.1 and 99.9
 /// percentiles) with the largest between-class variance.
-fn otsu(values: &[f64]) -> f64 {
+pub fn otsu(values: &[f64]) -> f64 {
     let mut sorted = values.to_vec();
     sorted.sort_by(f64::total_cmp);
     let at = |q: f64| sorted[((sorted.len() - 1) as f64 * q) as usize];
@@ -293,7 +293,7 @@ fn otsu(values: &[f64]) -> f64 {
 }
 
 /// The 4-connected regions of `mask`, each as its pixel indices.
-fn components(mask: &[bool], w: usize, h: usize) -> Vec<Vec<usize>> {
+pub fn components(mask: &[bool], w: usize, h: usize) -> Vec<Vec<usize>> {
     let mut seen = vec![false; w * h];
     let mut out = Vec::new();
     for start in 0..w * h {

@@ -194,6 +194,7 @@ pub struct ReconStore {
     /// The `recon` attributes.
     pub attributes: Attributes,
     height: Array<FilesystemStore>,
+    composite: Array<FilesystemStore>,
     /// Cameras seeing each point.
     pub views: Vec<u8>,
     /// The frames marked done, ascending.
@@ -218,6 +219,8 @@ impl ReconStore {
         let canvas = attributes.canvas;
         let store = Arc::new(FilesystemStore::new(path).map_err(|e| file_err(path, e))?);
         let height = Array::open(store.clone(), "/height").map_err(|e| file_err(path, e))?;
+        let composite =
+            Array::open(store.clone(), "/composite").map_err(|e| file_err(path, e))?;
         let views = Array::open(store.clone(), "/views").map_err(|e| file_err(path, e))?;
         let views: Vec<u8> = views
             .retrieve_chunk(&[0, 0])
@@ -251,6 +254,7 @@ impl ReconStore {
             canvas,
             attributes,
             height,
+            composite,
             views,
             done: marked,
             frames: shape[0],
@@ -262,6 +266,13 @@ impl ReconStore {
         (0..self.frames)
             .filter(|f| self.done.binary_search(f).is_err())
             .collect()
+    }
+
+    /// Frame `f`'s composite, RGB interleaved (y, x, channel), 0..1.
+    pub fn composite(&self, f: u64) -> Result<Vec<f32>, ReconError> {
+        self.composite
+            .retrieve_chunk(&[f, 0, 0, 0])
+            .map_err(|e| super::unusable(format!("the composite of frame {f}"), e))
     }
 
     /// Frame `f`'s height map, on the canvas.

@@ -13,6 +13,15 @@ use zarrs::filesystem::FilesystemStore;
 use crate::schema::acquisition::Attributes;
 use crate::store::StoreError;
 
+/// The organisms' ground truth of a store.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OrganismRecord {
+    /// Each organism's kind (`zebrafish`, `fly`, `ant`).
+    pub kinds: Vec<String>,
+    /// Per snapshot, each organism.
+    pub snapshots: Vec<Vec<super::truth::OrganismTruth>>,
+}
+
 /// An acquisition store opened for reading.
 pub struct RunReader {
     path: PathBuf,
@@ -116,6 +125,57 @@ impl RunReader {
         self.starts
             .retrieve_chunk(&[f, 0, 0])
             .map_err(|e| StoreError::zarr(&self.path, format!("timestamps of frame {f}: {e}")))
+    }
+
+    /// When snapshot `f` started, seconds on the store's timestamp clock (the earliest camera
+    /// with a timestamp); `None` for a store without timestamps (an import).
+    pub fn start_s(&self, f: u64) -> Result<Option<f64>, StoreError> {
+        let hz = self.attributes.timestamp_hz;
+        let first = self.start_cycles(f)?.into_iter().filter(|&c| c > 0).min();
+        Ok(first.filter(|_| hz > 0.0).map(|c| c as f64 / hz))
+    }
+
+    /// The organisms' ground truth (simulated stores: the `organisms` array, [`super::truth`]):
+    /// their kinds and, per snapshot, each one's truth. `None` for a store without it.
+    pub fn organisms(&self) -> Result<Option<OrganismRecord>, StoreError> {
+        let store =
+            Arc::new(FilesystemStore::new(&self.path).map_err(|e| StoreError::zarr(&self.path, e))?);
+        let Ok(a) = Array::open(store, "/organisms") else {
+            return Ok(None);
+        };
+        let err = |m: String| StoreError::invalid(&self.path, m);
+        let [frames, n, fields] = a.shape()[..] else {
+            return Err(err(format!("organisms has shape {:?}", a.shape())));
+        };
+        if fields as usize != super::truth::FIELDS.len() {
+            return Err(err(format!(
+                "organisms has {fields} fields, this mcam knows {}",
+                super::truth::FIELDS.len()
+            )));
+        }
+        let kinds: Vec<String> = a
+            .attributes()
+            .get("kinds")
+            .and_then(serde_json::Value::as_array)
+            .map(|k| {
+                k.iter()
+                    .map(|v| v.as_str().unwrap_or("unknown").to_string())
+                    .collect()
+            })
+            .unwrap_or_else(|| vec!["unknown".into(); n as usize]);
+        let mut snapshots = Vec::with_capacity(frames as usize);
+        for f in 0..frames.min(self.frames) {
+            let data: Vec<f64> = a
+                .retrieve_chunk(&[f, 0, 0])
+                .map_err(|e| StoreError::zarr(&self.path, format!("organisms of frame {f}: {e}")))?;
+            let rows = data
+                .chunks(fields as usize)
+                .map(super::truth::OrganismTruth::from_row)
+                .collect::<Option<Vec<_>>>()
+                .ok_or_else(|| err(format!("organisms of frame {f} are not whole rows")))?;
+            snapshots.push(rows);
+        }
+        Ok(Some(OrganismRecord { kinds, snapshots }))
     }
 
     /// The nominal instrument of this store: optics from its geometry, readout from its plan

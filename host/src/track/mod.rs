@@ -1,6 +1,13 @@
-//! Tracking organisms through a reconstruction: from the organisms found in each snapshot to
-//! trajectories. Today the linking ([`link`]) and the pose ([`pose`]); segmentation and the
-//! `mcam track` verb follow (issue 21).
+//! Tracking organisms through a reconstruction: finding them in each snapshot
+//! ([`segment`]), their pose ([`pose`]), linking them into trajectories by the paper's rule
+//! ([`link`]) or by a tracker that keeps identities through crossings, occlusions and the
+//! field's edges ([`lap`]), the table of tracks ([`tracks`]), `mcam track`'s work ([`run`]),
+//! and scoring tracks against the simulator's ground truth ([`evaluate`]).
 
+pub mod evaluate;
+pub mod lap;
 pub mod link;
 pub mod pose;
+pub mod run;
+pub mod segment;
+pub mod tracks;

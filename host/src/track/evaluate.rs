@@ -1,0 +1,342 @@
+//! Scoring tracks against the simulator's ground truth (the acquisition's `organisms` array,
+//! [`crate::store::truth`]) by the standard multi-object tracking measures.
+//!
+//! Per snapshot, the tracks' rows (hypotheses) are matched to the organisms by the assignment
+//! of least total distance within `match_mm`. An organism wholly in view counts: matched it is
+//! a true positive, unmatched a miss; one partly in view is "don't care" (a row matched to it
+//! is neither right nor wrong); a row matched to nothing is a false positive. An identity
+//! switch is an organism matched to another track than the last one it was matched to.
+//! MOTA = 1 - (misses + false positives + switches) / organisms in view (Bernardin and
+//! Stiefelhagen 2008); IDF1 = 2 IDTP / (organisms in view + rows counted), IDTP the most
+//! co-occurrences (within `match_mm`) any one-to-one pairing of organisms and tracks achieves
+//! (Ristani et al. 2016). The errors are over the true positives: position (the body centre),
+//! head height, heading, elevation and vergence, each where both sides have it.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
+use super::tracks::Row;
+use crate::store::reader::OrganismRecord;
+use crate::store::truth::Visibility;
+
+/// An error's distribution over the matches.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ErrorStats {
+    /// Matches with the quantity on both sides.
+    pub n: usize,
+    /// Mean signed error (the bias).
+    pub mean: f64,
+    /// Root mean square.
+    pub rmse: f64,
+    /// Median of the absolute error.
+    pub median_abs: f64,
+    /// 95th percentile of the absolute error.
+    pub p95_abs: f64,
+}
+
+impl ErrorStats {
+    fn of(mut errors: Vec<f64>) -> Self {
+        errors.retain(|e| e.is_finite());
+        let n = errors.len();
+        if n == 0 {
+            return Self {
+                n,
+                mean: f64::NAN,
+                rmse: f64::NAN,
+                median_abs: f64::NAN,
+                p95_abs: f64::NAN,
+            };
+        }
+        let mean = errors.iter().sum::<f64>() / n as f64;
+        let rmse = (errors.iter().map(|e| e * e).sum::<f64>() / n as f64).sqrt();
+        let mut abs: Vec<f64> = errors.iter().map(|e| e.abs()).collect();
+        abs.sort_by(f64::total_cmp);
+        let q = |f: f64| abs[((n - 1) as f64 * f).round() as usize];
+        Self {
+            n,
+            mean,
+            rmse,
+            median_abs: q(0.5),
+            p95_abs: q(0.95),
+        }
+    }
+}
+
+/// The scores of one set of tracks.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Scores {
+    /// The organisms' kinds scored.
+    pub kinds: Vec<String>,
+    /// Snapshots scored.
+    pub snapshots: usize,
+    /// Organisms wholly in view, summed over the snapshots.
+    pub ground_truth: usize,
+    /// Rows counted (not matched to an organism only partly in view).
+    pub hypotheses: usize,
+    /// True positives.
+    pub matches: usize,
+    /// False positives.
+    pub false_positives: usize,
+    /// Misses.
+    pub misses: usize,
+    /// Identity switches.
+    pub id_switches: usize,
+    /// TP / (TP + FP).
+    pub precision: f64,
+    /// TP / (TP + misses).
+    pub recall: f64,
+    /// Multi-object tracking accuracy.
+    pub mota: f64,
+    /// Identity F1.
+    pub idf1: f64,
+    /// Distinct organisms in view at some point, and tracks.
+    pub organisms: usize,
+    /// Tracks.
+    pub tracks: usize,
+    /// Position error, um.
+    pub position_um: ErrorStats,
+    /// Head height error, um.
+    pub head_height_um: ErrorStats,
+    /// Heading error, degrees.
+    pub heading_deg: ErrorStats,
+    /// Elevation error, degrees.
+    pub elevation_deg: ErrorStats,
+    /// Vergence error, degrees.
+    pub vergence_deg: ErrorStats,
+}
+
+fn wrap180(a: f64) -> f64 {
+    let w = (a + 180.0).rem_euclid(360.0) - 180.0;
+    if w == -180.0 { 180.0 } else { w }
+}
+
+/// Score `rows` against `truth` (snapshot `frame` of the rows is snapshot `frame` of the
+/// truth), matching within `match_mm`.
+pub fn score(rows: &[Row], truth: &OrganismRecord, match_mm: f64) -> Scores {
+    let mut by_frame: BTreeMap<u64, Vec<&Row>> = BTreeMap::new();
+    for r in rows {
+        by_frame.entry(r.frame).or_default().push(r);
+    }
+    let (mut gt, mut hyp, mut tp, mut fp, mut misses, mut switches) = (0, 0, 0, 0, 0, 0);
+    let mut last_track: BTreeMap<usize, u32> = BTreeMap::new();
+    let mut co: BTreeMap<(usize, u32), usize> = BTreeMap::new();
+    let mut seen_organisms = std::collections::BTreeSet::new();
+    let (mut pos, mut head, mut heading, mut elev, mut verg) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut snapshots = 0;
+    for (f, organisms) in truth.snapshots.iter().enumerate() {
+        let Some(here) = by_frame.get(&(f as u64)) else {
+            continue;
+        };
+        snapshots += 1;
+        let d = |r: &Row, o: usize| {
+            let t = &organisms[o];
+            (r.x_mm - t.position_mm[0]).hypot(r.y_mm - t.position_mm[1])
+        };
+        let present: Vec<usize> = (0..organisms.len())
+            .filter(|&o| organisms[o].visible != Visibility::Out)
+            .collect();
+        let links = super::lap::assign(
+            here.len(),
+            present.len(),
+            |i, j| {
+                let dist = d(here[i], present[j]);
+                (dist <= match_mm).then_some(dist * dist)
+            },
+            match_mm * match_mm,
+        )
+        .unwrap_or_else(|_| vec![None; here.len()]);
+        let mut matched = vec![false; present.len()];
+        for (i, j) in links.iter().enumerate() {
+            let r = here[i];
+            match j {
+                Some(j) => {
+                    matched[*j] = true;
+                    let o = present[*j];
+                    let t = &organisms[o];
+                    if t.visible == Visibility::Partly {
+                        continue;
+                    }
+                    hyp += 1;
+                    tp += 1;
+                    if last_track.insert(o, r.track).is_some_and(|prev| prev != r.track) {
+                        switches += 1;
+                    }
+                    pos.push(d(r, o) * 1e3);
+                    head.push((r.head_height_mm - t.head_height_mm) * 1e3);
+                    heading.push(wrap180(r.heading_deg - t.heading_rad.to_degrees()));
+                    elev.push(r.elevation_deg - t.elevation_rad.to_degrees());
+                    verg.push(r.vergence_deg - t.vergence_rad.to_degrees());
+                }
+                None => {
+                    hyp += 1;
+                    fp += 1;
+                }
+            }
+        }
+        for (j, &o) in present.iter().enumerate() {
+            if organisms[o].visible != Visibility::Whole {
+                continue;
+            }
+            gt += 1;
+            seen_organisms.insert(o);
+            if !matched[j] {
+                misses += 1;
+            }
+            // Co-occurrences for IDF1: every row within reach, not only the matched one.
+            for r in here.iter().filter(|r| d(r, o) <= match_mm) {
+                *co.entry((o, r.track)).or_default() += 1;
+            }
+        }
+    }
+    // IDF1: the one-to-one pairing of organisms and tracks with the most co-occurrences.
+    let organisms: Vec<usize> = seen_organisms.iter().copied().collect();
+    let track_ids: Vec<u32> = {
+        let mut t: Vec<u32> = rows.iter().map(|r| r.track).collect();
+        t.sort_unstable();
+        t.dedup();
+        t
+    };
+    let most = co.values().copied().max().unwrap_or(0) as f64 + 1.0;
+    let pairing = super::lap::assign(
+        organisms.len(),
+        track_ids.len(),
+        |i, j| {
+            co.get(&(organisms[i], track_ids[j]))
+                .map(|&c| (most - c as f64) / most)
+        },
+        1.0,
+    )
+    .unwrap_or_default();
+    let idtp: usize = pairing
+        .iter()
+        .enumerate()
+        .filter_map(|(i, j)| j.and_then(|j| co.get(&(organisms[i], track_ids[j])).copied()))
+        .sum();
+    let ratio = |a: usize, b: usize| if b == 0 { f64::NAN } else { a as f64 / b as f64 };
+    Scores {
+        kinds: {
+            let mut k = truth.kinds.clone();
+            k.sort();
+            k.dedup();
+            k
+        },
+        snapshots,
+        ground_truth: gt,
+        hypotheses: hyp,
+        matches: tp,
+        false_positives: fp,
+        misses,
+        id_switches: switches,
+        precision: ratio(tp, tp + fp),
+        recall: ratio(tp, tp + misses),
+        mota: if gt == 0 {
+            f64::NAN
+        } else {
+            1.0 - (misses + fp + switches) as f64 / gt as f64
+        },
+        idf1: ratio(2 * idtp, gt + hyp),
+        organisms: organisms.len(),
+        tracks: track_ids.len(),
+        position_um: ErrorStats::of(pos),
+        head_height_um: ErrorStats::of(head),
+        heading_deg: ErrorStats::of(heading),
+        elevation_deg: ErrorStats::of(elev),
+        vergence_deg: ErrorStats::of(verg),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::store::truth::OrganismTruth;
+
+    fn truth_at(x: f64, y: f64, visible: Visibility) -> OrganismTruth {
+        OrganismTruth {
+            time_s: 0.0,
+            visible,
+            camera: Some(0),
+            position_mm: [x, y],
+            heading_rad: 0.0,
+            elevation_rad: 0.1,
+            height_mm: 0.3,
+            head_mm: [x + 1.0, y],
+            head_height_mm: 0.8,
+            eyes_rad: [0.3, 0.3],
+            vergence_rad: 0.6,
+        }
+    }
+
+    fn row(frame: u64, track: u32, x: f64, y: f64) -> Row {
+        Row {
+            frame,
+            time_s: frame as f64 / 60.0,
+            track,
+            x_mm: x,
+            y_mm: y,
+            head_x_mm: x + 1.0,
+            head_y_mm: y,
+            head_height_mm: 0.81,
+            heading_deg: 1.0,
+            elevation_deg: 0.1f64.to_degrees(),
+            vergence_deg: 0.6f64.to_degrees() + 2.0,
+            area_mm2: 2.0,
+            length_mm: 4.0,
+            confidence: 1.0,
+            at_edge: false,
+            coasting: false,
+        }
+    }
+
+    /// Two organisms over ten snapshots; the tracker swaps them at snapshot 5, invents one
+    /// false row, misses one organism once, and sees a third that is only partly in view.
+    #[test]
+    fn the_scores_count_what_went_wrong() {
+        let truth = OrganismRecord {
+            kinds: vec!["zebrafish".into(); 3],
+            snapshots: (0..10)
+                .map(|t| {
+                    let x = t as f64 * 0.1;
+                    vec![
+                        truth_at(x, 0.0, Visibility::Whole),
+                        truth_at(x, 5.0, Visibility::Whole),
+                        truth_at(20.0, 0.0, Visibility::Partly),
+                    ]
+                })
+                .collect(),
+        };
+        let mut rows = Vec::new();
+        for t in 0..10u64 {
+            let x = t as f64 * 0.1;
+            let (a, b) = if t < 5 { (0, 1) } else { (1, 0) };
+            if t != 7 {
+                rows.push(row(t, a, x + 0.01, 0.0));
+            }
+            rows.push(row(t, b, x, 5.0));
+            // A row on the partly visible one: neither right nor wrong.
+            rows.push(row(t, 5, 20.0, 0.0));
+        }
+        rows.push(row(3, 9, 50.0, 50.0));
+        let s = score(&rows, &truth, 1.0);
+        assert_eq!(s.ground_truth, 20);
+        assert_eq!(s.matches, 19);
+        assert_eq!(s.misses, 1);
+        assert_eq!(s.false_positives, 1);
+        assert_eq!(s.id_switches, 2);
+        assert_eq!(s.hypotheses, 20);
+        assert!((s.mota - (1.0 - 4.0 / 20.0)).abs() < 1e-12, "{}", s.mota);
+        // The best pairing keeps 5 of each organism's frames on one track: IDTP = 10 (the
+        // second half of each pairs with the other's track, 4 or 5 frames, and loses).
+        assert!((s.idf1 - 2.0 * 10.0 / 40.0).abs() < 1e-12, "{}", s.idf1);
+        assert!((s.precision - 19.0 / 20.0).abs() < 1e-12);
+        assert!((s.recall - 19.0 / 20.0).abs() < 1e-12);
+        // Errors: 10 um on half the matches, 10 um too high at the head, 2 degrees of vergence.
+        assert!((s.position_um.p95_abs - 10.0).abs() < 1e-6, "{:?}", s.position_um);
+        assert!((s.head_height_um.mean - 10.0).abs() < 1e-6);
+        assert!((s.vergence_deg.mean - 2.0).abs() < 1e-9);
+        assert!((s.heading_deg.mean - 1.0).abs() < 1e-9);
+        assert!(s.elevation_deg.rmse < 1e-9);
+    }
+}

@@ -1,0 +1,273 @@
+//! `mcam track`'s work: a reconstruction in; the organisms of every snapshot found, linked and
+//! measured; the tracks table and its summary out.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::link::LinkError;
+use super::segment::{self, Channel, Detection, SegmentConfig, Snapshot};
+use super::tracks::{self, LinkConfig, Row};
+use crate::reconstruction::ReconError;
+use crate::reconstruction::store::ReconStore;
+
+/// The animals tracked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Kind {
+    /// Zebrafish larvae under transmitted light: dark on a bright floor, eyes sought.
+    Zebrafish,
+    /// Fruit flies on a patterned floor: cut out by their height.
+    Fly,
+    /// Ants on a patterned floor: cut out by their height.
+    Ant,
+}
+
+impl Kind {
+    /// What the threshold cuts, by default.
+    pub fn channel(self) -> Channel {
+        match self {
+            Self::Zebrafish => Channel::Darkness,
+            Self::Fly | Self::Ant => Channel::Height,
+        }
+    }
+
+    /// The smallest region taken for one of these animals, mm^2 (a third of a small adult's
+    /// or larva's outline).
+    pub fn min_area_mm2(self) -> f64 {
+        match self {
+            Self::Zebrafish => 0.8,
+            Self::Fly => 0.6,
+            Self::Ant => 0.3,
+        }
+    }
+}
+
+/// How `mcam track` works.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackOptions {
+    /// The animals.
+    pub kind: Kind,
+    /// What the threshold cuts (default: the kind's).
+    pub channel: Option<Channel>,
+    /// The threshold (default: Otsu's, from the data).
+    pub threshold: Option<f64>,
+    /// The smallest organism, mm^2 (default: the kind's).
+    pub min_area_mm2: Option<f64>,
+    /// Linking.
+    pub link: LinkConfig,
+}
+
+/// Why tracking failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrackError {
+    /// The reconstruction could not be read.
+    #[error(transparent)]
+    Recon(#[from] ReconError),
+    /// The detections could not be linked.
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    /// The reconstruction has no finished snapshot to track.
+    #[error("{0} has no snapshot marked done: nothing to track")]
+    Empty(String),
+    /// No threshold could be chosen from the data.
+    #[error("the cameras saw too little of {0} to choose a threshold: give --threshold")]
+    NoThreshold(String),
+}
+
+/// One track's account.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrackSummary {
+    /// Its id.
+    pub track: u32,
+    /// Its first and last snapshot.
+    pub frames: [u64; 2],
+    /// Snapshots with a detection of its own.
+    pub detected: usize,
+    /// Snapshots it coasted through (hidden in a merged region).
+    pub coasting: usize,
+    /// Mean head height, mm.
+    pub mean_head_height_mm: f64,
+    /// Mean elevation, degrees.
+    pub mean_elevation_deg: f64,
+    /// Mean eye vergence, degrees (NaN: none measured).
+    pub mean_vergence_deg: f64,
+    /// Path length, mm.
+    pub path_mm: f64,
+}
+
+/// What `mcam track` reports.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// The reconstruction tracked.
+    pub recon: String,
+    /// The animals.
+    pub kind: Kind,
+    /// The linker.
+    pub method: tracks::Method,
+    /// Search radius, mm.
+    pub search_mm: f64,
+    /// Largest gap closed, snapshots.
+    pub max_gap: usize,
+    /// What the threshold cut.
+    pub channel: Channel,
+    /// The threshold.
+    pub threshold: f64,
+    /// `otsu` (chosen from the data) or `given`.
+    pub threshold_from: &'static str,
+    /// Smallest organism, mm^2.
+    pub min_area_mm2: f64,
+    /// Snapshots tracked.
+    pub snapshots: usize,
+    /// Detections (regions) found.
+    pub detections: usize,
+    /// Table rows (detections on tracks, and coasted points).
+    pub rows: usize,
+    /// Tracks.
+    pub tracks: usize,
+    /// Each track.
+    pub per_track: Vec<TrackSummary>,
+}
+
+/// The result of tracking: the table and its account.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tracked {
+    /// One row per organism per snapshot, by frame then track.
+    pub rows: Vec<Row>,
+    /// The account.
+    pub summary: Summary,
+}
+
+/// Track the organisms of the reconstruction at `path`.
+pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError> {
+    let store = ReconStore::open(path)?;
+    let frames = store.done.clone();
+    if frames.is_empty() {
+        return Err(TrackError::Empty(path.display().to_string()));
+    }
+    let canvas = store.canvas;
+    let channel = options.channel.unwrap_or(options.kind.channel());
+    let read = |f: u64| -> Result<(Vec<f32>, Vec<f32>), ReconError> {
+        Ok((store.composite(f)?, store.height(f)?.data))
+    };
+    // The threshold: given, or Otsu's over up to five snapshots spread through the video.
+    let (threshold, threshold_from) = match options.threshold {
+        Some(t) => (t, "given"),
+        None => {
+            let k = frames.len().min(5);
+            let picks: Vec<u64> = (0..k)
+                .map(|i| frames[i * (frames.len() - 1) / (k - 1).max(1)])
+                .collect();
+            let data = picks
+                .iter()
+                .map(|&f| read(f))
+                .collect::<Result<Vec<_>, _>>()?;
+            let snaps: Vec<Snapshot<'_>> = data
+                .iter()
+                .map(|(rgb, height)| Snapshot {
+                    canvas: &canvas,
+                    rgb,
+                    height,
+                    views: &store.views,
+                })
+                .collect();
+            let t = segment::threshold_of(&snaps, channel)
+                .ok_or_else(|| TrackError::NoThreshold(path.display().to_string()))?;
+            (t, "otsu")
+        }
+    };
+    let config = SegmentConfig {
+        channel,
+        threshold,
+        min_area_mm2: options.min_area_mm2.unwrap_or(options.kind.min_area_mm2()),
+        eyes: options.kind == Kind::Zebrafish,
+    };
+    use rayon::prelude::*;
+    let detections: Vec<Vec<Detection>> = frames
+        .par_iter()
+        .map(|&f| {
+            let (rgb, height) = read(f)?;
+            Ok(segment::detect(
+                &Snapshot {
+                    canvas: &canvas,
+                    rgb: &rgb,
+                    height: &height,
+                    views: &store.views,
+                },
+                &config,
+            ))
+        })
+        .collect::<Result<_, ReconError>>()?;
+    let times = snapshot_times(&store, &frames);
+    let rows = tracks::rows(&detections, &frames, &times, &options.link)?;
+    let summary = Summary {
+        recon: path.display().to_string(),
+        kind: options.kind,
+        method: options.link.method,
+        search_mm: options.link.search_mm,
+        max_gap: options.link.max_gap,
+        channel,
+        threshold,
+        threshold_from,
+        min_area_mm2: config.min_area_mm2,
+        snapshots: frames.len(),
+        detections: detections.iter().map(Vec::len).sum(),
+        rows: rows.len(),
+        tracks: rows.iter().map(|r| r.track as usize + 1).max().unwrap_or(0),
+        per_track: per_track(&rows),
+    };
+    Ok(Tracked { rows, summary })
+}
+
+/// Each snapshot's time since the first, s: from the source run's timestamps where it can be
+/// opened and has them, else NaN.
+fn snapshot_times(store: &ReconStore, frames: &[u64]) -> Vec<f64> {
+    let run = crate::store::reader::RunReader::open(Path::new(&store.attributes.source)).ok();
+    let starts: Vec<Option<f64>> = frames
+        .iter()
+        .map(|&f| run.as_ref().and_then(|r| r.start_s(f).ok().flatten()))
+        .collect();
+    let first = starts.iter().flatten().copied().reduce(f64::min);
+    starts
+        .iter()
+        .map(|s| match (s, first) {
+            (Some(s), Some(f)) => s - f,
+            _ => f64::NAN,
+        })
+        .collect()
+}
+
+/// The account of each track in `rows`.
+fn per_track(rows: &[Row]) -> Vec<TrackSummary> {
+    let n = rows.iter().map(|r| r.track as usize + 1).max().unwrap_or(0);
+    let mean = |v: Vec<f64>| {
+        let v: Vec<f64> = v.into_iter().filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
+    (0..n as u32)
+        .map(|id| {
+            let mine: Vec<&Row> = rows.iter().filter(|r| r.track == id).collect();
+            let path = mine
+                .windows(2)
+                .map(|w| (w[1].x_mm - w[0].x_mm).hypot(w[1].y_mm - w[0].y_mm))
+                .sum();
+            TrackSummary {
+                track: id,
+                frames: [
+                    mine.first().map_or(0, |r| r.frame),
+                    mine.last().map_or(0, |r| r.frame),
+                ],
+                detected: mine.iter().filter(|r| !r.coasting).count(),
+                coasting: mine.iter().filter(|r| r.coasting).count(),
+                mean_head_height_mm: mean(mine.iter().map(|r| r.head_height_mm).collect()),
+                mean_elevation_deg: mean(mine.iter().map(|r| r.elevation_deg).collect()),
+                mean_vergence_deg: mean(mine.iter().map(|r| r.vergence_deg).collect()),
+                path_mm: path,
+            }
+        })
+        .collect()
+}

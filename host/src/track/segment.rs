@@ -1,0 +1,334 @@
+//! Finding organisms in one reconstructed snapshot, by the paper's rule: threshold the
+//! photometric composite (or, for animals on a patterned floor, the height map), take the
+//! connected regions large enough to be an animal, and measure each: its body centre and
+//! extent along its first principal axis, heading and elevation ([`super::pose`]), the head
+//! and its height, and for zebrafish the eyes (the darkest parts of the green channel inside
+//! the head, each an ellipse of equal second moments) and the angle between them.
+//!
+//! The threshold is chosen from the data (Otsu's split of the values the cameras saw) unless
+//! given; [`threshold_of`] computes it once for a video so that every frame is cut alike.
+
+use recon::canvas::Canvas;
+
+use super::pose::{self, Pixel};
+
+/// What the threshold cuts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Channel {
+    /// One minus the composite's brightness (animals dark on a bright back-lit floor).
+    Darkness,
+    /// The height map, mm (animals standing on a patterned floor).
+    Height,
+}
+
+/// How organisms are cut out of a snapshot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SegmentConfig {
+    /// The channel thresholded.
+    pub channel: Channel,
+    /// The threshold: pixels above it are organism.
+    pub threshold: f64,
+    /// Regions smaller than this are not organisms (debris, noise), mm^2.
+    pub min_area_mm2: f64,
+    /// Look for zebrafish eyes.
+    pub eyes: bool,
+}
+
+/// One snapshot of a reconstruction, on its canvas.
+#[derive(Debug, Clone, Copy)]
+pub struct Snapshot<'a> {
+    /// The canvas.
+    pub canvas: &'a Canvas,
+    /// The composite, RGB interleaved, 0..1.
+    pub rgb: &'a [f32],
+    /// The height map, mm (NaN: none).
+    pub height: &'a [f32],
+    /// Cameras seeing each point.
+    pub views: &'a [u8],
+}
+
+/// An organism found in one snapshot.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Detection {
+    /// Body centre (the middle of its extent along its axis), mm.
+    pub position_mm: [f64; 2],
+    /// The region's centroid, mm.
+    pub centroid_mm: [f64; 2],
+    /// Area, mm^2.
+    pub area_mm2: f64,
+    /// Length along the principal axis, mm.
+    pub length_mm: f64,
+    /// Heading, radians from +x (sign from the weighted centroid; a track may flip it).
+    pub heading_rad: f64,
+    /// Elevation of the 3D principal axis, radians (head up positive, for the heading).
+    pub elevation_rad: f64,
+    /// The head on the focal plane, mm (between the eyes where they were found).
+    pub head_mm: [f64; 2],
+    /// The height map at the head, mm (NaN where it has none).
+    pub head_height_mm: f64,
+    /// The angle between the eyes' major axes, radians (zebrafish whose eyes were found).
+    pub vergence_rad: Option<f64>,
+    /// The region reaches the edge of what the cameras saw: the animal may be cut off.
+    pub at_edge: bool,
+    /// How far to trust it, 0..1: the share of its pixels with a height, halved at the edge.
+    pub confidence: f64,
+}
+
+/// The value of `channel` at pixel `k`, `None` where the cameras saw nothing there.
+fn value(s: &Snapshot<'_>, channel: Channel, k: usize) -> Option<f64> {
+    if s.views.get(k).copied().unwrap_or(0) == 0 {
+        return None;
+    }
+    match channel {
+        Channel::Darkness => {
+            let px = s.rgb.get(3 * k..3 * k + 3)?;
+            let lum = f64::from(px[0] + px[1] + px[2]) / 3.0;
+            // Unseen heights have a black composite: not dark, absent.
+            (lum > 0.0 && s.height[k].is_finite()).then_some(1.0 - lum)
+        }
+        Channel::Height => {
+            let h = f64::from(*s.height.get(k)?);
+            h.is_finite().then_some(h)
+        }
+    }
+}
+
+/// The threshold Otsu's method picks for `channel` in `snapshots` (the median of theirs),
+/// `None` where none has values.
+pub fn threshold_of(snapshots: &[Snapshot<'_>], channel: Channel) -> Option<f64> {
+    let mut levels: Vec<f64> = snapshots
+        .iter()
+        .filter_map(|s| {
+            let values: Vec<f64> = (0..s.views.len())
+                .filter_map(|k| value(s, channel, k))
+                .collect();
+            (values.len() >= 16).then(|| recon::segment::otsu(&values))
+        })
+        .collect();
+    if levels.is_empty() {
+        return None;
+    }
+    levels.sort_by(f64::total_cmp);
+    Some(levels[levels.len() / 2])
+}
+
+/// The organisms in snapshot `s`.
+pub fn detect(s: &Snapshot<'_>, config: &SegmentConfig) -> Vec<Detection> {
+    let (w, h) = (s.canvas.width, s.canvas.height);
+    let n = w * h;
+    if s.rgb.len() < 3 * n || s.height.len() < n || s.views.len() < n {
+        return Vec::new();
+    }
+    let mask: Vec<bool> = (0..n)
+        .map(|k| value(s, config.channel, k).is_some_and(|v| v > config.threshold))
+        .collect();
+    let px_mm = s.canvas.pixel_mm;
+    let min_pixels = (config.min_area_mm2 / (px_mm * px_mm)).ceil().max(3.0) as usize;
+    recon::segment::components(&mask, w, h)
+        .into_iter()
+        .filter(|r| r.len() >= min_pixels)
+        .filter_map(|r| measure(s, config, &r))
+        .collect()
+}
+
+/// Measure the region `region` (pixel indices) of `s`.
+fn measure(s: &Snapshot<'_>, config: &SegmentConfig, region: &[usize]) -> Option<Detection> {
+    let c = s.canvas;
+    let w = c.width;
+    let at = |k: usize| c.center(k % w, k / w);
+    let darkness = |k: usize| {
+        let p = &s.rgb[3 * k..3 * k + 3];
+        (1.0 - f64::from(p[0] + p[1] + p[2]) / 3.0).max(0.0)
+    };
+    let pixels: Vec<Pixel> = region
+        .iter()
+        .map(|&k| {
+            let (x, y) = at(k);
+            let hk = f64::from(s.height[k]);
+            Pixel {
+                x_mm: x,
+                y_mm: y,
+                weight: darkness(k),
+                height_mm: hk,
+            }
+        })
+        .collect();
+    // The pose wants heights everywhere; where the map has none, the region's median.
+    let mut heights: Vec<f64> = pixels
+        .iter()
+        .map(|p| p.height_mm)
+        .filter(|h| h.is_finite())
+        .collect();
+    let with_height = heights.len() as f64 / pixels.len() as f64;
+    heights.sort_by(f64::total_cmp);
+    let median = heights.get(heights.len() / 2).copied().unwrap_or(0.0);
+    let filled: Vec<Pixel> = pixels
+        .iter()
+        .map(|p| Pixel {
+            height_mm: if p.height_mm.is_finite() {
+                p.height_mm
+            } else {
+                median
+            },
+            ..*p
+        })
+        .collect();
+    let pose = pose::pose(&filled, None)?;
+    let (hs, hc) = pose.heading_rad.sin_cos();
+    // The body's extent along its axis (2nd to 98th percentile, so that a stray pixel does not
+    // move the centre).
+    let mut along: Vec<f64> = pixels
+        .iter()
+        .map(|p| (p.x_mm - pose.centroid_mm[0]) * hc + (p.y_mm - pose.centroid_mm[1]) * hs)
+        .collect();
+    along.sort_by(f64::total_cmp);
+    let q = |f: f64| along[((along.len() - 1) as f64 * f).round() as usize];
+    let (lo, hi) = (q(0.02), q(0.98));
+    let mid = (lo + hi) / 2.0;
+    let position = [
+        pose.centroid_mm[0] + mid * hc,
+        pose.centroid_mm[1] + mid * hs,
+    ];
+    let half = (hi - lo) / 2.0;
+    let eyes = if config.eyes {
+        eyes(s, region, position, pose.heading_rad, half)
+    } else {
+        None
+    };
+    let head = eyes.map_or(
+        [
+            position[0] + sensor_sim::organism::HEAD_ALONG * half * hc,
+            position[1] + sensor_sim::organism::HEAD_ALONG * half * hs,
+        ],
+        |e| e.midpoint_mm,
+    );
+    let near_head: Vec<f64> = pixels
+        .iter()
+        .filter(|p| (p.x_mm - head[0]).hypot(p.y_mm - head[1]) <= 0.2 && p.height_mm.is_finite())
+        .map(|p| p.height_mm)
+        .collect();
+    let head_height = median_of(near_head);
+    let at_edge = region.iter().any(|&k| {
+        let (x, y) = (k % w, k / w);
+        x == 0
+            || y == 0
+            || x + 1 == w
+            || y + 1 == c.height
+            || [k - 1, k + 1, k - w, k + w]
+                .iter()
+                .any(|&m| s.views.get(m).copied().unwrap_or(0) == 0)
+    });
+    Some(Detection {
+        position_mm: position,
+        centroid_mm: pose.centroid_mm,
+        area_mm2: region.len() as f64 * c.pixel_mm * c.pixel_mm,
+        length_mm: hi - lo,
+        heading_rad: pose.heading_rad,
+        elevation_rad: pose.elevation_rad,
+        head_mm: head,
+        head_height_mm: head_height,
+        vergence_rad: eyes.map(|e| e.vergence_rad),
+        at_edge,
+        confidence: with_height * if at_edge { 0.5 } else { 1.0 },
+    })
+}
+
+/// The median of `v`, NaN for none.
+fn median_of(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// A zebrafish's two eyes.
+#[derive(Debug, Clone, Copy)]
+struct Eyes {
+    midpoint_mm: [f64; 2],
+    vergence_rad: f64,
+}
+
+/// The eyes of the larva `region` whose body centre is `centre`, heading `heading` and half
+/// length `half`: in its front half, the pixels whose green is darker than a third of the way
+/// from the darkest to the body's median, the two largest such regions, each's major axis by
+/// its second moments (MATLAB's `regionprops` orientation), and the angle between them.
+fn eyes(
+    s: &Snapshot<'_>,
+    region: &[usize],
+    centre: [f64; 2],
+    heading: f64,
+    half: f64,
+) -> Option<Eyes> {
+    let c = s.canvas;
+    let w = c.width;
+    let (hs, hc) = heading.sin_cos();
+    let front: Vec<usize> = region
+        .iter()
+        .copied()
+        .filter(|&k| {
+            let (x, y) = c.center(k % w, k / w);
+            ((x - centre[0]) * hc + (y - centre[1]) * hs) > 0.2 * half
+        })
+        .collect();
+    if front.len() < 8 {
+        return None;
+    }
+    let green = |k: usize| f64::from(s.rgb[3 * k + 1]);
+    let mut g: Vec<f64> = front.iter().map(|&k| green(k)).collect();
+    g.sort_by(f64::total_cmp);
+    let (dark, body) = (g[g.len() / 100], g[g.len() / 2]);
+    let cut = dark + (body - dark) / 3.0;
+    // The dark pixels as a mask over the region's bounding box.
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+    for &k in &front {
+        let (x, y) = (k % w, k / w);
+        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+    }
+    let (bw, bh) = (x1 - x0 + 1, y1 - y0 + 1);
+    let mut mask = vec![false; bw * bh];
+    for &k in &front {
+        if green(k) < cut {
+            mask[(k / w - y0) * bw + (k % w - x0)] = true;
+        }
+    }
+    let mut blobs = recon::segment::components(&mask, bw, bh);
+    blobs.sort_by_key(|b| std::cmp::Reverse(b.len()));
+    if blobs.len() < 2 || blobs[1].len() < 4 {
+        return None;
+    }
+    let moments = |b: &[usize]| {
+        let n = b.len() as f64;
+        let pts: Vec<[f64; 2]> = b
+            .iter()
+            .map(|&m| [(m % bw) as f64, (m / bw) as f64])
+            .collect();
+        let (mx, my) = pts
+            .iter()
+            .fold((0.0, 0.0), |(a, b), p| (a + p[0] / n, b + p[1] / n));
+        let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+        for p in &pts {
+            let (dx, dy) = (p[0] - mx, p[1] - my);
+            sxx += dx * dx / n;
+            syy += dy * dy / n;
+            sxy += dx * dy / n;
+        }
+        let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        let (cx, cy) = c.center(x0 + mx.round() as usize, y0 + my.round() as usize);
+        // Sub-pixel: the rounding's remainder back in.
+        let centre = [
+            cx + (mx - mx.round()) * c.pixel_mm,
+            cy + (my - my.round()) * c.pixel_mm,
+        ];
+        (centre, angle)
+    };
+    let (a, b) = (moments(&blobs[0]), moments(&blobs[1]));
+    // The angle between two lines, 0..pi/2.
+    let d = (a.1 - b.1).rem_euclid(std::f64::consts::PI);
+    let vergence = d.min(std::f64::consts::PI - d);
+    Some(Eyes {
+        midpoint_mm: [(a.0[0] + b.0[0]) / 2.0, (a.0[1] + b.0[1]) / 2.0],
+        vergence_rad: vergence,
+    })
+}
