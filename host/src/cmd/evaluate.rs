@@ -1,7 +1,11 @@
 //! `mcam evaluate`: gauge-block accuracy and precision of a reconstruction (Table S1), against
 //! the simulator's ground truth (`--truth`) or, for real recordings, at the blocks' positions
 //! from a layout file (`--gauge-layout`), or from their nominal heights alone
-//! (`--gauge-heights`: the blocks are found in the height map and matched by rank).
+//! (`--gauge-heights`: the blocks are found in the height map and matched by rank). Given
+//! tracks (`mcam track`'s folder, or its `tracks.csv` / `tracks.parquet`) instead of a
+//! reconstruction, it scores them against the simulated run's organisms (detection precision
+//! and recall, MOTA, IDF1, identity switches, position, head-height, heading, elevation and
+//! vergence errors: [`host::track::evaluate`]).
 
 use std::path::PathBuf;
 
@@ -27,7 +31,8 @@ use recon::evaluate::GaugeReport;
     = 1.4826 x median absolute deviation."
 )]
 pub struct EvaluateArgs {
-    /// The reconstruction (from `mcam reconstruct`).
+    /// The reconstruction (from `mcam reconstruct`), or tracks (`mcam track`'s folder, or a
+    /// `tracks.csv` / `tracks.parquet` in its columns).
     recon: PathBuf,
     /// The simulated acquisition with the ground truth.
     #[arg(long, conflicts_with_all = ["gauge_heights", "gauge_layout"])]
@@ -50,13 +55,110 @@ pub struct EvaluateArgs {
     /// `--gauge-heights`).
     #[arg(long)]
     png: Option<PathBuf>,
+    /// Tracks: how near a track's row must be to an organism to count as it, mm.
+    #[arg(long, default_value_t = 1.0)]
+    match_mm: f64,
+    /// Tracks: compare positions as they are, without first removing the one offset between
+    /// the calibration's frame and the simulator's (a flat target leaves the array's position
+    /// free).
+    #[arg(long)]
+    no_align: bool,
     /// Print JSON.
     #[arg(long)]
     json: bool,
 }
 
+/// The tracks table `path` names: a `mcam track` folder's `tracks.csv`, or a CSV or
+/// Parquet file; `None` for anything else (a reconstruction).
+fn tracks_table(path: &std::path::Path) -> Option<PathBuf> {
+    if path.is_dir() {
+        let csv = path.join("tracks.csv");
+        return csv.is_file().then_some(csv);
+    }
+    let ext = path.extension()?.to_str()?;
+    matches!(ext, "csv" | "parquet").then(|| path.to_path_buf())
+}
+
+/// `mcam evaluate TRACKS --truth RUN`.
+fn with_tracks(args: &EvaluateArgs, table: &std::path::Path) -> anyhow::Result<()> {
+    let Some(truth) = &args.truth else {
+        bail!("scoring tracks needs the simulated run they came from: --truth RUN.zarr");
+    };
+    if !(args.match_mm > 0.0 && args.match_mm.is_finite()) {
+        bail!("--match-mm must be a positive length, got {}", args.match_mm);
+    }
+    use host::track::table;
+    let rows = if table.extension().is_some_and(|e| e == "parquet") {
+        table::read_parquet(table)?
+    } else {
+        table::read_csv(table)?
+    };
+    let run = host::store::reader::RunReader::open(truth)
+        .with_context(|| format!("opening {}", truth.display()))?;
+    let Some(record) = run.organisms()? else {
+        bail!(
+            "{} has no organisms' ground truth (only simulated acquisitions of scenes with organisms do)",
+            truth.display()
+        );
+    };
+    let s = host::track::evaluate::score(&rows, &record, args.match_mm, !args.no_align);
+    if args.json {
+        let mut v = serde_json::to_value(&s)?;
+        v["tracks"] = serde_json::json!(table.display().to_string());
+        v["truth"] = serde_json::json!(truth.display().to_string());
+        v["match_mm"] = serde_json::json!(args.match_mm);
+        outln!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    outln!(
+        "{} ({}): {} snapshots, {} organisms in view ({} in all), {} tracks",
+        table.display(),
+        s.kinds.join(", "),
+        s.snapshots,
+        s.ground_truth,
+        s.organisms,
+        s.tracks
+    );
+    outln!(
+        "frame offset removed: ({:+.1}, {:+.1}) um",
+        s.offset_mm[0] * 1e3,
+        s.offset_mm[1] * 1e3
+    );
+    outln!(
+        "precision {:.4}  recall {:.4}  MOTA {:.4}  IDF1 {:.4}  id switches {}  misses {}  false positives {}",
+        s.precision,
+        s.recall,
+        s.mota,
+        s.idf1,
+        s.id_switches,
+        s.misses,
+        s.false_positives
+    );
+    outln!("error            n      mean      rmse  median|e|   p95|e|");
+    for (name, e) in [
+        ("position um", &s.position_um),
+        ("head height um", &s.head_height_um),
+        ("heading deg", &s.heading_deg),
+        ("elevation deg", &s.elevation_deg),
+        ("vergence deg", &s.vergence_deg),
+    ] {
+        outln!(
+            "{name:<15} {:>5} {:>9.2} {:>9.2} {:>10.2} {:>8.2}",
+            e.n,
+            e.mean,
+            e.rmse,
+            e.median_abs,
+            e.p95_abs
+        );
+    }
+    Ok(())
+}
+
 /// Run `mcam evaluate`.
 pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
+    if let Some(table) = tracks_table(&args.recon) {
+        return with_tracks(args, &table);
+    }
     if let Some(layout) = &args.gauge_layout {
         return with_layout(args, layout);
     }

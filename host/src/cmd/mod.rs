@@ -32,6 +32,7 @@ mod reconstruct;
 mod replay;
 mod script;
 mod summary;
+mod track;
 
 use clap::{Parser, Subcommand};
 
@@ -65,8 +66,10 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Reconstruct height maps and composites of a run.
     Reconstruct(reconstruct::ReconstructArgs),
-    /// Evaluate a reconstruction's gauge blocks (Table S1).
+    /// Evaluate a reconstruction's gauge blocks (Table S1), or tracks against the truth.
     Evaluate(evaluate::EvaluateArgs),
+    /// Track the organisms of a reconstruction: positions, head heights, elevation, vergence.
+    Track(track::TrackArgs),
 }
 
 /// Run the verb the arguments name.
@@ -83,5 +86,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Reconstruct(args) => reconstruct::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),
+        Command::Track(args) => track::run(&args),
     }
 }

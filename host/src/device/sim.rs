@@ -228,11 +228,17 @@ fn organism_truth(
                     st.height_mm,
                 ]
             };
-            let seen = |p: [f64; 3]| spans.iter().any(|(c, span)| exposed(*c, span, p).is_some());
+            // Cameras seeing a point (two or more give it a height as well as a colour).
+            let seen = |p: [f64; 3]| {
+                spans
+                    .iter()
+                    .filter(|(c, span)| exposed(*c, span, p).is_some())
+                    .count()
+            };
             let (head, tail) = (seen(end(1.0)), seen(end(-1.0)));
-            let visible = if head && tail {
+            let visible = if head >= 1 && tail >= 1 {
                 Visibility::Whole
-            } else if head || tail || camera.is_some() {
+            } else if head > 0 || tail > 0 || camera.is_some() {
                 Visibility::Partly
             } else {
                 Visibility::Out

@@ -11,6 +11,12 @@
 //! co-occurrences (within `match_mm`) any one-to-one pairing of organisms and tracks achieves
 //! (Ristani et al. 2016). The errors are over the true positives: position (the body centre),
 //! head height, heading, elevation and vergence, each where both sides have it.
+//!
+//! A calibration from a flat target fixes the array's frame on the focal plane only up to a
+//! translation (moving every camera together changes no image), so the tracks' frame may sit
+//! a little off the simulator's: with `align`, the one offset that minimizes the squared
+//! position error of a first matching is removed (and reported) before scoring, as Table S1
+//! removes one global height offset.
 
 use std::collections::BTreeMap;
 
@@ -90,7 +96,9 @@ pub struct Scores {
     pub mota: f64,
     /// Identity F1.
     pub idf1: f64,
-    /// Distinct organisms in view at some point, and tracks.
+    /// The offset removed from the tracks' positions (tracks minus truth), mm.
+    pub offset_mm: [f64; 2],
+    /// Distinct organisms in view at some point.
     pub organisms: usize,
     /// Tracks.
     pub tracks: usize,
@@ -112,8 +120,30 @@ fn wrap180(a: f64) -> f64 {
 }
 
 /// Score `rows` against `truth` (snapshot `frame` of the rows is snapshot `frame` of the
-/// truth), matching within `match_mm`.
-pub fn score(rows: &[Row], truth: &OrganismRecord, match_mm: f64) -> Scores {
+/// truth), matching within `match_mm`, with the frames aligned first if `align`.
+pub fn score(rows: &[Row], truth: &OrganismRecord, match_mm: f64, align: bool) -> Scores {
+    let first = score_with(rows, truth, match_mm, [0.0, 0.0]);
+    if !align || first.matches == 0 {
+        return first;
+    }
+    score_with(rows, truth, match_mm, first.offset_mm)
+}
+
+/// [`score`] with `offset` (mm) taken off the rows' positions; the result's `offset_mm` is
+/// `offset` plus the mean remaining error.
+fn score_with(rows: &[Row], truth: &OrganismRecord, match_mm: f64, offset: [f64; 2]) -> Scores {
+    let shifted: Vec<Row> = rows
+        .iter()
+        .map(|r| Row {
+            x_mm: r.x_mm - offset[0],
+            y_mm: r.y_mm - offset[1],
+            head_x_mm: r.head_x_mm - offset[0],
+            head_y_mm: r.head_y_mm - offset[1],
+            ..*r
+        })
+        .collect();
+    let rows = &shifted[..];
+    let mut residual = [0.0f64; 2];
     let mut by_frame: BTreeMap<u64, Vec<&Row>> = BTreeMap::new();
     for r in rows {
         by_frame.entry(r.frame).or_default().push(r);
@@ -164,6 +194,8 @@ pub fn score(rows: &[Row], truth: &OrganismRecord, match_mm: f64) -> Scores {
                         switches += 1;
                     }
                     pos.push(d(r, o) * 1e3);
+                    residual[0] += r.x_mm - t.position_mm[0];
+                    residual[1] += r.y_mm - t.position_mm[1];
                     head.push((r.head_height_mm - t.head_height_mm) * 1e3);
                     heading.push(wrap180(r.heading_deg - t.heading_rad.to_degrees()));
                     elev.push(r.elevation_deg - t.elevation_rad.to_degrees());
@@ -237,6 +269,14 @@ pub fn score(rows: &[Row], truth: &OrganismRecord, match_mm: f64) -> Scores {
             1.0 - (misses + fp + switches) as f64 / gt as f64
         },
         idf1: ratio(2 * idtp, gt + hyp),
+        offset_mm: if tp == 0 {
+            offset
+        } else {
+            [
+                offset[0] + residual[0] / tp as f64,
+                offset[1] + residual[1] / tp as f64,
+            ]
+        },
         organisms: organisms.len(),
         tracks: track_ids.len(),
         position_um: ErrorStats::of(pos),
@@ -319,7 +359,7 @@ mod tests {
             rows.push(row(t, 5, 20.0, 0.0));
         }
         rows.push(row(3, 9, 50.0, 50.0));
-        let s = score(&rows, &truth, 1.0);
+        let s = score(&rows, &truth, 1.0, false);
         assert_eq!(s.ground_truth, 20);
         assert_eq!(s.matches, 19);
         assert_eq!(s.misses, 1);
@@ -338,5 +378,22 @@ mod tests {
         assert!((s.vergence_deg.mean - 2.0).abs() < 1e-9);
         assert!((s.heading_deg.mean - 1.0).abs() < 1e-9);
         assert!(s.elevation_deg.rmse < 1e-9);
+        // Every row 0.3 mm off: aligned, the offset is found and taken off, and the errors
+        // are those of the rows before.
+        let moved: Vec<Row> = rows
+            .iter()
+            .map(|r| Row {
+                x_mm: r.x_mm + 0.3,
+                y_mm: r.y_mm - 0.2,
+                ..*r
+            })
+            .collect();
+        let raw = score(&moved, &truth, 1.0, false);
+        assert!(raw.position_um.median_abs > 300.0, "{:?}", raw.position_um);
+        let aligned = score(&moved, &truth, 1.0, true);
+        assert!((aligned.offset_mm[0] - 0.3 - 0.01 * 9.0 / 19.0).abs() < 1e-9, "{:?}", aligned.offset_mm);
+        assert!((aligned.offset_mm[1] + 0.2).abs() < 1e-9);
+        assert!(aligned.position_um.p95_abs < 11.0, "{:?}", aligned.position_um);
+        assert_eq!(aligned.matches, s.matches);
     }
 }

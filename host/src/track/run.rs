@@ -129,11 +129,68 @@ pub struct Summary {
     pub per_track: Vec<TrackSummary>,
 }
 
+/// One detection before linking: a row of `detections.csv` (what a peer linker such as
+/// trackpy links on its own).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct DetectionRow {
+    /// The snapshot.
+    pub frame: u64,
+    /// Its time since the first, s.
+    pub time_s: f64,
+    /// Body centre, mm.
+    pub x_mm: f64,
+    /// Body centre, mm.
+    pub y_mm: f64,
+    /// The head, mm.
+    pub head_x_mm: f64,
+    /// The head, mm.
+    pub head_y_mm: f64,
+    /// The height map at the head, mm.
+    pub head_height_mm: f64,
+    /// Heading, degrees (its own sign: the weighted centroid's).
+    pub heading_deg: f64,
+    /// Elevation, degrees, for that heading.
+    pub elevation_deg: f64,
+    /// Eye vergence, degrees (NaN: none).
+    pub vergence_deg: f64,
+    /// Area, mm^2.
+    pub area_mm2: f64,
+    /// Length, mm.
+    pub length_mm: f64,
+    /// 0..1.
+    pub confidence: f64,
+    /// At the edge of the view.
+    pub at_edge: bool,
+}
+
+impl DetectionRow {
+    fn of(frame: u64, time_s: f64, d: &Detection) -> Self {
+        Self {
+            frame,
+            time_s,
+            x_mm: d.position_mm[0],
+            y_mm: d.position_mm[1],
+            head_x_mm: d.head_mm[0],
+            head_y_mm: d.head_mm[1],
+            head_height_mm: d.head_height_mm,
+            heading_deg: d.heading_rad.to_degrees(),
+            elevation_deg: d.elevation_rad.to_degrees(),
+            vergence_deg: d.vergence_rad.map_or(f64::NAN, f64::to_degrees),
+            area_mm2: d.area_mm2,
+            length_mm: d.length_mm,
+            confidence: d.confidence,
+            at_edge: d.at_edge,
+        }
+    }
+}
+
 /// The result of tracking: the table and its account.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tracked {
     /// One row per organism per snapshot, by frame then track.
     pub rows: Vec<Row>,
+    /// Every detection, before linking.
+    pub detections: Vec<DetectionRow>,
     /// The account.
     pub summary: Summary,
 }
@@ -216,7 +273,16 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
         tracks: rows.iter().map(|r| r.track as usize + 1).max().unwrap_or(0),
         per_track: per_track(&rows),
     };
-    Ok(Tracked { rows, summary })
+    let detections = detections
+        .iter()
+        .zip(frames.iter().zip(&times))
+        .flat_map(|(ds, (&f, &t))| ds.iter().map(move |d| DetectionRow::of(f, t, d)))
+        .collect();
+    Ok(Tracked {
+        rows,
+        detections,
+        summary,
+    })
 }
 
 /// Each snapshot's time since the first, s: from the source run's timestamps where it can be

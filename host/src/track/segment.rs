@@ -13,7 +13,7 @@ use recon::canvas::Canvas;
 use super::pose::{self, Pixel};
 
 /// What the threshold cuts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Channel {
     /// One minus the composite's brightness (animals dark on a bright back-lit floor).
@@ -84,8 +84,9 @@ fn value(s: &Snapshot<'_>, channel: Channel, k: usize) -> Option<f64> {
         Channel::Darkness => {
             let px = s.rgb.get(3 * k..3 * k + 3)?;
             let lum = f64::from(px[0] + px[1] + px[2]) / 3.0;
-            // Unseen heights have a black composite: not dark, absent.
-            (lum > 0.0 && s.height[k].is_finite()).then_some(1.0 - lum)
+            // Where one camera sees, a colour but no height: still an organism's pixel. A
+            // black composite is no light at all, not darkness.
+            (lum > 0.0).then_some(1.0 - lum)
         }
         Channel::Height => {
             let h = f64::from(*s.height.get(k)?);

@@ -7,7 +7,7 @@ use super::link::{self, LinkError};
 use super::segment::Detection;
 
 /// How detections are linked into tracks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     /// The paper's rule: the nearest detection in the next frame, clashes resolved by the

@@ -1,0 +1,147 @@
+//! `mcam track`: the organisms of a reconstruction found in every snapshot, linked into
+//! tracks and measured (position, head height, heading, elevation, eye vergence), written as
+//! a table (CSV and Parquet) with every detection before linking and a JSON summary.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use host::track::run::{Kind, TrackOptions};
+use host::track::segment::Channel;
+use host::track::tracks::{LinkConfig, Method};
+
+/// Options of `mcam track`.
+#[derive(Debug, Args)]
+#[command(after_help = "Writes into --out: tracks.csv and tracks.parquet (one row per \
+    organism per snapshot: frame, time_s, track, x_mm, y_mm, head_x_mm, head_y_mm, \
+    head_height_mm, heading_deg, elevation_deg, vergence_deg, area_mm2, length_mm, \
+    confidence, at_edge, coasting), detections.csv (every region found, before linking) and \
+    summary.json. Score them against a simulated run with `mcam evaluate TRACKS --truth RUN`.")]
+pub struct TrackArgs {
+    /// The reconstruction (from `mcam reconstruct`).
+    recon: PathBuf,
+    /// Output folder (new, unless --force).
+    #[arg(long)]
+    out: PathBuf,
+    /// The animals: sets what is thresholded and the smallest region taken.
+    #[arg(long, value_enum, default_value_t = Kind::Zebrafish)]
+    kind: Kind,
+    /// The linker: `lap` (Jaqaman et al. 2008: motion prediction, merged regions coasted
+    /// through, gaps closed) or `paper` (the nearest detection in the next snapshot, clashes
+    /// resolved by the least total displacement).
+    #[arg(long, value_enum, default_value_t = Method::Lap)]
+    method: Method,
+    /// How far an organism may move between snapshots (from its predicted position, for
+    /// `lap`), mm.
+    #[arg(long, default_value_t = 1.5)]
+    search_mm: f64,
+    /// Snapshots a track may miss and still continue (`lap`).
+    #[arg(long, default_value_t = 5)]
+    max_gap: usize,
+    /// What is thresholded: `darkness` (zebrafish's default) or `height` (flies' and ants').
+    #[arg(long, value_enum)]
+    channel: Option<Channel>,
+    /// The threshold (darkness 0..1, or height in mm); default: Otsu's, from the data.
+    #[arg(long, allow_hyphen_values = true)]
+    threshold: Option<f64>,
+    /// The smallest region taken for an organism, mm^2 (default: the kind's).
+    #[arg(long)]
+    min_area_mm2: Option<f64>,
+    /// Replace the output folder's files if it exists.
+    #[arg(long)]
+    force: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Run `mcam track`.
+pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
+    if !(args.search_mm > 0.0 && args.search_mm.is_finite()) {
+        bail!("--search-mm must be a positive length, got {}", args.search_mm);
+    }
+    if let Some(a) = args.min_area_mm2
+        && !(a > 0.0 && a.is_finite())
+    {
+        bail!("--min-area-mm2 must be a positive area, got {a}");
+    }
+    if args.out.exists() && !args.force {
+        bail!(
+            "{} exists: choose a new folder, or --force to replace its tables",
+            args.out.display()
+        );
+    }
+    let options = TrackOptions {
+        kind: args.kind,
+        channel: args.channel,
+        threshold: args.threshold,
+        min_area_mm2: args.min_area_mm2,
+        link: LinkConfig {
+            method: args.method,
+            search_mm: args.search_mm,
+            max_gap: args.max_gap,
+        },
+    };
+    let started = std::time::Instant::now();
+    let tracked = host::track::run::track(&args.recon, &options)
+        .with_context(|| format!("tracking {}", args.recon.display()))?;
+    let wall_s = started.elapsed().as_secs_f64();
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    use host::track::table;
+    table::write_csv(&args.out.join("tracks.csv"), &tracked.rows)?;
+    table::write_parquet(&args.out.join("tracks.parquet"), &tracked.rows)?;
+    write_detections(&args.out.join("detections.csv"), &tracked.detections)?;
+    let mut summary = serde_json::to_value(&tracked.summary)?;
+    summary["out"] = serde_json::json!(args.out.display().to_string());
+    summary["wall_s"] = serde_json::json!(wall_s);
+    let text = serde_json::to_string_pretty(&summary)?;
+    std::fs::write(args.out.join("summary.json"), format!("{text}\n"))
+        .with_context(|| format!("writing {}", args.out.join("summary.json").display()))?;
+    if args.json {
+        outln!("{text}");
+        return Ok(());
+    }
+    let s = &tracked.summary;
+    outln!(
+        "{} snapshots, {} detections, {} tracks ({:?}, threshold {:.3} on {:?} from {}), {:.1} s -> {}",
+        s.snapshots,
+        s.detections,
+        s.tracks,
+        s.method,
+        s.threshold,
+        s.channel,
+        s.threshold_from,
+        wall_s,
+        args.out.display()
+    );
+    outln!("track  frames     detected coasting  head mm  elev deg  verg deg  path mm");
+    for t in &s.per_track {
+        outln!(
+            "{:>5}  {:>4}-{:<4}  {:>8} {:>8}  {:>7.3}  {:>8.1}  {:>8.1}  {:>7.1}",
+            t.track,
+            t.frames[0],
+            t.frames[1],
+            t.detected,
+            t.coasting,
+            t.mean_head_height_mm,
+            t.mean_elevation_deg,
+            t.mean_vergence_deg,
+            t.path_mm
+        );
+    }
+    Ok(())
+}
+
+/// Write the detections before linking as CSV.
+fn write_detections(
+    path: &std::path::Path,
+    rows: &[host::track::run::DetectionRow],
+) -> anyhow::Result<()> {
+    let mut w = csv::Writer::from_path(path).with_context(|| format!("writing {}", path.display()))?;
+    for r in rows {
+        w.serialize(r)?;
+    }
+    w.flush()?;
+    Ok(())
+}
