@@ -4,7 +4,8 @@
 //! Per snapshot, the tracks' rows (hypotheses) are matched to the organisms by the assignment
 //! of least total distance within `match_mm`. An organism wholly in view counts: matched it is
 //! a true positive, unmatched a miss; one partly in view is "don't care" (a row matched to it
-//! is neither right nor wrong); a row matched to nothing is a false positive. An identity
+//! is neither right nor wrong, and so is a row at the field's edge within [`EDGE_MM`] of it:
+//! the same animal, cut off); a row matched to nothing else is a false positive. An identity
 //! switch is an organism matched to another track than the last one it was matched to.
 //! MOTA = 1 - (misses + false positives + switches) / organisms in view (Bernardin and
 //! Stiefelhagen 2008); IDF1 = 2 IDTP / (organisms in view + rows counted), IDTP the most
@@ -114,6 +115,10 @@ pub struct Scores {
     pub vergence_deg: ErrorStats,
 }
 
+/// How far a row cut off at the field's edge may be from an organism partly in view and
+/// still be that organism (its centre is then far from the visible part's): a body length.
+pub const EDGE_MM: f64 = 4.0;
+
 fn wrap180(a: f64) -> f64 {
     let w = (a + 180.0).rem_euclid(360.0) - 180.0;
     if w == -180.0 { 180.0 } else { w }
@@ -202,8 +207,14 @@ fn score_with(rows: &[Row], truth: &OrganismRecord, match_mm: f64, offset: [f64;
                     verg.push(r.vergence_deg - t.vergence_rad.to_degrees());
                 }
                 None => {
-                    hyp += 1;
-                    fp += 1;
+                    let cut_off = r.at_edge
+                        && present.iter().any(|&o| {
+                            organisms[o].visible == Visibility::Partly && d(r, o) <= EDGE_MM
+                        });
+                    if !cut_off {
+                        hyp += 1;
+                        fp += 1;
+                    }
                 }
             }
         }
@@ -359,6 +370,19 @@ mod tests {
             rows.push(row(t, 5, 20.0, 0.0));
         }
         rows.push(row(3, 9, 50.0, 50.0));
+        // Cut off at the field's edge 2 mm from the partly visible one: the same animal, not
+        // a false positive; the same row not at an edge is one.
+        let cut = Row {
+            at_edge: true,
+            ..row(4, 6, 22.0, 0.0)
+        };
+        rows.push(cut);
+        let mut with_false = rows.clone();
+        with_false.push(Row {
+            at_edge: false,
+            ..cut
+        });
+        assert_eq!(score(&with_false, &truth, 1.0, false).false_positives, 2);
         let s = score(&rows, &truth, 1.0, false);
         assert_eq!(s.ground_truth, 20);
         assert_eq!(s.matches, 19);

@@ -1,5 +1,5 @@
 //! Tracking organisms through a reconstruction: finding them in each snapshot
-//! ([`segment`]), their pose ([`pose`]), linking them into trajectories by the paper's rule
+//! ([`segment`], regions holding several split by [`split`]), their pose ([`pose`]), linking them into trajectories by the paper's rule
 //! ([`link`]) or by a tracker that keeps identities through crossings, occlusions and the
 //! field's edges ([`lap`]), the table of tracks ([`tracks`], on disk [`table`]), `mcam track`'s work ([`run`]),
 //! and scoring tracks against the simulator's ground truth ([`evaluate`]).
@@ -10,5 +10,6 @@ pub mod link;
 pub mod pose;
 pub mod run;
 pub mod segment;
+pub mod split;
 pub mod table;
 pub mod tracks;

@@ -117,6 +117,8 @@ pub struct Summary {
     pub threshold_from: &'static str,
     /// Smallest organism, mm^2.
     pub min_area_mm2: f64,
+    /// One organism's usual area (regions of 1.6 times it or more are split), mm^2.
+    pub single_area_mm2: Option<f64>,
     /// Snapshots tracked.
     pub snapshots: usize,
     /// Detections (regions) found.
@@ -233,12 +235,30 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
             (t, "otsu")
         }
     };
-    let config = SegmentConfig {
+    let mut config = SegmentConfig {
         channel,
         threshold,
         min_area_mm2: options.min_area_mm2.unwrap_or(options.kind.min_area_mm2()),
         eyes: options.kind == Kind::Zebrafish,
+        single_area_mm2: None,
     };
+    // One organism's usual area: the median region of up to five snapshots (most regions
+    // are one animal), so that merged regions can be told and split.
+    let k = frames.len().min(5);
+    let mut areas: Vec<f64> = Vec::new();
+    for i in 0..k {
+        let f = frames[i * (frames.len() - 1) / (k - 1).max(1)];
+        let (rgb, height) = read(f)?;
+        let snap = Snapshot {
+            canvas: &canvas,
+            rgb: &rgb,
+            height: &height,
+            views: &store.views,
+        };
+        areas.extend(segment::detect(&snap, &config).iter().map(|d| d.area_mm2));
+    }
+    areas.sort_by(f64::total_cmp);
+    config.single_area_mm2 = areas.get(areas.len() / 2).copied();
     use rayon::prelude::*;
     let detections: Vec<Vec<Detection>> = frames
         .par_iter()
@@ -267,6 +287,7 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
         threshold,
         threshold_from,
         min_area_mm2: config.min_area_mm2,
+        single_area_mm2: config.single_area_mm2,
         snapshots: frames.len(),
         detections: detections.iter().map(Vec::len).sum(),
         rows: rows.len(),

@@ -33,7 +33,13 @@ pub struct SegmentConfig {
     pub min_area_mm2: f64,
     /// Look for zebrafish eyes.
     pub eyes: bool,
+    /// One organism's usual area, mm^2: a region [`MERGED`] times larger or more holds
+    /// several, and is split ([`super::split`]). `None`: regions are never split.
+    pub single_area_mm2: Option<f64>,
 }
+
+/// A region this many times one organism's usual area holds more than one.
+pub const MERGED: f64 = 1.6;
 
 /// One snapshot of a reconstruction, on its canvas.
 #[derive(Debug, Clone, Copy)]
@@ -71,8 +77,11 @@ pub struct Detection {
     pub vergence_rad: Option<f64>,
     /// The region reaches the edge of what the cameras saw: the animal may be cut off.
     pub at_edge: bool,
-    /// How far to trust it, 0..1: the share of its pixels with a height, halved at the edge.
+    /// How far to trust it, 0..1: the share of its pixels with a height, halved at the edge
+    /// (and again where it was split from a merged region).
     pub confidence: f64,
+    /// Split from a region that held several organisms.
+    pub split: bool,
 }
 
 /// The value of `channel` at pixel `k`, `None` where the cameras saw nothing there.
@@ -126,11 +135,48 @@ pub fn detect(s: &Snapshot<'_>, config: &SegmentConfig) -> Vec<Detection> {
         .collect();
     let px_mm = s.canvas.pixel_mm;
     let min_pixels = (config.min_area_mm2 / (px_mm * px_mm)).ceil().max(3.0) as usize;
-    recon::segment::components(&mask, w, h)
+    let single = config
+        .single_area_mm2
+        .map(|a| a / (px_mm * px_mm))
+        .filter(|a| *a > 0.0);
+    let mut out = Vec::new();
+    for region in recon::segment::components(&mask, w, h)
         .into_iter()
         .filter(|r| r.len() >= min_pixels)
-        .filter_map(|r| measure(s, config, &r))
-        .collect()
+    {
+        let k = single.map_or(1, |a| {
+            let ratio = region.len() as f64 / a;
+            if ratio >= MERGED {
+                ratio.round().clamp(2.0, 4.0) as usize
+            } else {
+                1
+            }
+        });
+        let parts = if k > 1 {
+            let points: Vec<[f64; 2]> = region
+                .iter()
+                .map(|&p| {
+                    let (x, y) = s.canvas.center(p % w, p / w);
+                    [x, y]
+                })
+                .collect();
+            super::split::split(&points, k, px_mm).map(|parts| {
+                parts
+                    .into_iter()
+                    .map(|part| part.into_iter().map(|i| region[i]).collect::<Vec<_>>())
+                    .collect::<Vec<_>>()
+            })
+        } else {
+            None
+        };
+        match parts {
+            Some(parts) => out.extend(parts.iter().filter_map(|p| {
+                measure(s, config, p).map(|d| Detection { split: true, ..d })
+            })),
+            None => out.extend(measure(s, config, &region)),
+        }
+    }
+    out
 }
 
 /// Measure the region `region` (pixel indices) of `s`.
@@ -232,6 +278,7 @@ fn measure(s: &Snapshot<'_>, config: &SegmentConfig, region: &[usize]) -> Option
         vergence_rad: eyes.map(|e| e.vergence_rad),
         at_edge,
         confidence: with_height * if at_edge { 0.5 } else { 1.0 },
+        split: false,
     })
 }
 

@@ -150,7 +150,7 @@ pub fn rows(
                         vergence_deg: d.vergence_rad.map_or(f64::NAN, f64::to_degrees),
                         area_mm2: d.area_mm2,
                         length_mm: d.length_mm,
-                        confidence: d.confidence,
+                        confidence: if d.split { d.confidence / 2.0 } else { d.confidence },
                         at_edge: d.at_edge,
                         coasting: false,
                     }
@@ -240,6 +240,7 @@ mod tests {
             vergence_rad: Some(0.5),
             at_edge: false,
             confidence: 1.0,
+            split: false,
         }
     }
 

@@ -1,0 +1,238 @@
+//! Splitting a region that holds several organisms (two larvae crossing over one another
+//! are one region while they overlap): a Gaussian mixture with full covariances fitted to the
+//! region's pixel positions by expectation-maximization, one elongated component per animal,
+//! each pixel then given to the component most likely to hold it. `k` bodies have `2k` tips
+//! (the region's extreme points); the fit starts from every way of pairing the tips into `k`
+//! bodies, each component laid along the segment between its two tips, and keeps the
+//! likeliest, since only one pairing is the bodies' own.
+
+/// A 2D Gaussian component.
+#[derive(Debug, Clone, Copy)]
+struct Component {
+    weight: f64,
+    mean: [f64; 2],
+    /// Covariance `[sxx, sxy, syy]`.
+    cov: [f64; 3],
+}
+
+impl Component {
+    /// The log density at `p`, with the weight.
+    fn log_density(&self, p: [f64; 2]) -> f64 {
+        let [a, b, c] = self.cov;
+        let det = (a * c - b * b).max(1e-18);
+        let (dx, dy) = (p[0] - self.mean[0], p[1] - self.mean[1]);
+        let q = (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det;
+        self.weight.max(1e-12).ln() - 0.5 * q - 0.5 * det.ln() - std::f64::consts::TAU.ln()
+    }
+}
+
+/// Iterations of expectation-maximization per start.
+const ITERATIONS: usize = 40;
+
+/// The `k` parts of the region whose pixels are at `points` (each part a list of indices into
+/// `points`), or `None` where it cannot be split (too few pixels, a degenerate fit).
+pub fn split(points: &[[f64; 2]], k: usize, pixel_mm: f64) -> Option<Vec<Vec<usize>>> {
+    let n = points.len();
+    if k < 2 || n < 8 * k {
+        return None;
+    }
+    let tips = extreme_points(points, 2 * k);
+    let floor = (pixel_mm * pixel_mm) / 12.0;
+    let mut best: Option<(f64, Vec<Component>)> = None;
+    for pairs in pairings(&(0..tips.len()).collect::<Vec<_>>()) {
+        let init: Vec<Component> = pairs
+            .iter()
+            .map(|&(a, b)| along(points[tips[a]], points[tips[b]], k, floor))
+            .collect();
+        let (ll, comps) = fit(points, init, floor);
+        if best.as_ref().is_none_or(|(b, _)| ll > *b) {
+            best = Some((ll, comps));
+        }
+    }
+    let (_, comps) = best?;
+    let mut parts = vec![Vec::new(); k];
+    for (i, p) in points.iter().enumerate() {
+        let j = (0..k)
+            .max_by(|&a, &b| comps[a].log_density(*p).total_cmp(&comps[b].log_density(*p)))
+            .unwrap_or(0);
+        parts[j].push(i);
+    }
+    parts.iter().all(|p| p.len() >= 8).then_some(parts)
+}
+
+/// `m` points spread over the region's outline: the farthest from the centroid, then each
+/// the farthest from those already chosen.
+fn extreme_points(points: &[[f64; 2]], m: usize) -> Vec<usize> {
+    let n = points.len() as f64;
+    let c = points
+        .iter()
+        .fold([0.0, 0.0], |a, p| [a[0] + p[0] / n, a[1] + p[1] / n]);
+    let d2 = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
+    let mut chosen: Vec<usize> = Vec::with_capacity(m);
+    let mut nearest: Vec<f64> = points.iter().map(|p| d2(*p, c)).collect();
+    for _ in 0..m.min(points.len()) {
+        let Some((i, _)) = nearest
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+        else {
+            break;
+        };
+        chosen.push(i);
+        for (d, p) in nearest.iter_mut().zip(points) {
+            *d = d.min(d2(*p, points[i]));
+        }
+    }
+    chosen
+}
+
+/// Every way of pairing up `items` (an even number), as lists of pairs.
+fn pairings(items: &[usize]) -> Vec<Vec<(usize, usize)>> {
+    let Some((&first, rest)) = items.split_first() else {
+        return vec![Vec::new()];
+    };
+    let mut out = Vec::new();
+    for (i, &other) in rest.iter().enumerate() {
+        let remaining: Vec<usize> = rest
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, &v)| v)
+            .collect();
+        for mut tail in pairings(&remaining) {
+            tail.insert(0, (first, other));
+            out.push(tail);
+        }
+    }
+    out
+}
+
+/// A component laid along the segment from `a` to `b` (a uniform rod's variance along it,
+/// a pixel's across), weighted `1 / k`.
+fn along(a: [f64; 2], b: [f64; 2], k: usize, floor: f64) -> Component {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = dx * dx + dy * dy;
+    let (u, v) = (len2 / 12.0, (len2 / 100.0).max(floor));
+    let (c, s) = if len2 > 0.0 {
+        (dx / len2.sqrt(), dy / len2.sqrt())
+    } else {
+        (1.0, 0.0)
+    };
+    Component {
+        weight: 1.0 / k as f64,
+        mean: [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0],
+        cov: [
+            u * c * c + v * s * s,
+            (u - v) * c * s,
+            u * s * s + v * c * c,
+        ],
+    }
+}
+
+/// Expectation-maximization from the components `init`: the log-likelihood and the
+/// components. Variances never fall below `floor` (a pixel's own).
+fn fit(points: &[[f64; 2]], init: Vec<Component>, floor: f64) -> (f64, Vec<Component>) {
+    let k = init.len();
+    let n = points.len() as f64;
+    let mut comps = init;
+    let mut resp = vec![0.0; points.len() * k];
+    let mut ll = f64::NEG_INFINITY;
+    for _ in 0..ITERATIONS {
+        // E: responsibilities, by log-sum-exp.
+        ll = 0.0;
+        for (i, p) in points.iter().enumerate() {
+            let logs: Vec<f64> = comps.iter().map(|c| c.log_density(*p)).collect();
+            let top = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let sum: f64 = logs.iter().map(|l| (l - top).exp()).sum();
+            ll += top + sum.ln();
+            for j in 0..k {
+                resp[i * k + j] = (logs[j] - top).exp() / sum;
+            }
+        }
+        // M: weights, means, covariances.
+        for (j, c) in comps.iter_mut().enumerate() {
+            let w: f64 = (0..points.len()).map(|i| resp[i * k + j]).sum();
+            if w < 1e-9 {
+                continue;
+            }
+            let mut m = [0.0, 0.0];
+            for (i, p) in points.iter().enumerate() {
+                m[0] += resp[i * k + j] * p[0] / w;
+                m[1] += resp[i * k + j] * p[1] / w;
+            }
+            let mut s = [0.0, 0.0, 0.0];
+            for (i, p) in points.iter().enumerate() {
+                let (dx, dy) = (p[0] - m[0], p[1] - m[1]);
+                let r = resp[i * k + j] / w;
+                s[0] += r * dx * dx;
+                s[1] += r * dx * dy;
+                s[2] += r * dy * dy;
+            }
+            s[0] = s[0].max(floor);
+            s[2] = s[2].max(floor);
+            *c = Component {
+                weight: w / n,
+                mean: m,
+                cov: s,
+            };
+        }
+    }
+    (ll, comps)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// Pixels of a 4 x 0.8 mm body centred at `c` along `angle`, on a 0.04 mm grid.
+    fn body(c: [f64; 2], angle: f64) -> Vec<[f64; 2]> {
+        let (s, co) = angle.sin_cos();
+        let mut out = Vec::new();
+        for i in -50..=50 {
+            for j in -10..=10 {
+                let (u, v) = (f64::from(i) * 0.04, f64::from(j) * 0.04);
+                if (u / 2.0).powi(2) + (v / 0.4).powi(2) <= 1.0 {
+                    out.push([c[0] + u * co - v * s, c[1] + u * s + v * co]);
+                }
+            }
+        }
+        out
+    }
+
+    /// Two bodies crossing in an X (their centres 0.6 mm apart): the split gives each its
+    /// own pixels, the parts' centroids within a fraction of a body width of the bodies'.
+    #[test]
+    fn two_bodies_in_an_x_come_apart() {
+        let (a, b) = ([0.0, 0.0], [0.6, 0.2]);
+        let mut points = body(a, 0.3);
+        let first = points.len();
+        points.extend(body(b, 1.6));
+        // The union: where they overlap, one pixel (as a mask would have it).
+        let mut seen = std::collections::BTreeSet::new();
+        let union: Vec<[f64; 2]> = points
+            .into_iter()
+            .filter(|p| seen.insert(((p[0] * 25.0).round() as i64, (p[1] * 25.0).round() as i64)))
+            .collect();
+        assert!(union.len() < 2 * first);
+        let parts = split(&union, 2, 0.04).unwrap();
+        let centre = |part: &Vec<usize>| {
+            let n = part.len() as f64;
+            part.iter().fold([0.0, 0.0], |m, &i| {
+                [m[0] + union[i][0] / n, m[1] + union[i][1] / n]
+            })
+        };
+        let (c0, c1) = (centre(&parts[0]), centre(&parts[1]));
+        let d = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+        let (near_a, near_b) = if d(c0, a) < d(c1, a) { (c0, c1) } else { (c1, c0) };
+        assert!(d(near_a, a) < 0.15 && d(near_b, b) < 0.15, "{near_a:?} {near_b:?}");
+        // Started from the tips as points rather than as bodies, EM found a worse split here:
+        // a part centroid 0.8 mm off both bodies.
+    }
+
+    #[test]
+    fn too_small_a_region_is_not_split() {
+        assert!(split(&[[0.0, 0.0]; 10], 2, 0.04).is_none());
+        assert!(split(&body([0.0, 0.0], 0.0), 1, 0.04).is_none());
+    }
+}
