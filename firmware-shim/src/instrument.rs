@@ -220,7 +220,9 @@ impl RowSpan {
             return ((row - a).abs() <= 1.0).then_some(ta);
         }
         let u = (row - a) / (b - a);
-        (-1e-6..=1.0 + 1e-6).contains(&u).then(|| ta + u * (tb - ta))
+        (-1e-6..=1.0 + 1e-6)
+            .contains(&u)
+            .then(|| ta + u * (tb - ta))
     }
 
     /// The mid-exposure instant of the frame's middle row.

@@ -661,3 +661,172 @@ fn raised_target_calibration_from_the_command_line() {
         assert_eq!(mcam(&args).status.code(), Some(1), "{args:?}");
     }
 }
+
+/// `mcam track` on a simulated video as a user runs it: acquire the tracking larvae, reconstruct,
+/// track with both linkers, score against the simulator's organisms with `mcam evaluate`, beside
+/// trackpy linking the same detections; and a tracks table whose identities were swapped
+/// halfway (a linker's failure, injected) must score worse.
+#[test]
+fn tracking_follows_the_simulated_larvae() {
+    let shared = Shared::get();
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let v = ok_json(&[
+        "acquire",
+        "--connect",
+        "sim?cameras=1x3&scene=zebrafish-tracking",
+        "--mode",
+        "230fps",
+        "--fps",
+        "20",
+        "--frames",
+        "6",
+        "--out",
+        &p("fish.zarr"),
+        "--json",
+    ]);
+    assert_eq!(v["frames_incomplete"], 0, "{v}");
+    ok_json(&[
+        "reconstruct",
+        &p("fish.zarr"),
+        "--calibration",
+        &shared.calibration(),
+        "--method",
+        "direct",
+        "--out",
+        &p("fish-recon.zarr"),
+        "--json",
+    ]);
+    let score = |table: &str| ok_json(&["evaluate", table, "--truth", &p("fish.zarr"), "--json"]);
+    let mut scores = Vec::new();
+    for method in ["lap", "paper"] {
+        let out = p(&format!("tracks-{method}"));
+        let s = ok_json(&[
+            "track",
+            &p("fish-recon.zarr"),
+            "--out",
+            &out,
+            "--method",
+            method,
+            "--json",
+        ]);
+        assert_eq!(s["snapshots"], 6, "{s}");
+        for f in [
+            "tracks.csv",
+            "tracks.parquet",
+            "detections.csv",
+            "summary.json",
+        ] {
+            assert!(Path::new(&out).join(f).is_file(), "{f}");
+        }
+        // The Parquet table scores as the CSV does.
+        let (csv, parquet) = (score(&out), score(&format!("{out}/tracks.parquet")));
+        assert_eq!(csv["idf1"], parquet["idf1"]);
+        scores.push((method.to_string(), csv));
+    }
+    let lap = scores[0].1.clone();
+    assert!(lap["ground_truth"].as_u64().unwrap() >= 18, "{lap}");
+    for key in ["precision", "recall", "idf1"] {
+        assert!(lap[key].as_f64().unwrap() >= 0.95, "{key}: {lap}");
+    }
+    // Within two composite pixels (38.4 um), heading right, elevation near.
+    assert!(
+        lap["position_um"]["median_abs"].as_f64().unwrap() < 77.0,
+        "{lap}"
+    );
+    assert!(lap["heading_deg"]["rmse"].as_f64().unwrap() < 5.0, "{lap}");
+    assert!(
+        lap["elevation_deg"]["median_abs"].as_f64().unwrap() < 15.0,
+        "{lap}"
+    );
+    // The peer: trackpy on the same detections, scored the same way.
+    if common::python_has("trackpy, pandas") {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/track_peer.py");
+        let out = std::process::Command::new("python3")
+            .arg(script)
+            .args([
+                &p("tracks-lap/detections.csv"),
+                &p("trackpy.csv"),
+                "1.5",
+                "5",
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        scores.push(("trackpy".into(), score(&p("trackpy.csv"))));
+        assert!(
+            scores[2].1["recall"].as_f64().unwrap() >= 0.9,
+            "{}",
+            scores[2].1
+        );
+    }
+    eprintln!("linker    precision recall  MOTA   IDF1  switches  position um (median)");
+    for (name, s) in &scores {
+        eprintln!(
+            "{name:<9} {:>8.4} {:>6.4} {:>6.4} {:>6.4} {:>8} {:>10.1}",
+            s["precision"].as_f64().unwrap(),
+            s["recall"].as_f64().unwrap(),
+            s["mota"].as_f64().unwrap(),
+            s["idf1"].as_f64().unwrap(),
+            s["id_switches"],
+            s["position_um"]["median_abs"].as_f64().unwrap()
+        );
+    }
+    // Injected: from snapshot 3 on, every track takes the next track's id.
+    let table = std::fs::read_to_string(p("tracks-lap/tracks.csv")).unwrap();
+    let tracks = lap["tracks"].as_u64().unwrap();
+    let mut lines = table.lines();
+    let mut swapped = vec![lines.next().unwrap().to_string()];
+    for line in lines {
+        let mut cols: Vec<String> = line.split(',').map(str::to_string).collect();
+        let (frame, track): (u64, u64) = (cols[0].parse().unwrap(), cols[2].parse().unwrap());
+        if frame >= 3 {
+            cols[2] = ((track + 1) % tracks).to_string();
+        }
+        swapped.push(cols.join(","));
+    }
+    std::fs::write(p("swapped.csv"), swapped.join("\n") + "\n").unwrap();
+    let bad = score(&p("swapped.csv"));
+    assert!(bad["id_switches"].as_u64().unwrap() >= 3, "{bad}");
+    assert!(bad["idf1"].as_f64().unwrap() < 0.8, "{bad}");
+    assert_eq!(bad["recall"], lap["recall"]);
+    // Bad input, one line each.
+    let fails = |args: &[&str], needle: &str| {
+        let out = mcam(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(needle),
+            "{args:?}: {err}"
+        );
+    };
+    fails(
+        &["track", &p("fish-recon.zarr"), "--out", &p("tracks-lap")],
+        "exists",
+    );
+    fails(
+        &[
+            "track",
+            &p("fish-recon.zarr"),
+            "--out",
+            &p("t2"),
+            "--search-mm",
+            "0",
+        ],
+        "--search-mm",
+    );
+    fails(&["evaluate", &p("tracks-lap")], "--truth");
+    fails(
+        &["evaluate", &p("tracks-lap"), "--truth", &shared.run()],
+        "no organisms",
+    );
+    std::fs::write(p("junk.csv"), "frame,track\n1,2\n").unwrap();
+    fails(
+        &["evaluate", &p("junk.csv"), "--truth", &p("fish.zarr")],
+        "junk.csv",
+    );
+}

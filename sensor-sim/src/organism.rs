@@ -118,9 +118,7 @@ impl Organism {
         let [a, b] = self.vergence_deg;
         if !((0.0..=80.0).contains(&a) && (0.0..=80.0).contains(&b) && self.vergence_period_s > 0.0)
         {
-            return Err(
-                "vergence_deg must be within 0..80 and vergence_period_s positive".into(),
-            );
+            return Err("vergence_deg must be within 0..80 and vergence_period_s positive".into());
         }
         Ok(())
     }
@@ -378,11 +376,19 @@ mod tests {
         let o = larva();
         for i in 0..200 {
             let t = i as f64 * 0.05;
-            let (a, b) = (state(&o, 7, Some(2.3), t), state(&o, 7, Some(2.3), t + 1e-4));
-            let dir = (b.position_mm[1] - a.position_mm[1]).atan2(b.position_mm[0] - a.position_mm[0]);
+            let (a, b) = (
+                state(&o, 7, Some(2.3), t),
+                state(&o, 7, Some(2.3), t + 1e-4),
+            );
+            let dir =
+                (b.position_mm[1] - a.position_mm[1]).atan2(b.position_mm[0] - a.position_mm[0]);
             let d = (dir - a.heading_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
                 - std::f64::consts::PI;
-            assert!(d.abs() < 1e-2, "t {t}: travel {dir}, heading {}", a.heading_rad);
+            assert!(
+                d.abs() < 1e-2,
+                "t {t}: travel {dir}, heading {}",
+                a.heading_rad
+            );
         }
     }
 
@@ -399,7 +405,10 @@ mod tests {
                 s.height_mm + half * s.elevation_rad.sin(),
                 s.height_mm - half * s.elevation_rad.sin(),
             );
-            assert!(tail >= -1e-9 && head + o.thickness_mm <= depth + 1e-9, "t {t}: {s:?}");
+            assert!(
+                tail >= -1e-9 && head + o.thickness_mm <= depth + 1e-9,
+                "t {t}: {s:?}"
+            );
             // The paper's limits for the head's underside at h, body length L, depth H.
             let (h, l) = (head, o.length_mm);
             assert!(s.elevation_rad <= (h / l).asin() + 1e-9);
@@ -421,7 +430,10 @@ mod tests {
             lo = lo.min(s.vergence_rad.to_degrees());
             hi = hi.max(s.vergence_rad.to_degrees());
         }
-        assert!(lo >= 20.0 - 1e-9 && hi <= 60.0 + 1e-9 && hi - lo > 30.0, "{lo} {hi}");
+        assert!(
+            lo >= 20.0 - 1e-9 && hi <= 60.0 + 1e-9 && hi - lo > 30.0,
+            "{lo} {hi}"
+        );
         // The head point lies between the eyes, and an eye is dark there.
         let s = state(&o, 5, Some(2.3), 0.4);
         let (hs, hc) = s.heading_rad.sin_cos();

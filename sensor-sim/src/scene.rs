@@ -68,8 +68,8 @@ use serde::Deserialize;
 
 use crate::lighting::{COMMON_LIGHT, Material, blinn_phong};
 use crate::optics::{Camera, Effects, mix};
-use crate::organism::{body_at, body_slope};
 pub use crate::organism::{Organism, OrganismKind, OrganismState};
+use crate::organism::{body_at, body_slope};
 
 /// The built-in scenes, by name.
 pub const PRESETS: &[(&str, &str)] = &[

@@ -85,7 +85,10 @@ fn with_tracks(args: &EvaluateArgs, table: &std::path::Path) -> anyhow::Result<(
         bail!("scoring tracks needs the simulated run they came from: --truth RUN.zarr");
     };
     if !(args.match_mm > 0.0 && args.match_mm.is_finite()) {
-        bail!("--match-mm must be a positive length, got {}", args.match_mm);
+        bail!(
+            "--match-mm must be a positive length, got {}",
+            args.match_mm
+        );
     }
     use host::track::table;
     let rows = if table.extension().is_some_and(|e| e == "parquet") {
@@ -104,7 +107,7 @@ fn with_tracks(args: &EvaluateArgs, table: &std::path::Path) -> anyhow::Result<(
     let s = host::track::evaluate::score(&rows, &record, args.match_mm, !args.no_align);
     if args.json {
         let mut v = serde_json::to_value(&s)?;
-        v["tracks"] = serde_json::json!(table.display().to_string());
+        v["table"] = serde_json::json!(table.display().to_string());
         v["truth"] = serde_json::json!(truth.display().to_string());
         v["match_mm"] = serde_json::json!(args.match_mm);
         outln!("{}", serde_json::to_string_pretty(&v)?);

@@ -12,11 +12,13 @@ use host::track::tracks::{LinkConfig, Method};
 
 /// Options of `mcam track`.
 #[derive(Debug, Args)]
-#[command(after_help = "Writes into --out: tracks.csv and tracks.parquet (one row per \
+#[command(
+    after_help = "Writes into --out: tracks.csv and tracks.parquet (one row per \
     organism per snapshot: frame, time_s, track, x_mm, y_mm, head_x_mm, head_y_mm, \
     head_height_mm, heading_deg, elevation_deg, vergence_deg, area_mm2, length_mm, \
     confidence, at_edge, coasting), detections.csv (every region found, before linking) and \
-    summary.json. Score them against a simulated run with `mcam evaluate TRACKS --truth RUN`.")]
+    summary.json. Score them against a simulated run with `mcam evaluate TRACKS --truth RUN`."
+)]
 pub struct TrackArgs {
     /// The reconstruction (from `mcam reconstruct`).
     recon: PathBuf,
@@ -58,7 +60,10 @@ pub struct TrackArgs {
 /// Run `mcam track`.
 pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     if !(args.search_mm > 0.0 && args.search_mm.is_finite()) {
-        bail!("--search-mm must be a positive length, got {}", args.search_mm);
+        bail!(
+            "--search-mm must be a positive length, got {}",
+            args.search_mm
+        );
     }
     if let Some(a) = args.min_area_mm2
         && !(a > 0.0 && a.is_finite())
@@ -138,7 +143,8 @@ fn write_detections(
     path: &std::path::Path,
     rows: &[host::track::run::DetectionRow],
 ) -> anyhow::Result<()> {
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("writing {}", path.display()))?;
+    let mut w =
+        csv::Writer::from_path(path).with_context(|| format!("writing {}", path.display()))?;
     for r in rows {
         w.serialize(r)?;
     }

@@ -200,7 +200,8 @@ fn organism_truth(
             return f64::INFINITY;
         };
         let px = cam.object_to_pixel(p);
-        let half = |[a, b]: [f64; 2], v: f64| (v - (a + b) / 2.0).abs() / ((b - a).abs() / 2.0).max(1.0);
+        let half =
+            |[a, b]: [f64; 2], v: f64| (v - (a + b) / 2.0).abs() / ((b - a).abs() / 2.0).max(1.0);
         half(span.array_cols, px[0]).max(half(span.array_rows, px[1]))
     };
     (0..scene.organisms.len())
@@ -209,7 +210,8 @@ fn organism_truth(
             let best = spans
                 .iter()
                 .filter_map(|(c, span)| {
-                    let (t, st) = scene.organism_seen(i, span.middle_s(), |p| exposed(*c, span, p))?;
+                    let (t, st) =
+                        scene.organism_seen(i, span.middle_s(), |p| exposed(*c, span, p))?;
                     let mid = [st.position_mm[0], st.position_mm[1], st.height_mm];
                     Some((off_centre(*c, span, mid), *c, t, st))
                 })

@@ -219,8 +219,7 @@ impl ReconStore {
         let canvas = attributes.canvas;
         let store = Arc::new(FilesystemStore::new(path).map_err(|e| file_err(path, e))?);
         let height = Array::open(store.clone(), "/height").map_err(|e| file_err(path, e))?;
-        let composite =
-            Array::open(store.clone(), "/composite").map_err(|e| file_err(path, e))?;
+        let composite = Array::open(store.clone(), "/composite").map_err(|e| file_err(path, e))?;
         let views = Array::open(store.clone(), "/views").map_err(|e| file_err(path, e))?;
         let views: Vec<u8> = views
             .retrieve_chunk(&[0, 0])

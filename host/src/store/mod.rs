@@ -418,9 +418,7 @@ impl ZarrSink {
                 .and_then(Value::as_array)
                 .map(|os| os.iter().map(|o| o["kind"].clone()).collect())
                 .unwrap_or_default();
-            let store = Arc::new(
-                FilesystemStore::new(&self.path).map_err(|e| self.zarr_err(e))?,
-            );
+            let store = Arc::new(FilesystemStore::new(&self.path).map_err(|e| self.zarr_err(e))?);
             let a = ArrayBuilder::new(
                 vec![index + 1, n, fields],
                 vec![1, n.max(1), fields],

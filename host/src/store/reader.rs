@@ -138,8 +138,9 @@ impl RunReader {
     /// The organisms' ground truth (simulated stores: the `organisms` array, [`super::truth`]):
     /// their kinds and, per snapshot, each one's truth. `None` for a store without it.
     pub fn organisms(&self) -> Result<Option<OrganismRecord>, StoreError> {
-        let store =
-            Arc::new(FilesystemStore::new(&self.path).map_err(|e| StoreError::zarr(&self.path, e))?);
+        let store = Arc::new(
+            FilesystemStore::new(&self.path).map_err(|e| StoreError::zarr(&self.path, e))?,
+        );
         let Ok(a) = Array::open(store, "/organisms") else {
             return Ok(None);
         };
@@ -165,9 +166,9 @@ impl RunReader {
             .unwrap_or_else(|| vec!["unknown".into(); n as usize]);
         let mut snapshots = Vec::with_capacity(frames as usize);
         for f in 0..frames.min(self.frames) {
-            let data: Vec<f64> = a
-                .retrieve_chunk(&[f, 0, 0])
-                .map_err(|e| StoreError::zarr(&self.path, format!("organisms of frame {f}: {e}")))?;
+            let data: Vec<f64> = a.retrieve_chunk(&[f, 0, 0]).map_err(|e| {
+                StoreError::zarr(&self.path, format!("organisms of frame {f}: {e}"))
+            })?;
             let rows = data
                 .chunks(fields as usize)
                 .map(super::truth::OrganismTruth::from_row)

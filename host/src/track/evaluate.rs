@@ -195,7 +195,10 @@ fn score_with(rows: &[Row], truth: &OrganismRecord, match_mm: f64, offset: [f64;
                     }
                     hyp += 1;
                     tp += 1;
-                    if last_track.insert(o, r.track).is_some_and(|prev| prev != r.track) {
+                    if last_track
+                        .insert(o, r.track)
+                        .is_some_and(|prev| prev != r.track)
+                    {
                         switches += 1;
                     }
                     pos.push(d(r, o) * 1e3);
@@ -257,7 +260,13 @@ fn score_with(rows: &[Row], truth: &OrganismRecord, match_mm: f64, offset: [f64;
         .enumerate()
         .filter_map(|(i, j)| j.and_then(|j| co.get(&(organisms[i], track_ids[j])).copied()))
         .sum();
-    let ratio = |a: usize, b: usize| if b == 0 { f64::NAN } else { a as f64 / b as f64 };
+    let ratio = |a: usize, b: usize| {
+        if b == 0 {
+            f64::NAN
+        } else {
+            a as f64 / b as f64
+        }
+    };
     Scores {
         kinds: {
             let mut k = truth.kinds.clone();
@@ -397,7 +406,11 @@ mod tests {
         assert!((s.precision - 19.0 / 20.0).abs() < 1e-12);
         assert!((s.recall - 19.0 / 20.0).abs() < 1e-12);
         // Errors: 10 um on half the matches, 10 um too high at the head, 2 degrees of vergence.
-        assert!((s.position_um.p95_abs - 10.0).abs() < 1e-6, "{:?}", s.position_um);
+        assert!(
+            (s.position_um.p95_abs - 10.0).abs() < 1e-6,
+            "{:?}",
+            s.position_um
+        );
         assert!((s.head_height_um.mean - 10.0).abs() < 1e-6);
         assert!((s.vergence_deg.mean - 2.0).abs() < 1e-9);
         assert!((s.heading_deg.mean - 1.0).abs() < 1e-9);
@@ -415,9 +428,17 @@ mod tests {
         let raw = score(&moved, &truth, 1.0, false);
         assert!(raw.position_um.median_abs > 300.0, "{:?}", raw.position_um);
         let aligned = score(&moved, &truth, 1.0, true);
-        assert!((aligned.offset_mm[0] - 0.3 - 0.01 * 9.0 / 19.0).abs() < 1e-9, "{:?}", aligned.offset_mm);
+        assert!(
+            (aligned.offset_mm[0] - 0.3 - 0.01 * 9.0 / 19.0).abs() < 1e-9,
+            "{:?}",
+            aligned.offset_mm
+        );
         assert!((aligned.offset_mm[1] + 0.2).abs() < 1e-9);
-        assert!(aligned.position_um.p95_abs < 11.0, "{:?}", aligned.position_um);
+        assert!(
+            aligned.position_um.p95_abs < 11.0,
+            "{:?}",
+            aligned.position_um
+        );
         assert_eq!(aligned.matches, s.matches);
     }
 }

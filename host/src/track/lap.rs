@@ -134,9 +134,11 @@ pub fn link(
         return Err(LinkError::SearchRadius(search_mm));
     }
     for (f, frame) in frames.iter().enumerate() {
-        if let Some((index, o)) = frame.iter().enumerate().find(|(_, o)| {
-            !(o.position_mm[0].is_finite() && o.position_mm[1].is_finite())
-        }) {
+        if let Some((index, o)) = frame
+            .iter()
+            .enumerate()
+            .find(|(_, o)| !(o.position_mm[0].is_finite() && o.position_mm[1].is_finite()))
+        {
             return Err(LinkError::Position {
                 frame: f,
                 index,
@@ -303,8 +305,15 @@ mod tests {
     }
 
     /// The track of the detection at `p` in frame `f` (`None`: on no track).
-    fn track_at(tracks: &[Track], frames: &[Vec<Observation>], f: usize, p: Point) -> Option<usize> {
-        let k = frames[f].iter().position(|o| dist2(o.position_mm, p) < 1e-9)?;
+    fn track_at(
+        tracks: &[Track],
+        frames: &[Vec<Observation>],
+        f: usize,
+        p: Point,
+    ) -> Option<usize> {
+        let k = frames[f]
+            .iter()
+            .position(|o| dist2(o.position_mm, p) < 1e-9)?;
         tracks
             .iter()
             .position(|t| t.iter().any(|n| n.frame == f && n.detection == Some(k)))
@@ -316,7 +325,12 @@ mod tests {
     /// paper's rule) one of them is lost at the merge and comes back as a new track.
     #[test]
     fn identities_survive_a_crossing_with_a_merged_region() {
-        let at = |t: f64| ([t * 0.2 - 2.0, t * 0.2 - 2.0], [t * 0.2 - 2.0, 2.2 - t * 0.2]);
+        let at = |t: f64| {
+            (
+                [t * 0.2 - 2.0, t * 0.2 - 2.0],
+                [t * 0.2 - 2.0, 2.2 - t * 0.2],
+            )
+        };
         let frames: Vec<Vec<Observation>> = (0..21)
             .map(|t| {
                 let (a, b) = at(f64::from(t));
@@ -401,7 +415,11 @@ mod tests {
         ));
         assert!(matches!(
             link(&[vec![obs([0.0, f64::INFINITY])]], 1.0, 2),
-            Err(LinkError::Position { frame: 0, index: 0, .. })
+            Err(LinkError::Position {
+                frame: 0,
+                index: 0,
+                ..
+            })
         ));
     }
 }

@@ -117,7 +117,7 @@ pub struct Summary {
     pub threshold_from: &'static str,
     /// Smallest organism, mm^2.
     pub min_area_mm2: f64,
-    /// One organism's usual area (regions of 1.6 times it or more are split), mm^2.
+    /// One organism's usual area (regions of [`segment::MERGED`] times it or more are split), mm^2.
     pub single_area_mm2: Option<f64>,
     /// Snapshots tracked.
     pub snapshots: usize,

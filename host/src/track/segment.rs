@@ -38,8 +38,10 @@ pub struct SegmentConfig {
     pub single_area_mm2: Option<f64>,
 }
 
-/// A region this many times one organism's usual area holds more than one.
-pub const MERGED: f64 = 1.6;
+/// A region this many times one organism's usual area holds more than one (two larvae
+/// crossing at right angles covered 1.5 to 1.6 times one in the simulator; single larvae of one clutch differ by
+/// less than 1.2 times in area).
+pub const MERGED: f64 = 1.45;
 
 /// One snapshot of a reconstruction, on its canvas.
 #[derive(Debug, Clone, Copy)]
@@ -170,9 +172,11 @@ pub fn detect(s: &Snapshot<'_>, config: &SegmentConfig) -> Vec<Detection> {
             None
         };
         match parts {
-            Some(parts) => out.extend(parts.iter().filter_map(|p| {
-                measure(s, config, p).map(|d| Detection { split: true, ..d })
-            })),
+            Some(parts) => out.extend(
+                parts
+                    .iter()
+                    .filter_map(|p| measure(s, config, p).map(|d| Detection { split: true, ..d })),
+            ),
             None => out.extend(measure(s, config, &region)),
         }
     }

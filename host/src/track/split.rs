@@ -53,7 +53,11 @@ pub fn split(points: &[[f64; 2]], k: usize, pixel_mm: f64) -> Option<Vec<Vec<usi
     let mut parts = vec![Vec::new(); k];
     for (i, p) in points.iter().enumerate() {
         let j = (0..k)
-            .max_by(|&a, &b| comps[a].log_density(*p).total_cmp(&comps[b].log_density(*p)))
+            .max_by(|&a, &b| {
+                comps[a]
+                    .log_density(*p)
+                    .total_cmp(&comps[b].log_density(*p))
+            })
             .unwrap_or(0);
         parts[j].push(i);
     }
@@ -71,11 +75,7 @@ fn extreme_points(points: &[[f64; 2]], m: usize) -> Vec<usize> {
     let mut chosen: Vec<usize> = Vec::with_capacity(m);
     let mut nearest: Vec<f64> = points.iter().map(|p| d2(*p, c)).collect();
     for _ in 0..m.min(points.len()) {
-        let Some((i, _)) = nearest
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-        else {
+        let Some((i, _)) = nearest.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) else {
             break;
         };
         chosen.push(i);
@@ -224,8 +224,15 @@ mod tests {
         };
         let (c0, c1) = (centre(&parts[0]), centre(&parts[1]));
         let d = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
-        let (near_a, near_b) = if d(c0, a) < d(c1, a) { (c0, c1) } else { (c1, c0) };
-        assert!(d(near_a, a) < 0.15 && d(near_b, b) < 0.15, "{near_a:?} {near_b:?}");
+        let (near_a, near_b) = if d(c0, a) < d(c1, a) {
+            (c0, c1)
+        } else {
+            (c1, c0)
+        };
+        assert!(
+            d(near_a, a) < 0.15 && d(near_b, b) < 0.15,
+            "{near_a:?} {near_b:?}"
+        );
         // Started from the tips as points rather than as bodies, EM found a worse split here:
         // a part centroid 0.8 mm off both bodies.
     }

@@ -75,7 +75,9 @@ pub fn read_csv(path: &Path) -> Result<Vec<Row>, TableError> {
         source,
     };
     let mut r = csv::Reader::from_path(path).map_err(err)?;
-    r.deserialize().collect::<Result<Vec<Row>, _>>().map_err(err)
+    r.deserialize()
+        .collect::<Result<Vec<Row>, _>>()
+        .map_err(err)
 }
 
 /// Write `rows` as Parquet to `path`.
@@ -102,8 +104,12 @@ pub fn write_parquet(path: &Path, rows: &[Row]) -> Result<(), TableError> {
         f64s(|r| r.area_mm2),
         f64s(|r| r.length_mm),
         f64s(|r| r.confidence),
-        Arc::new(BooleanArray::from(rows.iter().map(|r| r.at_edge).collect::<Vec<_>>())),
-        Arc::new(BooleanArray::from(rows.iter().map(|r| r.coasting).collect::<Vec<_>>())),
+        Arc::new(BooleanArray::from(
+            rows.iter().map(|r| r.at_edge).collect::<Vec<_>>(),
+        )),
+        Arc::new(BooleanArray::from(
+            rows.iter().map(|r| r.coasting).collect::<Vec<_>>(),
+        )),
     ];
     let fields: Vec<Field> = COLUMNS
         .iter()
@@ -144,9 +150,11 @@ pub fn read_parquet(path: &Path) -> Result<Vec<Row>, TableError> {
                 .column_by_name(name)
                 .ok_or_else(|| err(format!("no column `{name}`").into()))?;
             if *c.data_type() != ty {
-                return Err(err(
-                    format!("column `{name}` is {}, not {ty}", c.data_type()).into(),
-                ));
+                return Err(err(format!(
+                    "column `{name}` is {}, not {ty}",
+                    c.data_type()
+                )
+                .into()));
             }
             Ok(c.clone())
         };

@@ -150,7 +150,11 @@ pub fn rows(
                         vergence_deg: d.vergence_rad.map_or(f64::NAN, f64::to_degrees),
                         area_mm2: d.area_mm2,
                         length_mm: d.length_mm,
-                        confidence: if d.split { d.confidence / 2.0 } else { d.confidence },
+                        confidence: if d.split {
+                            d.confidence / 2.0
+                        } else {
+                            d.confidence
+                        },
                         at_edge: d.at_edge,
                         coasting: false,
                     }
@@ -273,7 +277,10 @@ mod tests {
             assert_eq!(rows.len(), 10);
             for r in &rows {
                 assert!(r.heading_deg.abs() < 1e-9, "{method:?} {r:?}");
-                assert!((r.elevation_deg - 0.2f64.to_degrees()).abs() < 1e-9, "{r:?}");
+                assert!(
+                    (r.elevation_deg - 0.2f64.to_degrees()).abs() < 1e-9,
+                    "{r:?}"
+                );
                 assert!(r.head_x_mm > r.x_mm, "{r:?}");
                 assert_eq!(r.track, 0);
             }
