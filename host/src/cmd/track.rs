@@ -49,6 +49,26 @@ pub struct TrackArgs {
     /// The smallest region taken for an organism, mm^2 (default: the kind's).
     #[arg(long)]
     min_area_mm2: Option<f64>,
+    /// Also write a video of the composite and the height map with the tracks drawn on:
+    /// `.mp4` (through the `ffmpeg` command) or `.png` / `.apng` (an animated PNG).
+    #[arg(long)]
+    video: Option<PathBuf>,
+    /// The video's playback rate, frames per second.
+    #[arg(long, default_value_t = 15)]
+    video_fps: u16,
+    /// Widest video frame, pixels.
+    #[arg(long, default_value_t = 1280)]
+    video_width: usize,
+    /// Skip the figures (per track, head height, elevation and vergence against time; all
+    /// tracks' head height against elevation).
+    #[arg(long)]
+    no_figures: bool,
+    /// The figures' elevation limits: the water's depth, mm (the paper's arena: 2.3).
+    #[arg(long, default_value_t = 2.3)]
+    depth_mm: f64,
+    /// The figures' elevation limits: a larva's length, mm (the paper's: 4).
+    #[arg(long, default_value_t = 4.0)]
+    length_mm: f64,
     /// Replace the output folder's files if it exists.
     #[arg(long)]
     force: bool,
@@ -59,6 +79,12 @@ pub struct TrackArgs {
 
 /// Run `mcam track`.
 pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
+    if !(args.depth_mm > 0.0 && args.length_mm > 0.0) {
+        bail!("--depth-mm and --length-mm must be positive");
+    }
+    if args.video_fps == 0 {
+        bail!("--video-fps must be at least 1");
+    }
     if !(args.search_mm > 0.0 && args.search_mm.is_finite()) {
         bail!(
             "--search-mm must be a positive length, got {}",
@@ -97,7 +123,50 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     table::write_csv(&args.out.join("tracks.csv"), &tracked.rows)?;
     table::write_parquet(&args.out.join("tracks.parquet"), &tracked.rows)?;
     write_detections(&args.out.join("detections.csv"), &tracked.detections)?;
+    let mut figures = Vec::new();
+    if !args.no_figures {
+        let dir = args.out.join("figures");
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        for t in &tracked.summary.per_track {
+            let rows: Vec<&host::track::tracks::Row> =
+                tracked.rows.iter().filter(|r| r.track == t.track).collect();
+            if rows.len() < 2 {
+                continue;
+            }
+            let path = dir.join(format!("track-{:03}.png", t.track));
+            host::track::figures::track_plot(&path, t.track, &rows)?;
+            figures.push(path.display().to_string());
+        }
+        if args.kind == Kind::Zebrafish {
+            let path = dir.join("height-elevation.png");
+            host::track::figures::height_elevation(
+                &path,
+                &tracked.rows,
+                args.depth_mm,
+                args.length_mm,
+            )?;
+            figures.push(path.display().to_string());
+        }
+    }
+    let video = match &args.video {
+        Some(path) => {
+            let store = host::reconstruction::store::ReconStore::open(&args.recon)?;
+            Some(host::track::video::write(
+                &store,
+                &tracked.rows,
+                path,
+                &host::track::video::VideoOptions {
+                    fps: args.video_fps,
+                    max_width: args.video_width,
+                    trail: 30,
+                },
+            )?)
+        }
+        None => None,
+    };
     let mut summary = serde_json::to_value(&tracked.summary)?;
+    summary["figures"] = serde_json::json!(figures);
+    summary["video"] = serde_json::json!(video);
     summary["out"] = serde_json::json!(args.out.display().to_string());
     summary["wall_s"] = serde_json::json!(wall_s);
     let text = serde_json::to_string_pretty(&summary)?;

@@ -5,6 +5,7 @@
 //! and scoring tracks against the simulator's ground truth ([`evaluate`]).
 
 pub mod evaluate;
+pub mod figures;
 pub mod lap;
 pub mod link;
 pub mod pose;
@@ -13,3 +14,4 @@ pub mod segment;
 pub mod split;
 pub mod table;
 pub mod tracks;
+pub mod video;
