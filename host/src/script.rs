@@ -13,6 +13,9 @@
 //! | `cam.acquire(n, "store.zarr")` | acquire `n` snapshots into a new store; returns the account |
 //! | `cam.counters()`, `cam.identify()` | the firmware's counters, the sensors' identity |
 //! | `cam.read_register(name)` | a CCS register (by its CCS name) from every present sensor |
+//! | `reconstruct(run, calibration, out)` / `(..., map)` | `mcam reconstruct`: `method` (`"cnn"`, `"direct"`), `light` (`"reflection"`, `"transmission"`), `steps`, `model`; returns its account |
+//! | `track(recon, out)` / `track(recon, out, map)` | `mcam track`: `kind`, `method` (`"lap"`, `"paper"`), `search_mm`, `max_gap`, `threshold`, `figures` (bool); returns the summary |
+//! | `evaluate_tracks(tracks, run)` | `mcam evaluate TRACKS --truth RUN`: the scores as a map |
 //! | `arg(name, default)` | a `--set name=value` from the command line |
 //! | `sleep_ms(ms)`, `log(msg)` | wait; write a log line (stderr, and `tracing`) |
 //!
@@ -102,6 +105,159 @@ fn failed<T>(e: impl std::error::Error) -> Res<T> {
 
 fn to_dyn(v: &impl serde::Serialize) -> Res<Dynamic> {
     rhai::serde::to_dynamic(v)
+}
+
+/// `reconstruct`'s options as a script writes them.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ReconstructMap {
+    method: Option<String>,
+    light: Option<String>,
+    steps: Option<i64>,
+    model: Option<String>,
+}
+
+/// `track`'s options as a script writes them.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrackMap {
+    kind: Option<String>,
+    method: Option<String>,
+    search_mm: Option<f64>,
+    max_gap: Option<i64>,
+    threshold: Option<f64>,
+    figures: Option<bool>,
+}
+
+/// The analysis verbs: reconstruct, track, evaluate_tracks (paths relative to `out_dir`).
+fn register_analysis(engine: &mut Engine, out_dir: &Path) {
+    let under = {
+        let out_dir = out_dir.to_path_buf();
+        move |p: &str| {
+            let p = Path::new(p);
+            if p.is_absolute() {
+                p.to_path_buf()
+            } else {
+                out_dir.join(p)
+            }
+        }
+    };
+    let at = under.clone();
+    let reconstruct = move |run: &str, cal: &str, out: &str, m: Map| -> Res<Dynamic> {
+        let o: ReconstructMap = rhai::serde::from_dynamic(&Dynamic::from_map(m))
+            .or_else(|e| fail(format!("reconstruct options: {e}")))?;
+        let text = std::fs::read_to_string(at(cal))
+            .or_else(|e| fail(format!("calibration {}: {e}", at(cal).display())))?;
+        let cal = recon::calibration::Calibration::parse(&text).or_else(failed)?;
+        let light = match o.light.as_deref() {
+            None | Some("reflection") => recon::cnn::train::Light::Reflection,
+            Some("transmission") => recon::cnn::train::Light::Transmission,
+            Some(other) => return fail(format!("light `{other}`: reflection or transmission")),
+        };
+        let method = match o.method.as_deref() {
+            None | Some("cnn") => {
+                let steps = o.steps.unwrap_or(300);
+                if !(1..=100_000).contains(&steps) {
+                    return fail(format!("steps must be 1 to 100000, got {steps}"));
+                }
+                // `mcam reconstruct`'s defaults: 64-pixel crops, three levels.
+                let mut train = recon::cnn::train::TrainConfig {
+                    patch: 64,
+                    ..recon::cnn::train::TrainConfig::for_light(light)
+                }
+                .with_steps(steps as usize);
+                train.net.depth = 3;
+                crate::reconstruction::Method::Cnn(crate::reconstruction::CnnOptions {
+                    model: o.model.as_deref().map(&at),
+                    train,
+                    ..Default::default()
+                })
+            }
+            Some("direct") => crate::reconstruction::Method::Direct(
+                recon::direct::DirectConfig::for_readout(cal.instrument.downsample),
+            ),
+            Some(other) => return fail(format!("method `{other}`: cnn or direct")),
+        };
+        let report = crate::reconstruction::reconstruct(&at(run), &cal, &at(out), &method, None)
+            .or_else(failed)?;
+        to_dyn(&report)
+    };
+    let r2 = reconstruct.clone();
+    engine.register_fn("reconstruct", move |run: &str, cal: &str, out: &str| {
+        r2(run, cal, out, Map::new())
+    });
+    engine.register_fn("reconstruct", reconstruct);
+    let at = under.clone();
+    let track = move |recon: &str, out: &str, m: Map| -> Res<Dynamic> {
+        use crate::track::run::{FigureOptions, Kind, TrackOptions};
+        use crate::track::tracks::{LinkConfig, Method};
+        let o: TrackMap = rhai::serde::from_dynamic(&Dynamic::from_map(m))
+            .or_else(|e| fail(format!("track options: {e}")))?;
+        let kind = match o.kind.as_deref() {
+            None | Some("zebrafish") => Kind::Zebrafish,
+            Some("fly") => Kind::Fly,
+            Some("ant") => Kind::Ant,
+            Some(other) => return fail(format!("kind `{other}`: zebrafish, fly or ant")),
+        };
+        let method = match o.method.as_deref() {
+            None | Some("lap") => Method::Lap,
+            Some("paper") => Method::Paper,
+            Some(other) => return fail(format!("method `{other}`: lap or paper")),
+        };
+        let search_mm = o.search_mm.unwrap_or(1.5);
+        if !(search_mm > 0.0 && search_mm.is_finite()) {
+            return fail(format!(
+                "search_mm must be a positive length, got {search_mm}"
+            ));
+        }
+        let max_gap = o.max_gap.unwrap_or(5);
+        if !(0..=1000).contains(&max_gap) {
+            return fail(format!(
+                "max_gap must be 0 to 1000 snapshots, got {max_gap}"
+            ));
+        }
+        let options = TrackOptions {
+            kind,
+            channel: None,
+            threshold: o.threshold,
+            min_area_mm2: None,
+            link: LinkConfig {
+                method,
+                search_mm,
+                max_gap: max_gap as usize,
+            },
+        };
+        let tracked = crate::track::run::track(&at(recon), &options).or_else(failed)?;
+        let figures = o.figures.unwrap_or(true).then_some(FigureOptions {
+            depth_mm: 2.3,
+            length_mm: 4.0,
+        });
+        crate::track::run::write(&at(out), &tracked, figures).or_else(failed)?;
+        to_dyn(&tracked.summary)
+    };
+    let t2 = track.clone();
+    engine.register_fn("track", move |recon: &str, out: &str| {
+        t2(recon, out, Map::new())
+    });
+    engine.register_fn("track", track);
+    let at = under;
+    engine.register_fn(
+        "evaluate_tracks",
+        move |tracks: &str, run: &str| -> Res<Dynamic> {
+            let dir = at(tracks);
+            let table = if dir.is_dir() {
+                dir.join("tracks.csv")
+            } else {
+                dir
+            };
+            let rows = crate::track::table::read_csv(&table).or_else(failed)?;
+            let reader = crate::store::reader::RunReader::open(&at(run)).or_else(failed)?;
+            let Some(record) = reader.organisms().or_else(failed)? else {
+                return fail(format!("{run} has no organisms' ground truth"));
+            };
+            to_dyn(&crate::track::evaluate::score(&rows, &record, 1.0, true))
+        },
+    );
 }
 
 /// A custom mode as a script writes it.
@@ -379,6 +535,7 @@ pub fn run_text(
             Ok(account)
         },
     );
+    register_analysis(&mut engine, &config.out_dir);
     let args = config.args.clone();
     engine.register_fn("arg", move |name: &str, default: Dynamic| -> Dynamic {
         match args.get(name) {

@@ -829,4 +829,20 @@ fn tracking_follows_the_simulated_larvae() {
         &["evaluate", &p("junk.csv"), "--truth", &p("fish.zarr")],
         "junk.csv",
     );
+    // The same chain from the shipped script: acquire, reconstruct, track, evaluate.
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/track-larvae.rhai");
+    let out = mcam(&[
+        "script",
+        script.to_str().unwrap(),
+        "--out-dir",
+        &p("script"),
+        "--set",
+        &format!("calibration={}", shared.calibration()),
+        "--set",
+        "frames=3",
+    ]);
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("IDF1 1") || log.contains("IDF1 0.9"), "{log}");
+    assert!(Path::new(&p("script/tracks/tracks.parquet")).is_file());
 }

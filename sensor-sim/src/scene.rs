@@ -88,6 +88,10 @@ pub const PRESETS: &[(&str, &str)] = &[
         include_str!("../scenes/zebrafish-tracking.toml"),
     ),
     ("flies", include_str!("../scenes/flies.toml")),
+    (
+        "flies-tracking",
+        include_str!("../scenes/flies-tracking.toml"),
+    ),
     ("ants", include_str!("../scenes/ants.toml")),
 ];
 

@@ -117,37 +117,14 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     let tracked = host::track::run::track(&args.recon, &options)
         .with_context(|| format!("tracking {}", args.recon.display()))?;
     let wall_s = started.elapsed().as_secs_f64();
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    use host::track::table;
-    table::write_csv(&args.out.join("tracks.csv"), &tracked.rows)?;
-    table::write_parquet(&args.out.join("tracks.parquet"), &tracked.rows)?;
-    write_detections(&args.out.join("detections.csv"), &tracked.detections)?;
-    let mut figures = Vec::new();
-    if !args.no_figures {
-        let dir = args.out.join("figures");
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        for t in &tracked.summary.per_track {
-            let rows: Vec<&host::track::tracks::Row> =
-                tracked.rows.iter().filter(|r| r.track == t.track).collect();
-            if rows.len() < 2 {
-                continue;
-            }
-            let path = dir.join(format!("track-{:03}.png", t.track));
-            host::track::figures::track_plot(&path, t.track, &rows)?;
-            figures.push(path.display().to_string());
-        }
-        if args.kind == Kind::Zebrafish {
-            let path = dir.join("height-elevation.png");
-            host::track::figures::height_elevation(
-                &path,
-                &tracked.rows,
-                args.depth_mm,
-                args.length_mm,
-            )?;
-            figures.push(path.display().to_string());
-        }
-    }
+    let figures = host::track::run::write(
+        &args.out,
+        &tracked,
+        (!args.no_figures).then_some(host::track::run::FigureOptions {
+            depth_mm: args.depth_mm,
+            length_mm: args.length_mm,
+        }),
+    )?;
     let video = match &args.video {
         Some(path) => {
             let store = host::reconstruction::store::ReconStore::open(&args.recon)?;
@@ -204,19 +181,5 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
             t.path_mm
         );
     }
-    Ok(())
-}
-
-/// Write the detections before linking as CSV.
-fn write_detections(
-    path: &std::path::Path,
-    rows: &[host::track::run::DetectionRow],
-) -> anyhow::Result<()> {
-    let mut w =
-        csv::Writer::from_path(path).with_context(|| format!("writing {}", path.display()))?;
-    for r in rows {
-        w.serialize(r)?;
-    }
-    w.flush()?;
     Ok(())
 }

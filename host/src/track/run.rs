@@ -73,6 +73,78 @@ pub enum TrackError {
     /// No threshold could be chosen from the data.
     #[error("the cameras saw too little of {0} to choose a threshold: give --threshold")]
     NoThreshold(String),
+    /// A table could not be written.
+    #[error(transparent)]
+    Table(#[from] super::table::TableError),
+    /// A figure could not be drawn.
+    #[error(transparent)]
+    Figure(#[from] super::figures::FigureError),
+    /// The output folder or a file in it.
+    #[error("{}", path.display())]
+    Io {
+        /// The path.
+        path: std::path::PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// The figures' elevation limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FigureOptions {
+    /// The water's depth, mm.
+    pub depth_mm: f64,
+    /// A larva's length, mm.
+    pub length_mm: f64,
+}
+
+/// Write `tracked` into the folder `out` (made if missing): `tracks.csv`, `tracks.parquet`,
+/// `detections.csv`, and with `figures` the figures under `figures/`. Returns the figures'
+/// paths.
+pub fn write(
+    out: &Path,
+    tracked: &Tracked,
+    figures: Option<FigureOptions>,
+) -> Result<Vec<String>, TrackError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| TrackError::Io { path, source }
+    };
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    super::table::write_csv(&out.join("tracks.csv"), &tracked.rows)?;
+    super::table::write_parquet(&out.join("tracks.parquet"), &tracked.rows)?;
+    let det = out.join("detections.csv");
+    let csv_err = |source| super::table::TableError::Csv {
+        path: det.clone(),
+        source,
+    };
+    let mut w = csv::Writer::from_path(&det).map_err(csv_err)?;
+    for r in &tracked.detections {
+        w.serialize(r).map_err(csv_err)?;
+    }
+    w.flush().map_err(io(&det))?;
+    let mut written = Vec::new();
+    let Some(f) = figures else {
+        return Ok(written);
+    };
+    let dir = out.join("figures");
+    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    for t in &tracked.summary.per_track {
+        let rows: Vec<&Row> = tracked.rows.iter().filter(|r| r.track == t.track).collect();
+        if rows.len() < 2 {
+            continue;
+        }
+        let path = dir.join(format!("track-{:03}.png", t.track));
+        super::figures::track_plot(&path, t.track, &rows)?;
+        written.push(path.display().to_string());
+    }
+    if tracked.summary.kind == Kind::Zebrafish {
+        let path = dir.join("height-elevation.png");
+        super::figures::height_elevation(&path, &tracked.rows, f.depth_mm, f.length_mm)?;
+        written.push(path.display().to_string());
+    }
+    Ok(written)
 }
 
 /// One track's account.
