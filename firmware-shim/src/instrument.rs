@@ -222,7 +222,7 @@ impl RowSpan {
         let u = (row - a) / (b - a);
         (-1e-6..=1.0 + 1e-6)
             .contains(&u)
-            .then(|| ta + u * (tb - ta))
+            .then_some(ta + u * (tb - ta))
     }
 
     /// The mid-exposure instant of the frame's middle row.

@@ -53,6 +53,9 @@ fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     (lo - pad)..(hi + pad)
 }
 
+/// One panel: its axis label, what it plots, its colour.
+type Series = (&'static str, fn(&Row) -> f64, RGBColor);
+
 /// Head height, elevation and vergence of track `track` (its `rows`, in time order) against
 /// time, three panels, into `path`.
 pub fn track_plot(path: &Path, track: u32, rows: &[&Row]) -> Result<(), FigureError> {
@@ -75,7 +78,7 @@ pub fn track_plot(path: &Path, track: u32, rows: &[&Row]) -> Result<(), FigureEr
     } else {
         "snapshot"
     };
-    let series: [(&str, fn(&Row) -> f64, RGBColor); 3] = [
+    let series: [Series; 3] = [
         (
             "head height (mm)",
             |r| r.head_height_mm,
