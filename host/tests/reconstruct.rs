@@ -720,6 +720,62 @@ fn tracking_follows_the_simulated_larvae() {
             assert!(Path::new(&out).join(f).is_file(), "{f}");
         }
         // The Parquet table scores as the CSV does.
+        if method == "lap" {
+            // The figures, and the video in both formats.
+            let figs = s["figures"].as_array().unwrap();
+            assert!(figs.len() >= 4, "{s}");
+            let png = std::fs::read(Path::new(&out).join("figures/height-elevation.png")).unwrap();
+            assert_eq!(&png[1..4], b"PNG");
+            let apng = p("video.png");
+            let v = ok_json(&[
+                "track",
+                &p("fish-recon.zarr"),
+                "--out",
+                &p("tracks-video"),
+                "--no-figures",
+                "--video",
+                &apng,
+                "--json",
+            ]);
+            assert_eq!(v["video"]["frames"], 6, "{v}");
+            let bytes = std::fs::read(&apng).unwrap();
+            let actl = bytes
+                .windows(4)
+                .position(|w| w == b"acTL")
+                .expect("animated");
+            assert_eq!(&bytes[actl + 4..actl + 8], &6u32.to_be_bytes(), "6 frames");
+            let has_ffmpeg = std::process::Command::new("ffmpeg")
+                .arg("-version")
+                .output()
+                .is_ok_and(|o| o.status.success());
+            if has_ffmpeg {
+                let mp4 = p("video.mp4");
+                ok_json(&[
+                    "track",
+                    &p("fish-recon.zarr"),
+                    "--out",
+                    &p("tracks-mp4"),
+                    "--no-figures",
+                    "--video",
+                    &mp4,
+                    "--json",
+                ]);
+                assert!(std::fs::metadata(&mp4).unwrap().len() > 10_000);
+            } else {
+                eprintln!("no ffmpeg: the MP4 video is not tried");
+            }
+            fails_with(
+                &[
+                    "track".into(),
+                    p("fish-recon.zarr"),
+                    "--out".into(),
+                    p("t3"),
+                    "--video".into(),
+                    p("video.avi"),
+                ],
+                ".mp4",
+            );
+        }
         let (csv, parquet) = (score(&out), score(&format!("{out}/tracks.parquet")));
         assert_eq!(csv["idf1"], parquet["idf1"]);
         scores.push((method.to_string(), csv));

@@ -82,6 +82,18 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     if !(args.depth_mm > 0.0 && args.length_mm > 0.0) {
         bail!("--depth-mm and --length-mm must be positive");
     }
+    if let Some(v) = &args.video {
+        let ext = v
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        if !matches!(ext.as_deref(), Some("mp4" | "png" | "apng")) {
+            bail!(
+                "--video {}: the name must end in .mp4 (through ffmpeg) or .png / .apng (an animated PNG)",
+                v.display()
+            );
+        }
+    }
     if args.video_fps == 0 {
         bail!("--video-fps must be at least 1");
     }
