@@ -98,18 +98,45 @@ fn with_tracks(args: &EvaluateArgs, table: &std::path::Path) -> anyhow::Result<(
     };
     let run = host::store::reader::RunReader::open(truth)
         .with_context(|| format!("opening {}", truth.display()))?;
-    let Some(record) = run.organisms()? else {
+    let Some(mut record) = run.organisms()? else {
         bail!(
             "{} has no organisms' ground truth (only simulated acquisitions of scenes with organisms do)",
             truth.display()
         );
     };
+    // Tracks cut out of the height map can only be where two cameras see: the organisms
+    // elsewhere are not asked for (the folder's summary names the channel and the
+    // reconstruction).
+    let summary = table.parent().map(|d| d.join("summary.json"));
+    let field = summary
+        .and_then(|p| std::fs::read_to_string(p).ok())
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .filter(|v| v["channel"] == "height")
+        .and_then(|v| v["recon"].as_str().map(PathBuf::from));
+    if let Some(recon) = &field {
+        let store = host::reconstruction::store::ReconStore::open(recon)
+            .with_context(|| format!("the field of {}", recon.display()))?;
+        let c = store.canvas;
+        host::track::evaluate::restrict_to_field(&mut record, |p| {
+            let (x, y) = c.to_canvas(p[0], p[1]);
+            x >= 0.0
+                && y >= 0.0
+                && (x as usize) < c.width
+                && (y as usize) < c.height
+                && store.views[y as usize * c.width + x as usize] >= 2
+        });
+    }
     let s = host::track::evaluate::score(&rows, &record, args.match_mm, !args.no_align);
     if args.json {
         let mut v = serde_json::to_value(&s)?;
         v["table"] = serde_json::json!(table.display().to_string());
         v["truth"] = serde_json::json!(truth.display().to_string());
         v["match_mm"] = serde_json::json!(args.match_mm);
+        v["field"] = serde_json::json!(if field.is_some() {
+            "where two cameras see (the height map's)"
+        } else {
+            "every camera's"
+        });
         outln!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
@@ -122,6 +149,9 @@ fn with_tracks(args: &EvaluateArgs, table: &std::path::Path) -> anyhow::Result<(
         s.organisms,
         s.tracks
     );
+    if field.is_some() {
+        outln!("the field: where two cameras see (the tracks were cut out of the height map)");
+    }
     outln!(
         "frame offset removed: ({:+.1}, {:+.1}) um",
         s.offset_mm[0] * 1e3,

@@ -115,6 +115,27 @@ pub struct Scores {
     pub vergence_deg: ErrorStats,
 }
 
+/// Count as only partly in view every organism wholly in view whose body (centre and both
+/// ends) is not all where `in_field` holds: for tracks cut out of the height map, the
+/// organisms outside the field two cameras see could not have been found, and are no one's
+/// miss.
+pub fn restrict_to_field(truth: &mut OrganismRecord, in_field: impl Fn([f64; 2]) -> bool) {
+    let k = 1.0 / sensor_sim::organism::HEAD_ALONG;
+    for o in truth.snapshots.iter_mut().flatten() {
+        if o.visible != Visibility::Whole {
+            continue;
+        }
+        let (p, h) = (o.position_mm, o.head_mm);
+        let reach = [(h[0] - p[0]) * k, (h[1] - p[1]) * k];
+        let inside = [0.0, 1.0, -1.0]
+            .iter()
+            .all(|s| in_field([p[0] + s * reach[0], p[1] + s * reach[1]]));
+        if !inside {
+            o.visible = Visibility::Partly;
+        }
+    }
+}
+
 /// How far a row cut off at the field's edge may be from an organism partly in view and
 /// still be that organism (its centre is then far from the visible part's): a body length.
 pub const EDGE_MM: f64 = 4.0;
@@ -440,5 +461,21 @@ mod tests {
             aligned.position_um
         );
         assert_eq!(aligned.matches, s.matches);
+    }
+
+    /// Only organisms whose whole body is in the field stay wholly in view.
+    #[test]
+    fn organisms_outside_the_field_are_not_asked_for() {
+        let mut truth = OrganismRecord {
+            kinds: vec!["fly".into(); 2],
+            snapshots: vec![vec![
+                truth_at(0.0, 0.0, Visibility::Whole),
+                truth_at(8.5, 0.0, Visibility::Whole),
+            ]],
+        };
+        // The field ends at x = 10; the second body's head end reaches 8.5 + 1 / 0.72.
+        restrict_to_field(&mut truth, |p| p[0] < 10.0);
+        assert_eq!(truth.snapshots[0][0].visible, Visibility::Whole);
+        assert_eq!(truth.snapshots[0][1].visible, Visibility::Partly);
     }
 }
