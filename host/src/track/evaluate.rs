@@ -470,10 +470,10 @@ mod tests {
             kinds: vec!["fly".into(); 2],
             snapshots: vec![vec![
                 truth_at(0.0, 0.0, Visibility::Whole),
-                truth_at(8.5, 0.0, Visibility::Whole),
+                truth_at(9.0, 0.0, Visibility::Whole),
             ]],
         };
-        // The field ends at x = 10; the second body's head end reaches 8.5 + 1 / 0.72.
+        // The field ends at x = 10; the second body's head end reaches 9 + 1 / 0.72.
         restrict_to_field(&mut truth, |p| p[0] < 10.0);
         assert_eq!(truth.snapshots[0][0].visible, Visibility::Whole);
         assert_eq!(truth.snapshots[0][1].visible, Visibility::Partly);
