@@ -226,6 +226,7 @@ fn register_analysis(engine: &mut Engine, out_dir: &Path) {
                 search_mm,
                 max_gap: max_gap as usize,
             },
+            split: true,
         };
         let tracked = crate::track::run::track(&at(recon), &options).or_else(failed)?;
         let figures = o.figures.unwrap_or(true).then_some(FigureOptions {

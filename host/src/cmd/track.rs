@@ -69,6 +69,10 @@ pub struct TrackArgs {
     /// The figures' elevation limits: a larva's length, mm (the paper's: 4).
     #[arg(long, default_value_t = 4.0)]
     length_mm: f64,
+    /// Never split a region into several organisms (two animals overlapping are then one
+    /// detection, and the linker must bridge them).
+    #[arg(long)]
+    no_split: bool,
     /// Replace the output folder's files if it exists.
     #[arg(long)]
     force: bool,
@@ -124,6 +128,7 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
             search_mm: args.search_mm,
             max_gap: args.max_gap,
         },
+        split: !args.no_split,
     };
     let started = std::time::Instant::now();
     let tracked = host::track::run::track(&args.recon, &options)

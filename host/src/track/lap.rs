@@ -82,6 +82,8 @@ pub struct Observation {
     pub position_mm: Point,
     /// Area, mm^2.
     pub area_mm2: f64,
+    /// Length along its axis, mm.
+    pub length_mm: f64,
 }
 
 /// Where a track is in one frame: a detection of its own, or (`None`) coasting at its
@@ -189,9 +191,12 @@ pub fn link(
             }
             let host = (0..frame.len())
                 .filter(|&k| {
+                    // Hidden within the region: its prediction no farther from the region's
+                    // centre than half the region's length (or the search radius).
+                    let reach = (frame[k].length_mm / 2.0).max(search_mm);
                     taken[k].is_some()
                         && frame[k].area_mm2 >= MERGED_AREA * area
-                        && dist2(predicted, frame[k].position_mm) <= r2
+                        && dist2(predicted, frame[k].position_mm) <= reach * reach
                 })
                 .min_by(|&a, &b| {
                     dist2(predicted, frame[a].position_mm)
@@ -301,6 +306,7 @@ mod tests {
         Observation {
             position_mm: p,
             area_mm2: 1.0,
+            length_mm: 0.5,
         }
     }
 
@@ -338,6 +344,7 @@ mod tests {
                     vec![Observation {
                         position_mm: [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0],
                         area_mm2: 2.0,
+                        length_mm: 0.5,
                     }]
                 } else if t % 2 == 0 {
                     vec![obs(a), obs(b)]

@@ -56,6 +56,8 @@ pub struct TrackOptions {
     pub min_area_mm2: Option<f64>,
     /// Linking.
     pub link: LinkConfig,
+    /// Split regions that hold several organisms ([`super::split`]).
+    pub split: bool,
 }
 
 /// Why tracking failed.
@@ -313,11 +315,12 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
         min_area_mm2: options.min_area_mm2.unwrap_or(options.kind.min_area_mm2()),
         eyes: options.kind == Kind::Zebrafish,
         single_area_mm2: None,
+        single_length_mm: None,
     };
     // One organism's usual area: the median region of up to five snapshots (most regions
     // are one animal), so that merged regions can be told and split.
     let k = frames.len().min(5);
-    let mut areas: Vec<f64> = Vec::new();
+    let mut areas: Vec<(f64, f64)> = Vec::new();
     for i in 0..k {
         let f = frames[i * (frames.len() - 1) / (k - 1).max(1)];
         let (rgb, height) = read(f)?;
@@ -327,10 +330,21 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
             height: &height,
             views: &store.views,
         };
-        areas.extend(segment::detect(&snap, &config).iter().map(|d| d.area_mm2));
+        for d in segment::detect(&snap, &config) {
+            areas.push((d.area_mm2, d.length_mm));
+        }
     }
-    areas.sort_by(f64::total_cmp);
-    config.single_area_mm2 = areas.get(areas.len() / 2).copied();
+    if !options.split {
+        areas.clear();
+    }
+    // The median area and the median length.
+    areas.sort_by(|a, b| a.0.total_cmp(&b.0));
+    config.single_area_mm2 = areas.get(areas.len() / 2).map(|a| a.0);
+    config.single_length_mm = {
+        let mut lengths: Vec<f64> = areas.iter().map(|a| a.1).collect();
+        lengths.sort_by(f64::total_cmp);
+        lengths.get(lengths.len() / 2).copied()
+    };
     use rayon::prelude::*;
     let detections: Vec<Vec<Detection>> = frames
         .par_iter()

@@ -36,6 +36,8 @@ pub struct SegmentConfig {
     /// One organism's usual area, mm^2: a region [`MERGED`] times larger or more holds
     /// several, and is split ([`super::split`]). `None`: regions are never split.
     pub single_area_mm2: Option<f64>,
+    /// One organism's usual length, mm: the parts of a split region are about this long.
+    pub single_length_mm: Option<f64>,
 }
 
 /// A region this many times one organism's usual area holds more than one (two larvae
@@ -162,7 +164,7 @@ pub fn detect(s: &Snapshot<'_>, config: &SegmentConfig) -> Vec<Detection> {
                     [x, y]
                 })
                 .collect();
-            super::split::split(&points, k, px_mm).map(|parts| {
+            super::split::split(&points, k, px_mm, config.single_length_mm).map(|parts| {
                 parts
                     .into_iter()
                     .map(|part| part.into_iter().map(|i| region[i]).collect::<Vec<_>>())

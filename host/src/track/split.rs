@@ -4,7 +4,9 @@
 //! each pixel then given to the component most likely to hold it. `k` bodies have `2k` tips
 //! (the region's extreme points); the fit starts from every way of pairing the tips into `k`
 //! bodies, each component laid along the segment between its two tips, and keeps the
-//! likeliest, since only one pairing is the bodies' own.
+//! likeliest, since only one pairing is the bodies' own. Two larvae lying side by side make a
+//! silhouette that halves as well across as along: given one animal's usual length, fits whose
+//! parts are not about that long (a half of the pair is a short animal) are passed over.
 
 /// A 2D Gaussian component.
 #[derive(Debug, Clone, Copy)]
@@ -31,25 +33,53 @@ const ITERATIONS: usize = 40;
 
 /// The `k` parts of the region whose pixels are at `points` (each part a list of indices into
 /// `points`), or `None` where it cannot be split (too few pixels, a degenerate fit).
-pub fn split(points: &[[f64; 2]], k: usize, pixel_mm: f64) -> Option<Vec<Vec<usize>>> {
+pub fn split(
+    points: &[[f64; 2]],
+    k: usize,
+    pixel_mm: f64,
+    length_mm: Option<f64>,
+) -> Option<Vec<Vec<usize>>> {
     let n = points.len();
     if k < 2 || n < 8 * k {
         return None;
     }
-    let tips = extreme_points(points, 2 * k);
     let floor = (pixel_mm * pixel_mm) / 12.0;
+    // The best fit whose parts are each about one animal long, and the best of any.
     let mut best: Option<(f64, Vec<Component>)> = None;
-    for pairs in pairings(&(0..tips.len()).collect::<Vec<_>>()) {
-        let init: Vec<Component> = pairs
-            .iter()
-            .map(|&(a, b)| along(points[tips[a]], points[tips[b]], k, floor))
-            .collect();
-        let (ll, comps) = fit(points, init, floor);
-        if best.as_ref().is_none_or(|(b, _)| ll > *b) {
-            best = Some((ll, comps));
+    let mut best_any: Option<(f64, Vec<Component>)> = None;
+    let plausible = |comps: &[Component]| {
+        length_mm.is_none_or(|l| {
+            comps.iter().all(|c| {
+                let [a, b, d] = c.cov;
+                let major = 0.5 * (a + d) + (0.25 * (a - d).powi(2) + b * b).sqrt();
+                // A uniform rod of length L has variance L^2 / 12 along it.
+                let len = (12.0 * major).sqrt();
+                (0.7 * l..=1.4 * l).contains(&len)
+            })
+        })
+    };
+    // Two sets of tips: the extreme points, and for two bodies side by side (heading the same
+    // way or passing head to head) the corners of the region's two ends across its axis.
+    let mut tip_sets = vec![extreme_points(points, 2 * k)];
+    if k == 2 {
+        tip_sets.extend(end_corners(points));
+    }
+    for tips in &tip_sets {
+        for pairs in pairings(&(0..tips.len()).collect::<Vec<_>>()) {
+            let init: Vec<Component> = pairs
+                .iter()
+                .map(|&(a, b)| along(points[tips[a]], points[tips[b]], k, floor))
+                .collect();
+            let (ll, comps) = fit(points, init, floor);
+            if best_any.as_ref().is_none_or(|(b, _)| ll > *b) {
+                best_any = Some((ll, comps.clone()));
+            }
+            if plausible(&comps) && best.as_ref().is_none_or(|(b, _)| ll > *b) {
+                best = Some((ll, comps));
+            }
         }
     }
-    let (_, comps) = best?;
+    let (_, comps) = best.or(best_any)?;
     let mut parts = vec![Vec::new(); k];
     for (i, p) in points.iter().enumerate() {
         let j = (0..k)
@@ -84,6 +114,52 @@ fn extreme_points(points: &[[f64; 2]], m: usize) -> Vec<usize> {
         }
     }
     chosen
+}
+
+/// The four corners of a region's two ends: along its principal axis, among the pixels of
+/// each end (the outer tenth of its extent), the two farthest apart across the axis. `None`
+/// for a region without extent.
+fn end_corners(points: &[[f64; 2]]) -> Option<Vec<usize>> {
+    let n = points.len() as f64;
+    let c = points
+        .iter()
+        .fold([0.0, 0.0], |a, p| [a[0] + p[0] / n, a[1] + p[1] / n]);
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for p in points {
+        let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
+        sxx += dx * dx;
+        sxy += dx * dy;
+        syy += dy * dy;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let (s, co) = angle.sin_cos();
+    let along = |p: &[f64; 2]| (p[0] - c[0]) * co + (p[1] - c[1]) * s;
+    let across = |p: &[f64; 2]| -(p[0] - c[0]) * s + (p[1] - c[1]) * co;
+    let (lo, hi) = points
+        .iter()
+        .map(along)
+        .fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+    if hi <= lo {
+        return None;
+    }
+    let cut = 0.1 * (hi - lo);
+    let mut corners = Vec::with_capacity(4);
+    for end in [lo, hi] {
+        let at_end: Vec<usize> = (0..points.len())
+            .filter(|&i| (along(&points[i]) - end).abs() <= cut)
+            .collect();
+        let by = |i: &usize| across(&points[*i]);
+        let min = at_end
+            .iter()
+            .copied()
+            .min_by(|a, b| by(a).total_cmp(&by(b)))?;
+        let max = at_end
+            .iter()
+            .copied()
+            .max_by(|a, b| by(a).total_cmp(&by(b)))?;
+        corners.extend([min, max]);
+    }
+    Some(corners)
 }
 
 /// Every way of pairing up `items` (an even number), as lists of pairs.
@@ -215,7 +291,7 @@ mod tests {
             .filter(|p| seen.insert(((p[0] * 25.0).round() as i64, (p[1] * 25.0).round() as i64)))
             .collect();
         assert!(union.len() < 2 * first);
-        let parts = split(&union, 2, 0.04).unwrap();
+        let parts = split(&union, 2, 0.04, Some(4.0)).unwrap();
         let centre = |part: &Vec<usize>| {
             let n = part.len() as f64;
             part.iter().fold([0.0, 0.0], |m, &i| {
@@ -237,9 +313,41 @@ mod tests {
         // a part centroid 0.8 mm off both bodies.
     }
 
+    /// Two bodies passing head to head, side by side 0.7 mm apart and half a length along:
+    /// each part is one body (a split across the pair would put both centroids between them).
+    #[test]
+    fn two_bodies_side_by_side_come_apart() {
+        let (a, b) = ([0.0, 0.0], [1.5, 0.7]);
+        let mut points = body(a, 0.0);
+        points.extend(body(b, std::f64::consts::PI));
+        let mut seen = std::collections::BTreeSet::new();
+        let union: Vec<[f64; 2]> = points
+            .into_iter()
+            .filter(|p| seen.insert(((p[0] * 25.0).round() as i64, (p[1] * 25.0).round() as i64)))
+            .collect();
+        let parts = split(&union, 2, 0.04, Some(4.0)).unwrap();
+        let centre = |part: &Vec<usize>| {
+            let n = part.len() as f64;
+            part.iter().fold([0.0, 0.0], |m, &i| {
+                [m[0] + union[i][0] / n, m[1] + union[i][1] / n]
+            })
+        };
+        let d = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+        let (c0, c1) = (centre(&parts[0]), centre(&parts[1]));
+        let (near_a, near_b) = if d(c0, a) < d(c1, a) {
+            (c0, c1)
+        } else {
+            (c1, c0)
+        };
+        assert!(
+            d(near_a, a) < 0.15 && d(near_b, b) < 0.15,
+            "{near_a:?} {near_b:?}"
+        );
+    }
+
     #[test]
     fn too_small_a_region_is_not_split() {
-        assert!(split(&[[0.0, 0.0]; 10], 2, 0.04).is_none());
-        assert!(split(&body([0.0, 0.0], 0.0), 1, 0.04).is_none());
+        assert!(split(&[[0.0, 0.0]; 10], 2, 0.04, None).is_none());
+        assert!(split(&body([0.0, 0.0], 0.0), 1, 0.04, None).is_none());
     }
 }

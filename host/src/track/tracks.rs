@@ -83,6 +83,7 @@ pub fn rows(
                         .map(|d| Observation {
                             position_mm: d.position_mm,
                             area_mm2: d.area_mm2,
+                            length_mm: d.length_mm,
                         })
                         .collect()
                 })
