@@ -107,9 +107,16 @@ pub fn write(
     let (w, ph) = ((c.width / scale) & !1, (c.height / scale) & !1);
     let h = 2 * ph + 40;
     let frames = store.done.clone();
+    let Some(&first) = frames.first() else {
+        return Err(VideoError::Draw {
+            path: path.to_path_buf(),
+            frame: 0,
+            message: "the reconstruction has no snapshot marked done".into(),
+        });
+    };
     // One height range for the whole video (a video's colours must not flicker).
     let mut sample: Vec<f32> = store
-        .height(frames[0])?
+        .height(first)?
         .data
         .into_iter()
         .filter(|v| v.is_finite())
