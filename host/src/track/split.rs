@@ -276,56 +276,40 @@ mod tests {
         out
     }
 
-    /// Two bodies crossing in an X (their centres 0.6 mm apart): the split gives each its
-    /// own pixels, the parts' centroids within a fraction of a body width of the bodies'.
-    #[test]
-    fn two_bodies_in_an_x_come_apart() {
-        let (a, b) = ([0.0, 0.0], [0.6, 0.2]);
-        let mut points = body(a, 0.3);
-        let first = points.len();
-        points.extend(body(b, 1.6));
-        // The union: where they overlap, one pixel (as a mask would have it).
-        let mut seen = std::collections::BTreeSet::new();
-        let union: Vec<[f64; 2]> = points
-            .into_iter()
-            .filter(|p| seen.insert(((p[0] * 25.0).round() as i64, (p[1] * 25.0).round() as i64)))
-            .collect();
-        assert!(union.len() < 2 * first);
-        let parts = split(&union, 2, 0.04, Some(4.0)).unwrap();
-        let centre = |part: &Vec<usize>| {
-            let n = part.len() as f64;
-            part.iter().fold([0.0, 0.0], |m, &i| {
-                [m[0] + union[i][0] / n, m[1] + union[i][1] / n]
-            })
-        };
-        let (c0, c1) = (centre(&parts[0]), centre(&parts[1]));
-        let d = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
-        let (near_a, near_b) = if d(c0, a) < d(c1, a) {
-            (c0, c1)
-        } else {
-            (c1, c0)
-        };
-        assert!(
-            d(near_a, a) < 0.15 && d(near_b, b) < 0.15,
-            "{near_a:?} {near_b:?}"
-        );
-        // Started from the tips as points rather than as bodies, EM found a worse split here:
-        // a part centroid 0.8 mm off both bodies.
+    /// Pixels of a 4 mm larva-like body centred at `c` along `angle`: 0.9 mm wide at the
+    /// head (toward `angle`), tapering to a third of that at the tail.
+    fn larva(c: [f64; 2], angle: f64) -> Vec<[f64; 2]> {
+        let (s, co) = angle.sin_cos();
+        let mut out = Vec::new();
+        for i in -50..=50 {
+            for j in -12..=12 {
+                let (u, v) = (f64::from(i) * 0.04, f64::from(j) * 0.04);
+                let half = 0.45 * (0.3 + 0.7 * (u + 2.0) / 4.0);
+                if v.abs() <= half {
+                    out.push([c[0] + u * co - v * s, c[1] + u * s + v * co]);
+                }
+            }
+        }
+        out
     }
 
-    /// Two bodies passing head to head, side by side 0.7 mm apart and half a length along:
-    /// each part is one body (a split across the pair would put both centroids between them).
-    #[test]
-    fn two_bodies_side_by_side_come_apart() {
-        let (a, b) = ([0.0, 0.0], [1.5, 0.7]);
-        let mut points = body(a, 0.0);
-        points.extend(body(b, std::f64::consts::PI));
+    /// The region two bodies (centre, angle) make together, each pixel once (as a mask has
+    /// it), split in two with `length_mm` expected: how far each body's centre is from the
+    /// nearer part's centroid, mm.
+    fn misses(
+        shape: fn([f64; 2], f64) -> Vec<[f64; 2]>,
+        a: ([f64; 2], f64),
+        b: ([f64; 2], f64),
+        length_mm: Option<f64>,
+    ) -> (f64, f64) {
+        let mut points = shape(a.0, a.1);
+        points.extend(shape(b.0, b.1));
         let mut seen = std::collections::BTreeSet::new();
         let union: Vec<[f64; 2]> = points
             .into_iter()
             .filter(|p| seen.insert(((p[0] * 25.0).round() as i64, (p[1] * 25.0).round() as i64)))
             .collect();
-        let parts = split(&union, 2, 0.04, Some(4.0)).unwrap();
+        let parts = split(&union, 2, 0.04, length_mm).unwrap();
         let centre = |part: &Vec<usize>| {
             let n = part.len() as f64;
             part.iter().fold([0.0, 0.0], |m, &i| {
@@ -334,14 +318,64 @@ mod tests {
         };
         let d = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
         let (c0, c1) = (centre(&parts[0]), centre(&parts[1]));
-        let (near_a, near_b) = if d(c0, a) < d(c1, a) {
-            (c0, c1)
+        if d(c0, a.0) < d(c1, a.0) {
+            (d(c0, a.0), d(c1, b.0))
         } else {
-            (c1, c0)
+            (d(c1, a.0), d(c0, b.0))
+        }
+    }
+
+    /// Two bodies crossing in an X (their centres 0.6 mm apart): each part is one body, its
+    /// centroid within a fraction of a body width of the body's. Started from the tips as
+    /// points rather than as bodies, EM found a worse split here: a part 0.8 mm off both.
+    #[test]
+    fn two_bodies_in_an_x_come_apart() {
+        let (da, db) = misses(body, ([0.0, 0.0], 0.3), ([0.6, 0.2], 1.6), Some(4.0));
+        assert!(da < 0.15 && db < 0.15, "{da} {db}");
+    }
+
+    /// Two larvae passing head to head, almost on top of one another, as the simulated 60fps
+    /// reconstruction saw them (`testdata/side-by-side.csv`): the likeliest mixture cut the
+    /// pair across into two short halves, a centroid 0.86 mm from either larva's centre (an
+    /// identity swap for both); expecting one animal's length, the split is along.
+    #[test]
+    fn two_larvae_side_by_side_come_apart() {
+        let px = 0.0192;
+        let mut points = Vec::new();
+        for line in include_str!("testdata/side-by-side.csv")
+            .lines()
+            .filter(|l| !l.starts_with('#'))
+        {
+            let v: Vec<i64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+            for i in v[1]..=v[2] {
+                points.push([(i as f64 + 0.5) * px, (v[0] as f64 + 0.5) * px]);
+            }
+        }
+        let truth = [[0.133, -0.187], [-0.133, 0.187]];
+        let worst = |parts: &[Vec<usize>]| {
+            let c: Vec<[f64; 2]> = parts
+                .iter()
+                .map(|part| {
+                    let n = part.len() as f64;
+                    part.iter().fold([0.0, 0.0], |m, &i| {
+                        [m[0] + points[i][0] / n, m[1] + points[i][1] / n]
+                    })
+                })
+                .collect();
+            let d = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+            let straight = d(c[0], truth[0]).max(d(c[1], truth[1]));
+            let crossed = d(c[0], truth[1]).max(d(c[1], truth[0]));
+            straight.min(crossed)
         };
+        let along = split(&points, 2, px, Some(3.7)).unwrap();
+        let across = split(&points, 2, px, None).unwrap();
+        // A part's centroid sits toward its larva's head (0.38 mm here): the detection's
+        // position is the middle of the part's extent instead.
+        assert!(worst(&along) < 0.5, "{}", worst(&along));
         assert!(
-            d(near_a, a) < 0.15 && d(near_b, b) < 0.15,
-            "{near_a:?} {near_b:?}"
+            worst(&across) > 0.7,
+            "without the length: {}",
+            worst(&across)
         );
     }
 
