@@ -261,7 +261,10 @@ fn measure(s: &Snapshot<'_>, config: &SegmentConfig, region: &[usize]) -> Option
         .filter(|p| (p.x_mm - head[0]).hypot(p.y_mm - head[1]) <= 0.2 && p.height_mm.is_finite())
         .map(|p| p.height_mm)
         .collect();
-    let head_height = median_of(near_head);
+    // The body's top at the head: its 90th percentile within 0.2 mm (the head is a dome; its
+    // median, the dome's flanks included, read 0.1 mm under the top on the simulator's
+    // larvae, the 90th percentile 0.03 mm).
+    let head_height = percentile(near_head, 0.9);
     let at_edge = region.iter().any(|&k| {
         let (x, y) = (k % w, k / w);
         x == 0
@@ -288,13 +291,13 @@ fn measure(s: &Snapshot<'_>, config: &SegmentConfig, region: &[usize]) -> Option
     })
 }
 
-/// The median of `v`, NaN for none.
-fn median_of(mut v: Vec<f64>) -> f64 {
+/// The `q` quantile of `v` (0..1, nearest rank), NaN for none.
+fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 /// A zebrafish's two eyes.
