@@ -795,6 +795,11 @@ fn tracking_follows_the_simulated_larvae() {
         lap["elevation_deg"]["median_abs"].as_f64().unwrap() < 15.0,
         "{lap}"
     );
+    // Heads are 0.4 to 1.3 mm up: a height map that did not raise them is 0.4 mm or more off.
+    assert!(
+        lap["head_height_um"]["median_abs"].as_f64().unwrap() < 300.0,
+        "{lap}"
+    );
     // The peer: trackpy on the same detections, scored the same way.
     if common::python_has("trackpy, pandas") {
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/track_peer.py");
