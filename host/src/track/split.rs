@@ -276,34 +276,12 @@ mod tests {
         out
     }
 
-    /// Pixels of a 4 mm larva-like body centred at `c` along `angle`: 0.9 mm wide at the
-    /// head (toward `angle`), tapering to a third of that at the tail.
-    fn larva(c: [f64; 2], angle: f64) -> Vec<[f64; 2]> {
-        let (s, co) = angle.sin_cos();
-        let mut out = Vec::new();
-        for i in -50..=50 {
-            for j in -12..=12 {
-                let (u, v) = (f64::from(i) * 0.04, f64::from(j) * 0.04);
-                let half = 0.45 * (0.3 + 0.7 * (u + 2.0) / 4.0);
-                if v.abs() <= half {
-                    out.push([c[0] + u * co - v * s, c[1] + u * s + v * co]);
-                }
-            }
-        }
-        out
-    }
-
     /// The region two bodies (centre, angle) make together, each pixel once (as a mask has
     /// it), split in two with `length_mm` expected: how far each body's centre is from the
     /// nearer part's centroid, mm.
-    fn misses(
-        shape: fn([f64; 2], f64) -> Vec<[f64; 2]>,
-        a: ([f64; 2], f64),
-        b: ([f64; 2], f64),
-        length_mm: Option<f64>,
-    ) -> (f64, f64) {
-        let mut points = shape(a.0, a.1);
-        points.extend(shape(b.0, b.1));
+    fn misses(a: ([f64; 2], f64), b: ([f64; 2], f64), length_mm: Option<f64>) -> (f64, f64) {
+        let mut points = body(a.0, a.1);
+        points.extend(body(b.0, b.1));
         let mut seen = std::collections::BTreeSet::new();
         let union: Vec<[f64; 2]> = points
             .into_iter()
@@ -330,7 +308,7 @@ mod tests {
     /// points rather than as bodies, EM found a worse split here: a part 0.8 mm off both.
     #[test]
     fn two_bodies_in_an_x_come_apart() {
-        let (da, db) = misses(body, ([0.0, 0.0], 0.3), ([0.6, 0.2], 1.6), Some(4.0));
+        let (da, db) = misses(([0.0, 0.0], 0.3), ([0.6, 0.2], 1.6), Some(4.0));
         assert!(da < 0.15 && db < 0.15, "{da} {db}");
     }
 
