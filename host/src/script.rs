@@ -14,7 +14,7 @@
 //! | `cam.counters()`, `cam.identify()` | the firmware's counters, the sensors' identity |
 //! | `cam.read_register(name)` | a CCS register (by its CCS name) from every present sensor |
 //! | `reconstruct(run, calibration, out)` / `(..., map)` | `mcam reconstruct`: `method` (`"cnn"`, `"direct"`), `light` (`"reflection"`, `"transmission"`), `steps`, `model`; returns its account |
-//! | `track(recon, out)` / `track(recon, out, map)` | `mcam track`: `kind`, `method` (`"lap"`, `"paper"`), `search_mm`, `max_gap`, `threshold`, `figures` (bool); returns the summary |
+//! | `track(recon, out)` / `track(recon, out, map)` | `mcam track`: `kind`, `method` (`"lap"`, `"paper"`), `search_mm`, `max_gap`, `threshold`, `low_threshold`, `figures` (bool); returns the summary |
 //! | `evaluate_tracks(tracks, run)` | `mcam evaluate TRACKS --truth RUN`: the scores as a map |
 //! | `arg(name, default)` | a `--set name=value` from the command line |
 //! | `sleep_ms(ms)`, `log(msg)` | wait; write a log line (stderr, and `tracing`) |
@@ -126,6 +126,7 @@ struct TrackMap {
     search_mm: Option<f64>,
     max_gap: Option<i64>,
     threshold: Option<f64>,
+    low_threshold: Option<f64>,
     figures: Option<bool>,
 }
 
@@ -220,6 +221,7 @@ fn register_analysis(engine: &mut Engine, out_dir: &Path) {
             kind,
             channel: None,
             threshold: o.threshold,
+            low_threshold: o.low_threshold,
             min_area_mm2: None,
             link: LinkConfig {
                 method,

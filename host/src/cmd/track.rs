@@ -43,9 +43,15 @@ pub struct TrackArgs {
     /// What is thresholded: `darkness` (zebrafish's default) or `height` (flies' and ants').
     #[arg(long, value_enum)]
     channel: Option<Channel>,
-    /// The threshold (darkness 0..1, or height in mm); default: Otsu's, from the data.
+    /// The threshold (darkness 0..1, or height in mm) a region must reach somewhere; default:
+    /// Otsu's, from the data.
     #[arg(long, allow_hyphen_values = true)]
     threshold: Option<f64>,
+    /// The outline: a region is the pixels above this connected to one above `--threshold`
+    /// (hysteresis); default: for `darkness` the background's median plus 5 robust standard
+    /// deviations, for `height` the `--threshold` (a plain cut).
+    #[arg(long, allow_hyphen_values = true)]
+    low_threshold: Option<f64>,
     /// The smallest region taken for an organism, mm^2 (default: the kind's).
     #[arg(long)]
     min_area_mm2: Option<f64>,
@@ -122,6 +128,7 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
         kind: args.kind,
         channel: args.channel,
         threshold: args.threshold,
+        low_threshold: args.low_threshold,
         min_area_mm2: args.min_area_mm2,
         link: LinkConfig {
             method: args.method,
@@ -134,6 +141,9 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     let tracked = host::track::run::track(&args.recon, &options)
         .with_context(|| format!("tracking {}", args.recon.display()))?;
     let wall_s = started.elapsed().as_secs_f64();
+    for w in &tracked.summary.warnings {
+        eprintln!("warning: {w}");
+    }
     let figures = host::track::run::write(
         &args.out,
         &tracked,
@@ -172,12 +182,13 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
     }
     let s = &tracked.summary;
     outln!(
-        "{} snapshots, {} detections, {} tracks ({:?}, threshold {:.3} on {:?} from {}), {:.1} s -> {}",
+        "{} snapshots, {} detections, {} tracks ({:?}, threshold {:.3} / {:.3} on {:?} from {}), {:.1} s -> {}",
         s.snapshots,
         s.detections,
         s.tracks,
         s.method,
         s.threshold,
+        s.low_threshold,
         s.channel,
         s.threshold_from,
         wall_s,

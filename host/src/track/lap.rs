@@ -17,7 +17,7 @@
 //!
 //! Where two organisms overlap, the segmentation sees one region: a track that finds no
 //! detection of its own while the region one track took is much larger than its own last one
-//! (`MERGED_AREA` times) is hidden under or beside that other organism, and both then coast on
+//! ([`super::segment::MERGED`] times) is hidden under or beside that other organism, and both then coast on
 //! their predictions (the merged region's centroid, between them, would bend both tracks)
 //! until they part, up to `max_gap` frames: Jaqaman's merge and split events, for animals that
 //! pass over one another rather than fuse. Coasted points are reported as such.
@@ -70,10 +70,6 @@ pub(crate) fn assign(
 fn dist2(a: Point, b: Point) -> f64 {
     (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)
 }
-
-/// A region taken by another track counts as two organisms merged when it is this many times
-/// the area of the coasting track's last own region.
-pub const MERGED_AREA: f64 = 1.5;
 
 /// One detection: where, and how large.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -195,7 +191,7 @@ pub fn link(
                     // centre than half the region's length (or the search radius).
                     let reach = (frame[k].length_mm / 2.0).max(search_mm);
                     taken[k].is_some()
-                        && frame[k].area_mm2 >= MERGED_AREA * area
+                        && frame[k].area_mm2 >= super::segment::MERGED * area
                         && dist2(predicted, frame[k].position_mm) <= reach * reach
                 })
                 .min_by(|&a, &b| {

@@ -50,8 +50,11 @@ pub struct TrackOptions {
     pub kind: Kind,
     /// What the threshold cuts (default: the kind's).
     pub channel: Option<Channel>,
-    /// The threshold (default: Otsu's, from the data).
+    /// The high threshold (default: Otsu's, from the data).
     pub threshold: Option<f64>,
+    /// The low threshold, the organisms' outline (default: just above the background's
+    /// spread, from the data; see [`segment`]).
+    pub low_threshold: Option<f64>,
     /// The smallest organism, mm^2 (default: the kind's).
     pub min_area_mm2: Option<f64>,
     /// Linking.
@@ -189,12 +192,24 @@ pub struct Summary {
     pub threshold: f64,
     /// `otsu` (chosen from the data) or `given`.
     pub threshold_from: &'static str,
+    /// The low threshold (the outline).
+    pub low_threshold: f64,
     /// Smallest organism, mm^2.
     pub min_area_mm2: f64,
     /// One organism's usual area (regions of [`segment::MERGED`] times it or more are split), mm^2.
     pub single_area_mm2: Option<f64>,
     /// Snapshots tracked.
     pub snapshots: usize,
+    /// The share of the seen pixels above the threshold (median of the sample snapshots):
+    /// organisms cover a small part of a field, so a large share says the threshold cut the
+    /// background.
+    pub foreground: f64,
+    /// Regions refused as far larger than a group of organisms ([`segment::GROUP_MAX`]).
+    pub refused_regions: usize,
+    /// The largest of them, mm^2.
+    pub largest_refused_mm2: Option<f64>,
+    /// What the user should look at (a threshold that cut the background, refused regions).
+    pub warnings: Vec<String>,
     /// Detections (regions) found.
     pub detections: usize,
     /// Table rows (detections on tracks, and coasted points).
@@ -271,6 +286,10 @@ pub struct Tracked {
     pub summary: Summary,
 }
 
+/// A share of the field above the threshold beyond which the threshold cut the background
+/// (the simulator's densest scene, 12 larvae on a 2x3 field, covers 3 %).
+const FOREGROUND_WARN: f64 = 0.25;
+
 /// Track the organisms of the reconstruction at `path`.
 pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError> {
     let store = ReconStore::open(path)?;
@@ -283,35 +302,40 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
     let read = |f: u64| -> Result<(Vec<f32>, Vec<f32>), ReconError> {
         Ok((store.composite(f)?, store.height(f)?.data))
     };
-    // The threshold: given, or Otsu's over up to five snapshots spread through the video.
-    let (threshold, threshold_from) = match options.threshold {
-        Some(t) => (t, "given"),
-        None => {
-            let k = frames.len().min(5);
-            let picks: Vec<u64> = (0..k)
-                .map(|i| frames[i * (frames.len() - 1) / (k - 1).max(1)])
-                .collect();
-            let data = picks
-                .iter()
-                .map(|&f| read(f))
-                .collect::<Result<Vec<_>, _>>()?;
-            let snaps: Vec<Snapshot<'_>> = data
-                .iter()
-                .map(|(rgb, height)| Snapshot {
+    // The thresholds: given, or from up to five snapshots spread through the video.
+    let k = frames.len().min(5);
+    let picks: Vec<u64> = (0..k)
+        .map(|i| frames[i * (frames.len() - 1) / (k - 1).max(1)])
+        .collect();
+    let (threshold, low_threshold) = match (options.threshold, options.low_threshold) {
+        (Some(t), Some(l)) => (t, l.min(t)),
+        (given, low) => {
+            let mut levels = Vec::new();
+            for &f in &picks {
+                let (rgb, height) = read(f)?;
+                let snap = Snapshot {
                     canvas: &canvas,
-                    rgb,
-                    height,
+                    rgb: &rgb,
+                    height: &height,
                     views: &store.views,
-                })
-                .collect();
-            let t = segment::threshold_of(&snaps, channel)
+                };
+                levels.extend(segment::levels_of(&snap, channel, given));
+            }
+            let (t, l) = segment::thresholds_of(&levels)
                 .ok_or_else(|| TrackError::NoThreshold(path.display().to_string()))?;
-            (t, "otsu")
+            let l = if channel.outline_by_default() { l } else { t };
+            (t, low.unwrap_or(l).min(t))
         }
+    };
+    let threshold_from = if options.threshold.is_some() {
+        "given"
+    } else {
+        "otsu"
     };
     let mut config = SegmentConfig {
         channel,
         threshold,
+        low_threshold,
         min_area_mm2: options.min_area_mm2.unwrap_or(options.kind.min_area_mm2()),
         eyes: options.kind == Kind::Zebrafish,
         single_area_mm2: None,
@@ -319,10 +343,9 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
     };
     // One organism's usual area: the median region of up to five snapshots (most regions
     // are one animal), so that merged regions can be told and split.
-    let k = frames.len().min(5);
     let mut areas: Vec<(f64, f64)> = Vec::new();
-    for i in 0..k {
-        let f = frames[i * (frames.len() - 1) / (k - 1).max(1)];
+    let mut foregrounds: Vec<f64> = Vec::new();
+    for &f in &picks {
         let (rgb, height) = read(f)?;
         let snap = Snapshot {
             canvas: &canvas,
@@ -330,10 +353,14 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
             height: &height,
             views: &store.views,
         };
-        for d in segment::detect(&snap, &config) {
+        let found = segment::detect(&snap, &config);
+        foregrounds.push(found.foreground);
+        for d in found.detections {
             areas.push((d.area_mm2, d.length_mm));
         }
     }
+    foregrounds.sort_by(f64::total_cmp);
+    let foreground = foregrounds.get(foregrounds.len() / 2).copied().unwrap_or(0.0);
     if !options.split {
         areas.clear();
     }
@@ -346,7 +373,7 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
         lengths.get(lengths.len() / 2).copied()
     };
     use rayon::prelude::*;
-    let detections: Vec<Vec<Detection>> = frames
+    let found: Vec<segment::Segmented> = frames
         .par_iter()
         .map(|&f| {
             let (rgb, height) = read(f)?;
@@ -361,6 +388,27 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
             ))
         })
         .collect::<Result<_, ReconError>>()?;
+    let refused: Vec<f64> = found.iter().flat_map(|f| f.refused_mm2.iter().copied()).collect();
+    let largest_refused_mm2 = refused.iter().copied().reduce(f64::max);
+    let detections: Vec<Vec<Detection>> = found.into_iter().map(|f| f.detections).collect();
+    let mut warnings = Vec::new();
+    if foreground > FOREGROUND_WARN {
+        warnings.push(format!(
+            "the threshold {threshold:.3} leaves {:.0} % of the field above it on {channel:?}: \
+             it cut the background, not the organisms (flatten the background with `calibrate \
+             --photometric-only`, or pass --threshold)",
+            100.0 * foreground
+        ));
+    }
+    if let Some(largest) = largest_refused_mm2 {
+        warnings.push(format!(
+            "{} regions larger than {} organisms were refused (the largest {largest:.1} mm^2 \
+             against {:.2} mm^2 for one)",
+            refused.len(),
+            segment::MOST_PARTS,
+            config.single_area_mm2.unwrap_or(f64::NAN)
+        ));
+    }
     let times = snapshot_times(&store, &frames);
     let rows = tracks::rows(&detections, &frames, &times, &options.link)?;
     let summary = Summary {
@@ -372,9 +420,14 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
         channel,
         threshold,
         threshold_from,
+        low_threshold,
         min_area_mm2: config.min_area_mm2,
         single_area_mm2: config.single_area_mm2,
         snapshots: frames.len(),
+        foreground,
+        refused_regions: refused.len(),
+        largest_refused_mm2,
+        warnings,
         detections: detections.iter().map(Vec::len).sum(),
         rows: rows.len(),
         tracks: rows.iter().map(|r| r.track as usize + 1).max().unwrap_or(0),

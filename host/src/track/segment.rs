@@ -5,8 +5,13 @@
 //! and its height, and for zebrafish the eyes (the darkest parts of the green channel inside
 //! the head, each an ellipse of equal second moments) and the angle between them.
 //!
-//! The threshold is chosen from the data (Otsu's split of the values the cameras saw) unless
-//! given; [`threshold_of`] computes it once for a video so that every frame is cut alike.
+//! The cut is a hysteresis threshold: a region is the pixels above a low threshold connected
+//! to at least one above the high one. The high threshold (Otsu's split of the values the
+//! cameras saw, kept clear of the background's noise) says where an animal is; the low one (just above the background's own
+//! spread) says where its outline is, so that a body whose ends are thin (a fly's ellipsoid,
+//! a larva's tail) is cut at its edge and not partway in, unevenly, which moves its centre.
+//! Both are chosen from the data unless given; [`thresholds_of`] computes them once for a
+//! video so that every frame is cut alike.
 
 use recon::canvas::Canvas;
 
@@ -22,13 +27,27 @@ pub enum Channel {
     Height,
 }
 
+impl Channel {
+    /// Whether the outline is cut by hysteresis (a low threshold) by default. Not for the
+    /// heights: the reconstruction's windows smear a body's height over its outline, and a
+    /// low threshold then joins flies walking past each other into one region for longer
+    /// (on the simulated `flies-tracking`, IDF1 1.0 with the plain cut, 0.93 with the low
+    /// threshold); a composite's darkness has no such halo.
+    pub fn outline_by_default(self) -> bool {
+        matches!(self, Self::Darkness)
+    }
+}
+
 /// How organisms are cut out of a snapshot.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SegmentConfig {
     /// The channel thresholded.
     pub channel: Channel,
-    /// The threshold: pixels above it are organism.
+    /// The high threshold: a region holds at least one pixel above it.
     pub threshold: f64,
+    /// The low threshold: a region is the pixels above it connected to one above
+    /// `threshold` (at most `threshold`; equal to it for a plain cut).
+    pub low_threshold: f64,
     /// Regions smaller than this are not organisms (debris, noise), mm^2.
     pub min_area_mm2: f64,
     /// Look for zebrafish eyes.
@@ -42,8 +61,28 @@ pub struct SegmentConfig {
 
 /// A region this many times one organism's usual area holds more than one (two larvae
 /// crossing at right angles covered 1.5 to 1.6 times one in the simulator; single larvae of one clutch differ by
-/// less than 1.2 times in area).
+/// less than 1.2 times in area). The linker ([`super::lap`]) uses the same figure to tell a
+/// track hidden in a merged region.
 pub const MERGED: f64 = 1.45;
+
+/// The most organisms one region is split into. A region larger than this many animals (by
+/// [`GROUP_MAX`]) is not a group of them but a failed segmentation (a threshold that cut the
+/// background, a shadow, the rim of the field): it is refused, counted, and not split.
+pub const MOST_PARTS: usize = 4;
+
+/// A region over this many times one organism's usual area is refused (see [`MOST_PARTS`]).
+pub const GROUP_MAX: f64 = MOST_PARTS as f64 + 0.5;
+
+/// What [`detect`] found in one snapshot.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Segmented {
+    /// The organisms.
+    pub detections: Vec<Detection>,
+    /// Regions refused as far larger than [`MOST_PARTS`] organisms, by their area in mm^2.
+    pub refused_mm2: Vec<f64>,
+    /// The share of the seen pixels above the threshold.
+    pub foreground: f64,
+}
 
 /// One snapshot of a reconstruction, on its canvas.
 #[derive(Debug, Clone, Copy)]
@@ -108,35 +147,72 @@ fn value(s: &Snapshot<'_>, channel: Channel, k: usize) -> Option<f64> {
     }
 }
 
-/// The threshold Otsu's method picks for `channel` in `snapshots` (the median of theirs),
-/// `None` where none has values.
-pub fn threshold_of(snapshots: &[Snapshot<'_>], channel: Channel) -> Option<f64> {
-    let mut levels: Vec<f64> = snapshots
-        .iter()
-        .filter_map(|s| {
-            let values: Vec<f64> = (0..s.views.len())
-                .filter_map(|k| value(s, channel, k))
-                .collect();
-            (values.len() >= 16).then(|| recon::segment::otsu(&values))
-        })
+/// The background's spread above its median, in robust standard deviations, that the low
+/// threshold sits at: below it a pixel is as likely background as outline.
+pub const OUTLINE_SIGMAS: f64 = 5.0;
+
+/// The least the high threshold sits above the background's median, in its robust standard
+/// deviations. Otsu's split assumes two classes of comparable size; organisms sparse in a
+/// wide field (12 larvae on a 9x6 field cover 0.1 % of it) leave one, the background, which
+/// it cuts in half.
+pub const ORGANISM_SIGMAS: f64 = 8.0;
+
+/// The thresholds for `channel` in one snapshot, `(high, low)`. The background is the
+/// median `m` of the values and their robust standard deviation `s` (1.4826 times the median
+/// absolute deviation): organisms cover less than half a field. The high threshold is
+/// Otsu's, raised to `m +` [`ORGANISM_SIGMAS`] `s` where it falls in the background's noise,
+/// or `high` where given; the low one `m +` [`OUTLINE_SIGMAS`] `s`, at most the high one.
+/// `None` where the snapshot has too few values. A video takes the median of a few
+/// snapshots' ([`thresholds_of`]).
+pub fn levels_of(s: &Snapshot<'_>, channel: Channel, high: Option<f64>) -> Option<(f64, f64)> {
+    let mut values: Vec<f64> = (0..s.views.len())
+        .filter_map(|k| value(s, channel, k))
         .collect();
-    if levels.is_empty() {
+    if values.len() < 16 {
         return None;
     }
-    levels.sort_by(f64::total_cmp);
-    Some(levels[levels.len() / 2])
+    let otsu = recon::segment::otsu(&values);
+    let m = median(&mut values)?;
+    let mut dev: Vec<f64> = values.iter().map(|x| (x - m).abs()).collect();
+    let spread = 1.4826 * median(&mut dev).unwrap_or(0.0);
+    let high = high.unwrap_or_else(|| otsu.max(m + ORGANISM_SIGMAS * spread));
+    Some((high, (m + OUTLINE_SIGMAS * spread).min(high)))
 }
 
-/// The organisms in snapshot `s`.
-pub fn detect(s: &Snapshot<'_>, config: &SegmentConfig) -> Vec<Detection> {
+/// The thresholds of a video: the medians of [`levels_of`] its snapshots in `levels`, `None`
+/// where there are none.
+pub fn thresholds_of(levels: &[(f64, f64)]) -> Option<(f64, f64)> {
+    let mut high: Vec<f64> = levels.iter().map(|l| l.0).collect();
+    let mut low: Vec<f64> = levels.iter().map(|l| l.1).collect();
+    let (high, low) = (median(&mut high)?, median(&mut low)?);
+    Some((high, low.min(high)))
+}
+
+/// The median of `v` (the upper one of an even count), reordering it.
+fn median(v: &mut [f64]) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied()
+}
+
+/// The organisms in snapshot `s`, and the regions refused.
+pub fn detect(s: &Snapshot<'_>, config: &SegmentConfig) -> Segmented {
     let (w, h) = (s.canvas.width, s.canvas.height);
     let n = w * h;
     if s.rgb.len() < 3 * n || s.height.len() < n || s.views.len() < n {
-        return Vec::new();
+        return Segmented::default();
     }
+    let low = config.low_threshold.min(config.threshold);
+    let mut seen = 0usize;
+    let mut high = vec![false; n];
     let mask: Vec<bool> = (0..n)
-        .map(|k| value(s, config.channel, k).is_some_and(|v| v > config.threshold))
+        .map(|k| {
+            let v = value(s, config.channel, k);
+            seen += usize::from(v.is_some());
+            high[k] = v.is_some_and(|v| v > config.threshold);
+            v.is_some_and(|v| v > low)
+        })
         .collect();
+    let foreground = high.iter().filter(|m| **m).count() as f64 / seen.max(1) as f64;
     let px_mm = s.canvas.pixel_mm;
     let min_pixels = (config.min_area_mm2 / (px_mm * px_mm)).ceil().max(3.0) as usize;
     let single = config
@@ -144,18 +220,21 @@ pub fn detect(s: &Snapshot<'_>, config: &SegmentConfig) -> Vec<Detection> {
         .map(|a| a / (px_mm * px_mm))
         .filter(|a| *a > 0.0);
     let mut out = Vec::new();
+    let mut refused_mm2 = Vec::new();
     for region in recon::segment::components(&mask, w, h)
         .into_iter()
-        .filter(|r| r.len() >= min_pixels)
+        .filter(|r| r.len() >= min_pixels && r.iter().any(|&k| high[k]))
     {
-        let k = single.map_or(1, |a| {
-            let ratio = region.len() as f64 / a;
-            if ratio >= MERGED {
-                ratio.round().clamp(2.0, 4.0) as usize
-            } else {
-                1
-            }
-        });
+        let ratio = single.map_or(1.0, |a| region.len() as f64 / a);
+        if ratio > GROUP_MAX {
+            refused_mm2.push(region.len() as f64 * px_mm * px_mm);
+            continue;
+        }
+        let k = if ratio >= MERGED {
+            (ratio.round() as usize).clamp(2, MOST_PARTS)
+        } else {
+            1
+        };
         let parts = if k > 1 {
             let points: Vec<[f64; 2]> = region
                 .iter()
@@ -182,7 +261,11 @@ pub fn detect(s: &Snapshot<'_>, config: &SegmentConfig) -> Vec<Detection> {
             None => out.extend(measure(s, config, &region)),
         }
     }
-    out
+    Segmented {
+        detections: out,
+        refused_mm2,
+        foreground,
+    }
 }
 
 /// Measure the region `region` (pixel indices) of `s`.
@@ -388,4 +471,148 @@ fn eyes(
         midpoint_mm: [(a.0[0] + b.0[0]) / 2.0, (a.0[1] + b.0[1]) / 2.0],
         vergence_rad: vergence,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A canvas of `n` x `n` pixels of `pixel_mm`, centred on the origin.
+    fn canvas(n: usize, pixel_mm: f64) -> Canvas {
+        Canvas {
+            x0: -(n as f64) * pixel_mm / 2.0,
+            y0: -(n as f64) * pixel_mm / 2.0,
+            pixel_mm,
+            width: n,
+            height: n,
+        }
+    }
+
+    /// Uniform noise in -1..1, the same for the same pixel.
+    fn noise(k: usize) -> f64 {
+        let mut x = (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD1B5_4A32_D192_ED03;
+        x ^= x >> 31;
+        x = x.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        x ^= x >> 29;
+        (x % 2_000_001) as f64 / 1_000_000.0 - 1.0
+    }
+
+    /// A back-lit field: brightness 0.8 with noise of `spread` (uniform), and larvae along +x
+    /// centred at `centres` (4 mm long, 0.6 mm wide), whose darkness is 0.7 at the head
+    /// (+x) falling to `tail` at the tail's tip.
+    fn field(c: &Canvas, spread: f64, centres: &[[f64; 2]], tail: f64) -> Vec<f32> {
+        let mut rgb = vec![0f32; 3 * c.width * c.height];
+        for k in 0..c.width * c.height {
+            let (x, y) = c.center(k % c.width, k / c.width);
+            let mut lum = 0.8 + spread * noise(k);
+            for m in centres {
+                let (u, v) = ((x - m[0]) / 2.0, (y - m[1]) / 0.3);
+                if u * u + v * v <= 1.0 {
+                    let darkness = tail + (0.7 - tail) * (u + 1.0) / 2.0;
+                    lum = 1.0 - darkness;
+                }
+            }
+            rgb[3 * k..3 * k + 3].fill(lum as f32);
+        }
+        rgb
+    }
+
+    fn config(threshold: f64, low_threshold: f64, single_area_mm2: Option<f64>) -> SegmentConfig {
+        SegmentConfig {
+            channel: Channel::Darkness,
+            threshold,
+            low_threshold,
+            min_area_mm2: 0.2,
+            eyes: false,
+            single_area_mm2,
+            single_length_mm: None,
+        }
+    }
+
+    #[test]
+    fn sparse_organisms_are_cut_clear_of_the_background_noise() {
+        // Two larvae on a 40 x 40 mm field: 0.2 % of it, as 12 larvae on a 9x6 array.
+        let c = canvas(1000, 0.04);
+        let rgb = field(&c, 0.06, &[[-8.0, 3.0], [9.0, -5.0]], 0.7);
+        let height = vec![f32::NAN; 1000 * 1000];
+        let views = vec![1u8; 1000 * 1000];
+        let s = Snapshot {
+            canvas: &c,
+            rgb: &rgb,
+            height: &height,
+            views: &views,
+        };
+        // Otsu's split alone cuts the background's noise in half.
+        let darkness: Vec<f64> = (0..views.len())
+            .filter_map(|k| value(&s, Channel::Darkness, k))
+            .collect();
+        let otsu = recon::segment::otsu(&darkness);
+        assert!(otsu < 0.26, "otsu {otsu}");
+        let (high, low) = levels_of(&s, Channel::Darkness, None).expect("levels");
+        assert!(high > 0.3 && high < 0.7, "high {high}");
+        assert!(low > 0.26 && low <= high, "low {low}");
+        let found = detect(&s, &config(high, low, None));
+        assert_eq!(found.detections.len(), 2, "{:?}", found.detections);
+        assert!(found.foreground < 0.01, "foreground {}", found.foreground);
+        // A given threshold is kept.
+        assert_eq!(levels_of(&s, Channel::Darkness, Some(0.5)).map(|l| l.0), Some(0.5));
+        assert_eq!(thresholds_of(&[(0.5, 0.3), (0.4, 0.45), (0.6, 0.2)]), Some((0.5, 0.3)));
+    }
+
+    #[test]
+    fn the_low_threshold_takes_a_fading_tail_to_its_tip() {
+        // The tail fades to darkness 0.3: a plain cut at 0.45 loses its last part, and the
+        // body centre moves toward the head.
+        let c = canvas(400, 0.02);
+        let rgb = field(&c, 0.02, &[[0.0, 0.0]], 0.3);
+        let height = vec![f32::NAN; 400 * 400];
+        let views = vec![1u8; 400 * 400];
+        let s = Snapshot {
+            canvas: &c,
+            rgb: &rgb,
+            height: &height,
+            views: &views,
+        };
+        let (_, low) = levels_of(&s, Channel::Darkness, Some(0.45)).expect("levels");
+        let centre = |low: f64| {
+            let found = detect(&s, &config(0.45, low, None));
+            assert_eq!(found.detections.len(), 1);
+            found.detections[0].position_mm
+        };
+        let plain = centre(0.45);
+        let outlined = centre(low);
+        assert!(plain[0] > 0.2, "plain cut centre {plain:?}");
+        assert!(outlined[0].abs() < 0.03, "outlined centre {outlined:?} (low {low})");
+        assert!(outlined[1].abs() < 0.02, "{outlined:?}");
+    }
+
+    #[test]
+    fn a_region_far_larger_than_a_group_of_organisms_is_refused() {
+        // A shadow of 24 mm^2 where one larva covers about 1.9: more than four, refused
+        // (not split into four false larvae); the larva beside it is found.
+        let c = canvas(500, 0.02);
+        let mut rgb = field(&c, 0.02, &[[-2.0, 3.0]], 0.7);
+        for k in 0..500 * 500 {
+            let (x, y) = c.center(k % 500, k / 500);
+            if x.abs() < 3.0 && (y + 2.5).abs() < 2.0 {
+                rgb[3 * k..3 * k + 3].fill(0.2);
+            }
+        }
+        let height = vec![f32::NAN; 500 * 500];
+        let views = vec![1u8; 500 * 500];
+        let s = Snapshot {
+            canvas: &c,
+            rgb: &rgb,
+            height: &height,
+            views: &views,
+        };
+        let found = detect(&s, &config(0.45, 0.45, Some(1.9)));
+        assert_eq!(found.detections.len(), 1, "{:?}", found.detections);
+        assert_eq!(found.refused_mm2.len(), 1);
+        assert!((found.refused_mm2[0] - 24.0).abs() < 0.5, "{:?}", found.refused_mm2);
+        // Without one organism's area known, nothing is refused.
+        let found = detect(&s, &config(0.45, 0.45, None));
+        assert!(found.refused_mm2.is_empty());
+        assert_eq!(found.detections.len(), 2);
+    }
 }
