@@ -255,9 +255,11 @@ fn register_analysis(engine: &mut Engine, out_dir: &Path) {
             };
             let rows = crate::track::table::read_csv(&table).or_else(failed)?;
             let reader = crate::store::reader::RunReader::open(&at(run)).or_else(failed)?;
-            let Some(record) = reader.organisms().or_else(failed)? else {
+            let Some(mut record) = reader.organisms().or_else(failed)? else {
                 return fail(format!("{run} has no organisms' ground truth"));
             };
+            crate::track::evaluate::restrict_to_tracked_field(&mut record, &table)
+                .or_else(failed)?;
             to_dyn(&crate::track::evaluate::score(&rows, &record, 1.0, true))
         },
     );

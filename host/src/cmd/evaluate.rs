@@ -105,27 +105,9 @@ fn with_tracks(args: &EvaluateArgs, table: &std::path::Path) -> anyhow::Result<(
         );
     };
     // Tracks cut out of the height map can only be where two cameras see: the organisms
-    // elsewhere are not asked for (the folder's summary names the channel and the
-    // reconstruction).
-    let summary = table.parent().map(|d| d.join("summary.json"));
-    let field = summary
-        .and_then(|p| std::fs::read_to_string(p).ok())
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .filter(|v| v["channel"] == "height")
-        .and_then(|v| v["recon"].as_str().map(PathBuf::from));
-    if let Some(recon) = &field {
-        let store = host::reconstruction::store::ReconStore::open(recon)
-            .with_context(|| format!("the field of {}", recon.display()))?;
-        let c = store.canvas;
-        host::track::evaluate::restrict_to_field(&mut record, |p| {
-            let (x, y) = c.to_canvas(p[0], p[1]);
-            x >= 0.0
-                && y >= 0.0
-                && (x as usize) < c.width
-                && (y as usize) < c.height
-                && store.views[y as usize * c.width + x as usize] >= 2
-        });
-    }
+    // elsewhere are not asked for.
+    let field = host::track::evaluate::restrict_to_tracked_field(&mut record, table)
+        .with_context(|| format!("the field of the tracks in {}", table.display()))?;
     let s = host::track::evaluate::score(&rows, &record, args.match_mm, !args.no_align);
     if args.json {
         let mut v = serde_json::to_value(&s)?;

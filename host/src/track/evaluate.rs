@@ -136,6 +136,37 @@ pub fn restrict_to_field(truth: &mut OrganismRecord, in_field: impl Fn([f64; 2])
     }
 }
 
+/// Restrict `truth` to the field the tracks in `table` could have found organisms in: where
+/// two cameras see, when the summary beside the table (`summary.json`, written by
+/// `mcam track`) says they were cut out of the height map (its `channel`), on the canvas of
+/// the reconstruction it names; else every camera's field, and `truth` is left as it is.
+/// Returns the reconstruction whose field was used.
+pub fn restrict_to_tracked_field(
+    truth: &mut OrganismRecord,
+    table: &std::path::Path,
+) -> Result<Option<std::path::PathBuf>, crate::reconstruction::ReconError> {
+    let summary = table.parent().map(|d| d.join("summary.json"));
+    let recon = summary
+        .and_then(|p| std::fs::read_to_string(p).ok())
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .filter(|v| v["channel"] == "height")
+        .and_then(|v| v["recon"].as_str().map(std::path::PathBuf::from));
+    let Some(recon) = recon else {
+        return Ok(None);
+    };
+    let store = crate::reconstruction::store::ReconStore::open(&recon)?;
+    let c = store.canvas;
+    restrict_to_field(truth, |p| {
+        let (x, y) = c.to_canvas(p[0], p[1]);
+        x >= 0.0
+            && y >= 0.0
+            && (x as usize) < c.width
+            && (y as usize) < c.height
+            && store.views[y as usize * c.width + x as usize] >= 2
+    });
+    Ok(Some(recon))
+}
+
 /// How far a row cut off at the field's edge may be from an organism partly in view and
 /// still be that organism (its centre is then far from the visible part's): a body length.
 pub const EDGE_MM: f64 = 4.0;
