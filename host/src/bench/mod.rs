@@ -34,6 +34,8 @@ pub struct IngestConfig {
     pub height: u16,
     /// Passes per measurement (the best counts).
     pub repeats: u32,
+    /// Rows per stream packet (the plan's `rows_per_packet`).
+    pub rows_per_packet: u16,
 }
 
 impl Default for IngestConfig {
@@ -44,6 +46,7 @@ impl Default for IngestConfig {
             width: 1024,
             height: 384,
             repeats: 5,
+            rows_per_packet: plan::DEFAULT_ROWS_PER_PACKET,
         }
     }
 }
@@ -59,6 +62,9 @@ pub struct IngestReport {
     pub memcpy_bytes_per_s: f64,
     /// Each preset's link rate (bytes per snapshot x frame rate), bytes per second.
     pub required: BTreeMap<String, f64>,
+    /// The header and payload CRCs of each packet alone (no parsing, no assembly), bytes per
+    /// second: what per-packet verification costs over the bare CRC pass.
+    pub crc_packets_bytes_per_s: f64,
     /// `ingest / crc` (target >= 0.8).
     pub ingest_vs_crc: f64,
     /// `ingest / required["230fps"]` (target >= 1).
@@ -67,6 +73,8 @@ pub struct IngestReport {
     pub bytes: u64,
     /// Packets in the stream.
     pub packets: u64,
+    /// Rows per packet.
+    pub rows_per_packet: u16,
     /// Snapshots assembled per pass (all complete, or the run is void).
     pub snapshots: u64,
     /// Whether this was an optimized build (debug numbers mean nothing).
@@ -106,7 +114,7 @@ pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
         cameras,
         width: config.width,
         height: config.height,
-        rows_per_packet: plan::DEFAULT_ROWS_PER_PACKET,
+        rows_per_packet: config.rows_per_packet,
         frames: config.snapshots,
         line_cycles: 2304,
         seed: 7,
@@ -149,6 +157,16 @@ pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
             black_box(crc32c(b));
         }
     });
+    // The verification alone, packet by packet: each packet's header CRC, then its payload CRC
+    // continued from it, as the decoder checks them, without parsing or assembling.
+    let spans: Vec<(usize, usize)> = s.packets.iter().map(|p| (p.offset, p.len)).collect();
+    let crc_packets_s = best(config.repeats, || {
+        for &(at, len) in &spans {
+            let p = &bytes[at..at + len];
+            let h = crc32c(&p[..44]);
+            black_box(fpga_proto::crc::crc32c_continue(h, &p[48..len - 8]));
+        }
+    });
     let mut dst = vec![0u8; DMA_BUFFER];
     let memcpy_s = best(config.repeats, || {
         for b in &buffers {
@@ -169,11 +187,13 @@ pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
         ingest_bytes_per_s: ingest,
         crc_bytes_per_s: crc,
         memcpy_bytes_per_s: n / memcpy_s,
+        crc_packets_bytes_per_s: n / crc_packets_s,
         ingest_vs_crc: ingest / crc,
         ingest_vs_230fps: ingest / need_230,
         required,
         bytes: bytes.len() as u64,
         packets,
+        rows_per_packet: config.rows_per_packet,
         snapshots: complete,
         optimized: !cfg!(debug_assertions),
     })

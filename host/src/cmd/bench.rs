@@ -22,6 +22,9 @@ enum What {
         /// Passes per measurement (the best counts).
         #[arg(long, default_value_t = 5)]
         repeats: u32,
+        /// Rows per stream packet (the acquisition plan's default unless given).
+        #[arg(long, default_value_t = host::plan::DEFAULT_ROWS_PER_PACKET)]
+        rows_per_packet: u16,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -90,14 +93,21 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         What::Ingest {
             snapshots,
             repeats,
+            rows_per_packet,
             json,
         } => {
             if snapshots == 0 || repeats == 0 {
                 anyhow::bail!("--snapshots and --repeats must be at least 1");
             }
+            if !(1..=384).contains(&rows_per_packet) {
+                anyhow::bail!(
+                    "--rows-per-packet must be 1 to 384 (the benchmark's frame height), got {rows_per_packet}"
+                );
+            }
             let r = bench::ingest(&IngestConfig {
                 snapshots,
                 repeats,
+                rows_per_packet,
                 ..IngestConfig::default()
             })?;
             if json {
@@ -123,6 +133,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             );
             outln!("crc32c  {:>7.2} GB/s", gb(r.crc_bytes_per_s));
             outln!("memcpy  {:>7.2} GB/s", gb(r.memcpy_bytes_per_s));
+            outln!(
+                "crc per packet {:>7.2} GB/s  (the verification alone, packet by packet)",
+                gb(r.crc_packets_bytes_per_s)
+            );
             for (name, need) in &r.required {
                 outln!(
                     "needs   {:>7.2} GB/s  {name} ({:.2}x headroom)",
