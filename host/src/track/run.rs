@@ -360,7 +360,10 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
         }
     }
     foregrounds.sort_by(f64::total_cmp);
-    let foreground = foregrounds.get(foregrounds.len() / 2).copied().unwrap_or(0.0);
+    let foreground = foregrounds
+        .get(foregrounds.len() / 2)
+        .copied()
+        .unwrap_or(0.0);
     if !options.split {
         areas.clear();
     }
@@ -388,7 +391,10 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
             ))
         })
         .collect::<Result<_, ReconError>>()?;
-    let refused: Vec<f64> = found.iter().flat_map(|f| f.refused_mm2.iter().copied()).collect();
+    let refused: Vec<f64> = found
+        .iter()
+        .flat_map(|f| f.refused_mm2.iter().copied())
+        .collect();
     let largest_refused_mm2 = refused.iter().copied().reduce(f64::max);
     let detections: Vec<Vec<Detection>> = found.into_iter().map(|f| f.detections).collect();
     let mut warnings = Vec::new();

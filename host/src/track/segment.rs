@@ -517,6 +517,35 @@ mod tests {
         rgb
     }
 
+    /// A snapshot's buffers: a composite on its canvas, no heights, one camera everywhere.
+    struct Buffers {
+        canvas: Canvas,
+        rgb: Vec<f32>,
+        height: Vec<f32>,
+        views: Vec<u8>,
+    }
+
+    impl Buffers {
+        fn new(canvas: Canvas, rgb: Vec<f32>) -> Self {
+            let n = canvas.width * canvas.height;
+            Self {
+                canvas,
+                rgb,
+                height: vec![f32::NAN; n],
+                views: vec![1; n],
+            }
+        }
+
+        fn snapshot(&self) -> Snapshot<'_> {
+            Snapshot {
+                canvas: &self.canvas,
+                rgb: &self.rgb,
+                height: &self.height,
+                views: &self.views,
+            }
+        }
+    }
+
     fn config(threshold: f64, low_threshold: f64, single_area_mm2: Option<f64>) -> SegmentConfig {
         SegmentConfig {
             channel: Channel::Darkness,
@@ -533,17 +562,10 @@ mod tests {
     fn sparse_organisms_are_cut_clear_of_the_background_noise() {
         // Two larvae on a 40 x 40 mm field: 0.2 % of it, as 12 larvae on a 9x6 array.
         let c = canvas(1000, 0.04);
-        let rgb = field(&c, 0.06, &[[-8.0, 3.0], [9.0, -5.0]], 0.7);
-        let height = vec![f32::NAN; 1000 * 1000];
-        let views = vec![1u8; 1000 * 1000];
-        let s = Snapshot {
-            canvas: &c,
-            rgb: &rgb,
-            height: &height,
-            views: &views,
-        };
+        let b = Buffers::new(c, field(&c, 0.06, &[[-8.0, 3.0], [9.0, -5.0]], 0.7));
+        let s = b.snapshot();
         // Otsu's split alone cuts the background's noise in half.
-        let darkness: Vec<f64> = (0..views.len())
+        let darkness: Vec<f64> = (0..b.views.len())
             .filter_map(|k| value(&s, Channel::Darkness, k))
             .collect();
         let otsu = recon::segment::otsu(&darkness);
@@ -555,8 +577,14 @@ mod tests {
         assert_eq!(found.detections.len(), 2, "{:?}", found.detections);
         assert!(found.foreground < 0.01, "foreground {}", found.foreground);
         // A given threshold is kept.
-        assert_eq!(levels_of(&s, Channel::Darkness, Some(0.5)).map(|l| l.0), Some(0.5));
-        assert_eq!(thresholds_of(&[(0.5, 0.3), (0.4, 0.45), (0.6, 0.2)]), Some((0.5, 0.3)));
+        assert_eq!(
+            levels_of(&s, Channel::Darkness, Some(0.5)).map(|l| l.0),
+            Some(0.5)
+        );
+        assert_eq!(
+            thresholds_of(&[(0.5, 0.3), (0.4, 0.45), (0.6, 0.2)]),
+            Some((0.5, 0.3))
+        );
     }
 
     #[test]
@@ -564,15 +592,8 @@ mod tests {
         // The tail fades to darkness 0.3: a plain cut at 0.45 loses its last part, and the
         // body centre moves toward the head.
         let c = canvas(400, 0.02);
-        let rgb = field(&c, 0.02, &[[0.0, 0.0]], 0.3);
-        let height = vec![f32::NAN; 400 * 400];
-        let views = vec![1u8; 400 * 400];
-        let s = Snapshot {
-            canvas: &c,
-            rgb: &rgb,
-            height: &height,
-            views: &views,
-        };
+        let b = Buffers::new(c, field(&c, 0.02, &[[0.0, 0.0]], 0.3));
+        let s = b.snapshot();
         let (_, low) = levels_of(&s, Channel::Darkness, Some(0.45)).expect("levels");
         let centre = |low: f64| {
             let found = detect(&s, &config(0.45, low, None));
@@ -582,7 +603,10 @@ mod tests {
         let plain = centre(0.45);
         let outlined = centre(low);
         assert!(plain[0] > 0.2, "plain cut centre {plain:?}");
-        assert!(outlined[0].abs() < 0.03, "outlined centre {outlined:?} (low {low})");
+        assert!(
+            outlined[0].abs() < 0.03,
+            "outlined centre {outlined:?} (low {low})"
+        );
         assert!(outlined[1].abs() < 0.02, "{outlined:?}");
     }
 
@@ -598,18 +622,16 @@ mod tests {
                 rgb[3 * k..3 * k + 3].fill(0.2);
             }
         }
-        let height = vec![f32::NAN; 500 * 500];
-        let views = vec![1u8; 500 * 500];
-        let s = Snapshot {
-            canvas: &c,
-            rgb: &rgb,
-            height: &height,
-            views: &views,
-        };
+        let b = Buffers::new(c, rgb);
+        let s = b.snapshot();
         let found = detect(&s, &config(0.45, 0.45, Some(1.9)));
         assert_eq!(found.detections.len(), 1, "{:?}", found.detections);
         assert_eq!(found.refused_mm2.len(), 1);
-        assert!((found.refused_mm2[0] - 24.0).abs() < 0.5, "{:?}", found.refused_mm2);
+        assert!(
+            (found.refused_mm2[0] - 24.0).abs() < 0.5,
+            "{:?}",
+            found.refused_mm2
+        );
         // Without one organism's area known, nothing is refused.
         let found = detect(&s, &config(0.45, 0.45, None));
         assert!(found.refused_mm2.is_empty());
