@@ -77,6 +77,7 @@ pub struct CameraFrame {
     /// Host time of the last packet, nanoseconds since the acquisition began.
     pub host_time_ns: u64,
     have: Vec<bool>,
+    received: u32,
     duplicates: u32,
     misfits: u32,
     closed: bool,
@@ -95,6 +96,7 @@ impl CameraFrame {
             end: None,
             host_time_ns: 0,
             have: vec![false; usize::from(height)],
+            received: 0,
             duplicates: 0,
             misfits: 0,
             closed: false,
@@ -103,7 +105,7 @@ impl CameraFrame {
 
     /// Rows received (each counted once).
     pub fn rows_received(&self) -> u32 {
-        self.have.iter().filter(|h| **h).count() as u32
+        self.received
     }
 
     /// What is wrong (empty for a complete frame).
@@ -135,13 +137,19 @@ impl CameraFrame {
         }
     }
 
-    /// Every row arrived once, verified, and the firmware says the frame is whole.
+    /// Every row arrived once, verified, and the firmware says the frame is whole: what
+    /// [`Self::defects`] would find empty, without building it (a snapshot asks once per
+    /// camera, and the list of missing rows is only wanted when something is wrong).
     pub fn is_complete(&self) -> bool {
-        let d = self.defects();
-        d.is_empty()
-            && self
-                .end
-                .is_some_and(|e| e.rows_sent == self.rows_received())
+        self.start_cycle.is_some()
+            && self.duplicates == 0
+            && self.misfits == 0
+            && self.received as usize == self.have.len()
+            && self.end.is_some_and(|e| {
+                e.status == FrameStatus::Complete
+                    && e.rows_dropped == 0
+                    && e.rows_sent == self.received
+            })
     }
 
     /// Copy the pixels into `out` (`width x height`, row-major); missing rows are left as
@@ -174,6 +182,7 @@ impl CameraFrame {
             return;
         }
         self.have[usize::from(first)..end].fill(true);
+        self.received += u32::from(rows);
         self.chunks.push(RowChunk {
             first_row: first,
             rows,
