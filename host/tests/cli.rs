@@ -297,6 +297,8 @@ fn bench_ingest_json_has_its_keys() {
         "1",
         "--repeats",
         "1",
+        "--rows-per-packet",
+        "16",
         "--json",
     ]);
     assert!(
@@ -309,9 +311,17 @@ fn bench_ingest_json_has_its_keys() {
         "ingest_bytes_per_s",
         "crc_bytes_per_s",
         "memcpy_bytes_per_s",
+        "crc_packets_bytes_per_s",
     ] {
         assert!(v[key].as_f64().unwrap() > 0.0, "{key}");
     }
+    // 54 cameras x 384 rows in packets of 16, and a start and an end record per frame.
+    assert_eq!(v["rows_per_packet"], 16);
+    assert_eq!(v["packets"], 54 * (384 / 16 + 2));
+    let bad = mcam(&["bench", "ingest", "--rows-per-packet", "0"]);
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("--rows-per-packet must be 1 to 384"), "{err}");
     let required = v["required"].as_object().unwrap();
     for name in ["15fps", "60fps", "230fps", "full"] {
         assert!(required[name].as_f64().unwrap() > 4e9, "{name}");
