@@ -162,9 +162,12 @@ pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
     let spans: Vec<(usize, usize)> = s.packets.iter().map(|p| (p.offset, p.len)).collect();
     let crc_packets_s = best(config.repeats, || {
         for &(at, len) in &spans {
-            let p = &bytes[at..at + len];
-            let h = crc32c(&p[..44]);
-            black_box(fpga_proto::crc::crc32c_continue(h, &p[48..len - 8]));
+            let Some(p) = bytes.get(at..at + len) else {
+                continue;
+            };
+            if let Ok(p) = fpga_proto::wire::stream::Packet::new_checked(p) {
+                black_box(p.compute_payload_crc());
+            }
         }
     });
     let mut dst = vec![0u8; DMA_BUFFER];
