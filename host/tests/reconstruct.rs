@@ -880,6 +880,17 @@ fn tracking_follows_the_simulated_larvae() {
         ],
         "--search-mm",
     );
+    fails(
+        &[
+            "track",
+            &p("fish-recon.zarr"),
+            "--out",
+            &p("t2"),
+            "--low-threshold",
+            "nan",
+        ],
+        "--low-threshold must be a finite number",
+    );
     fails(&["evaluate", &p("tracks-lap")], "--truth");
     fails(
         &["evaluate", &p("tracks-lap"), "--truth", &shared.run()],

@@ -99,9 +99,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             if snapshots == 0 || repeats == 0 {
                 anyhow::bail!("--snapshots and --repeats must be at least 1");
             }
-            if !(1..=384).contains(&rows_per_packet) {
+            let rows = IngestConfig::default().height;
+            if !(1..=rows).contains(&rows_per_packet) {
                 anyhow::bail!(
-                    "--rows-per-packet must be 1 to 384 (the benchmark's frame height), got {rows_per_packet}"
+                    "--rows-per-packet must be 1 to {rows} (the benchmark's frame height), got {rows_per_packet}"
                 );
             }
             let r = bench::ingest(&IngestConfig {

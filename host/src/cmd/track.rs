@@ -113,6 +113,16 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
             args.search_mm
         );
     }
+    for (name, t) in [
+        ("--threshold", args.threshold),
+        ("--low-threshold", args.low_threshold),
+    ] {
+        if let Some(t) = t
+            && !t.is_finite()
+        {
+            bail!("{name} must be a finite number, got {t}");
+        }
+    }
     if let Some(a) = args.min_area_mm2
         && !(a > 0.0 && a.is_finite())
     {

@@ -309,6 +309,8 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
         .collect();
     let (threshold, low_threshold) = match (options.threshold, options.low_threshold) {
         (Some(t), Some(l)) => (t, l.min(t)),
+        // A plain cut at a given threshold needs nothing from the data.
+        (Some(t), None) if !channel.outline_by_default() => (t, t),
         (given, low) => {
             let mut levels = Vec::new();
             for &f in &picks {
@@ -321,10 +323,15 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
                 };
                 levels.extend(segment::levels_of(&snap, channel, given));
             }
-            let (t, l) = segment::thresholds_of(&levels)
-                .ok_or_else(|| TrackError::NoThreshold(path.display().to_string()))?;
-            let l = if channel.outline_by_default() { l } else { t };
-            (t, low.unwrap_or(l).min(t))
+            match (segment::thresholds_of(&levels), given) {
+                (Some((t, l)), _) => {
+                    let l = if channel.outline_by_default() { l } else { t };
+                    (t, low.unwrap_or(l).min(t))
+                }
+                // Too little seen for the background's spread: a plain cut at the given one.
+                (None, Some(t)) => (t, low.unwrap_or(t).min(t)),
+                (None, None) => return Err(TrackError::NoThreshold(path.display().to_string())),
+            }
         }
     };
     let threshold_from = if options.threshold.is_some() {
@@ -408,10 +415,10 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
     }
     if let Some(largest) = largest_refused_mm2 {
         warnings.push(format!(
-            "{} regions larger than {} organisms were refused (the largest {largest:.1} mm^2 \
-             against {:.2} mm^2 for one)",
+            "{} regions over {} times one organism's area were refused (the largest \
+             {largest:.1} mm^2 against {:.2} mm^2 for one)",
             refused.len(),
-            segment::MOST_PARTS,
+            segment::GROUP_MAX,
             config.single_area_mm2.unwrap_or(f64::NAN)
         ));
     }

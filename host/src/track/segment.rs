@@ -161,7 +161,8 @@ pub const ORGANISM_SIGMAS: f64 = 8.0;
 /// median `m` of the values and their robust standard deviation `s` (1.4826 times the median
 /// absolute deviation): organisms cover less than half a field. The high threshold is
 /// Otsu's, raised to `m +` [`ORGANISM_SIGMAS`] `s` where it falls in the background's noise,
-/// or `high` where given; the low one `m +` [`OUTLINE_SIGMAS`] `s`, at most the high one.
+/// or `high` where given; the low one `m +` [`OUTLINE_SIGMAS`] `s`, at most the high one (the
+/// high one where `s` is 0).
 /// `None` where the snapshot has too few values. A video takes the median of a few
 /// snapshots' ([`thresholds_of`]).
 pub fn levels_of(s: &Snapshot<'_>, channel: Channel, high: Option<f64>) -> Option<(f64, f64)> {
@@ -176,7 +177,14 @@ pub fn levels_of(s: &Snapshot<'_>, channel: Channel, high: Option<f64>) -> Optio
     let mut dev: Vec<f64> = values.iter().map(|x| (x - m).abs()).collect();
     let spread = 1.4826 * median(&mut dev).unwrap_or(0.0);
     let high = high.unwrap_or_else(|| otsu.max(m + ORGANISM_SIGMAS * spread));
-    Some((high, (m + OUTLINE_SIGMAS * spread).min(high)))
+    // No spread (over half the values alike: a flat or quantized background) says nothing of
+    // where an outline ends: a plain cut.
+    let low = if spread > 0.0 {
+        (m + OUTLINE_SIGMAS * spread).min(high)
+    } else {
+        high
+    };
+    Some((high, low))
 }
 
 /// The thresholds of a video: the medians of [`levels_of`] its snapshots in `levels`, `None`
@@ -608,6 +616,22 @@ mod tests {
             "outlined centre {outlined:?} (low {low})"
         );
         assert!(outlined[1].abs() < 0.02, "{outlined:?}");
+    }
+
+    #[test]
+    fn a_flat_background_gives_a_plain_cut() {
+        // No noise at all: the background's spread is 0 and says nothing of an outline.
+        let c = canvas(300, 0.02);
+        let b = Buffers::new(c, field(&c, 0.0, &[[0.0, 0.0]], 0.3));
+        let (high, low) = levels_of(&b.snapshot(), Channel::Darkness, None).expect("levels");
+        assert_eq!(low, high);
+        assert!(high > 0.2 && high < 0.7, "high {high}");
+        assert_eq!(
+            detect(&b.snapshot(), &config(high, low, None))
+                .detections
+                .len(),
+            1
+        );
     }
 
     #[test]
