@@ -146,6 +146,38 @@ fn calibrate_train_save_load_and_evaluate_on_the_simulator() {
         "--json",
     ]);
     assert!(second["training"].is_null(), "{second}");
+    // What a progress display is told: training starts and each step ends, then the frames
+    // start and each one ends, in order.
+    let cal =
+        recon::calibration::Calibration::parse(&std::fs::read_to_string(&calibration).unwrap())
+            .unwrap();
+    let mut options = host::reconstruction::CnnOptions::default();
+    options.train.rounds.truncate(1);
+    options.train.rounds[0].steps = 3;
+    let mut seen = Vec::new();
+    host::reconstruction::reconstruct_with_progress(
+        Path::new(&p("run.zarr")),
+        &cal,
+        Path::new(&p("c.zarr")),
+        host::store::output::Overwrite::Refuse,
+        &host::reconstruction::Method::Cnn(options),
+        None,
+        &mut |e| seen.push(e),
+    )
+    .unwrap();
+    use host::reconstruction::Progress;
+    assert_eq!(
+        seen,
+        vec![
+            Progress::Training { step: 0, steps: 3 },
+            Progress::Training { step: 1, steps: 3 },
+            Progress::Training { step: 2, steps: 3 },
+            Progress::Training { step: 3, steps: 3 },
+            Progress::Frame { done: 0, total: 2 },
+            Progress::Frame { done: 1, total: 2 },
+            Progress::Frame { done: 2, total: 2 },
+        ]
+    );
     let eval = |store: &str| ok_json(&["evaluate", &p(store), "--truth", &p("run.zarr"), "--json"]);
     let (ea, eb) = (eval("a.zarr"), eval("b.zarr"));
     let gauge = &ea["frames"][0]["gauge"];

@@ -232,15 +232,44 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
         cfg.window = args.window.unwrap_or(d.window);
         cfg.high_pass = args.high_pass.unwrap_or(d.high_pass);
     }
-    let r = host::reconstruction::reconstruct_into(
+    // Progress on the terminal (indicatif draws nothing where stderr is not one), none with
+    // --json: the training steps, then the frames, each with its rate and time left.
+    let bar = if args.json {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(0)
+    };
+    let style = |what: &str| {
+        indicatif::ProgressStyle::with_template(&format!(
+            "{what} {{bar:30}} {{pos}}/{{len}} [{{elapsed_precise}}, {{eta}} left] {{per_sec}}"
+        ))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+    };
+    let mut stage = None;
+    let r = host::reconstruction::reconstruct_with_progress(
         &args.run,
         &cal,
         &args.out,
         host::store::output::Overwrite::from_force(args.force),
         &method,
         args.png.as_deref(),
-    )
-    .with_context(|| format!("reconstruction of {}", args.run.display()))?;
+        &mut |p| {
+            use host::reconstruction::Progress;
+            let (name, pos, len) = match p {
+                Progress::Training { step, steps } => ("training", step as u64, steps as u64),
+                Progress::Frame { done, total } => ("frames  ", done, total),
+            };
+            if stage != Some(name) {
+                stage = Some(name);
+                bar.reset();
+                bar.set_style(style(name));
+                bar.set_length(len);
+            }
+            bar.set_position(pos);
+        },
+    );
+    bar.finish_and_clear();
+    let r = r.with_context(|| format!("reconstruction of {}", args.run.display()))?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&r)?);
     } else {

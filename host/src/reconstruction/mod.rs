@@ -20,7 +20,8 @@ pub use evaluate::{
     evaluate_layout, views,
 };
 pub use reconstruct::{
-    CNN_REFINE_MM, CnnOptions, Method, ReconReport, TrainingReport, reconstruct, reconstruct_into,
+    CNN_REFINE_MM, CnnOptions, Method, Progress, ReconReport, TrainingReport, reconstruct,
+    reconstruct_into, reconstruct_with_progress,
 };
 pub use truth::{truth_blocks, truth_scene};
 

@@ -91,6 +91,25 @@ pub struct TrainingReport {
     pub model: Option<PathBuf>,
 }
 
+/// Where a reconstruction is, for a progress display ([`reconstruct_with_progress`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress {
+    /// Training step `step` of `steps` is done (0: training starts).
+    Training {
+        /// Steps done.
+        step: usize,
+        /// Steps in all.
+        steps: usize,
+    },
+    /// Frame `done` of `total` is written and marked done (0: the first frame starts).
+    Frame {
+        /// Frames written.
+        done: u64,
+        /// Frames in all.
+        total: u64,
+    },
+}
+
 /// The height method, ready to run.
 enum Heights {
     Direct(DirectConfig),
@@ -108,6 +127,7 @@ fn prepare_cnn(
     run: &RunReader,
     cameras: &[recon::Camera],
     options: &CnnOptions,
+    progress: &mut dyn FnMut(Progress),
 ) -> Result<(Model, burn::prelude::Device, Option<TrainingReport>), ReconError> {
     let device = recon::cnn::device(options.gpu)?;
     if let Some(path) = &options.model {
@@ -131,10 +151,15 @@ fn prepare_cnn(
     let started = std::time::Instant::now();
     let mut recent = Vec::new();
     let steps: usize = options.train.rounds.iter().map(|r| r.steps).sum();
+    progress(Progress::Training { step: 0, steps });
     let model = recon::cnn::train::train(&data, cameras, &options.train, &device, &mut |r| {
         if r.step + steps / 10 + 1 > steps {
             recent.push(r.registration);
         }
+        progress(Progress::Training {
+            step: r.step + 1,
+            steps,
+        });
         tracing::debug!(
             step = r.step,
             registration = r.registration,
@@ -182,6 +207,27 @@ pub fn reconstruct_into(
     method: &Method,
     png: Option<&Path>,
 ) -> Result<ReconReport, ReconError> {
+    reconstruct_with_progress(
+        run_path,
+        calibration,
+        out,
+        overwrite,
+        method,
+        png,
+        &mut |_| (),
+    )
+}
+
+/// [`reconstruct_into`], telling `progress` of every training step and every frame written.
+pub fn reconstruct_with_progress(
+    run_path: &Path,
+    calibration: &Calibration,
+    out: &Path,
+    overwrite: Overwrite,
+    method: &Method,
+    png: Option<&Path>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<ReconReport, ReconError> {
     calibration
         .validate()
         .map_err(|e| crate::reconstruction::unusable("the calibration is not usable", e))?;
@@ -197,7 +243,7 @@ pub fn reconstruct_into(
     let canvas = Canvas::covering(&cameras);
     let (heights, training) = match method {
         Method::Cnn(o) => {
-            let (model, device, report) = prepare_cnn(&run, &cameras, o)?;
+            let (model, device, report) = prepare_cnn(&run, &cameras, o, progress)?;
             (Heights::Cnn(Box::new(model), device), report)
         }
         Method::Direct(c) => (Heights::Direct(*c), None),
@@ -238,6 +284,10 @@ pub fn reconstruct_into(
     let mut previews = Vec::new();
     let mut done = 0u32;
     let mut height_seconds = 0f64;
+    progress(Progress::Frame {
+        done: 0,
+        total: run.frames,
+    });
     for f in 0..run.frames {
         let planes = run.rgb(f)?;
         let (hm, seconds): (HeightMap, f64) = match &heights {
@@ -282,6 +332,10 @@ pub fn reconstruct_into(
             previews.extend([c, h]);
         }
         done += 1;
+        progress(Progress::Frame {
+            done: u64::from(done),
+            total: run.frames,
+        });
     }
     writer.finish()?;
     let secs = started.elapsed().as_secs_f64() / f64::from(done.max(1));
