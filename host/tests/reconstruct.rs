@@ -155,7 +155,7 @@ fn calibrate_train_save_load_and_evaluate_on_the_simulator() {
     options.train.rounds.truncate(1);
     options.train.rounds[0].steps = 3;
     let mut seen = Vec::new();
-    host::reconstruction::reconstruct_with_progress(
+    host::reconstruction::reconstruct_into(
         Path::new(&p("run.zarr")),
         &cal,
         Path::new(&p("c.zarr")),

@@ -246,7 +246,7 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
     };
     let mut stage = None;
-    let r = host::reconstruction::reconstruct_with_progress(
+    let r = host::reconstruction::reconstruct_into(
         &args.run,
         &cal,
         &args.out,

@@ -21,7 +21,7 @@ pub use evaluate::{
 };
 pub use reconstruct::{
     CNN_REFINE_MM, CnnOptions, Method, Progress, ReconReport, TrainingReport, reconstruct,
-    reconstruct_into, reconstruct_with_progress,
+    reconstruct_into,
 };
 pub use truth::{truth_blocks, truth_scene};
 

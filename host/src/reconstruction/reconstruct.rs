@@ -91,7 +91,7 @@ pub struct TrainingReport {
     pub model: Option<PathBuf>,
 }
 
-/// Where a reconstruction is, for a progress display ([`reconstruct_with_progress`]).
+/// Where a reconstruction is, for a progress display ([`reconstruct_into`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Progress {
     /// Training step `step` of `steps` is done (0: training starts).
@@ -194,32 +194,21 @@ pub fn reconstruct(
     method: &Method,
     png: Option<&Path>,
 ) -> Result<ReconReport, ReconError> {
-    reconstruct_into(run_path, calibration, out, Overwrite::Refuse, method, png)
-}
-
-/// [`reconstruct()`], replacing an existing `out` where `overwrite` says so. The output is claimed
-/// before any work (a second writer, or an existing output, fails at once).
-pub fn reconstruct_into(
-    run_path: &Path,
-    calibration: &Calibration,
-    out: &Path,
-    overwrite: Overwrite,
-    method: &Method,
-    png: Option<&Path>,
-) -> Result<ReconReport, ReconError> {
-    reconstruct_with_progress(
+    reconstruct_into(
         run_path,
         calibration,
         out,
-        overwrite,
+        Overwrite::Refuse,
         method,
         png,
         &mut |_| (),
     )
 }
 
-/// [`reconstruct_into`], telling `progress` of every training step and every frame written.
-pub fn reconstruct_with_progress(
+/// [`reconstruct()`], replacing an existing `out` where `overwrite` says so, and telling
+/// `progress` of every training step and every frame written. The output is claimed before
+/// any work (a second writer, or an existing output, fails at once).
+pub fn reconstruct_into(
     run_path: &Path,
     calibration: &Calibration,
     out: &Path,
