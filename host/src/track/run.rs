@@ -287,7 +287,7 @@ pub struct Tracked {
 }
 
 /// A share of the field above the threshold beyond which the threshold cut the background
-/// (the simulator's densest scene, 12 larvae on a 2x3 field, covers 3 %).
+/// (measured: 12 larvae on a 2x3 field 1.4 %, 11 flies 1.0 %, 12 larvae on a 9x6 field 0.2 %).
 const FOREGROUND_WARN: f64 = 0.25;
 
 /// Track the organisms of the reconstruction at `path`.
@@ -366,22 +366,14 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
             areas.push((d.area_mm2, d.length_mm));
         }
     }
-    foregrounds.sort_by(f64::total_cmp);
-    let foreground = foregrounds
-        .get(foregrounds.len() / 2)
-        .copied()
-        .unwrap_or(0.0);
+    let foreground = segment::median(&mut foregrounds).unwrap_or(0.0);
     if !options.split {
         areas.clear();
     }
     // The median area and the median length.
-    areas.sort_by(|a, b| a.0.total_cmp(&b.0));
-    config.single_area_mm2 = areas.get(areas.len() / 2).map(|a| a.0);
-    config.single_length_mm = {
-        let mut lengths: Vec<f64> = areas.iter().map(|a| a.1).collect();
-        lengths.sort_by(f64::total_cmp);
-        lengths.get(lengths.len() / 2).copied()
-    };
+    let (mut area, mut length): (Vec<f64>, Vec<f64>) = areas.into_iter().unzip();
+    config.single_area_mm2 = segment::median(&mut area);
+    config.single_length_mm = segment::median(&mut length);
     use rayon::prelude::*;
     let found: Vec<segment::Segmented> = frames
         .par_iter()

@@ -197,7 +197,7 @@ pub fn thresholds_of(levels: &[(f64, f64)]) -> Option<(f64, f64)> {
 }
 
 /// The median of `v` (the upper one of an even count), reordering it.
-fn median(v: &mut [f64]) -> Option<f64> {
+pub(crate) fn median(v: &mut [f64]) -> Option<f64> {
     v.sort_by(f64::total_cmp);
     v.get(v.len() / 2).copied()
 }
