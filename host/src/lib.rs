@@ -15,6 +15,7 @@
 //!   turned into stores the reconstruction reads.
 //! - [`reconstruction`]: calibration, reconstruction and evaluation on stores, `RECON.zarr`,
 //!   previews, the OpenCV peer and the simulator's ground truth.
+//! - [`slurm`]: a run reconstructed by a Slurm job array, one task per shard of frames.
 //! - [`schema`]: the typed records of every store and file.
 //! - [`script`]: Rhai acquisition scripts on the same API.
 //! - [`track`]: organisms from frame to frame (the paper's linking rule).
@@ -31,6 +32,7 @@ pub mod plan;
 pub mod reconstruction;
 pub mod schema;
 pub mod script;
+pub mod slurm;
 pub mod store;
 pub mod track;
 

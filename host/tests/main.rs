@@ -1,4 +1,4 @@
-//! One test binary for the host's integration tests: the planner, acquisition, stores, the CLI and its processes, scripts, import, reconstruction and the OpenCV peer
+//! One test binary for the host's integration tests: the planner, acquisition, stores, the CLI and its processes, scripts, import, reconstruction (whole, in parts, on Slurm) and the OpenCV peer
 //! (one binary per crate, as ripgrep lays its tests out: every file here is a module of it).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // Tests fail by panicking.
 
@@ -12,3 +12,4 @@ mod process;
 mod reconstruct;
 mod schema;
 mod script;
+mod slurm;

@@ -37,12 +37,12 @@ fn acquire(scene: &str, out: &Path) {
 /// or as one process each (`cargo nextest`): the first to take the lock makes the files and
 /// marks them done; the others wait on the lock and read them. The folder is named after
 /// the binary (its size and time), so a rebuilt test binary makes them afresh.
-struct Shared {
+pub(crate) struct Shared {
     dir: PathBuf,
 }
 
 impl Shared {
-    fn get() -> &'static Self {
+    pub(crate) fn get() -> &'static Self {
         static SHARED: OnceLock<Shared> = OnceLock::new();
         SHARED.get_or_init(|| {
             let exe = std::fs::metadata(std::env::current_exe().unwrap()).unwrap();
@@ -84,7 +84,7 @@ impl Shared {
         })
     }
 
-    fn path(&self, name: &str) -> String {
+    pub(crate) fn path(&self, name: &str) -> String {
         self.dir.join(name).to_str().unwrap().to_string()
     }
 
@@ -99,7 +99,7 @@ impl Shared {
     }
 
     /// The target's calibration.
-    fn calibration(&self) -> String {
+    pub(crate) fn calibration(&self) -> String {
         self.path("new/dir/calib.json")
     }
 }

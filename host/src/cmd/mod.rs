@@ -31,6 +31,7 @@ mod plan;
 mod reconstruct;
 mod replay;
 mod script;
+mod slurm;
 mod summary;
 mod track;
 
@@ -66,6 +67,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Reconstruct height maps and composites of a run.
     Reconstruct(reconstruct::ReconstructArgs),
+    /// Reconstruct a run on a Slurm cluster: a job array, one task per shard of frames.
+    Slurm(slurm::SlurmArgs),
     /// Evaluate a reconstruction's gauge blocks (Table S1), or tracks against the truth.
     Evaluate(evaluate::EvaluateArgs),
     /// Track the organisms of a reconstruction: positions, head heights, elevation, vergence.
@@ -85,6 +88,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Import(args) => import::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Reconstruct(args) => reconstruct::run(&args),
+        Command::Slurm(args) => slurm::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),
         Command::Track(args) => track::run(&args),
     }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use super::choices::{InputArg, LightArg, MethodArg, NormArg, RegistrationArg};
 use anyhow::{Context, bail};
 use clap::Args;
-use host::reconstruction::{CnnOptions, Method};
+use host::reconstruction::{CnnOptions, FrameSet, Method, Stage};
 use recon::calibration::Calibration;
 use recon::cnn::net::{Input, Norm};
 use recon::cnn::train::{Light, Rejection, TrainConfig};
@@ -16,23 +16,23 @@ use recon::direct::DirectConfig;
 #[derive(Debug, Args)]
 pub struct ReconstructArgs {
     /// The acquisition to reconstruct.
-    run: PathBuf,
+    pub(crate) run: PathBuf,
     /// Calibration from `mcam calibrate`.
     #[arg(long)]
-    calibration: PathBuf,
+    pub(crate) calibration: PathBuf,
     /// Output store (a new directory).
     #[arg(long)]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
     /// Method: `cnn` (train the height network on the run, or apply `--model`, then infer every
     /// frame) or `direct` (per-frame height search).
     #[arg(long, value_enum, default_value_t = MethodArg::Cnn)]
-    method: MethodArg,
+    pub(crate) method: MethodArg,
     /// Apply this trained network (from `--save-model`) instead of training one.
     #[arg(long)]
-    model: Option<PathBuf>,
+    pub(crate) model: Option<PathBuf>,
     /// Save the trained network here (burnpack), for later runs' `--model`.
     #[arg(long)]
-    save_model: Option<PathBuf>,
+    pub(crate) save_model: Option<PathBuf>,
     /// Frames to train on: `A..B` or a comma list (default: up to 16 spread over the run).
     #[arg(long)]
     train_frames: Option<String>,
@@ -90,7 +90,7 @@ pub struct ReconstructArgs {
     refine_mm: f64,
     /// Write PNG previews (composite, height with a scale bar) here.
     #[arg(long)]
-    png: Option<PathBuf>,
+    pub(crate) png: Option<PathBuf>,
     /// Lowest height searched by `direct`, mm.
     #[arg(long, default_value_t = -0.4, allow_hyphen_values = true)]
     h_min: f64,
@@ -113,14 +113,67 @@ pub struct ReconstructArgs {
     refinements: Option<usize>,
     /// Print the report as JSON.
     #[arg(long)]
-    json: bool,
+    pub(crate) json: bool,
     /// Replace the output if it exists (only a store or an empty directory is replaced).
+    #[arg(long, conflicts_with_all = ["shard", "frames", "resume"])]
+    pub(crate) force: bool,
+    /// Only make the output with room for every frame, writing none (training the CNN first
+    /// and saving it with `--save-model`, unless `--model` is given); then `--shard` or
+    /// `--frames` processes, each writing its own frames, fill it (`mcam slurm` does this).
+    #[arg(long, conflicts_with_all = ["shard", "frames", "resume", "png"])]
+    pub(crate) prepare: bool,
+    /// Reconstruct shard I of N (from 0: `2/3`), N contiguous shards of the run's frames, into
+    /// an output made by `--prepare`.
+    #[arg(long, value_parser = host::reconstruction::FrameSet::parse_shard, conflicts_with = "frames")]
+    pub(crate) shard: Option<host::reconstruction::FrameSet>,
+    /// Reconstruct frames A..B (half open) into an output made by `--prepare`.
     #[arg(long)]
-    force: bool,
+    pub(crate) frames: Option<String>,
+    /// Into an existing output, reconstruct only the frames (of `--shard`, `--frames`, or all)
+    /// not yet marked done: an interrupted reconstruction, or a cancelled shard, continues.
+    #[arg(long)]
+    pub(crate) resume: bool,
 }
 
-/// Run `mcam reconstruct`.
-pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
+impl ReconstructArgs {
+    /// What this process does to the output.
+    fn stage(&self) -> anyhow::Result<Stage> {
+        let overwrite = host::store::output::Overwrite::from_force(self.force);
+        if self.prepare {
+            return Ok(Stage::Prepare(overwrite));
+        }
+        let set = match (&self.shard, &self.frames) {
+            (Some(s), _) => s.clone(),
+            (None, Some(f)) => {
+                let Some((a, b)) = f.split_once("..") else {
+                    bail!("--frames {f} is not a range A..B");
+                };
+                let (a, b): (u64, u64) = (
+                    a.trim()
+                        .parse()
+                        .with_context(|| format!("`{a}` in --frames is not a frame number"))?,
+                    b.trim()
+                        .parse()
+                        .with_context(|| format!("`{b}` in --frames is not a frame number"))?,
+                );
+                if b <= a {
+                    bail!("--frames {f} is empty");
+                }
+                FrameSet::Range(a..b)
+            }
+            (None, None) if self.resume => FrameSet::All,
+            (None, None) => return Ok(Stage::Whole(overwrite)),
+        };
+        Ok(Stage::Frames {
+            set,
+            resume: self.resume,
+        })
+    }
+}
+
+/// The method the options ask for, and the calibration (read and checked), with the direct
+/// method's windows set for its readout.
+pub(crate) fn method_of(args: &ReconstructArgs) -> anyhow::Result<(Method, Calibration)> {
     let method = match args.method {
         MethodArg::Direct => {
             if !(args.h_min.is_finite() && args.h_max.is_finite() && args.h_max > args.h_min) {
@@ -232,6 +285,13 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
         cfg.window = args.window.unwrap_or(d.window);
         cfg.high_pass = args.high_pass.unwrap_or(d.high_pass);
     }
+    Ok((method, cal))
+}
+
+/// Run `mcam reconstruct`.
+pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
+    let stage = args.stage()?;
+    let (method, cal) = method_of(args)?;
     // Progress on the terminal (indicatif draws nothing where stderr is not one), none with
     // --json: the training steps, then the frames, each with its rate and time left.
     let bar = if args.json {
@@ -245,12 +305,12 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
         ))
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
     };
-    let mut stage = None;
-    let r = host::reconstruction::reconstruct_into(
+    let mut shown = None;
+    let r = host::reconstruction::reconstruct_stage(
         &args.run,
         &cal,
         &args.out,
-        host::store::output::Overwrite::from_force(args.force),
+        &stage,
         &method,
         args.png.as_deref(),
         &mut |p| {
@@ -259,8 +319,8 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
                 Progress::Training { step, steps } => ("training", step as u64, steps as u64),
                 Progress::Frame { done, total } => ("frames  ", done, total),
             };
-            if stage != Some(name) {
-                stage = Some(name);
+            if shown != Some(name) {
+                shown = Some(name);
                 bar.reset();
                 bar.set_style(style(name));
                 bar.set_length(len);
@@ -296,6 +356,17 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
         );
         for p in &r.previews {
             outln!("  preview {}", p.display());
+        }
+        if r.skipped > 0 {
+            outln!("  {} frames skipped: marked done before", r.skipped);
+        }
+        if !r.finished {
+            outln!(
+                "  {} of {} frames done in {}",
+                r.frames_done,
+                r.store_frames,
+                args.out.display()
+            );
         }
     }
     Ok(())

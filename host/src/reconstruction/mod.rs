@@ -1,13 +1,14 @@
 //! The reconstruction stage on stores: the verbs `mcam calibrate` ([`calibrate`](mod@calibrate)),
 //! `mcam reconstruct` ([`reconstruct`](mod@reconstruct)) and `mcam evaluate`
 //! ([`evaluate`](mod@evaluate)), `RECON.zarr` ([`store`]),
-//! its PNG previews ([`preview`]), the OpenCV peer ([`peer`]), measured gauge layouts
+//! reconstructing a run in parts ([`part`]), its PNG previews ([`preview`]), the OpenCV peer ([`peer`]), measured gauge layouts
 //! ([`gauge_layout`]), and the simulator's ground truth as stores keep it ([`truth`]). The
 //! algorithms are the `recon` crate's; this module runs them on stores and files.
 
 pub mod calibrate;
 pub mod evaluate;
 pub mod gauge_layout;
+pub mod part;
 pub mod peer;
 pub mod preview;
 pub mod reconstruct;
@@ -19,9 +20,10 @@ pub use evaluate::{
     Evaluation, FrameEvaluation, FrameGauges, GaugeOptions, evaluate, evaluate_gauges,
     evaluate_layout, views,
 };
+pub use part::{FrameSet, Stage};
 pub use reconstruct::{
     CNN_REFINE_MM, CnnOptions, Method, Progress, ReconReport, TrainingReport, reconstruct,
-    reconstruct_into,
+    reconstruct_into, reconstruct_stage,
 };
 pub use truth::{truth_blocks, truth_scene};
 

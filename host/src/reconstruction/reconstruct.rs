@@ -1,6 +1,7 @@
 //! `mcam reconstruct`: heights and composites of every frame of a run into `RECON.zarr`
 //! (with PNG previews), by the direct method or the CNN (trained here or loaded).
 
+use super::part::{self, FrameSet, Stage};
 use super::*;
 
 /// What a reconstruction did.
@@ -26,6 +27,14 @@ pub struct ReconReport {
     pub method: String,
     /// The CNN's training, when it was trained here.
     pub training: Option<TrainingReport>,
+    /// Frames asked for but skipped, marked done before (`--resume`).
+    pub skipped: u64,
+    /// Frames the store marks done now (by this process and any other).
+    pub frames_done: u64,
+    /// Frames the store has room for (the run's).
+    pub store_frames: u64,
+    /// Whether every frame of the store is marked done now.
+    pub finished: bool,
 }
 
 /// How heights are found.
@@ -217,6 +226,36 @@ pub fn reconstruct_into(
     png: Option<&Path>,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<ReconReport, ReconError> {
+    reconstruct_stage(
+        run_path,
+        calibration,
+        out,
+        &Stage::Whole(overwrite),
+        method,
+        png,
+        progress,
+    )
+}
+
+/// The CRC-32C of a saved network's file, as the store records it ([`part::MODEL_CRC`]).
+fn model_crc(path: &Path) -> Result<String, ReconError> {
+    let bytes = std::fs::read(path).map_err(|e| file_err(path, e))?;
+    let crc = fpga_proto::crc::crc32c(&bytes);
+    Ok(format!("{crc:08x}"))
+}
+
+/// Reconstruct as `stage` says: the whole run into a new store, only the store with room for
+/// every frame (training and saving the CNN where it needs one), or some frames into a store
+/// made before ([`part`]).
+pub fn reconstruct_stage(
+    run_path: &Path,
+    calibration: &Calibration,
+    out: &Path,
+    stage: &Stage,
+    method: &Method,
+    png: Option<&Path>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<ReconReport, ReconError> {
     calibration
         .validate()
         .map_err(|e| crate::reconstruction::unusable("the calibration is not usable", e))?;
@@ -227,7 +266,30 @@ pub fn reconstruct_into(
             "the calibration is for a {cal}, the run is a {run}"
         )));
     }
-    let claim = crate::reconstruction::store::claim(out, overwrite)?;
+    if let Method::Cnn(o) = method {
+        match stage {
+            Stage::Frames { .. } if o.model.is_none() => {
+                return Err(ReconError::Input(
+                    "reconstructing part of a run applies a saved network: give --model (the \
+                     file --prepare --save-model wrote)"
+                        .into(),
+                ));
+            }
+            Stage::Prepare(_) if o.model.is_none() && o.save_model.is_none() => {
+                return Err(ReconError::Input(
+                    "--prepare trains the network for the parts that follow, which apply it: \
+                     give --save-model FILE (or --model to apply one trained before)"
+                        .into(),
+                ));
+            }
+            _ => {}
+        }
+    }
+    // Claimed before any work: the whole store, or (for a part) checked to exist first.
+    let claim = match stage {
+        Stage::Whole(o) | Stage::Prepare(o) => Some(crate::reconstruction::store::claim(out, *o)?),
+        Stage::Frames { .. } => None,
+    };
     let cameras = calibration.cameras();
     let canvas = Canvas::covering(&cameras);
     let (heights, training) = match method {
@@ -239,19 +301,24 @@ pub fn reconstruct_into(
     };
     let (direct, cnn) = match method {
         Method::Direct(config) => (serde_json::to_value(config).ok(), None),
-        Method::Cnn(o) => (
-            None,
-            Some(json!({
-                "model": o.model.as_ref().map(|p| p.display().to_string()),
-                "net": match &heights {
-                    Heights::Cnn(m, _) => Some(m.config),
-                    Heights::Direct(_) => None,
-                },
-                "train": o.model.is_none().then_some(&o.train),
-                "refine_mm": o.refine_mm,
-                "training": training,
-            })),
-        ),
+        Method::Cnn(o) => {
+            let saved = o.model.as_ref().or(o.save_model.as_ref());
+            let crc = saved.map(|p| model_crc(p)).transpose()?;
+            (
+                None,
+                Some(json!({
+                    "model": o.model.as_ref().map(|p| p.display().to_string()),
+                    "net": match &heights {
+                        Heights::Cnn(m, _) => Some(m.config),
+                        Heights::Direct(_) => None,
+                    },
+                    "train": o.model.is_none().then_some(&o.train),
+                    "refine_mm": o.refine_mm,
+                    "training": training,
+                    part::MODEL_CRC: crc,
+                })),
+            )
+        }
     };
     let attributes = crate::schema::reconstruction::Attributes {
         format: None,
@@ -268,16 +335,57 @@ pub fn reconstruct_into(
         finished: false,
         frames_done: 0,
     };
-    let mut writer = ReconWriter::create(claim, attributes, run.frames)?;
+    let (mut writer, todo, skipped) = match (stage, claim) {
+        (Stage::Whole(_), Some(claim)) => (
+            ReconWriter::create(claim, attributes, run.frames)?,
+            (0..run.frames).collect::<Vec<u64>>(),
+            0,
+        ),
+        (Stage::Prepare(_), Some(claim)) => (
+            ReconWriter::create(claim, attributes, run.frames)?,
+            Vec::new(),
+            0,
+        ),
+        (Stage::Frames { set, resume }, _) => {
+            let tag = match set {
+                FrameSet::All => "frames-all".to_string(),
+                FrameSet::Range(r) => format!("frames-{}-{}", r.start, r.end),
+                FrameSet::Shard { index, count } => format!("shard-{index}-of-{count}"),
+            };
+            let (writer, theirs) = ReconWriter::join(out, &tag)?;
+            part::same_work(&theirs, &attributes).map_err(|why| {
+                ReconError::Input(format!(
+                    "{} was not made by this reconstruction: {why}",
+                    out.display()
+                ))
+            })?;
+            if writer.frames() != run.frames {
+                return Err(ReconError::Input(format!(
+                    "{} has room for {} frames, the run has {}",
+                    out.display(),
+                    writer.frames(),
+                    run.frames
+                )));
+            }
+            let wanted = set.frames(run.frames)?;
+            let marked = writer.marked_done()?;
+            let is_done = |f: &u64| marked.binary_search(f).is_ok();
+            let (done_before, todo): (Vec<u64>, Vec<u64>) =
+                wanted.into_iter().partition(|f| *resume && is_done(f));
+            for f in todo.iter().filter(|f| is_done(f)) {
+                writer.unmark(*f)?;
+            }
+            (writer, todo, done_before.len() as u64)
+        }
+        _ => unreachable!("a whole store is claimed before any work"),
+    };
+    let total = todo.len() as u64;
     let started = std::time::Instant::now();
     let mut previews = Vec::new();
     let mut done = 0u32;
     let mut height_seconds = 0f64;
-    progress(Progress::Frame {
-        done: 0,
-        total: run.frames,
-    });
-    for f in 0..run.frames {
+    progress(Progress::Frame { done: 0, total });
+    for &f in &todo {
         let planes = run.rgb(f)?;
         let (hm, seconds): (HeightMap, f64) = match &heights {
             Heights::Cnn(model, device) => {
@@ -323,10 +431,12 @@ pub fn reconstruct_into(
         done += 1;
         progress(Progress::Frame {
             done: u64::from(done),
-            total: run.frames,
+            total,
         });
     }
-    writer.finish()?;
+    let frames_done = writer.marked_done()?.len() as u64;
+    let store_frames = writer.frames();
+    let (_, finished) = writer.finish()?;
     let secs = started.elapsed().as_secs_f64() / f64::from(done.max(1));
     Ok(ReconReport {
         frames: u64::from(done),
@@ -341,5 +451,9 @@ pub fn reconstruct_into(
             Method::Cnn(_) => "cnn".into(),
         },
         training,
+        skipped,
+        frames_done,
+        store_frames,
+        finished,
     })
 }

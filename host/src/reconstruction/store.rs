@@ -7,7 +7,9 @@
 //! backprojected with 0 where the height is NaN), `views` (y, x; uint8: cameras seeing each
 //! point), all in composite coordinates, and `done` (frame; bool): set for a frame only after
 //! all its chunks are written, so a reader counts a frame only where it is set (the arrays have
-//! every frame from the start; the others read as NaN and zeros). Attributes under `recon`: the
+//! every frame from the start; the others read as NaN and zeros), so that several processes
+//! can each write their own frames of one store ([`ReconWriter::join`], [`super::part`]).
+//! Attributes under `recon`: the
 //! canvas (origin and pixel size in mm), the calibration, the method and its settings, the
 //! source run, and `finished` with `frames_done` when the writer ended.
 
@@ -25,13 +27,36 @@ use zarrs::group::GroupBuilder;
 
 use crate::reconstruction::ReconError;
 use crate::store::StoreError;
-use crate::store::output::{Overwrite, StoreClaim};
+use crate::store::output::{Overwrite, PartClaim, StoreClaim};
 
 use super::file_err;
 
-/// A `RECON.zarr` being written.
+/// What a writer holds of its store.
+enum Held {
+    /// The whole store, which it created.
+    Whole(StoreClaim),
+    /// Some frames of a store made before ([`ReconWriter::join`]); the lock is held while
+    /// the writer lives.
+    Part {
+        /// The part's lock.
+        _lock: PartClaim,
+        /// The store.
+        path: std::path::PathBuf,
+    },
+}
+
+impl Held {
+    fn path(&self) -> &Path {
+        match self {
+            Self::Whole(c) => c.path(),
+            Self::Part { path, .. } => path,
+        }
+    }
+}
+
+/// A `RECON.zarr` being written: the whole of it, or some of its frames.
 pub struct ReconWriter {
-    claim: StoreClaim,
+    claim: Held,
     attributes: Attributes,
     height: Array<FilesystemStore>,
     confidence: Array<FilesystemStore>,
@@ -44,7 +69,7 @@ pub struct ReconWriter {
 impl std::fmt::Debug for ReconWriter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ReconWriter")
-            .field("path", &self.claim.path())
+            .field("path", &self.claim.path().display())
             .field("frames_done", &self.frames_done)
             .finish_non_exhaustive()
     }
@@ -119,7 +144,7 @@ impl ReconWriter {
             a.store_metadata().map_err(|e| err(e.into()))?;
         }
         Ok(Self {
-            claim,
+            claim: Held::Whole(claim),
             attributes,
             height,
             confidence,
@@ -128,6 +153,74 @@ impl ReconWriter {
             done,
             frames_done: 0,
         })
+    }
+
+    /// Join the reconstruction at `path`, made before with room for every frame, to write
+    /// some of its frames (part `part`, a file-name-safe tag, locked while this writer
+    /// lives); returns the writer and the store's attributes (the caller checks that it would
+    /// write the same work, [`super::part::same_work`]).
+    pub fn join(path: &Path, part: &str) -> Result<(Self, Attributes), ReconError> {
+        if !path.join("zarr.json").is_file() {
+            return Err(ReconError::Input(format!(
+                "{} is not a reconstruction yet: create it first with `mcam reconstruct ... \
+                 --prepare` (mcam slurm does)",
+                path.display()
+            )));
+        }
+        let attributes = Attributes::read(path)?;
+        let lock = PartClaim::new(path, part)
+            .map_err(|e| ReconError::Store(StoreError::invalid(path, e.reason())))?;
+        let err = |e: Box<dyn std::error::Error + Send + Sync>| {
+            ReconError::Store(StoreError::zarr(path, e))
+        };
+        let store = Arc::new(FilesystemStore::new(path).map_err(|e| err(e.into()))?);
+        let open = |name: &str| Array::open(store.clone(), name).map_err(|e| err(e.into()));
+        let (height, confidence, composite, views, done) = (
+            open("/height")?,
+            open("/confidence")?,
+            open("/composite")?,
+            open("/views")?,
+            open("/done")?,
+        );
+        let canvas = attributes.canvas;
+        let frames = done.shape().first().copied().unwrap_or(0);
+        if height.shape() != [frames, canvas.height as u64, canvas.width as u64] {
+            return Err(ReconError::Input(format!(
+                "{}: its height and done arrays do not match its canvas",
+                path.display()
+            )));
+        }
+        let writer = Self {
+            claim: Held::Part {
+                _lock: lock,
+                path: path.to_path_buf(),
+            },
+            attributes: attributes.clone(),
+            height,
+            confidence,
+            composite,
+            views,
+            done,
+            frames_done: 0,
+        };
+        Ok((writer, attributes))
+    }
+
+    /// The frames the store has room for.
+    pub fn frames(&self) -> u64 {
+        self.done.shape().first().copied().unwrap_or(0)
+    }
+
+    /// The frames marked done, ascending.
+    pub fn marked_done(&self) -> Result<Vec<u64>, ReconError> {
+        marked(&self.done, self.claim.path())
+    }
+
+    /// Clear frame `f`'s done mark (before writing it again).
+    pub fn unmark(&self, f: u64) -> Result<(), ReconError> {
+        self.done
+            .store_chunk(&[f], &[false])
+            .map_err(|e| super::unusable(format!("clearing frame {f}'s done mark"), e))
     }
 
     /// Write frame `f`'s height, confidence and RGB composite planes, then mark it done.
@@ -168,12 +261,20 @@ impl ReconWriter {
             .map_err(|e| super::unusable("writing the views", e))
     }
 
-    /// Mark the reconstruction finished with its account (the root metadata replaced whole)
-    /// and release the store.
-    pub fn finish(mut self) -> Result<u64, ReconError> {
+    /// Release the store, marking it finished with its count of frames done (the root
+    /// metadata replaced whole) where every frame is marked done: the writer of the whole
+    /// store always writes its account; a part's writer only where its frames were the last
+    /// (so that parts finishing together never undo each other). Returns the frames written
+    /// by this writer and whether the store is finished.
+    pub fn finish(mut self) -> Result<(u64, bool), ReconError> {
         let path = self.claim.path().to_path_buf();
-        self.attributes.finished = true;
-        self.attributes.frames_done = self.frames_done;
+        let marked = self.marked_done()?.len() as u64;
+        let finished = marked == self.frames();
+        if !finished && matches!(self.claim, Held::Part { .. }) {
+            return Ok((self.frames_done, false));
+        }
+        self.attributes.finished = finished;
+        self.attributes.frames_done = marked;
         let md = json!({
             "zarr_format": 3,
             "node_type": "group",
@@ -182,8 +283,21 @@ impl ReconWriter {
         let bytes = serde_json::to_vec_pretty(&md).map_err(|e| file_err(&path, e))?;
         crate::store::output::publish(&path.join("zarr.json"), &bytes, Overwrite::Replace)
             .map_err(|e| file_err(&path, e))?;
-        Ok(self.frames_done)
+        Ok((self.frames_done, finished))
     }
+}
+
+/// The frames `done` marks, ascending.
+fn marked(done: &Array<FilesystemStore>, path: &Path) -> Result<Vec<u64>, ReconError> {
+    let frames = done.shape().first().copied().unwrap_or(0);
+    let mut out = Vec::new();
+    for f in 0..frames {
+        let mark: Vec<bool> = done.retrieve_chunk(&[f]).map_err(|e| file_err(path, e))?;
+        if mark.first() == Some(&true) {
+            out.push(f);
+        }
+    }
+    Ok(out)
 }
 
 /// A `RECON.zarr` opened for reading: its canvas, `recon` attributes, `height` array, `views`
@@ -242,13 +356,7 @@ impl ReconStore {
                 path.display()
             )));
         }
-        let mut marked = Vec::new();
-        for f in 0..shape[0] {
-            let mark: Vec<bool> = done.retrieve_chunk(&[f]).map_err(|e| file_err(path, e))?;
-            if mark.first() == Some(&true) {
-                marked.push(f);
-            }
-        }
+        let marked = marked(&done, path)?;
         Ok(Self {
             canvas,
             attributes,

@@ -10,6 +10,9 @@ pub struct WriterLock {
     pub pid: u32,
     /// Its command line.
     pub command: String,
+    /// The machine it runs on (absent in locks written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub host: Option<String>,
 }
 
 impl WriterLock {
@@ -18,6 +21,7 @@ impl WriterLock {
         Self {
             pid: std::process::id(),
             command: std::env::args().collect::<Vec<_>>().join(" "),
+            host: this_host(),
         }
     }
 
@@ -25,4 +29,12 @@ impl WriterLock {
     pub fn parse(text: &str) -> Option<Self> {
         serde_json::from_str(text).ok()
     }
+}
+
+/// This machine's name, where the system tells it.
+pub fn this_host() -> Option<String> {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
 }

@@ -97,19 +97,93 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
     }
 }
 
-/// Who holds a lock file, in words ("pid 123 (mcam acquire ...)").
-fn holder(lock: &Path) -> Option<String> {
+/// Whether a lock's writer still runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Liveness {
+    /// On this machine, running (or this machine cannot tell).
+    Running,
+    /// On this machine, ended.
+    Ended,
+    /// On another machine: unknown here.
+    Elsewhere,
+}
+
+/// A lock file's writer and whether it runs.
+fn lock_holder(lock: &Path) -> Option<(crate::schema::writer::WriterLock, Liveness)> {
     let text = std::fs::read_to_string(lock).ok()?;
-    let crate::schema::writer::WriterLock { pid, command } =
-        crate::schema::writer::WriterLock::parse(&text)?;
-    let alive = Path::new("/proc")
-        .exists()
-        .then(|| Path::new(&format!("/proc/{pid}")).exists());
-    let state = match alive {
-        Some(false) => ", no longer running",
-        _ => "",
+    let record = crate::schema::writer::WriterLock::parse(&text)?;
+    let here = crate::schema::writer::this_host();
+    if record.host.is_some() && here.is_some() && record.host != here {
+        return Some((record, Liveness::Elsewhere));
+    }
+    let ended =
+        Path::new("/proc").exists() && !Path::new(&format!("/proc/{}", record.pid)).exists();
+    let state = if ended {
+        Liveness::Ended
+    } else {
+        Liveness::Running
     };
-    Some(format!("pid {pid} ({command}){state}"))
+    Some((record, state))
+}
+
+/// Who holds a lock file, in words ("pid 123 (mcam acquire ...)"; ", no longer running"
+/// where it ran on this machine and has ended; " on HOST" where it runs on another).
+fn holder(lock: &Path) -> Option<String> {
+    let (record, state) = lock_holder(lock)?;
+    let (pid, command) = (record.pid, &record.command);
+    Some(match state {
+        Liveness::Running => format!("pid {pid} ({command})"),
+        Liveness::Ended => format!("pid {pid} ({command}), no longer running"),
+        Liveness::Elsewhere => format!(
+            "pid {pid} on {} ({command})",
+            record.host.as_deref().unwrap_or("another machine")
+        ),
+    })
+}
+
+/// The prefix of a part writer's lock file ([`PartClaim`]).
+pub const PART_LOCK_PREFIX: &str = ".mcam-part-";
+
+/// Frames of an existing store claimed by one of several writers ([`crate::reconstruction::part`]):
+/// refused while the store's own writer ([`LOCK_FILE`]) runs, or while another process on this
+/// machine holds the same part; a part lock left by a process that ended, or by one on another
+/// machine (a scheduler runs one task per part), is taken over. Dropping it removes the lock.
+#[derive(Debug)]
+pub struct PartClaim {
+    lock: PathBuf,
+}
+
+impl PartClaim {
+    /// Claim part `name` (a file-name-safe tag such as `frames-2-4`) of the store at `path`.
+    pub fn new(path: &Path, name: &str) -> Result<Self, OutputError> {
+        let main = path.join(LOCK_FILE);
+        if let Some((_, Liveness::Running | Liveness::Elsewhere)) = lock_holder(&main) {
+            return Err(OutputError::Busy {
+                path: path.to_path_buf(),
+                holder: holder(&main).unwrap_or_else(|| "another writer".into()),
+            });
+        }
+        let lock = path.join(format!("{PART_LOCK_PREFIX}{name}.json"));
+        if let Some((record, Liveness::Running)) = lock_holder(&lock)
+            && record.pid != std::process::id()
+        {
+            return Err(OutputError::Busy {
+                path: path.to_path_buf(),
+                holder: holder(&lock).unwrap_or_else(|| "another writer".into()),
+            });
+        }
+        let record = crate::schema::writer::WriterLock::of_this_process();
+        let text = serde_json::to_string(&record).unwrap_or_default();
+        publish(&lock, text.as_bytes(), Overwrite::Replace)?;
+        Ok(Self { lock })
+    }
+}
+
+impl Drop for PartClaim {
+    fn drop(&mut self) {
+        // A lock left behind names its writer, which is not running.
+        let _ = std::fs::remove_file(&self.lock);
+    }
 }
 
 /// Create the missing parent directories of `path`.
