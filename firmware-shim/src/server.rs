@@ -69,7 +69,7 @@ impl<P: ParallelI2c> CommandServer<P> {
             failed,
             streaming: 0,
             stream: StreamConfig {
-                rows_per_packet: 8,
+                rows_per_packet: fpga_proto::wire::stream::DEFAULT_ROWS_PER_PACKET,
                 pixel_format: PixelFormat::Raw8 as u8,
                 enabled: present,
             },

@@ -2,7 +2,7 @@
 //! memcpy over the same bytes.
 //!
 //! The stream is one snapshot of 54 cameras at the 60 fps preset's row width (2048 RAW8 pixels),
-//! 576 rows each in packets of 8 rows, about 64 MB, handed over in 4 MiB DMA buffers as the
+//! 576 rows each in packets of the firmware's default rows (`DEFAULT_ROWS_PER_PACKET`, 32), about 64 MB, handed over in 4 MiB DMA buffers as the
 //! PCIe ring delivers them. `decode_verify` checks every header and payload CRC, sequence
 //! numbers included; `crc_only` is one CRC-32C pass over each buffer; `memcpy` copies them.
 
@@ -24,7 +24,7 @@ fn stream() -> (Bytes, usize) {
         cameras: 54,
         width: 2048,
         height: 576,
-        rows_per_packet: 8,
+        rows_per_packet: fpga_proto::wire::stream::DEFAULT_ROWS_PER_PACKET,
         frames: 1,
         line_cycles: 2400,
         seed: 42,

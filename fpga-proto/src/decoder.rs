@@ -103,6 +103,7 @@ pub struct Decoder {
     link_seq: SeqTracker,
     camera_next: Vec<Option<u32>>,
     stats: DecoderStats,
+    joins: JoinPool,
 }
 
 impl Default for Decoder {
@@ -121,6 +122,7 @@ impl Decoder {
             link_seq: SeqTracker::new(),
             camera_next: vec![None; 256],
             stats: DecoderStats::default(),
+            joins: JoinPool::default(),
         }
     }
 
@@ -319,9 +321,7 @@ impl Decoder {
         } else {
             *next = Some(header.camera_seq.wrapping_add(1));
         }
-        let packet = self.take(len);
-        let start = HEADER_LEN;
-        let payload = packet.slice(start..start + header.payload_len as usize);
+        let payload = self.take_payload(len, header.payload_len as usize);
         self.stats.packets += 1;
         self.stats.bytes_delivered += len as u64;
         on_packet(Decoded { header, payload });
@@ -370,7 +370,7 @@ impl Decoder {
             None => return false,
             Some(_) => {}
         }
-        let mut merged = BytesMut::with_capacity(n);
+        let mut merged = self.joins.take(n);
         while merged.len() < n {
             let need = n - merged.len();
             let Some(front) = self.chunks.front_mut() else {
@@ -383,19 +383,26 @@ impl Decoder {
                 merged.extend_from_slice(&front.split_to(need));
             }
         }
-        self.chunks.push_front(merged.freeze());
+        let capacity = merged.capacity();
+        let merged = merged.freeze();
+        self.joins.keep(&merged, capacity);
+        self.chunks.push_front(merged);
         true
     }
 
-    /// Remove `n` bytes from the front, as one buffer (`n` must be within the front chunk).
-    fn take(&mut self, n: usize) -> Bytes {
-        self.buffered -= n;
+    /// Remove a packet of `len` bytes from the front (it must be within the front chunk),
+    /// returning its `payload_len` bytes of payload: one new reference to the chunk, the
+    /// header, trailer and padding passed over.
+    fn take_payload(&mut self, len: usize, payload_len: usize) -> Bytes {
+        self.buffered -= len;
         let front = &mut self.chunks[0];
-        if front.len() == n {
-            self.chunks.pop_front().unwrap_or_default()
-        } else {
-            front.split_to(n)
+        front.advance(HEADER_LEN);
+        let payload = front.split_to(payload_len);
+        front.advance(len - HEADER_LEN - payload_len);
+        if front.is_empty() {
+            self.chunks.pop_front();
         }
+        payload
     }
 
     /// Discard `n` bytes from the front.
@@ -429,4 +436,109 @@ pub fn decode_all(bytes: Bytes) -> (Vec<Decoded>, DecoderStats) {
     d.feed(bytes, &mut |p| out.push(p));
     d.finish(&mut |p| out.push(p));
     (out, *d.stats())
+}
+
+/// Idle capacity the join buffers may keep, bytes.
+const JOIN_POOL_BYTES: usize = 16 << 20;
+
+/// The buffers that joined packets straddling two chunks, kept so that each is reused once
+/// everything delivered from it is dropped: a long acquisition then joins into memory it has
+/// touched before instead of faulting in fresh pages for every join (measured by `mcam bench
+/// ingest`: with 64 KiB packets, about 190 page faults per 85 MB of stream without the pool).
+/// It holds at most [`JOIN_POOL_BYTES`] of buffers, in use or idle.
+#[derive(Debug, Default)]
+struct JoinPool {
+    buffers: Vec<Bytes>,
+    bytes: usize,
+}
+
+impl JoinPool {
+    /// An empty buffer with room for `n` bytes: a kept one nobody holds any more, or a new one.
+    fn take(&mut self, n: usize) -> BytesMut {
+        let mut k = 0;
+        while k < self.buffers.len() {
+            if self.buffers[k].is_unique() {
+                let b = self.buffers.swap_remove(k);
+                if let Ok(mut m) = b.try_into_mut() {
+                    self.bytes = self.bytes.saturating_sub(m.capacity());
+                    m.clear();
+                    if m.capacity() >= n {
+                        return m;
+                    }
+                }
+                continue;
+            }
+            k += 1;
+        }
+        BytesMut::with_capacity(n)
+    }
+
+    /// Keep a handle to `joined` (a buffer of [`Self::take`] of `capacity` bytes, frozen) for
+    /// reuse, while the pool has room.
+    fn keep(&mut self, joined: &Bytes, capacity: usize) {
+        if self.bytes + capacity <= JOIN_POOL_BYTES {
+            self.bytes += capacity;
+            self.buffers.push(joined.clone());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::{self, SynthConfig};
+
+    /// A stream fed in pieces smaller than its packets, so every packet is joined.
+    fn straddling() -> (Vec<Bytes>, usize) {
+        let s = synth::build(&SynthConfig {
+            cameras: 2,
+            width: 64,
+            height: 64,
+            rows_per_packet: 32,
+            frames: 3,
+            line_cycles: 4800,
+            seed: 5,
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
+        let pieces = s.bytes.chunks(1500).map(Bytes::copy_from_slice).collect();
+        (pieces, s.packets.len())
+    }
+
+    #[test]
+    fn join_buffers_are_reused_once_their_packets_are_dropped() {
+        let (pieces, packets) = straddling();
+        let mut d = Decoder::new();
+        let mut n = 0;
+        for p in &pieces {
+            d.feed(p.clone(), &mut |_| n += 1);
+        }
+        d.finish(&mut |_| n += 1);
+        assert_eq!(n, packets);
+        assert!(d.stats().joined > 10, "{:?}", d.stats());
+        // Each payload was dropped as it was delivered: one buffer served every join.
+        assert_eq!(d.joins.buffers.len(), 1, "{}", d.joins.buffers.len());
+        assert_eq!(d.stats().problems(), 0);
+    }
+
+    #[test]
+    fn join_buffers_held_downstream_are_not_reused_and_the_pool_is_bounded() {
+        let (pieces, packets) = straddling();
+        let mut d = Decoder::new();
+        let mut held = Vec::new();
+        for p in &pieces {
+            d.feed(p.clone(), &mut |x| held.push(x));
+        }
+        d.finish(&mut |x| held.push(x));
+        assert_eq!(held.len(), packets);
+        // Every joined packet is still held: each got a buffer of its own, none was
+        // overwritten (the payloads still verify against the stream).
+        let joined = d.stats().joined as usize;
+        assert_eq!(d.joins.buffers.len(), joined);
+        let (fresh, _) = straddling();
+        let stream: Vec<u8> = fresh.iter().flat_map(|b| b.iter().copied()).collect();
+        for x in &held {
+            assert!(memchr::memmem::find(&stream, &x.payload).is_some());
+        }
+        assert!(d.joins.bytes <= JOIN_POOL_BYTES);
+    }
 }

@@ -182,3 +182,46 @@ pub fn build(config: &SynthConfig) -> Result<SynthStream, WireError> {
     }
     Ok(out)
 }
+/// The seed inputs of the `stream_decoder` fuzz target (`fuzz/corpus/stream_decoder/`), by
+/// file name: small synthetic streams at the firmware's default rows per packet and at 8 rows,
+/// one of them with a camera's frame split over packets of odd length, each prefixed with the
+/// target's chunk-size byte. A test checks that the files hold exactly these bytes; `cargo run
+/// -p fpga-proto --example fuzz_seeds` writes them.
+pub fn fuzz_seeds() -> Result<Vec<(&'static str, Vec<u8>)>, WireError> {
+    let small = SynthConfig {
+        cameras: 2,
+        width: 64,
+        height: 64,
+        rows_per_packet: crate::wire::stream::DEFAULT_ROWS_PER_PACKET,
+        frames: 2,
+        line_cycles: 4800,
+        seed: 3,
+    };
+    let seeds = [
+        ("default_rows", 36u8, small),
+        (
+            "eight_rows",
+            0,
+            SynthConfig {
+                rows_per_packet: 8,
+                ..small
+            },
+        ),
+        (
+            "odd_rows",
+            5,
+            SynthConfig {
+                rows_per_packet: 23,
+                height: 50,
+                ..small
+            },
+        ),
+    ];
+    let mut out = Vec::new();
+    for (name, split, config) in seeds {
+        let mut bytes = alloc::vec![split];
+        bytes.extend(build(&config)?.bytes);
+        out.push((name, bytes));
+    }
+    Ok(out)
+}

@@ -408,3 +408,27 @@ fn a_request_is_not_a_response() {
         "{err}"
     );
 }
+
+/// The decoder's fuzz seeds on disk are what `synth::fuzz_seeds` builds (regenerate with
+/// `cargo run -p fpga-proto --example fuzz_seeds`), and each decodes whole: every packet
+/// verified, nothing skipped.
+#[test]
+fn fuzz_seeds_are_the_corpus() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/stream_decoder");
+    for (name, bytes) in fpga_proto::synth::fuzz_seeds().unwrap() {
+        let on_disk = std::fs::read(dir.join(name)).unwrap_or_default();
+        assert!(
+            on_disk == bytes,
+            "fuzz/corpus/stream_decoder/{name} is not the seed synth::fuzz_seeds builds: \
+             cargo run -p fpga-proto --example fuzz_seeds"
+        );
+        let mut d = fpga_proto::Decoder::new();
+        let mut n = 0;
+        d.feed(bytes::Bytes::copy_from_slice(&bytes[1..]), &mut |_| n += 1);
+        d.finish(&mut |_| n += 1);
+        assert!(
+            n > 0 && d.stats().problems() == 0 && d.stats().bytes_skipped == 0,
+            "{name}"
+        );
+    }
+}

@@ -68,8 +68,10 @@ fn full_sensor_is_link_limited_near_7_fps() {
     assert!(p.sensor_limited_fps > 10.0);
     assert!((6.8..7.5).contains(&p.fps), "{}", p.fps);
     assert!(p.fps <= p.link_limited_fps);
-    // 54 x (390 packets of 8 rows + start + end): by hand.
-    let per_camera = 390 * (48 + 8 * 4208 + 4 + 4) + 56 + 72;
+    // 54 x (97 packets of 32 rows, one of the last 16, start and end), by hand: a packet is
+    // its 48-byte header, the rows, the 4-byte CRC, padded to 8 bytes.
+    let pad = |n: u64| n.div_ceil(8) * 8;
+    let per_camera = 97 * pad(48 + 32 * 4208 + 4) + pad(48 + 16 * 4208 + 4) + 56 + 72;
     assert_eq!(p.bytes_per_snapshot, 54 * per_camera);
     assert!(p.link_bytes_per_s_used <= 5.25e9);
 }
@@ -241,11 +243,13 @@ fn impossible_requests_are_refused_with_their_numbers() {
     else {
         panic!("{e}");
     };
-    assert_eq!(line_length_pck, 8197, "{e}");
+    // Each FIFO keeps back a packet's rows (32) of its 256 for the arbiter's round, so it
+    // holds 224 rows of the burst.
+    assert_eq!(line_length_pck, 8472, "{e}");
     for part in [
-        "340.3 MB in 30.72 ms",
-        "11.08 GB/s against 5.25 GB/s",
-        "179.9 MB to hold",
+        "339.9 MB in 30.72 ms",
+        "11.06 GB/s against 5.25 GB/s",
+        "182.0 MB to hold",
     ] {
         assert!(e.to_string().contains(part), "{part}: {e}");
     }
@@ -259,7 +263,7 @@ fn impossible_requests_are_refused_with_their_numbers() {
     .unwrap();
     assert!(offered.readout_hold_bytes <= offered.buffer_capacity_bytes);
     let preset = plan::plan(&ModeRequest::preset("15fps").unwrap()).unwrap();
-    assert!((preset.readout_hold_bytes / 1e6 - 179.9).abs() < 0.1);
+    assert!((preset.readout_hold_bytes / 1e6 - 182.0).abs() < 0.1);
     // Sensor over its limit (a small grid: the link is not the bound).
     let e = refuse(ModeRequest {
         grid: (1, 1),

@@ -12,7 +12,7 @@ use std::process::{Child, Command, Stdio};
 use bytes::Bytes;
 use common::{Store, mcam_json as mcam, pattern, python_check};
 use fpga_proto::decoder::decode_all;
-use fpga_proto::wire::stream::{PacketType, packet_len};
+use fpga_proto::wire::stream::{DEFAULT_ROWS_PER_PACKET, PacketType, packet_len};
 use serde_json::{Value, json};
 
 fn firmware_shim() -> PathBuf {
@@ -191,11 +191,14 @@ fn a_corrupted_recording_replays_with_exact_counts() {
             .copied()
             .unwrap()
     };
-    // 1. A payload bit flip: camera 1, second snapshot, rows 16..24.
-    let (at, _) = find(1, frames[1], PacketType::Rows, 16);
+    // The firmware's packets of `ROWS` rows (the default the plan leaves).
+    const ROWS: u16 = DEFAULT_ROWS_PER_PACKET;
+    let rows = usize::from(ROWS);
+    // 1. A payload bit flip: camera 1, second snapshot, its second packet (rows ROWS..2 ROWS).
+    let (at, _) = find(1, frames[1], PacketType::Rows, ROWS);
     bytes[at + 48 + 100] ^= 0x10;
-    // 2. A header byte: camera 0, third snapshot, rows 200..208.
-    let (at, _) = find(0, frames[2], PacketType::Rows, 200);
+    // 2. A header byte: camera 0, third snapshot, its seventh packet.
+    let (at, _) = find(0, frames[2], PacketType::Rows, 6 * ROWS);
     bytes[at + 13] ^= 0x01;
     // 3. A lost frame-end record: camera 1, fourth snapshot (its rows all arrive).
     let (at, h) = find(1, frames[3], PacketType::FrameEnd, 0);
@@ -226,7 +229,11 @@ fn a_corrupted_recording_replays_with_exact_counts() {
     assert_eq!(d["resyncs"], json!(1), "{v}");
     // Two row packets are not delivered: the one whose payload failed its CRC (dropped whole
     // once its header verified) and the one skipped while resynchronizing past its header.
-    assert_eq!(d["bytes_skipped"], json!(2 * packet_len(8 * 1024)), "{v}");
+    assert_eq!(
+        d["bytes_skipped"],
+        json!(2 * packet_len(rows * 1024)),
+        "{v}"
+    );
     // Gaps in the link's sequence: the header-damaged packet, the bad-payload one (dropped
     // whole, its number unused), and the removed frame-end record when a later packet (of
     // camera 0) reveals it. Per camera: camera 0's damaged packet and camera 1's bad-payload
@@ -235,7 +242,7 @@ fn a_corrupted_recording_replays_with_exact_counts() {
     assert_eq!(d["camera_seq_gaps"], json!(2), "{v}");
     assert_eq!(v["frames_incomplete"], json!(3), "{v}");
     assert_eq!(v["frames_complete"], json!(5), "{v}");
-    assert_eq!(v["rows_missing"], json!(16), "{v}");
+    assert_eq!(v["rows_missing"], json!(2 * rows), "{v}");
     // No corrupted frame is marked complete.
     let s = Store::open(&store);
     assert_eq!(s.complete(0), vec![true, true]);
@@ -244,9 +251,10 @@ fn a_corrupted_recording_replays_with_exact_counts() {
     assert_eq!(s.complete(3), vec![true, false]);
     // What did arrive is kept: the damaged frames' other rows are intact.
     let px = s.frame(1, 0, 1);
-    assert_eq!(px[8 * 1024 + 3], pattern(1, 8, 3));
-    assert_eq!(px[24 * 1024 + 3], pattern(1, 24, 3));
-    assert_eq!(px[16 * 1024 + 3], 0, "missing rows read as 0");
+    assert_eq!(px[(rows - 1) * 1024 + 3], pattern(1, rows - 1, 3));
+    assert_eq!(px[2 * rows * 1024 + 3], pattern(1, 2 * rows, 3));
+    assert_eq!(px[rows * 1024 + 3], 0, "missing rows read as 0");
+    assert_eq!(px[(2 * rows - 1) * 1024 + 3], 0, "missing rows read as 0");
 }
 
 fn snapshots_in(store: &Path) -> u64 {

@@ -6,10 +6,11 @@
 //! | `15fps` | 4096 x 1536 crop | 4096 x 1536 | 4608 pck (20 us) | 3333 lines (15.0 fps) | 1000 lines (20 ms) | 1x |
 //! | `60fps` | crop, 2x2 binning (summed) | 2048 x 768 | 2304 pck (10 us) | 1666 lines (60.0 fps) | 500 lines (5 ms) | 4x |
 //! | `230fps` | crop, 2x2 binning + 2x skipping | 1024 x 384 | 2304 pck (10 us) | 434 lines (230.4 fps) | 250 lines (2.5 ms) | 8x |
-//! | `full` | whole array | 4208 x 3120 | 4608 pck (20 us) | 6764 lines (7.39 fps) | 1000 lines (20 ms) | 1x |
+//! | `full` | whole array | 4208 x 3120 | 4608 pck (20 us) | 6755 lines (7.40 fps) | 1000 lines (20 ms) | 1x |
 //!
 //! All at 230.4 Mpix/s (24 MHz / 2 x 96 / 2 / 10 x 4) and 8 bits on the link (`csi_data_format`
-//! 0x0A08). `full` runs at the link limit (5.25 GB/s over 710 MB per snapshot); the host's
+//! 0x0A08). `full` runs at the link limit (5.25 GB/s over 709.3 MB per snapshot in packets of 32 rows:
+//! 135.1 ms, 6755 lines of 20 us); the host's
 //! planner derives the same numbers from the link and rolling-shutter constraints.
 
 use ccs::{Register, reg};
@@ -98,7 +99,7 @@ pub fn preset(name: &str) -> Option<Vec<(Register, u32)>> {
                 (reg::Y_ADDR_END, 3119),
             ],
             out(4208, 3120),
-            timing(4608, 6764, 1000, 0),
+            timing(4608, 6755, 1000, 0),
         ]
         .concat(),
         _ => return None,

@@ -71,9 +71,11 @@ fn without_a_frame_buffer_the_planner_refuses_and_its_offer_streams() {
     else {
         panic!("the 60fps burst does not fit 256-row FIFOs, and the planner must say so");
     };
-    // 85.2 MB arrive in 7.68 ms, 40 MB of it leave meanwhile; the FIFOs hold 27.5 MB.
-    assert!((hold_mb - 45.3).abs() < 0.5, "{hold_mb}");
-    assert!((capacity_mb - 27.5).abs() < 0.2, "{capacity_mb}");
+    // 85.0 MB arrive in 7.68 ms (54 x 24 packets of 32 rows of 2048 pixels, with their
+    // headers), 38.6 MB of it leave meanwhile (the link starts a packet's rows, 0.32 ms, after
+    // the readout); the FIFOs hold 54 x (256 - 32) rows of 2048 pixels, 24.8 MB.
+    assert!((hold_mb - 46.4).abs() < 0.3, "{hold_mb}");
+    assert!((capacity_mb - 24.8).abs() < 0.2, "{capacity_mb}");
     // The offer: the shortest line that the FIFOs alone keep up with. Planned with it, the
     // same array streams every row.
     let slower = ModeRequest {

@@ -64,6 +64,12 @@ pub const ALIGN: usize = 8;
 pub const MAX_PAYLOAD_LEN: usize = 1 << 22;
 /// Payload length of a frame-end record.
 pub const FRAME_END_LEN: usize = 16;
+/// Rows per rows packet unless the host configures otherwise (the firmware's power-on value
+/// and the planner's default): 32 rows, 32 KiB of a 1024-pixel RAW8 row, so that the two CRCs
+/// and the bookkeeping of each packet cost a few percent of checking its bytes (measured by
+/// `mcam bench ingest --rows-per-packet`: at 8 rows the per-packet CRC calls alone ran at
+/// 0.76-0.83x one CRC pass over the same bytes, at 32 rows 0.89-0.99x).
+pub const DEFAULT_ROWS_PER_PACKET: u16 = 32;
 
 /// Total packet length on the wire for a payload of `payload_len` bytes: header, payload,
 /// trailer, zero padding up to [`ALIGN`].

@@ -183,6 +183,11 @@ impl CameraFrame {
         }
         self.have[usize::from(first)..end].fill(true);
         self.received += u32::from(rows);
+        if self.chunks.capacity() == 0 {
+            // Room for the whole frame in packets like this one: no regrowth on the way.
+            self.chunks
+                .reserve(self.have.len().div_ceil(usize::from(rows.max(1))));
+        }
         self.chunks.push(RowChunk {
             first_row: first,
             rows,
@@ -247,7 +252,8 @@ pub struct Assembler {
     cameras: usize,
     expected: u64,
     size: Option<(u16, u16)>,
-    open: BTreeMap<u32, BTreeMap<u8, CameraFrame>>,
+    /// The snapshots being assembled, by frame id; each camera's frame by camera index.
+    open: BTreeMap<u32, Vec<Option<CameraFrame>>>,
     latest: Vec<Option<u32>>,
     /// Each camera's first frame in this acquisition (its first frame-start record).
     first: Vec<Option<u32>>,
@@ -307,25 +313,25 @@ impl Assembler {
         if h.packet_type == PacketType::FrameStart {
             // A camera starting frame k has ended everything before k.
             for (_, frames) in self.open.range_mut(..h.frame_id) {
-                if let Some(f) = frames.get_mut(&h.camera) {
+                if let Some(Some(f)) = frames.get_mut(c) {
                     f.closed = true;
                 }
             }
             self.latest[c] = Some(self.latest[c].map_or(h.frame_id, |l| l.max(h.frame_id)));
         }
         let size = self.size;
-        let frame = self
+        let cameras = self.cameras;
+        let slot = &mut self
             .open
             .entry(h.frame_id)
-            .or_default()
-            .entry(h.camera)
-            .or_insert_with(|| {
-                let (w, ht) = match (h.packet_type, size) {
-                    (PacketType::Rows, Some(s)) => s,
-                    _ => (h.row_width, h.row_count),
-                };
-                CameraFrame::new(h.camera, h.frame_id, w, ht)
-            });
+            .or_insert_with(|| vec![None; cameras])[c];
+        let frame = slot.get_or_insert_with(|| {
+            let (w, ht) = match (h.packet_type, size) {
+                (PacketType::Rows, Some(s)) => s,
+                _ => (h.row_width, h.row_count),
+            };
+            CameraFrame::new(h.camera, h.frame_id, w, ht)
+        });
         frame.host_time_ns = host_ns;
         match h.packet_type {
             PacketType::FrameStart => {
@@ -355,7 +361,9 @@ impl Assembler {
         while let Some((&id, frames)) = self.open.first_key_value() {
             let settled = (0..self.cameras).all(|c| {
                 self.expected & (1 << c) == 0
-                    || frames.get(&(c as u8)).is_some_and(|f| f.closed)
+                    || frames
+                        .get(c)
+                        .is_some_and(|f| f.as_ref().is_some_and(|f| f.closed))
                     || self.latest[c].is_some_and(|l| l > id)
             });
             let forced = !settled && self.open.len() > MAX_OPEN;
@@ -365,16 +373,10 @@ impl Assembler {
             if forced {
                 self.stats.forced_releases += 1;
             }
-            let Some((id, frames)) = self.open.pop_first() else {
+            let Some((id, slots)) = self.open.pop_first() else {
                 break;
             };
             self.released_up_to = Some(id);
-            let mut slots: Vec<Option<CameraFrame>> = vec![None; self.cameras];
-            for (c, f) in frames {
-                if let Some(s) = slots.get_mut(usize::from(c)) {
-                    *s = Some(f);
-                }
-            }
             let missing_cameras = (0..self.cameras)
                 .filter(|&c| self.expected & (1 << c) != 0 && slots[c].is_none())
                 .map(|c| c as u8)

@@ -3,7 +3,9 @@
 //! memcpy over the same bytes, measured in the same run, and each preset's required rate.
 //!
 //! The stream is handed over in 4 MiB buffers, as the DMA ring delivers them, on one thread
-//! (one core). Each measurement is the best of `repeats` passes.
+//! (one core). Each measurement is the best of `repeats` rounds, and each round runs the ingest
+//! and every baseline once, one after another, so that the machine's slow spells fall on all
+//! of them alike.
 
 pub mod cnn;
 
@@ -39,13 +41,13 @@ pub struct IngestConfig {
 }
 
 impl Default for IngestConfig {
-    /// Four snapshots of the 230fps preset's frames (54 x 1024 x 384), best of 5.
+    /// Four snapshots of the 230fps preset's frames (54 x 1024 x 384), best of 15 rounds.
     fn default() -> Self {
         Self {
             snapshots: 4,
             width: 1024,
             height: 384,
-            repeats: 5,
+            repeats: 15,
             rows_per_packet: plan::DEFAULT_ROWS_PER_PACKET,
         }
     }
@@ -97,12 +99,17 @@ pub enum BenchError {
     },
 }
 
-fn best(repeats: u32, mut f: impl FnMut()) -> f64 {
-    let mut best = f64::INFINITY;
-    for _ in 0..repeats.max(1) {
-        let t = Instant::now();
-        f();
-        best = best.min(t.elapsed().as_secs_f64());
+/// The best time of each task over `rounds` rounds, the tasks run one after another within
+/// each round, so that a slow spell of a shared machine falls on the subject and its
+/// baselines alike.
+fn best_interleaved(rounds: u32, tasks: &mut [&mut dyn FnMut()]) -> Vec<f64> {
+    let mut best = vec![f64::INFINITY; tasks.len()];
+    for _ in 0..rounds.max(1) {
+        for (task, b) in tasks.iter_mut().zip(&mut best) {
+            let t = Instant::now();
+            task();
+            *b = b.min(t.elapsed().as_secs_f64());
+        }
     }
     best
 }
@@ -129,7 +136,7 @@ pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
     let n = bytes.len() as f64;
     let expected = (1u64 << cameras) - 1;
     let mut complete = 0u64;
-    let ingest_s = best(config.repeats, || {
+    let mut ingest_pass = || {
         let mut d = Decoder::new();
         let mut a = Assembler::new(usize::from(cameras), expected, None);
         complete = 0;
@@ -145,22 +152,16 @@ pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
         while let Some(snap) = a.pop() {
             complete += u64::from(snap.is_complete());
         }
-    });
-    if complete != u64::from(config.snapshots) {
-        return Err(BenchError::Incomplete {
-            got: complete,
-            want: u64::from(config.snapshots),
-        });
-    }
-    let crc_s = best(config.repeats, || {
+    };
+    let mut crc_pass = || {
         for b in &buffers {
             black_box(crc32c(b));
         }
-    });
+    };
     // The verification alone, packet by packet: each packet's header CRC, then its payload CRC
     // continued from it, as the decoder checks them, without parsing or assembling.
     let spans: Vec<(usize, usize)> = s.packets.iter().map(|p| (p.offset, p.len)).collect();
-    let crc_packets_s = best(config.repeats, || {
+    let mut crc_packets_pass = || {
         for &(at, len) in &spans {
             let Some(p) = bytes.get(at..at + len) else {
                 continue;
@@ -169,14 +170,32 @@ pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
                 black_box(p.compute_payload_crc());
             }
         }
-    });
+    };
     let mut dst = vec![0u8; DMA_BUFFER];
-    let memcpy_s = best(config.repeats, || {
+    let mut memcpy_pass = || {
         for b in &buffers {
             dst[..b.len()].copy_from_slice(b);
             black_box(&dst);
         }
-    });
+    };
+    let times = best_interleaved(
+        config.repeats,
+        &mut [
+            &mut ingest_pass,
+            &mut crc_pass,
+            &mut crc_packets_pass,
+            &mut memcpy_pass,
+        ],
+    );
+    let [ingest_s, crc_s, crc_packets_s, memcpy_s] = times[..] else {
+        unreachable!("four tasks, four times");
+    };
+    if complete != u64::from(config.snapshots) {
+        return Err(BenchError::Incomplete {
+            got: complete,
+            want: u64::from(config.snapshots),
+        });
+    }
     let mut required = BTreeMap::new();
     for name in plan::PRESETS {
         if let Ok(p) = plan::preset(name) {

@@ -19,8 +19,8 @@ enum What {
         /// Snapshots of 54 cameras in the synthetic stream.
         #[arg(long, default_value_t = 4)]
         snapshots: u32,
-        /// Passes per measurement (the best counts).
-        #[arg(long, default_value_t = 5)]
+        /// Rounds, each running the ingest and every baseline once (the best of each counts).
+        #[arg(long, default_value_t = 15)]
         repeats: u32,
         /// Rows per stream packet (the acquisition plan's default unless given).
         #[arg(long, default_value_t = host::plan::DEFAULT_ROWS_PER_PACKET)]

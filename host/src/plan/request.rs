@@ -16,8 +16,9 @@ pub const MISALIGNMENT_ROWS_1X: f64 = 100.0;
 /// the same SCL edge of every bus, and `firmware-shim` measures 0 us. The bound the design
 /// allows is one SCL period (10 us): pass it to plan for the worst case.
 pub const DEFAULT_START_SKEW_S: f64 = 0.0;
-/// Rows per stream packet the firmware uses unless configured otherwise.
-pub const DEFAULT_ROWS_PER_PACKET: u16 = 8;
+/// Rows per stream packet the firmware uses unless configured otherwise (the wire format's
+/// [`fpga_proto::wire::stream::DEFAULT_ROWS_PER_PACKET`]).
+pub const DEFAULT_ROWS_PER_PACKET: u16 = fpga_proto::wire::stream::DEFAULT_ROWS_PER_PACKET;
 
 /// A readout window on the pixel array, in array pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
