@@ -288,6 +288,26 @@ fn impossible_plans_fail_with_one_line_naming_the_constraint() {
     }
 }
 
+/// `bench cnn` names the device it ran on (backend, adapter, kind), and the software-adapter
+/// switch needs `--gpu`.
+#[test]
+fn bench_cnn_names_its_device() {
+    let out = mcam(&["bench", "cnn", "--steps", "1", "--patch", "32", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["device"]["backend"], "flex", "{v}");
+    assert_eq!(v["device"]["kind"], "cpu", "{v}");
+    assert!(v["training_step_s"].as_f64().unwrap() > 0.0);
+    let bad = mcam(&["bench", "cnn", "--gpu-allow-software"]);
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("--gpu"), "{err}");
+}
+
 #[test]
 fn bench_ingest_json_has_its_keys() {
     let out = mcam(&[

@@ -123,24 +123,16 @@ fn shards_and_resume_write_what_one_process_writes() {
     let parts = dir.path().join("parts.zarr");
     let cal = Shared::get().calibration();
 
-    // A part before the store is made says how to make it.
+    // `mcam reconstruct RUN --calibration C --out parts.zarr` and `extra` fails, saying `needle`.
     let p = parts.to_str().unwrap();
     let run = r6.run.to_str().unwrap();
-    fails(
-        &[
-            "reconstruct",
-            run,
-            "--calibration",
-            &cal,
-            "--out",
-            p,
-            "--method",
-            "direct",
-            "--shard",
-            "0/3",
-        ],
-        "--prepare",
-    );
+    let part_fails = |out: &str, extra: &[&str], needle: &str| {
+        let mut args = vec!["reconstruct", run, "--calibration", &cal, "--out", out];
+        args.extend(extra);
+        fails(&args, needle);
+    };
+    // A part before the store is made says how to make it.
+    part_fails(p, &["--method", "direct", "--shard", "0/3"], "--prepare");
 
     let made = reconstruct(&r6.run, &parts, &["--prepare"]);
     assert_eq!(
@@ -188,79 +180,32 @@ fn shards_and_resume_write_what_one_process_writes() {
         (Some(0), Some(6))
     );
 
-    // A part that would write other work is refused, naming what differs.
-    fails(
-        &[
-            "reconstruct",
-            run,
-            "--calibration",
-            &cal,
-            "--out",
-            p,
-            "--method",
-            "direct",
-            "--h-max",
-            "1.5",
-            "--shard",
-            "0/3",
-        ],
-        "was not made by this reconstruction: the direct method's settings differ",
-    );
-    fails(
-        &[
-            "reconstruct",
-            run,
-            "--calibration",
-            &cal,
-            "--out",
-            p,
-            "--method",
-            "direct",
-            "--shard",
-            "3/3",
-        ],
-        "shard `3/3` does not exist",
-    );
-    fails(
-        &[
-            "reconstruct",
-            run,
-            "--calibration",
-            &cal,
-            "--out",
-            p,
-            "--method",
-            "direct",
-            "--frames",
-            "4..9",
-        ],
-        "frames 4..9 are not inside the run's 0..6",
-    );
-    // The CNN's parts apply a saved network; its --prepare must save the one it trains.
-    fails(
-        &[
-            "reconstruct",
-            run,
-            "--calibration",
-            &cal,
-            "--out",
-            p,
-            "--shard",
-            "0/3",
-        ],
-        "applies a saved network: give --model",
-    );
+    // A part that would write other work is refused, naming what differs; so are parts
+    // outside the run.
+    let direct = |extra: &[&'static str]| [&["--method", "direct"][..], extra].concat();
+    for (extra, needle) in [
+        (
+            direct(&["--h-max", "1.5", "--shard", "0/3"]),
+            "was not made by this reconstruction: the direct method's settings differ",
+        ),
+        (direct(&["--shard", "3/3"]), "shard `3/3` does not exist"),
+        (
+            direct(&["--frames", "4..9"]),
+            "frames 4..9 are not inside the run's 0..6",
+        ),
+        // The CNN's parts apply a saved network.
+        (
+            vec!["--shard", "0/3"],
+            "applies a saved network: give --model",
+        ),
+    ] {
+        part_fails(p, &extra, needle);
+    }
+    // The CNN's --prepare must save the network it trains for the parts.
     let fresh = dir.path().join("cnn.zarr");
-    fails(
-        &[
-            "reconstruct",
-            run,
-            "--calibration",
-            &cal,
-            "--out",
-            fresh.to_str().unwrap(),
-            "--prepare",
-        ],
+    part_fails(
+        fresh.to_str().unwrap(),
+        &["--prepare"],
         "give --save-model FILE",
     );
     assert!(
@@ -278,21 +223,23 @@ fn slurm_dry_run_shows_the_array_and_makes_nothing() {
     let o = out.to_str().unwrap();
     let run = r6.run.to_str().unwrap();
     let cal = Shared::get().calibration();
-    let v = mcam_json(&[
-        "slurm",
-        run,
-        "--calibration",
-        &cal,
-        "--out",
-        o,
+    // `mcam slurm RUN --calibration C --out r.zarr --dry-run` and `extra`.
+    let slurm = |extra: &[&str]| {
+        let mut a = vec!["slurm", run, "--calibration", &cal, "--out", o, "--dry-run"];
+        a.extend(extra);
+        a.into_iter().map(String::from).collect::<Vec<_>>()
+    };
+    let json = |extra: &[&str]| {
+        let a = slurm(&[&["--json"][..], extra].concat());
+        mcam_json(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let v = json(&[
         "--shards",
         "3",
         "--partition",
         "short",
         "--time",
         "00:30:00",
-        "--dry-run",
-        "--json",
         "--",
         "--method",
         "direct",
@@ -313,21 +260,7 @@ fn slurm_dry_run_shows_the_array_and_makes_nothing() {
     assert!(text.contains(&format!("--out {o} ")), "{text}");
     assert!(!out.exists() && !dir.path().join("r.zarr.slurm").exists());
     // A CNN without a network trains first, in a job of its own the array waits for.
-    let v = mcam_json(&[
-        "slurm",
-        run,
-        "--calibration",
-        &cal,
-        "--out",
-        o,
-        "--shards",
-        "2",
-        "--dry-run",
-        "--json",
-        "--",
-        "--steps",
-        "5",
-    ]);
+    let v = json(&["--shards", "2", "--", "--steps", "5"]);
     let scripts = v["scripts"].as_array().unwrap();
     assert_eq!(scripts.len(), 2, "{v}");
     let (prepare, array) = (
@@ -345,49 +278,25 @@ fn slurm_dry_run_shows_the_array_and_makes_nothing() {
     // Options it sets itself, bad reconstruct options and too many shards fail at once.
     for (extra, needle) in [
         (
-            vec!["--", "--out", "x"],
+            vec!["--shards", "3", "--", "--out", "x"],
             "--out after -- is mcam slurm's to set",
         ),
         (
-            vec!["--", "--bogus"],
+            vec!["--shards", "3", "--", "--bogus"],
             "the options after -- are not mcam reconstruct's",
         ),
         (
-            vec!["--", "--method", "direct", "--h-min", "3"],
+            vec!["--shards", "3", "--", "--method", "direct", "--h-min", "3"],
             "--h-min must be below --h-max",
         ),
+        (
+            vec!["--shards", "7", "--", "--method", "direct"],
+            "--shards 7 is more than the run's 6 frames",
+        ),
     ] {
-        let mut args = vec![
-            "slurm",
-            run,
-            "--calibration",
-            &cal,
-            "--out",
-            o,
-            "--shards",
-            "3",
-            "--dry-run",
-        ];
-        args.extend(extra);
-        fails(&args, needle);
+        let a = slurm(&extra);
+        fails(&a.iter().map(String::as_str).collect::<Vec<_>>(), needle);
     }
-    fails(
-        &[
-            "slurm",
-            run,
-            "--calibration",
-            &cal,
-            "--out",
-            o,
-            "--shards",
-            "7",
-            "--dry-run",
-            "--",
-            "--method",
-            "direct",
-        ],
-        "--shards 7 is more than the run's 6 frames",
-    );
 }
 
 /// `mcam slurm`'s bookkeeping against the fake scheduler: a shard cancelled is resubmitted

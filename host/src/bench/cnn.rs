@@ -29,6 +29,8 @@ pub struct CnnBenchConfig {
     pub patch: usize,
     /// Use the GPU backend.
     pub gpu: bool,
+    /// Accept a software GPU adapter (a renderer on the CPU) where no GPU is.
+    pub allow_software: bool,
     /// The network's input (the plane sweep by default; the paper's is [`Input::Rgb`]).
     pub input: Input,
 }
@@ -40,6 +42,7 @@ impl Default for CnnBenchConfig {
             steps: 10,
             patch: 64,
             gpu: false,
+            allow_software: false,
             input: recon::cnn::net::NetConfig::default().input,
         }
     }
@@ -48,8 +51,8 @@ impl Default for CnnBenchConfig {
 /// The measurements.
 #[derive(Debug, Clone, Serialize)]
 pub struct CnnBenchReport {
-    /// Backend used.
-    pub device: String,
+    /// The device the network ran on: backend, adapter name and type, driver.
+    pub device: recon::cnn::DeviceInfo,
     /// The network's input.
     pub input: Input,
     /// Seconds per training step.
@@ -91,7 +94,10 @@ pub fn cnn(config: &CnnBenchConfig) -> Result<CnnBenchReport, recon::cnn::CnnErr
         })
         .collect();
     let canvas = Canvas::covering(&cameras);
-    let device = recon::cnn::device(config.gpu)?;
+    let (device, info) = recon::cnn::open_device(recon::cnn::DeviceRequest {
+        gpu: config.gpu,
+        allow_software: config.allow_software,
+    })?;
     let mut train_config = TrainConfig {
         patch: config.patch,
         ..TrainConfig::default()
@@ -129,7 +135,7 @@ pub fn cnn(config: &CnnBenchConfig) -> Result<CnnBenchReport, recon::cnn::CnnErr
     let direct = mp / started.elapsed().as_secs_f64().max(1e-9);
     let n = times.len().max(1) as f64;
     Ok(CnnBenchReport {
-        device: if config.gpu { "wgpu" } else { "flex (CPU)" }.into(),
+        device: info,
         input: config.input,
         training_step_s: times.iter().sum::<f64>() / n,
         patch: config.patch,

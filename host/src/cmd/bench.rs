@@ -40,6 +40,10 @@ enum What {
         /// Run on the GPU (a build with `--features wgpu`).
         #[arg(long)]
         gpu: bool,
+        /// With `--gpu`, accept a software adapter (a renderer on the CPU, such as llvmpipe)
+        /// where no GPU is; refused otherwise.
+        #[arg(long, requires = "gpu")]
+        gpu_allow_software: bool,
         /// The network's input: `sweep` (the default), `rgb` (the paper's) or `high-pass`.
         #[arg(long, value_enum, default_value_t = InputArg::Sweep)]
         input: InputArg,
@@ -56,6 +60,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             steps,
             patch,
             gpu,
+            gpu_allow_software,
             input,
             json,
         } => {
@@ -64,6 +69,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 steps,
                 patch,
                 gpu,
+                allow_software: gpu_allow_software,
                 input,
             })?;
             if json {
@@ -76,8 +82,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 );
             }
             outln!(
-                "{} ({:?} input): training {:.3} s per step ({:.1} crops of {} px); inference {:.2} MP/s, direct {:.2} MP/s ({:.2} x) on a {}x{} composite",
-                r.device,
+                "{} {} ({}, {:?} input): training {:.3} s per step ({:.1} crops of {} px); inference {:.2} MP/s, direct {:.2} MP/s ({:.2} x) on a {}x{} composite",
+                r.device.backend,
+                r.device.adapter,
+                r.device.kind,
                 r.input,
                 r.training_step_s,
                 r.crops_per_step,

@@ -83,6 +83,10 @@ pub struct ReconstructArgs {
     /// Run the network on the GPU (a build with `--features wgpu`).
     #[arg(long)]
     gpu: bool,
+    /// With `--gpu`, accept a software adapter (a renderer on the CPU, such as llvmpipe)
+    /// where no GPU is; refused otherwise, as it runs the network far slower than the CPU.
+    #[arg(long, requires = "gpu")]
+    gpu_allow_software: bool,
     /// `cnn`: register the network's heights to the views within this many mm of them (a
     /// local sweep of `direct`'s cost, its confidence and Lucas-Kanade steps); 0 keeps the
     /// network's heights as they are.
@@ -266,6 +270,7 @@ pub(crate) fn method_of(args: &ReconstructArgs) -> anyhow::Result<(Method, Calib
                     .map(|s| super::frames_arg::parse_frames(s, "--train-frames"))
                     .transpose()?,
                 gpu: args.gpu,
+                gpu_allow_software: args.gpu_allow_software,
                 refine_mm: if !(args.refine_mm.is_finite() && (0.0..=5.0).contains(&args.refine_mm))
                 {
                     bail!("--refine-mm must be 0 to 5 mm, got {}", args.refine_mm);

@@ -27,6 +27,8 @@ pub struct ReconReport {
     pub method: String,
     /// The CNN's training, when it was trained here.
     pub training: Option<TrainingReport>,
+    /// The device the CNN ran on (none for `direct`).
+    pub device: Option<recon::cnn::DeviceInfo>,
     /// Frames asked for but skipped, marked done before (`--resume`).
     pub skipped: u64,
     /// Frames the store marks done now (by this process and any other).
@@ -63,6 +65,8 @@ pub struct CnnOptions {
     pub train_frames: Option<Vec<u64>>,
     /// Run on the GPU (needs the `wgpu` feature).
     pub gpu: bool,
+    /// With `gpu`, accept a software adapter (a renderer on the CPU) where no GPU is.
+    pub gpu_allow_software: bool,
     /// Register the network's heights to the views within this many mm of them
     /// ([`recon::direct::refine_heights`]: a local sweep of the registration cost, its
     /// parabola, confidence and Lucas-Kanade steps); `None` keeps the network's heights as
@@ -78,6 +82,7 @@ impl Default for CnnOptions {
             train: TrainConfig::default(),
             train_frames: None,
             gpu: false,
+            gpu_allow_software: false,
             refine_mm: Some(CNN_REFINE_MM),
         }
     }
@@ -137,11 +142,23 @@ fn prepare_cnn(
     cameras: &[recon::Camera],
     options: &CnnOptions,
     progress: &mut dyn FnMut(Progress),
-) -> Result<(Model, burn::prelude::Device, Option<TrainingReport>), ReconError> {
-    let device = recon::cnn::device(options.gpu)?;
+) -> Result<
+    (
+        Model,
+        burn::prelude::Device,
+        Option<TrainingReport>,
+        recon::cnn::DeviceInfo,
+    ),
+    ReconError,
+> {
+    let (device, info) = recon::cnn::open_device(recon::cnn::DeviceRequest {
+        gpu: options.gpu,
+        allow_software: options.gpu_allow_software,
+    })?;
+    tracing::info!(backend = %info.backend, adapter = %info.adapter, kind = %info.kind, "cnn device");
     if let Some(path) = &options.model {
         let model = Model::load(path, &device)?;
-        return Ok((model, device, None));
+        return Ok((model, device, None, info));
     }
     let frames = match &options.train_frames {
         Some(f) => f.clone(),
@@ -192,6 +209,7 @@ fn prepare_cnn(
             final_registration: recent.iter().sum::<f64>() / recent.len().max(1) as f64,
             model: options.save_model.clone(),
         }),
+        info,
     ))
 }
 
@@ -292,12 +310,12 @@ pub fn reconstruct_stage(
     };
     let cameras = calibration.cameras();
     let canvas = Canvas::covering(&cameras);
-    let (heights, training) = match method {
+    let (heights, training, device_info) = match method {
         Method::Cnn(o) => {
-            let (model, device, report) = prepare_cnn(&run, &cameras, o, progress)?;
-            (Heights::Cnn(Box::new(model), device), report)
+            let (model, device, report, info) = prepare_cnn(&run, &cameras, o, progress)?;
+            (Heights::Cnn(Box::new(model), device), report, Some(info))
         }
-        Method::Direct(c) => (Heights::Direct(*c), None),
+        Method::Direct(c) => (Heights::Direct(*c), None, None),
     };
     let (direct, cnn) = match method {
         Method::Direct(config) => (serde_json::to_value(config).ok(), None),
@@ -451,6 +469,7 @@ pub fn reconstruct_stage(
             Method::Cnn(_) => "cnn".into(),
         },
         training,
+        device: device_info,
         skipped,
         frames_done,
         store_frames,

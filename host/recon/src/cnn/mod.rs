@@ -62,48 +62,144 @@ pub struct Model {
     pub config: NetConfig,
 }
 
-/// The compute device: `BURN_DEVICE`-style selection is burn's; here, `flex` (CPU) unless
-/// `gpu` is asked for and a wgpu device is compiled in.
+/// The compute device a network runs on, as every report names it.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct DeviceInfo {
+    /// burn's backend: `flex` (the CPU) or `wgpu`.
+    pub backend: String,
+    /// The adapter: `cpu` for `flex`; for `wgpu` the name the driver gives (the GPU's, or a
+    /// software renderer's such as llvmpipe).
+    pub adapter: String,
+    /// What kind of device: `cpu` for `flex`; for `wgpu`, wgpu's device type (`DiscreteGpu`,
+    /// `IntegratedGpu`, `VirtualGpu`, `Other`, or `Cpu` for a software renderer).
+    pub kind: String,
+    /// The graphics API (`Vulkan`, `Metal`, `Dx12`, `Gl`) and driver, for `wgpu`.
+    pub driver: String,
+}
+
+impl DeviceInfo {
+    /// The CPU backend.
+    pub fn cpu() -> Self {
+        Self {
+            backend: "flex".into(),
+            adapter: "cpu".into(),
+            kind: "cpu".into(),
+            driver: String::new(),
+        }
+    }
+}
+
+/// Where to run a network.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DeviceRequest {
+    /// On the GPU (a build with the `wgpu` feature); otherwise on the CPU (`flex`).
+    pub gpu: bool,
+    /// Accept a software adapter (a renderer on the CPU, such as llvmpipe) where no GPU is:
+    /// refused otherwise, since it runs the network far slower than the CPU backend.
+    pub allow_software: bool,
+}
+
+/// The compute device: `flex` (the CPU) unless `gpu` is asked for and a wgpu device is
+/// compiled in (a software adapter refused).
 pub fn device(gpu: bool) -> Result<Device, CnnError> {
-    if gpu {
+    open_device(DeviceRequest {
+        gpu,
+        allow_software: false,
+    })
+    .map(|(d, _)| d)
+}
+
+/// The device `request` asks for, and what it is.
+pub fn open_device(request: DeviceRequest) -> Result<(Device, DeviceInfo), CnnError> {
+    if request.gpu {
         #[cfg(feature = "wgpu")]
         {
-            return gpu_device();
+            return gpu_device(request.allow_software);
         }
         #[cfg(not(feature = "wgpu"))]
         return Err(CnnError::Config(
             "this build has no GPU backend: rebuild with `--features wgpu`".into(),
         ));
     }
-    Ok(Device::flex())
+    Ok((Device::flex(), DeviceInfo::cpu()))
 }
 
-/// burn's wgpu device, probed with one small computation: wgpu panics where no adapter is
-/// (no GPU, no driver), and that becomes an error naming the cause instead of a crash.
+/// What a panic said.
 #[cfg(feature = "wgpu")]
-fn gpu_device() -> Result<Device, CnnError> {
+fn panic_text(panic: &(dyn std::any::Any + Send)) -> String {
+    panic
+        .downcast_ref::<String>()
+        .cloned()
+        .or_else(|| panic.downcast_ref::<&str>().map(|s| (*s).to_string()))
+        .unwrap_or_else(|| "unknown reason".into())
+}
+
+/// burn's wgpu device on the adapter wgpu picks for the default device, and what that
+/// adapter is (name, type, API and driver), set up once per process (wgpu's runtime is
+/// registered once), or why there is none.
+#[cfg(feature = "wgpu")]
+fn wgpu_adapter() -> Result<(Device, DeviceInfo), String> {
+    static ADAPTER: std::sync::OnceLock<Result<(Device, DeviceInfo), String>> =
+        std::sync::OnceLock::new();
+    ADAPTER
+        .get_or_init(|| {
+            let hook = std::panic::take_hook();
+            std::panic::set_hook(Box::new(|_| {}));
+            let setup = std::panic::catch_unwind(|| Device::wgpu_options().init_with_setup());
+            std::panic::set_hook(hook);
+            let (device, setup) = match setup {
+                Ok(Ok(pair)) => pair,
+                Ok(Err(e)) => return Err(e.to_string()),
+                Err(panic) => return Err(panic_text(panic.as_ref())),
+            };
+            let info = setup.adapter.get_info();
+            let about = DeviceInfo {
+                backend: "wgpu".into(),
+                adapter: info.name.clone(),
+                kind: format!("{:?}", info.device_type),
+                driver: format!("{:?} {} {}", info.backend, info.driver, info.driver_info)
+                    .trim()
+                    .to_string(),
+            };
+            Ok((device, about))
+        })
+        .clone()
+}
+
+/// burn's wgpu device on the adapter [`wgpu_adapter`] found, refused where that is a software
+/// renderer (unless `allow_software`), then probed with one small computation: wgpu panics
+/// where no adapter works (no GPU, no driver), and that becomes an error naming the cause
+/// instead of a crash.
+#[cfg(feature = "wgpu")]
+fn gpu_device(allow_software: bool) -> Result<(Device, DeviceInfo), CnnError> {
+    let (device, info) =
+        wgpu_adapter().map_err(|why| CnnError::Config(format!("no usable GPU (wgpu): {why}")))?;
+    if info.kind == "Cpu" && !allow_software {
+        return Err(CnnError::Config(format!(
+            "the only adapter wgpu found is {} ({}), a software renderer on the CPU: it runs \
+             the network far slower than the CPU backend; leave out --gpu, or pass \
+             --gpu-allow-software to use it anyway",
+            info.adapter, info.driver
+        )));
+    }
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
     let probe = std::panic::catch_unwind(|| {
-        let device = Device::wgpu(Default::default());
         let x = Tensor::<1>::from_data(TensorData::new(vec![1f32, 2.0], [2]), &device);
-        let sum = x.sum().into_scalar::<f32>();
-        (device, sum)
+        x.sum().into_scalar::<f32>()
     });
     std::panic::set_hook(hook);
     match probe {
-        Ok((device, sum)) if (sum - 3.0).abs() < 1e-6 => Ok(device),
-        Ok((_, sum)) => Err(CnnError::Config(format!(
-            "the GPU computed 1 + 2 = {sum}: its wgpu backend is not usable"
+        Ok(sum) if (sum - 3.0).abs() < 1e-6 => Ok((device, info)),
+        Ok(sum) => Err(CnnError::Config(format!(
+            "the GPU ({}) computed 1 + 2 = {sum}: its wgpu backend is not usable",
+            info.adapter
         ))),
-        Err(panic) => {
-            let why = panic
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| panic.downcast_ref::<&str>().map(|s| (*s).to_string()))
-                .unwrap_or_else(|| "unknown reason".into());
-            Err(CnnError::Config(format!("no usable GPU (wgpu): {why}")))
-        }
+        Err(panic) => Err(CnnError::Config(format!(
+            "no usable GPU (wgpu, {}): {}",
+            info.adapter,
+            panic_text(panic.as_ref())
+        ))),
     }
 }
 
@@ -255,6 +351,26 @@ impl Model {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    #[test]
+    fn the_device_says_what_it_is() {
+        let (_, info) = open_device(DeviceRequest::default()).unwrap();
+        assert_eq!(info, DeviceInfo::cpu());
+        assert_eq!((info.backend.as_str(), info.kind.as_str()), ("flex", "cpu"));
+        // Without the wgpu backend compiled in, asking for the GPU says how to get it.
+        #[cfg(not(feature = "wgpu"))]
+        {
+            let e = open_device(DeviceRequest {
+                gpu: true,
+                allow_software: true,
+            })
+            .unwrap_err();
+            assert!(
+                e.to_string().contains("rebuild with `--features wgpu`"),
+                "{e}"
+            );
+        }
+    }
 
     #[test]
     fn a_model_file_with_an_impossible_shape_is_refused_before_it_is_built() {
