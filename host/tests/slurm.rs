@@ -201,6 +201,22 @@ fn shards_and_resume_write_what_one_process_writes() {
     ] {
         part_fails(p, &extra, needle);
     }
+    // A store whose own writer runs is refused, naming it; one whose writer was killed (its
+    // lock left, its pid gone) is resumed and the stale lock removed.
+    let lock = parts.join(".mcam-writer.json");
+    let record = |pid: u32| {
+        serde_json::json!({"pid": pid, "command": "mcam reconstruct (test)"}).to_string()
+    };
+    std::fs::write(&lock, record(std::process::id())).unwrap();
+    part_fails(
+        p,
+        &["--method", "direct", "--resume"],
+        &format!("is being written by pid {}", std::process::id()),
+    );
+    std::fs::write(&lock, record(u32::MAX - 1)).unwrap();
+    let resumed = reconstruct(&r6.run, &parts, &["--resume"]);
+    assert_eq!(resumed["skipped"], 6, "{resumed}");
+    assert!(!lock.exists(), "the stale lock of a killed writer is left");
     // The CNN's --prepare must save the network it trains for the parts.
     let fresh = dir.path().join("cnn.zarr");
     part_fails(

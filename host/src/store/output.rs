@@ -145,9 +145,10 @@ fn holder(lock: &Path) -> Option<String> {
 pub const PART_LOCK_PREFIX: &str = ".mcam-part-";
 
 /// Frames of an existing store claimed by one of several writers ([`crate::reconstruction::part`]):
-/// refused while the store's own writer ([`LOCK_FILE`]) runs, or while another process on this
-/// machine holds the same part; a part lock left by a process that ended, or by one on another
-/// machine (a scheduler runs one task per part), is taken over. Dropping it removes the lock.
+/// refused while the store's own writer ([`LOCK_FILE`]) runs (its lock, left by a writer that
+/// ended on this machine, is removed), or while another process on this machine holds the same
+/// part; a part lock left by a process that ended, or by one on another machine (a scheduler
+/// runs one task per part), is taken over. Dropping it removes the lock.
 #[derive(Debug)]
 pub struct PartClaim {
     lock: PathBuf,
@@ -157,11 +158,18 @@ impl PartClaim {
     /// Claim part `name` (a file-name-safe tag such as `frames-2-4`) of the store at `path`.
     pub fn new(path: &Path, name: &str) -> Result<Self, OutputError> {
         let main = path.join(LOCK_FILE);
-        if let Some((_, Liveness::Running | Liveness::Elsewhere)) = lock_holder(&main) {
-            return Err(OutputError::Busy {
-                path: path.to_path_buf(),
-                holder: holder(&main).unwrap_or_else(|| "another writer".into()),
-            });
+        match lock_holder(&main) {
+            Some((_, Liveness::Running | Liveness::Elsewhere)) => {
+                return Err(OutputError::Busy {
+                    path: path.to_path_buf(),
+                    holder: holder(&main).unwrap_or_else(|| "another writer".into()),
+                });
+            }
+            // The store's writer was killed here: its lock says nothing true any more.
+            Some((_, Liveness::Ended)) => {
+                let _ = std::fs::remove_file(&main);
+            }
+            None => {}
         }
         let lock = path.join(format!("{PART_LOCK_PREFIX}{name}.json"));
         if let Some((record, Liveness::Running)) = lock_holder(&lock)
