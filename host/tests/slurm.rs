@@ -217,6 +217,29 @@ fn shards_and_resume_write_what_one_process_writes() {
     let resumed = reconstruct(&r6.run, &parts, &["--resume"]);
     assert_eq!(resumed["skipped"], 6, "{resumed}");
     assert!(!lock.exists(), "the stale lock of a killed writer is left");
+    // Frames of a finished store written again (no --resume) are redone and it is finished
+    // again.
+    let redo = reconstruct(&r6.run, &parts, &["--frames", "1..2"]);
+    assert_eq!(
+        (redo["frames"].as_u64(), redo["finished"].as_bool()),
+        (Some(1), Some(true))
+    );
+    assert_same_frames(&r6.whole, &parts);
+    // A live part blocks even --force; a writer named on another machine blocks unless
+    // --force (it cannot be asked whether it still runs).
+    let part = parts.join(".mcam-part-test.json");
+    std::fs::write(&part, record(std::process::id())).unwrap();
+    part_fails(
+        p,
+        &["--method", "direct", "--force"],
+        &format!("is being written by pid {}", std::process::id()),
+    );
+    std::fs::remove_file(&part).unwrap();
+    let elsewhere = serde_json::json!({"pid": 1, "command": "mcam reconstruct", "host": "node-17"});
+    std::fs::write(&lock, elsewhere.to_string()).unwrap();
+    part_fails(p, &["--method", "direct"], "pid 1 on node-17");
+    let replaced = reconstruct(&r6.run, &parts, &["--force"]);
+    assert_eq!(replaced["finished"], true, "{replaced}");
     // The CNN's --prepare must save the network it trains for the parts.
     let fresh = dir.path().join("cnn.zarr");
     part_fails(
@@ -256,6 +279,7 @@ fn slurm_dry_run_shows_the_array_and_makes_nothing() {
         "short",
         "--time",
         "00:30:00",
+        "--sbatch=--gpus=1",
         "--",
         "--method",
         "direct",
@@ -267,6 +291,9 @@ fn slurm_dry_run_shows_the_array_and_makes_nothing() {
         "#SBATCH --array=0-2\n",
         "#SBATCH --partition=short\n",
         "#SBATCH --time=00:30:00\n",
+        "#SBATCH --gpus=1\n",
+        ".slurm\n",
+        "#SBATCH --chdir=/",
         "shard-%a-%A.log",
         " reconstruct ",
         "--method direct --shard \"${SLURM_ARRAY_TASK_ID}/3\" --resume\n",
@@ -309,6 +336,12 @@ fn slurm_dry_run_shows_the_array_and_makes_nothing() {
             vec!["--shards", "7", "--", "--method", "direct"],
             "--shards 7 is more than the run's 6 frames",
         ),
+        (
+            vec![
+                "--shards", "3", "--sbatch", "gpus=1", "--", "--method", "direct",
+            ],
+            "--sbatch `gpus=1` is not one sbatch option",
+        ),
     ] {
         let a = slurm(&extra);
         fails(&a.iter().map(String::as_str).collect::<Vec<_>>(), needle);
@@ -347,6 +380,7 @@ fn a_cancelled_shard_is_resubmitted_alone() {
         time: None,
         cpus_per_task: Some(2),
         mem: None,
+        sbatch: Vec::new(),
         dry_run: false,
         wait: false,
         poll: std::time::Duration::from_secs(5),

@@ -35,6 +35,10 @@ pub struct SlurmArgs {
     /// Memory per task, in Slurm's form (`8G`).
     #[arg(long)]
     mem: Option<String>,
+    /// A further `#SBATCH` option for every job, as sbatch takes it (`--sbatch=--gpus=1`,
+    /// `--sbatch=--account=lab`); repeatable.
+    #[arg(long, allow_hyphen_values = true)]
+    sbatch: Vec<String>,
     /// Print the batch scripts; make and submit nothing.
     #[arg(long)]
     dry_run: bool,
@@ -128,6 +132,7 @@ pub fn run(args: &SlurmArgs) -> anyhow::Result<()> {
         time: args.time.clone(),
         cpus_per_task: args.cpus_per_task,
         mem: args.mem.clone(),
+        sbatch: args.sbatch.clone(),
         dry_run: args.dry_run,
         wait: args.wait,
         poll: Duration::from_secs_f64(args.poll_seconds),

@@ -312,6 +312,19 @@ pub fn reconstruct_stage(
     let canvas = Canvas::covering(&cameras);
     let (heights, training, device_info) = match method {
         Method::Cnn(o) => {
+            // Making the store for a network trained before needs only its shape, read on
+            // the CPU (a login node has no GPU).
+            let cpu_only;
+            let o = match stage {
+                Stage::Prepare(_) if o.model.is_some() => {
+                    cpu_only = CnnOptions {
+                        gpu: false,
+                        ..o.clone()
+                    };
+                    &cpu_only
+                }
+                _ => o,
+            };
             let (model, device, report, info) = prepare_cnn(&run, &cameras, o, progress)?;
             (Heights::Cnn(Box::new(model), device), report, Some(info))
         }
@@ -370,7 +383,7 @@ pub fn reconstruct_stage(
                 FrameSet::Range(r) => format!("frames-{}-{}", r.start, r.end),
                 FrameSet::Shard { index, count } => format!("shard-{index}-of-{count}"),
             };
-            let (writer, theirs) = ReconWriter::join(out, &tag)?;
+            let (mut writer, theirs) = ReconWriter::join(out, &tag)?;
             part::same_work(&theirs, &attributes).map_err(|why| {
                 ReconError::Input(format!(
                     "{} was not made by this reconstruction: {why}",
@@ -390,6 +403,9 @@ pub fn reconstruct_stage(
             let is_done = |f: &u64| marked.binary_search(f).is_ok();
             let (done_before, todo): (Vec<u64>, Vec<u64>) =
                 wanted.into_iter().partition(|f| *resume && is_done(f));
+            if todo.iter().any(is_done) {
+                writer.reopen()?;
+            }
             for f in todo.iter().filter(|f| is_done(f)) {
                 writer.unmark(*f)?;
             }

@@ -213,7 +213,7 @@ impl ReconWriter {
 
     /// The frames marked done, ascending.
     pub fn marked_done(&self) -> Result<Vec<u64>, ReconError> {
-        marked(&self.done, self.claim.path())
+        Ok(marked(&self.done))
     }
 
     /// Clear frame `f`'s done mark (before writing it again).
@@ -267,14 +267,31 @@ impl ReconWriter {
     /// (so that parts finishing together never undo each other). Returns the frames written
     /// by this writer and whether the store is finished.
     pub fn finish(mut self) -> Result<(u64, bool), ReconError> {
-        let path = self.claim.path().to_path_buf();
         let marked = self.marked_done()?.len() as u64;
         let finished = marked == self.frames();
         if !finished && matches!(self.claim, Held::Part { .. }) {
             return Ok((self.frames_done, false));
         }
+        self.publish(finished, marked)?;
+        Ok((self.frames_done, finished))
+    }
+
+    /// Mark the store not finished (before frames of a finished store are written again, so
+    /// that a crash in between never leaves a store that says it is finished with frames
+    /// missing).
+    pub fn reopen(&mut self) -> Result<(), ReconError> {
+        if self.attributes.finished {
+            let marked = self.marked_done()?.len() as u64;
+            self.publish(false, marked)?;
+        }
+        Ok(())
+    }
+
+    /// Replace the root metadata whole, with `finished` and `frames_done` as given.
+    fn publish(&mut self, finished: bool, frames_done: u64) -> Result<(), ReconError> {
+        let path = self.claim.path().to_path_buf();
         self.attributes.finished = finished;
-        self.attributes.frames_done = marked;
+        self.attributes.frames_done = frames_done;
         let md = json!({
             "zarr_format": 3,
             "node_type": "group",
@@ -282,22 +299,23 @@ impl ReconWriter {
         });
         let bytes = serde_json::to_vec_pretty(&md).map_err(|e| file_err(&path, e))?;
         crate::store::output::publish(&path.join("zarr.json"), &bytes, Overwrite::Replace)
-            .map_err(|e| file_err(&path, e))?;
-        Ok((self.frames_done, finished))
+            .map_err(|e| file_err(&path, e))
     }
 }
 
-/// The frames `done` marks, ascending.
-fn marked(done: &Array<FilesystemStore>, path: &Path) -> Result<Vec<u64>, ReconError> {
+/// The frames `done` marks, ascending. A mark that cannot be read counts as not done: another
+/// part may be writing it this moment (chunks are rewritten in place), and a frame not done is
+/// only done again.
+fn marked(done: &Array<FilesystemStore>) -> Vec<u64> {
     let frames = done.shape().first().copied().unwrap_or(0);
     let mut out = Vec::new();
     for f in 0..frames {
-        let mark: Vec<bool> = done.retrieve_chunk(&[f]).map_err(|e| file_err(path, e))?;
-        if mark.first() == Some(&true) {
+        let mark: Result<Vec<bool>, _> = done.retrieve_chunk(&[f]);
+        if mark.is_ok_and(|m| m.first() == Some(&true)) {
             out.push(f);
         }
     }
-    Ok(out)
+    out
 }
 
 /// A `RECON.zarr` opened for reading: its canvas, `recon` attributes, `height` array, `views`
@@ -356,7 +374,7 @@ impl ReconStore {
                 path.display()
             )));
         }
-        let marked = marked(&done, path)?;
+        let marked = marked(&done);
         Ok(Self {
             canvas,
             attributes,

@@ -23,6 +23,10 @@ pub struct Script {
     pub cpus_per_task: Option<u32>,
     /// `--mem` (Slurm's form: `4G`).
     pub mem: Option<String>,
+    /// `--chdir`: where the task starts.
+    pub chdir: Option<String>,
+    /// Further `#SBATCH` options, each as given (`--gpus=1`, `--account=lab`).
+    pub extra: Vec<String>,
     /// The command, each word quoted for the shell.
     pub command: Vec<String>,
     /// Shards in all: the command gets `--shard "${SLURM_ARRAY_TASK_ID}/N" --resume`.
@@ -53,9 +57,15 @@ impl Script {
         if let Some(m) = &self.mem {
             s.push_str(&format!("#SBATCH --mem={m}\n"));
         }
+        if let Some(d) = &self.chdir {
+            s.push_str(&format!("#SBATCH --chdir={d}\n"));
+        }
+        for o in &self.extra {
+            s.push_str(&format!("#SBATCH {o}\n"));
+        }
         s.push_str("set -euo pipefail\n");
         // Every core the task was given (rayon reads this to size its pool).
-        s.push_str("export RAYON_NUM_THREADS=\"${SLURM_CPUS_PER_TASK:-1}\"\n");
+        s.push_str("export RAYON_NUM_THREADS=\"${SLURM_CPUS_PER_TASK:-$(nproc)}\"\n");
         let words: Vec<String> = self.command.iter().map(|w| quote(w)).collect();
         s.push_str("exec ");
         s.push_str(&words.join(" "));
@@ -126,6 +136,8 @@ mod tests {
             time: Some("01:00:00".into()),
             cpus_per_task: Some(4),
             mem: None,
+            chdir: Some("/w".into()),
+            extra: vec!["--gpus=1".into()],
             command: vec![
                 "/bin/mcam".into(),
                 "reconstruct".into(),
@@ -137,8 +149,9 @@ mod tests {
             s.render(),
             "#!/bin/bash\n# three shards\n#SBATCH --job-name=mcam-recon\n#SBATCH --array=0-2,5\n\
              #SBATCH --output=/w/logs/shard-%a.log\n#SBATCH --partition=gpu\n\
-             #SBATCH --time=01:00:00\n#SBATCH --cpus-per-task=4\nset -euo pipefail\n\
-             export RAYON_NUM_THREADS=\"${SLURM_CPUS_PER_TASK:-1}\"\n\
+             #SBATCH --time=01:00:00\n#SBATCH --cpus-per-task=4\n#SBATCH --chdir=/w\n\
+             #SBATCH --gpus=1\nset -euo pipefail\n\
+             export RAYON_NUM_THREADS=\"${SLURM_CPUS_PER_TASK:-$(nproc)}\"\n\
              exec /bin/mcam reconstruct '/d/my run.zarr' --shard \"${SLURM_ARRAY_TASK_ID}/6\" --resume\n"
         );
         assert_eq!(quote("it's"), r"'it'\''s'");

@@ -47,6 +47,8 @@ pub struct SlurmOptions {
     pub cpus_per_task: Option<u32>,
     /// `--mem`.
     pub mem: Option<String>,
+    /// Further `#SBATCH` options for every job (`--gpus=1`, `--account=lab`).
+    pub sbatch: Vec<String>,
     /// Show the scripts; make and submit nothing.
     pub dry_run: bool,
     /// Follow the jobs to their end and check the store.
@@ -100,6 +102,17 @@ fn file_err(path: &Path) -> impl FnOnce(std::io::Error) -> SlurmError + '_ {
         path: path.to_path_buf(),
         source,
     }
+}
+
+/// Mark the store at `out`, every frame of which is done, finished, where no task did (a
+/// filesystem that showed a task the others' marks late).
+fn finalize(out: &Path) -> Result<(), SlurmError> {
+    if ReconStore::open(out)?.attributes.finished {
+        return Ok(());
+    }
+    let (writer, _) = crate::reconstruction::store::ReconWriter::join(out, "finish")?;
+    writer.finish()?;
+    Ok(())
 }
 
 /// The job's folder of the store `out`.
@@ -156,8 +169,26 @@ pub fn submit(
             o.shards
         )));
     }
+    for opt in &o.sbatch {
+        if !opt.starts_with("--") || opt.chars().any(char::is_control) {
+            return Err(SlurmError::Input(format!(
+                "--sbatch `{opt}` is not one sbatch option (--name=value)"
+            )));
+        }
+    }
     let out = absolute(&o.out)?;
     let work = work_dir(&out);
+    // `#SBATCH` lines are not shell words: their paths cannot be quoted.
+    let shown = work.display().to_string();
+    if shown
+        .chars()
+        .any(|c| c.is_whitespace() || c.is_control() || c == '%')
+    {
+        return Err(SlurmError::Input(format!(
+            "{shown}: Slurm's #SBATCH lines take no path with spaces or `%`; choose an --out \
+             without them"
+        )));
+    }
     let record = work.join("jobs.json");
     let mut jobs: Jobs = match std::fs::read_to_string(&record) {
         Ok(text) => serde_json::from_str(&text).map_err(|e| {
@@ -219,6 +250,7 @@ pub fn submit(
         (0..o.shards).collect()
     };
     if pending.is_empty() {
+        finalize(&out)?;
         report.frames_done = Some(frames);
         report.complete = Some(true);
         return Ok(report);
@@ -257,6 +289,8 @@ pub fn submit(
         time: o.time.clone(),
         cpus_per_task: o.cpus_per_task,
         mem: o.mem.clone(),
+        chdir: Some(path_word(&work)),
+        extra: o.sbatch.clone(),
         ..Script::default()
     };
     let prepare = (!store_made && trains).then(|| Script {
@@ -317,19 +351,31 @@ pub fn submit(
     for (path, text) in &report.scripts {
         std::fs::write(path, text).map_err(file_err(path))?;
     }
+    // Each job is recorded as soon as it is submitted, so that a run cut short between two
+    // submissions is followed, not submitted again, next time.
+    let record_job = |jobs: &mut Jobs, s: &Submitted| -> Result<(), SlurmError> {
+        jobs.jobs.push(s.clone());
+        let text = serde_json::to_string_pretty(jobs).unwrap_or_default();
+        crate::store::output::publish(&record, text.as_bytes(), Overwrite::Replace)
+            .map_err(|e| SlurmError::Input(e.to_string()))
+    };
     let mut extra = Vec::new();
     if prepare.is_some() {
         let job = scheduler.submit(&prepare_path, &[])?;
+        // A failed training job cancels the array instead of leaving it pending for ever.
         extra.push(format!("--dependency=afterok:{job}"));
-        report.submitted.push(Submitted {
+        extra.push("--kill-on-invalid-dep=yes".into());
+        let s = Submitted {
             job,
             what: "prepare".into(),
             shards: Vec::new(),
-        });
+        };
+        record_job(&mut jobs, &s)?;
+        report.submitted.push(s);
     } else if !store_made {
         // Made here (metadata only; the network, where given, read once).
         reconstruct_stage(
-            &o.run,
+            &run_path,
             &o.calibration,
             &out,
             &Stage::Prepare(Overwrite::Refuse),
@@ -339,15 +385,13 @@ pub fn submit(
         )?;
     }
     let job = scheduler.submit(&array_path, &extra)?;
-    report.submitted.push(Submitted {
+    let s = Submitted {
         job,
         what: "array".into(),
         shards: pending,
-    });
-    jobs.jobs.extend(report.submitted.iter().cloned());
-    let text = serde_json::to_string_pretty(&jobs).unwrap_or_default();
-    crate::store::output::publish(&record, text.as_bytes(), Overwrite::Replace)
-        .map_err(|e| SlurmError::Input(e.to_string()))?;
+    };
+    record_job(&mut jobs, &s)?;
+    report.submitted.push(s);
     if !o.wait {
         return Ok(report);
     }
@@ -360,6 +404,7 @@ pub fn submit(
     report.frames_done = Some(frames - missing.len() as u64);
     report.complete = Some(missing.is_empty());
     if missing.is_empty() {
+        finalize(&out)?;
         return Ok(report);
     }
     let failed: Vec<String> = seen

@@ -141,6 +141,19 @@ fn holder(lock: &Path) -> Option<String> {
     })
 }
 
+/// A part writer ([`PartClaim`]) running on this machine in the store at `path`, in words.
+fn live_part(path: &Path) -> Option<String> {
+    let entries = std::fs::read_dir(path).ok()?;
+    entries.flatten().find_map(|e| {
+        let name = e.file_name();
+        let lock = path.join(&name);
+        (name.to_string_lossy().starts_with(PART_LOCK_PREFIX)
+            && matches!(lock_holder(&lock), Some((_, Liveness::Running))))
+        .then(|| holder(&lock))
+        .flatten()
+    })
+}
+
 /// The prefix of a part writer's lock file ([`PartClaim`]).
 pub const PART_LOCK_PREFIX: &str = ".mcam-part-";
 
@@ -232,7 +245,20 @@ impl StoreClaim {
                 // An empty directory the user made stays theirs; a replaced store is remade.
                 created = !empty;
                 if !empty {
-                    if let Some(h) = holder(&lock).filter(|h| !h.ends_with("no longer running")) {
+                    // A writer running here blocks; one named on another machine cannot be
+                    // asked, so only `--force` passes it (the user says it has ended).
+                    let blocking = match lock_holder(&lock) {
+                        Some((_, Liveness::Running)) => true,
+                        Some((_, Liveness::Elsewhere)) => overwrite == Overwrite::Refuse,
+                        _ => false,
+                    };
+                    if blocking {
+                        return Err(OutputError::Busy {
+                            path: path.to_path_buf(),
+                            holder: holder(&lock).unwrap_or_else(|| "another writer".into()),
+                        });
+                    }
+                    if let Some(h) = live_part(path) {
                         return Err(OutputError::Busy {
                             path: path.to_path_buf(),
                             holder: h,
