@@ -149,21 +149,15 @@ impl ReconstructArgs {
         let set = match (&self.shard, &self.frames) {
             (Some(s), _) => s.clone(),
             (None, Some(f)) => {
-                let Some((a, b)) = f.split_once("..") else {
+                if !f.contains("..") {
                     bail!("--frames {f} is not a range A..B");
-                };
-                let (a, b): (u64, u64) = (
-                    a.trim()
-                        .parse()
-                        .with_context(|| format!("`{a}` in --frames is not a frame number"))?,
-                    b.trim()
-                        .parse()
-                        .with_context(|| format!("`{b}` in --frames is not a frame number"))?,
-                );
-                if b <= a {
-                    bail!("--frames {f} is empty");
                 }
-                FrameSet::Range(a..b)
+                // The frame-list parser the other verbs use; a range comes back ascending.
+                let frames = super::frames_arg::parse_frames(f, "--frames")?;
+                match (frames.first(), frames.last()) {
+                    (Some(&a), Some(&b)) => FrameSet::Range(a..b + 1),
+                    _ => bail!("--frames {f} is empty"),
+                }
             }
             (None, None) if self.resume => FrameSet::All,
             (None, None) => return Ok(Stage::Whole(overwrite)),
