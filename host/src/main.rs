@@ -9,6 +9,13 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
+/// mimalloc instead of the system allocator: the reconstruction and the CNN allocate and free
+/// images of tens of megabytes per step, which glibc returns to the kernel each time (and maps
+/// again, page by page: a fifth of a CNN inference's time went to page faults and the TLB
+/// flushes they cause on every core); mimalloc keeps and reuses them.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
     // Usage errors exit 1 like every other failure (clap's own exit is 2); --help and
     // --version print to stdout and exit 0.

@@ -7,6 +7,7 @@
 
 pub mod calibrate;
 pub mod evaluate;
+mod frames;
 pub mod gauge_layout;
 pub mod part;
 pub mod peer;

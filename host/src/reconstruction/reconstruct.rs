@@ -366,7 +366,7 @@ pub fn reconstruct_stage(
         finished: false,
         frames_done: 0,
     };
-    let (mut writer, todo, skipped) = match (stage, claim) {
+    let (writer, todo, skipped) = match (stage, claim) {
         (Stage::Whole(_), Some(claim)) => (
             ReconWriter::create(claim, attributes, run.frames)?,
             (0..run.frames).collect::<Vec<u64>>(),
@@ -413,61 +413,44 @@ pub fn reconstruct_stage(
         }
         _ => unreachable!("a whole store is claimed before any work"),
     };
-    let total = todo.len() as u64;
+    let reach = match method {
+        Method::Cnn(o) => o.refine_mm.filter(|r| *r > 0.0),
+        Method::Direct(_) => None,
+    };
+    let refine_config = DirectConfig::for_readout(calibration.instrument.downsample);
+    let find = |planes: &[Option<[Gray; 3]>], gray: Option<&[Option<Gray>]>| match &heights {
+        Heights::Cnn(model, device) => {
+            let hm = model.infer(planes, &cameras, &canvas, device);
+            match (reach, gray) {
+                (Some(reach), Some(gray)) => recon::direct::refine_heights(
+                    gray,
+                    &cameras,
+                    &canvas,
+                    &refine_config,
+                    &hm.height,
+                    reach,
+                ),
+                _ => hm,
+            }
+        }
+        Heights::Direct(config) => {
+            recon::direct::reconstruct(gray.unwrap_or_default(), &cameras, &canvas, config)
+        }
+    };
+    let job = super::frames::Job {
+        run: &run,
+        cameras: &cameras,
+        canvas: &canvas,
+        needs_gray: matches!(heights, Heights::Direct(_)) || reach.is_some(),
+        png,
+    };
     let started = std::time::Instant::now();
-    let mut previews = Vec::new();
-    let mut done = 0u32;
-    let mut height_seconds = 0f64;
-    progress(Progress::Frame { done: 0, total });
-    for &f in &todo {
-        let planes = run.rgb(f)?;
-        let (hm, seconds): (HeightMap, f64) = match &heights {
-            Heights::Cnn(model, device) => {
-                let reach = match method {
-                    Method::Cnn(o) => o.refine_mm.filter(|r| *r > 0.0),
-                    Method::Direct(_) => None,
-                };
-                let gray = reach.map(|_| run.gray(f)).transpose()?;
-                let clock = std::time::Instant::now();
-                let mut hm = model.infer(&planes, &cameras, &canvas, device);
-                if let (Some(reach), Some(gray)) = (reach, gray) {
-                    let config = DirectConfig::for_readout(calibration.instrument.downsample);
-                    hm = recon::direct::refine_heights(
-                        &gray, &cameras, &canvas, &config, &hm.height, reach,
-                    );
-                }
-                (hm, clock.elapsed().as_secs_f64())
-            }
-            Heights::Direct(config) => {
-                let gray = run.gray(f)?;
-                let clock = std::time::Instant::now();
-                let hm = recon::direct::reconstruct(&gray, &cameras, &canvas, config);
-                (hm, clock.elapsed().as_secs_f64())
-            }
-        };
-        height_seconds += seconds;
-        // The RGB composite: each colour plane backprojected through the height map (at the
-        // focal plane where it has no height).
-        let filled = hm.filled(0.0);
-        let comp = recon::stitch::composite_rgb(&planes, &cameras, &canvas, Some(&filled));
-        if f == 0 {
-            writer.views(&hm.views)?;
-        }
-        writer.frame(f, &hm.height, &hm.confidence, &comp)?;
-        if let Some(dir) = png {
-            std::fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
-            let c = dir.join(format!("composite-{f:04}.png"));
-            crate::reconstruction::preview::rgb_png(&c, &comp)?;
-            let h = dir.join(format!("height-{f:04}.png"));
-            crate::reconstruction::preview::height_png(&h, &hm.height, &hm.views)?;
-            previews.extend([c, h]);
-        }
-        done += 1;
-        progress(Progress::Frame {
-            done: u64::from(done),
-            total,
-        });
-    }
+    let super::frames::Done {
+        writer,
+        frames: done,
+        height_seconds,
+        previews,
+    } = super::frames::run(&job, writer, &todo, &find, progress)?;
     let frames_done = writer.marked_done()?.len() as u64;
     let store_frames = writer.frames();
     let (_, finished) = writer.finish()?;

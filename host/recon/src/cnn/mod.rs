@@ -27,7 +27,7 @@ use std::path::Path;
 use burn::module::Module;
 use burn::prelude::*;
 use burn::store::{BurnpackStore, ModuleSnapshot};
-use burn::tensor::TensorData;
+use rayon::prelude::*;
 
 use crate::camera::Camera;
 use crate::canvas::{Accumulator, Canvas};
@@ -274,9 +274,7 @@ impl Model {
                 input[ch * pw * ph + y * pw..ch * pw * ph + y * pw + w].copy_from_slice(src);
             }
         }
-        let x = Tensor::<4>::from_data(TensorData::new(input, [1, channels, ph, pw]), device);
-        let out = self.net.forward(x).into_data();
-        let values: Vec<f32> = out.try_to_vec::<f32>().unwrap_or_default();
+        let values = self.net.infer(input, (ph, pw), device);
         let mut g = Gray::new(w, h);
         if values.len() == pw * ph {
             for y in 0..h {
@@ -301,15 +299,17 @@ impl Model {
         let frame = FrameViews::new(rgb, cameras, Registration::HighPass, 0, self.config.input);
         let mut acc = Accumulator::new(*canvas);
         let mut squares = Accumulator::new(*canvas);
-        for k in 0..frame.views.len() {
-            let (hk, crop) = self.view_heights(&frame, k, canvas, device);
-            for (p, &h) in hk.data.iter().enumerate() {
-                let (sx, sy) = (crop.shift_x[p], crop.shift_y[p]);
-                let cx = f64::from(crop.flat_x[p] + sx * h);
-                let cy = f64::from(crop.flat_y[p] + sy * h);
-                let w = loss::confidence(sx, sy);
-                acc.splat_weighted(cx, cy, h, w);
-                squares.splat_weighted(cx, cy, h * h, w);
+        // Views a few at a time, as many as there are threads (each one's cost volume and
+        // input are tens of megabytes at 4x, four times that at 1x), splatted in order.
+        let all: Vec<usize> = (0..frame.views.len()).collect();
+        let at_once = rayon::current_num_threads().max(1);
+        for chunk in all.chunks(at_once) {
+            let done: Vec<(Gray, views::Crop)> = chunk
+                .par_iter()
+                .map(|&k| self.view_heights(&frame, k, canvas, device))
+                .collect();
+            for (hk, crop) in done {
+                splat_view(&mut acc, &mut squares, &hk, &crop);
             }
         }
         let (height, _) = acc.finish();
@@ -344,6 +344,20 @@ impl Model {
             cost: canvas.image(),
             confidence,
         }
+    }
+}
+
+/// Splat view heights `hk` (row-major over `crop`) through themselves onto the canvas
+/// (Eq. 2: `flat + h * shift`), weighted by [`loss::confidence`]: the heights into `acc`,
+/// their squares into `squares`.
+fn splat_view(acc: &mut Accumulator, squares: &mut Accumulator, hk: &Gray, crop: &views::Crop) {
+    for (p, &h) in hk.data.iter().enumerate() {
+        let (sx, sy) = (crop.shift_x[p], crop.shift_y[p]);
+        let cx = f64::from(crop.flat_x[p] + sx * h);
+        let cy = f64::from(crop.flat_y[p] + sy * h);
+        let w = loss::confidence(sx, sy);
+        acc.splat_weighted(cx, cy, h, w);
+        squares.splat_weighted(cx, cy, h * h, w);
     }
 }
 

@@ -272,13 +272,7 @@ impl Net {
     /// multiples of `2^depth`; channels as [`Input::channels`]).
     pub fn forward(&self, input: Tensor<4>) -> Tensor<4> {
         let cost = (self.sweep > 0).then(|| input.clone().narrow(1, 3, self.sweep));
-        let mut x = input;
-        for b in &self.encoder {
-            x = self.pool.forward(b.forward(x));
-        }
-        for b in &self.decoder {
-            x = b.forward(self.up.forward(x));
-        }
+        let x = self.trunk(input);
         match cost {
             None => x.mean_dim(1).mul_scalar(self.scale),
             Some(cost) => {
@@ -290,6 +284,148 @@ impl Net {
                 );
                 (weights * heights).sum_dim(1)
             }
+        }
+    }
+
+    /// The encoder and decoder: the last block's output channels, before the height.
+    fn trunk(&self, input: Tensor<4>) -> Tensor<4> {
+        let mut x = input;
+        for b in &self.encoder {
+            x = self.pool.forward(b.forward(x));
+        }
+        for b in &self.decoder {
+            x = b.forward(self.up.forward(x));
+        }
+        x
+    }
+
+    /// [`Net::forward`] for inference on one input, `[channels, h, w]` channel-major in
+    /// `input` (as [`Net::forward`] takes it): the heights, row-major. The network runs on
+    /// its device; the plane-sweep head (each pixel's soft minimum over the candidate heights)
+    /// runs here on the CPU, one pass over each pixel's levels: as tensor operations over
+    /// `[levels, h, w]` it took a quarter of a 4x view's inference (the strided softmax alone
+    /// 0.25 s per 1024 x 384 view on this project's 2-core machine).
+    pub fn infer(&self, input: Vec<f32>, (h, w): (usize, usize), device: &Device) -> Vec<f32> {
+        let channels = input.len() / (h * w).max(1);
+        if self.sweep == 0 || channels < 3 + self.sweep {
+            let x = Tensor::<4>::from_data(TensorData::new(input, [1, channels, h, w]), device);
+            return self
+                .forward(x)
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap_or_default();
+        }
+        let n = h * w;
+        let cost = input[3 * n..(3 + self.sweep) * n].to_vec();
+        let x = Tensor::<4>::from_data(TensorData::new(input, [1, channels, h, w]), device);
+        let corrections: Vec<f32> = self
+            .trunk(x)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
+        if corrections.len() != self.sweep * n {
+            return Vec::new();
+        }
+        soft_min_heights(&corrections, &cost, self.sweep, n)
+    }
+}
+
+/// Each pixel's height from its `levels` corrections and costs (channel-major, `n` pixels
+/// each): the candidate heights weighted by `softmax(correction - SWEEP_SHARPNESS * cost)`, as
+/// [`Net::forward`]'s head computes it.
+fn soft_min_heights(corrections: &[f32], cost: &[f32], levels: usize, n: usize) -> Vec<f32> {
+    use rayon::prelude::*;
+    let heights: Vec<f32> = (0..levels).map(|d| sweep_height(d) as f32).collect();
+    let sharpness = SWEEP_SHARPNESS as f32;
+    let mut out = vec![0f32; n];
+    const BLOCK: usize = 1024;
+    out.par_chunks_mut(BLOCK).enumerate().for_each(|(b, out)| {
+        let p0 = b * BLOCK;
+        let m = out.len();
+        // Level by level over a block of pixels: contiguous reads of every plane.
+        let mut best = vec![f32::NEG_INFINITY; m];
+        for d in 0..levels {
+            let (c, k) = (&corrections[d * n + p0..][..m], &cost[d * n + p0..][..m]);
+            for ((b, c), k) in best.iter_mut().zip(c).zip(k) {
+                *b = b.max(c - sharpness * k);
+            }
+        }
+        let mut total = vec![0f32; m];
+        out.fill(0.0);
+        for (d, height) in heights.iter().enumerate() {
+            let (c, k) = (&corrections[d * n + p0..][..m], &cost[d * n + p0..][..m]);
+            for i in 0..m {
+                let e = (c[i] - sharpness * k[i] - best[i]).exp();
+                total[i] += e;
+                out[i] += e * height;
+            }
+        }
+        for (o, t) in out.iter_mut().zip(&total) {
+            *o /= t.max(f32::MIN_POSITIVE);
+        }
+    });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use burn::tensor::Distribution;
+
+    #[test]
+    fn the_inference_head_is_the_training_head() {
+        // Random corrections and costs through the tensor head (as training computes it) and
+        // through the CPU one inference uses: the same heights.
+        let device = Device::default();
+        let (h, w) = (8, 16);
+        let n = h * w;
+        let corrections = Tensor::<4>::random(
+            [1, SWEEP_LEVELS, h, w],
+            Distribution::Normal(0.0, 2.0),
+            &device,
+        );
+        let cost = Tensor::<4>::random([1, SWEEP_LEVELS, h, w], Distribution::Default, &device);
+        let weights = softmax(
+            corrections.clone() - cost.clone().mul_scalar(SWEEP_SHARPNESS),
+            1,
+        );
+        let heights: Vec<f32> = (0..SWEEP_LEVELS).map(|d| sweep_height(d) as f32).collect();
+        let heights =
+            Tensor::<4>::from_data(TensorData::new(heights, [1, SWEEP_LEVELS, 1, 1]), &device);
+        let expected: Vec<f32> = (weights * heights)
+            .sum_dim(1)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let c: Vec<f32> = corrections.into_data().try_to_vec::<f32>().unwrap();
+        let k: Vec<f32> = cost.into_data().try_to_vec::<f32>().unwrap();
+        let got = soft_min_heights(&c, &k, SWEEP_LEVELS, n);
+        assert_eq!(got.len(), n);
+        for (g, e) in got.iter().zip(&expected) {
+            assert!((g - e).abs() < 1e-5, "{g} vs {e}");
+        }
+        // And it is not a constant: the costs move the heights.
+        let spread = got.iter().fold(f32::MIN, |a, b| a.max(*b))
+            - got.iter().fold(f32::MAX, |a, b| a.min(*b));
+        assert!(spread > 0.1, "{spread}");
+    }
+
+    #[test]
+    fn inference_equals_forward() {
+        // A whole (untrained) sweep network: `infer` and `forward` give the same heights.
+        let device = Device::default();
+        let config = NetConfig::default();
+        let net = Net::new(&config, &device);
+        let (h, w) = (16, 24);
+        let channels = config.input.channels();
+        let x = Tensor::<4>::random([1, channels, h, w], Distribution::Default, &device);
+        let input: Vec<f32> = x.clone().into_data().try_to_vec::<f32>().unwrap();
+        let expected: Vec<f32> = net.forward(x).into_data().try_to_vec::<f32>().unwrap();
+        let got = net.infer(input, (h, w), &device);
+        assert_eq!(got.len(), h * w);
+        for (g, e) in got.iter().zip(&expected) {
+            assert!((g - e).abs() < 1e-5, "{g} vs {e}");
         }
     }
 }

@@ -308,7 +308,9 @@ impl FrameViews {
         let v = &self.views[k];
         let Some(own) = &v.sweep else { return };
         let n = width * height;
-        // Pixel-major sums and counts, row by row in parallel.
+        // Sums and counts by row, each row's levels one after another (`[row][level][column]`):
+        // rows in parallel, and a level's plane gathered a row at a time.
+        let row_len = width * SWEEP_LEVELS;
         let mut sum = vec![0f32; n * SWEEP_LEVELS];
         let mut count = vec![0f32; n * SWEEP_LEVELS];
         let mid = 0.5 * (SWEEP_MIN_MM + SWEEP_MAX_MM);
@@ -324,8 +326,8 @@ impl FrameViews {
         let ts: Vec<f64> = (0..SWEEP_LEVELS)
             .map(|d| 2.0 * (sweep_height(d) - SWEEP_MIN_MM) / (SWEEP_MAX_MM - SWEEP_MIN_MM) - 1.0)
             .collect();
-        sum.par_chunks_mut(width * SWEEP_LEVELS)
-            .zip(count.par_chunks_mut(width * SWEEP_LEVELS))
+        sum.par_chunks_mut(row_len)
+            .zip(count.par_chunks_mut(row_len))
             .enumerate()
             .for_each(|(j, (sum, count))| {
                 for i in 0..width {
@@ -347,52 +349,60 @@ impl FrameViews {
                             };
                             let (nu, nv) = (quad(lo.0, mi.0, hi.0), quad(lo.1, mi.1, hi.1));
                             if let Some(b) = theirs.sample(nu, nv) {
-                                sum[i * SWEEP_LEVELS + d] += (a - b) * (a - b);
-                                count[i * SWEEP_LEVELS + d] += 1.0;
+                                sum[d * width + i] += (a - b) * (a - b);
+                                count[d * width + i] += 1.0;
                             }
                         }
                     }
                 }
             });
         let r = sweep_windows(&v.camera).window;
-        let plane = |data: &[f32], d: usize| Gray {
-            width,
-            height,
-            data: (0..n).map(|p| data[p * SWEEP_LEVELS + d]).collect(),
+        let plane = |data: &[f32], d: usize| {
+            let mut g = Gray::new(width, height);
+            for (row, src) in g
+                .data
+                .chunks_mut(width.max(1))
+                .zip(data.chunks(row_len.max(1)))
+            {
+                row.copy_from_slice(&src[d * width..(d + 1) * width]);
+            }
+            g
         };
-        let levels: Vec<Vec<f32>> = (0..SWEEP_LEVELS)
-            .into_par_iter()
-            .map(|d| {
+        // Each level's windowed mean cost (-1 where no neighbour sees the pixel), written in
+        // place, then each pixel's levels divided by their mean over the levels seen.
+        out[..SWEEP_LEVELS * n]
+            .par_chunks_mut(n.max(1))
+            .enumerate()
+            .for_each(|(d, level)| {
                 let (s, c) = (box_mean(&plane(&sum, d), r), box_mean(&plane(&count, d), r));
-                s.data
-                    .iter()
-                    .zip(&c.data)
-                    .map(|(s, c)| if *c > 1e-3 { s / c } else { -1.0 })
-                    .collect()
-            })
-            .collect();
-        for (d, level) in levels.iter().enumerate() {
-            out[d * n..(d + 1) * n].copy_from_slice(level);
-        }
-        for p in 0..n {
-            let (mut total, mut known) = (0f32, 0f32);
-            for d in 0..SWEEP_LEVELS {
-                let c = out[d * n + p];
-                if c >= 0.0 {
-                    total += c;
-                    known += 1.0;
+                for ((o, s), c) in level.iter_mut().zip(&s.data).zip(&c.data) {
+                    *o = if *c > 1e-3 { s / c } else { -1.0 };
+                }
+            });
+        drop((sum, count));
+        let (mut total, mut known) = (vec![0f32; n], vec![0f32; n]);
+        for level in out[..SWEEP_LEVELS * n].chunks(n.max(1)) {
+            for ((t, k), c) in total.iter_mut().zip(&mut known).zip(level) {
+                if *c >= 0.0 {
+                    *t += c;
+                    *k += 1.0;
                 }
             }
-            let mean = total / known.max(1.0);
-            for d in 0..SWEEP_LEVELS {
-                let c = out[d * n + p];
-                out[d * n + p] = if c >= 0.0 && mean > 1e-6 {
-                    c / mean
-                } else {
-                    1.0
-                };
-            }
         }
+        for (t, k) in total.iter_mut().zip(&known) {
+            *t /= k.max(1.0);
+        }
+        out[..SWEEP_LEVELS * n]
+            .par_chunks_mut(n.max(1))
+            .for_each(|level| {
+                for (c, mean) in level.iter_mut().zip(&total) {
+                    *c = if *c >= 0.0 && *mean > 1e-6 {
+                        *c / mean
+                    } else {
+                        1.0
+                    };
+                }
+            });
     }
 }
 
