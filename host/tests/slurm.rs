@@ -255,6 +255,48 @@ fn shards_and_resume_write_what_one_process_writes() {
 }
 
 #[test]
+fn a_frame_that_cannot_be_read_stops_the_run_and_keeps_the_frames_before() {
+    // Frame 3 of the six-snapshot run damaged (one camera's chunk cut short): the
+    // reconstruction's pipeline (reading, heights and writing of neighbouring frames at once)
+    // fails naming it, with frames 0-2 written and marked done and nothing after; mended, a
+    // `--resume` does only frames 3-5, and the store equals one process's.
+    let r6 = run6();
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run.zarr");
+    crate::common::copy_dir(&r6.run, &run);
+    let chunk = run.join("raw/c/3/0/1/0/0");
+    let bytes = std::fs::read(&chunk).unwrap();
+    std::fs::write(&chunk, &bytes[..bytes.len() / 2]).unwrap();
+    let out = dir.path().join("recon.zarr");
+    let shared = Shared::get();
+    let args = [
+        "reconstruct",
+        run.to_str().unwrap(),
+        "--calibration",
+        &shared.calibration(),
+        "--out",
+        out.to_str().unwrap(),
+        "--method",
+        "direct",
+    ];
+    let failed = mcam(&args);
+    assert_eq!(failed.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&failed.stderr);
+    assert!(err.contains("frame 3") || err.contains("snapshot 3"), "{err}");
+    let done: Vec<bool> = {
+        let s = Store::open(&out);
+        let d = s.array("done");
+        d.retrieve_array_subset(&d.subset_all()).unwrap()
+    };
+    assert_eq!(done, [true, true, true, false, false, false], "{err}");
+    std::fs::write(&chunk, &bytes).unwrap();
+    let r = reconstruct(&run, &out, &["--resume"]);
+    assert_eq!((r["frames"].as_u64(), r["skipped"].as_u64()), (Some(3), Some(3)), "{r}");
+    assert_eq!(r["finished"], true, "{r}");
+    assert_same_frames(&out, &r6.whole);
+}
+
+#[test]
 fn slurm_dry_run_shows_the_array_and_makes_nothing() {
     let r6 = run6();
     let dir = tempfile::tempdir().unwrap();
