@@ -288,11 +288,28 @@ fn impossible_plans_fail_with_one_line_naming_the_constraint() {
     }
 }
 
-/// `bench cnn` names the device it ran on (backend, adapter, kind), and the software-adapter
-/// switch needs `--gpu`.
+/// `bench cnn` names the device it ran on (backend, adapter, kind), times every method on
+/// one frame of an object every camera sees (the direct method finds it where it is), with
+/// the OpenCV peer beside them where python3 has OpenCV; the software-adapter switch needs
+/// `--gpu`.
 #[test]
-fn bench_cnn_names_its_device() {
-    let out = mcam(&["bench", "cnn", "--steps", "1", "--patch", "32", "--json"]);
+fn bench_cnn_names_its_device_and_times_the_peer_beside() {
+    let peer = crate::common::python_has("cv2, numpy");
+    let mut args = vec![
+        "bench",
+        "cnn",
+        "--steps",
+        "1",
+        "--patch",
+        "32",
+        "--repeats",
+        "1",
+        "--json",
+    ];
+    if !peer {
+        args.push("--no-peer");
+    }
+    let out = mcam(&args);
     assert!(
         out.status.success(),
         "{}",
@@ -302,6 +319,49 @@ fn bench_cnn_names_its_device() {
     assert_eq!(v["device"]["backend"], "flex", "{v}");
     assert_eq!(v["device"]["kind"], "cpu", "{v}");
     assert!(v["training_step_s"].as_f64().unwrap() > 0.0);
+    let s = &v["seconds_per_frame"];
+    let (cnn, refined) = (
+        s["cnn"].as_f64().unwrap(),
+        s["cnn_refined"].as_f64().unwrap(),
+    );
+    assert!(cnn > 0.0 && refined > cnn, "{v}");
+    // The frame is what the timings claim: the direct method finds the object.
+    let object = v["object_mm"].as_f64().unwrap();
+    let found = v["direct_median_mm"].as_f64().unwrap();
+    assert!(
+        (found - object).abs() < 0.02,
+        "direct median {found} mm, object {object} mm"
+    );
+    if peer {
+        let runs = v["peer"].as_array().unwrap();
+        let methods: Vec<&str> = runs.iter().map(|r| r["method"].as_str().unwrap()).collect();
+        assert_eq!(methods, ["sgbm", "sgbm+lk"], "{v}");
+        for r in runs {
+            assert!(r["seconds"].as_f64().unwrap() > 0.0, "{r}");
+            let m = r["median_mm"].as_f64().unwrap();
+            assert!((m - object).abs() < 0.2, "{r}");
+        }
+        assert!(v["peer_error"].is_null(), "{v}");
+    }
+    // A peer script that cannot run is a warning with the reason, not a failure.
+    let out = mcam(&[
+        "bench",
+        "cnn",
+        "--steps",
+        "1",
+        "--patch",
+        "32",
+        "--repeats",
+        "1",
+        "--peer-script",
+        "/nonexistent/peer.py",
+        "--json",
+    ]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["peer"].as_array().unwrap().is_empty(), "{v}");
+    assert!(v["peer_error"].as_str().unwrap().contains("peer.py"), "{v}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("the peer did not run"));
     let bad = mcam(&["bench", "cnn", "--gpu-allow-software"]);
     assert!(!bad.status.success());
     let err = String::from_utf8_lossy(&bad.stderr);

@@ -282,7 +282,10 @@ fn a_frame_that_cannot_be_read_stops_the_run_and_keeps_the_frames_before() {
     let failed = mcam(&args);
     assert_eq!(failed.status.code(), Some(1));
     let err = String::from_utf8_lossy(&failed.stderr);
-    assert!(err.contains("frame 3") || err.contains("snapshot 3"), "{err}");
+    assert!(
+        err.contains("frame 3") || err.contains("snapshot 3"),
+        "{err}"
+    );
     let done: Vec<bool> = {
         let s = Store::open(&out);
         let d = s.array("done");
@@ -291,7 +294,11 @@ fn a_frame_that_cannot_be_read_stops_the_run_and_keeps_the_frames_before() {
     assert_eq!(done, [true, true, true, false, false, false], "{err}");
     std::fs::write(&chunk, &bytes).unwrap();
     let r = reconstruct(&run, &out, &["--resume"]);
-    assert_eq!((r["frames"].as_u64(), r["skipped"].as_u64()), (Some(3), Some(3)), "{r}");
+    assert_eq!(
+        (r["frames"].as_u64(), r["skipped"].as_u64()),
+        (Some(3), Some(3)),
+        "{r}"
+    );
     assert_eq!(r["finished"], true, "{r}");
     assert_same_frames(&out, &r6.whole);
 }

@@ -47,6 +47,16 @@ enum What {
         /// The network's input: `sweep` (the default), `rgb` (the paper's) or `high-pass`.
         #[arg(long, value_enum, default_value_t = InputArg::Sweep)]
         input: InputArg,
+        /// Runs of each height method timed (the best counts).
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=100))]
+        repeats: u32,
+        /// Leave out the peer (OpenCV StereoSGBM, and with Lucas-Kanade, on the same frame;
+        /// it needs python3 with opencv-python-headless and numpy).
+        #[arg(long)]
+        no_peer: bool,
+        /// The peer script (default: the repository's `host/tests/python/peer_sgbm.py`).
+        #[arg(long, conflicts_with = "no_peer")]
+        peer_script: Option<std::path::PathBuf>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -62,16 +72,30 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             gpu,
             gpu_allow_software,
             input,
+            repeats,
+            no_peer,
+            ref peer_script,
             json,
         } => {
             let input = Input::from(input);
+            let peer = (!no_peer).then(|| {
+                peer_script.clone().unwrap_or_else(|| {
+                    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                        .join("tests/python/peer_sgbm.py")
+                })
+            });
             let r = host::bench::cnn::cnn(&host::bench::cnn::CnnBenchConfig {
                 steps,
                 patch,
                 gpu,
                 allow_software: gpu_allow_software,
                 input,
+                repeats: repeats as usize,
+                peer,
             })?;
+            if let Some(e) = &r.peer_error {
+                eprintln!("mcam: warning: the peer did not run: {e}");
+            }
             if json {
                 outln!("{}", serde_json::to_string_pretty(&r)?);
                 return Ok(());
@@ -82,20 +106,45 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 );
             }
             outln!(
-                "{} {} ({}, {:?} input): training {:.3} s per step ({:.1} crops of {} px); inference {:.2} MP/s, direct {:.2} MP/s ({:.2} x) on a {}x{} composite",
+                "{} {} ({}, {:?} input), {}x{} composite: training {:.3} s per step ({:.1} crops of {} px)",
                 r.device.backend,
                 r.device.adapter,
                 r.device.kind,
                 r.input,
+                r.composite.0,
+                r.composite.1,
                 r.training_step_s,
                 r.crops_per_step,
                 r.patch,
-                r.inference_megapixels_per_s,
-                r.direct_megapixels_per_s,
-                r.inference_vs_direct,
-                r.composite.0,
-                r.composite.1
             );
+            let s = &r.seconds_per_frame;
+            outln!(
+                "  cnn            {:6.2} s per frame  {:5.2} MP/s",
+                s.cnn,
+                r.inference_megapixels_per_s
+            );
+            outln!(
+                "  cnn+refine     {:6.2} s per frame  {:5.2} MP/s",
+                s.cnn_refined,
+                r.refined_megapixels_per_s
+            );
+            outln!(
+                "  direct         {:6.2} s per frame  {:5.2} MP/s  median {:.3} mm (object at {} mm)",
+                s.direct,
+                r.direct_megapixels_per_s,
+                r.direct_median_mm,
+                r.object_mm
+            );
+            for p in &r.peer {
+                outln!(
+                    "  {:<15}{:6.2} s per frame  {:5.2} MP/s  median {:.3} mm; direct is {:.2}x as fast",
+                    format!("opencv {}", p.method),
+                    p.seconds,
+                    p.megapixels_per_s,
+                    p.median_mm,
+                    p.direct_vs_this
+                );
+            }
             Ok(())
         }
         What::Ingest {
