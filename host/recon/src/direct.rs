@@ -139,15 +139,90 @@ pub fn reconstruct(
     canvas: &Canvas,
     config: &DirectConfig,
 ) -> HeightMap {
+    reconstruct_in_bands(images, cameras, canvas, config, BAND_PIXELS)
+}
+
+/// [`reconstruct`] in bands of at most `band_pixels` pixels ([`in_bands`]).
+fn reconstruct_in_bands(
+    images: &[Option<Gray>],
+    cameras: &[Camera],
+    canvas: &Canvas,
+    config: &DirectConfig,
+    band_pixels: usize,
+) -> HeightMap {
     let normalized = normalize(images, config);
-    sweep(
-        &normalized,
-        cameras,
-        canvas,
-        config,
-        None,
-        (config.h_min, config.h_max),
-    )
+    in_bands(canvas, config, band_pixels, &|band, _| {
+        sweep(
+            &normalized,
+            cameras,
+            band,
+            config,
+            None,
+            (config.h_min, config.h_max),
+        )
+    })
+}
+
+/// Canvases larger than this many pixels are searched in bands of rows (a 9 x 6 array at 1x
+/// is 146 MP: its search state alone, about 48 bytes a pixel, would be 7 GB).
+pub const BAND_PIXELS: usize = 16 << 20;
+
+/// `search` over `canvas`, or, where it is larger than `band_pixels`, over bands of its
+/// rows, each with a margin above and below as deep as a height's dependence on its
+/// neighbours reaches (the aggregation window once for the sweep and once per refinement),
+/// so that a band's own rows get what the whole canvas would give them (to rounding: the
+/// band's pixel centres are computed from its own edge). `search` takes the band's canvas and
+/// its first row on `canvas`.
+fn in_bands(
+    canvas: &Canvas,
+    config: &DirectConfig,
+    band_pixels: usize,
+    search: &(dyn Fn(&Canvas, usize) -> HeightMap + Sync),
+) -> HeightMap {
+    let (w, h) = (canvas.width, canvas.height);
+    if w * h <= band_pixels || w == 0 {
+        return search(canvas, 0);
+    }
+    let margin = (config.refinements + 1) * config.window + 8;
+    let core = (band_pixels / w)
+        .saturating_sub(2 * margin)
+        .max(margin)
+        .max(1);
+    let mut out = HeightMap {
+        canvas: *canvas,
+        height: canvas.image(),
+        views: vec![0; w * h],
+        cost: canvas.image(),
+        confidence: canvas.image(),
+    };
+    let mut c0 = 0;
+    while c0 < h {
+        let c1 = (c0 + core).min(h);
+        let (e0, e1) = (c0.saturating_sub(margin), (c1 + margin).min(h));
+        let band = Canvas {
+            y0: canvas.y0 + e0 as f64 * canvas.pixel_mm,
+            height: e1 - e0,
+            ..*canvas
+        };
+        let hm = search(&band, e0);
+        let (from, to) = ((c0 - e0) * w..(c1 - e0) * w, c0 * w..c1 * w);
+        out.height.data[to.clone()].copy_from_slice(&hm.height.data[from.clone()]);
+        out.cost.data[to.clone()].copy_from_slice(&hm.cost.data[from.clone()]);
+        out.confidence.data[to.clone()].copy_from_slice(&hm.confidence.data[from.clone()]);
+        out.views[to].copy_from_slice(&hm.views[from]);
+        c0 = c1;
+    }
+    out
+}
+
+/// Rows `j0..j0 + band.height` of `g` (a whole-canvas image) as the band's image.
+fn rows_of(g: &Gray, band: &Canvas, j0: usize) -> Gray {
+    let w = g.width;
+    Gray {
+        width: w,
+        height: band.height,
+        data: g.data[j0 * w..(j0 + band.height) * w].to_vec(),
+    }
 }
 
 /// Refine `initial` (heights on `canvas` from another method, the CNN's; NaN where it has
@@ -168,14 +243,23 @@ pub fn refine_heights(
 ) -> HeightMap {
     let normalized = normalize(images, config);
     let base = window_median(initial, config.window);
-    sweep(
-        &normalized,
-        cameras,
-        canvas,
-        config,
-        Some(&base),
-        (-reach.abs(), reach.abs()),
-    )
+    in_bands(canvas, config, BAND_PIXELS, &|band, j0| {
+        let rows;
+        let base = if band.height == canvas.height {
+            &base
+        } else {
+            rows = rows_of(&base, band, j0);
+            &rows
+        };
+        sweep(
+            &normalized,
+            cameras,
+            band,
+            config,
+            Some(base),
+            (-reach.abs(), reach.abs()),
+        )
+    })
 }
 
 /// The median of `g`'s finite values over a `(2r+1)^2` window, read on a grid of at most
@@ -387,12 +471,42 @@ fn refine(
     let mut gg = canvas.image();
     let mut ggh = canvas.image();
     let delta = config.step / 4.0;
+    // Each camera's footprint over the heights the map holds (padded), as the sweep's.
+    let (lo, hi) = height
+        .data
+        .iter()
+        .filter(|h| h.is_finite())
+        .fold((f64::MAX, f64::MIN), |(lo, hi), h| {
+            (lo.min(f64::from(*h)), hi.max(f64::from(*h)))
+        });
+    let rects: Vec<Option<[usize; 4]>> = cameras
+        .iter()
+        .zip(images)
+        .map(|(cam, img)| {
+            img.as_ref().filter(|_| lo <= hi).map(|_| {
+                let [a0, a1, b0, b1] = footprint(cam, canvas, lo);
+                let [c0, c1, d0, d1] = footprint(cam, canvas, hi + delta);
+                [a0.min(c0), a1.max(c1), b0.min(d0), b1.max(d1)]
+            })
+        })
+        .collect();
     gr.data
         .par_chunks_mut(canvas.width)
         .zip(gg.data.par_chunks_mut(canvas.width))
         .zip(ggh.data.par_chunks_mut(canvas.width))
         .enumerate()
         .for_each(|(j, ((gr_row, gg_row), ggh_row))| {
+            let here: Vec<(&Camera, &Gray, usize, usize)> = cameras
+                .iter()
+                .zip(images)
+                .zip(&rects)
+                .filter_map(|((cam, img), rect)| match (img, rect) {
+                    (Some(img), Some([i0, i1, j0, j1])) if (*j0..*j1).contains(&j) => {
+                        Some((cam, img, *i0, *i1))
+                    }
+                    _ => None,
+                })
+                .collect();
             let mut values = Vec::with_capacity(cameras.len());
             for i in 0..canvas.width {
                 let h = f64::from(height.data[j * canvas.width + i]);
@@ -401,8 +515,10 @@ fn refine(
                 }
                 let (x, y) = canvas.center(i, j);
                 values.clear();
-                for (cam, img) in cameras.iter().zip(images) {
-                    let Some(img) = img else { continue };
+                for &(cam, img, i0, i1) in &here {
+                    if i < i0 || i >= i1 {
+                        continue;
+                    }
                     // Where the sample moves with the height (exact geometry), times the
                     // image's gradient there (central differences over a pixel).
                     let (u, v) = cam.project(x, y, h);
@@ -485,15 +601,24 @@ fn level_cost(
         .zip(counts.par_chunks_mut(canvas.width))
         .enumerate()
         .for_each(|(j, (row, count))| {
+            // The cameras whose footprint holds this row, in order (of 54, a few).
+            let here: Vec<(&Camera, &Gray, usize, usize)> = cameras
+                .iter()
+                .zip(images)
+                .zip(&rects)
+                .filter_map(|((cam, img), rect)| match (img, rect) {
+                    (Some(img), Some([i0, i1, j0, j1])) if (*j0..*j1).contains(&j) => {
+                        Some((cam, img, *i0, *i1))
+                    }
+                    _ => None,
+                })
+                .collect();
             for (i, slot) in row.iter_mut().enumerate() {
                 let (x, y) = canvas.center(i, j);
                 let h = base.map_or(0.0, |b| f64::from(b.data[j * canvas.width + i])) + offset;
                 let (mut s, mut s2, mut m) = (0f32, 0f32, 0u8);
-                for ((cam, img), rect) in cameras.iter().zip(images).zip(&rects) {
-                    let (Some(img), Some([i0, i1, j0, j1])) = (img, rect) else {
-                        continue;
-                    };
-                    if i < *i0 || i >= *i1 || j < *j0 || j >= *j1 {
+                for &(cam, img, i0, i1) in &here {
+                    if i < i0 || i >= i1 {
                         continue;
                     }
                     let (u, v) = cam.project(x, y, h);
@@ -518,16 +643,18 @@ fn level_cost(
     out
 }
 
-/// Canvas rectangle `[i0, i1, j0, j1]` holding what `cam` sees at height `h`, padded by 4 px.
+/// Canvas rectangle `[i0, i1, j0, j1]` holding what `cam` sees at height `h`, padded by 4 px:
+/// the bounds of its frame's edge, unprojected at eight points a side (a distorted edge bulges
+/// between the corners).
 fn footprint(cam: &Camera, canvas: &Canvas, h: f64) -> [usize; 4] {
     let (w, ht) = cam.instrument.frame;
+    let (w, ht) = (f64::from(w), f64::from(ht));
     let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
-    for (u, v) in [
-        (0.0, 0.0),
-        (f64::from(w), 0.0),
-        (0.0, f64::from(ht)),
-        (f64::from(w), f64::from(ht)),
-    ] {
+    let edge = (0..=8).flat_map(|k| {
+        let t = f64::from(k) / 8.0;
+        [(t * w, 0.0), (t * w, ht), (0.0, t * ht), (w, t * ht)]
+    });
+    for (u, v) in edge {
         let p = cam.unproject(u, v, h);
         let (cx, cy) = canvas.to_canvas(p[0], p[1]);
         lo = [lo[0].min(cx), lo[1].min(cy)];
@@ -681,6 +808,43 @@ mod tests {
             "{:?}",
             band.iter().take(5).collect::<Vec<_>>()
         );
+    }
+
+    #[test]
+    fn a_canvas_searched_in_bands_gets_the_whole_canvas_heights() {
+        // Bands of about 60 rows with their margins (the 1x3 scene's canvas is 300 or so):
+        // every band's own rows as the whole canvas's search gives them, to rounding, with
+        // the same points seen and trusted.
+        let (images, cams) = scene(0.7, &|x, _| x < 2.0);
+        let canvas = Canvas::covering(&cams);
+        let config = DirectConfig::default();
+        let whole = reconstruct(&images, &cams, &canvas, &config);
+        let margin = (config.refinements + 1) * config.window + 8;
+        let banded = reconstruct_in_bands(
+            &images,
+            &cams,
+            &canvas,
+            &config,
+            canvas.width * (60 + 2 * margin),
+        );
+        assert!(canvas.height > 200, "{}", canvas.height);
+        assert_eq!(whole.views, banded.views);
+        let (mut both, mut one) = (0usize, 0usize);
+        for (a, b) in whole.height.data.iter().zip(&banded.height.data) {
+            match (a.is_finite(), b.is_finite()) {
+                (true, true) => {
+                    both += 1;
+                    assert!((a - b).abs() < 1e-4, "{a} vs {b}");
+                }
+                (false, false) => {}
+                _ => one += 1,
+            }
+        }
+        assert!(both > 10_000, "{both}");
+        assert!(one * 10_000 < both, "{one} of {both} valid in one only");
+        for (a, b) in whole.confidence.data.iter().zip(&banded.confidence.data) {
+            assert!((a - b).abs() < 1e-3, "{a} vs {b}");
+        }
     }
 
     #[test]

@@ -1,9 +1,11 @@
 //! The frame loop of `mcam reconstruct`, as a pipeline of three threads: one reads and
 //! demosaics frame `f + 1`, this one finds frame `f`'s heights, one backprojects frame `f - 1`'s
 //! composite and writes it (with its previews) and marks it done. The stages hand frames on
-//! through channels that hold one frame each, so at most a few snapshots' working sets are in
-//! memory whatever the run's length, and the reading, writing and compositing (each mostly on
-//! one core) run beside the height search (on every core) instead of after it.
+//! from hand to hand (channels that hold none), so three frames at most are in memory whatever
+//! the run's length, and the reading, writing and compositing (each mostly on one core) run
+//! beside the height search (on every core) instead of after it. The height search gets only
+//! what it reads (the direct method: the grey images); the writer reads the RGB planes itself
+//! where the search had no use for them (at 1x, a 9 x 6 frame's planes are 4 GB).
 //!
 //! The first failure of any stage stops them all: frames already marked done stay done
 //! (`--resume` continues from them), the frame that failed and those after it are not marked.
@@ -12,25 +14,25 @@ use std::sync::mpsc::{SyncSender, channel, sync_channel};
 
 use super::*;
 
-/// A frame read from the run: its RGB planes and, where the height method needs them, its
-/// grey images.
+/// A frame read from the run: what the height method needs of its RGB planes and grey images.
 struct Loaded {
     f: u64,
-    planes: Vec<Option<[Gray; 3]>>,
+    planes: Option<Vec<Option<[Gray; 3]>>>,
     gray: Option<Vec<Option<Gray>>>,
 }
 
-/// A frame whose heights are found, for the writer.
+/// A frame whose heights are found, for the writer (with its RGB planes where the height
+/// method had them).
 struct Found {
     f: u64,
-    planes: Vec<Option<[Gray; 3]>>,
+    planes: Option<Vec<Option<[Gray; 3]>>>,
     heights: HeightMap,
 }
 
-/// The height method: a frame's height map from its RGB planes and (where it asked for them,
-/// [`Job::needs_gray`]) its grey images.
+/// The height method: a frame's height map from its RGB planes and grey images (each where it
+/// asked for them: [`Job::needs_rgb`], [`Job::needs_gray`]).
 pub(super) type FindHeights<'a> =
-    dyn Fn(&[Option<[Gray; 3]>], Option<&[Option<Gray>]>) -> HeightMap + 'a;
+    dyn Fn(Option<&[Option<[Gray; 3]>]>, Option<&[Option<Gray>]>) -> HeightMap + 'a;
 
 /// What the frame loop needs of a reconstruction.
 pub(super) struct Job<'a> {
@@ -40,6 +42,8 @@ pub(super) struct Job<'a> {
     pub cameras: &'a [recon::Camera],
     /// The composite grid.
     pub canvas: &'a Canvas,
+    /// Whether the height method reads the RGB planes.
+    pub needs_rgb: bool,
     /// Whether the height method reads the grey images.
     pub needs_gray: bool,
     /// PNG previews go here.
@@ -70,8 +74,8 @@ pub(super) fn run(
 ) -> Result<Done, ReconError> {
     let total = todo.len() as u64;
     progress(Progress::Frame { done: 0, total });
-    let (to_heights, loaded) = sync_channel::<Result<Loaded, ReconError>>(1);
-    let (to_writer, found) = sync_channel::<Found>(1);
+    let (to_heights, loaded) = sync_channel::<Result<Loaded, ReconError>>(0);
+    let (to_writer, found) = sync_channel::<Found>(0);
     let (to_main, written) = channel::<Result<Vec<PathBuf>, ReconError>>();
     std::thread::scope(|scope| {
         // The reader owns its sender: the loop below ends when it is done.
@@ -113,7 +117,7 @@ pub(super) fn run(
                 }
             };
             let clock = std::time::Instant::now();
-            let hm = heights(&frame.planes, frame.gray.as_deref());
+            let hm = heights(frame.planes.as_deref(), frame.gray.as_deref());
             height_seconds += clock.elapsed().as_secs_f64();
             let found = Found {
                 f: frame.f,
@@ -156,14 +160,12 @@ pub(super) fn run(
 /// Read `todo`'s frames in order until one fails or the receiver hangs up.
 fn read(job: &Job<'_>, todo: &[u64], out: &SyncSender<Result<Loaded, ReconError>>) {
     for &f in todo {
-        let loaded = job.run.rgb(f).map_err(ReconError::from).and_then(|planes| {
-            let gray = job
-                .needs_gray
-                .then(|| job.run.gray(f))
-                .transpose()
-                .map_err(ReconError::from)?;
-            Ok(Loaded { f, planes, gray })
-        });
+        let loaded = (|| {
+            let planes = job.needs_rgb.then(|| job.run.rgb(f)).transpose()?;
+            let gray = job.needs_gray.then(|| job.run.gray(f)).transpose()?;
+            Ok::<_, StoreError>(Loaded { f, planes, gray })
+        })()
+        .map_err(ReconError::from);
         let failed = loaded.is_err();
         if out.send(loaded).is_err() || failed {
             return;
@@ -181,7 +183,15 @@ fn write(
 ) -> Result<Vec<PathBuf>, ReconError> {
     let hm = &frame.heights;
     let filled = hm.filled(0.0);
-    let comp = recon::stitch::composite_rgb(&frame.planes, job.cameras, job.canvas, Some(&filled));
+    let read;
+    let planes = match &frame.planes {
+        Some(planes) => planes,
+        None => {
+            read = job.run.rgb(frame.f)?;
+            &read
+        }
+    };
+    let comp = recon::stitch::composite_rgb(planes, job.cameras, job.canvas, Some(&filled));
     if frame.f == 0 {
         writer.views(&hm.views)?;
     }

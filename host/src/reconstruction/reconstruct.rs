@@ -418,9 +418,10 @@ pub fn reconstruct_stage(
         Method::Direct(_) => None,
     };
     let refine_config = DirectConfig::for_readout(calibration.instrument.downsample);
-    let find = |planes: &[Option<[Gray; 3]>], gray: Option<&[Option<Gray>]>| match &heights {
+    let find = |planes: Option<&[Option<[Gray; 3]>]>, gray: Option<&[Option<Gray>]>| match &heights
+    {
         Heights::Cnn(model, device) => {
-            let hm = model.infer(planes, &cameras, &canvas, device);
+            let hm = model.infer(planes.unwrap_or_default(), &cameras, &canvas, device);
             match (reach, gray) {
                 (Some(reach), Some(gray)) => recon::direct::refine_heights(
                     gray,
@@ -441,6 +442,7 @@ pub fn reconstruct_stage(
         run: &run,
         cameras: &cameras,
         canvas: &canvas,
+        needs_rgb: matches!(heights, Heights::Cnn(..)),
         needs_gray: matches!(heights, Heights::Direct(_)) || reach.is_some(),
         png,
     };
