@@ -105,6 +105,87 @@ impl Shared {
 }
 
 #[test]
+fn a_calibration_at_4x_serves_the_2x_readout_of_the_same_region() {
+    // The shared calibration is of the 230fps readout (4x); the 60fps (2x) and 15fps (1x)
+    // presets read the same crop, binned less. Carried to the 2x readout, it reconstructs
+    // the gauge blocks (within a 4x pixel's parallax of the truth; 4.4 um when written, and
+    // 4.2 um at 1x, left out here for its time), and the store records the calibration as
+    // carried (its instrument at the run's readout).
+    let shared = Shared::get();
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    for (mode, downsample) in [("60fps", 2)] {
+        let run = p(&format!("{mode}.zarr"));
+        let out = p(&format!("{mode}-recon.zarr"));
+        let v = ok_json(&[
+            "acquire",
+            "--connect",
+            "sim?cameras=1x3&scene=gauge-blocks",
+            "--mode",
+            mode,
+            "--frames",
+            "1",
+            "--out",
+            &run,
+            "--json",
+        ]);
+        assert_eq!(v["frames_incomplete"], 0, "{v}");
+        let r = ok_json(&[
+            "reconstruct",
+            &run,
+            "--calibration",
+            &shared.calibration(),
+            "--out",
+            &out,
+            "--method",
+            "direct",
+            "--json",
+        ]);
+        assert_eq!(r["finished"], true, "{r}");
+        let a = common::recon_attrs(Path::new(&out));
+        assert_eq!(
+            a["calibration"]["instrument"]["downsample"], downsample,
+            "{}",
+            a["calibration"]["instrument"]
+        );
+        let e = ok_json(&["evaluate", &out, "--truth", &run, "--json"]);
+        let gauge = &e["frames"][0]["gauge"];
+        let accuracy = gauge["mean_accuracy_um"].as_f64().unwrap();
+        eprintln!("{mode}: gauge accuracy {accuracy:.1} um, {gauge}");
+        assert!(accuracy < 40.0, "{mode}: {accuracy} um: {e}");
+    }
+    // Another region is not the same calibration: refused, saying so.
+    let other = p("other.zarr");
+    ok_json(&[
+        "acquire",
+        "--connect",
+        "sim?cameras=1x3&scene=gauge-blocks",
+        "--mode",
+        "full",
+        "--frames",
+        "1",
+        "--out",
+        &other,
+        "--json",
+    ]);
+    fails_with(
+        &[
+            "reconstruct",
+            &other,
+            "--calibration",
+            &shared.calibration(),
+            "--out",
+            &p("no.zarr"),
+            "--method",
+            "direct",
+        ]
+        .map(String::from),
+        "another instrument or sensor region",
+    );
+    assert!(!dir.path().join("no.zarr").exists());
+}
+
+#[test]
 fn calibrate_train_save_load_and_evaluate_on_the_simulator() {
     let shared = Shared::get();
     let dir = tempfile::tempdir().unwrap();

@@ -279,11 +279,24 @@ pub fn reconstruct_stage(
         .map_err(|e| crate::reconstruction::unusable("the calibration is not usable", e))?;
     let run = RunReader::open(run_path)?;
     let ins = run.instrument()?;
-    if let Some((cal, run)) = readout_mismatch(&calibration.instrument, &ins) {
-        return Err(ReconError::Input(format!(
-            "the calibration is for a {cal}, the run is a {run}"
-        )));
-    }
+    // A calibration of another binning of the same sensor region serves this one.
+    let carried;
+    let calibration = match readout_mismatch(&calibration.instrument, &ins) {
+        None => calibration,
+        Some((cal, run)) => match calibration.for_readout(&ins) {
+            Some(c) => {
+                tracing::info!(calibration = %cal, run = %run, "calibration carried to the run's readout");
+                carried = c;
+                &carried
+            }
+            None => {
+                return Err(ReconError::Input(format!(
+                    "the calibration is for a {cal}, the run is a {run} (another instrument \
+                     or sensor region: calibrate this one)"
+                )));
+            }
+        },
+    };
     if let Method::Cnn(o) = method {
         match stage {
             Stage::Frames { .. } if o.model.is_none() => {

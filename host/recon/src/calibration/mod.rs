@@ -56,6 +56,41 @@ impl Calibration {
             .map(|(i, p)| Camera::new(self.instrument, i / cols, i % cols, *p))
             .collect()
     }
+
+    /// This calibration for `readout`, another binning of the same sensor region of the same
+    /// instrument (a calibration at 4x serves the 2x and 1x readouts of the presets that read
+    /// the same crop): every parameter is physical (pose in mm and radians, distortion and
+    /// focus on normalized image coordinates, photometry on normalized frame coordinates), so
+    /// only the readout changes. `None` where the instruments or the sensor regions differ.
+    pub fn for_readout(&self, readout: &Instrument) -> Option<Calibration> {
+        let a = &self.instrument;
+        let region = |i: &Instrument| {
+            (
+                i.crop_origin,
+                i.frame.0 * i.downsample,
+                i.frame.1 * i.downsample,
+            )
+        };
+        let same_instrument = (a.rows, a.cols, a.array)
+            == (readout.rows, readout.cols, readout.array)
+            && [a.pitch_mm, a.focal_mm, a.magnification, a.pixel_pitch_mm]
+                == [
+                    readout.pitch_mm,
+                    readout.focal_mm,
+                    readout.magnification,
+                    readout.pixel_pitch_mm,
+                ];
+        (same_instrument && region(a) == region(readout) && readout.downsample > 0).then(|| {
+            Calibration {
+                instrument: Instrument {
+                    downsample: readout.downsample,
+                    frame: readout.frame,
+                    ..*a
+                },
+                ..self.clone()
+            }
+        })
+    }
 }
 
 /// What the pass did (stored in the calibration it returns).
