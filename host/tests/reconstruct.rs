@@ -114,7 +114,8 @@ fn a_calibration_at_4x_serves_the_2x_readout_of_the_same_region() {
     let shared = Shared::get();
     let dir = tempfile::tempdir().unwrap();
     let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-    for (mode, downsample) in [("60fps", 2)] {
+    let (mode, downsample) = ("60fps", 2);
+    {
         let run = p(&format!("{mode}.zarr"));
         let out = p(&format!("{mode}-recon.zarr"));
         let v = ok_json(&[
