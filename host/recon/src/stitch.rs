@@ -152,24 +152,117 @@ pub fn composite_rgb(
     canvas: &Canvas,
     heights: Option<&Gray>,
 ) -> [Gray; 3] {
-    let parts: Vec<[(Vec<f32>, Vec<f32>); 3]> = cameras
-        .par_iter()
-        .zip(planes.par_iter())
+    let n = canvas.width * canvas.height;
+    let mut sums: [(Vec<f32>, Vec<f32>); 3] =
+        std::array::from_fn(|_| (vec![0f32; n], vec![0f32; n]));
+    let present: Vec<(&Camera, &[Gray; 3])> = cameras
+        .iter()
+        .zip(planes)
         .filter_map(|(cam, p)| p.as_ref().map(|p| (cam, p)))
-        .map(|(cam, p)| {
-            let points = landing(cam, p[0].width, p[0].height, canvas, |u, v| {
-                surface_point(cam, canvas, heights, u, v)
-            });
-            [0, 1, 2].map(|ch| splat_points(canvas, &points, &p[ch]))
-        })
         .collect();
-    let mut by_channel: [Vec<(Vec<f32>, Vec<f32>)>; 3] = Default::default();
-    for [r, g, b] in parts {
-        by_channel[0].push(r);
-        by_channel[1].push(g);
-        by_channel[2].push(b);
+    // Cameras a few at a time (as many as there are threads), each splatted onto the
+    // rectangle its pixels land on, then added in camera order: at 1x a whole-canvas
+    // accumulator per camera and colour would be 1.2 GB (189 GB for 9 x 6).
+    for chunk in present.chunks(rayon::current_num_threads().max(1)) {
+        let parts: Vec<[Option<Part>; 3]> = chunk
+            .par_iter()
+            .map(|(cam, p)| {
+                let points = landing(cam, p[0].width, p[0].height, canvas, |u, v| {
+                    surface_point(cam, canvas, heights, u, v)
+                });
+                [0, 1, 2].map(|ch| splat_part(canvas, &points, &p[ch]))
+            })
+            .collect();
+        for channels in parts {
+            for (part, (sum, weight)) in channels.iter().zip(sums.iter_mut()) {
+                if let Some(part) = part {
+                    part.add_to(canvas, sum, weight);
+                }
+            }
+        }
     }
-    by_channel.map(|parts| sum_parts(canvas, parts).0)
+    sums.map(|(sum, weight)| {
+        let mut img = canvas.image();
+        for (v, (s, w)) in img.data.iter_mut().zip(sum.iter().zip(&weight)) {
+            if *w > 1e-6 {
+                *v = s / w;
+            }
+        }
+        img
+    })
+}
+
+/// One camera's splatted pixels on the canvas rectangle they land on.
+struct Part {
+    /// First column and row on the canvas.
+    i0: usize,
+    j0: usize,
+    /// Columns.
+    width: usize,
+    /// Weighted sums and weights, row-major over the rectangle.
+    sum: Vec<f32>,
+    weight: Vec<f32>,
+}
+
+impl Part {
+    /// Add into whole-canvas sums and weights (what a whole-canvas accumulator would add).
+    fn add_to(&self, canvas: &Canvas, sum: &mut [f32], weight: &mut [f32]) {
+        for (r, (s, w)) in self
+            .sum
+            .chunks(self.width.max(1))
+            .zip(self.weight.chunks(self.width.max(1)))
+            .enumerate()
+        {
+            let k = (self.j0 + r) * canvas.width + self.i0;
+            for (t, v) in sum[k..k + s.len()].iter_mut().zip(s) {
+                *t += v;
+            }
+            for (t, v) in weight[k..k + w.len()].iter_mut().zip(w) {
+                *t += v;
+            }
+        }
+    }
+}
+
+/// [`splat_points`] onto the smallest rectangle of the canvas holding every canvas pixel the
+/// points reach (`None` if they reach none). A point's position less the rectangle's integer
+/// corner is exact, so every weight is the whole canvas's.
+fn splat_part(canvas: &Canvas, points: &[Option<(f64, f64, f32)>], img: &Gray) -> Option<Part> {
+    let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+    for (cx, cy, _) in points.iter().flatten() {
+        lo = [lo[0].min(*cx), lo[1].min(*cy)];
+        hi = [hi[0].max(*cx), hi[1].max(*cy)];
+    }
+    if lo[0] > hi[0] {
+        return None;
+    }
+    // The 4 neighbours of a point at `c` are floor(c - 0.5) and the next.
+    let first = |v: f64, n: usize| ((v - 0.5).floor().max(0.0) as usize).min(n);
+    let last = |v: f64, n: usize| (((v - 0.5).floor() + 2.0).max(0.0) as usize).min(n);
+    let (i0, i1) = (first(lo[0], canvas.width), last(hi[0], canvas.width));
+    let (j0, j1) = (first(lo[1], canvas.height), last(hi[1], canvas.height));
+    if i0 >= i1 || j0 >= j1 {
+        return None;
+    }
+    let rect = Canvas {
+        width: i1 - i0,
+        height: j1 - j0,
+        ..*canvas
+    };
+    let mut acc = Accumulator::new(rect);
+    for (p, value) in points.iter().zip(&img.data) {
+        if let Some((cx, cy, g)) = p {
+            acc.splat(cx - i0 as f64, cy - j0 as f64, value / g);
+        }
+    }
+    let (sum, weight) = acc.into_parts();
+    Some(Part {
+        i0,
+        j0,
+        width: rect.width,
+        sum,
+        weight,
+    })
 }
 
 /// The stitching loss: mean squared difference between each camera's measured pixels and the
