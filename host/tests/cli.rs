@@ -295,21 +295,23 @@ fn impossible_plans_fail_with_one_line_naming_the_constraint() {
 #[test]
 fn bench_cnn_names_its_device_and_times_the_peer_beside() {
     let peer = crate::common::python_has("cv2, numpy");
-    let mut args = vec![
-        "bench",
-        "cnn",
-        "--steps",
-        "1",
-        "--patch",
-        "32",
-        "--repeats",
-        "1",
-        "--json",
-    ];
-    if !peer {
-        args.push("--no-peer");
-    }
-    let out = mcam(&args);
+    // The shortest bench: one training step on small crops, each method timed once.
+    let bench = |extra: &[&str]| {
+        let mut args = vec![
+            "bench",
+            "cnn",
+            "--steps",
+            "1",
+            "--patch",
+            "32",
+            "--repeats",
+            "1",
+        ];
+        args.extend(extra);
+        args.push("--json");
+        mcam(&args)
+    };
+    let out = bench(if peer { &[] } else { &["--no-peer"] });
     assert!(
         out.status.success(),
         "{}",
@@ -344,19 +346,7 @@ fn bench_cnn_names_its_device_and_times_the_peer_beside() {
         assert!(v["peer_error"].is_null(), "{v}");
     }
     // A peer script that cannot run is a warning with the reason, not a failure.
-    let out = mcam(&[
-        "bench",
-        "cnn",
-        "--steps",
-        "1",
-        "--patch",
-        "32",
-        "--repeats",
-        "1",
-        "--peer-script",
-        "/nonexistent/peer.py",
-        "--json",
-    ]);
+    let out = bench(&["--peer-script", "/nonexistent/peer.py"]);
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["peer"].as_array().unwrap().is_empty(), "{v}");

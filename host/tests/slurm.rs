@@ -88,7 +88,8 @@ fn assert_same_frames(a: &Path, b: &Path) {
     assert_eq!(done(&a), done(&b));
 }
 
-fn reconstruct(run: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+/// `mcam reconstruct RUN --calibration C --out OUT --method direct --json EXTRA...`.
+fn reconstruct_args(run: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
     let shared = Shared::get();
     let mut args = vec![
         "reconstruct",
@@ -105,6 +106,11 @@ fn reconstruct(run: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
     .map(String::from)
     .collect::<Vec<_>>();
     args.extend(extra.iter().map(|s| s.to_string()));
+    args
+}
+
+fn reconstruct(run: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+    let args = reconstruct_args(run, out, extra);
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
     mcam_json(&refs)
 }
@@ -268,18 +274,8 @@ fn a_frame_that_cannot_be_read_stops_the_run_and_keeps_the_frames_before() {
     let bytes = std::fs::read(&chunk).unwrap();
     std::fs::write(&chunk, &bytes[..bytes.len() / 2]).unwrap();
     let out = dir.path().join("recon.zarr");
-    let shared = Shared::get();
-    let args = [
-        "reconstruct",
-        run.to_str().unwrap(),
-        "--calibration",
-        &shared.calibration(),
-        "--out",
-        out.to_str().unwrap(),
-        "--method",
-        "direct",
-    ];
-    let failed = mcam(&args);
+    let args = reconstruct_args(&run, &out, &[]);
+    let failed = mcam(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(failed.status.code(), Some(1));
     let err = String::from_utf8_lossy(&failed.stderr);
     assert!(

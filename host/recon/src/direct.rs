@@ -496,17 +496,7 @@ fn refine(
         .zip(ggh.data.par_chunks_mut(canvas.width))
         .enumerate()
         .for_each(|(j, ((gr_row, gg_row), ggh_row))| {
-            let here: Vec<(&Camera, &Gray, usize, usize)> = cameras
-                .iter()
-                .zip(images)
-                .zip(&rects)
-                .filter_map(|((cam, img), rect)| match (img, rect) {
-                    (Some(img), Some([i0, i1, j0, j1])) if (*j0..*j1).contains(&j) => {
-                        Some((cam, img, *i0, *i1))
-                    }
-                    _ => None,
-                })
-                .collect();
+            let here = on_row(cameras, images, &rects, j);
             let mut values = Vec::with_capacity(cameras.len());
             for i in 0..canvas.width {
                 let h = f64::from(height.data[j * canvas.width + i]);
@@ -602,17 +592,7 @@ fn level_cost(
         .enumerate()
         .for_each(|(j, (row, count))| {
             // The cameras whose footprint holds this row, in order (of 54, a few).
-            let here: Vec<(&Camera, &Gray, usize, usize)> = cameras
-                .iter()
-                .zip(images)
-                .zip(&rects)
-                .filter_map(|((cam, img), rect)| match (img, rect) {
-                    (Some(img), Some([i0, i1, j0, j1])) if (*j0..*j1).contains(&j) => {
-                        Some((cam, img, *i0, *i1))
-                    }
-                    _ => None,
-                })
-                .collect();
+            let here = on_row(cameras, images, &rects, j);
             for (i, slot) in row.iter_mut().enumerate() {
                 let (x, y) = canvas.center(i, j);
                 let h = base.map_or(0.0, |b| f64::from(b.data[j * canvas.width + i])) + offset;
@@ -641,6 +621,27 @@ fn level_cost(
         *v = counts;
     }
     out
+}
+
+/// The cameras (with their images and first and last columns) whose footprint `rects` hold
+/// canvas row `j`, in order.
+fn on_row<'a>(
+    cameras: &'a [Camera],
+    images: &'a [Option<Gray>],
+    rects: &[Option<[usize; 4]>],
+    j: usize,
+) -> Vec<(&'a Camera, &'a Gray, usize, usize)> {
+    cameras
+        .iter()
+        .zip(images)
+        .zip(rects)
+        .filter_map(|((cam, img), rect)| match (img, rect) {
+            (Some(img), Some([i0, i1, j0, j1])) if (*j0..*j1).contains(&j) => {
+                Some((cam, img, *i0, *i1))
+            }
+            _ => None,
+        })
+        .collect()
 }
 
 /// Canvas rectangle `[i0, i1, j0, j1]` holding what `cam` sees at height `h`, padded by 4 px:
