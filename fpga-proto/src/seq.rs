@@ -22,10 +22,15 @@ pub enum SeqVerdict {
 }
 
 /// Tracks the link-wide sequence number over a sliding window of [`WINDOW`] numbers.
+///
+/// The window is a ring of bits: number `n` is remembered at bit `n mod WINDOW` (`WINDOW`
+/// divides 2^32, so the slots stay put where the numbering wraps). Moving the highest number
+/// on by `k` forgets the `k` numbers that fall out of the window, which is one bit for a packet
+/// in order: the window is never shifted.
 #[derive(Debug, Clone)]
 pub struct SeqTracker {
     highest: Option<u32>,
-    /// Bit `i` set: number `highest - i` was seen.
+    /// Bit `n mod WINDOW` set: number `n` (within the window below `highest`) was seen.
     seen: [u64; WORDS],
 }
 
@@ -44,29 +49,35 @@ impl SeqTracker {
         }
     }
 
-    fn bit(&self, age: u32) -> bool {
-        self.seen[(age / 64) as usize] >> (age % 64) & 1 == 1
+    fn slot(n: u32) -> (usize, u32) {
+        let i = n % WINDOW;
+        ((i / 64) as usize, i % 64)
     }
 
-    fn set(&mut self, age: u32) {
-        self.seen[(age / 64) as usize] |= 1 << (age % 64);
+    fn bit(&self, n: u32) -> bool {
+        let (w, b) = Self::slot(n);
+        self.seen[w] >> b & 1 == 1
     }
 
-    fn shift(&mut self, by: u32) {
+    fn set(&mut self, n: u32) {
+        let (w, b) = Self::slot(n);
+        self.seen[w] |= 1 << b;
+    }
+
+    fn clear(&mut self, n: u32) {
+        let (w, b) = Self::slot(n);
+        self.seen[w] &= !(1 << b);
+    }
+
+    /// Move the highest number from `highest` to `highest + by` (`1..=WINDOW`): the slots of
+    /// the numbers now in front are cleared (they held numbers that left the window).
+    fn advance(&mut self, highest: u32, by: u32) {
         if by >= WINDOW {
             self.seen = [0; WORDS];
             return;
         }
-        let words = (by / 64) as usize;
-        let bits = by % 64;
-        for i in (0..WORDS).rev() {
-            let src = i.checked_sub(words);
-            let hi = src.map_or(0, |s| self.seen[s] << bits);
-            let lo = match (src.and_then(|s| s.checked_sub(1)), bits) {
-                (Some(s), b) if b > 0 => self.seen[s] >> (64 - b),
-                _ => 0,
-            };
-            self.seen[i] = hi | lo;
+        for k in 1..=by {
+            self.clear(highest.wrapping_add(k));
         }
     }
 
@@ -84,9 +95,9 @@ impl SeqTracker {
                 self.restart(seq);
                 return SeqVerdict::InOrder { missing: ahead - 1 };
             }
-            self.shift(ahead);
+            self.advance(highest, ahead);
             self.highest = Some(seq);
-            self.set(0);
+            self.set(seq);
             return SeqVerdict::InOrder { missing: ahead - 1 };
         }
         let age = ahead.unsigned_abs();
@@ -94,10 +105,10 @@ impl SeqTracker {
             self.restart(seq);
             return SeqVerdict::Restart;
         }
-        if self.bit(age) {
+        if self.bit(seq) {
             SeqVerdict::Duplicate
         } else {
-            self.set(age);
+            self.set(seq);
             SeqVerdict::Late
         }
     }
@@ -105,7 +116,7 @@ impl SeqTracker {
     fn restart(&mut self, seq: u32) {
         self.highest = Some(seq);
         self.seen = [0; WORDS];
-        self.set(0);
+        self.set(seq);
     }
 }
 
@@ -162,5 +173,69 @@ mod tests {
             "1029 behind: outside the window"
         );
         assert_eq!(t.observe(1), SeqVerdict::InOrder { missing: 0 });
+    }
+
+    /// The window as a plain list: every number seen, and which is highest; a number more than
+    /// `WINDOW - 1` behind the highest is forgotten.
+    struct Reference {
+        highest: Option<u32>,
+        seen: std::collections::BTreeSet<u32>,
+    }
+
+    impl Reference {
+        fn observe(&mut self, seq: u32) -> SeqVerdict {
+            let Some(highest) = self.highest else {
+                self.highest = Some(seq);
+                self.seen = [seq].into();
+                return SeqVerdict::InOrder { missing: 0 };
+            };
+            let ahead = seq.wrapping_sub(highest) as i32;
+            if ahead > 0 {
+                self.highest = Some(seq);
+                self.seen.retain(|&n| seq.wrapping_sub(n) < WINDOW);
+                self.seen.insert(seq);
+                return SeqVerdict::InOrder {
+                    missing: ahead as u32 - 1,
+                };
+            }
+            if ahead.unsigned_abs() >= WINDOW {
+                self.highest = Some(seq);
+                self.seen = [seq].into();
+                return SeqVerdict::Restart;
+            }
+            if self.seen.insert(seq) {
+                SeqVerdict::Late
+            } else {
+                SeqVerdict::Duplicate
+            }
+        }
+    }
+
+    proptest::proptest! {
+        /// The ring of bits answers as the plain list does, for runs of steps forward (in
+        /// order, small and large gaps), back (late, duplicate, far behind), across the wrap
+        /// of the numbering.
+        #[test]
+        fn the_ring_answers_as_a_plain_list(
+            start in proptest::prelude::any::<u32>(),
+            steps in proptest::collection::vec(
+                proptest::prop_oneof![
+                    6 => proptest::prelude::Just(1i64),
+                    2 => 2i64..70,
+                    1 => 900i64..1200,
+                    2 => -70i64..=0,
+                    1 => -1100i64..-900,
+                ],
+                1..300,
+            ),
+        ) {
+            let mut ring = SeqTracker::new();
+            let mut plain = Reference { highest: None, seen: Default::default() };
+            let mut at = start;
+            for step in steps {
+                at = at.wrapping_add(step as u32);
+                proptest::prop_assert_eq!(ring.observe(at), plain.observe(at), "at {}", at);
+            }
+        }
     }
 }

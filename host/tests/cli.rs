@@ -382,6 +382,8 @@ fn bench_ingest_json_has_its_keys() {
         "crc_bytes_per_s",
         "memcpy_bytes_per_s",
         "crc_packets_bytes_per_s",
+        "decode_bytes_per_s",
+        "decode_vs_crc",
     ] {
         assert!(v[key].as_f64().unwrap() > 0.0, "{key}");
     }

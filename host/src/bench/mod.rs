@@ -41,13 +41,13 @@ pub struct IngestConfig {
 }
 
 impl Default for IngestConfig {
-    /// Four snapshots of the 230fps preset's frames (54 x 1024 x 384), best of 15 rounds.
+    /// Four snapshots of the 230fps preset's frames (54 x 1024 x 384), best of 20 rounds.
     fn default() -> Self {
         Self {
             snapshots: 4,
             width: 1024,
             height: 384,
-            repeats: 15,
+            repeats: 20,
             rows_per_packet: plan::DEFAULT_ROWS_PER_PACKET,
         }
     }
@@ -67,8 +67,12 @@ pub struct IngestReport {
     /// The header and payload CRCs of each packet alone (no parsing, no assembly), bytes per
     /// second: what per-packet verification costs over the bare CRC pass.
     pub crc_packets_bytes_per_s: f64,
+    /// Decode and verify alone (every packet delivered, none assembled), bytes per second.
+    pub decode_bytes_per_s: f64,
     /// `ingest / crc` (target >= 0.8).
     pub ingest_vs_crc: f64,
+    /// `decode / crc` (target >= 0.8).
+    pub decode_vs_crc: f64,
     /// `ingest / required["230fps"]` (target >= 1).
     pub ingest_vs_230fps: f64,
     /// Bytes in the stream.
@@ -89,6 +93,14 @@ pub enum BenchError {
     /// The synthetic stream could not be built.
     #[error("synthetic stream")]
     Synth(#[source] fpga_proto::WireError),
+    /// The decoder did not deliver every packet it was given.
+    #[error("the decoder delivered {got} packets of {want}: the measurement is void")]
+    Undelivered {
+        /// Packets delivered.
+        got: u64,
+        /// Packets in the stream.
+        want: u64,
+    },
     /// The pipeline did not assemble what it was given.
     #[error("ingest assembled {got} complete snapshots of {want}: the measurement is void")]
     Incomplete {
@@ -101,14 +113,18 @@ pub enum BenchError {
 
 /// The best time of each task over `rounds` rounds, the tasks run one after another within
 /// each round, so that a slow spell of a shared machine falls on the subject and its
-/// baselines alike.
+/// baselines alike. Each round starts one task further on (round `r` runs task `r mod n`
+/// first): a task runs after a different one each round, so that none always inherits the
+/// caches another left (the memcpy's 4 MiB of dirty lines cost whatever ran next 5-10 %).
 fn best_interleaved(rounds: u32, tasks: &mut [&mut dyn FnMut()]) -> Vec<f64> {
-    let mut best = vec![f64::INFINITY; tasks.len()];
-    for _ in 0..rounds.max(1) {
-        for (task, b) in tasks.iter_mut().zip(&mut best) {
+    let n = tasks.len();
+    let mut best = vec![f64::INFINITY; n];
+    for round in 0..rounds.max(1) as usize {
+        for k in 0..n {
+            let i = (round + k) % n;
             let t = Instant::now();
-            task();
-            *b = b.min(t.elapsed().as_secs_f64());
+            tasks[i]();
+            best[i] = best[i].min(t.elapsed().as_secs_f64());
         }
     }
     best
@@ -153,6 +169,21 @@ pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
             complete += u64::from(snap.is_complete());
         }
     };
+    let mut delivered = 0u64;
+    let mut decode_pass = || {
+        let mut d = Decoder::new();
+        delivered = 0;
+        for b in &buffers {
+            d.feed(b.clone(), &mut |p| {
+                delivered += 1;
+                black_box(&p);
+            });
+        }
+        d.finish(&mut |p| {
+            delivered += 1;
+            black_box(&p);
+        });
+    };
     let mut crc_pass = || {
         for b in &buffers {
             black_box(crc32c(b));
@@ -182,14 +213,21 @@ pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
         config.repeats,
         &mut [
             &mut ingest_pass,
+            &mut decode_pass,
             &mut crc_pass,
             &mut crc_packets_pass,
             &mut memcpy_pass,
         ],
     );
-    let [ingest_s, crc_s, crc_packets_s, memcpy_s] = times[..] else {
-        unreachable!("four tasks, four times");
+    let [ingest_s, decode_s, crc_s, crc_packets_s, memcpy_s] = times[..] else {
+        unreachable!("five tasks, five times");
     };
+    if delivered != packets {
+        return Err(BenchError::Undelivered {
+            got: delivered,
+            want: packets,
+        });
+    }
     if complete != u64::from(config.snapshots) {
         return Err(BenchError::Incomplete {
             got: complete,
@@ -210,7 +248,9 @@ pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
         crc_bytes_per_s: crc,
         memcpy_bytes_per_s: n / memcpy_s,
         crc_packets_bytes_per_s: n / crc_packets_s,
+        decode_bytes_per_s: n / decode_s,
         ingest_vs_crc: ingest / crc,
+        decode_vs_crc: n / decode_s / crc,
         ingest_vs_230fps: ingest / need_230,
         required,
         bytes: bytes.len() as u64,

@@ -20,7 +20,7 @@ enum What {
         #[arg(long, default_value_t = 4)]
         snapshots: u32,
         /// Rounds, each running the ingest and every baseline once (the best of each counts).
-        #[arg(long, default_value_t = 15)]
+        #[arg(long, default_value_t = 20)]
         repeats: u32,
         /// Rows per stream packet (the acquisition plan's default unless given).
         #[arg(long, default_value_t = host::plan::DEFAULT_ROWS_PER_PACKET)]
@@ -188,6 +188,11 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 "ingest  {:>7.2} GB/s  ({:.2} x the CRC pass; target >= 0.8)",
                 gb(r.ingest_bytes_per_s),
                 r.ingest_vs_crc
+            );
+            outln!(
+                "decode  {:>7.2} GB/s  ({:.2} x the CRC pass; decode and verify, no assembly)",
+                gb(r.decode_bytes_per_s),
+                r.decode_vs_crc
             );
             outln!("crc32c  {:>7.2} GB/s", gb(r.crc_bytes_per_s));
             outln!("memcpy  {:>7.2} GB/s", gb(r.memcpy_bytes_per_s));
