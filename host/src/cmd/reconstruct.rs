@@ -137,14 +137,42 @@ pub struct ReconstructArgs {
     /// not yet marked done: an interrupted reconstruction, or a cancelled shard, continues.
     #[arg(long)]
     pub(crate) resume: bool,
+    /// The output's layout: `ome`, OME-Zarr images of the height and the composite (axes,
+    /// units, pyramids, compressed; napari's and xarray's readers open them), or `plain`,
+    /// every array at the root as earlier versions wrote (float32 composite, uncompressed).
+    #[arg(long, value_enum, default_value_t = FormatArg::Ome, conflicts_with_all = ["shard", "frames", "resume"])]
+    pub(crate) format: FormatArg,
+}
+
+/// `--format`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum FormatArg {
+    /// OME-Zarr 0.5 images (`mcam-recon/2`).
+    Ome,
+    /// Every array at the root (`mcam-recon/1`).
+    Plain,
 }
 
 impl ReconstructArgs {
+    /// How a new output is made.
+    fn create(
+        &self,
+        overwrite: host::store::output::Overwrite,
+    ) -> host::reconstruction::part::Create {
+        host::reconstruction::part::Create {
+            overwrite,
+            layout: match self.format {
+                FormatArg::Ome => host::reconstruction::ome::Layout::Ome,
+                FormatArg::Plain => host::reconstruction::ome::Layout::Plain,
+            },
+        }
+    }
+
     /// What this process does to the output.
     fn stage(&self) -> anyhow::Result<Stage> {
         let overwrite = host::store::output::Overwrite::from_force(self.force);
         if self.prepare {
-            return Ok(Stage::Prepare(overwrite));
+            return Ok(Stage::Prepare(self.create(overwrite)));
         }
         let set = match (&self.shard, &self.frames) {
             (Some(s), _) => s.clone(),
@@ -160,7 +188,7 @@ impl ReconstructArgs {
                 }
             }
             (None, None) if self.resume => FrameSet::All,
-            (None, None) => return Ok(Stage::Whole(overwrite)),
+            (None, None) => return Ok(Stage::Whole(self.create(overwrite))),
         };
         Ok(Stage::Frames {
             set,

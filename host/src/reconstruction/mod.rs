@@ -9,6 +9,7 @@ pub mod calibrate;
 pub mod evaluate;
 mod frames;
 pub mod gauge_layout;
+pub mod ome;
 pub mod part;
 pub mod peer;
 pub mod preview;

@@ -16,16 +16,36 @@ use serde_json::Value;
 use crate::schema::reconstruction::Attributes;
 
 use super::ReconError;
+use super::ome::Layout;
 use crate::store::output::Overwrite;
+
+/// How a new store is made: whether an existing one is replaced, and its layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Create {
+    /// What to do where the output exists.
+    pub overwrite: Overwrite,
+    /// The store's layout.
+    pub layout: Layout,
+}
+
+impl From<Overwrite> for Create {
+    /// The default layout (OME-Zarr).
+    fn from(overwrite: Overwrite) -> Self {
+        Self {
+            overwrite,
+            layout: Layout::default(),
+        }
+    }
+}
 
 /// What one `mcam reconstruct` process does.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Stage {
     /// Create the store and reconstruct every frame (the default).
-    Whole(Overwrite),
+    Whole(Create),
     /// Create the store with room for every frame and write none (train and save the network
     /// first where the method needs one).
-    Prepare(Overwrite),
+    Prepare(Create),
     /// Reconstruct these frames into the existing store; with `resume`, only those not
     /// marked done.
     Frames {

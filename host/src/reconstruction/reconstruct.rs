@@ -248,11 +248,26 @@ pub fn reconstruct_into(
         run_path,
         calibration,
         out,
-        &Stage::Whole(overwrite),
+        &Stage::Whole(overwrite.into()),
         method,
         png,
         progress,
     )
+}
+
+/// Each frame's start, seconds from the first frame's (NaN for a frame, or a store, without
+/// timestamps).
+fn frame_times(run: &RunReader) -> Result<Vec<f64>, ReconError> {
+    let mut starts = Vec::with_capacity(run.frames as usize);
+    for f in 0..run.frames {
+        starts.push(run.start_s(f)?.unwrap_or(f64::NAN));
+    }
+    let first = starts
+        .iter()
+        .copied()
+        .find(|s| s.is_finite())
+        .unwrap_or(0.0);
+    Ok(starts.into_iter().map(|s| s - first).collect())
 }
 
 /// The CRC-32C of a saved network's file, as the store records it ([`part::MODEL_CRC`]).
@@ -318,7 +333,10 @@ pub fn reconstruct_stage(
     }
     // Claimed before any work: the whole store, or (for a part) checked to exist first.
     let claim = match stage {
-        Stage::Whole(o) | Stage::Prepare(o) => Some(crate::reconstruction::store::claim(out, *o)?),
+        Stage::Whole(c) | Stage::Prepare(c) => Some((
+            crate::reconstruction::store::claim(out, c.overwrite)?,
+            c.layout,
+        )),
         Stage::Frames { .. } => None,
     };
     let cameras = calibration.cameras();
@@ -380,13 +398,13 @@ pub fn reconstruct_stage(
         frames_done: 0,
     };
     let (writer, todo, skipped) = match (stage, claim) {
-        (Stage::Whole(_), Some(claim)) => (
-            ReconWriter::create(claim, attributes, run.frames)?,
+        (Stage::Whole(_), Some((claim, layout))) => (
+            ReconWriter::create(claim, attributes, run.frames, layout, &frame_times(&run)?)?,
             (0..run.frames).collect::<Vec<u64>>(),
             0,
         ),
-        (Stage::Prepare(_), Some(claim)) => (
-            ReconWriter::create(claim, attributes, run.frames)?,
+        (Stage::Prepare(_), Some((claim, layout))) => (
+            ReconWriter::create(claim, attributes, run.frames, layout, &frame_times(&run)?)?,
             Vec::new(),
             0,
         ),

@@ -3,8 +3,10 @@
 //!
 //! The canvas the arrays are on, the calibration they were made with, the source run, the
 //! method and its settings, and whether the writer finished with how many frames it marked
-//! done. Versions: `mcam-recon/1`. Stores written before the format was named have no
-//! `format` and the same layout; they are read as `mcam-recon/1`.
+//! done. Versions: `mcam-recon/1` (every array at the root) and `mcam-recon/2` (the height
+//! and the composite as OME-Zarr images, [`crate::reconstruction::ome`]); the attributes are the
+//! same. Stores written before the format was named have no `format` and the first layout;
+//! they are read as `mcam-recon/1`.
 
 use std::path::Path;
 
@@ -15,13 +17,15 @@ use serde_json::{Map, Value};
 
 use super::{SchemaError, parse};
 
-/// The format this code writes.
+/// The plain layout's format.
 pub const FORMAT: &str = "mcam-recon/1";
+/// The OME-Zarr layout's format (the default).
+pub const FORMAT_OME: &str = "mcam-recon/2";
 
 /// The root attributes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Attributes {
-    /// `mcam-recon/1`; absent in stores written before it was named.
+    /// `mcam-recon/1` or `mcam-recon/2`; absent in stores written before it was named.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub format: Option<String>,
     /// The acquisition store reconstructed.
@@ -51,11 +55,14 @@ impl Attributes {
         let a: Self = parse(recon, &file, "recon")?;
         if let Some(f) = &a.format
             && f != FORMAT
+            && f != FORMAT_OME
         {
             return Err(SchemaError::new(
                 &file,
                 "recon.format",
-                format!("`{f}` is not a reconstruction format this mcam reads ({FORMAT})"),
+                format!(
+                    "`{f}` is not a reconstruction format this mcam reads ({FORMAT}, {FORMAT_OME})"
+                ),
             ));
         }
         if a.method != "direct" && a.method != "cnn" {

@@ -378,7 +378,7 @@ pub fn submit(
             &run_path,
             &o.calibration,
             &out,
-            &Stage::Prepare(Overwrite::Refuse),
+            &Stage::Prepare(Overwrite::Refuse.into()),
             &o.method,
             None,
             &mut |_| (),
