@@ -5,6 +5,7 @@
 mod acquire;
 mod cli;
 mod common;
+mod formats;
 mod import;
 mod peer;
 mod plan;

@@ -11,7 +11,9 @@
 //!   group="height")` is a Dataset of the two maps on their coordinates: the levels sit in a
 //!   subgroup, which xarray does not read).
 //! - `composite/`: the same for the composite, axes `t, c, y, x`, uint8 RGB (`omero` channels
-//!   red, green, blue), level 0 `composite/composite`.
+//!   red, green, blue), level 0 `composite/composite`: 0..1 as 0..255, values over 1 (highlights
+//!   brighter than the flat field) saturating at 255, as an 8-bit image does; the plain layout
+//!   keeps them.
 //! - The root: `done`, `views` and the coordinates, and the `recon` attributes.
 //!
 //! Every image array is sharded one frame to a shard (a frame is written whole, so processes

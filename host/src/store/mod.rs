@@ -43,6 +43,12 @@ use zarrs::group::{Group, GroupBuilder, GroupMetadataOptions};
 use crate::acquire::{AcquireStats, FrameSettings, SinkError, Snapshot, SnapshotSink};
 use crate::store::output::{Overwrite, StoreClaim};
 
+/// Array metadata as `mcam` writes it: without the `_zarrs` attribute the library would add
+/// to every array (it names the library, and breaks a plain `to_netcdf` in xarray).
+fn metadata_options() -> ArrayMetadataOptions {
+    ArrayMetadataOptions::default().with_include_zarrs_metadata(false)
+}
+
 /// Why a store could not be written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -229,7 +235,7 @@ impl ZarrSink {
         )
         .build(store.clone(), "/raw")
         .map_err(|e| StoreError::zarr(&path, e))?;
-        raw.store_metadata()
+        raw.store_metadata_opt(&metadata_options())
             .map_err(|e| StoreError::zarr(&path, e))?;
         let mut per_snapshot = Vec::new();
         for name in PER_SNAPSHOT {
@@ -252,7 +258,8 @@ impl ZarrSink {
             .dimension_names(Some(["frame", "image_y", "image_x"]))
             .build(store.clone(), &format!("/{name}"))
             .map_err(|e| StoreError::zarr(&path, e))?;
-            b.store_metadata().map_err(|e| StoreError::zarr(&path, e))?;
+            b.store_metadata_opt(&metadata_options())
+                .map_err(|e| StoreError::zarr(&path, e))?;
             per_snapshot.push(b);
         }
         let frame_id = ArrayBuilder::new(vec![0], vec![1], data_type::uint64(), 0u64)
@@ -260,7 +267,7 @@ impl ZarrSink {
             .build(store.clone(), "/frame_id")
             .map_err(|e| StoreError::zarr(&path, e))?;
         frame_id
-            .store_metadata()
+            .store_metadata_opt(&metadata_options())
             .map_err(|e| StoreError::zarr(&path, e))?;
         Ok(Self {
             path: config.path,
@@ -315,7 +322,7 @@ impl ZarrSink {
             let mut shape = a.shape().to_vec();
             shape[0] = frames;
             a.set_shape(shape).map_err(|e| StoreError::zarr(&path, e))?;
-            let md = a.metadata_opt(&ArrayMetadataOptions::default());
+            let md = a.metadata_opt(&metadata_options());
             let node = a.path().as_str().to_string();
             self.replace_metadata(&node, &md)?;
         }
@@ -327,7 +334,7 @@ impl ZarrSink {
             .chain(std::iter::once(&self.frame_id))
             .chain(std::iter::once(&self.raw))
         {
-            let md = a.metadata_opt(&ArrayMetadataOptions::default());
+            let md = a.metadata_opt(&metadata_options());
             self.replace_metadata(a.path().as_str(), &md)?;
         }
         Ok(())
@@ -438,7 +445,8 @@ impl ZarrSink {
             )
             .build(store, "/organisms")
             .map_err(|e| self.zarr_err(e))?;
-            a.store_metadata().map_err(|e| self.zarr_err(e))?;
+            a.store_metadata_opt(&metadata_options())
+                .map_err(|e| self.zarr_err(e))?;
             self.organisms = Some(a);
         }
         let path = self.path.clone();
