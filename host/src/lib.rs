@@ -11,6 +11,7 @@
 //!   counters), and the replay of raw link recordings.
 //! - [`store`]: Zarr v3 acquisition stores laid out like the MCAM netCDF files, their reader,
 //!   and the write protocol of everything `mcam` writes ([`store::output`]).
+//! - [`export`]: a store as a netCDF file in the reference code's layout (`mcam export`).
 //! - [`import`]: recordings `mcam` did not capture (netCDF or Zarr, with an instrument file),
 //!   turned into stores the reconstruction reads.
 //! - [`reconstruction`]: calibration, reconstruction and evaluation on stores, `RECON.zarr`,
@@ -27,6 +28,7 @@ pub mod acquire;
 pub mod bench;
 pub mod demo;
 pub mod device;
+pub mod export;
 pub mod import;
 pub mod plan;
 pub mod reconstruction;

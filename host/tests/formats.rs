@@ -83,7 +83,10 @@ fn the_ome_layout_opens_in_napari_and_xarray_and_holds_what_the_plain_one_does()
         }
         let (ca, cb) = (a.composite(f).unwrap(), b.composite(f).unwrap());
         for (x, y) in ca.iter().zip(&cb) {
-            assert!((x - y.clamp(0.0, 1.0)).abs() <= 0.5 / 255.0 + 1e-6, "{x} {y}");
+            assert!(
+                (x - y.clamp(0.0, 1.0)).abs() <= 0.5 / 255.0 + 1e-6,
+                "{x} {y}"
+            );
         }
         // A few pixels for the Python side: seen, unseen, corners.
         let w = canvas.width;
@@ -180,4 +183,75 @@ fn the_ome_layout_opens_in_napari_and_xarray_and_holds_what_the_plain_one_does()
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stdout).contains("t ["));
+}
+
+#[test]
+fn export_writes_the_reference_layout_that_xarray_reads_back() {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("formats-export");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = Shared::get().path("run.zarr");
+    let nc = dir.join("run.nc");
+    let nc_s = nc.to_str().unwrap();
+    let v = ok_json(&["export", &run, "--netcdf", nc_s, "--json"]);
+    assert_eq!(v["frames"], 2, "{v}");
+    assert_eq!(v["out"], nc_s);
+    assert!(nc.is_file());
+    assert!(!dir.join("run.nc.partial").exists());
+    // An existing file is kept unless --force; a store that is not one is named.
+    let again = common::mcam(&["export", &run, "--netcdf", nc_s]);
+    assert_eq!(again.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(err.contains("exists (give --force"), "{err}");
+    let forced = ok_json(&["export", &run, "--netcdf", nc_s, "--json", "--force"]);
+    assert_eq!(forced["bytes"], v["bytes"]);
+    let missing = dir.join("nothing.zarr");
+    let bad = common::mcam(&[
+        "export",
+        missing.to_str().unwrap(),
+        "--netcdf",
+        nc_s,
+        "--force",
+    ]);
+    assert_eq!(bad.status.code(), Some(1));
+    assert_eq!(
+        String::from_utf8_lossy(&bad.stderr)
+            .trim_end()
+            .lines()
+            .count(),
+        1
+    );
+    assert!(
+        nc.is_file(),
+        "a failed export keeps the file it would have replaced"
+    );
+
+    if !common::python_has("numpy, zarr, xarray, netCDF4, dask") {
+        return;
+    }
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_export.py");
+    let check = |file: &Path| {
+        Command::new("python3")
+            .arg(&script)
+            .arg(file)
+            .arg(&run)
+            .output()
+            .unwrap()
+    };
+    let out = check(&nc);
+    assert!(
+        out.status.success(),
+        "read_export.py: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The check can fail: a byte changed in the last frame's data is found.
+    let mut bytes = std::fs::read(&nc).unwrap();
+    let n = bytes.len();
+    bytes[n - 20_000] ^= 0x55;
+    let damaged = dir.join("damaged.nc");
+    std::fs::write(&damaged, bytes).unwrap();
+    let out = check(&damaged);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("differs"));
 }

@@ -23,6 +23,7 @@ mod choices;
 mod connect_args;
 mod demo;
 mod evaluate;
+mod export;
 mod frames_arg;
 mod import;
 mod mode_args;
@@ -63,6 +64,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Import a recording made by other software (netCDF or Zarr) into a store.
     Import(import::ImportArgs),
+    /// Export a store as a netCDF file in the reference code's layout (`mcam_data`).
+    Export(export::ExportArgs),
     /// Calibrate poses, distortion and photometry from a flat-target acquisition.
     Calibrate(calibrate::CalibrateArgs),
     /// Reconstruct height maps and composites of a run.
@@ -86,6 +89,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Script(args) => script::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Import(args) => import::run(&args),
+        Command::Export(args) => export::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Reconstruct(args) => reconstruct::run(&args),
         Command::Slurm(args) => slurm::run(&args),

@@ -1,0 +1,45 @@
+//! `mcam export`: an acquisition store as a netCDF file in the reference code's layout
+//! (variable `mcam_data`, dims `frame_number, image_y, image_x, y, x`).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+
+/// Options of `mcam export`.
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// The acquisition store.
+    run: PathBuf,
+    /// The netCDF file to write.
+    #[arg(long)]
+    netcdf: PathBuf,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Replace the output if it exists.
+    #[arg(long)]
+    force: bool,
+}
+
+/// Run `mcam export`.
+pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
+    let r = host::export::netcdf(&args.run, &args.netcdf, args.force, &mut |_, _| ())
+        .with_context(|| format!("export of {}", args.run.display()))?;
+    if args.json {
+        outln!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        outln!(
+            "{} snapshot(s) of {} x {} cameras of {} x {} -> {} ({:.1} MB, {} attributes)",
+            r.frames,
+            r.grid.0,
+            r.grid.1,
+            r.size.0,
+            r.size.1,
+            r.out.display(),
+            r.bytes as f64 / 1e6,
+            r.attributes
+        );
+    }
+    Ok(())
+}
