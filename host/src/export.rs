@@ -238,7 +238,7 @@ fn write(
         let complete: Vec<i8> = reader
             .complete(f)?
             .into_iter()
-            .map(|c| i8::from(c))
+            .map(i8::from)
             .collect();
         file.write_record_i8("complete", f as usize, &complete)
             .map_err(|x| nc_err(path, x))?;
