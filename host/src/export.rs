@@ -235,11 +235,7 @@ fn write(
         }
         file.write_record_i8(VARIABLE, f as usize, &record)
             .map_err(|x| nc_err(path, x))?;
-        let complete: Vec<i8> = reader
-            .complete(f)?
-            .into_iter()
-            .map(i8::from)
-            .collect();
+        let complete: Vec<i8> = reader.complete(f)?.into_iter().map(i8::from).collect();
         file.write_record_i8("complete", f as usize, &complete)
             .map_err(|x| nc_err(path, x))?;
         let starts: Vec<f64> = reader

@@ -37,13 +37,14 @@ fn metadata_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     }
 }
 
-fn reconstruct(out: &Path, format: &str) -> serde_json::Value {
+fn reconstruct(out: &Path, format: &str, extra: &[&str]) -> serde_json::Value {
     let shared = Shared::get();
-    ok_json(&[
+    let (run, cal) = (shared.path("run.zarr"), shared.calibration());
+    let mut args = vec![
         "reconstruct",
-        &shared.path("run.zarr"),
+        &run,
         "--calibration",
-        &shared.calibration(),
+        &cal,
         "--method",
         "direct",
         "--format",
@@ -51,7 +52,9 @@ fn reconstruct(out: &Path, format: &str) -> serde_json::Value {
         "--out",
         out.to_str().unwrap(),
         "--json",
-    ])
+    ];
+    args.extend_from_slice(extra);
+    ok_json(&args)
 }
 
 #[test]
@@ -60,8 +63,33 @@ fn the_ome_layout_opens_in_napari_and_xarray_and_holds_what_the_plain_one_does()
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let (ome, plain) = (dir.join("ome.zarr"), dir.join("plain.zarr"));
-    reconstruct(&ome, "ome");
-    reconstruct(&plain, "plain");
+    let png = dir.join("png");
+    let png_s = png.to_str().unwrap();
+    let r = reconstruct(
+        &ome,
+        "ome",
+        &["--png", png_s, "--cmap", "viridis", "--clim", "-0.5,1.5"],
+    );
+    assert_eq!(r["previews"].as_array().unwrap().len(), 4, "{r}");
+    assert!(png.join("height-0001.png").is_file());
+    reconstruct(&plain, "plain", &[]);
+    for (clim, why) in [("2,1", "LO must be below HI"), ("1", "is not LO,HI")] {
+        let bad = common::mcam(&[
+            "reconstruct",
+            "x.zarr",
+            "--calibration",
+            "c.json",
+            "--out",
+            "y.zarr",
+            "--png",
+            png_s,
+            "--clim",
+            clim,
+        ]);
+        assert_eq!(bad.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&bad.stderr);
+        assert!(err.contains(why), "{err}");
+    }
     assert_eq!(common::recon_attrs(&ome)["format"], "mcam-recon/2");
     assert_eq!(common::recon_attrs(&plain)["format"], "mcam-recon/1");
 

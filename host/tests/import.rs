@@ -224,11 +224,8 @@ fn an_independent_recording_imports_calibrates_reconstructs_and_evaluates() {
     assert!(info.width > 1000 && info.height > 600, "{info:?}");
 
     // The script's sample is warm (R > G > B): the GBRG pattern was honoured.
-    let recon = common::Store::open(&o("r.zarr"));
-    let composite: Vec<f32> = recon
-        .array("composite")
-        .retrieve_chunk(&[0, 0, 0, 0])
-        .unwrap();
+    let recon = host::reconstruction::store::ReconStore::open(&o("r.zarr")).unwrap();
+    let composite = recon.composite(0).unwrap();
     let mut sum = [0f64; 3];
     for px in composite.chunks_exact(3) {
         for c in 0..3 {

@@ -11,6 +11,7 @@ use std::sync::OnceLock;
 
 use crate::common::{Store, mcam, mcam_json};
 use crate::reconstruct::Shared;
+use host::reconstruction::store::ReconStore;
 
 /// A six-snapshot gauge-block run of the shared 1x3 instrument, and its reconstruction by one
 /// process (direct), made once per test binary beside the shared files (under a lock, as
@@ -58,34 +59,50 @@ fn run6() -> &'static Run6 {
     })
 }
 
-/// Every array of two reconstructions, bit for bit (NaN equal to NaN).
+/// Every chunk of every array of two reconstructions, byte for byte (whatever the layout:
+/// the same values compress to the same bytes), the same chunks present in both.
 fn assert_same_frames(a: &Path, b: &Path) {
-    let (a, b) = (Store::open(a), Store::open(b));
-    for name in ["height", "confidence", "composite"] {
-        let (x, y) = (a.array(name), b.array(name));
-        assert_eq!(x.shape(), y.shape(), "{name}");
-        let (x, y): (Vec<f32>, Vec<f32>) = (
-            x.retrieve_array_subset(&x.subset_all()).unwrap(),
-            y.retrieve_array_subset(&y.subset_all()).unwrap(),
-        );
-        let differ = x
-            .iter()
-            .zip(&y)
-            .filter(|(p, q)| p.to_bits() != q.to_bits())
-            .count();
-        assert_eq!(differ, 0, "{name}: {differ} of {} values differ", x.len());
+    fn chunks(root: &Path, dir: &Path, out: &mut std::collections::BTreeMap<String, Vec<u8>>) {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                chunks(root, &p, out);
+            } else if p.components().any(|c| c.as_os_str() == "c") {
+                let rel = p.strip_prefix(root).unwrap().display().to_string();
+                out.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
     }
-    let (x, y) = (a.array("views"), b.array("views"));
-    let (x, y): (Vec<u8>, Vec<u8>) = (
-        x.retrieve_array_subset(&x.subset_all()).unwrap(),
-        y.retrieve_array_subset(&y.subset_all()).unwrap(),
+    let (mut x, mut y) = (Default::default(), Default::default());
+    chunks(a, a, &mut x);
+    chunks(b, b, &mut y);
+    let names =
+        |m: &std::collections::BTreeMap<String, Vec<u8>>| m.keys().cloned().collect::<Vec<_>>();
+    assert_eq!(names(&x), names(&y), "the chunks present");
+    assert!(
+        x.keys().any(|k| k.starts_with("height/height/c")),
+        "{:?}",
+        names(&x)
     );
-    assert_eq!(x, y, "views");
-    let done = |s: &Store| -> Vec<bool> {
-        let d = s.array("done");
-        d.retrieve_array_subset(&d.subset_all()).unwrap()
-    };
-    assert_eq!(done(&a), done(&b));
+    let differ: Vec<&String> = x
+        .iter()
+        .filter(|(k, v)| y[*k] != **v)
+        .map(|(k, _)| k)
+        .collect();
+    assert!(differ.is_empty(), "chunks that differ: {differ:?}");
+    // And through the product's reader, value by value.
+    let (a, b) = (ReconStore::open(a).unwrap(), ReconStore::open(b).unwrap());
+    assert_eq!(a.done, b.done);
+    for f in 0..a.frames {
+        let (p, q) = (a.height(f).unwrap(), b.height(f).unwrap());
+        assert!(
+            p.data
+                .iter()
+                .zip(&q.data)
+                .all(|(u, v)| u.to_bits() == v.to_bits()),
+            "frame {f}"
+        );
+    }
 }
 
 /// `mcam reconstruct RUN --calibration C --out OUT --method direct --json EXTRA...`.

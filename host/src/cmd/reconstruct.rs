@@ -95,6 +95,13 @@ pub struct ReconstructArgs {
     /// Write PNG previews (composite, height with a scale bar) here.
     #[arg(long)]
     pub(crate) png: Option<PathBuf>,
+    /// The height previews' colormap.
+    #[arg(long, value_enum, default_value_t = CmapArg::Turbo, requires = "png")]
+    pub(crate) cmap: CmapArg,
+    /// The height previews' colour range `LO,HI` in mm (default: the first frame's 1st..99th
+    /// percentile, kept for every frame).
+    #[arg(long, value_parser = parse_clim, allow_hyphen_values = true, requires = "png")]
+    pub(crate) clim: Option<(f64, f64)>,
     /// Lowest height searched by `direct`, mm.
     #[arg(long, default_value_t = -0.4, allow_hyphen_values = true)]
     h_min: f64,
@@ -142,6 +149,27 @@ pub struct ReconstructArgs {
     /// every array at the root as earlier versions wrote (float32 composite, uncompressed).
     #[arg(long, value_enum, default_value_t = FormatArg::Ome, conflicts_with_all = ["shard", "frames", "resume"])]
     pub(crate) format: FormatArg,
+}
+
+/// `--cmap`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum CmapArg {
+    /// Turbo (the paper's height maps).
+    Turbo,
+    /// Viridis.
+    Viridis,
+}
+
+/// `LO,HI`, finite, LO below HI.
+fn parse_clim(s: &str) -> Result<(f64, f64), String> {
+    let parsed = s
+        .split_once(',')
+        .and_then(|(a, b)| Some((a.trim().parse::<f64>().ok()?, b.trim().parse::<f64>().ok()?)));
+    match parsed {
+        Some((lo, hi)) if lo.is_finite() && hi.is_finite() && lo < hi => Ok((lo, hi)),
+        Some(_) => Err(format!("`{s}`: LO must be below HI, both finite")),
+        None => Err(format!("`{s}` is not LO,HI in mm (e.g. -0.5,1.5)")),
+    }
 }
 
 /// `--format`.
@@ -319,6 +347,19 @@ pub(crate) fn method_of(args: &ReconstructArgs) -> anyhow::Result<(Method, Calib
 pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
     let stage = args.stage()?;
     let (method, cal) = method_of(args)?;
+    let previews = args
+        .png
+        .as_ref()
+        .map(|dir| host::reconstruction::preview::Previews {
+            dir: dir.clone(),
+            style: host::reconstruction::figure::HeightStyle {
+                cmap: match args.cmap {
+                    CmapArg::Turbo => host::reconstruction::figure::Colormap::Turbo,
+                    CmapArg::Viridis => host::reconstruction::figure::Colormap::Viridis,
+                },
+                clim: args.clim,
+            },
+        });
     // Progress on the terminal (indicatif draws nothing where stderr is not one), none with
     // --json: the training steps, then the frames, each with its rate and time left.
     let bar = if args.json {
@@ -339,7 +380,7 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
         &args.out,
         &stage,
         &method,
-        args.png.as_deref(),
+        previews.as_ref(),
         &mut |p| {
             use host::reconstruction::Progress;
             let (name, pos, len) = match p {

@@ -46,8 +46,11 @@ pub(super) struct Job<'a> {
     pub needs_rgb: bool,
     /// Whether the height method reads the grey images.
     pub needs_gray: bool,
-    /// PNG previews go here.
-    pub png: Option<&'a Path>,
+    /// PNG previews go here, drawn so.
+    pub png: Option<&'a super::preview::Previews>,
+    /// The height previews' colour range, fixed by the first frame written where the style
+    /// does not give one (so that the previews of a run share one scale).
+    pub clim: std::sync::OnceLock<(f64, f64)>,
 }
 
 /// What the frame loop did.
@@ -197,13 +200,28 @@ fn write(
     }
     writer.frame(frame.f, &hm.height, &hm.confidence, &comp)?;
     let mut previews = Vec::new();
-    if let Some(dir) = job.png {
+    if let Some(options) = job.png {
+        let dir = &options.dir;
         std::fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
         let f = frame.f;
         let c = dir.join(format!("composite-{f:04}.png"));
         crate::reconstruction::preview::rgb_png(&c, &comp)?;
         let h = dir.join(format!("height-{f:04}.png"));
-        crate::reconstruction::preview::height_png(&h, &hm.height, &hm.views)?;
+        let clim = *job.clim.get_or_init(|| {
+            options
+                .style
+                .clim
+                .unwrap_or_else(|| super::figure::default_clim(&hm.height, &hm.views))
+        });
+        super::figure::height_figure(
+            &h,
+            &hm.height,
+            &hm.views,
+            job.canvas,
+            &options.style,
+            clim,
+            &format!("height, frame {f}"),
+        )?;
         previews.extend([c, h]);
     }
     Ok(previews)

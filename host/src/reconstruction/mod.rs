@@ -7,6 +7,7 @@
 
 pub mod calibrate;
 pub mod evaluate;
+pub mod figure;
 mod frames;
 pub mod gauge_layout;
 pub mod ome;

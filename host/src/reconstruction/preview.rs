@@ -1,6 +1,6 @@
-//! PNG previews for a person to look at: the grey composite, the height map in a perceptual
-//! colormap (viridis) with a labelled scale bar, the gauge segmentation, and a camera's raw
-//! frame demosaiced by its Bayer pattern. The PNG writer and the demosaic are the project's
+//! PNG previews for a person to look at: the grey composite, the RGB composite, the gauge
+//! segmentation, and a camera's raw frame demosaiced by its Bayer pattern (the height maps are
+//! figures: [`super::figure`]). The PNG writer and the demosaic are the project's
 //! one each ([`imaging::write_png`], [`imaging::demosaic`]).
 
 use std::path::Path;
@@ -16,6 +16,28 @@ pub enum PreviewError {
     /// An RGB preview was given other than three planes.
     #[error("an RGB preview needs three planes, not {0}")]
     Planes(usize),
+    /// A figure could not be drawn.
+    #[error("figure {0}")]
+    Figure(String),
+}
+
+/// Where previews go, and how the height maps are drawn.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Previews {
+    /// The folder.
+    pub dir: std::path::PathBuf,
+    /// The height maps' colormap and range.
+    pub style: super::figure::HeightStyle,
+}
+
+impl Previews {
+    /// Previews into `dir`, drawn the default way (turbo, the first frame's range).
+    pub fn new(dir: &Path) -> Self {
+        Self {
+            dir: dir.to_path_buf(),
+            style: super::figure::HeightStyle::default(),
+        }
+    }
 }
 
 /// Write `rgb` (8-bit, `w x h`, interleaved) as a PNG at `path`.
@@ -80,29 +102,6 @@ pub fn rgb_png(path: &Path, planes: &[Gray]) -> Result<(), PreviewError> {
     write_rgb(path, r.width, r.height, &rgb)
 }
 
-/// Viridis, by its 9 control colours.
-fn viridis(t: f32) -> [u8; 3] {
-    const C: [[f32; 3]; 9] = [
-        [68.0, 1.0, 84.0],
-        [71.0, 44.0, 122.0],
-        [59.0, 81.0, 139.0],
-        [44.0, 113.0, 142.0],
-        [33.0, 144.0, 141.0],
-        [39.0, 173.0, 129.0],
-        [92.0, 200.0, 99.0],
-        [170.0, 220.0, 50.0],
-        [253.0, 231.0, 37.0],
-    ];
-    let x = t.clamp(0.0, 1.0) * 8.0;
-    let i = (x.floor() as usize).min(7);
-    let f = x - i as f32;
-    let mut out = [0u8; 3];
-    for k in 0..3 {
-        out[k] = (C[i][k] * (1.0 - f) + C[i + 1][k] * f) as u8;
-    }
-    out
-}
-
 /// 3 x 5 glyphs of the characters a scale label needs.
 fn glyph(c: char) -> [u8; 5] {
     match c {
@@ -145,50 +144,6 @@ fn text(rgb: &mut [u8], w: usize, x0: usize, y0: usize, s: &str, scale: usize) {
             }
         }
     }
-}
-
-/// The height map in viridis over its 1st..99th percentile (points seen by fewer than two
-/// cameras black), with a scale bar on the right labelled in millimetres.
-pub fn height_png(path: &Path, heights: &Gray, views: &[u8]) -> Result<(), PreviewError> {
-    let valid = |k: usize| views.get(k).is_some_and(|v| *v >= 2) && heights.data[k].is_finite();
-    let (lo, hi) = stretch(
-        (0..heights.data.len())
-            .filter(|&k| valid(k))
-            .map(|k| heights.data[k])
-            .collect(),
-    );
-    let hi = hi.max(lo + 1e-3);
-    let bar = 80;
-    let (w, h) = (heights.width + bar, heights.height.max(60));
-    let mut rgb = vec![0u8; w * h * 3];
-    for y in 0..heights.height {
-        for x in 0..heights.width {
-            let k = y * heights.width + x;
-            if valid(k) {
-                let c = viridis((heights.data[k] - lo) / (hi - lo));
-                rgb[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(&c);
-            }
-        }
-    }
-    // The bar: top = hi, bottom = lo, labels at both ends.
-    let (top, bottom) = (14, h.saturating_sub(14));
-    for y in top..bottom {
-        let t = 1.0 - (y - top) as f32 / (bottom - top).max(1) as f32;
-        let c = viridis(t);
-        for x in heights.width + 8..heights.width + 24 {
-            rgb[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(&c);
-        }
-    }
-    text(&mut rgb, w, heights.width + 4, 2, &format!("{hi:.2}mm"), 2);
-    text(
-        &mut rgb,
-        w,
-        heights.width + 4,
-        h.saturating_sub(12),
-        &format!("{lo:.2}mm"),
-        2,
-    );
-    write_rgb(path, w, h, &rgb)
 }
 
 /// The gauge-block segmentation for a person to check: the height map in grey, the background

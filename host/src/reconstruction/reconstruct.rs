@@ -250,7 +250,7 @@ pub fn reconstruct_into(
         out,
         &Stage::Whole(overwrite.into()),
         method,
-        png,
+        png.map(super::preview::Previews::new).as_ref(),
         progress,
     )
 }
@@ -286,7 +286,7 @@ pub fn reconstruct_stage(
     out: &Path,
     stage: &Stage,
     method: &Method,
-    png: Option<&Path>,
+    png: Option<&super::preview::Previews>,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<ReconReport, ReconError> {
     calibration
@@ -476,6 +476,7 @@ pub fn reconstruct_stage(
         needs_rgb: matches!(heights, Heights::Cnn(..)),
         needs_gray: matches!(heights, Heights::Direct(_)) || reach.is_some(),
         png,
+        clim: std::sync::OnceLock::new(),
     };
     let started = std::time::Instant::now();
     let super::frames::Done {
