@@ -24,8 +24,24 @@ pub struct ExportArgs {
 
 /// Run `mcam export`.
 pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
-    let r = host::export::netcdf(&args.run, &args.netcdf, args.force, &mut |_, _| ())
-        .with_context(|| format!("export of {}", args.run.display()))?;
+    // Progress on the terminal (none where stderr is not one, or with --json).
+    let bar = if args.json {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(0)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "snapshots {bar:30} {pos}/{len} [{elapsed_precise}, {eta} left] {per_sec}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let r = host::export::netcdf(&args.run, &args.netcdf, args.force, &mut |done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    });
+    bar.finish_and_clear();
+    let r = r.with_context(|| format!("export of {}", args.run.display()))?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&r)?);
     } else {

@@ -389,9 +389,12 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
             };
             if shown != Some(name) {
                 shown = Some(name);
-                bar.reset();
-                bar.set_style(style(name));
+                // Length and style first: a bar of length 0 draws full.
                 bar.set_length(len);
+                bar.set_style(style(name));
+                bar.set_position(0);
+                bar.reset_elapsed();
+                bar.reset_eta();
             }
             bar.set_position(pos);
         },
