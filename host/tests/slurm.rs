@@ -59,50 +59,46 @@ fn run6() -> &'static Run6 {
     })
 }
 
-/// Every chunk of every array of two reconstructions, byte for byte (whatever the layout:
-/// the same values compress to the same bytes), the same chunks present in both.
+/// Every array of two reconstructions, value for value (NaN bits included), whatever their
+/// layout: every array node in either store is opened in both and read whole.
 fn assert_same_frames(a: &Path, b: &Path) {
-    fn chunks(root: &Path, dir: &Path, out: &mut std::collections::BTreeMap<String, Vec<u8>>) {
+    fn arrays(root: &Path, dir: &Path, out: &mut Vec<String>) {
         for e in std::fs::read_dir(dir).unwrap() {
             let p = e.unwrap().path();
-            if p.is_dir() {
-                chunks(root, &p, out);
-            } else if p.components().any(|c| c.as_os_str() == "c") {
-                let rel = p.strip_prefix(root).unwrap().display().to_string();
-                out.insert(rel, std::fs::read(&p).unwrap());
+            if !p.is_dir() {
+                continue;
+            }
+            if let Ok(text) = std::fs::read_to_string(p.join("zarr.json")) {
+                if text.contains("\"node_type\": \"array\"") {
+                    out.push(p.strip_prefix(root).unwrap().display().to_string());
+                } else {
+                    arrays(root, &p, out);
+                }
             }
         }
     }
-    let (mut x, mut y) = (Default::default(), Default::default());
-    chunks(a, a, &mut x);
-    chunks(b, b, &mut y);
-    let names =
-        |m: &std::collections::BTreeMap<String, Vec<u8>>| m.keys().cloned().collect::<Vec<_>>();
-    assert_eq!(names(&x), names(&y), "the chunks present");
-    assert!(
-        x.keys().any(|k| k.starts_with("height/height/c")),
-        "{:?}",
-        names(&x)
-    );
-    let differ: Vec<&String> = x
-        .iter()
-        .filter(|(k, v)| y[*k] != **v)
-        .map(|(k, _)| k)
-        .collect();
-    assert!(differ.is_empty(), "chunks that differ: {differ:?}");
-    // And through the product's reader, value by value.
+    let (mut x, mut y) = (Vec::new(), Vec::new());
+    arrays(a, a, &mut x);
+    arrays(b, b, &mut y);
+    x.sort();
+    y.sort();
+    assert_eq!(x, y, "the arrays present");
+    assert!(x.iter().any(|n| n == "height/height"), "{x:?}");
+    let (sa, sb) = (Store::open(a), Store::open(b));
+    for name in &x {
+        let (p, q) = (sa.array(name), sb.array(name));
+        assert_eq!(p.shape(), q.shape(), "{name}");
+        let (p, q): (
+            zarrs::array::ArrayBytes<'static>,
+            zarrs::array::ArrayBytes<'static>,
+        ) = (
+            p.retrieve_array_subset(&p.subset_all()).unwrap(),
+            q.retrieve_array_subset(&q.subset_all()).unwrap(),
+        );
+        assert!(p == q, "{name} differs");
+    }
     let (a, b) = (ReconStore::open(a).unwrap(), ReconStore::open(b).unwrap());
     assert_eq!(a.done, b.done);
-    for f in 0..a.frames {
-        let (p, q) = (a.height(f).unwrap(), b.height(f).unwrap());
-        assert!(
-            p.data
-                .iter()
-                .zip(&q.data)
-                .all(|(u, v)| u.to_bits() == v.to_bits()),
-            "frame {f}"
-        );
-    }
 }
 
 /// `mcam reconstruct RUN --calibration C --out OUT --method direct --json EXTRA...`.
