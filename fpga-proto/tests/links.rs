@@ -70,6 +70,7 @@ fn answer(req: &RequestFrame) -> ResponseFrame {
 
 /// Serve control requests on a link until it closes. Before each answer it writes line noise;
 /// it ignores the first request with id `drop_id` (a lost frame) and answers id `dup_id` twice.
+/// Returns the requests it answered.
 fn serve(mut tx: impl LinkTx, mut rx: impl LinkRx, drop_id: u32, dup_id: u32) -> u64 {
     let mut decoder = ControlDecoder::new();
     let mut dropped = false;
@@ -91,10 +92,13 @@ fn serve(mut tx: impl LinkTx, mut rx: impl LinkRx, drop_id: u32, dup_id: u32) ->
             if req.id.get() == dup_id {
                 answer(&req).emit(&mut out).unwrap();
             }
-            if tx.send(&out, T).is_err() {
+            // Counted once written: a client that has read its answer may close the link
+            // before the send's drain returns (an error then, with the bytes delivered).
+            let sent = tx.send(&out, T);
+            served += 1;
+            if sent.is_err() {
                 return served;
             }
-            served += 1;
         }
     }
 }
