@@ -186,12 +186,15 @@ fn the_ome_layout_opens_in_napari_and_xarray_and_holds_what_the_plain_one_does()
     let expect_path = dir.join("expect.json");
     std::fs::write(&expect_path, serde_json::to_string(&expect).unwrap()).unwrap();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_recon.py");
-    let out = Command::new("python3")
-        .arg(&script)
-        .arg(&ome)
-        .arg(&expect_path)
-        .output()
-        .unwrap();
+    let check = || {
+        Command::new("python3")
+            .arg(&script)
+            .arg(&ome)
+            .arg(&expect_path)
+            .output()
+            .unwrap()
+    };
+    let out = check();
     assert!(
         out.status.success(),
         "read_recon.py: {}{}",
@@ -203,12 +206,7 @@ fn the_ome_layout_opens_in_napari_and_xarray_and_holds_what_the_plain_one_does()
     let mut wrong = expect.clone();
     wrong["times"][1] = serde_json::json!(times[1] + 1.0);
     std::fs::write(&expect_path, serde_json::to_string(&wrong).unwrap()).unwrap();
-    let out = Command::new("python3")
-        .arg(&script)
-        .arg(&ome)
-        .arg(&expect_path)
-        .output()
-        .unwrap();
+    let out = check();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stdout).contains("t ["));
 }

@@ -281,7 +281,7 @@ fn create_arrays(
     ]);
     let confidence_attrs = attrs(&[("units", "1"), ("long_name", "confidence of the height")]);
     let composite_attrs = attrs(&[("long_name", "RGB composite (0-255)")]);
-    match layout {
+    let (height, confidence, composite, height_levels, composite_levels) = match layout {
         Layout::Plain => {
             let plane = |name: &str, fill: f32, attributes| {
                 ArrayBuilder::new(
@@ -308,16 +308,7 @@ fn create_arrays(
             for a in [&height, &confidence, &composite] {
                 a.store_metadata_opt(&metadata_options())?;
             }
-            Ok(Arrays {
-                layout,
-                height,
-                confidence,
-                composite,
-                views,
-                done,
-                height_levels: Vec::new(),
-                composite_levels: Vec::new(),
-            })
+            (height, confidence, composite, Vec::new(), Vec::new())
         }
         Layout::Ome => {
             let t = time_coordinate(times, frames);
@@ -384,18 +375,25 @@ fn create_arrays(
                     composite_attrs.clone(),
                 )?);
             }
-            Ok(Arrays {
-                layout,
+            (
                 height,
                 confidence,
                 composite,
-                views,
-                done,
                 height_levels,
                 composite_levels,
-            })
+            )
         }
-    }
+    };
+    Ok(Arrays {
+        layout,
+        height,
+        confidence,
+        composite,
+        views,
+        done,
+        height_levels,
+        composite_levels,
+    })
 }
 
 /// Open the arrays of the store at `path`, laid out as `layout`.
