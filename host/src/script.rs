@@ -42,7 +42,7 @@ use serde::Deserialize;
 
 use crate::acquire::{self, AcquireOptions};
 use crate::device::Mcam;
-use crate::plan::{self, Crop, Exposure, ModeRequest, Plan, Rate};
+use crate::plan::{self, ModeRequest, Plan};
 use crate::store::{StoreConfig, ZarrSink};
 
 /// Longest string a script may build, bytes.
@@ -265,79 +265,9 @@ fn register_analysis(engine: &mut Engine, out_dir: &Path) {
     );
 }
 
-/// A custom mode as a script writes it.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct CustomMode {
-    #[serde(default)]
-    mode: Option<String>,
-    #[serde(default)]
-    crop: Option<String>,
-    #[serde(default)]
-    downsample: Option<i64>,
-    #[serde(default)]
-    fps: Option<Dynamic>,
-    #[serde(default)]
-    exposure_ms: Option<Dynamic>,
-    #[serde(default)]
-    overlap: Option<f64>,
-    #[serde(default)]
-    gain: Option<f64>,
-}
-
-fn number(d: &Dynamic) -> Option<f64> {
-    d.as_float()
-        .ok()
-        .or_else(|| d.as_int().ok().map(|i| i as f64))
-}
-
 fn request_of_map(m: Map) -> Res<ModeRequest> {
-    let c: CustomMode = rhai::serde::from_dynamic(&Dynamic::from_map(m))?;
-    let mut r = match &c.mode {
-        Some(name) => match ModeRequest::preset(name) {
-            Some(r) => r,
-            None => return failed(plan::PlanError::UnknownMode(name.clone())),
-        },
-        None => ModeRequest::default(),
-    };
-    if let Some(crop) = &c.crop {
-        r.crop = Crop::parse(crop).map_err(|e| -> Box<EvalAltResult> { e.into() })?;
-        r.line_length_pck = None;
-    }
-    if let Some(d) = c.downsample {
-        r.downsample = u32::try_from(d).unwrap_or(0);
-        r.line_length_pck = None;
-    }
-    if let Some(f) = &c.fps {
-        r.rate = if f.clone().into_string().is_ok_and(|s| s == "max") {
-            Rate::Max
-        } else {
-            match number(f) {
-                Some(v) => Rate::Fps(v),
-                None => return fail("fps must be a number or \"max\""),
-            }
-        };
-    }
-    if let Some(e) = &c.exposure_ms {
-        r.exposure = if e.clone().into_string().is_ok_and(|s| s == "auto") {
-            Exposure::Auto
-        } else {
-            match number(e) {
-                Some(v) => Exposure::Seconds(v * 1e-3),
-                None => return fail("exposure_ms must be a number or \"auto\""),
-            }
-        };
-    }
-    if let Some(o) = c.overlap {
-        r.overlap = o;
-    }
-    if let Some(g) = c.gain {
-        r.gain = g;
-    }
-    if c.mode.is_some() {
-        r.name = format!("{}+custom", r.name);
-    }
-    Ok(r)
+    let o: crate::plan::custom::ModeOptions = rhai::serde::from_dynamic(&Dynamic::from_map(m))?;
+    o.request().or_else(failed)
 }
 
 fn request_of_name(name: &str) -> Res<ModeRequest> {

@@ -1,30 +1,8 @@
 //! The frame-list argument shared by verbs: `A..B` (half open) or `a,b,c`.
 
-use anyhow::{Context, bail};
-
 /// Parse `s`, the value of `flag` (named in the errors).
 pub fn parse_frames(s: &str, flag: &str) -> anyhow::Result<Vec<u64>> {
-    if let Some((a, b)) = s.split_once("..") {
-        let a: u64 = a
-            .trim()
-            .parse()
-            .with_context(|| format!("`{a}` in {flag} is not a frame number"))?;
-        let b: u64 = b
-            .trim()
-            .parse()
-            .with_context(|| format!("`{b}` in {flag} is not a frame number"))?;
-        if b <= a {
-            bail!("{flag} {s} is empty");
-        }
-        return Ok((a..b).collect());
-    }
-    s.split(',')
-        .map(|f| {
-            f.trim()
-                .parse()
-                .with_context(|| format!("`{f}` in {flag} is not a frame number"))
-        })
-        .collect()
+    Ok(host::reconstruction::options::parse_frames(s, flag)?)
 }
 
 #[cfg(test)]

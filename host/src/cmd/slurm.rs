@@ -4,9 +4,9 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
-use clap::{Args, Parser};
+use clap::Args;
 
-use super::reconstruct::{ReconstructArgs, method_of};
+use host::reconstruction::options::ReconstructOptions;
 
 /// Options of `mcam slurm`.
 #[derive(Debug, Args)]
@@ -57,14 +57,6 @@ pub struct SlurmArgs {
     reconstruct: Vec<String>,
 }
 
-/// `mcam reconstruct`'s options, parsed on their own.
-#[derive(Debug, Parser)]
-#[command(name = "mcam reconstruct")]
-struct Reconstruct {
-    #[command(flatten)]
-    args: ReconstructArgs,
-}
-
 /// The options `mcam slurm` sets itself, refused after `--`.
 const OWN: [&str; 10] = [
     "--calibration",
@@ -92,18 +84,10 @@ pub fn run(args: &SlurmArgs) -> anyhow::Result<()> {
     }
     // The forwarded options are parsed as `mcam reconstruct` would, so a bad one fails here
     // and not in every task on the cluster.
-    let mut argv: Vec<String> = vec!["mcam reconstruct".into(), args.run.display().to_string()];
-    argv.extend([
-        "--calibration".into(),
-        args.calibration.display().to_string(),
-        "--out".into(),
-        args.out.display().to_string(),
-    ]);
-    argv.extend(args.reconstruct.iter().cloned());
-    let parsed = Reconstruct::try_parse_from(&argv)
-        .map_err(|e| anyhow::anyhow!("{}", e.to_string().trim()))
+    let resolved = ReconstructOptions::from_words(&args.reconstruct)
+        .and_then(|o| o.resolve(&args.calibration))
         .context("the options after -- are not mcam reconstruct's")?;
-    let (method, calibration) = method_of(&parsed.args)?;
+    let (method, calibration) = (resolved.method, resolved.calibration);
     // The network's path made absolute: a task starts elsewhere.
     let mut forwarded = Vec::new();
     let mut words = args.reconstruct.iter();

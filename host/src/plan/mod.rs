@@ -15,6 +15,7 @@
 //!   less the sensor's margin. With `Rate::Max` a long automatic exposure lengthens the frame.
 //! - Everything is checked before a register value exists: a refused request writes nothing.
 
+pub mod custom;
 mod exposure;
 mod geometry;
 mod request;

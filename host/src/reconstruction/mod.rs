@@ -6,11 +6,13 @@
 //! algorithms are the `recon` crate's; this module runs them on stores and files.
 
 pub mod calibrate;
+pub mod choices;
 pub mod evaluate;
 pub mod figure;
 mod frames;
 pub mod gauge_layout;
 pub mod ome;
+pub mod options;
 pub mod part;
 pub mod peer;
 pub mod preview;

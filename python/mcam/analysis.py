@@ -1,0 +1,154 @@
+"""The analysis verbs as the ``mcam`` command runs them: calibrate, reconstruct, evaluate,
+track. ``reconstruct`` takes every option of ``mcam reconstruct`` as a keyword (see
+:func:`reconstruct_help`), parsed by the command's own parser."""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from . import _mcam
+
+PathLike = str | os.PathLike[str]
+
+
+def calibrate(
+    target: PathLike,
+    out: PathLike,
+    *,
+    frame: int | None = None,
+    raised: PathLike | None = None,
+    raised_mm: float | None = None,
+    photometric_only: bool = False,
+    calibration: PathLike | None = None,
+    frames: str | None = None,
+    force: bool = False,
+) -> dict[str, Any]:
+    """Calibrate from an acquisition of the flat target (``mcam calibrate``): poses,
+    distortion and photometry, written to ``out`` (JSON) and returned as a dict.
+
+    ``frame``: the snapshot (default the last). ``raised``, ``raised_mm``: the same target
+    raised on a stage and its height, which fixes the height scale. ``photometric_only`` with
+    ``calibration`` (and ``frames``, ``"A..B"`` or ``"a,b,c"``): refit only the photometry of
+    an earlier calibration on a transmission-lit video's background. ``force`` replaces
+    ``out``."""
+    return _mcam.calibrate(
+        os.fspath(target),
+        os.fspath(out),
+        frame=frame,
+        raised=None if raised is None else os.fspath(raised),
+        raised_mm=raised_mm,
+        photometric_only=photometric_only,
+        calibration=None if calibration is None else os.fspath(calibration),
+        frames=frames,
+        force=force,
+    )
+
+
+def _words(options: dict[str, Any]) -> list[str]:
+    """Keywords as ``mcam reconstruct`` options: ``h_max=1.5`` is ``--h-max=1.5``, ``True``
+    a flag, ``False`` and ``None`` nothing, a pair ``LO,HI``."""
+    words = []
+    for key, value in options.items():
+        flag = "--" + key.replace("_", "-")
+        if value is None or value is False:
+            continue
+        if value is True:
+            words.append(flag)
+        elif isinstance(value, (tuple, list)):
+            words.append(f"{flag}={','.join(str(v) for v in value)}")
+        else:
+            words.append(f"{flag}={os.fspath(value) if isinstance(value, os.PathLike) else value}")
+    return words
+
+
+def _progress_bar(enabled: bool) -> tuple[Callable[[str, int, int], None] | None, Callable[[], None]]:
+    """A progress callback drawing a tqdm bar per stage (training steps, frames), and a
+    function closing it; nothing without tqdm or when not ``enabled``."""
+    if not enabled:
+        return None, lambda: None
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:
+        return None, lambda: None
+    state: dict[str, Any] = {"stage": None, "bar": None}
+
+    def close() -> None:
+        if state["bar"] is not None:
+            state["bar"].close()
+            state["bar"] = None
+
+    def update(stage: str, done: int, total: int) -> None:
+        if stage != state["stage"]:
+            close()
+            state["stage"] = stage
+            state["bar"] = tqdm(total=total, desc=stage, unit="step" if stage == "training" else "frame", file=sys.stderr)
+        bar = state["bar"]
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+
+    return update, close
+
+
+def reconstruct(
+    run: PathLike,
+    calibration: PathLike,
+    out: PathLike,
+    *,
+    progress: bool | Callable[[str, int, int], None] = True,
+    **options: Any,
+) -> dict[str, Any]:
+    """Reconstruct ``run`` with ``calibration`` into the store ``out`` (``mcam
+    reconstruct``); returns the report (frames, method, composite size, pixel size, seconds
+    per frame, previews).
+
+    ``options`` are the command's options by name (``method="direct"``, ``h_max=1.5``,
+    ``png="previews"``, ``cmap="viridis"``, ``clim=(-0.5, 1.5)``, ``format="plain"``,
+    ``force=True``, ``steps=300``, ``model="net.bpk"``, ...): :func:`reconstruct_help` lists
+    them all. ``progress``: a tqdm bar per stage where tqdm is installed (``True``), none
+    (``False``), or a callable ``(stage, done, total)``.
+    """
+    if callable(progress):
+        callback, close = progress, (lambda: None)
+    else:
+        callback, close = _progress_bar(bool(progress))
+    try:
+        return _mcam.reconstruct(
+            os.fspath(run), os.fspath(calibration), os.fspath(out), _words(options), callback
+        )
+    finally:
+        close()
+
+
+def reconstruct_help() -> str:
+    """Every option :func:`reconstruct` takes (``mcam reconstruct --help``'s)."""
+    return _mcam.reconstruct_help()
+
+
+def evaluate(recon: PathLike, truth: PathLike, *, margin_mm: float = 1.0) -> dict[str, Any]:
+    """Score a reconstruction against the simulated run it came from (``mcam evaluate RECON
+    --truth RUN``): per frame the height RMSE where two cameras see, on the organisms, and
+    the gauge blocks' accuracy and precision (Table S1) where the scene has them."""
+    return _mcam.evaluate(os.fspath(recon), os.fspath(truth), margin_mm=margin_mm)
+
+
+def evaluate_tracks(
+    tracks: PathLike, truth: PathLike, *, match_mm: float = 1.0, align: bool = True
+) -> dict[str, Any]:
+    """Score tracks (a :func:`track` folder or its table) against the simulated run's
+    organisms: precision, recall, MOTA, IDF1, identity switches and the position,
+    head-height, heading, elevation and vergence errors."""
+    return _mcam.evaluate_tracks(os.fspath(tracks), os.fspath(truth), match_mm=match_mm, align=align)
+
+
+def track(recon: PathLike, out: PathLike, **options: Any) -> dict[str, Any]:
+    """Find, link and measure the organisms of a reconstruction (``mcam track``) into the
+    folder ``out`` (``tracks.csv``, ``tracks.parquet``, ``detections.csv``,
+    ``summary.json``, figures); returns the summary. Options: ``kind`` (``"zebrafish"``,
+    ``"fly"``, ``"ant"``), ``method`` (``"lap"``, ``"paper"``), ``search_mm``, ``max_gap``,
+    ``channel``, ``threshold``, ``low_threshold``, ``min_area_mm2``, ``figures``,
+    ``depth_mm``, ``length_mm``, ``split``, ``force``."""
+    return _mcam.track(os.fspath(recon), os.fspath(out), **options)

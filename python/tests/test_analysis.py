@@ -1,0 +1,94 @@
+"""Calibrate, reconstruct, open, evaluate from Python, against the simulator's ground truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import mcam
+
+
+def test_reconstruct_opens_as_a_dataset_with_units_and_nan_where_unseen(
+    recordings: dict[str, Path], tmp_path: Path
+) -> None:
+    seen: list[tuple[str, int, int]] = []
+    report = mcam.reconstruct(
+        recordings["run"],
+        recordings["calibration"],
+        tmp_path / "recon.zarr",
+        method="direct",
+        progress=lambda *a: seen.append(a),
+    )
+    assert report["frames"] == 2 and report["finished"]
+    assert seen[-1] == ("frames", 2, 2)
+    ds = mcam.open_recon(tmp_path / "recon.zarr")
+    assert ds.height.dims == ("t", "y", "x") and ds.composite.dims == ("t", "c", "y", "x")
+    assert ds.height.attrs["units"] == "mm" and ds.x.attrs["units"] == "mm"
+    assert ds.t.attrs["units"] == "s"
+    assert ds.composite.dtype == np.uint8
+    assert ds.sizes["x"] == report["composite"][0] and ds.sizes["y"] == report["composite"][1]
+    # The pixel pitch is the report's.
+    np.testing.assert_allclose(np.diff(ds.x.values[:2]) * 1e3, report["pixel_um"], rtol=1e-6)
+    h = ds.height.isel(t=0).values
+    views = ds.views.values
+    assert np.isnan(h[views < 2]).all()
+    assert np.isfinite(h[views >= 2]).mean() > 0.5
+    # The gauge blocks stand up to 1.4 mm on a 0 mm background.
+    assert -0.2 < np.nanpercentile(h, 5) < 0.2 and 0.8 < np.nanpercentile(h, 99) < 1.6
+    # The frame times are the run's: 230 fps.
+    np.testing.assert_allclose(np.diff(ds.t.values), 1 / 230, rtol=0.02)
+
+
+def test_evaluation_against_the_ground_truth(recordings: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "recon.zarr"
+    mcam.reconstruct(recordings["run"], recordings["calibration"], out, method="direct", progress=False)
+    e = mcam.evaluate(out, recordings["run"])
+    f = e["frames"][0]
+    # A height map of zeros scores over 500 um here; the direct method about 180.
+    assert f["height_rmse_um"] < 300, f["height_rmse_um"]
+    assert f["gauge"]["mean_accuracy_um"] < 100, f["gauge"]
+    assert e["registration_rms_px"] < 1.0
+
+
+def test_reconstruct_takes_the_command_s_options(recordings: dict[str, Path], tmp_path: Path) -> None:
+    help_text = mcam.reconstruct_help()
+    for flag in ["--method", "--h-max", "--png", "--cmap", "--clim", "--format", "--steps", "--model"]:
+        assert flag in help_text, flag
+    with pytest.raises(ValueError, match="--method"):
+        mcam.reconstruct(recordings["run"], recordings["calibration"], tmp_path / "r.zarr", method="magic")
+    with pytest.raises(ValueError, match="--png"):
+        mcam.reconstruct(recordings["run"], recordings["calibration"], tmp_path / "r.zarr", cmap="viridis")
+    with pytest.raises(ValueError, match="--h-min"):
+        mcam.reconstruct(
+            recordings["run"], recordings["calibration"], tmp_path / "r.zarr", method="direct", h_min=2, h_max=1
+        )
+    assert not (tmp_path / "r.zarr").exists()
+    # The plain layout and previews with a fixed colour range, as on the command line.
+    report = mcam.reconstruct(
+        recordings["run"],
+        recordings["calibration"],
+        tmp_path / "plain.zarr",
+        method="direct",
+        format="plain",
+        png=tmp_path / "png",
+        clim=(-0.2, 1.5),
+        progress=False,
+    )
+    assert len(report["previews"]) >= 2
+    plain = mcam.open_recon(tmp_path / "plain.zarr")
+    ome = xr.open_zarr(tmp_path / "plain.zarr", zarr_format=3)
+    assert plain.attrs["recon"]["format"].endswith("/1") and "height" in ome
+
+
+def test_failures_name_their_cause(recordings: dict[str, Path], tmp_path: Path) -> None:
+    with pytest.raises(mcam.McamError, match="nothing.zarr"):
+        mcam.reconstruct(tmp_path / "nothing.zarr", recordings["calibration"], tmp_path / "o.zarr", method="direct")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    with pytest.raises(mcam.McamError, match="calibration"):
+        mcam.reconstruct(recordings["run"], bad, tmp_path / "o.zarr", method="direct")
+    with pytest.raises(mcam.McamError, match="exists"):
+        mcam.calibrate(recordings["target"], recordings["calibration"])
