@@ -19,7 +19,7 @@ for ms in [2.5, 3.0, 3.5, 4.0] {
     let p = cam.set_exposure_ms(ms);
     let lines = cam.read_register("coarse_integration_time");
     let r = cam.acquire(frames, `exposure-${ms}ms.zarr`);
-    log(`exposure ${p.exposure_s * 1000.0} ms (${p.exposure_lines} lines; sensors report ${lines}): ${r.frames_complete} complete, ${r.frames_incomplete} incomplete -> ${r.store}`);
+    log(`exposure ${p.exposure_s * 1000.0} ms (${p.exposure_lines} lines; sensors report ${lines}): ${r.frames_complete} complete, ${r.frames_incomplete} incomplete -> ${r.out}`);
 }
 
 let c = cam.counters();

@@ -13,7 +13,7 @@ let cam = connect(uri);
 let p = cam.apply("230fps");
 log(`230fps: ${p.width}x${p.height}`);
 let run = cam.acquire(frames, "larvae.zarr");
-log(`acquired ${run.frames_complete} camera frames -> ${run.store}`);
+log(`acquired ${run.frames_complete} camera frames -> ${run.out}`);
 
 let r = reconstruct("larvae.zarr", calibration, "larvae-recon.zarr", #{ method: arg("method", "direct") });
 log(`reconstructed ${r.frames} snapshots, ${r.seconds_per_frame} s each`);

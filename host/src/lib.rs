@@ -38,6 +38,9 @@ pub mod slurm;
 pub mod store;
 pub mod track;
 
+/// This build's version: the package's, and the commit it was built from (`0.1.0 (3f2a...)`).
+pub const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (", env!("MCAM_COMMIT"), ")");
+
 /// `e` and the errors behind it, on one line (`a: b: c`), as the command prints failures:
 /// for messages that leave the program another way (script errors, JSON reports, logs).
 pub fn error_chain(e: &dyn std::error::Error) -> String {

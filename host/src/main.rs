@@ -1,7 +1,8 @@
 //! `mcam`: the command-line interface to the MCAM / 3D-RAPID instrument.
 //!
 //! A thin shell: parse the arguments, run one verb from [`cmd`], print a one-line cause and exit
-//! non-zero on failure.
+//! 1 on failure (usage errors included); with `--json`, the failure is also a JSON object on
+//! standard output (`{"error": "...", "causes": [...]}`), where the result would have been.
 
 mod cmd;
 
@@ -24,7 +25,11 @@ fn main() -> ExitCode {
         Err(e) if e.use_stderr() => {
             // One line, like every other failure: clap's message and its possible values,
             // without the usage block (`--help` has it).
-            eprintln!("mcam: {}", one_line(&e.to_string()));
+            let line = one_line(&e.to_string());
+            eprintln!("mcam: {line}");
+            if wants_json() {
+                print_json_error(&line, &[]);
+            }
             return ExitCode::FAILURE;
         }
         Err(e) => {
@@ -45,6 +50,10 @@ fn main() -> ExitCode {
         Err(err) => {
             // One line: the error and its causes, outermost first.
             eprintln!("mcam: {err:#}");
+            if wants_json() {
+                let causes: Vec<String> = err.chain().skip(1).map(|c| c.to_string()).collect();
+                print_json_error(&format!("{err:#}"), &causes);
+            }
             ExitCode::FAILURE
         }
     }
@@ -61,4 +70,21 @@ fn one_line(message: &str) -> String {
         })
         .collect::<Vec<_>>()
         .join(" ")
+}
+
+/// Whether the command line asks for JSON (`--json` before any `--`).
+fn wants_json() -> bool {
+    std::env::args_os()
+        .skip(1)
+        .take_while(|a| a != "--")
+        .any(|a| a == "--json")
+}
+
+/// A failure as the JSON object `--json` promises: the whole message on one line, and each
+/// cause after the first on its own.
+fn print_json_error(message: &str, causes: &[String]) {
+    let v = serde_json::json!({ "error": message, "causes": causes });
+    if let Ok(text) = serde_json::to_string_pretty(&v) {
+        cmd::out::write(format_args!("{text}"), true);
+    }
 }

@@ -10,7 +10,7 @@
 //! | `cam.apply(name)` / `cam.apply(map)` | plan for this instrument and apply; returns the plan |
 //! | `cam.set_exposure_ms(ms)`, `cam.set_gain(g)` | change the applied mode (checked) |
 //! | `cam.set_exposure_and_gain(ms, g)` | both at once, landing in the same frame |
-//! | `cam.acquire(n, "store.zarr")` | acquire `n` snapshots into a new store; returns the account |
+//! | `cam.acquire(n, "store.zarr")` | acquire `n` snapshots into a new store; returns the account (the store's path in `out`) |
 //! | `cam.counters()`, `cam.identify()` | the firmware's counters, the sensors' identity |
 //! | `cam.read_register(name)` | a CCS register (by its CCS name) from every present sensor |
 //! | `reconstruct(run, calibration, out)` / `(..., map)` | `mcam reconstruct`: `method` (`"cnn"`, `"direct"`), `light` (`"reflection"`, `"transmission"`), `steps`, `model`; returns its account |
@@ -309,7 +309,7 @@ fn acquire_into(cam: &Cam, frames: i64, path: PathBuf) -> Res<(Dynamic, Option<S
     .or_else(failed)?;
     let mut out = to_dyn(&stats)?;
     if let Some(map) = out.write_lock::<Map>().as_deref_mut() {
-        map.insert("store".into(), path.display().to_string().into());
+        map.insert("out".into(), path.display().to_string().into());
     }
     let missing = (stats.snapshots_complete < frames).then(|| {
         format!(

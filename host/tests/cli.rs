@@ -10,7 +10,17 @@ use common::mcam;
 fn version_and_help() {
     let out = mcam(&["--version"]);
     assert!(out.status.success());
-    assert!(String::from_utf8_lossy(&out.stdout).starts_with("mcam "));
+    let version = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    // `mcam 0.1.0 (COMMIT)`: the short hash this build came from (or `unknown` outside git).
+    let commit = version
+        .strip_prefix(concat!("mcam ", env!("CARGO_PKG_VERSION"), " ("))
+        .and_then(|r| r.strip_suffix(')'))
+        .unwrap_or_else(|| panic!("{version}"));
+    assert!(
+        commit == "unknown"
+            || (commit.len() == 12 && commit.chars().all(|c| c.is_ascii_hexdigit())),
+        "{version}"
+    );
     let out = mcam(&["demo", "--help"]);
     assert!(out.status.success());
     assert!(String::from_utf8_lossy(&out.stdout).contains("--bit-error-rate"));
@@ -742,4 +752,77 @@ fn record_raw_never_overwrites_a_recording_unasked_and_a_failed_one_blocks_nothi
             .unwrap()
             .contains("\"grid\"")
     );
+}
+
+#[test]
+fn completions_and_manual_pages_come_from_the_parser() {
+    let out = mcam(&["completions", "bash"]);
+    assert!(out.status.success());
+    let script = String::from_utf8_lossy(&out.stdout);
+    for word in [
+        "reconstruct",
+        "--calibration",
+        "--h-max",
+        "export",
+        "--netcdf",
+    ] {
+        assert!(
+            script.contains(word),
+            "{word} missing from the bash completions"
+        );
+    }
+    let out = mcam(&["completions", "tcsh"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("tcsh"));
+    let dir = tempfile::tempdir().unwrap();
+    let out = mcam(&["man", "--out", dir.path().to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let page = std::fs::read_to_string(dir.path().join("mcam-reconstruct.1")).unwrap();
+    assert!(
+        page.starts_with(".ie") || page.contains(".TH"),
+        "{}",
+        &page[..200.min(page.len())]
+    );
+    assert!(
+        page.contains("calibration") && page.contains("h\\-max"),
+        "the options are in the page"
+    );
+    assert!(dir.path().join("mcam.1").is_file() && dir.path().join("mcam-track.1").is_file());
+}
+
+#[test]
+fn json_failures_are_json_on_stdout_and_exit_1() {
+    // A failure inside a verb: the error and its causes.
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("missing.zarr");
+    let out = mcam(&[
+        "reconstruct",
+        missing.to_str().unwrap(),
+        "--calibration",
+        dir.path().join("none.json").to_str().unwrap(),
+        "--out",
+        dir.path().join("r.zarr").to_str().unwrap(),
+        "--method",
+        "direct",
+        "--json",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)));
+    let error = v["error"].as_str().unwrap();
+    assert!(error.contains("none.json"), "{v}");
+    assert!(v["causes"].is_array());
+    // A usage error, as clap finds it.
+    let out = mcam(&["plan", "--mode", "99fps", "--json"]);
+    assert_eq!(out.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["error"].as_str().unwrap().contains("99fps"), "{v}");
+    // Without --json, stdout stays empty: the message is on stderr alone.
+    let out = mcam(&["plan", "--mode", "99fps"]);
+    assert!(out.stdout.is_empty());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("99fps"));
 }

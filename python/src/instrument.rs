@@ -218,7 +218,7 @@ impl Instrument {
         .map_err(|e| failed(&e))?;
         let stats = run(&mut self.mcam, snapshots, Box::new(sink))?;
         let account = to_py(py, &stats)?;
-        account.set_item("store", store)?;
+        account.set_item("out", store)?;
         Ok(account)
     }
 

@@ -42,20 +42,12 @@ pub(crate) fn to_py<'py, T: Serialize>(py: Python<'py>, value: &T) -> PyResult<B
     pythonize::pythonize(py, value).map_err(|e| McamError::new_err(e.to_string()))
 }
 
-/// The version of this build: the package's, and the commit it was built from where known.
-fn version() -> String {
-    let version = env!("CARGO_PKG_VERSION");
-    match option_env!("MCAM_COMMIT") {
-        Some(commit) if !commit.is_empty() => format!("{version} ({commit})"),
-        _ => version.to_string(),
-    }
-}
-
 /// The extension module.
 #[pymodule]
 fn _mcam(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("McamError", m.py().get_type::<McamError>())?;
-    m.add("__version__", version())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("build", host::VERSION)?;
     m.add_class::<instrument::Instrument>()?;
     m.add_function(wrap_pyfunction!(instrument::modes, m)?)?;
     m.add_function(wrap_pyfunction!(instrument::plan, m)?)?;

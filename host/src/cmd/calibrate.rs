@@ -81,7 +81,7 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let text = serde_json::to_string_pretty(&cal)?;
     out.publish(text.as_bytes())?;
     if args.json {
-        outln!("{text}");
+        outln!("{}", super::out::json_with_out(&cal, &args.out)?);
     } else if let Some(p) = &cal.photometric_pass {
         outln!(
             "{} cameras' photometry refitted on the maximum of {} snapshots in {:.1} s: \

@@ -119,7 +119,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let r =
         host::demo::instrument::run(&config).context("demo on the simulated instrument failed")?;
     if args.json {
-        outln!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", super::out::json_with_out(&r, &args.out)?);
         return Ok(());
     }
     outln!(

@@ -43,7 +43,7 @@ pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let r = r.with_context(|| format!("export of {}", args.run.display()))?;
     if args.json {
-        outln!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", super::out::json_with_out(&r, &args.netcdf)?);
     } else {
         outln!(
             "{} snapshot(s) of {} x {} cameras of {} x {} -> {} ({:.1} MB, {} attributes)",

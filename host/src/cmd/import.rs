@@ -64,7 +64,7 @@ pub fn run(args: &ImportArgs) -> anyhow::Result<()> {
     })
     .with_context(|| format!("import of {}", args.source.display()))?;
     if args.json {
-        outln!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", super::out::json_with_out(&r, &args.out)?);
     } else {
         outln!(
             "{} frame(s) of {} x {} cameras ({}, shape {:?}) -> {} ({:.1} MB; no timestamps)",

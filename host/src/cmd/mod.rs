@@ -20,12 +20,14 @@ mod acquire;
 mod bench;
 mod calibrate;
 mod choices;
+mod completions;
 mod connect_args;
 mod demo;
 mod evaluate;
 mod export;
 mod frames_arg;
 mod import;
+mod man;
 mod mode_args;
 mod modes;
 mod plan;
@@ -40,7 +42,7 @@ use clap::{Parser, Subcommand};
 
 /// Control, acquisition and 3D reconstruction for the MCAM / 3D-RAPID multi-camera microscope.
 #[derive(Debug, Parser)]
-#[command(name = "mcam", version, about, propagate_version = true)]
+#[command(name = "mcam", version = host::VERSION, about, propagate_version = true)]
 pub struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -76,6 +78,10 @@ enum Command {
     Evaluate(evaluate::EvaluateArgs),
     /// Track the organisms of a reconstruction: positions, head heights, elevation, vergence.
     Track(track::TrackArgs),
+    /// Print a shell's completion script (`mcam completions bash > /etc/bash_completion.d/mcam`).
+    Completions(completions::CompletionsArgs),
+    /// Write the manual pages (`mcam.1` and one per verb) into a folder.
+    Man(man::ManArgs),
 }
 
 /// Run the verb the arguments name.
@@ -95,5 +101,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Slurm(args) => slurm::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),
         Command::Track(args) => track::run(&args),
+        Command::Completions(args) => completions::run(&args),
+        Command::Man(args) => man::run(&args),
     }
 }

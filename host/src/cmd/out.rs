@@ -31,3 +31,16 @@ pub(crate) fn write(args: std::fmt::Arguments<'_>, newline: bool) {
         }
     }
 }
+
+/// `value` as pretty JSON with `"out"`, the path the verb wrote, added to it (the one key every
+/// verb's `--json` output names its output by).
+pub(crate) fn json_with_out(
+    value: &impl serde::Serialize,
+    out: &std::path::Path,
+) -> anyhow::Result<String> {
+    let mut v = serde_json::to_value(value)?;
+    if let serde_json::Value::Object(map) = &mut v {
+        map.insert("out".into(), serde_json::json!(out.display().to_string()));
+    }
+    Ok(serde_json::to_string_pretty(&v)?)
+}

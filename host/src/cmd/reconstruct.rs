@@ -76,7 +76,7 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let r = r.with_context(|| format!("reconstruction of {}", args.run.display()))?;
     if args.json {
-        outln!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", super::out::json_with_out(&r, &args.out)?);
     } else {
         if let Some(t) = &r.training {
             outln!(

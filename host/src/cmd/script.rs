@@ -50,6 +50,7 @@ pub fn run(args: &ScriptArgs) -> anyhow::Result<()> {
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "log": report.log,
+                "out": args.out_dir,
                 "stores": report.stores,
                 "incomplete": report.incomplete,
             }))?

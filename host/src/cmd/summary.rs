@@ -16,7 +16,8 @@ pub struct Summary<'a> {
     pub stats: &'a AcquireStats,
     /// Mode name.
     pub mode: Option<&'a str>,
-    /// Store written.
+    /// Store written (`out`, as every verb's JSON names its output).
+    #[serde(rename = "out")]
     pub store: &'a Path,
 }
 
