@@ -48,6 +48,7 @@ def calibrate(
     calibration: str | None = None,
     frames: str | None = None,
     force: bool = False,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> dict[str, Any]: ...
 def reconstruct(
     run: str,

@@ -25,6 +25,7 @@ def calibrate(
     calibration: PathLike | None = None,
     frames: str | None = None,
     force: bool = False,
+    progress: bool | Callable[[str, int, int], None] = True,
 ) -> dict[str, Any]:
     """Calibrate from an acquisition of the flat target (``mcam calibrate``): poses,
     distortion and photometry, written to ``out`` (JSON) and returned as a dict.
@@ -33,7 +34,27 @@ def calibrate(
     raised on a stage and its height, which fixes the height scale. ``photometric_only`` with
     ``calibration`` (and ``frames``, ``"A..B"`` or ``"a,b,c"``): refit only the photometry of
     an earlier calibration on a transmission-lit video's background. ``force`` replaces
-    ``out``."""
+    ``out``. ``progress``: a tqdm bar of the fit's iterations (``True``), none, or a callable
+    ``(stage, done, total)``."""
+    callback, close = _progress(progress)
+    try:
+        return _calibrate(target, out, frame, raised, raised_mm, photometric_only, calibration, frames, force, callback)
+    finally:
+        close()
+
+
+def _calibrate(
+    target: PathLike,
+    out: PathLike,
+    frame: int | None,
+    raised: PathLike | None,
+    raised_mm: float | None,
+    photometric_only: bool,
+    calibration: PathLike | None,
+    frames: str | None,
+    force: bool,
+    callback: Callable[[str, int, int], None] | None,
+) -> dict[str, Any]:
     return _mcam.calibrate(
         os.fspath(target),
         os.fspath(out),
@@ -44,6 +65,7 @@ def calibrate(
         calibration=None if calibration is None else os.fspath(calibration),
         frames=frames,
         force=force,
+        progress=callback,
     )
 
 
@@ -84,13 +106,24 @@ def _progress_bar(enabled: bool) -> tuple[Callable[[str, int, int], None] | None
         if stage != state["stage"]:
             close()
             state["stage"] = stage
-            state["bar"] = tqdm(total=total, desc=stage, unit="step" if stage == "training" else "frame", file=sys.stderr)
+            state["bar"] = tqdm(total=total, desc=stage, unit=_UNITS.get(stage, "it"), file=sys.stderr)
         bar = state["bar"]
         bar.total = total
         bar.n = done
         bar.refresh()
 
     return update, close
+
+
+def _progress(
+    progress: bool | Callable[[str, int, int], None],
+) -> tuple[Callable[[str, int, int], None] | None, Callable[[], None]]:
+    if callable(progress):
+        return progress, lambda: None
+    return _progress_bar(bool(progress))
+
+
+_UNITS = {"training": "step", "frames": "frame", "fitting": "iteration"}
 
 
 def reconstruct(
@@ -111,10 +144,7 @@ def reconstruct(
     them all. ``progress``: a tqdm bar per stage where tqdm is installed (``True``), none
     (``False``), or a callable ``(stage, done, total)``.
     """
-    if callable(progress):
-        callback, close = progress, (lambda: None)
-    else:
-        callback, close = _progress_bar(bool(progress))
+    callback, close = _progress(progress)
     try:
         return _mcam.reconstruct(
             os.fspath(run), os.fspath(calibration), os.fspath(out), _words(options), callback

@@ -21,10 +21,11 @@ use crate::{bad_option, failed, to_py};
 /// `frame`: the snapshot (default the last); `raised` and `raised_mm`: the same target raised
 /// on a stage, and its height; `photometric_only` with `calibration` (and `frames`, `"A..B"`
 /// or `"a,b"`): refit only the photometry of an earlier calibration on a transmission-lit
-/// video's background. `force` replaces `out`.
+/// video's background. `force` replaces `out`. `progress(stage, done, total)` is called
+/// after each iteration of the fit.
 #[pyfunction]
 #[pyo3(signature = (target, out, *, frame=None, raised=None, raised_mm=None,
-    photometric_only=false, calibration=None, frames=None, force=false))]
+    photometric_only=false, calibration=None, frames=None, force=false, progress=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate<'py>(
     py: Python<'py>,
@@ -37,6 +38,7 @@ pub fn calibrate<'py>(
     calibration: Option<PathBuf>,
     frames: Option<String>,
     force: bool,
+    progress: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let claim = FileClaim::new(&out, Overwrite::from_force(force)).map_err(|e| failed(&e))?;
     if raised.is_some() != raised_mm.is_some() {
@@ -72,7 +74,23 @@ pub fn calibrate<'py>(
             ));
         }
         let raised: Vec<(PathBuf, f64)> = raised.into_iter().zip(raised_mm).collect();
-        py.detach(|| host::reconstruction::calibrate(&target, frame, &raised))
+        let mut callback_error = None;
+        let cal = py.detach(|| {
+            host::reconstruction::calibrate_observed(&target, frame, &raised, &mut |done, total| {
+                let Some(f) = &progress else { return };
+                if callback_error.is_none() {
+                    Python::attach(|py| {
+                        if let Err(e) = f.call1(py, ("fitting", done, total)) {
+                            callback_error = Some(e);
+                        }
+                    });
+                }
+            })
+        });
+        if let Some(e) = callback_error {
+            return Err(e);
+        }
+        cal
     }
     .map_err(|e| failed(&e))?;
     let text = serde_json::to_string_pretty(&cal).map_err(|e| failed(&e))?;

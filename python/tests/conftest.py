@@ -4,6 +4,7 @@ and the target's calibration, made once per session through the package itself."
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -11,7 +12,7 @@ import mcam
 
 
 @pytest.fixture(scope="session")
-def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     d = tmp_path_factory.mktemp("recordings")
     paths = {"target": d / "target.zarr", "run": d / "run.zarr", "calibration": d / "calib.json"}
     for scene, key in [("calibration-target", "target"), ("gauge-blocks", "run")]:
@@ -19,5 +20,6 @@ def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         cam.apply("230fps")
         ds = cam.acquire(2, paths[key])
         assert ds.attrs["account"]["snapshots_complete"] == 2
-    mcam.calibrate(paths["target"], paths["calibration"])
-    return paths
+    progress: list[tuple[str, int, int]] = []
+    mcam.calibrate(paths["target"], paths["calibration"], progress=lambda *a: progress.append(a))
+    return {**paths, "calibration_progress": progress}

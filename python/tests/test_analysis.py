@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ import mcam
 
 
 def test_reconstruct_opens_as_a_dataset_with_units_and_nan_where_unseen(
-    recordings: dict[str, Path], tmp_path: Path
+    recordings: dict[str, Any], tmp_path: Path
 ) -> None:
     seen: list[tuple[str, int, int]] = []
     report = mcam.reconstruct(
@@ -42,7 +43,7 @@ def test_reconstruct_opens_as_a_dataset_with_units_and_nan_where_unseen(
     np.testing.assert_allclose(np.diff(ds.t.values), 1 / 230, rtol=0.02)
 
 
-def test_evaluation_against_the_ground_truth(recordings: dict[str, Path], tmp_path: Path) -> None:
+def test_evaluation_against_the_ground_truth(recordings: dict[str, Any], tmp_path: Path) -> None:
     out = tmp_path / "recon.zarr"
     mcam.reconstruct(recordings["run"], recordings["calibration"], out, method="direct", progress=False)
     e = mcam.evaluate(out, recordings["run"])
@@ -53,7 +54,7 @@ def test_evaluation_against_the_ground_truth(recordings: dict[str, Path], tmp_pa
     assert e["registration_rms_px"] < 1.0
 
 
-def test_reconstruct_takes_the_command_s_options(recordings: dict[str, Path], tmp_path: Path) -> None:
+def test_reconstruct_takes_the_command_s_options(recordings: dict[str, Any], tmp_path: Path) -> None:
     help_text = mcam.reconstruct_help()
     for flag in ["--method", "--h-max", "--png", "--cmap", "--clim", "--format", "--steps", "--model"]:
         assert flag in help_text, flag
@@ -83,7 +84,7 @@ def test_reconstruct_takes_the_command_s_options(recordings: dict[str, Path], tm
     assert plain.attrs["recon"]["format"].endswith("/1") and "height" in ome
 
 
-def test_failures_name_their_cause(recordings: dict[str, Path], tmp_path: Path) -> None:
+def test_failures_name_their_cause(recordings: dict[str, Any], tmp_path: Path) -> None:
     with pytest.raises(mcam.McamError, match="nothing.zarr"):
         mcam.reconstruct(tmp_path / "nothing.zarr", recordings["calibration"], tmp_path / "o.zarr", method="direct")
     bad = tmp_path / "bad.json"
@@ -92,3 +93,12 @@ def test_failures_name_their_cause(recordings: dict[str, Path], tmp_path: Path) 
         mcam.reconstruct(recordings["run"], bad, tmp_path / "o.zarr", method="direct")
     with pytest.raises(mcam.McamError, match="exists"):
         mcam.calibrate(recordings["target"], recordings["calibration"])
+
+
+def test_calibration_reports_its_progress(recordings: dict[str, Any]) -> None:
+    seen = recordings["calibration_progress"]
+    assert seen[0][0] == "fitting" and seen[0][1] == 0
+    total = seen[-1][2]
+    assert total > 10 and seen[-1] == ("fitting", total, total)
+    done = [d for _, d, _ in seen]
+    assert done == sorted(done) and len(set(done)) == total + 1

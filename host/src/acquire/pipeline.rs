@@ -541,7 +541,7 @@ async fn pipeline(
         let bar = indicatif::ProgressBar::new(config.snapshots.unwrap_or(0));
         bar.set_style(
             indicatif::ProgressStyle::with_template(
-                "{spinner} {pos}/{len} snapshots [{elapsed_precise}] {per_sec} {msg}",
+                "{bar:30} {pos}/{len} snapshots [{elapsed_precise}, {eta} left] {per_sec} {msg}",
             )
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );

@@ -75,8 +75,16 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             .zip(args.raised_mm)
             .map(|(p, h)| (p.clone(), h))
             .collect();
-        host::reconstruction::calibrate(&args.target, args.frame, &raised)
-            .with_context(|| format!("calibration from {}", args.target.display()))?
+        // Progress on the terminal (none where stderr is not one, or with --json).
+        let bar = super::out::progress_bar(args.json, "fitting", "iterations");
+        let cal = host::reconstruction::calibrate_observed(
+            &args.target,
+            args.frame,
+            &raised,
+            &mut |done, total| super::out::advance(&bar, done as u64, total as u64),
+        );
+        bar.finish_and_clear();
+        cal.with_context(|| format!("calibration from {}", args.target.display()))?
     };
     let text = serde_json::to_string_pretty(&cal)?;
     out.publish(text.as_bytes())?;

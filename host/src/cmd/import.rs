@@ -54,15 +54,20 @@ fn parse_range(s: &str) -> anyhow::Result<std::ops::Range<u64>> {
 pub fn run(args: &ImportArgs) -> anyhow::Result<()> {
     let frames = args.frames.as_deref().map(parse_range).transpose()?;
     let instrument = InstrumentDescription::load(&args.instrument)?;
-    let r = host::import::import(&ImportConfig {
-        source: args.source.clone(),
-        variable: args.variable.clone(),
-        frames,
-        instrument,
-        out: args.out.clone(),
-        overwrite: host::store::output::Overwrite::from_force(args.force),
-    })
-    .with_context(|| format!("import of {}", args.source.display()))?;
+    let bar = super::out::progress_bar(args.json, "importing", "snapshots");
+    let r = host::import::import_observed(
+        &ImportConfig {
+            source: args.source.clone(),
+            variable: args.variable.clone(),
+            frames,
+            instrument,
+            out: args.out.clone(),
+            overwrite: host::store::output::Overwrite::from_force(args.force),
+        },
+        &mut |done, total| super::out::advance(&bar, done, total),
+    );
+    bar.finish_and_clear();
+    let r = r.with_context(|| format!("import of {}", args.source.display()))?;
     if args.json {
         outln!("{}", super::out::json_with_out(&r, &args.out)?);
     } else {

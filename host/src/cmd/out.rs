@@ -44,3 +44,28 @@ pub(crate) fn json_with_out(
     }
     Ok(serde_json::to_string_pretty(&v)?)
 }
+
+/// A progress bar on stderr (`WHAT [bar] N/TOTAL UNIT [elapsed, eta left] rate`), hidden with
+/// `--json` (indicatif draws nothing where stderr is not a terminal either).
+pub(crate) fn progress_bar(json: bool, what: &str, unit: &str) -> indicatif::ProgressBar {
+    if json {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{what} {{bar:30}} {{pos}}/{{len}} {unit} [{{elapsed_precise}}, {{eta}} left] {{per_sec}}"
+        ))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// Move `bar` to `done` of `total` (setting its length first: a bar of length 0 draws full).
+pub(crate) fn advance(bar: &indicatif::ProgressBar, done: u64, total: u64) {
+    if bar.length() != Some(total) {
+        bar.set_length(total);
+        bar.reset_eta();
+    }
+    bar.set_position(done);
+}

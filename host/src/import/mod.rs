@@ -342,6 +342,15 @@ fn plain(v: &Value) -> String {
 
 /// Import the recording `config` names.
 pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
+    import_observed(config, &mut |_, _| {})
+}
+
+/// [`import`], saying how far it is: `progress(done, total)` snapshots written.
+pub fn import_observed(
+    config: &ImportConfig,
+    progress: &mut dyn FnMut(u64, u64),
+) -> Result<ImportReport, ImportError> {
+    let _span = tracing::info_span!("import", source = %config.source.display()).entered();
     let path = &config.source;
     let (source, shape, format, recorded) = Source::open(path, &config.variable)?;
     let mismatch = |m: String| ImportError::Mismatch {
@@ -433,6 +442,8 @@ pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
         overwrite: config.overwrite,
     })?;
     let mut bytes = 0u64;
+    let total = range.end - range.start;
+    progress(0, total);
     for f in range.clone() {
         let step = source
             .snapshot(f, &shape)
@@ -454,7 +465,10 @@ pub fn import(config: &ImportConfig) -> Result<ImportReport, ImportError> {
                 Ok(block.len() as u64)
             });
         match step {
-            Ok(n) => bytes += n,
+            Ok(n) => {
+                bytes += n;
+                progress(f + 1 - range.start, total);
+            }
             Err(e) => return Err(abandon(sink, config, &range, f, &e)),
         }
     }

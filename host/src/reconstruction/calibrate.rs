@@ -11,6 +11,17 @@ pub fn calibrate(
     frame: Option<u64>,
     raised: &[(PathBuf, f64)],
 ) -> Result<Calibration, ReconError> {
+    calibrate_observed(path, frame, raised, &mut |_, _| {})
+}
+
+/// [`calibrate`], saying how far the fit is: `progress(done, total)` outer iterations.
+pub fn calibrate_observed(
+    path: &Path,
+    frame: Option<u64>,
+    raised: &[(PathBuf, f64)],
+    progress: recon::calibrate::Progress<'_>,
+) -> Result<Calibration, ReconError> {
+    let _span = tracing::info_span!("calibrate", target = %path.display()).entered();
     let run = RunReader::open(path)?;
     let f = frame.unwrap_or(run.frames.saturating_sub(1));
     let images = whole_snapshot(&run, path, f)?;
@@ -48,13 +59,21 @@ pub fn calibrate(
             height_mm: *h,
         });
     }
-    Ok(recon::calibrate::calibrate_with(
+    tracing::info!(cameras = images.len(), raised = targets.len(), "fitting");
+    let cal = recon::calibrate::calibrate_observed(
         &instrument,
         &images,
         &targets,
         &CalibrateConfig::default(),
         &run.initial_cameras()?,
-    ))
+        progress,
+    );
+    tracing::info!(
+        loss_before = cal.loss_before,
+        loss_after = cal.loss_after,
+        "calibrated"
+    );
+    Ok(cal)
 }
 
 /// Snapshot `f` of `run` with every camera whole, for calibration.

@@ -121,7 +121,9 @@ pub(super) fn run(
             };
             let clock = std::time::Instant::now();
             let hm = heights(frame.planes.as_deref(), frame.gray.as_deref());
-            height_seconds += clock.elapsed().as_secs_f64();
+            let seconds = clock.elapsed().as_secs_f64();
+            height_seconds += seconds;
+            tracing::info!(frame = frame.f, seconds, "heights found");
             let found = Found {
                 f: frame.f,
                 planes: frame.planes,

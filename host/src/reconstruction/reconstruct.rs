@@ -48,6 +48,16 @@ pub enum Method {
     Cnn(CnnOptions),
 }
 
+impl Method {
+    /// Its name, as `--method` gives it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Direct(_) => "direct",
+            Self::Cnn(_) => "cnn",
+        }
+    }
+}
+
 /// How far from the network's heights the registration refinement searches by default, mm
 /// (see [`CnnOptions::refine_mm`]).
 pub const CNN_REFINE_MM: f64 = 0.3;
@@ -178,6 +188,7 @@ fn prepare_cnn(
     let mut recent = Vec::new();
     let steps: usize = options.train.rounds.iter().map(|r| r.steps).sum();
     progress(Progress::Training { step: 0, steps });
+    tracing::info!(steps, frames = data.len(), "training the height network");
     let model = recon::cnn::train::train(&data, cameras, &options.train, &device, &mut |r| {
         if r.step + steps / 10 + 1 > steps {
             recent.push(r.registration);
@@ -195,6 +206,7 @@ fn prepare_cnn(
         );
     })?;
     let seconds = started.elapsed().as_secs_f64();
+    tracing::info!(steps, seconds, "trained");
     if let Some(path) = &options.save_model {
         model.save(path)?;
     }
@@ -289,6 +301,13 @@ pub fn reconstruct_stage(
     png: Option<&super::preview::Previews>,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<ReconReport, ReconError> {
+    let _span = tracing::info_span!(
+        "reconstruct",
+        run = %run_path.display(),
+        out = %out.display(),
+        method = method.name()
+    )
+    .entered();
     calibration
         .validate()
         .map_err(|e| crate::reconstruction::unusable("the calibration is not usable", e))?;

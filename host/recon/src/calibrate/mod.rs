@@ -417,6 +417,36 @@ pub fn calibrate_with(
     config: &CalibrateConfig,
     initial: &[CameraParams],
 ) -> Calibration {
+    calibrate_observed(instrument, images, raised, config, initial, &mut |_, _| {})
+}
+
+/// How far a calibration is: `progress(done, total)` after each outer iteration of every
+/// level, and once more when the parameters' determination (their uncertainties) is done.
+pub type Progress<'a> = &'a mut dyn FnMut(usize, usize);
+
+/// Counts the outer iterations of a calibration for its [`Progress`].
+struct Ticker<'a> {
+    done: usize,
+    total: usize,
+    progress: Progress<'a>,
+}
+
+impl Ticker<'_> {
+    fn tick(&mut self) {
+        self.done = (self.done + 1).min(self.total);
+        (self.progress)(self.done, self.total);
+    }
+}
+
+/// [`calibrate_with`], saying how far it is through `progress`.
+pub fn calibrate_observed(
+    instrument: &Instrument,
+    images: &[Gray],
+    raised: &[RaisedTarget],
+    config: &CalibrateConfig,
+    initial: &[CameraParams],
+    progress: Progress<'_>,
+) -> Calibration {
     let initial: Vec<CameraParams> = (0..images.len())
         .map(|i| initial.get(i).copied().unwrap_or_default())
         .collect();
@@ -436,9 +466,36 @@ pub fn calibrate_with(
             h: r.height_mm,
         }))
         .collect();
-    if k == 1 || !fits {
+    let fine = CalibrateConfig {
+        levels: [1, 0, 0],
+        iterations: (config.iterations / 3).max(2),
+        stride: config.stride * k,
+        ..*config
+    };
+    let one_pass = k == 1 || !fits;
+    let mut ticker = Ticker {
+        done: 0,
+        total: config.levels.len() * config.iterations
+            + if one_pass {
+                0
+            } else {
+                fine.levels.len() * fine.iterations
+            }
+            + 1,
+        progress,
+    };
+    (ticker.progress)(0, ticker.total);
+    if one_pass {
         let from_nominal = initial.iter().all(|p| *p == CameraParams::default());
-        let mut r = refine(instrument, &views, config, &prior, initial, true);
+        let mut r = refine(
+            instrument,
+            &views,
+            config,
+            &prior,
+            initial,
+            true,
+            &mut ticker,
+        );
         if !from_nominal {
             r.loss_before = stitching_loss_of(instrument, images, &nominal);
         }
@@ -449,6 +506,7 @@ pub fn calibrate_with(
             &prior,
             &r.cameras,
         ));
+        ticker.tick();
         return r;
     }
     let coarse_ins = Instrument {
@@ -465,14 +523,24 @@ pub fn calibrate_with(
         .iter()
         .map(|(i, h)| Snapshot { images: i, h: *h })
         .collect();
-    let first = refine(&coarse_ins, &coarse_views, config, &prior, initial, true);
-    let fine = CalibrateConfig {
-        levels: [1, 0, 0],
-        iterations: (config.iterations / 3).max(2),
-        stride: config.stride * k,
-        ..*config
-    };
-    let mut r = refine(instrument, &views, &fine, &prior, first.cameras, false);
+    let first = refine(
+        &coarse_ins,
+        &coarse_views,
+        config,
+        &prior,
+        initial,
+        true,
+        &mut ticker,
+    );
+    let mut r = refine(
+        instrument,
+        &views,
+        &fine,
+        &prior,
+        first.cameras,
+        false,
+        &mut ticker,
+    );
     r.loss_before = stitching_loss_of(instrument, images, &nominal);
     r.report = Some(determination(
         instrument,
@@ -481,6 +549,7 @@ pub fn calibrate_with(
         &prior,
         &r.cameras,
     ));
+    ticker.tick();
     r
 }
 
@@ -614,6 +683,7 @@ fn refine(
     prior: &Prior,
     start: Vec<CameraParams>,
     search: bool,
+    ticker: &mut Ticker<'_>,
 ) -> Calibration {
     let images = snapshots[0].images;
     let n = images.len();
@@ -710,6 +780,7 @@ fn refine(
             }
             fix_gauge(&mut params, prior);
             tracing::debug!(target: "recon::calibrate", "level {li} blur {blur}: mean residual {sse:.6}");
+            ticker.tick();
         }
     }
     let loss_after = loss_of(&params, images);
