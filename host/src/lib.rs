@@ -21,11 +21,13 @@
 //! - [`script`]: Rhai acquisition scripts on the same API.
 //! - [`track`]: organisms from frame to frame (the paper's linking rule).
 //! - [`bench`](mod@bench): the ingest and CNN benchmarks.
+//! - [`charts`]: figures (the gauge blocks against Table S1, the acquisition timeline).
 //! - [`demo`]: the demonstrations (the simulated instrument end to end; the synthetic link
 //!   with fault injection).
 
 pub mod acquire;
 pub mod bench;
+pub mod charts;
 pub mod demo;
 pub mod device;
 pub mod export;

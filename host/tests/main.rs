@@ -5,6 +5,7 @@
 mod acquire;
 mod cli;
 mod common;
+mod figures;
 mod formats;
 mod import;
 mod peer;

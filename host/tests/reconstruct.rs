@@ -509,8 +509,23 @@ fn gauge_layout_matches_the_truth_and_rank_matching_refuses_close_blocks() {
         &p("r.zarr"),
         "--gauge-layout",
         layout.to_str().unwrap(),
+        "--png",
+        &p("figures"),
         "--json",
     ]);
+    // Table S1 as a chart: the bars in their colours, the paper's 4x figures as dashed lines.
+    let chart = std::fs::read(p("figures/gauge-blocks.png")).unwrap();
+    let decoder = png::Decoder::new(std::io::Cursor::new(chart));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!((info.width, info.height), (1000, 560));
+    let n = info.color_type.samples();
+    let of = |rgb: [u8; 3]| buf.chunks_exact(n).filter(|p| p[..3] == rgb).count();
+    assert!(
+        of([31, 119, 180]) > 500 && of([255, 127, 14]) > 500,
+        "accuracy and precision bars"
+    );
     eprintln!("truth: {truth}\nby position: {by_position}");
     assert_eq!(by_position["matched_by"], "position");
     assert_eq!(by_position["gauge_blocks"], truth["gauge_blocks"]);

@@ -37,6 +37,10 @@ pub struct CalibrateArgs {
     /// Snapshots of the maximum projection: `A..B` or a comma list (default: all).
     #[arg(long, requires = "photometric_only")]
     frames: Option<String>,
+    /// Write the residual map (`residuals.png`: every camera's grey levels minus the other
+    /// cameras' composite in their overlaps, on the target) into this folder.
+    #[arg(long, conflicts_with = "photometric_only")]
+    png: Option<PathBuf>,
     /// Print the result as JSON.
     #[arg(long)]
     json: bool,
@@ -88,6 +92,10 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     };
     let text = serde_json::to_string_pretty(&cal)?;
     out.publish(text.as_bytes())?;
+    let figure = match &args.png {
+        Some(dir) => Some(residual_map(args, &cal, dir)?),
+        None => None,
+    };
     if args.json {
         outln!("{}", super::out::json_with_out(&cal, &args.out)?);
     } else if let Some(p) = &cal.photometric_pass {
@@ -116,12 +124,57 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             out!("{}", report_table(r));
         }
     }
+    if let (Some(line), false) = (&figure, args.json) {
+        outln!("{line}");
+    }
     if let Some(r) = &cal.report {
         for w in &r.warnings {
             eprintln!("warning: {w}");
         }
     }
     Ok(())
+}
+
+/// Draw the residual map of `cal` on the target into `dir`; the line that says where and how
+/// large the residuals are.
+fn residual_map(
+    args: &CalibrateArgs,
+    cal: &Calibration,
+    dir: &std::path::Path,
+) -> anyhow::Result<String> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot make {}", dir.display()))?;
+    let maps = host::reconstruction::calibrate::residuals(&args.target, args.frame, cal)
+        .context("the calibration's residuals")?;
+    let path = dir.join("residuals.png");
+    let name = args.target.file_name().map_or_else(
+        || args.target.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let worst = maps
+        .iter()
+        .filter(|m| m.rms.is_finite())
+        .max_by(|a, b| a.rms.total_cmp(&b.rms));
+    let title = format!(
+        "Calibration residuals on {name}: {} cameras, stitching loss {:.2e} -> {:.2e}",
+        maps.len(),
+        cal.loss_before,
+        cal.loss_after
+    );
+    let ins = &cal.instrument;
+    host::charts::residual_figure(&path, &maps, (ins.rows, ins.cols), &title)?;
+    Ok(match worst {
+        Some(w) => format!(
+            "residual map: {} (largest RMS {:.2} grey levels of 255, camera ({}, {}))",
+            path.display(),
+            w.rms * 255.0,
+            w.row,
+            w.col
+        ),
+        None => format!(
+            "residual map: {} (no overlap between cameras)",
+            path.display()
+        ),
+    })
 }
 
 /// Per camera, each geometric parameter's offset from nominal with its uncertainty, and where

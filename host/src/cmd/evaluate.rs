@@ -51,8 +51,9 @@ pub struct EvaluateArgs {
     /// Edge erosion of blocks and background, mm.
     #[arg(long, default_value_t = 1.0)]
     margin_mm: f64,
-    /// Write the segmentation previews (`segmentation-FFFF.png`) here (with
-    /// `--gauge-heights`).
+    /// Write the figures here: `gauge-blocks.png` (each block's accuracy and precision beside
+    /// the paper's Table S1 for the readout) and, with `--gauge-heights`, the segmentation
+    /// previews (`segmentation-FFFF.png`).
     #[arg(long)]
     png: Option<PathBuf>,
     /// Tracks: how near a track's row must be to an organism to count as it, mm.
@@ -191,6 +192,9 @@ pub fn run(args: &EvaluateArgs) -> anyhow::Result<()> {
     warn_not_done(args, &e.frames_not_done, e.frames.len())?;
     let gauges: Vec<&GaugeReport> = e.frames.iter().filter_map(|f| f.gauge.as_ref()).collect();
     let (mean_accuracy, mean_precision) = means(&gauges);
+    if let Some(first) = gauges.first() {
+        chart(args, first, gauges.len())?;
+    }
     // Over the frames where any point was compared (a frame without one has no figure).
     let measured: Vec<f64> = e
         .frames
@@ -289,6 +293,7 @@ fn with_layout(args: &EvaluateArgs, layout: &std::path::Path) -> anyhow::Result<
     let (_, gauges): (Vec<u64>, Vec<GaugeReport>) = gauges.into_iter().unzip();
     let refs: Vec<&GaugeReport> = gauges.iter().collect();
     let (mean_accuracy, mean_precision) = means(&refs);
+    chart(args, &gauges[0], gauges.len())?;
     if args.json {
         return print_json(&refs, "position", serde_json::to_value(&gauges)?, &not_done);
     }
@@ -315,6 +320,7 @@ fn without_truth(args: &EvaluateArgs, heights: &[f64]) -> anyhow::Result<()> {
     );
     let gauges: Vec<&GaugeReport> = frames.iter().map(|f| &f.gauge).collect();
     let (mean_accuracy, mean_precision) = means(&gauges);
+    chart(args, gauges[0], gauges.len())?;
     if args.json {
         return print_json(&gauges, "rank", serde_json::to_value(&frames)?, &not_done);
     }
@@ -352,6 +358,35 @@ fn print_json(
             "frames_not_done": not_done,
         }))?
     );
+    Ok(())
+}
+
+/// `gauge-blocks.png` of the first evaluated frame into `--png`, where asked for.
+fn chart(args: &EvaluateArgs, first: &GaugeReport, frames: usize) -> anyhow::Result<()> {
+    let Some(dir) = &args.png else {
+        return Ok(());
+    };
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot make {}", dir.display()))?;
+    let store = host::reconstruction::store::ReconStore::open(&args.recon)?;
+    let downsample = store.attributes.calibration.instrument.downsample;
+    let path = dir.join("gauge-blocks.png");
+    let name = args.recon.file_name().map_or_else(
+        || args.recon.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let subtitle = format!(
+        "{name}, {} method, {downsample}x readout, first of {frames} frames",
+        store.attributes.method
+    );
+    host::charts::gauge_chart(
+        &path,
+        first,
+        recon::evaluate::paper_table_s1(downsample),
+        &subtitle,
+    )?;
+    if !args.json {
+        outln!("figure: {}", path.display());
+    }
     Ok(())
 }
 

@@ -36,6 +36,7 @@ mod replay;
 mod script;
 mod slurm;
 mod summary;
+mod timeline;
 mod track;
 
 use clap::{Parser, Subcommand};
@@ -78,6 +79,8 @@ enum Command {
     Evaluate(evaluate::EvaluateArgs),
     /// Track the organisms of a reconstruction: positions, head heights, elevation, vergence.
     Track(track::TrackArgs),
+    /// Draw an acquisition's timeline: every camera's frame starts, incomplete and missing ones.
+    Timeline(timeline::TimelineArgs),
     /// Print a shell's completion script (`mcam completions bash > /etc/bash_completion.d/mcam`).
     Completions(completions::CompletionsArgs),
     /// Write the manual pages (`mcam.1` and one per verb) into a folder.
@@ -101,6 +104,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Slurm(args) => slurm::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),
         Command::Track(args) => track::run(&args),
+        Command::Timeline(args) => timeline::run(&args),
         Command::Completions(args) => completions::run(&args),
         Command::Man(args) => man::run(&args),
     }

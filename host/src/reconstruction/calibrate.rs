@@ -153,3 +153,30 @@ pub fn calibrate_photometric(
         &recon::photometric::PhotometricConfig::default(),
     ))
 }
+
+/// The residual maps of `calibration` on snapshot `frame` (default: the last) of the target
+/// acquisition at `path` (see [`recon::calibrate::residual`]), sampled so that a map is about
+/// 160 points wide.
+pub fn residuals(
+    path: &Path,
+    frame: Option<u64>,
+    calibration: &Calibration,
+) -> Result<Vec<recon::calibrate::residual::ResidualMap>, ReconError> {
+    let run = RunReader::open(path)?;
+    let f = frame.unwrap_or(run.frames.saturating_sub(1));
+    let images = whole_snapshot(&run, path, f)?;
+    if images.len() != calibration.cameras.len() {
+        return Err(ReconError::Input(format!(
+            "{} has {} cameras, the calibration {}",
+            path.display(),
+            images.len(),
+            calibration.cameras.len()
+        )));
+    }
+    let step = (run.width / 160).max(1);
+    Ok(recon::calibrate::residual::residual_maps(
+        calibration,
+        &images,
+        step,
+    ))
+}

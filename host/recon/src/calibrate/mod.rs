@@ -33,6 +33,7 @@ use crate::image::{Gray, box_mean};
 use crate::instrument::Instrument;
 
 mod prior;
+pub mod residual;
 
 pub use crate::calibration::report::{CalibrationReport, CameraReport, ParameterReport, Source};
 pub use crate::calibration::{Calibration, FORMAT, check, report};
