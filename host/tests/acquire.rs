@@ -26,6 +26,7 @@ fn store_for(mcam: &mut Mcam, path: &std::path::Path) -> ZarrSink {
         height: plan.height,
         attributes: acquisition_attributes(mcam, &identity, plan),
         overwrite: host::store::output::Overwrite::Refuse,
+        compression: host::store::Compression::None,
     })
     .unwrap()
 }
@@ -246,4 +247,93 @@ fn a_missing_camera_is_named_in_every_snapshot() {
         assert!(s.frames[1].is_none());
         assert!(s.is_complete(), "only present cameras are expected");
     }
+}
+
+#[test]
+fn compressed_raw_frames_read_back_the_same_in_rust_and_python() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = |c: &str| dir.path().join(format!("run-{c}.zarr"));
+    for c in ["none", "zstd:3"] {
+        let out = common::mcam(&[
+            "acquire",
+            "--connect",
+            "sim?cameras=1x2&pixels=pattern",
+            "--mode",
+            "230fps",
+            "--frames",
+            "2",
+            "--compress",
+            c,
+            "--out",
+            store(c).to_str().unwrap(),
+            "--json",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let meta = std::fs::read_to_string(store("zstd:3").join("raw/zarr.json")).unwrap();
+    let meta: serde_json::Value = serde_json::from_str(&meta).unwrap();
+    let codecs = meta["codecs"].to_string();
+    assert!(
+        codecs.contains("zstd") && codecs.contains("\"level\":3"),
+        "{codecs}"
+    );
+    let size = |p: &std::path::Path| -> u64 { walk(p) };
+    fn walk(p: &std::path::Path) -> u64 {
+        std::fs::read_dir(p)
+            .unwrap()
+            .flatten()
+            .map(|e| {
+                if e.path().is_dir() {
+                    walk(&e.path())
+                } else {
+                    e.metadata().unwrap().len()
+                }
+            })
+            .sum()
+    }
+    // The test pattern is smooth: zstd shrinks it many times over.
+    let (plain, zstd) = (
+        size(&store("none").join("raw")),
+        size(&store("zstd:3").join("raw")),
+    );
+    assert!(zstd * 4 < plain, "{zstd} of {plain} bytes");
+    let a = host::store::reader::RunReader::open(&store("none")).unwrap();
+    let b = host::store::reader::RunReader::open(&store("zstd:3")).unwrap();
+    for f in 0..2 {
+        for cam in 0..2 {
+            assert_eq!(a.frame(f, 0, cam).unwrap(), b.frame(f, 0, cam).unwrap());
+        }
+    }
+    let (w, h) = (b.width, b.height);
+    python_check(
+        &store("zstd:3"),
+        &json!({
+            "frames": 2, "grid": [1, 2], "size": [w, h],
+            "complete": [[[true, true]], [[true, true]]],
+            "pixels": [
+                [0, 0, 0, 0, 0, pattern(0, 0, 0)],
+                [1, 0, 1, h - 1, w - 1, pattern(1, h - 1, w - 1)],
+            ],
+        }),
+    );
+    let out = common::mcam(&[
+        "acquire",
+        "--connect",
+        "sim",
+        "--mode",
+        "230fps",
+        "--frames",
+        "1",
+        "--compress",
+        "zstd:0",
+        "--out",
+        dir.path().join("x.zarr").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("1 to 22"));
+    assert!(!dir.path().join("x.zarr").exists());
 }

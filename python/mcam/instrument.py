@@ -85,12 +85,14 @@ class Instrument:
         store: str | os.PathLike[str] | None = None,
         *,
         force: bool = False,
+        compress: str = "none",
         max_bytes: int = 8 << 30,
     ) -> xr.Dataset:
         """Acquire ``snapshots`` snapshots in the applied mode.
 
         With ``store``, into a new Zarr store there (``force`` replaces one), returned opened
-        (lazily) as :func:`mcam.open_run` opens it; without, into memory (refused above
+        (lazily) as :func:`mcam.open_run` opens it (``compress``: ``"none"``, ``"zstd"`` or
+        ``"zstd:LEVEL"`` for its raw frames); without, into memory (refused above
         ``max_bytes`` of pixels). Either way a Dataset with ``raw`` (uint8, ``frame, image_y,
         image_x, y, x``), ``complete``, ``timestamp_cycles``, ``exposure_s``,
         ``analogue_gain`` and the coordinate ``time_s`` (each camera frame's start, seconds
@@ -98,7 +100,7 @@ class Instrument:
         dropped frames, start skew, warnings) and ``attrs["plan"]`` the mode.
         """
         if store is not None:
-            account = self._native.acquire(snapshots, os.fspath(store), force=force)
+            account = self._native.acquire(snapshots, os.fspath(store), force=force, compress=compress)
             ds = open_run(store)
             ds.attrs["account"] = account
             return ds

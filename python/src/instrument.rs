@@ -196,14 +196,17 @@ impl Instrument {
     /// Acquire `snapshots` snapshots in the applied mode into a new Zarr store at `store`
     /// (`force`: replace one); returns the account (complete and dropped frames, rates, start
     /// skew, warnings). The store is finished whatever happens, holding what arrived.
-    #[pyo3(signature = (snapshots, store, *, force=false))]
+    /// `compress`: `"none"`, `"zstd"` or `"zstd:LEVEL"` for the raw frames.
+    #[pyo3(signature = (snapshots, store, *, force=false, compress="none"))]
     fn acquire<'py>(
         &mut self,
         py: Python<'py>,
         snapshots: u64,
         store: PathBuf,
         force: bool,
+        compress: &str,
     ) -> PyResult<Bound<'py, PyAny>> {
+        let compression = host::store::Compression::parse(compress).map_err(bad_option)?;
         if snapshots == 0 {
             return Err(bad_option("snapshots must be at least 1"));
         }
@@ -213,6 +216,7 @@ impl Instrument {
         };
         let sink = ZarrSink::create(StoreConfig {
             overwrite: Overwrite::from_force(force),
+            compression,
             ..StoreConfig::for_acquisition(store.clone(), &self.mcam, &identity, &plan)
         })
         .map_err(|e| failed(&e))?;

@@ -55,7 +55,7 @@ def test_memory_and_store_hold_the_same_pixels(tmp_path: Path) -> None:
     mem = a.acquire(3)
     b = mcam.Instrument(PATTERN)
     b.apply("230fps", crop="640x480")
-    stored = b.acquire(3, tmp_path / "run.zarr")
+    stored = b.acquire(3, tmp_path / "run.zarr", compress="zstd")
     raw = zarr.open_group(str(tmp_path / "run.zarr"), mode="r")["raw"][...]
     assert mem.raw.shape == raw.shape == (3, 2, 3, 120, 160)
     assert mem.raw.dtype == np.uint8

@@ -85,6 +85,76 @@ pub struct IngestReport {
     pub snapshots: u64,
     /// Whether this was an optimized build (debug numbers mean nothing).
     pub optimized: bool,
+    /// The assembled snapshots written into an acquisition store as `mcam acquire` writes
+    /// them, uncompressed, pixel bytes per second (best of three, the disk's share included).
+    pub store_bytes_per_s: f64,
+    /// The same with `--compress zstd` (level 1), pixel bytes per second.
+    pub store_zstd_bytes_per_s: f64,
+    /// `store_zstd / store`: what the compression costs the writer.
+    pub zstd_vs_plain_store: f64,
+    /// The raw frames' bytes on disk, uncompressed over zstd. The synthetic pixels are
+    /// pseudo-random, the worst case (about 1); a simulated gauge-block run gives 1.11.
+    pub zstd_size_ratio: f64,
+}
+
+/// Write `snapshots` into a new store at `dir` with `compression`, `repeats` times: the best
+/// time and the raw array's bytes on disk.
+fn store_pass(
+    snapshots: &[crate::acquire::Snapshot],
+    dir: &std::path::Path,
+    compression: crate::store::Compression,
+    repeats: u32,
+) -> Result<(f64, u64), BenchError> {
+    let Some(first) = snapshots
+        .first()
+        .and_then(|s| s.frames.iter().flatten().next())
+    else {
+        return Err(BenchError::Store("no snapshot to write".into()));
+    };
+    let (w, h) = (u32::from(first.width), u32::from(first.height));
+    let cameras = snapshots[0].frames.len();
+    let mut best = f64::INFINITY;
+    let mut on_disk = 0;
+    for _ in 0..repeats.max(1) {
+        let _ = std::fs::remove_dir_all(dir);
+        let started = Instant::now();
+        let mut sink = crate::store::ZarrSink::create(crate::store::StoreConfig {
+            path: dir.to_path_buf(),
+            grid: (1, cameras),
+            width: w,
+            height: h,
+            attributes: crate::schema::acquisition::Attributes::new(),
+            overwrite: crate::store::output::Overwrite::Replace,
+            compression,
+        })
+        .map_err(|e| BenchError::Store(crate::error_chain(&e)))?;
+        use crate::acquire::SnapshotSink as _;
+        for (i, s) in snapshots.iter().enumerate() {
+            sink.write(i as u64, s)
+                .map_err(|e| BenchError::Store(crate::error_chain(&e)))?;
+        }
+        sink.finish(&crate::acquire::AcquireStats::default())
+            .map_err(|e| BenchError::Store(crate::error_chain(&e)))?;
+        drop(sink);
+        best = best.min(started.elapsed().as_secs_f64());
+        on_disk = dir_bytes(&dir.join("raw"));
+    }
+    let _ = std::fs::remove_dir_all(dir);
+    Ok((best, on_disk))
+}
+
+/// The bytes of the files under `dir`.
+fn dir_bytes(dir: &std::path::Path) -> u64 {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    entries
+        .flatten()
+        .map(|e| match e.file_type() {
+            Ok(t) if t.is_dir() => dir_bytes(&e.path()),
+            _ => e.metadata().map_or(0, |m| m.len()),
+        })
+        .sum()
 }
 
 /// Why the benchmark could not run.
@@ -101,6 +171,9 @@ pub enum BenchError {
         /// Packets in the stream.
         want: u64,
     },
+    /// The store benchmark could not write.
+    #[error("writing the benchmark's store: {0}")]
+    Store(String),
     /// The pipeline did not assemble what it was given.
     #[error("ingest assembled {got} complete snapshots of {want}: the measurement is void")]
     Incomplete {
@@ -234,6 +307,29 @@ pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
             want: u64::from(config.snapshots),
         });
     }
+    // The store: one pass's snapshots, written as an acquisition writes them.
+    let mut kept = Vec::new();
+    {
+        let mut d = Decoder::new();
+        let mut a = Assembler::new(usize::from(cameras), expected, None);
+        for b in &buffers {
+            d.feed(b.clone(), &mut |p| a.push(p, 0));
+            while let Some(snap) = a.pop() {
+                kept.push(snap);
+            }
+        }
+        d.finish(&mut |p| a.push(p, 0));
+        a.finish();
+        while let Some(snap) = a.pop() {
+            kept.push(snap);
+        }
+    }
+    let dir = std::env::temp_dir().join(format!("mcam-bench-store-{}", std::process::id()));
+    let pixels =
+        kept.len() as f64 * f64::from(cameras) * f64::from(config.width) * f64::from(config.height);
+    let (plain_s, plain_bytes) = store_pass(&kept, &dir, crate::store::Compression::None, 3)?;
+    let (zstd_s, zstd_bytes) =
+        store_pass(&kept, &dir, crate::store::Compression::Zstd { level: 1 }, 3)?;
     let mut required = BTreeMap::new();
     for name in plan::PRESETS {
         if let Ok(p) = plan::preset(name) {
@@ -258,5 +354,9 @@ pub fn ingest(config: &IngestConfig) -> Result<IngestReport, BenchError> {
         rows_per_packet: config.rows_per_packet,
         snapshots: complete,
         optimized: !cfg!(debug_assertions),
+        store_bytes_per_s: pixels / plain_s,
+        store_zstd_bytes_per_s: pixels / zstd_s,
+        zstd_vs_plain_store: plain_s / zstd_s,
+        zstd_size_ratio: plain_bytes as f64 / zstd_bytes.max(1) as f64,
     })
 }

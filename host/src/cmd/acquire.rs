@@ -28,6 +28,10 @@ pub struct AcquireArgs {
     #[arg(long)]
     out: PathBuf,
     /// Also record the raw link bytes here (replay with `mcam replay`).
+    /// Compress the raw frames: `none` (default), `zstd` (level 1) or `zstd:LEVEL` (1 to 22);
+    /// `mcam bench ingest` measures what it costs.
+    #[arg(long, value_parser = host::store::Compression::parse, default_value = "none")]
+    compress: host::store::Compression,
     #[arg(long)]
     record_raw: Option<PathBuf>,
     /// Print the account as JSON.
@@ -68,6 +72,7 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         .transpose()?;
     let sink = ZarrSink::create(StoreConfig {
         overwrite,
+        compression: args.compress,
         ..StoreConfig::for_acquisition(args.out.clone(), &mcam, &identity, &plan)
     })?;
     if let Some(claim) = &recording {

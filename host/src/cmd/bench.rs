@@ -200,6 +200,16 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 "crc per packet {:>7.2} GB/s  (the verification alone, packet by packet)",
                 gb(r.crc_packets_bytes_per_s)
             );
+            outln!(
+                "store   {:>7.2} GB/s  (into an acquisition store, uncompressed)",
+                gb(r.store_bytes_per_s)
+            );
+            outln!(
+                "store zstd {:>4.2} GB/s  ({:.2}x the uncompressed writer; {:.2}x smaller on these pseudo-random pixels)",
+                gb(r.store_zstd_bytes_per_s),
+                r.zstd_vs_plain_store,
+                r.zstd_size_ratio
+            );
             for (name, need) in &r.required {
                 outln!(
                     "needs   {:>7.2} GB/s  {name} ({:.2}x headroom)",

@@ -149,6 +149,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         height,
         attributes,
         overwrite: host::store::output::Overwrite::from_force(args.force),
+        compression: host::store::Compression::None,
     })?;
     let stats = acquire::replay(
         &args.recording,

@@ -440,6 +440,7 @@ pub fn import_observed(
         height: ins.frame.1,
         attributes: attrs,
         overwrite: config.overwrite,
+        compression: crate::store::Compression::None,
     })?;
     let mut bytes = 0u64;
     let total = range.end - range.start;

@@ -3,7 +3,7 @@
 //!
 //! | array | shape | dtype | chunk |
 //! |---|---|---|---|
-//! | `raw` | (frame, image_y, image_x, y, x) | uint8 (Bayer) | one camera frame |
+//! | `raw` | (frame, image_y, image_x, y, x) | uint8 (Bayer; uncompressed, or zstd with [`Compression::Zstd`]) | one camera frame |
 //! | `complete` | (frame, image_y, image_x) | bool | one snapshot |
 //! | `rows_received` | (frame, image_y, image_x) | uint32 | one snapshot |
 //! | `timestamp_cycles` | (frame, image_y, image_x) | uint64 (the FPGA's counter at frame start, 230.4 MHz, one clock for all sensors) | one snapshot |
@@ -114,6 +114,39 @@ pub struct StoreConfig {
     pub attributes: Attributes,
     /// Whether an existing store at `path` is replaced (`--force`) or refused.
     pub overwrite: Overwrite,
+    /// How the raw frames are compressed.
+    pub compression: Compression,
+}
+
+/// How a store's raw frames are written (`mcam acquire --compress`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "snake_case", tag = "codec")]
+pub enum Compression {
+    /// As they came (the fastest to write and to read).
+    #[default]
+    None,
+    /// zstd at `level` (1 to 22; 1 is fast, higher levels smaller and slower).
+    Zstd {
+        /// The zstd level.
+        level: i32,
+    },
+}
+
+impl Compression {
+    /// `none`, `zstd` (level 1) or `zstd:LEVEL`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "none" => Ok(Self::None),
+            "zstd" => Ok(Self::Zstd { level: 1 }),
+            _ => match s.strip_prefix("zstd:").map(str::parse::<i32>) {
+                Some(Ok(level)) if (1..=22).contains(&level) => Ok(Self::Zstd { level }),
+                Some(_) => Err(format!("`{s}`: the zstd level must be 1 to 22")),
+                None => Err(format!(
+                    "`{s}` is not a compression: none, zstd or zstd:LEVEL"
+                )),
+            },
+        }
+    }
 }
 
 impl StoreConfig {
@@ -132,6 +165,7 @@ impl StoreConfig {
             height: plan.height,
             attributes: acquisition_attributes(mcam, identity, plan),
             overwrite: Overwrite::Refuse,
+            compression: Compression::None,
         }
     }
 }
@@ -220,12 +254,18 @@ impl ZarrSink {
             .bayer_pattern
             .clone()
             .unwrap_or_else(|| "RGGB".into());
-        let raw = ArrayBuilder::new(
+        let mut raw = ArrayBuilder::new(
             vec![0, r, c, h, w],
             vec![1, r.min(1), c.min(1), h, w],
             data_type::uint8(),
             0u8,
-        )
+        );
+        if let Compression::Zstd { level } = config.compression {
+            raw.bytes_to_bytes_codecs(vec![Arc::new(zarrs::array::codec::ZstdCodec::new(
+                level, false,
+            ))]);
+        }
+        let raw = raw
         .dimension_names(Some(["frame", "image_y", "image_x", "y", "x"]))
         .attributes(
             json!({"description": format!("raw Bayer frames, {bayer}, 8 bits"), "pixel_format": "RAW8", "bayer_pattern": bayer})
