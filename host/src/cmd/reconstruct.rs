@@ -35,19 +35,10 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
         previews,
     } = args.options.resolve(&args.calibration)?;
     // Progress on the terminal (indicatif draws nothing where stderr is not one), none with
-    // --json: the training steps, then the frames, each with its rate and time left.
-    let bar = if args.json {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(0)
-    };
-    let style = |what: &str| {
-        indicatif::ProgressStyle::with_template(&format!(
-            "{what} {{bar:30}} {{pos}}/{{len}} [{{elapsed_precise}}, {{eta}} left] {{per_sec}}"
-        ))
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-    };
-    let mut shown = None;
+    // --json. One bar per stage (the training steps, then the frames), each with its own rate and
+    // time left: a new bar rather than a restyled one, which drew the last stage's count
+    // against the next one's length for a moment ("60/2").
+    let mut current: Option<(&str, indicatif::ProgressBar)> = None;
     let r = host::reconstruction::reconstruct_stage(
         &args.run,
         &cal,
@@ -57,23 +48,26 @@ pub fn run(args: &ReconstructArgs) -> anyhow::Result<()> {
         previews.as_ref(),
         &mut |p| {
             use host::reconstruction::Progress;
-            let (name, pos, len) = match p {
-                Progress::Training { step, steps } => ("training", step as u64, steps as u64),
-                Progress::Frame { done, total } => ("frames  ", done, total),
+            let (name, unit, pos, len) = match p {
+                Progress::Training { step, steps } => {
+                    ("training", "steps", step as u64, steps as u64)
+                }
+                Progress::Frame { done, total } => ("frames  ", "frames", done, total),
             };
-            if shown != Some(name) {
-                shown = Some(name);
-                // Length and style first: a bar of length 0 draws full.
-                bar.set_length(len);
-                bar.set_style(style(name));
-                bar.set_position(0);
-                bar.reset_elapsed();
-                bar.reset_eta();
+            if current.as_ref().map(|c| c.0) != Some(name) {
+                if let Some((_, old)) = current.take() {
+                    old.finish_and_clear();
+                }
+                current = Some((name, super::out::progress_bar(args.json, name, unit)));
             }
-            bar.set_position(pos);
+            if let Some((_, bar)) = &current {
+                super::out::advance(bar, pos, len);
+            }
         },
     );
-    bar.finish_and_clear();
+    if let Some((_, bar)) = current {
+        bar.finish_and_clear();
+    }
     let r = r.with_context(|| format!("reconstruction of {}", args.run.display()))?;
     if args.json {
         outln!("{}", super::out::json_with_out(&r, &args.out)?);

@@ -102,50 +102,6 @@ pub fn rgb_png(path: &Path, planes: &[Gray]) -> Result<(), PreviewError> {
     write_rgb(path, r.width, r.height, &rgb)
 }
 
-/// 3 x 5 glyphs of the characters a scale label needs.
-fn glyph(c: char) -> [u8; 5] {
-    match c {
-        '0' => [7, 5, 5, 5, 7],
-        '1' => [2, 6, 2, 2, 7],
-        '2' => [7, 1, 7, 4, 7],
-        '3' => [7, 1, 7, 1, 7],
-        '4' => [5, 5, 7, 1, 1],
-        '5' => [7, 4, 7, 1, 7],
-        '6' => [7, 4, 7, 5, 7],
-        '7' => [7, 1, 1, 1, 1],
-        '8' => [7, 5, 7, 5, 7],
-        '9' => [7, 5, 7, 1, 7],
-        '.' => [0, 0, 0, 0, 2],
-        '-' => [0, 0, 7, 0, 0],
-        'm' => [0, 0, 7, 7, 5],
-        _ => [0; 5],
-    }
-}
-
-fn text(rgb: &mut [u8], w: usize, x0: usize, y0: usize, s: &str, scale: usize) {
-    for (i, c) in s.chars().enumerate() {
-        let g = glyph(c);
-        for (row, bits) in g.iter().enumerate() {
-            for col in 0..3 {
-                if bits & (4 >> col) == 0 {
-                    continue;
-                }
-                for dy in 0..scale {
-                    for dx in 0..scale {
-                        let x = x0 + (i * 4 + col) * scale + dx;
-                        let y = y0 + row * scale + dy;
-                        if let Some(p) = rgb.get_mut((y * w + x) * 3..(y * w + x) * 3 + 3)
-                            && x < w
-                        {
-                            p.copy_from_slice(&[255, 255, 255]);
-                        }
-                    }
-                }
-            }
-        }
-    }
-}
-
 /// The gauge-block segmentation for a person to check: the height map in grey, the background
 /// tinted blue, each block in its own colour with its nominal height written on it, edges and
 /// unevaluated points dark.
@@ -191,15 +147,35 @@ pub fn segmentation_png(
         };
         rgb[k * 3..k * 3 + 3].copy_from_slice(&c);
     }
-    for (b, (sx, sy, n)) in sums.iter().enumerate() {
-        if *n > 0 {
-            let nominal = seg
-                .report
-                .gauge_blocks
-                .get(b + 1)
-                .map_or(0.0, |r| r.nominal_mm);
-            text(&mut rgb, w, sx / n, sy / n, &format!("{nominal:.2}"), 2);
+    // Each block's nominal height on it, in the figures' font (plotters over the same pixels).
+    {
+        use plotters::prelude::*;
+        let font = crate::track::figures::font();
+        let size = (h / 40).clamp(12, 48) as u32;
+        let root = BitMapBackend::with_buffer(&mut rgb, (w as u32, h as u32)).into_drawing_area();
+        for (b, (sx, sy, n)) in sums.iter().enumerate() {
+            if *n > 0 {
+                let nominal = seg
+                    .report
+                    .gauge_blocks
+                    .get(b + 1)
+                    .map_or(0.0, |r| r.nominal_mm);
+                let style = TextStyle::from((font, size).into_font())
+                    .color(&WHITE)
+                    .pos(plotters::style::text_anchor::Pos::new(
+                        plotters::style::text_anchor::HPos::Center,
+                        plotters::style::text_anchor::VPos::Center,
+                    ));
+                root.draw_text(
+                    &format!("{nominal:.2} mm"),
+                    &style,
+                    ((sx / n) as i32, (sy / n) as i32),
+                )
+                .map_err(|e| PreviewError::Figure(e.to_string()))?;
+            }
         }
+        root.present()
+            .map_err(|e| PreviewError::Figure(e.to_string()))?;
     }
     write_rgb(path, w, h, &rgb)
 }
