@@ -3,10 +3,10 @@
 //! plans. Everything here is a thin layer over the `host` crate, the same calls the `mcam`
 //! command makes:
 //!
-//! - [`instrument`]: `Instrument`, an open MCAM (or its simulator) by address: identify, plan,
+//! - `instrument`: `Instrument`, an open MCAM (or its simulator) by address: identify, plan,
 //!   apply, change exposure and gain, counters, registers, acquisitions into a Zarr store or
 //!   into numpy arrays.
-//! - [`analysis`]: `calibrate`, `reconstruct` (its keyword options parsed by the command's own
+//! - `analysis`: `calibrate`, `reconstruct` (its keyword options parsed by the command's own
 //!   parser), `evaluate`, `evaluate_tracks`, `track`.
 //!
 //! Errors: a failure of the instrument, a store or a computation raises `mcam.McamError` with

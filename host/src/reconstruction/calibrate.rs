@@ -14,7 +14,7 @@ pub fn calibrate(
     calibrate_observed(path, frame, raised, &mut |_, _| {})
 }
 
-/// [`calibrate`], saying how far the fit is: `progress(done, total)` outer iterations.
+/// [`calibrate`](fn@calibrate), saying how far the fit is: `progress(done, total)` outer iterations.
 pub fn calibrate_observed(
     path: &Path,
     frame: Option<u64>,

@@ -160,12 +160,12 @@ pub fn segmentation_png(
                     .gauge_blocks
                     .get(b + 1)
                     .map_or(0.0, |r| r.nominal_mm);
-                let style = TextStyle::from((font, size).into_font())
-                    .color(&WHITE)
-                    .pos(plotters::style::text_anchor::Pos::new(
+                let style = TextStyle::from((font, size).into_font()).color(&WHITE).pos(
+                    plotters::style::text_anchor::Pos::new(
                         plotters::style::text_anchor::HPos::Center,
                         plotters::style::text_anchor::VPos::Center,
-                    ));
+                    ),
+                );
                 root.draw_text(
                     &format!("{nominal:.2} mm"),
                     &style,
