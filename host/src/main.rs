@@ -1,8 +1,9 @@
 //! `mcam`: the command-line interface to the MCAM / 3D-RAPID instrument.
 //!
 //! A thin shell: parse the arguments, run one verb from [`cmd`], print a one-line cause and exit
-//! 1 on failure (usage errors included); with `--json`, the failure is also a JSON object on
-//! standard output (`{"error": "...", "causes": [...]}`), where the result would have been.
+//! 1 on failure (usage errors included); with `--json`, a failure before any result is also a
+//! JSON object on standard output (`{"error": "...", "causes": [...]}`), where the result would
+//! have been (a verb that printed its account before failing keeps it the one document).
 
 mod cmd;
 
@@ -50,7 +51,9 @@ fn main() -> ExitCode {
         Err(err) => {
             // One line: the error and its causes, outermost first.
             eprintln!("mcam: {err:#}");
-            if wants_json() {
+            // A verb that already printed its result (an interrupted acquisition's account)
+            // keeps stdout one JSON document; the failure is on stderr and in the exit code.
+            if wants_json() && !cmd::out::wrote() {
                 let causes: Vec<String> = err.chain().skip(1).map(|c| c.to_string()).collect();
                 print_json_error(&format!("{err:#}"), &causes);
             }

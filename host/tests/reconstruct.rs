@@ -613,7 +613,13 @@ fn photometric_pass_flattens_a_transmission_video() {
     // The file written is the one printed, and reconstruction takes it.
     let written: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(p("fish-calib.json")).unwrap()).unwrap();
-    assert_eq!(written, cal);
+    // The printed calibration names its file `out`, as every verb's --json does.
+    let mut printed = cal.clone();
+    assert_eq!(
+        printed.as_object_mut().unwrap().remove("out"),
+        Some(serde_json::json!(p("fish-calib.json")))
+    );
+    assert_eq!(written, printed);
     let r = ok_json(&[
         "reconstruct",
         &p("fish.zarr"),

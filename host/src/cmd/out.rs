@@ -8,11 +8,21 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// Set once stdout's reader is gone: later output is dropped without another attempt.
 static CLOSED: AtomicBool = AtomicBool::new(false);
 
+/// Set once anything was written to stdout.
+static WROTE: AtomicBool = AtomicBool::new(false);
+
+/// Whether the verb has written anything to stdout (a `--json` failure after its result, an
+/// interrupted acquisition's account, is not followed by a second JSON document).
+pub(crate) fn wrote() -> bool {
+    WROTE.load(Ordering::Relaxed)
+}
+
 /// Write `args` (and a newline) to stdout.
 pub(crate) fn write(args: std::fmt::Arguments<'_>, newline: bool) {
     if CLOSED.load(Ordering::Relaxed) {
         return;
     }
+    WROTE.store(true, Ordering::Relaxed);
     let mut stdout = std::io::stdout().lock();
     let written = stdout
         .write_fmt(args)
