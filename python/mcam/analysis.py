@@ -38,35 +38,20 @@ def calibrate(
     ``(stage, done, total)``."""
     callback, close = _progress(progress)
     try:
-        return _calibrate(target, out, frame, raised, raised_mm, photometric_only, calibration, frames, force, callback)
+        return _mcam.calibrate(
+            os.fspath(target),
+            os.fspath(out),
+            frame=frame,
+            raised=None if raised is None else os.fspath(raised),
+            raised_mm=raised_mm,
+            photometric_only=photometric_only,
+            calibration=None if calibration is None else os.fspath(calibration),
+            frames=frames,
+            force=force,
+            progress=callback,
+        )
     finally:
         close()
-
-
-def _calibrate(
-    target: PathLike,
-    out: PathLike,
-    frame: int | None,
-    raised: PathLike | None,
-    raised_mm: float | None,
-    photometric_only: bool,
-    calibration: PathLike | None,
-    frames: str | None,
-    force: bool,
-    callback: Callable[[str, int, int], None] | None,
-) -> dict[str, Any]:
-    return _mcam.calibrate(
-        os.fspath(target),
-        os.fspath(out),
-        frame=frame,
-        raised=None if raised is None else os.fspath(raised),
-        raised_mm=raised_mm,
-        photometric_only=photometric_only,
-        calibration=None if calibration is None else os.fspath(calibration),
-        frames=frames,
-        force=force,
-        progress=callback,
-    )
 
 
 def _words(options: dict[str, Any]) -> list[str]:

@@ -62,6 +62,19 @@ pub struct Instrument {
     mcam: Mcam,
 }
 
+impl Instrument {
+    /// The plan of `mode` with `changes` for this instrument (refused: a `ValueError`).
+    fn plan_of(
+        &self,
+        mode: Option<String>,
+        changes: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<host::plan::Plan> {
+        self.mcam
+            .plan_for(&request(mode, changes)?)
+            .map_err(|e| bad_option(host::error_chain(&e)))
+    }
+}
+
 #[pymethods]
 impl Instrument {
     /// Open the instrument at `address`.
@@ -112,10 +125,7 @@ impl Instrument {
         mode: Option<String>,
         changes: Option<&Bound<'py, PyDict>>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let p = self
-            .mcam
-            .plan_for(&request(mode, changes)?)
-            .map_err(|e| bad_option(host::error_chain(&e)))?;
+        let p = self.plan_of(mode, changes)?;
         to_py(py, &p)
     }
 
@@ -128,10 +138,7 @@ impl Instrument {
         mode: Option<String>,
         changes: Option<&Bound<'py, PyDict>>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let p = self
-            .mcam
-            .plan_for(&request(mode, changes)?)
-            .map_err(|e| bad_option(host::error_chain(&e)))?;
+        let p = self.plan_of(mode, changes)?;
         self.mcam.apply(&p).map_err(|e| failed(&e))?;
         to_py(py, &p)
     }
