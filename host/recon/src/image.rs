@@ -170,30 +170,41 @@ pub fn bayer_to_rgb_with(
 
 /// `mask` (row-major, `w x h`) eroded by a `(2r+1)^2` square: a pixel stays if its whole
 /// window is set (outside the image counts as unset).
+///
+/// imageproc's erosion (through its distance transform, in the L-infinity norm: the square)
+/// clears every pixel within `k <= 255` of an unset one; a one-pixel unset border makes the
+/// outside count, and wider squares are eroded in steps (squares add: `a` then `b` is `a + b`).
 pub fn erode(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
     if r == 0 {
         return mask.to_vec();
     }
-    if 2 * r.min(w.max(h)) + 1 > w.min(h) {
+    if r.saturating_mul(2).saturating_add(1) > w.min(h) {
         return vec![false; w * h];
     }
-    let mut sat = vec![0u32; (w + 1) * (h + 1)];
-    for y in 0..h {
-        let mut row = 0u32;
-        for x in 0..w {
-            row += u32::from(mask[y * w + x]);
-            sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
-        }
+    let (Ok(pw), Ok(ph)) = (u32::try_from(w + 2), u32::try_from(h + 2)) else {
+        return vec![false; w * h];
+    };
+    let mut img = image::GrayImage::from_fn(pw, ph, |x, y| {
+        let (x, y) = (x as usize, y as usize);
+        let set = x > 0 && y > 0 && x <= w && y <= h && mask[(y - 1) * w + x - 1];
+        image::Luma([if set { 255 } else { 0 }])
+    });
+    let mut left = r;
+    while left > 0 {
+        let k = left.min(usize::from(u8::MAX - 1));
+        imageproc::morphology::erode_mut(
+            &mut img,
+            imageproc::distance_transform::Norm::LInf,
+            k as u8,
+        );
+        left -= k;
     }
-    let full = ((2 * r + 1) * (2 * r + 1)) as u32;
+    let raw = img.as_raw();
     let mut out = vec![false; w * h];
-    for y in r..h.saturating_sub(r) {
-        for x in r..w.saturating_sub(r) {
-            let (x0, y0, x1, y1) = (x - r, y - r, x + r + 1, y + r + 1);
-            let n = sat[y1 * (w + 1) + x1] + sat[y0 * (w + 1) + x0]
-                - sat[y0 * (w + 1) + x1]
-                - sat[y1 * (w + 1) + x0];
-            out[y * w + x] = n == full;
+    for (y, row) in out.chunks_exact_mut(w).enumerate() {
+        let src = &raw[(y + 1) * (w + 2) + 1..(y + 1) * (w + 2) + 1 + w];
+        for (o, v) in row.iter_mut().zip(src) {
+            *o = *v != 0;
         }
     }
     out
@@ -202,6 +213,35 @@ pub fn erode(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The erosion agrees with its definition (every pixel of the window set, outside unset),
+    /// at the borders, for holes, and for squares wider than one distance-transform step.
+    #[test]
+    fn erode_is_the_window_test() {
+        let (w, h) = (613, 29);
+        let mask: Vec<bool> = (0..w * h)
+            .map(|k| (k * 7919) % 97 != 0 && (k % w) < 600)
+            .collect();
+        for r in [1, 2, 5, 14] {
+            let got = erode(&mask, w, h, r);
+            for y in 0..h {
+                for x in 0..w {
+                    let inside = x >= r && y >= r && x + r < w && y + r < h;
+                    let want = inside
+                        && (y - r..=y + r).all(|yy| (x - r..=x + r).all(|xx| mask[yy * w + xx]));
+                    assert_eq!(got[y * w + x], want, "r {r} at ({x}, {y})");
+                }
+            }
+        }
+        // A square of side 601 eroded by 260 (two steps) keeps its centre pixel only.
+        let n = 601;
+        let full = vec![true; n * n];
+        let e = erode(&full, n, n, 300);
+        assert_eq!(e.iter().filter(|v| **v).count(), 1);
+        assert!(e[300 * n + 300]);
+        let e = erode(&full, n, n, 260);
+        assert_eq!(e.iter().filter(|v| **v).count(), 81 * 81);
+    }
 
     /// The running sums agree with the definition (a clipped window's plain mean), at the
     /// borders and for windows wider than the image.

@@ -258,6 +258,10 @@ fn fill_holes(region: &[usize], w: usize, h: usize) -> Vec<usize> {
 
 /// Otsu's threshold of `values`: the split of a 256-bin histogram (between the 0.1 and 99.9
 /// percentiles) with the largest between-class variance.
+///
+/// Our own rather than imageproc's `otsu_level`: that one takes 8-bit images (these are
+/// heights in mm and composite levels as floats), and sums `level * count` in `u32`, which
+/// overflows from about 16.8 million pixels, less than one 9x6 composite.
 pub fn otsu(values: &[f64]) -> f64 {
     let mut sorted = values.to_vec();
     sorted.sort_by(f64::total_cmp);
@@ -292,41 +296,28 @@ pub fn otsu(values: &[f64]) -> f64 {
     lo + (split as f64 + 1.0) / BINS as f64 * (hi - lo)
 }
 
-/// The 4-connected regions of `mask`, each as its pixel indices.
+/// The 4-connected regions of `mask` (row-major, `w x h`), each as its pixel indices in raster
+/// order, the regions in the raster order of their first pixel (imageproc's labelling).
 pub fn components(mask: &[bool], w: usize, h: usize) -> Vec<Vec<usize>> {
-    let mut seen = vec![false; w * h];
-    let mut out = Vec::new();
-    for start in 0..w * h {
-        if !mask[start] || seen[start] {
-            continue;
+    let (Ok(iw), Ok(ih)) = (u32::try_from(w), u32::try_from(h)) else {
+        return Vec::new();
+    };
+    let img = image::GrayImage::from_fn(iw, ih, |x, y| {
+        image::Luma([u8::from(mask[y as usize * w + x as usize])])
+    });
+    let labels = imageproc::region_labelling::connected_components(
+        &img,
+        imageproc::region_labelling::Connectivity::Four,
+        image::Luma([0u8]),
+    );
+    let mut out: Vec<Vec<usize>> = Vec::new();
+    for (k, label) in labels.as_raw().iter().enumerate() {
+        if let Some(i) = (*label as usize).checked_sub(1) {
+            if i >= out.len() {
+                out.resize_with(i + 1, Vec::new);
+            }
+            out[i].push(k);
         }
-        seen[start] = true;
-        let mut region = vec![start];
-        let mut next = 0;
-        while next < region.len() {
-            let k = region[next];
-            next += 1;
-            let (x, y) = (k % w, k / w);
-            let mut visit = |n: usize| {
-                if mask[n] && !seen[n] {
-                    seen[n] = true;
-                    region.push(n);
-                }
-            };
-            if x > 0 {
-                visit(k - 1);
-            }
-            if x + 1 < w {
-                visit(k + 1);
-            }
-            if y > 0 {
-                visit(k - w);
-            }
-            if y + 1 < h {
-                visit(k + w);
-            }
-        }
-        out.push(region);
     }
     out
 }
@@ -373,6 +364,30 @@ mod tests {
         assert_eq!(s.labels[60 * 200 + 160], Label::Block(2));
         assert_eq!(s.labels[60 * 200 + 60], Label::None);
         assert_eq!(s.labels[5 * 200 + 5], Label::Background);
+    }
+
+    /// Regions join through edges, not corners; a U joins its arms (labels merged late);
+    /// the regions come in the raster order of their first pixel, pixels in raster order.
+    #[test]
+    fn components_are_four_connected() {
+        let rows = ["#.#..#", "#.#.#.", "###...", "......", "##..##"];
+        let (w, h) = (rows[0].len(), rows.len());
+        let mask: Vec<bool> = rows
+            .iter()
+            .flat_map(|r| r.bytes().map(|b| b == b'#'))
+            .collect();
+        let regions = components(&mask, w, h);
+        assert_eq!(
+            regions,
+            vec![
+                vec![0, 2, 6, 8, 12, 13, 14],
+                vec![5],
+                vec![10],
+                vec![24, 25],
+                vec![28, 29],
+            ]
+        );
+        assert!(components(&[false; 12], 4, 3).is_empty());
     }
 
     #[test]

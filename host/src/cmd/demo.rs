@@ -222,16 +222,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 
 /// The reconstruction and the OpenCV peer side by side on the last gauge snapshot.
 fn print_peers(rec: &host::demo::instrument::DemoReconstruction) {
-    outln!(
-        "  {:<26} {:>9} {:>10} {:>9} {:>8} {:>9} {:>8}",
+    let mut t = super::out::table([
         "method (last snapshot)",
         "acc um",
         "prec um",
-        "robust",
+        "robust um",
         "cover %",
         "heights s",
-        "MP/s"
-    );
+        "MP/s",
+    ]);
     let mp = |s: f64| {
         rec.peers.first().map_or(f64::NAN, |p| {
             p.megapixels_per_s * p.seconds_per_frame / s.max(1e-9)
@@ -258,14 +257,17 @@ fn print_peers(rec: &host::demo::instrument::DemoReconstruction) {
         ));
     }
     for (name, g, s, m) in rows {
-        outln!(
-            "  {name:<26} {:>9.1} {:>10.1} {:>9.1} {:>8.1} {s:>9.2} {m:>8.3}",
-            g.mean_accuracy_um,
-            g.mean_precision_um,
-            g.mean_robust_precision_um,
-            g.coverage * 100.0
-        );
+        t.add_row([
+            name,
+            format!("{:.1}", g.mean_accuracy_um),
+            format!("{:.1}", g.mean_precision_um),
+            format!("{:.1}", g.mean_robust_precision_um),
+            format!("{:.1}", g.coverage * 100.0),
+            format!("{s:.2}"),
+            format!("{m:.3}"),
+        ]);
     }
+    outln!("{t}");
 }
 
 fn run_synthetic(args: &Args) -> anyhow::Result<()> {

@@ -150,7 +150,7 @@ fn with_tracks(args: &EvaluateArgs, table: &std::path::Path) -> anyhow::Result<(
         s.misses,
         s.false_positives
     );
-    outln!("error            n      mean      rmse  median|e|   p95|e|");
+    let mut t = super::out::table(["error", "n", "mean", "rmse", "median |e|", "p95 |e|"]);
     for (name, e) in [
         ("position um", &s.position_um),
         ("head height um", &s.head_height_um),
@@ -158,15 +158,16 @@ fn with_tracks(args: &EvaluateArgs, table: &std::path::Path) -> anyhow::Result<(
         ("elevation deg", &s.elevation_deg),
         ("vergence deg", &s.vergence_deg),
     ] {
-        outln!(
-            "{name:<15} {:>5} {:>9.2} {:>9.2} {:>10.2} {:>8.2}",
-            e.n,
-            e.mean,
-            e.rmse,
-            e.median_abs,
-            e.p95_abs
-        );
+        t.add_row([
+            name.to_string(),
+            e.n.to_string(),
+            format!("{:.2}", e.mean),
+            format!("{:.2}", e.rmse),
+            format!("{:.2}", e.median_abs),
+            format!("{:.2}", e.p95_abs),
+        ]);
     }
+    outln!("{t}");
     Ok(())
 }
 
@@ -400,31 +401,30 @@ fn means(gauges: &[&GaugeReport]) -> (f64, f64) {
 }
 
 fn print_table(first: &GaugeReport, frames: usize, accuracy: f64, precision: f64) {
-    outln!(
-        "{:>10} {:>12} {:>13} {:>10} {:>8} {:>8}",
+    let mut t = super::out::table([
         "nominal mm",
         "accuracy um",
         "precision um",
         "robust um",
         "pixels",
-        "missing"
-    );
+        "missing",
+    ]);
     for b in &first.gauge_blocks {
-        outln!(
-            "{:>10.3} {:>12.1} {:>13.1} {:>10.1} {:>8} {:>8}{}",
-            b.nominal_mm,
-            b.accuracy_um,
-            b.precision_um,
-            b.robust_precision_um,
-            b.pixels,
-            b.missing,
-            if b.nominal_mm == 0.0 {
-                "  (background)"
-            } else {
-                ""
-            }
-        );
+        let nominal = if b.nominal_mm == 0.0 {
+            format!("{:.3} (background)", b.nominal_mm)
+        } else {
+            format!("{:.3}", b.nominal_mm)
+        };
+        t.add_row([
+            nominal,
+            format!("{:.1}", b.accuracy_um),
+            format!("{:.1}", b.precision_um),
+            format!("{:.1}", b.robust_precision_um),
+            b.pixels.to_string(),
+            b.missing.to_string(),
+        ]);
     }
+    outln!("{t}");
     outln!(
         "gauge blocks and background, mean over {frames} frame(s): accuracy {accuracy:.1} um, \
          precision {precision:.1} um (robust {:.1} um, first frame), {:.1} % of the footprints \

@@ -11,39 +11,37 @@ pub struct ModesArgs {
     json: bool,
 }
 
-/// The timing-table row of a plan as printed by `modes` and `plan`.
+/// The timing table of plans as printed by `modes` and `plan`.
 pub fn table(plans: &[Plan]) -> String {
-    let mut s = format!(
-        "{:<8} {:>3} {:>11} {:>8} {:>9} {:>8} {:>10} {:>10} {:>8} {:>8} {:>13}\n",
+    let mut t = super::out::table([
         "mode",
         "ds",
         "output WxH",
         "fps",
-        "exposure",
-        "line",
-        "sensor-fps",
-        "link-fps",
-        "overlap",
-        "raw",
-        "composite WxH"
-    );
+        "exposure ms",
+        "line us",
+        "sensor fps",
+        "link fps",
+        "overlap %",
+        "raw GP/s",
+        "composite WxH",
+    ]);
     for p in plans {
-        s.push_str(&format!(
-            "{:<8} {:>2}x {:>11} {:>8.2} {:>6.3} ms {:>5.2} us {:>10.2} {:>10.2} {:>7.2}% {:>3.2} GP/s {:>13}\n",
-            p.name,
-            p.downsample,
+        t.add_row([
+            p.name.clone(),
+            format!("{}x", p.downsample),
             format!("{}x{}", p.width, p.height),
-            p.fps,
-            p.exposure_s * 1e3,
-            p.line_time_s * 1e6,
-            p.sensor_limited_fps,
-            p.link_limited_fps,
-            p.exposure_overlap * 100.0,
-            p.raw_pixel_rate / 1e9,
+            format!("{:.2}", p.fps),
+            format!("{:.3}", p.exposure_s * 1e3),
+            format!("{:.2}", p.line_time_s * 1e6),
+            format!("{:.2}", p.sensor_limited_fps),
+            format!("{:.2}", p.link_limited_fps),
+            format!("{:.2}", p.exposure_overlap * 100.0),
+            format!("{:.2}", p.raw_pixel_rate / 1e9),
             format!("{}x{}", p.composite_width, p.composite_height),
-        ));
+        ]);
     }
-    s
+    format!("{t}\n")
 }
 
 /// Run `mcam modes`.

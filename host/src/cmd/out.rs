@@ -79,3 +79,19 @@ pub(crate) fn advance(bar: &indicatif::ProgressBar, done: u64, total: u64) {
     }
     bar.set_position(done);
 }
+
+/// A text table for a verb's plain output (comfy-table, Markdown style so it pastes into notes
+/// and issue comments as it is): `header` names the columns, the first left-aligned and the
+/// rest right-aligned, since they hold numbers.
+pub(crate) fn table(header: impl Into<comfy_table::Row>) -> comfy_table::Table {
+    let mut t = comfy_table::Table::new();
+    t.load_style(comfy_table::presets::ASCII_MARKDOWN)
+        .set_content_arrangement(comfy_table::ContentArrangement::Disabled)
+        .set_header(header);
+    for (k, column) in t.column_iter_mut().enumerate() {
+        if k > 0 {
+            column.set_cell_alignment(comfy_table::CellAlignment::Right);
+        }
+    }
+    t
+}

@@ -204,20 +204,21 @@ pub fn run(args: &TrackArgs) -> anyhow::Result<()> {
         wall_s,
         args.out.display()
     );
-    outln!("track  frames     detected coasting  head mm  elev deg  verg deg  path mm");
-    for t in &s.per_track {
-        outln!(
-            "{:>5}  {:>4}-{:<4}  {:>8} {:>8}  {:>7.3}  {:>8.1}  {:>8.1}  {:>7.1}",
-            t.track,
-            t.frames[0],
-            t.frames[1],
-            t.detected,
-            t.coasting,
-            t.mean_head_height_mm,
-            t.mean_elevation_deg,
-            t.mean_vergence_deg,
-            t.path_mm
-        );
+    let mut t = super::out::table([
+        "track", "frames", "detected", "coasting", "head mm", "elev deg", "verg deg", "path mm",
+    ]);
+    for tr in &s.per_track {
+        t.add_row([
+            tr.track.to_string(),
+            format!("{}-{}", tr.frames[0], tr.frames[1]),
+            tr.detected.to_string(),
+            tr.coasting.to_string(),
+            format!("{:.3}", tr.mean_head_height_mm),
+            format!("{:.1}", tr.mean_elevation_deg),
+            format!("{:.1}", tr.mean_vergence_deg),
+            format!("{:.1}", tr.path_mm),
+        ]);
     }
+    outln!("{t}");
     Ok(())
 }

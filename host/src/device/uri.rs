@@ -16,6 +16,9 @@
 
 use std::path::PathBuf;
 
+// Parsed by the `url` crate (scheme, percent-decoded path and `KEY=VALUE` query): every form
+// is a URL without an authority but `sim`, which is read as `sim:`.
+
 /// A parsed instrument address.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Uri {
@@ -111,13 +114,45 @@ impl Uri {
             uri: s.to_string(),
             why,
         };
-        let (head, query) = s.split_once('?').unwrap_or((s, ""));
+        // `sim` and `sim?...` are the one form without a colon: as `sim:` they are URLs too.
+        let normalized = match s.strip_prefix("sim") {
+            Some(rest) if rest.is_empty() || rest.starts_with('?') => format!("sim:{rest}"),
+            _ => s.to_string(),
+        };
+        let url = url::Url::parse(&normalized).map_err(|e| match e {
+            url::ParseError::RelativeUrlWithoutBase => err("no scheme".into()),
+            e => err(e.to_string()),
+        })?;
+        if url.fragment().is_some() {
+            return Err(err("an address has no #fragment".into()));
+        }
+        if url.host_str().is_some_and(|h| !h.is_empty()) {
+            return Err(err(format!(
+                "no host part (`//{}`): write {}:PATH",
+                url.host_str().unwrap_or_default(),
+                url.scheme()
+            )));
+        }
+        let path = percent_encoding::percent_decode_str(url.path())
+            .decode_utf8()
+            .map_err(|_| err("the path is not UTF-8 once percent-decoded".into()))?
+            .into_owned();
         let mut opts: Vec<(String, String)> = Vec::new();
-        for kv in query.split('&').filter(|p| !p.is_empty()) {
-            let (k, v) = kv
-                .split_once('=')
-                .ok_or_else(|| err(format!("option `{kv}` is not KEY=VALUE")))?;
-            opts.push((k.to_string(), v.to_string()));
+        for kv in url
+            .query()
+            .unwrap_or("")
+            .split('&')
+            .filter(|p| !p.is_empty())
+        {
+            if !kv.contains('=') {
+                return Err(err(format!("option `{kv}` is not KEY=VALUE")));
+            }
+        }
+        for (k, v) in url.query_pairs() {
+            if opts.iter().any(|(seen, _)| *seen == k) {
+                return Err(err(format!("option `{k}` is given twice")));
+            }
+            opts.push((k.into_owned(), v.into_owned()));
         }
         let mut take = |key: &str| -> Option<String> {
             let i = opts.iter().position(|(k, _)| k == key)?;
@@ -134,119 +169,129 @@ impl Uri {
             }
             None => None,
         };
-        let uri = if head == "sim" {
-            let mut spec = SimSpec::default();
-            if let Some(g) = grid {
-                spec.grid = g;
-            }
-            if let Some(scene) = take("scene") {
-                spec.scene = scene;
-            }
-            match take("pixels").as_deref() {
-                None | Some("scene") => {}
-                Some("pattern") => spec.render = false,
-                Some(p) => return Err(err(format!("pixels must be scene or pattern, got `{p}`"))),
-            }
-            if let Some(seed) = take("seed") {
-                spec.seed = seed
-                    .parse()
-                    .map_err(|_| err(format!("seed `{seed}` is not a whole number")))?;
-            }
-            if let Some(m) = take("frame_buffer_mib") {
-                let mib: u64 =
-                    m.parse().ok().filter(|v| *v <= 1 << 20).ok_or_else(|| {
+        let uri = match url.scheme() {
+            "sim" => {
+                if !path.is_empty() {
+                    return Err(err(format!("sim takes no path, got `{path}`")));
+                }
+                let mut spec = SimSpec::default();
+                if let Some(g) = grid {
+                    spec.grid = g;
+                }
+                if let Some(scene) = take("scene") {
+                    spec.scene = scene;
+                }
+                match take("pixels").as_deref() {
+                    None | Some("scene") => {}
+                    Some("pattern") => spec.render = false,
+                    Some(p) => {
+                        return Err(err(format!("pixels must be scene or pattern, got `{p}`")));
+                    }
+                }
+                if let Some(seed) = take("seed") {
+                    spec.seed = seed
+                        .parse()
+                        .map_err(|_| err(format!("seed `{seed}` is not a whole number")))?;
+                }
+                if let Some(m) = take("frame_buffer_mib") {
+                    let mib: u64 = m.parse().ok().filter(|v| *v <= 1 << 20).ok_or_else(|| {
                         err(format!("frame_buffer_mib `{m}` is not 0 to 1048576"))
                     })?;
-                spec.frame_buffer_bytes = mib << 20;
+                    spec.frame_buffer_bytes = mib << 20;
+                }
+                if let Some(d) = take("start_delay_us") {
+                    spec.buses.start_delays =
+                        firmware_shim::instrument::BusTiming::parse_delays(&d).map_err(err)?;
+                }
+                if let Some(d) = take("trigger_delay_ns") {
+                    spec.buses.trigger_delays =
+                        firmware_shim::instrument::BusTiming::parse_trigger_delays(&d)
+                            .map_err(err)?;
+                }
+                if let Some(n) = take("i2c_nacks") {
+                    spec.buses.nacks =
+                        firmware_shim::instrument::BusTiming::parse_nacks(&n).map_err(err)?;
+                }
+                if let Some(j) = take("i2c_jitter_us") {
+                    spec.buses.start_jitter =
+                        firmware_shim::instrument::BusTiming::parse_start_jitter(&j)
+                            .map_err(|m| err(format!("i2c_jitter_us {m}")))?;
+                }
+                let rate = |key: &str, v: &str| -> Result<f64, UriError> {
+                    v.parse::<f64>()
+                        .ok()
+                        .filter(|r| (0.0..=1.0).contains(r))
+                        .ok_or_else(|| err(format!("{key} `{v}` is not a probability from 0 to 1")))
+                };
+                let ber = take("link_ber").map(|v| rate("link_ber", &v)).transpose()?;
+                let drop = take("link_drop")
+                    .map(|v| rate("link_drop", &v))
+                    .transpose()?;
+                if ber.is_some() || drop.is_some() {
+                    spec.link_faults = Some(fpga_proto::link::fault::FaultConfig {
+                        bit_error_rate: ber.unwrap_or(0.0),
+                        drop: drop.unwrap_or(0.0),
+                        ..fpga_proto::link::fault::FaultConfig::seeded(spec.seed)
+                    });
+                }
+                if let Some(m) = take("missing") {
+                    spec.missing = Some(
+                        m.parse()
+                            .map_err(|_| err(format!("missing `{m}` is not a camera index")))?,
+                    );
+                }
+                Uri::Sim(spec)
             }
-            if let Some(d) = take("start_delay_us") {
-                spec.buses.start_delays =
-                    firmware_shim::instrument::BusTiming::parse_delays(&d).map_err(err)?;
+            "unix" => {
+                if path.is_empty() {
+                    return Err(err("no socket path".into()));
+                }
+                let stream = match take("stream") {
+                    Some(p) => PathBuf::from(p.strip_prefix("unix:").unwrap_or(&p)),
+                    None => PathBuf::from(format!("{path}.stream")),
+                };
+                Uri::Unix {
+                    control: PathBuf::from(&path),
+                    stream,
+                    grid,
+                }
             }
-            if let Some(d) = take("trigger_delay_ns") {
-                spec.buses.trigger_delays =
-                    firmware_shim::instrument::BusTiming::parse_trigger_delays(&d).map_err(err)?;
+            "serial" => {
+                let device = path;
+                if device.is_empty() {
+                    return Err(err("no serial device".into()));
+                }
+                let stream = take("stream")
+                    .ok_or_else(|| err("a serial control link needs stream=unix:PATH".into()))?;
+                let stream = PathBuf::from(stream.strip_prefix("unix:").unwrap_or(&stream));
+                let baud = match take("baud") {
+                    Some(b) => b
+                        .parse()
+                        .map_err(|_| err(format!("baud `{b}` is not a whole number")))?,
+                    None => 115_200,
+                };
+                Uri::Serial {
+                    device,
+                    baud,
+                    stream,
+                    grid,
+                }
             }
-            if let Some(n) = take("i2c_nacks") {
-                spec.buses.nacks =
-                    firmware_shim::instrument::BusTiming::parse_nacks(&n).map_err(err)?;
+            "usb" => {
+                let (v, p) = path
+                    .split_once(':')
+                    .ok_or_else(|| err("usb needs VID:PID".into()))?;
+                let hex = |t: &str| {
+                    u16::from_str_radix(t.trim_start_matches("0x"), 16)
+                        .map_err(|_| err(format!("`{t}` is not a 16-bit hex id")))
+                };
+                Uri::Usb {
+                    vid: hex(v)?,
+                    pid: hex(p)?,
+                    grid,
+                }
             }
-            if let Some(j) = take("i2c_jitter_us") {
-                spec.buses.start_jitter =
-                    firmware_shim::instrument::BusTiming::parse_start_jitter(&j)
-                        .map_err(|m| err(format!("i2c_jitter_us {m}")))?;
-            }
-            let rate = |key: &str, v: &str| -> Result<f64, UriError> {
-                v.parse::<f64>()
-                    .ok()
-                    .filter(|r| (0.0..=1.0).contains(r))
-                    .ok_or_else(|| err(format!("{key} `{v}` is not a probability from 0 to 1")))
-            };
-            let ber = take("link_ber").map(|v| rate("link_ber", &v)).transpose()?;
-            let drop = take("link_drop")
-                .map(|v| rate("link_drop", &v))
-                .transpose()?;
-            if ber.is_some() || drop.is_some() {
-                spec.link_faults = Some(fpga_proto::link::fault::FaultConfig {
-                    bit_error_rate: ber.unwrap_or(0.0),
-                    drop: drop.unwrap_or(0.0),
-                    ..fpga_proto::link::fault::FaultConfig::seeded(spec.seed)
-                });
-            }
-            if let Some(m) = take("missing") {
-                spec.missing = Some(
-                    m.parse()
-                        .map_err(|_| err(format!("missing `{m}` is not a camera index")))?,
-                );
-            }
-            Uri::Sim(spec)
-        } else if let Some(path) = head.strip_prefix("unix:") {
-            if path.is_empty() {
-                return Err(err("no socket path".into()));
-            }
-            let stream = match take("stream") {
-                Some(p) => PathBuf::from(p.strip_prefix("unix:").unwrap_or(&p)),
-                None => PathBuf::from(format!("{path}.stream")),
-            };
-            Uri::Unix {
-                control: PathBuf::from(path),
-                stream,
-                grid,
-            }
-        } else if let Some(device) = head.strip_prefix("serial:") {
-            if device.is_empty() {
-                return Err(err("no serial device".into()));
-            }
-            let stream = take("stream")
-                .ok_or_else(|| err("a serial control link needs stream=unix:PATH".into()))?;
-            let stream = PathBuf::from(stream.strip_prefix("unix:").unwrap_or(&stream));
-            let baud = match take("baud") {
-                Some(b) => b
-                    .parse()
-                    .map_err(|_| err(format!("baud `{b}` is not a whole number")))?,
-                None => 115_200,
-            };
-            Uri::Serial {
-                device: device.to_string(),
-                baud,
-                stream,
-                grid,
-            }
-        } else if let Some(ids) = head.strip_prefix("usb:") {
-            let (v, p) = ids
-                .split_once(':')
-                .ok_or_else(|| err("usb needs VID:PID".into()))?;
-            let hex = |t: &str| {
-                u16::from_str_radix(t.trim_start_matches("0x"), 16)
-                    .map_err(|_| err(format!("`{t}` is not a 16-bit hex id")))
-            };
-            Uri::Usb {
-                vid: hex(v)?,
-                pid: hex(p)?,
-                grid,
-            }
-        } else {
-            return Err(err("unknown scheme".into()));
+            other => return Err(err(format!("unknown scheme `{other}`"))),
         };
         if let Some((k, _)) = opts.first() {
             return Err(err(format!("unknown option `{k}`")));
@@ -274,6 +319,23 @@ mod tests {
                 grid: None
             }
         );
+        // Percent-encoded paths and values are decoded.
+        assert_eq!(
+            Uri::parse("unix:/tmp/my%20dir/c?stream=unix:/tmp/s%26t").unwrap(),
+            Uri::Unix {
+                control: "/tmp/my dir/c".into(),
+                stream: "/tmp/s&t".into(),
+                grid: None
+            }
+        );
+        assert!(matches!(
+            Uri::parse("serial:/dev/ttyUSB0?stream=unix:/tmp/s&baud=9600&cameras=1x3").unwrap(),
+            Uri::Serial {
+                baud: 9600,
+                grid: Some((1, 3)),
+                ..
+            }
+        ));
         assert!(matches!(
             Uri::parse("usb:1d50:6018").unwrap(),
             Uri::Usb {
@@ -290,6 +352,12 @@ mod tests {
             "serial:/dev/ttyS0",
             "usb:zz:1",
             "sim?cameras=10x1",
+            "sim?seed=1&seed=2",
+            "sim?seed",
+            "sim/x",
+            "unix://host/tmp/c",
+            "unix:/tmp/c#x",
+            "no-scheme",
         ] {
             let e = Uri::parse(bad).unwrap_err();
             assert!(e.to_string().contains(bad), "{e}");
