@@ -30,6 +30,7 @@ pub mod bench;
 pub mod charts;
 pub mod demo;
 pub mod device;
+pub mod evaluation;
 pub mod export;
 pub mod import;
 pub mod plan;

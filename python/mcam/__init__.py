@@ -18,7 +18,16 @@ stores and reconstruction as the command line, with the same options and the sam
 """
 
 from ._mcam import McamError, __version__, modes, plan
-from .analysis import calibrate, evaluate, evaluate_tracks, reconstruct, reconstruct_help, track
+from .analysis import (
+    calibrate,
+    evaluate,
+    evaluate_help,
+    evaluate_tracks,
+    reconstruct,
+    reconstruct_help,
+    track,
+    track_help,
+)
 from .data import open_recon, open_run
 from .instrument import Instrument
 from .mda import acquire_mda, mda_plan
@@ -30,6 +39,7 @@ __all__ = [
     "acquire_mda",
     "calibrate",
     "evaluate",
+    "evaluate_help",
     "evaluate_tracks",
     "mda_plan",
     "modes",
@@ -39,4 +49,5 @@ __all__ = [
     "reconstruct",
     "reconstruct_help",
     "track",
+    "track_help",
 ]

@@ -60,25 +60,7 @@ def reconstruct(
     progress: Callable[[str, int, int], None] | None = None,
 ) -> dict[str, Any]: ...
 def reconstruct_help() -> str: ...
-def evaluate(recon: str, truth: str, *, margin_mm: float = 1.0) -> dict[str, Any]: ...
-def evaluate_tracks(
-    tracks: str, truth: str, *, match_mm: float = 1.0, align: bool = True
-) -> dict[str, Any]: ...
-def track(
-    recon: str,
-    out: str,
-    *,
-    kind: str = "zebrafish",
-    method: str = "lap",
-    search_mm: float = 1.5,
-    max_gap: int = 5,
-    channel: str | None = None,
-    threshold: float | None = None,
-    low_threshold: float | None = None,
-    min_area_mm2: float | None = None,
-    figures: bool = True,
-    depth_mm: float = 2.3,
-    length_mm: float = 4.0,
-    split: bool = True,
-    force: bool = False,
-) -> dict[str, Any]: ...
+def evaluate(path: str, words: list[str]) -> dict[str, Any]: ...
+def evaluate_help() -> str: ...
+def track(recon: str, out: str, words: list[str]) -> dict[str, Any]: ...
+def track_help() -> str: ...

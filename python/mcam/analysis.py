@@ -55,7 +55,7 @@ def calibrate(
 
 
 def _words(options: dict[str, Any]) -> list[str]:
-    """Keywords as ``mcam reconstruct`` options: ``h_max=1.5`` is ``--h-max=1.5``, ``True``
+    """Keywords as command-line options: ``h_max=1.5`` is ``--h-max=1.5``, ``True``
     a flag, ``False`` and ``None`` nothing, a pair ``LO,HI``."""
     words = []
     for key, value in options.items():
@@ -143,27 +143,47 @@ def reconstruct_help() -> str:
     return _mcam.reconstruct_help()
 
 
-def evaluate(recon: PathLike, truth: PathLike, *, margin_mm: float = 1.0) -> dict[str, Any]:
-    """Score a reconstruction against the simulated run it came from (``mcam evaluate RECON
-    --truth RUN``): per frame the height RMSE where two cameras see, on the organisms, and
-    the gauge blocks' accuracy and precision (Table S1) where the scene has them."""
-    return _mcam.evaluate(os.fspath(recon), os.fspath(truth), margin_mm=margin_mm)
+def evaluate(path: PathLike, truth: PathLike | None = None, **options: Any) -> dict[str, Any]:
+    """Score a reconstruction or tracks (``mcam evaluate PATH``), returning what ``--json``
+    prints and the ``warnings``.
+
+    A reconstruction against the simulated run it came from (``truth``): per frame the
+    height RMSE where two cameras see, on the organisms, and the gauge blocks' accuracy and
+    precision (Table S1) where the scene has them. Without ground truth, real gauge blocks:
+    ``gauge_layout="blocks.toml"`` (matched by position) or ``gauge_heights=[1, 1.02, ...]``
+    (found and matched by rank). Tracks (a :func:`track` folder or its table) against the
+    run's organisms: precision, recall, MOTA, IDF1, identity switches and the position,
+    head-height, heading, elevation and vergence errors. Other options: ``margin_mm``,
+    ``png`` (a folder for ``gauge-blocks.png``), ``match_mm``, ``no_align``; all of them
+    ``mcam evaluate``'s (:func:`evaluate_help`)."""
+    if truth is not None:
+        options = {"truth": truth, **options}
+    return _mcam.evaluate(os.fspath(path), _words(options))
 
 
-def evaluate_tracks(
-    tracks: PathLike, truth: PathLike, *, match_mm: float = 1.0, align: bool = True
-) -> dict[str, Any]:
-    """Score tracks (a :func:`track` folder or its table) against the simulated run's
-    organisms: precision, recall, MOTA, IDF1, identity switches and the position,
-    head-height, heading, elevation and vergence errors."""
-    return _mcam.evaluate_tracks(os.fspath(tracks), os.fspath(truth), match_mm=match_mm, align=align)
+def evaluate_help() -> str:
+    """Every option :func:`evaluate` takes (``mcam evaluate --help``'s)."""
+    return _mcam.evaluate_help()
+
+
+def evaluate_tracks(tracks: PathLike, truth: PathLike, **options: Any) -> dict[str, Any]:
+    """Score tracks against the simulated run's organisms: :func:`evaluate` on a
+    :func:`track` folder or its table (options ``match_mm``, ``no_align``)."""
+    return evaluate(tracks, truth, **options)
 
 
 def track(recon: PathLike, out: PathLike, **options: Any) -> dict[str, Any]:
     """Find, link and measure the organisms of a reconstruction (``mcam track``) into the
     folder ``out`` (``tracks.csv``, ``tracks.parquet``, ``detections.csv``,
-    ``summary.json``, figures); returns the summary. Options: ``kind`` (``"zebrafish"``,
-    ``"fly"``, ``"ant"``), ``method`` (``"lap"``, ``"paper"``), ``search_mm``, ``max_gap``,
-    ``channel``, ``threshold``, ``low_threshold``, ``min_area_mm2``, ``figures``,
-    ``depth_mm``, ``length_mm``, ``split``, ``force``."""
-    return _mcam.track(os.fspath(recon), os.fspath(out), **options)
+    ``summary.json``, figures, and with ``video="tracks.mp4"`` or ``".png"`` a video);
+    returns the summary and the ``warnings``. Options are ``mcam track``'s by name
+    (:func:`track_help`): ``kind`` (``"zebrafish"``, ``"fly"``, ``"ant"``), ``method``
+    (``"lap"``, ``"paper"``), ``search_mm``, ``max_gap``, ``channel``, ``threshold``,
+    ``low_threshold``, ``min_area_mm2``, ``video``, ``video_fps``, ``video_width``,
+    ``no_figures``, ``depth_mm``, ``length_mm``, ``no_split``, ``force``."""
+    return _mcam.track(os.fspath(recon), os.fspath(out), _words(options))
+
+
+def track_help() -> str:
+    """Every option :func:`track` takes (``mcam track --help``'s)."""
+    return _mcam.track_help()

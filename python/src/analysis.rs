@@ -1,16 +1,17 @@
 //! The analysis verbs on stores, as `mcam calibrate`, `reconstruct`, `evaluate` and `track`
-//! run them: `reconstruct`'s keyword options go through the command's own parser
-//! ([`host::reconstruction::options::ReconstructOptions`]); the others' are typed arguments
-//! with the command's names and defaults. Long computations release the GIL.
+//! run them: `reconstruct`'s, `evaluate`'s and `track`'s keyword options go through the
+//! commands' own parsers ([`host::reconstruction::options::ReconstructOptions`],
+//! [`host::evaluation::EvaluateOptions`], [`host::track::options::TrackFlags`]);
+//! `calibrate`'s are typed arguments with the command's names and defaults. Long computations
+//! release the GIL.
 
 use std::path::{Path, PathBuf};
 
-use clap::{Args, ValueEnum};
+use clap::Args;
+use host::evaluation::{EvaluateError, EvaluateOptions};
 use host::reconstruction::options::{ReconstructOptions, Resolved, parse_frames};
 use host::store::output::{FileClaim, Overwrite};
-use host::track::run::{FigureOptions, Kind, TrackOptions};
-use host::track::segment::Channel;
-use host::track::tracks::{LinkConfig, Method};
+use host::track::options::{TrackFlags, TrackRunError};
 use pyo3::prelude::*;
 
 use crate::{bad_option, failed, to_py};
@@ -178,157 +179,65 @@ pub fn reconstruct_help() -> String {
     command.render_long_help().to_string()
 }
 
-/// Score the reconstruction `recon` against the simulated run `truth` (`mcam evaluate RECON
-/// --truth RUN`): per frame the height RMSE over points two cameras see, on the organisms,
-/// and the gauge blocks' accuracy and precision (Table S1) where the scene has them.
+/// Score a reconstruction or tracks (`mcam evaluate PATH ...`): `words` are the command's
+/// options (`--truth`, `--gauge-layout`, `--gauge-heights`, `--margin-mm`, `--png`,
+/// `--match-mm`, `--no-align`) through its own parser; returns what `--json` prints, and
+/// `warnings`.
 #[pyfunction]
-#[pyo3(signature = (recon, truth, *, margin_mm=1.0))]
 pub fn evaluate<'py>(
     py: Python<'py>,
-    recon: PathBuf,
-    truth: PathBuf,
-    margin_mm: f64,
+    path: PathBuf,
+    words: Vec<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    if !(margin_mm.is_finite() && margin_mm >= 0.0) {
-        return Err(bad_option(format!(
-            "margin_mm must be 0 or more, got {margin_mm}"
-        )));
-    }
-    let e = py
-        .detach(|| host::reconstruction::evaluate(&recon, &truth, margin_mm))
-        .map_err(|e| failed(&e))?;
-    to_py(py, &e)
+    let options = EvaluateOptions::from_words(&words).map_err(|e| bad_option(e.to_string()))?;
+    let mut warnings = Vec::new();
+    let outcome = py
+        .detach(|| host::evaluation::evaluate(&path, &options, &mut |w| warnings.push(w)))
+        .map_err(|e| match e {
+            EvaluateError::Options(m) => bad_option(m),
+            other => failed(&other),
+        })?;
+    let mut json = outcome.to_json();
+    json["warnings"] = serde_json::json!(warnings);
+    to_py(py, &json)
 }
 
-/// Score tracks (a `track` output folder, or its `tracks.csv` / `tracks.parquet`) against the
-/// simulated run `truth` (`mcam evaluate TRACKS --truth RUN`): precision, recall, MOTA,
-/// IDF1, identity switches, and position, head-height, heading, elevation and vergence errors.
+/// `evaluate`'s options (`mcam evaluate --help`'s).
 #[pyfunction]
-#[pyo3(signature = (tracks, truth, *, match_mm=1.0, align=true))]
-pub fn evaluate_tracks<'py>(
-    py: Python<'py>,
-    tracks: PathBuf,
-    truth: PathBuf,
-    match_mm: f64,
-    align: bool,
-) -> PyResult<Bound<'py, PyAny>> {
-    if !(match_mm > 0.0 && match_mm.is_finite()) {
-        return Err(bad_option(format!(
-            "match_mm must be a positive length, got {match_mm}"
-        )));
-    }
-    let table = if tracks.is_dir() {
-        tracks.join("tracks.csv")
-    } else {
-        tracks
-    };
-    use host::track::table;
-    let rows = if table.extension().is_some_and(|e| e == "parquet") {
-        table::read_parquet(&table)
-    } else {
-        table::read_csv(&table)
-    }
-    .map_err(|e| failed(&e))?;
-    let run = host::store::reader::RunReader::open(&truth).map_err(|e| failed(&e))?;
-    let Some(mut record) = run.organisms().map_err(|e| failed(&e))? else {
-        return Err(bad_option(format!(
-            "{} has no organisms' ground truth (only simulated acquisitions of scenes with organisms do)",
-            truth.display()
-        )));
-    };
-    host::track::evaluate::restrict_to_tracked_field(&mut record, &table)
-        .map_err(|e| failed(&e))?;
-    let s = host::track::evaluate::score(&rows, &record, match_mm, align);
-    to_py(py, &s)
-}
-
-/// A closed choice by its command-line name.
-fn choice<T: ValueEnum>(what: &str, value: &str) -> PyResult<T> {
-    T::from_str(value, true).map_err(|_| {
-        let names: Vec<String> = T::value_variants()
-            .iter()
-            .filter_map(|v| v.to_possible_value().map(|p| p.get_name().to_string()))
-            .collect();
-        bad_option(format!("{what} `{value}`: one of {}", names.join(", ")))
-    })
+pub fn evaluate_help() -> String {
+    let mut command =
+        EvaluateOptions::augment_args(clap::Command::new("mcam.evaluate(path, **options)"));
+    command.render_long_help().to_string()
 }
 
 /// Find the organisms of the reconstruction `recon` in every snapshot, link and measure them
-/// (`mcam track`), and write the tables (`tracks.csv`, `tracks.parquet`, `detections.csv`),
-/// `summary.json` and, with `figures`, the plots into `out`; returns the summary.
+/// (`mcam track RECON --out OUT ...`): `words` are the command's options through its own
+/// parser. Writes the tables, `summary.json`, the figures and any video into `out`; returns
+/// the summary, with `warnings`.
 #[pyfunction]
-#[pyo3(signature = (recon, out, *, kind="zebrafish", method="lap", search_mm=1.5, max_gap=5,
-    channel=None, threshold=None, low_threshold=None, min_area_mm2=None, figures=true,
-    depth_mm=2.3, length_mm=4.0, split=true, force=false))]
-#[allow(clippy::too_many_arguments)]
 pub fn track<'py>(
     py: Python<'py>,
     recon: PathBuf,
     out: PathBuf,
-    kind: &str,
-    method: &str,
-    search_mm: f64,
-    max_gap: usize,
-    channel: Option<&str>,
-    threshold: Option<f64>,
-    low_threshold: Option<f64>,
-    min_area_mm2: Option<f64>,
-    figures: bool,
-    depth_mm: f64,
-    length_mm: f64,
-    split: bool,
-    force: bool,
+    words: Vec<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    if !(search_mm > 0.0 && search_mm.is_finite()) {
-        return Err(bad_option(format!(
-            "search_mm must be a positive length, got {search_mm}"
-        )));
-    }
-    if !(depth_mm > 0.0 && length_mm > 0.0) {
-        return Err(bad_option("depth_mm and length_mm must be positive"));
-    }
-    for (name, t) in [("threshold", threshold), ("low_threshold", low_threshold)] {
-        if t.is_some_and(|t| !t.is_finite()) {
-            return Err(bad_option(format!("{name} must be a finite number")));
-        }
-    }
-    if min_area_mm2.is_some_and(|a| !(a > 0.0 && a.is_finite())) {
-        return Err(bad_option("min_area_mm2 must be a positive area"));
-    }
-    if out.exists() && !force {
-        return Err(bad_option(format!(
-            "{} exists: choose a new folder, or force=True to replace its tables",
-            out.display()
-        )));
-    }
-    let options = TrackOptions {
-        kind: choice::<Kind>("kind", kind)?,
-        channel: channel
-            .map(|c| choice::<Channel>("channel", c))
-            .transpose()?,
-        threshold,
-        low_threshold,
-        min_area_mm2,
-        link: LinkConfig {
-            method: choice::<Method>("method", method)?,
-            search_mm,
-            max_gap,
-        },
-        split,
-    };
-    let summary = py
-        .detach(|| {
-            let tracked = host::track::run::track(&recon, &options)?;
-            host::track::run::write(
-                &out,
-                &tracked,
-                figures.then_some(FigureOptions {
-                    depth_mm,
-                    length_mm,
-                }),
-            )?;
-            Ok::<_, host::track::run::TrackError>(tracked.summary)
-        })
-        .map_err(|e| failed(&e))?;
-    to_py(py, &summary)
+    let flags = TrackFlags::from_words(&words).map_err(|e| bad_option(e.to_string()))?;
+    let mut warnings = Vec::new();
+    let report = py
+        .detach(|| host::track::options::track(&recon, &out, &flags, &mut |w| warnings.push(w)))
+        .map_err(|e| match e {
+            TrackRunError::Options(m) => bad_option(m),
+            other => failed(&other),
+        })?;
+    let mut json = report.json;
+    json["warnings"] = serde_json::json!(warnings);
+    to_py(py, &json)
+}
+
+/// `track`'s options (`mcam track --help`'s).
+#[pyfunction]
+pub fn track_help() -> String {
+    let mut command =
+        TrackFlags::augment_args(clap::Command::new("mcam.track(recon, out, **options)"));
+    command.render_long_help().to_string()
 }

@@ -6,8 +6,8 @@
 //! - `instrument`: `Instrument`, an open MCAM (or its simulator) by address: identify, plan,
 //!   apply, change exposure and gain, counters, registers, acquisitions into a Zarr store or
 //!   into numpy arrays.
-//! - `analysis`: `calibrate`, `reconstruct` (its keyword options parsed by the command's own
-//!   parser), `evaluate`, `evaluate_tracks`, `track`.
+//! - `analysis`: `calibrate`, `reconstruct`, `evaluate` and `track` (the last three with
+//!   their keyword options parsed by the commands' own parsers).
 //!
 //! Errors: a failure of the instrument, a store or a computation raises `mcam.McamError` with
 //! the whole chain of causes on one line (as the command prints it); an option the call cannot
@@ -55,7 +55,8 @@ fn _mcam(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(analysis::reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::reconstruct_help, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::evaluate, m)?)?;
-    m.add_function(wrap_pyfunction!(analysis::evaluate_tracks, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::evaluate_help, m)?)?;
     m.add_function(wrap_pyfunction!(analysis::track, m)?)?;
+    m.add_function(wrap_pyfunction!(analysis::track_help, m)?)?;
     Ok(())
 }

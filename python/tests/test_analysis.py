@@ -52,6 +52,36 @@ def test_evaluation_against_the_ground_truth(recordings: dict[str, Any], tmp_pat
     assert f["height_rmse_um"] < 300, f["height_rmse_um"]
     assert f["gauge"]["mean_accuracy_um"] < 100, f["gauge"]
     assert e["registration_rms_px"] < 1.0
+    assert e["ground_truth"] is True and e["warnings"] == []
+
+
+def test_evaluation_without_ground_truth(recordings: dict[str, Any], tmp_path: Path) -> None:
+    """Real gauge blocks, as a lab evaluates them: at the layout's positions they score as
+    against the simulator's truth; by nominal heights alone the close blocks are refused."""
+    out = tmp_path / "recon.zarr"
+    mcam.reconstruct(recordings["run"], recordings["calibration"], out, method="direct", progress=False)
+    truth = mcam.evaluate(out, recordings["run"])
+    layout = Path(__file__).resolve().parents[2] / "sensor-sim/scenes/gauge-blocks.layout.toml"
+    e = mcam.evaluate(out, gauge_layout=layout, png=tmp_path / "figures")
+    assert e["ground_truth"] is False and e["matched_by"] == "position"
+    by_layout = {b["nominal_mm"]: b["accuracy_um"] for b in e["frames"][0]["gauge_blocks"]}
+    by_truth = {b["nominal_mm"]: b["accuracy_um"] for b in truth["frames"][0]["gauge"]["gauge_blocks"]}
+    assert by_layout.keys() == by_truth.keys() and len(by_layout) >= 4, (by_layout, by_truth)
+    for h, a in by_layout.items():
+        assert abs(a - by_truth[h]) < 0.5, (h, a, by_truth[h])
+    assert e["mean_accuracy_um"] < 100
+    png = Path(e["figure"])
+    assert png == tmp_path / "figures/gauge-blocks.png" and png.read_bytes()[1:4] == b"PNG"
+    # 1.00, 1.02 and 1.05 mm are closer than the map's spread: rank matching refuses.
+    with pytest.raises(mcam.McamError, match="closer than their spread"):
+        mcam.evaluate(out, gauge_heights=[1, 1.02, 1.05, 1.1, 1.2, 1.4])
+    with pytest.raises(ValueError, match="--truth"):
+        mcam.evaluate(out)
+    with pytest.raises(ValueError, match="--speed"):
+        mcam.evaluate(out, recordings["run"], speed=2)
+    with pytest.raises(ValueError, match="--margin-mm"):
+        mcam.evaluate(out, recordings["run"], margin_mm=-1)
+    assert "--gauge-layout" in mcam.evaluate_help()
 
 
 def test_reconstruct_takes_the_command_s_options(recordings: dict[str, Any], tmp_path: Path) -> None:

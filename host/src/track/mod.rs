@@ -8,6 +8,7 @@ pub mod evaluate;
 pub mod figures;
 pub mod lap;
 pub mod link;
+pub mod options;
 pub mod pose;
 pub mod run;
 pub mod segment;
