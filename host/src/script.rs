@@ -10,12 +10,13 @@
 //! | `cam.apply(name)` / `cam.apply(map)` | plan for this instrument and apply; returns the plan |
 //! | `cam.set_exposure_ms(ms)`, `cam.set_gain(g)` | change the applied mode (checked) |
 //! | `cam.set_exposure_and_gain(ms, g)` | both at once, landing in the same frame |
-//! | `cam.acquire(n, "store.zarr")` | acquire `n` snapshots into a new store; returns the account (the store's path in `out`) |
+//! | `cam.acquire(n, "store.zarr")` / `(..., map)` | acquire `n` snapshots into a new store (`compress: "zstd"` or `"zstd:LEVEL"`, `force: true` to replace one); returns the account (the store's path in `out`) |
 //! | `cam.counters()`, `cam.identify()` | the firmware's counters, the sensors' identity |
 //! | `cam.read_register(name)` | a CCS register (by its CCS name) from every present sensor |
-//! | `reconstruct(run, calibration, out)` / `(..., map)` | `mcam reconstruct`: `method` (`"cnn"`, `"direct"`), `light` (`"reflection"`, `"transmission"`), `steps`, `model`; returns its account |
-//! | `track(recon, out)` / `track(recon, out, map)` | `mcam track`: `kind`, `method` (`"lap"`, `"paper"`), `search_mm`, `max_gap`, `threshold`, `low_threshold`, `figures` (bool); returns the summary |
-//! | `evaluate_tracks(tracks, run)` | `mcam evaluate TRACKS --truth RUN`: the scores as a map |
+//! | `reconstruct(run, calibration, out)` / `(..., map)` | `mcam reconstruct` with its options by name (`#{method: "direct", h_max: 1.5}`); returns its account |
+//! | `track(recon, out)` / `track(recon, out, map)` | `mcam track` with its options by name (`kind`, `method`, `video`, ...); returns the summary |
+//! | `evaluate(path, map)` | `mcam evaluate` with its options by name (`truth`, `gauge_layout`, `gauge_heights`, ...): what `--json` prints |
+//! | `evaluate_tracks(tracks, run)` | `evaluate(tracks, #{truth: run})` |
 //! | `arg(name, default)` | a `--set name=value` from the command line |
 //! | `sleep_ms(ms)`, `log(msg)` | wait; write a log line (stderr, and `tracing`) |
 //!
@@ -24,6 +25,8 @@
 //! [`MAX_ARRAY`] elements an array or map, [`MAX_OPERATIONS`] operations in all; going past
 //! one stops the script with an error naming the limit instead of exhausting memory.
 //!
+//! Option maps take the commands' options by name, `_` for `-` (`true` for a flag, an array
+//! for a list; paths relative to the output directory), through the commands' own parsers.
 //! A custom mode map takes `crop` (`"WxH"` or `"X,Y,WxH"`), `downsample`, `fps` (number or
 //! `"max"`), `exposure_ms` (number or `"auto"`), `overlap`, `gain`. Relative store paths are
 //! under the output directory. Any error stops the script with `FILE:LINE:COL: message`; an
@@ -38,7 +41,6 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use rhai::{Dynamic, Engine, EvalAltResult, Map, Position};
-use serde::Deserialize;
 
 use crate::acquire::{self, AcquireOptions};
 use crate::device::Mcam;
@@ -107,35 +109,41 @@ fn to_dyn(v: &impl serde::Serialize) -> Res<Dynamic> {
     rhai::serde::to_dynamic(v)
 }
 
-/// `reconstruct`'s options as a script writes them.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ReconstructMap {
-    method: Option<String>,
-    light: Option<String>,
-    steps: Option<i64>,
-    model: Option<String>,
+/// A script's option map as command-line words, the convention Python's keywords follow too:
+/// `h_max: 1.5` is `--h-max=1.5`, `true` a flag, `false` and `()` nothing, an array its items
+/// joined by commas.
+fn words_of_map(m: Map) -> Vec<String> {
+    let mut words = Vec::new();
+    for (key, value) in m {
+        let flag = format!("--{}", key.replace('_', "-"));
+        if value.is_unit() {
+            continue;
+        }
+        if let Some(b) = value.clone().try_cast::<bool>() {
+            if b {
+                words.push(flag);
+            }
+            continue;
+        }
+        let text = match value.clone().try_cast::<rhai::Array>() {
+            Some(items) => items
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(","),
+            None => value.to_string(),
+        };
+        words.push(format!("{flag}={text}"));
+    }
+    words
 }
 
-/// `track`'s options as a script writes them.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct TrackMap {
-    kind: Option<String>,
-    method: Option<String>,
-    search_mm: Option<f64>,
-    max_gap: Option<i64>,
-    threshold: Option<f64>,
-    low_threshold: Option<f64>,
-    figures: Option<bool>,
-}
-
-/// The analysis verbs: reconstruct, track, evaluate_tracks (paths relative to `out_dir`).
+/// The analysis verbs: reconstruct, track, evaluate (paths relative to `out_dir`), their
+/// options parsed by the commands' own parsers.
 fn register_analysis(engine: &mut Engine, out_dir: &Path) {
     let under = {
         let out_dir = out_dir.to_path_buf();
-        move |p: &str| {
-            let p = Path::new(p);
+        move |p: &Path| {
             if p.is_absolute() {
                 p.to_path_buf()
             } else {
@@ -145,42 +153,26 @@ fn register_analysis(engine: &mut Engine, out_dir: &Path) {
     };
     let at = under.clone();
     let reconstruct = move |run: &str, cal: &str, out: &str, m: Map| -> Res<Dynamic> {
-        let o: ReconstructMap = rhai::serde::from_dynamic(&Dynamic::from_map(m))
+        use crate::reconstruction::options::ReconstructOptions;
+        let mut o = ReconstructOptions::from_words(words_of_map(m))
             .or_else(|e| fail(format!("reconstruct options: {e}")))?;
-        let text = std::fs::read_to_string(at(cal))
-            .or_else(|e| fail(format!("calibration {}: {e}", at(cal).display())))?;
-        let cal = recon::calibration::Calibration::parse(&text).or_else(failed)?;
-        let light = match o.light.as_deref() {
-            None | Some("reflection") => recon::cnn::train::Light::Reflection,
-            Some("transmission") => recon::cnn::train::Light::Transmission,
-            Some(other) => return fail(format!("light `{other}`: reflection or transmission")),
-        };
-        let method = match o.method.as_deref() {
-            None | Some("cnn") => {
-                let steps = o.steps.unwrap_or(300);
-                if !(1..=100_000).contains(&steps) {
-                    return fail(format!("steps must be 1 to 100000, got {steps}"));
-                }
-                // `mcam reconstruct`'s defaults: 64-pixel crops, three levels.
-                let mut train = recon::cnn::train::TrainConfig {
-                    patch: 64,
-                    ..recon::cnn::train::TrainConfig::for_light(light)
-                }
-                .with_steps(steps as usize);
-                train.net.depth = 3;
-                crate::reconstruction::Method::Cnn(crate::reconstruction::CnnOptions {
-                    model: o.model.as_deref().map(&at),
-                    train,
-                    ..Default::default()
-                })
-            }
-            Some("direct") => crate::reconstruction::Method::Direct(
-                recon::direct::DirectConfig::for_readout(cal.instrument.downsample),
-            ),
-            Some(other) => return fail(format!("method `{other}`: cnn or direct")),
-        };
-        let report = crate::reconstruction::reconstruct(&at(run), &cal, &at(out), &method, None)
-            .or_else(failed)?;
+        for p in [&mut o.model, &mut o.save_model, &mut o.png]
+            .into_iter()
+            .flatten()
+        {
+            *p = at(p);
+        }
+        let r = o.resolve(&at(Path::new(cal))).or_else(failed)?;
+        let report = crate::reconstruction::reconstruct_stage(
+            &at(Path::new(run)),
+            &r.calibration,
+            &at(Path::new(out)),
+            &r.stage,
+            &r.method,
+            r.previews.as_ref(),
+            &mut |_| {},
+        )
+        .or_else(failed)?;
         to_dyn(&report)
     };
     let r2 = reconstruct.clone();
@@ -190,53 +182,19 @@ fn register_analysis(engine: &mut Engine, out_dir: &Path) {
     engine.register_fn("reconstruct", reconstruct);
     let at = under.clone();
     let track = move |recon: &str, out: &str, m: Map| -> Res<Dynamic> {
-        use crate::track::run::{FigureOptions, Kind, TrackOptions};
-        use crate::track::tracks::{LinkConfig, Method};
-        let o: TrackMap = rhai::serde::from_dynamic(&Dynamic::from_map(m))
+        let mut flags = crate::track::options::TrackFlags::from_words(words_of_map(m))
             .or_else(|e| fail(format!("track options: {e}")))?;
-        let kind = match o.kind.as_deref() {
-            None | Some("zebrafish") => Kind::Zebrafish,
-            Some("fly") => Kind::Fly,
-            Some("ant") => Kind::Ant,
-            Some(other) => return fail(format!("kind `{other}`: zebrafish, fly or ant")),
-        };
-        let method = match o.method.as_deref() {
-            None | Some("lap") => Method::Lap,
-            Some("paper") => Method::Paper,
-            Some(other) => return fail(format!("method `{other}`: lap or paper")),
-        };
-        let search_mm = o.search_mm.unwrap_or(1.5);
-        if !(search_mm > 0.0 && search_mm.is_finite()) {
-            return fail(format!(
-                "search_mm must be a positive length, got {search_mm}"
-            ));
+        if let Some(v) = &mut flags.video {
+            *v = at(v);
         }
-        let max_gap = o.max_gap.unwrap_or(5);
-        if !(0..=1000).contains(&max_gap) {
-            return fail(format!(
-                "max_gap must be 0 to 1000 snapshots, got {max_gap}"
-            ));
-        }
-        let options = TrackOptions {
-            kind,
-            channel: None,
-            threshold: o.threshold,
-            low_threshold: o.low_threshold,
-            min_area_mm2: None,
-            link: LinkConfig {
-                method,
-                search_mm,
-                max_gap: max_gap as usize,
-            },
-            split: true,
-        };
-        let tracked = crate::track::run::track(&at(recon), &options).or_else(failed)?;
-        let figures = o.figures.unwrap_or(true).then_some(FigureOptions {
-            depth_mm: 2.3,
-            length_mm: 4.0,
-        });
-        crate::track::run::write(&at(out), &tracked, figures).or_else(failed)?;
-        to_dyn(&tracked.summary)
+        let report = crate::track::options::track(
+            &at(Path::new(recon)),
+            &at(Path::new(out)),
+            &flags,
+            &mut |w| tracing::warn!("{w}"),
+        )
+        .or_else(failed)?;
+        to_dyn(&report.json)
     };
     let t2 = track.clone();
     engine.register_fn("track", move |recon: &str, out: &str| {
@@ -244,25 +202,27 @@ fn register_analysis(engine: &mut Engine, out_dir: &Path) {
     });
     engine.register_fn("track", track);
     let at = under;
-    engine.register_fn(
-        "evaluate_tracks",
-        move |tracks: &str, run: &str| -> Res<Dynamic> {
-            let dir = at(tracks);
-            let table = if dir.is_dir() {
-                dir.join("tracks.csv")
-            } else {
-                dir
-            };
-            let rows = crate::track::table::read_csv(&table).or_else(failed)?;
-            let reader = crate::store::reader::RunReader::open(&at(run)).or_else(failed)?;
-            let Some(mut record) = reader.organisms().or_else(failed)? else {
-                return fail(format!("{run} has no organisms' ground truth"));
-            };
-            crate::track::evaluate::restrict_to_tracked_field(&mut record, &table)
+    let evaluate = move |path: &str, m: Map| -> Res<Dynamic> {
+        let mut o = crate::evaluation::EvaluateOptions::from_words(words_of_map(m))
+            .or_else(|e| fail(format!("evaluate options: {e}")))?;
+        for p in [&mut o.truth, &mut o.gauge_layout, &mut o.png]
+            .into_iter()
+            .flatten()
+        {
+            *p = at(p);
+        }
+        let outcome =
+            crate::evaluation::evaluate(&at(Path::new(path)), &o, &mut |w| tracing::warn!("{w}"))
                 .or_else(failed)?;
-            to_dyn(&crate::track::evaluate::score(&rows, &record, 1.0, true))
-        },
-    );
+        to_dyn(&outcome.to_json())
+    };
+    let e2 = evaluate.clone();
+    engine.register_fn("evaluate_tracks", move |tracks: &str, run: &str| {
+        let mut m = Map::new();
+        m.insert("truth".into(), run.into());
+        e2(tracks, m)
+    });
+    engine.register_fn("evaluate", evaluate);
 }
 
 fn request_of_map(m: Map) -> Res<ModeRequest> {
@@ -280,7 +240,27 @@ fn plan_map(p: &Plan) -> Res<Dynamic> {
 
 /// Acquire into `path`: the account, and a line saying what was missing unless every
 /// snapshot arrived whole.
-fn acquire_into(cam: &Cam, frames: i64, path: PathBuf) -> Res<(Dynamic, Option<String>)> {
+fn acquire_into(
+    cam: &Cam,
+    frames: i64,
+    path: PathBuf,
+    options: Map,
+) -> Res<(Dynamic, Option<String>)> {
+    let mut compression = crate::store::Compression::None;
+    let mut overwrite = None;
+    for (key, value) in options {
+        match key.as_str() {
+            "compress" => {
+                compression = crate::store::Compression::parse(&value.to_string())
+                    .or_else(|e| fail(format!("compress: {e}")))?;
+            }
+            "force" => match value.as_bool() {
+                Ok(force) => overwrite = Some(crate::store::output::Overwrite::from_force(force)),
+                Err(t) => return fail(format!("force must be true or false, got a {t}")),
+            },
+            other => return fail(format!("acquire option `{other}`: compress or force")),
+        }
+    }
     let Ok(frames) = u64::try_from(frames) else {
         return fail(format!("frames must be positive, got {frames}"));
     };
@@ -292,13 +272,12 @@ fn acquire_into(cam: &Cam, frames: i64, path: PathBuf) -> Res<(Dynamic, Option<S
     let Some(plan) = m.plan().cloned() else {
         return fail("no mode applied yet: call cam.apply(...) first");
     };
-    let sink = ZarrSink::create(StoreConfig::for_acquisition(
-        path.clone(),
-        &m,
-        &identity,
-        &plan,
-    ))
-    .or_else(failed)?;
+    let mut config = StoreConfig::for_acquisition(path.clone(), &m, &identity, &plan);
+    config.compression = compression;
+    if let Some(o) = overwrite {
+        config.overwrite = o;
+    }
+    let sink = ZarrSink::create(config).or_else(failed)?;
     let stats = acquire::acquire(
         &mut m,
         frames,
@@ -421,17 +400,7 @@ pub fn run_text(
     engine.register_fn("counters", |cam: &mut Cam| -> Res<Dynamic> {
         let s = cam.0.borrow_mut().status().or_else(failed)?;
         let mut m = Map::new();
-        for (k, v) in [
-            ("streaming", s.streaming),
-            ("present", s.present),
-            ("failed", s.failed),
-            ("packets_sent", s.packets_sent),
-            ("bytes_sent", s.bytes_sent),
-            ("rows_dropped", s.rows_dropped),
-            ("fifo_overflows", s.fifo_overflows),
-            ("i2c_errors", s.i2c_errors),
-            ("crc_errors", s.crc_errors),
-        ] {
+        for (k, v) in s.counters() {
             m.insert(k.into(), Dynamic::from(v as i64));
         }
         Ok(Dynamic::from_map(m))
@@ -454,22 +423,24 @@ pub fn run_text(
     });
     let out_dir = config.out_dir.clone();
     let stores = report.clone();
-    engine.register_fn(
-        "acquire",
-        move |cam: &mut Cam, frames: i64, store: &str| -> Res<Dynamic> {
-            let p = Path::new(store);
-            let path = if p.is_absolute() {
-                p.to_path_buf()
-            } else {
-                out_dir.join(p)
-            };
-            let (account, missing) = acquire_into(cam, frames, path.clone())?;
-            let mut report = stores.borrow_mut();
-            report.stores.push(path);
-            report.incomplete.extend(missing);
-            Ok(account)
-        },
-    );
+    let acquire = move |cam: &mut Cam, frames: i64, store: &str, options: Map| -> Res<Dynamic> {
+        let p = Path::new(store);
+        let path = if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            out_dir.join(p)
+        };
+        let (account, missing) = acquire_into(cam, frames, path.clone(), options)?;
+        let mut report = stores.borrow_mut();
+        report.stores.push(path);
+        report.incomplete.extend(missing);
+        Ok(account)
+    };
+    let a2 = acquire.clone();
+    engine.register_fn("acquire", move |cam: &mut Cam, frames: i64, store: &str| {
+        a2(cam, frames, store, Map::new())
+    });
+    engine.register_fn("acquire", acquire);
     register_analysis(&mut engine, &config.out_dir);
     let args = config.args.clone();
     engine.register_fn("arg", move |name: &str, default: Dynamic| -> Dynamic {

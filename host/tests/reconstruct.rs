@@ -1052,4 +1052,14 @@ fn tracking_follows_the_simulated_larvae() {
     assert!(out.status.success(), "{log}");
     assert!(log.contains("IDF1 1") || log.contains("IDF1 0.9"), "{log}");
     assert!(Path::new(&p("script/tracks/tracks.parquet")).is_file());
+    // The script's option maps reached the commands: a zstd store, no figures.
+    let meta = std::fs::read_to_string(p("script/larvae.zarr/raw/zarr.json")).unwrap();
+    assert!(meta.contains("zstd"), "{meta}");
+    assert!(!Path::new(&p("script/tracks/figures")).exists());
+    // An option the command does not have is refused, naming it.
+    let bad = p("bad.rhai");
+    std::fs::write(&bad, "track(\"x\", \"y\", #{ figures: false, speed: 2 });").unwrap();
+    let out = mcam(&["script", &bad, "--out-dir", &p("bad")]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--speed"), "{err}");
 }

@@ -174,17 +174,7 @@ impl Instrument {
     fn counters<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let s = self.mcam.status().map_err(|e| failed(&e))?;
         let d = PyDict::new(py);
-        for (k, v) in [
-            ("streaming", s.streaming),
-            ("present", s.present),
-            ("failed", s.failed),
-            ("packets_sent", s.packets_sent),
-            ("bytes_sent", s.bytes_sent),
-            ("rows_dropped", s.rows_dropped),
-            ("fifo_overflows", s.fifo_overflows),
-            ("i2c_errors", s.i2c_errors),
-            ("crc_errors", s.crc_errors),
-        ] {
+        for (k, v) in s.counters() {
             d.set_item(k, v)?;
         }
         Ok(d.into_any())

@@ -375,6 +375,24 @@ pub struct DeviceStatus {
     pub uptime_cycles: u64,
 }
 
+impl DeviceStatus {
+    /// The counters by name, as scripts and Python show them (the uptime is a clock, not a
+    /// counter, and is left out).
+    pub fn counters(&self) -> [(&'static str, u64); 9] {
+        [
+            ("streaming", self.streaming),
+            ("present", self.present),
+            ("failed", self.failed),
+            ("packets_sent", self.packets_sent),
+            ("bytes_sent", self.bytes_sent),
+            ("rows_dropped", self.rows_dropped),
+            ("fifo_overflows", self.fifo_overflows),
+            ("i2c_errors", self.i2c_errors),
+            ("crc_errors", self.crc_errors),
+        ]
+    }
+}
+
 /// A request, by opcode.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub enum Request {
