@@ -49,6 +49,7 @@ def calibrate(
     photometric_only: bool = False,
     calibration: str | None = None,
     frames: str | None = None,
+    png: str | None = None,
     force: bool = False,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> dict[str, Any]: ...

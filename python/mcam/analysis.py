@@ -24,6 +24,7 @@ def calibrate(
     photometric_only: bool = False,
     calibration: PathLike | None = None,
     frames: str | None = None,
+    png: PathLike | None = None,
     force: bool = False,
     progress: bool | Callable[[str, int, int], None] = True,
 ) -> dict[str, Any]:
@@ -33,7 +34,9 @@ def calibrate(
     ``frame``: the snapshot (default the last). ``raised``, ``raised_mm``: the same target
     raised on a stage and its height, which fixes the height scale. ``photometric_only`` with
     ``calibration`` (and ``frames``, ``"A..B"`` or ``"a,b,c"``): refit only the photometry of
-    an earlier calibration on a transmission-lit video's background. ``force`` replaces
+    an earlier calibration on a transmission-lit video's background. ``png``: a folder for
+    ``residuals.png``, each camera's grey levels minus the other cameras' in the overlaps
+    (the dict gains ``residual_figure``: its path and the largest RMS). ``force`` replaces
     ``out``. ``progress``: a tqdm bar of the fit's iterations (``True``), none, or a callable
     ``(stage, done, total)``."""
     callback, close = _progress(progress)
@@ -47,6 +50,7 @@ def calibrate(
             photometric_only=photometric_only,
             calibration=None if calibration is None else os.fspath(calibration),
             frames=frames,
+            png=None if png is None else os.fspath(png),
             force=force,
             progress=callback,
         )

@@ -16,6 +16,36 @@ use pyo3::prelude::*;
 
 use crate::{bad_option, failed, to_py};
 
+/// A Python progress callable `(stage, done, total)`, called from released-GIL code; the
+/// first exception it raises stops the calls and is raised when the work returns.
+struct Callback {
+    f: Option<Py<PyAny>>,
+    error: Option<PyErr>,
+}
+
+impl Callback {
+    fn new(f: Option<Py<PyAny>>) -> Self {
+        Self { f, error: None }
+    }
+
+    fn call(&mut self, stage: &str, done: u64, total: u64) {
+        let Some(f) = &self.f else { return };
+        if self.error.is_some() {
+            return;
+        }
+        Python::attach(|py| {
+            if let Err(e) = f.call1(py, (stage, done, total)) {
+                self.error = Some(e);
+            }
+        });
+    }
+
+    /// The callable's exception, if it raised one.
+    fn finish(self) -> PyResult<()> {
+        self.error.map_or(Ok(()), Err)
+    }
+}
+
 /// Calibrate from a snapshot of the flat target (`mcam calibrate`), write the calibration
 /// (JSON) to `out` and return it as a dict.
 ///
@@ -26,7 +56,7 @@ use crate::{bad_option, failed, to_py};
 /// after each iteration of the fit.
 #[pyfunction]
 #[pyo3(signature = (target, out, *, frame=None, raised=None, raised_mm=None,
-    photometric_only=false, calibration=None, frames=None, force=false, progress=None))]
+    photometric_only=false, calibration=None, frames=None, png=None, force=false, progress=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate<'py>(
     py: Python<'py>,
@@ -38,9 +68,15 @@ pub fn calibrate<'py>(
     photometric_only: bool,
     calibration: Option<PathBuf>,
     frames: Option<String>,
+    png: Option<PathBuf>,
     force: bool,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyAny>> {
+    if png.is_some() && photometric_only {
+        return Err(bad_option(
+            "png (the residual map) is for a geometric calibration, not photometric_only",
+        ));
+    }
     let claim = FileClaim::new(&out, Overwrite::from_force(force)).map_err(|e| failed(&e))?;
     if raised.is_some() != raised_mm.is_some() {
         return Err(bad_option("raised and raised_mm go together"));
@@ -65,9 +101,17 @@ pub fn calibrate<'py>(
             .transpose()
             .map_err(|e| bad_option(e.to_string()))?;
         let geometry = read_calibration(&path)?;
-        py.detach(|| {
-            host::reconstruction::calibrate_photometric(&target, &geometry, frames.as_deref())
-        })
+        let mut callback = Callback::new(progress);
+        let cal = py.detach(|| {
+            host::reconstruction::calibrate_photometric_observed(
+                &target,
+                &geometry,
+                frames.as_deref(),
+                &mut |done, total| callback.call("background", done as u64, total as u64),
+            )
+        });
+        callback.finish()?;
+        cal
     } else {
         if frames.is_some() || calibration.is_some() {
             return Err(bad_option(
@@ -75,28 +119,26 @@ pub fn calibrate<'py>(
             ));
         }
         let raised: Vec<(PathBuf, f64)> = raised.into_iter().zip(raised_mm).collect();
-        let mut callback_error = None;
+        let mut callback = Callback::new(progress);
         let cal = py.detach(|| {
             host::reconstruction::calibrate_observed(&target, frame, &raised, &mut |done, total| {
-                let Some(f) = &progress else { return };
-                if callback_error.is_none() {
-                    Python::attach(|py| {
-                        if let Err(e) = f.call1(py, ("fitting", done, total)) {
-                            callback_error = Some(e);
-                        }
-                    });
-                }
+                callback.call("fitting", done as u64, total as u64);
             })
         });
-        if let Some(e) = callback_error {
-            return Err(e);
-        }
+        callback.finish()?;
         cal
     }
     .map_err(|e| failed(&e))?;
     let text = serde_json::to_string_pretty(&cal).map_err(|e| failed(&e))?;
     claim.publish(text.as_bytes()).map_err(|e| failed(&e))?;
-    to_py(py, &cal)
+    let mut value = serde_json::to_value(&cal).map_err(|e| failed(&e))?;
+    if let Some(dir) = png {
+        let figure = py
+            .detach(|| host::reconstruction::calibrate::residual_png(&target, frame, &cal, &dir))
+            .map_err(|e| failed(&e))?;
+        value["residual_figure"] = serde_json::to_value(&figure).map_err(|e| failed(&e))?;
+    }
+    to_py(py, &value)
 }
 
 fn read_calibration(path: &Path) -> PyResult<recon::calibration::Calibration> {
@@ -136,7 +178,7 @@ pub fn reconstruct<'py>(
         | host::reconstruction::options::OptionsError::Parse(_) => bad_option(e.to_string()),
         other => failed(&other),
     })?;
-    let mut callback_error = None;
+    let mut callback = Callback::new(progress);
     let report = py.detach(|| {
         host::reconstruction::reconstruct_stage(
             &run,
@@ -147,26 +189,16 @@ pub fn reconstruct<'py>(
             previews.as_ref(),
             &mut |p| {
                 use host::reconstruction::Progress;
-                let Some(f) = &progress else { return };
-                if callback_error.is_some() {
-                    return;
-                }
                 let (name, done, total) = match p {
                     Progress::Training { step, steps } => ("training", step as u64, steps as u64),
                     Progress::Frame { done, total } => ("frames", done, total),
                 };
-                Python::attach(|py| {
-                    if let Err(e) = f.call1(py, (name, done, total)) {
-                        callback_error = Some(e);
-                    }
-                });
+                callback.call(name, done, total);
             },
         )
     });
     let report = report.map_err(|e| failed(&e))?;
-    if let Some(e) = callback_error {
-        return Err(e);
-    }
+    callback.finish()?;
     to_py(py, &report)
 }
 

@@ -21,5 +21,7 @@ def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         ds = cam.acquire(2, paths[key])
         assert ds.attrs["account"]["snapshots_complete"] == 2
     progress: list[tuple[str, int, int]] = []
-    mcam.calibrate(paths["target"], paths["calibration"], progress=lambda *a: progress.append(a))
-    return {**paths, "calibration_progress": progress}
+    cal = mcam.calibrate(
+        paths["target"], paths["calibration"], png=d / "figures", progress=lambda *a: progress.append(a)
+    )
+    return {**paths, "calibration_progress": progress, "residual_figure": cal["residual_figure"]}

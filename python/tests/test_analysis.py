@@ -132,3 +132,34 @@ def test_calibration_reports_its_progress(recordings: dict[str, Any]) -> None:
     assert total > 10 and seen[-1] == ("fitting", total, total)
     done = [d for _, d, _ in seen]
     assert done == sorted(done) and len(set(done)) == total + 1
+
+
+def test_calibration_draws_its_residual_map(recordings: dict[str, Any]) -> None:
+    figure = recordings["residual_figure"]
+    path = Path(figure["path"])
+    assert path.name == "residuals.png" and path.read_bytes()[1:4] == b"PNG"
+    assert figure["cameras"] == 3
+    rms, row, col = figure["worst"]
+    # Grey levels of 255 in the overlaps: a fitted calibration leaves a few.
+    assert 0 < rms < 20 and row == 0 and 0 <= col < 3, figure
+
+
+def test_photometric_pass_reports_its_progress(recordings: dict[str, Any], tmp_path: Path) -> None:
+    seen: list[tuple[str, int, int]] = []
+    cal = mcam.calibrate(
+        recordings["run"],
+        tmp_path / "photometric.json",
+        photometric_only=True,
+        calibration=recordings["calibration"],
+        progress=lambda *a: seen.append(a),
+    )
+    assert seen == [("background", 1, 2), ("background", 2, 2)]
+    assert cal["photometric_pass"]["frames"] == 2
+    with pytest.raises(ValueError, match="png"):
+        mcam.calibrate(
+            recordings["run"],
+            tmp_path / "p2.json",
+            photometric_only=True,
+            calibration=recordings["calibration"],
+            png=tmp_path / "figures",
+        )

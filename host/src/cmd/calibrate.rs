@@ -70,8 +70,15 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot read {}", path.display()))?;
         let geometry =
             Calibration::parse(&text).with_context(|| format!("calibration {}", path.display()))?;
-        host::reconstruction::calibrate_photometric(&args.target, &geometry, frames.as_deref())
-            .with_context(|| format!("photometric calibration from {}", args.target.display()))?
+        let bar = super::out::progress_bar(args.json, "background", "snapshots");
+        let cal = host::reconstruction::calibrate_photometric_observed(
+            &args.target,
+            &geometry,
+            frames.as_deref(),
+            &mut |done, total| super::out::advance(&bar, done as u64, total as u64),
+        );
+        bar.finish_and_clear();
+        cal.with_context(|| format!("photometric calibration from {}", args.target.display()))?
     } else {
         let raised: Vec<(PathBuf, f64)> = args
             .raised
@@ -93,7 +100,10 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
     let text = serde_json::to_string_pretty(&cal)?;
     out.publish(text.as_bytes())?;
     let figure = match &args.png {
-        Some(dir) => Some(residual_map(args, &cal, dir)?),
+        Some(dir) => Some(
+            host::reconstruction::calibrate::residual_png(&args.target, args.frame, &cal, dir)?
+                .line(),
+        ),
         None => None,
     };
     if args.json {
@@ -133,48 +143,6 @@ pub fn run(args: &CalibrateArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
-}
-
-/// Draw the residual map of `cal` on the target into `dir`; the line that says where and how
-/// large the residuals are.
-fn residual_map(
-    args: &CalibrateArgs,
-    cal: &Calibration,
-    dir: &std::path::Path,
-) -> anyhow::Result<String> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot make {}", dir.display()))?;
-    let maps = host::reconstruction::calibrate::residuals(&args.target, args.frame, cal)
-        .context("the calibration's residuals")?;
-    let path = dir.join("residuals.png");
-    let name = args.target.file_name().map_or_else(
-        || args.target.display().to_string(),
-        |n| n.to_string_lossy().into_owned(),
-    );
-    let worst = maps
-        .iter()
-        .filter(|m| m.rms.is_finite())
-        .max_by(|a, b| a.rms.total_cmp(&b.rms));
-    let title = format!(
-        "Calibration residuals on {name}: {} cameras, stitching loss {:.2e} -> {:.2e}",
-        maps.len(),
-        cal.loss_before,
-        cal.loss_after
-    );
-    let ins = &cal.instrument;
-    host::charts::residual_figure(&path, &maps, (ins.rows, ins.cols), &title)?;
-    Ok(match worst {
-        Some(w) => format!(
-            "residual map: {} (largest RMS {:.2} grey levels of 255, camera ({}, {}))",
-            path.display(),
-            w.rms * 255.0,
-            w.row,
-            w.col
-        ),
-        None => format!(
-            "residual map: {} (no overlap between cameras)",
-            path.display()
-        ),
-    })
 }
 
 /// Per camera, each geometric parameter's offset from nominal with its uncertainty, and where

@@ -109,6 +109,17 @@ pub fn calibrate_photometric(
     calibration: &Calibration,
     frames: Option<&[u64]>,
 ) -> Result<Calibration, ReconError> {
+    calibrate_photometric_observed(path, calibration, frames, &mut |_, _| {})
+}
+
+/// [`calibrate_photometric`], telling `progress(done, total)` after each snapshot read into
+/// the background (the pass's long part on a long video).
+pub fn calibrate_photometric_observed(
+    path: &Path,
+    calibration: &Calibration,
+    frames: Option<&[u64]>,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Calibration, ReconError> {
     calibration
         .validate()
         .map_err(|e| crate::reconstruction::unusable("the calibration is not usable", e))?;
@@ -129,7 +140,7 @@ pub fn calibrate_photometric(
         )));
     }
     let mut max = recon::photometric::MaxProjection::new();
-    for &f in frames {
+    for (k, &f) in frames.iter().enumerate() {
         if f >= run.frames {
             return Err(ReconError::Input(format!(
                 "snapshot {f} does not exist ({} in {})",
@@ -139,6 +150,7 @@ pub fn calibrate_photometric(
         }
         max.add(&run.gray(f)?)
             .map_err(|e| crate::reconstruction::unusable(format!("snapshot {f}"), e))?;
+        progress(k + 1, frames.len());
     }
     let count = max.frames();
     let background = max.finish(ins.rows * ins.cols).map_err(|c| {
@@ -179,4 +191,92 @@ pub fn residuals(
         &images,
         step,
     ))
+}
+
+/// The calibration residual figure written by [`residual_png`]: where, how many cameras, and
+/// the camera with the largest residual.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ResidualFigure {
+    /// The PNG.
+    pub path: PathBuf,
+    /// Cameras drawn.
+    pub cameras: usize,
+    /// The largest RMS residual, grey levels of 255, and its camera's row and column; `None`
+    /// where no two cameras overlap.
+    pub worst: Option<(f64, usize, usize)>,
+}
+
+impl ResidualFigure {
+    /// One line saying where the figure is and how large the residuals are.
+    pub fn line(&self) -> String {
+        match self.worst {
+            Some((rms, row, col)) => format!(
+                "residual map: {} (largest RMS {rms:.2} grey levels of 255, camera ({row}, {col}))",
+                self.path.display()
+            ),
+            None => format!(
+                "residual map: {} (no overlap between cameras)",
+                self.path.display()
+            ),
+        }
+    }
+}
+
+/// Why the residual figure was not drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum ResidualFigureError {
+    /// The residuals could not be computed (the target, or the calibration against it).
+    #[error("the calibration's residuals")]
+    Residuals(#[source] ReconError),
+    /// The folder could not be made.
+    #[error("cannot make {}", path.display())]
+    Folder {
+        /// The folder.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The figure could not be drawn.
+    #[error(transparent)]
+    Figure(#[from] crate::track::figures::FigureError),
+}
+
+/// Draw `residuals.png` into `dir`: per camera of `calibration`, its grey levels on snapshot
+/// `frame` (default the last) of the target `target` minus the other cameras' composite in
+/// the overlaps ([`residuals`], `mcam calibrate --png`).
+pub fn residual_png(
+    target: &Path,
+    frame: Option<u64>,
+    calibration: &Calibration,
+    dir: &Path,
+) -> Result<ResidualFigure, ResidualFigureError> {
+    std::fs::create_dir_all(dir).map_err(|source| ResidualFigureError::Folder {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let maps = residuals(target, frame, calibration).map_err(ResidualFigureError::Residuals)?;
+    let path = dir.join("residuals.png");
+    let name = target.file_name().map_or_else(
+        || target.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let worst = maps
+        .iter()
+        .filter(|m| m.rms.is_finite())
+        .max_by(|a, b| a.rms.total_cmp(&b.rms))
+        .map(|w| (w.rms * 255.0, w.row, w.col));
+    let title = format!(
+        "Calibration residuals on {name}: {} cameras, stitching loss {:.2e} -> {:.2e}",
+        maps.len(),
+        calibration.loss_before,
+        calibration.loss_after
+    );
+    let ins = &calibration.instrument;
+    crate::charts::residual_figure(&path, &maps, (ins.rows, ins.cols), &title)?;
+    Ok(ResidualFigure {
+        path,
+        cameras: maps.len(),
+        worst,
+    })
 }

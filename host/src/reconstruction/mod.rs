@@ -20,7 +20,9 @@ pub mod reconstruct;
 pub mod store;
 pub mod truth;
 
-pub use calibrate::{calibrate, calibrate_observed, calibrate_photometric};
+pub use calibrate::{
+    calibrate, calibrate_observed, calibrate_photometric, calibrate_photometric_observed,
+};
 pub use evaluate::{
     Evaluation, FrameEvaluation, FrameGauges, GaugeOptions, evaluate, evaluate_gauges,
     evaluate_layout, views,
