@@ -9,7 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
-use clap::{Args, FromArgMatches};
+use clap::Args;
 use recon::evaluate::GaugeReport;
 
 use crate::reconstruction::GaugeOptions;
@@ -88,13 +88,7 @@ impl EvaluateOptions {
         I: IntoIterator<Item = S>,
         S: Into<std::ffi::OsString> + Clone,
     {
-        let first_line = |e: clap::Error| {
-            let text = e.to_string();
-            EvaluateError::Options(text.lines().next().unwrap_or_default().to_string())
-        };
-        let command = Self::augment_args(clap::Command::new("evaluate").no_binary_name(true));
-        let matches = command.try_get_matches_from(words).map_err(first_line)?;
-        Self::from_arg_matches(&matches).map_err(first_line)
+        crate::words::parse("evaluate", words).map_err(EvaluateError::Options)
     }
 
     fn check_margin(&self) -> Result<(), EvaluateError> {

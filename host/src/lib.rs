@@ -40,6 +40,7 @@ pub mod script;
 pub mod slurm;
 pub mod store;
 pub mod track;
+pub mod words;
 
 /// This build's version: the package's, and the commit it was built from (`0.1.0 (3f2a...)`).
 pub const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (", env!("MCAM_COMMIT"), ")");

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use clap::{Args, FromArgMatches};
+use clap::Args;
 use recon::calibration::Calibration;
 use recon::cnn::net::{Input, Norm};
 use recon::cnn::train::{Light, Rejection, TrainConfig};
@@ -237,12 +237,7 @@ impl ReconstructOptions {
         I: IntoIterator<Item = S>,
         S: Into<std::ffi::OsString> + Clone,
     {
-        let command = Self::augment_args(clap::Command::new("reconstruct").no_binary_name(true));
-        let matches = command
-            .try_get_matches_from(words)
-            .map_err(|e| OptionsError::Parse(first_line(&e.to_string())))?;
-        Self::from_arg_matches(&matches)
-            .map_err(|e| OptionsError::Parse(first_line(&e.to_string())))
+        crate::words::parse("reconstruct", words).map_err(OptionsError::Parse)
     }
 
     /// How a new output is made.
@@ -422,18 +417,6 @@ impl ReconstructOptions {
             previews: self.previews(),
         })
     }
-}
-
-/// A clap message without its usage and help hints (for a terminal), on one line.
-fn first_line(message: &str) -> String {
-    let words: Vec<&str> = message
-        .lines()
-        .take_while(|l| !l.starts_with("Usage:") && !l.starts_with("For more information"))
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .collect();
-    let line = words.join(" ");
-    line.strip_prefix("error: ").unwrap_or(&line).to_string()
 }
 
 #[cfg(test)]

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use clap::{Args, FromArgMatches};
+use clap::Args;
 
 use super::run::{FigureOptions, Kind, TrackError, TrackOptions};
 use super::segment::Channel;
@@ -110,13 +110,7 @@ impl TrackFlags {
         I: IntoIterator<Item = S>,
         S: Into<std::ffi::OsString> + Clone,
     {
-        let first_line = |e: clap::Error| {
-            let text = e.to_string();
-            TrackRunError::Options(text.lines().next().unwrap_or_default().to_string())
-        };
-        let command = Self::augment_args(clap::Command::new("track").no_binary_name(true));
-        let matches = command.try_get_matches_from(words).map_err(first_line)?;
-        Self::from_arg_matches(&matches).map_err(first_line)
+        crate::words::parse("track", words).map_err(TrackRunError::Options)
     }
 
     /// The tracking options, or what is wrong with them.
