@@ -133,10 +133,15 @@ impl Uri {
                 url.scheme()
             )));
         }
-        let path = percent_encoding::percent_decode_str(url.path())
-            .decode_utf8()
-            .map_err(|_| err("the path is not UTF-8 once percent-decoded".into()))?
-            .into_owned();
+        // Percent-decoded, but `+` stays a plus (a file name may hold one): these are paths
+        // and numbers, not HTML form fields.
+        let decode = |what: &str, text: &str| {
+            percent_encoding::percent_decode_str(text)
+                .decode_utf8()
+                .map(|t| t.into_owned())
+                .map_err(|_| err(format!("{what} is not UTF-8 once percent-decoded")))
+        };
+        let path = decode("the path", url.path())?;
         let mut opts: Vec<(String, String)> = Vec::new();
         for kv in url
             .query()
@@ -144,15 +149,14 @@ impl Uri {
             .split('&')
             .filter(|p| !p.is_empty())
         {
-            if !kv.contains('=') {
+            let Some((k, v)) = kv.split_once('=') else {
                 return Err(err(format!("option `{kv}` is not KEY=VALUE")));
-            }
-        }
-        for (k, v) in url.query_pairs() {
+            };
+            let (k, v) = (decode("an option's name", k)?, decode("an option's value", v)?);
             if opts.iter().any(|(seen, _)| *seen == k) {
                 return Err(err(format!("option `{k}` is given twice")));
             }
-            opts.push((k.into_owned(), v.into_owned()));
+            opts.push((k, v));
         }
         let mut take = |key: &str| -> Option<String> {
             let i = opts.iter().position(|(k, _)| k == key)?;
@@ -321,10 +325,10 @@ mod tests {
         );
         // Percent-encoded paths and values are decoded.
         assert_eq!(
-            Uri::parse("unix:/tmp/my%20dir/c?stream=unix:/tmp/s%26t").unwrap(),
+            Uri::parse("unix:/tmp/my%20dir/c?stream=unix:/tmp/s%26t+u").unwrap(),
             Uri::Unix {
                 control: "/tmp/my dir/c".into(),
-                stream: "/tmp/s&t".into(),
+                stream: "/tmp/s&t+u".into(),
                 grid: None
             }
         );
