@@ -86,7 +86,7 @@ impl EvaluateOptions {
     pub fn from_words<I, S>(words: I) -> Result<Self, EvaluateError>
     where
         I: IntoIterator<Item = S>,
-        S: Into<std::ffi::OsString> + Clone,
+        S: AsRef<str>,
     {
         crate::words::parse("evaluate", words).map_err(EvaluateError::Options)
     }
@@ -102,12 +102,14 @@ impl EvaluateOptions {
     }
 }
 
-/// The tracks table `path` names: a `mcam track` folder's `tracks.csv`, or a CSV or Parquet
-/// file; `None` for anything else (a reconstruction).
+/// The tracks table `path` names: a `mcam track` folder's `tracks.csv` (or its
+/// `tracks.parquet`), or a CSV or Parquet file; `None` for anything else (a reconstruction).
 pub fn tracks_table(path: &Path) -> Option<PathBuf> {
     if path.is_dir() {
-        let csv = path.join("tracks.csv");
-        return csv.is_file().then_some(csv);
+        return ["tracks.csv", "tracks.parquet"]
+            .into_iter()
+            .map(|name| path.join(name))
+            .find(|t| t.is_file());
     }
     let ext = path.extension()?.to_str()?;
     matches!(ext, "csv" | "parquet").then(|| path.to_path_buf())

@@ -110,8 +110,9 @@ fn to_dyn(v: &impl serde::Serialize) -> Res<Dynamic> {
 }
 
 /// A script's option map as command-line words, the convention Python's keywords follow too:
-/// `h_max: 1.5` is `--h-max=1.5`, `true` a flag, `false` and `()` nothing, an array its items
-/// joined by commas.
+/// `h_max: 1.5` is `--h-max=1.5`, `true` a flag, `false` `--flag=false` (left off where the
+/// command has the flag, refused by name where not: [`crate::words::parse`]), `()` nothing,
+/// an array its items joined by commas.
 fn words_of_map(m: Map) -> Vec<String> {
     let mut words = Vec::new();
     for (key, value) in m {
@@ -120,9 +121,7 @@ fn words_of_map(m: Map) -> Vec<String> {
             continue;
         }
         if let Some(b) = value.clone().try_cast::<bool>() {
-            if b {
-                words.push(flag);
-            }
+            words.push(if b { flag } else { format!("{flag}=false") });
             continue;
         }
         let text = match value.clone().try_cast::<rhai::Array>() {

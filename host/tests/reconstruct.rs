@@ -1056,10 +1056,10 @@ fn tracking_follows_the_simulated_larvae() {
     let meta = std::fs::read_to_string(p("script/larvae.zarr/raw/zarr.json")).unwrap();
     assert!(meta.contains("zstd"), "{meta}");
     assert!(!Path::new(&p("script/tracks/figures")).exists());
-    // An option the command does not have is refused, naming it.
+    // An option the command does not have is refused, naming it, even set to false.
     let bad = p("bad.rhai");
-    std::fs::write(&bad, "track(\"x\", \"y\", #{ figures: false, speed: 2 });").unwrap();
+    std::fs::write(&bad, "track(\"x\", \"y\", #{ figures: false });").unwrap();
     let out = mcam(&["script", &bad, "--out-dir", &p("bad")]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("--speed"), "{err}");
+    assert!(!out.status.success() && err.contains("--figures"), "{err}");
 }

@@ -1,6 +1,7 @@
 """The analysis verbs as the ``mcam`` command runs them: calibrate, reconstruct, evaluate,
-track. ``reconstruct`` takes every option of ``mcam reconstruct`` as a keyword (see
-:func:`reconstruct_help`), parsed by the command's own parser."""
+track. ``reconstruct``, ``evaluate`` and ``track`` take every option of their command as a
+keyword (see :func:`reconstruct_help`, :func:`evaluate_help`, :func:`track_help`), parsed by
+the command's own parser."""
 
 from __future__ import annotations
 
@@ -59,15 +60,18 @@ def calibrate(
 
 
 def _words(options: dict[str, Any]) -> list[str]:
-    """Keywords as command-line options: ``h_max=1.5`` is ``--h-max=1.5``, ``True``
-    a flag, ``False`` and ``None`` nothing, a pair ``LO,HI``."""
+    """Keywords as command-line options: ``h_max=1.5`` is ``--h-max=1.5``, ``True`` a flag,
+    ``False`` ``--flag=false`` (left off if the command has the flag, refused by name if
+    not), ``None`` nothing, a list ``A,B``."""
     words = []
     for key, value in options.items():
         flag = "--" + key.replace("_", "-")
-        if value is None or value is False:
+        if value is None:
             continue
         if value is True:
             words.append(flag)
+        elif value is False:
+            words.append(f"{flag}=false")
         elif isinstance(value, (tuple, list)):
             words.append(f"{flag}={','.join(str(v) for v in value)}")
         else:
@@ -112,7 +116,7 @@ def _progress(
     return _progress_bar(bool(progress))
 
 
-_UNITS = {"training": "step", "frames": "frame", "fitting": "iteration"}
+_UNITS = {"training": "step", "frames": "frame", "fitting": "iteration", "background": "snapshot"}
 
 
 def reconstruct(

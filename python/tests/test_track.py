@@ -46,5 +46,8 @@ def test_track_follows_the_simulated_larvae(recordings: dict[str, Any], tmp_path
         mcam.track(recon, tmp_path / "t2", kind="whale")
     with pytest.raises(ValueError, match="--video"):
         mcam.track(recon, tmp_path / "t3", video=tmp_path / "v.avi")
-    assert not (tmp_path / "t2").exists() and not (tmp_path / "t3").exists()
+    # False for an option the command does not have is refused too, never ignored.
+    with pytest.raises(ValueError, match="--figures"):
+        mcam.track(recon, tmp_path / "t4", figures=False)
+    assert not any((tmp_path / t).exists() for t in ["t2", "t3", "t4"])
     assert "--max-gap" in mcam.track_help()

@@ -296,28 +296,48 @@ pub fn otsu(values: &[f64]) -> f64 {
     lo + (split as f64 + 1.0) / BINS as f64 * (hi - lo)
 }
 
-/// The 4-connected regions of `mask` (row-major, `w x h`), each as its pixel indices in raster
-/// order, the regions in the raster order of their first pixel (imageproc's labelling).
+/// The 4-connected regions of `mask` (row-major, `w x h`), each as its pixel indices (in the
+/// order of a breadth-first search from its first pixel), the regions in the raster order of
+/// their first pixel.
+///
+/// Our own rather than imageproc's `connected_components`: that one keeps a union-find
+/// forest of two `usize` per pixel and a `u32` label image, 21 bytes a pixel against this
+/// search's 1, and snapshots are segmented in parallel: on a 16-core machine with 9x6 1x
+/// composites (36 Mpx) that is about 12 GB more at once.
 pub fn components(mask: &[bool], w: usize, h: usize) -> Vec<Vec<usize>> {
-    let (Ok(iw), Ok(ih)) = (u32::try_from(w), u32::try_from(h)) else {
-        return Vec::new();
-    };
-    let img = image::GrayImage::from_fn(iw, ih, |x, y| {
-        image::Luma([u8::from(mask[y as usize * w + x as usize])])
-    });
-    let labels = imageproc::region_labelling::connected_components(
-        &img,
-        imageproc::region_labelling::Connectivity::Four,
-        image::Luma([0u8]),
-    );
-    let mut out: Vec<Vec<usize>> = Vec::new();
-    for (k, label) in labels.as_raw().iter().enumerate() {
-        if let Some(i) = (*label as usize).checked_sub(1) {
-            if i >= out.len() {
-                out.resize_with(i + 1, Vec::new);
-            }
-            out[i].push(k);
+    let mut seen = vec![false; w * h];
+    let mut out = Vec::new();
+    for start in 0..w * h {
+        if !mask[start] || seen[start] {
+            continue;
         }
+        seen[start] = true;
+        let mut region = vec![start];
+        let mut next = 0;
+        while next < region.len() {
+            let k = region[next];
+            next += 1;
+            let (x, y) = (k % w, k / w);
+            let mut visit = |n: usize| {
+                if mask[n] && !seen[n] {
+                    seen[n] = true;
+                    region.push(n);
+                }
+            };
+            if x > 0 {
+                visit(k - 1);
+            }
+            if x + 1 < w {
+                visit(k + 1);
+            }
+            if y > 0 {
+                visit(k - w);
+            }
+            if y + 1 < h {
+                visit(k + w);
+            }
+        }
+        out.push(region);
     }
     out
 }
@@ -366,8 +386,8 @@ mod tests {
         assert_eq!(s.labels[5 * 200 + 5], Label::Background);
     }
 
-    /// Regions join through edges, not corners; a U joins its arms (labels merged late);
-    /// the regions come in the raster order of their first pixel, pixels in raster order.
+    /// Regions join through edges, not corners; a U joins its arms; the regions come in the
+    /// raster order of their first pixel.
     #[test]
     fn components_are_four_connected() {
         let rows = ["#.#..#", "#.#.#.", "###...", "......", "##..##"];
@@ -376,7 +396,10 @@ mod tests {
             .iter()
             .flat_map(|r| r.bytes().map(|b| b == b'#'))
             .collect();
-        let regions = components(&mask, w, h);
+        let mut regions = components(&mask, w, h);
+        for r in &mut regions {
+            r.sort_unstable();
+        }
         assert_eq!(
             regions,
             vec![

@@ -24,7 +24,7 @@ impl ConnectArgs {
         let mut uri = self.connect.clone();
         let mut add = |k: &str, v: &str| {
             uri.push(if uri.contains('?') { '&' } else { '?' });
-            uri.push_str(&format!("{k}={v}"));
+            uri.push_str(&format!("{k}={}", host::device::uri::encode_value(v)));
         };
         if let Some(s) = &self.scene {
             if !self.connect.starts_with("sim") {

@@ -195,8 +195,11 @@ fn open_in_mode(
     scene: &str,
 ) -> Result<(Mcam, crate::device::Identity, crate::plan::Plan), SimDemoError> {
     let uri = format!(
-        "sim?cameras={}x{}&scene={scene}&seed={}",
-        config.rows, config.cols, config.seed
+        "sim?cameras={}x{}&scene={}&seed={}",
+        config.rows,
+        config.cols,
+        crate::device::uri::encode_value(scene),
+        config.seed
     );
     let mut mcam = Mcam::open(&uri)?;
     let identity = mcam.identify()?;

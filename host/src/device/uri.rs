@@ -12,7 +12,10 @@
 //! - `usb:VID:PID` (hex ids; control on interface 0, endpoints 0x01/0x81; the stream on
 //!   interface 1, endpoint 0x82).
 //!
-//! Every form also takes `cameras=RxC`, the grid behind the link.
+//! Every form also takes `cameras=RxC`, the grid behind the link. Paths and values are
+//! percent-decoded (`%20` a space, `%23` a `#`; a `+` stays a plus; [`encode_value`] escapes
+//! a value); an option given twice, a `//host` part and a `#fragment` are refused. Paths are
+//! read as URL paths: `unix:/a/b/../c` is `/a/c`.
 
 use std::path::PathBuf;
 
@@ -107,6 +110,21 @@ pub struct UriError {
     pub why: String,
 }
 
+/// What [`encode_value`] escapes: controls and the characters that would end or split a
+/// value (`#`, `&`, `?`), the escape itself (`%`) and space.
+const VALUE: &percent_encoding::AsciiSet = &percent_encoding::CONTROLS
+    .add(b' ')
+    .add(b'#')
+    .add(b'%')
+    .add(b'&')
+    .add(b'?');
+
+/// `value` (a scene file's path, say) escaped to be an option value in an address, so that
+/// [`Uri::parse`] gives it back unchanged.
+pub fn encode_value(value: &str) -> String {
+    percent_encoding::utf8_percent_encode(value, VALUE).to_string()
+}
+
 impl Uri {
     /// Parse an address.
     pub fn parse(s: &str) -> Result<Self, UriError> {
@@ -152,7 +170,10 @@ impl Uri {
             let Some((k, v)) = kv.split_once('=') else {
                 return Err(err(format!("option `{kv}` is not KEY=VALUE")));
             };
-            let (k, v) = (decode("an option's name", k)?, decode("an option's value", v)?);
+            let (k, v) = (
+                decode("an option's name", k)?,
+                decode("an option's value", v)?,
+            );
             if opts.iter().any(|(seen, _)| *seen == k) {
                 return Err(err(format!("option `{k}` is given twice")));
             }
@@ -307,6 +328,18 @@ impl Uri {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A scene path with the characters an address gives meaning to comes back unchanged.
+    #[test]
+    fn encoded_values_come_back() {
+        for scene in ["scenes/#2 a&b?.toml", "a%20b+c.toml", "/tmp/x=y.toml"] {
+            let uri = format!("sim?scene={}&seed=3", encode_value(scene));
+            let Uri::Sim(s) = Uri::parse(&uri).unwrap() else {
+                panic!()
+            };
+            assert_eq!((s.scene.as_str(), s.seed), (scene, 3), "{uri}");
+        }
+    }
 
     #[test]
     fn forms() {

@@ -235,7 +235,7 @@ impl ReconstructOptions {
     pub fn from_words<I, S>(words: I) -> Result<Self, OptionsError>
     where
         I: IntoIterator<Item = S>,
-        S: Into<std::ffi::OsString> + Clone,
+        S: AsRef<str>,
     {
         crate::words::parse("reconstruct", words).map_err(OptionsError::Parse)
     }

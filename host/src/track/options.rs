@@ -108,7 +108,7 @@ impl TrackFlags {
     pub fn from_words<I, S>(words: I) -> Result<Self, TrackRunError>
     where
         I: IntoIterator<Item = S>,
-        S: Into<std::ffi::OsString> + Clone,
+        S: AsRef<str>,
     {
         crate::words::parse("track", words).map_err(TrackRunError::Options)
     }
