@@ -130,7 +130,44 @@ impl HeightMap {
     }
 }
 
+/// A pixel's cost at a height fewer than two cameras see it at.
 const INVALID: f32 = 4.0;
+
+/// A windowed cost that cannot be had: the pixel itself, or most of its window, is
+/// [`INVALID`] at that height.
+const UNSEEN: f32 = f32::INFINITY;
+
+/// The least share of a window whose costs are valid for its mean to count.
+const MIN_VALID_SHARE: f32 = 0.5;
+
+/// The window mean (radius `r`) of the valid costs of `raw`, where the centre is valid and at
+/// least [`MIN_VALID_SHARE`] of the window is; [`UNSEEN`] elsewhere. Near the edge of a
+/// camera's frame, where its footprint moves with the height, a plain mean would count the
+/// [`INVALID`] placeholder as a bad match at exactly the heights the frame ends at, and push
+/// raised points there toward the floor.
+fn valid_mean(raw: &Gray, r: usize) -> Gray {
+    if !raw.data.contains(&INVALID) {
+        return box_mean(raw, r);
+    }
+    let mut valid = Gray::new(raw.width, raw.height);
+    let mut masked = Gray::new(raw.width, raw.height);
+    for ((v, m), c) in valid.data.iter_mut().zip(&mut masked.data).zip(&raw.data) {
+        if *c != INVALID {
+            *v = 1.0;
+            *m = *c;
+        }
+    }
+    let share = box_mean(&valid, r);
+    let mut out = box_mean(&masked, r);
+    for ((o, f), c) in out.data.iter_mut().zip(&share.data).zip(&raw.data) {
+        *o = if *c != INVALID && *f >= MIN_VALID_SHARE {
+            *o / *f
+        } else {
+            UNSEEN
+        };
+    }
+    out
+}
 
 /// Sweep heights for one frame's images (by camera; `None` for missing cameras).
 pub fn reconstruct(
@@ -337,7 +374,7 @@ fn sweep(
             offset,
             if k == 0 { Some(&mut views) } else { None },
         );
-        let agg = box_mean(&raw, config.window);
+        let agg = valid_mean(&raw, config.window);
         tracks
             .par_chunks_mut(4096)
             .zip(agg.data.par_chunks(4096))
@@ -353,7 +390,15 @@ fn sweep(
     for (i, t) in tracks.iter().enumerate() {
         cost.data[i] = t.best;
         height.data[i] = f32::NAN;
-        if views[i] < 2 {
+        if views[i] < 2 || t.best == f32::MAX {
+            continue;
+        }
+        // A best height next to one the views cannot be compared at (a camera's frame ends
+        // there) is not a minimum but the edge of what can be measured: the true height may
+        // lie beyond it (a raised body at the rim of the overlap reads as the floor).
+        if (t.best_k > 0 && t.prev_at_best == UNSEEN)
+            || (t.best_k + 1 < levels && t.next_at_best == UNSEEN)
+        {
             continue;
         }
         let runner_up = t.before_best.min(t.after_best);
