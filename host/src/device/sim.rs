@@ -257,6 +257,9 @@ fn organism_truth(
                 head_height_mm: st.head_mm[2],
                 eyes_rad: st.eyes_rad,
                 vergence_rad: st.vergence_rad,
+                // Covered where the scene's top surface at the head, at that instant, is
+                // another body's (1 um above this one's top).
+                head_covered: scene.height(st.head_mm[0], st.head_mm[1], t) > st.head_mm[2] + 1e-3,
             })
         })
         .collect()

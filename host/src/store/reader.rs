@@ -148,10 +148,13 @@ impl RunReader {
         let [frames, n, fields] = a.shape()[..] else {
             return Err(err(format!("organisms has shape {:?}", a.shape())));
         };
-        if fields as usize != super::truth::FIELDS.len() {
+        if fields as usize != super::truth::FIELDS.len()
+            && fields as usize != super::truth::LEGACY_FIELDS
+        {
             return Err(err(format!(
-                "organisms has {fields} fields, this mcam knows {}",
-                super::truth::FIELDS.len()
+                "organisms has {fields} fields, this mcam knows {} (or {} of older stores)",
+                super::truth::FIELDS.len(),
+                super::truth::LEGACY_FIELDS
             )));
         }
         let kinds: Vec<String> = a

@@ -9,7 +9,7 @@
 use serde::Serialize;
 
 /// The fields of a row of the `organisms` array, in order.
-pub const FIELDS: [&str; 14] = [
+pub const FIELDS: [&str; 15] = [
     "time_s",
     "visible",
     "camera",
@@ -24,7 +24,11 @@ pub const FIELDS: [&str; 14] = [
     "eye_left_rad",
     "eye_right_rad",
     "vergence_rad",
+    "head_covered",
 ];
+
+/// The fields of stores written before `head_covered` (read as uncovered).
+pub const LEGACY_FIELDS: usize = 14;
 
 /// How much of an organism the cameras saw.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -83,6 +87,9 @@ pub struct OrganismTruth {
     pub eyes_rad: [f64; 2],
     /// The angle between the eyes, radians.
     pub vergence_rad: f64,
+    /// Another organism's body lies over the head (one swimming over another): the top
+    /// surface there is not this organism's, and its head height cannot be seen.
+    pub head_covered: bool,
 }
 
 impl OrganismTruth {
@@ -103,12 +110,14 @@ impl OrganismTruth {
             self.eyes_rad[0],
             self.eyes_rad[1],
             self.vergence_rad,
+            f64::from(u8::from(self.head_covered)),
         ]
     }
 
-    /// From an array row (`None` for a row of another length).
+    /// From an array row of [`FIELDS`] or, from older stores, [`LEGACY_FIELDS`] (`None` for
+    /// a row of another length).
     pub fn from_row(r: &[f64]) -> Option<Self> {
-        if r.len() != FIELDS.len() {
+        if r.len() != FIELDS.len() && r.len() != LEGACY_FIELDS {
             return None;
         }
         Some(Self {
@@ -123,6 +132,7 @@ impl OrganismTruth {
             head_height_mm: r[10],
             eyes_rad: [r[11], r[12]],
             vergence_rad: r[13],
+            head_covered: r.get(14).is_some_and(|c| *c > 0.5),
         })
     }
 }
@@ -145,6 +155,7 @@ mod tests {
             head_height_mm: 0.9,
             eyes_rad: [0.2, 0.25],
             vergence_rad: 0.45,
+            head_covered: true,
         };
         let row = t.to_row();
         // The fields are where their names say.
@@ -152,7 +163,12 @@ mod tests {
         assert_eq!(at("head_height_mm"), 0.9);
         assert_eq!(at("camera"), 4.0);
         assert_eq!(at("vergence_rad"), 0.45);
+        assert_eq!(at("head_covered"), 1.0);
         assert_eq!(OrganismTruth::from_row(&row), Some(t));
-        assert_eq!(OrganismTruth::from_row(&row[1..]), None);
+        assert_eq!(OrganismTruth::from_row(&row[2..]), None);
+        // A row of a store written before the flag reads as uncovered.
+        let legacy = OrganismTruth::from_row(&row[..LEGACY_FIELDS]).expect("a legacy row");
+        assert!(!legacy.head_covered);
+        assert_eq!(legacy.head_height_mm, 0.9);
     }
 }

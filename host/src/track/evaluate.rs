@@ -105,8 +105,11 @@ pub struct Scores {
     pub tracks: usize,
     /// Position error, um.
     pub position_um: ErrorStats,
-    /// Head height error, um.
+    /// Head height error, um (of heads no other organism covers).
     pub head_height_um: ErrorStats,
+    /// Matches whose head another organism covered (one swimming over it): its height is
+    /// not the top surface's, and is not scored.
+    pub heads_covered: usize,
     /// Heading error, degrees.
     pub heading_deg: ErrorStats,
     /// Elevation error, degrees.
@@ -212,6 +215,7 @@ fn score_with(rows: &[Row], truth: &OrganismRecord, match_mm: f64, offset: [f64;
     let (mut pos, mut head, mut heading, mut elev, mut verg) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut snapshots = 0;
+    let mut covered = 0;
     for (f, organisms) in truth.snapshots.iter().enumerate() {
         let Some(here) = by_frame.get(&(f as u64)) else {
             continue;
@@ -256,7 +260,11 @@ fn score_with(rows: &[Row], truth: &OrganismRecord, match_mm: f64, offset: [f64;
                     pos.push(d(r, o) * 1e3);
                     residual[0] += r.x_mm - t.position_mm[0];
                     residual[1] += r.y_mm - t.position_mm[1];
-                    head.push((r.head_height_mm - t.head_height_mm) * 1e3);
+                    if t.head_covered {
+                        covered += 1;
+                    } else {
+                        head.push((r.head_height_mm - t.head_height_mm) * 1e3);
+                    }
                     heading.push(wrap180(r.heading_deg - t.heading_rad.to_degrees()));
                     elev.push(r.elevation_deg - t.elevation_rad.to_degrees());
                     verg.push(r.vergence_deg - t.vergence_rad.to_degrees());
@@ -353,6 +361,7 @@ fn score_with(rows: &[Row], truth: &OrganismRecord, match_mm: f64, offset: [f64;
         tracks: track_ids.len(),
         position_um: ErrorStats::of(pos),
         head_height_um: ErrorStats::of(head),
+        heads_covered: covered,
         heading_deg: ErrorStats::of(heading),
         elevation_deg: ErrorStats::of(elev),
         vergence_deg: ErrorStats::of(verg),
@@ -378,6 +387,7 @@ mod tests {
             head_height_mm: 0.8,
             eyes_rad: [0.3, 0.3],
             vergence_rad: 0.6,
+            head_covered: false,
         }
     }
 
@@ -464,6 +474,20 @@ mod tests {
             s.position_um
         );
         assert!((s.head_height_um.mean - 10.0).abs() < 1e-6);
+        assert_eq!(s.heads_covered, 0);
+        // A head another larva swims over: matched and scored in every other way, but its
+        // height (the top surface there is the other body's) is left out and counted.
+        let mut covered = truth.clone();
+        covered.snapshots[2][0].head_covered = true;
+        covered.snapshots[2][0].head_height_mm = 0.3;
+        let c = score(&rows, &covered, 1.0, false);
+        assert_eq!((c.heads_covered, c.matches), (1, s.matches));
+        assert_eq!(c.head_height_um.n + 1, s.head_height_um.n);
+        assert!(
+            (c.head_height_um.mean - 10.0).abs() < 1e-6,
+            "{:?}",
+            c.head_height_um
+        );
         assert!((s.vergence_deg.mean - 2.0).abs() < 1e-9);
         assert!((s.heading_deg.mean - 1.0).abs() < 1e-9);
         assert!(s.elevation_deg.rmse < 1e-9);

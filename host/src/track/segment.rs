@@ -118,6 +118,9 @@ pub struct Detection {
     pub head_height_mm: f64,
     /// The angle between the eyes' major axes, radians (zebrafish whose eyes were found).
     pub vergence_rad: Option<f64>,
+    /// The head, its height and the eyes measured at the other end, for a track that finds
+    /// this detection's heading backwards and turns it round.
+    pub reversed: Head,
     /// The region reaches the edge of what the cameras saw: the animal may be cut off.
     pub at_edge: bool,
     /// How far to trust it, 0..1: the share of its pixels with a height, halved at the edge
@@ -125,6 +128,21 @@ pub struct Detection {
     pub confidence: f64,
     /// Split from a region that held several organisms.
     pub split: bool,
+}
+
+/// The least share of the body within 0.2 mm of the head that must have heights for the head
+/// to get one.
+pub const MIN_HEAD_COVER: f64 = 0.75;
+
+/// A body's end taken as its head: where the head is and what was measured there.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Head {
+    /// The head on the focal plane, mm (between the eyes where they were found).
+    pub mm: [f64; 2],
+    /// The height map at the head, mm (NaN where it has none).
+    pub height_mm: f64,
+    /// The angle between the eyes' major axes, radians (where eyes were found there).
+    pub vergence_rad: Option<f64>,
 }
 
 /// The value of `channel` at pixel `k`, `None` where the cameras saw nothing there.
@@ -335,27 +353,47 @@ fn measure(s: &Snapshot<'_>, config: &SegmentConfig, region: &[usize]) -> Option
         pose.centroid_mm[1] + mid * hs,
     ];
     let half = (hi - lo) / 2.0;
-    let eyes = if config.eyes {
-        eyes(s, region, position, pose.heading_rad, half)
-    } else {
-        None
+    // The body's mean width.
+    let width = region.len() as f64 * c.pixel_mm * c.pixel_mm / (hi - lo).max(c.pixel_mm);
+    // The head at the end the heading points to, or at the other.
+    let head_at = |heading: f64| {
+        let (hs, hc) = heading.sin_cos();
+        let eyes = if config.eyes {
+            eyes(s, region, position, (heading, half, width))
+        } else {
+            None
+        };
+        let head = eyes.map_or(
+            [
+                position[0] + sensor_sim::organism::HEAD_ALONG * half * hc,
+                position[1] + sensor_sim::organism::HEAD_ALONG * half * hs,
+            ],
+            |e| e.midpoint_mm,
+        );
+        let around: Vec<f64> = pixels
+            .iter()
+            .filter(|p| (p.x_mm - head[0]).hypot(p.y_mm - head[1]) <= 0.2)
+            .map(|p| p.height_mm)
+            .collect();
+        let near_head: Vec<f64> = around.iter().copied().filter(|h| h.is_finite()).collect();
+        // The body's top at the head: its 90th percentile within 0.2 mm (the head is a dome;
+        // its median, the dome's flanks included, read 0.1 mm under the top on the
+        // simulator's larvae, the 90th percentile 0.03 mm). None where much of the head has
+        // no height: a head at the rim of what two cameras see, whose few heights are the
+        // rim's (on the simulated larvae, errors of 0.2-0.9 mm).
+        let covered = near_head.len() as f64 >= MIN_HEAD_COVER * around.len() as f64;
+        Head {
+            mm: head,
+            height_mm: if covered {
+                percentile(near_head, 0.9)
+            } else {
+                f64::NAN
+            },
+            vergence_rad: eyes.map(|e| e.vergence_rad),
+        }
     };
-    let head = eyes.map_or(
-        [
-            position[0] + sensor_sim::organism::HEAD_ALONG * half * hc,
-            position[1] + sensor_sim::organism::HEAD_ALONG * half * hs,
-        ],
-        |e| e.midpoint_mm,
-    );
-    let near_head: Vec<f64> = pixels
-        .iter()
-        .filter(|p| (p.x_mm - head[0]).hypot(p.y_mm - head[1]) <= 0.2 && p.height_mm.is_finite())
-        .map(|p| p.height_mm)
-        .collect();
-    // The body's top at the head: its 90th percentile within 0.2 mm (the head is a dome; its
-    // median, the dome's flanks included, read 0.1 mm under the top on the simulator's
-    // larvae, the 90th percentile 0.03 mm).
-    let head_height = percentile(near_head, 0.9);
+    let front = head_at(pose.heading_rad);
+    let reversed = head_at(pose.heading_rad + std::f64::consts::PI);
     let at_edge = region.iter().any(|&k| {
         let (x, y) = (k % w, k / w);
         x == 0
@@ -373,9 +411,10 @@ fn measure(s: &Snapshot<'_>, config: &SegmentConfig, region: &[usize]) -> Option
         length_mm: hi - lo,
         heading_rad: pose.heading_rad,
         elevation_rad: pose.elevation_rad,
-        head_mm: head,
-        head_height_mm: head_height,
-        vergence_rad: eyes.map(|e| e.vergence_rad),
+        head_mm: front.mm,
+        head_height_mm: front.height_mm,
+        vergence_rad: front.vergence_rad,
+        reversed,
         at_edge,
         confidence: with_height * if at_edge { 0.5 } else { 1.0 },
         split: false,
@@ -401,13 +440,13 @@ struct Eyes {
 /// The eyes of the larva `region` whose body centre is `centre`, heading `heading` and half
 /// length `half`: in its front half, the pixels whose green is darker than a third of the way
 /// from the darkest to the body's median, the two largest such regions, each's major axis by
-/// its second moments (MATLAB's `regionprops` orientation), and the angle between them.
+/// its second moments (MATLAB's `regionprops` orientation), and the angle between them; none
+/// where the two are not a pair across the axis of a body `width` mm wide.
 fn eyes(
     s: &Snapshot<'_>,
     region: &[usize],
     centre: [f64; 2],
-    heading: f64,
-    half: f64,
+    (heading, half, width): (f64, f64, f64),
 ) -> Option<Eyes> {
     let c = s.canvas;
     let w = c.width;
@@ -472,6 +511,20 @@ fn eyes(
         (centre, angle)
     };
     let (a, b) = (moments(&blobs[0]), moments(&blobs[1]));
+    // A larva's two eyes sit side by side across its axis, alike in size. Two dark blobs that
+    // do not (where another larva lies across this one's head, or a stripe is darker than an
+    // eye) are not its eyes: better no eyes than the wrong head and vergence.
+    let across = |p: [f64; 2]| -(p[0] - centre[0]) * hs + (p[1] - centre[1]) * hc;
+    let (va, vb) = (across(a.0), across(b.0));
+    let apart = (a.0[0] - b.0[0]).hypot(a.0[1] - b.0[1]);
+    let alike = blobs[0].len() <= 3 * blobs[1].len();
+    if !(va * vb < 0.0
+        && (0.25 * width..=0.9 * width).contains(&apart)
+        && (va + vb).abs() / 2.0 <= 0.25 * width
+        && alike)
+    {
+        return None;
+    }
     // The angle between two lines, 0..pi/2.
     let d = (a.1 - b.1).rem_euclid(std::f64::consts::PI);
     let vergence = d.min(std::f64::consts::PI - d);

@@ -4,7 +4,7 @@
 
 use super::lap::{self, Observation};
 use super::link::{self, LinkError};
-use super::segment::Detection;
+use super::segment::{Detection, Head};
 
 /// How detections are linked into tracks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
@@ -123,18 +123,23 @@ pub fn rows(
             let row = match node.detection {
                 Some(k) => {
                     let d = &detections[f][k];
+                    // Turned round, the head and what was measured at it are the other end's.
                     let (heading, elevation, head) = if flip {
-                        // The head is at the other end: mirror it through the centre.
                         (
                             d.heading_rad + std::f64::consts::PI,
                             -d.elevation_rad,
-                            [
-                                2.0 * d.position_mm[0] - d.head_mm[0],
-                                2.0 * d.position_mm[1] - d.head_mm[1],
-                            ],
+                            d.reversed,
                         )
                     } else {
-                        (d.heading_rad, d.elevation_rad, d.head_mm)
+                        (
+                            d.heading_rad,
+                            d.elevation_rad,
+                            Head {
+                                mm: d.head_mm,
+                                height_mm: d.head_height_mm,
+                                vergence_rad: d.vergence_rad,
+                            },
+                        )
                     };
                     last_heading = wrap_deg(heading.to_degrees());
                     Row {
@@ -143,12 +148,12 @@ pub fn rows(
                         track: id as u32,
                         x_mm: d.position_mm[0],
                         y_mm: d.position_mm[1],
-                        head_x_mm: head[0],
-                        head_y_mm: head[1],
-                        head_height_mm: d.head_height_mm,
+                        head_x_mm: head.mm[0],
+                        head_y_mm: head.mm[1],
+                        head_height_mm: head.height_mm,
                         heading_deg: last_heading,
                         elevation_deg: elevation.to_degrees(),
-                        vergence_deg: d.vergence_rad.map_or(f64::NAN, f64::to_degrees),
+                        vergence_deg: head.vergence_rad.map_or(f64::NAN, f64::to_degrees),
                         area_mm2: d.area_mm2,
                         length_mm: d.length_mm,
                         confidence: if d.split {
@@ -243,6 +248,12 @@ mod tests {
             head_mm: [x + 1.4 * c, 1.4 * s],
             head_height_mm: 0.8,
             vergence_rad: Some(0.5),
+            // The other end: lower (the body pitched), no eyes seen there.
+            reversed: Head {
+                mm: [x - 1.4 * c, -1.4 * s],
+                height_mm: 0.3,
+                vergence_rad: None,
+            },
             at_edge: false,
             confidence: 1.0,
             split: false,
@@ -283,6 +294,16 @@ mod tests {
                     "{r:?}"
                 );
                 assert!(r.head_x_mm > r.x_mm, "{r:?}");
+                // What was measured at the head goes with it: the turned frames' values are
+                // those of their other end.
+                let turned = [3, 4, 7].contains(&r.frame);
+                let (height, vergence) = if turned {
+                    (0.3, f64::NAN)
+                } else {
+                    (0.8, 0.5f64.to_degrees())
+                };
+                assert!((r.head_height_mm - height).abs() < 1e-12, "{r:?}");
+                assert!(r.vergence_deg.total_cmp(&vergence).is_eq(), "{r:?}");
                 assert_eq!(r.track, 0);
             }
         }
