@@ -894,6 +894,37 @@ mod tests {
     }
 
     #[test]
+    fn a_raised_surface_at_the_rim_of_an_overlap_is_not_read_as_lower() {
+        // A plane 1.6 mm up: each camera's footprint there is smaller than on the focal
+        // plane, so at the rims of the overlaps the higher candidate heights project outside
+        // a frame. The heights found up to the rims are the plane's (or none): a window that
+        // counted the unseen heights as bad matches pulled the rims down.
+        let h = 1.6;
+        let (images, cams) = scene(h, &|_, _| true);
+        let canvas = Canvas::covering(&cams);
+        let hm = reconstruct(&images, &cams, &canvas, &DirectConfig::default());
+        let (mut found, mut wrong) = (0usize, Vec::new());
+        for (k, v) in hm.height.data.iter().enumerate() {
+            if v.is_finite() {
+                found += 1;
+                if (f64::from(*v) - h).abs() > 0.05 {
+                    wrong.push((k % canvas.width, k / canvas.width, *v));
+                }
+            }
+        }
+        assert!(found > 20_000, "{found}");
+        // Left wrong: points at the canvas's rims whose true height no two cameras see, where
+        // the best of the heights that can be compared is a guess (1.6 % of the heights here;
+        // 6.7 % with the plain window mean).
+        assert!(
+            wrong.len() * 100 < 3 * found,
+            "{} of {found} heights more than 50 um off, e.g. {:?}",
+            wrong.len(),
+            &wrong[..wrong.len().min(5)]
+        );
+    }
+
+    #[test]
     fn points_no_view_can_decide_get_no_height() {
         // Left half textured, right half a uniform grey: every height registers it equally.
         let (images, cams) = scene(0.6, &|x, _| x < 0.0);

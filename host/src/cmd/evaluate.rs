@@ -155,6 +155,12 @@ fn print_tracks(
         ]);
     }
     outln!("{t}");
+    if s.heads_covered > 0 {
+        outln!(
+            "{} matched heads lay under another organism: their height is the other's, not scored",
+            s.heads_covered
+        );
+    }
 }
 
 fn print_table(g: &Gauges) {

@@ -214,8 +214,16 @@ fn consistent_signs(track: &lap::Track, detections: &[Vec<Detection>]) -> Vec<bo
         .zip(&flips)
         .filter(|(n, f)| n.detection.is_some() && **f)
         .count();
-    // Most frames' own signs say the chain points backwards: turn the whole track.
-    if 2 * flipped > detected {
+    // Most frames' own signs say the chain points backwards: turn the whole track. Where
+    // they are split (a body alike at both ends, such as a fly cut out of its heights, whose
+    // weighted centroid sits at its middle), the direction of travel decides: animals move
+    // head first.
+    let backwards = if 3 * (2 * flipped).abs_diff(detected) >= detected || detected == 0 {
+        2 * flipped > detected
+    } else {
+        travel_against(track, detections, &flips).unwrap_or(2 * flipped > detected)
+    };
+    if backwards {
         for (n, f) in track.iter().zip(flips.iter_mut()) {
             if n.detection.is_some() {
                 *f = !*f;
@@ -224,6 +232,37 @@ fn consistent_signs(track: &lap::Track, detections: &[Vec<Detection>]) -> Vec<bo
     }
     flips
 }
+
+/// Whether the chain's headings (the detections' turned by `flips`) point against the track's
+/// travel: the steps between consecutive detections, each weighted by its length, vote by
+/// the sign of their component along the heading; `None` where the track moves less than
+/// [`MIN_TRAVEL_MM`] in all.
+fn travel_against(
+    track: &lap::Track,
+    detections: &[Vec<Detection>],
+    flips: &[bool],
+) -> Option<bool> {
+    let mut along = 0.0;
+    let mut travel = 0.0;
+    let mut last: Option<[f64; 2]> = None;
+    for (node, flip) in track.iter().zip(flips) {
+        let Some(k) = node.detection else {
+            continue;
+        };
+        let d = &detections[node.frame][k];
+        let h = d.heading_rad + if *flip { std::f64::consts::PI } else { 0.0 };
+        if let Some(p) = last {
+            let step = [d.position_mm[0] - p[0], d.position_mm[1] - p[1]];
+            along += step[0] * h.cos() + step[1] * h.sin();
+            travel += step[0].hypot(step[1]);
+        }
+        last = Some(d.position_mm);
+    }
+    (travel >= MIN_TRAVEL_MM).then_some(along < 0.0)
+}
+
+/// The least path a track must travel for its direction to set its heading's sign, mm.
+pub const MIN_TRAVEL_MM: f64 = 0.5;
 
 /// An angle in degrees wrapped into (-180, 180].
 fn wrap_deg(a: f64) -> f64 {
@@ -321,5 +360,23 @@ mod tests {
         };
         let rows = rows(&mostly_back, &frames, &times, &config).unwrap();
         assert!(rows.iter().all(|r| r.heading_deg.abs() > 179.0), "{rows:?}");
+        // A body alike at both ends (its own signs split half and half): the direction of
+        // travel sets the sign, whichever way it moves; standing still, the first frame's.
+        for (dir, want) in [(1.0, 0.0), (-1.0, 180.0), (0.0, 0.0)] {
+            let split: Vec<Vec<Detection>> = (0..10)
+                .map(|t| {
+                    let x = dir * f64::from(t) * 0.1;
+                    vec![detection(x, if t % 2 == 0 { 0.0 } else { pi }, 0.0)]
+                })
+                .collect();
+            let turned = super::rows(&split, &frames, &times, &config).unwrap();
+            assert!(
+                turned
+                    .iter()
+                    .all(|r| (r.heading_deg.abs() - want).abs() < 1e-9),
+                "moving {dir}: {:?}",
+                turned.iter().map(|r| r.heading_deg).collect::<Vec<_>>()
+            );
+        }
     }
 }
