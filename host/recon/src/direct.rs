@@ -12,9 +12,11 @@
 //! Each pixel's confidence is how distinct its best height is: `1 - best / runner_up`, with
 //! the runner-up the lowest cost more than two steps away from the best (1 for a single sharp
 //! minimum, 0 for a tie between two heights, as on texture-poor or repetitive patches or where
-//! the views disagree at every height). Pixels fewer than two cameras see, and pixels whose
-//! confidence is below [`DirectConfig::min_confidence`], get no height: NaN, never a filled
-//! value.
+//! the views disagree at every height). Pixels fewer than two cameras see, pixels whose
+//! confidence is below [`DirectConfig::min_confidence`], and pixels whose best height borders
+//! one the views cannot be compared at (a camera's frame ends there: the true height may lie
+//! beyond), get no height: NaN, never a filled value. A window's
+//! cost is the mean over its pixels that two cameras see at that height.
 //!
 //! One file, long: the direct method's sweep, refinement and registration of heights share its cost functions.
 
@@ -110,7 +112,8 @@ pub struct HeightMap {
     pub height: Gray,
     /// Cameras seeing each point (at the lowest height searched).
     pub views: Vec<u8>,
-    /// Aggregated cost at the chosen height (lower is better registered).
+    /// Aggregated cost at the chosen height (lower is better registered; NaN where no height
+    /// could be compared).
     pub cost: Gray,
     /// How distinct the chosen height is, 0..1 (0 where fewer than two cameras see it).
     pub confidence: Gray,
@@ -388,7 +391,7 @@ fn sweep(
     let mut cost = canvas.image();
     let mut confidence = canvas.image();
     for (i, t) in tracks.iter().enumerate() {
-        cost.data[i] = t.best;
+        cost.data[i] = if t.best == f32::MAX { f32::NAN } else { t.best };
         height.data[i] = f32::NAN;
         if views[i] < 2 || t.best == f32::MAX {
             continue;

@@ -210,6 +210,35 @@ pub fn erode(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
     out
 }
 
+/// `mask` (row-major, `w x h`) dilated by a `(2r+1)^2` square: a pixel is set if any pixel
+/// of its window is (imageproc's dilation in the L-infinity norm, in steps of at most 255).
+pub fn dilate(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
+    if r == 0 || mask.len() != w * h {
+        return mask.to_vec();
+    }
+    let (Ok(pw), Ok(ph)) = (u32::try_from(w), u32::try_from(h)) else {
+        return mask.to_vec();
+    };
+    let mut img = image::GrayImage::from_fn(pw, ph, |x, y| {
+        image::Luma([if mask[y as usize * w + x as usize] {
+            255
+        } else {
+            0
+        }])
+    });
+    let mut left = r;
+    while left > 0 {
+        let k = left.min(usize::from(u8::MAX));
+        imageproc::morphology::dilate_mut(
+            &mut img,
+            imageproc::distance_transform::Norm::LInf,
+            k as u8,
+        );
+        left -= k;
+    }
+    img.as_raw().iter().map(|v| *v != 0).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -241,6 +270,36 @@ mod tests {
         assert!(e[300 * n + 300]);
         let e = erode(&full, n, n, 260);
         assert_eq!(e.iter().filter(|v| **v).count(), 81 * 81);
+    }
+
+    /// The dilation agrees with its definition (any pixel of the window set), at the borders
+    /// and for squares wider than one dilation step.
+    #[test]
+    fn dilate_is_the_window_test() {
+        let (w, h) = (71, 23);
+        let mask: Vec<bool> = (0..w * h).map(|k| (k * 7919) % 211 == 0).collect();
+        for r in [1, 2, 5, 14] {
+            let got = dilate(&mask, w, h, r);
+            for y in 0..h {
+                for x in 0..w {
+                    let want = (y.saturating_sub(r)..(y + r + 1).min(h)).any(|j| {
+                        (x.saturating_sub(r)..(x + r + 1).min(w)).any(|i| mask[j * w + i])
+                    });
+                    assert_eq!(got[y * w + x], want, "r {r} at ({x}, {y})");
+                }
+            }
+        }
+        let n = 601;
+        let mut one = vec![false; n * n];
+        one[300 * n + 300] = true;
+        assert_eq!(
+            dilate(&one, n, n, 300).iter().filter(|v| **v).count(),
+            n * n
+        );
+        assert_eq!(
+            dilate(&one, n, n, 260).iter().filter(|v| **v).count(),
+            521 * 521
+        );
     }
 
     /// The running sums agree with the definition (a clipped window's plain mean), at the

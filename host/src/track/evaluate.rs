@@ -11,7 +11,9 @@
 //! Stiefelhagen 2008); IDF1 = 2 IDTP / (organisms in view + rows counted), IDTP the most
 //! co-occurrences (within `match_mm`) any one-to-one pairing of organisms and tracks achieves
 //! (Ristani et al. 2016). The errors are over the true positives: position (the body centre),
-//! head height, heading, elevation and vergence, each where both sides have it.
+//! head height, heading, elevation and vergence, each where both sides have it; a head that
+//! another organism lies over (the truth's `head_covered`) has no height of its own to find,
+//! and is counted in `heads_covered` instead of scored.
 //!
 //! A calibration from a flat target fixes the array's frame on the focal plane only up to a
 //! translation (moving every camera together changes no image), so the tracks' frame may sit

@@ -68,6 +68,10 @@ pub struct TrackFlags {
     /// detection, and the linker must bridge them).
     #[arg(long)]
     pub no_split: bool,
+    /// Keep the height map's cut of each animal, without outlining it by its colour against
+    /// the floor learned from the video (the `height` channel's default; see README).
+    #[arg(long)]
+    pub no_floor: bool,
     /// Replace the output folder's files if it exists.
     #[arg(long)]
     pub force: bool,
@@ -173,6 +177,7 @@ impl TrackFlags {
                 max_gap: self.max_gap,
             },
             split: !self.no_split,
+            floor: !self.no_floor,
         })
     }
 }

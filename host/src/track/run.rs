@@ -17,9 +17,9 @@ use crate::reconstruction::store::ReconStore;
 pub enum Kind {
     /// Zebrafish larvae under transmitted light: dark on a bright floor, eyes sought.
     Zebrafish,
-    /// Fruit flies on a patterned floor: cut out by their height.
+    /// Fruit flies on a patterned floor: cut out by their height, outlined against the floor.
     Fly,
-    /// Ants on a patterned floor: cut out by their height.
+    /// Ants on a patterned floor: cut out by their height, outlined against the floor.
     Ant,
 }
 
@@ -61,6 +61,9 @@ pub struct TrackOptions {
     pub link: LinkConfig,
     /// Split regions that hold several organisms ([`super::split`]).
     pub split: bool,
+    /// Outline regions cut from the heights by their colour against the floor learned from
+    /// the video ([`super::floor`]; the `height` channel only).
+    pub floor: bool,
 }
 
 /// Why tracking failed.
@@ -198,6 +201,8 @@ pub struct Summary {
     pub min_area_mm2: f64,
     /// One organism's usual area (regions of [`segment::MERGED`] times it or more are split), mm^2.
     pub single_area_mm2: Option<f64>,
+    /// The floor the outlines were cut against, where one was learned ([`super::floor`]).
+    pub floor: Option<FloorSummary>,
     /// Snapshots tracked.
     pub snapshots: usize,
     /// The share of the seen pixels above the threshold (median of the sample snapshots):
@@ -218,6 +223,17 @@ pub struct Summary {
     pub tracks: usize,
     /// Each track.
     pub per_track: Vec<TrackSummary>,
+}
+
+/// The floor learned from a video.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FloorSummary {
+    /// The share of the pixels whose floor is known (seen bare often enough).
+    pub known: f64,
+    /// Its typical standard deviation between snapshots, 0..1 of full scale.
+    pub spread: f64,
+    /// The height above which a pixel is near an animal, mm.
+    pub gate_mm: f64,
 }
 
 /// One detection before linking: a row of `detections.csv` (what a peer linker such as
@@ -307,10 +323,12 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
     let picks: Vec<u64> = (0..k)
         .map(|i| frames[i * (frames.len() - 1) / (k - 1).max(1)])
         .collect();
-    let (threshold, low_threshold) = match (options.threshold, options.low_threshold) {
-        (Some(t), Some(l)) => (t, l.min(t)),
+    // The third: the data's outline level (the background's spread above its median), where
+    // it was computed, the floor's gate ([`super::floor`]).
+    let (threshold, low_threshold, outline) = match (options.threshold, options.low_threshold) {
+        (Some(t), Some(l)) => (t, l.min(t), l.min(t)),
         // A plain cut at a given threshold needs nothing from the data.
-        (Some(t), None) if !channel.outline_by_default() => (t, t),
+        (Some(t), None) if !channel.outline_by_default() => (t, t, t / 2.0),
         (given, low) => {
             let mut levels = Vec::new();
             for &f in &picks {
@@ -320,16 +338,17 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
                     rgb: &rgb,
                     height: &height,
                     views: &store.views,
+                    floor: None,
                 };
                 levels.extend(segment::levels_of(&snap, channel, given));
             }
             match (segment::thresholds_of(&levels), given) {
                 (Some((t, l)), _) => {
-                    let l = if channel.outline_by_default() { l } else { t };
-                    (t, low.unwrap_or(l).min(t))
+                    let cut = if channel.outline_by_default() { l } else { t };
+                    (t, low.unwrap_or(cut).min(t), l)
                 }
                 // Too little seen for the background's spread: a plain cut at the given one.
-                (None, Some(t)) => (t, low.unwrap_or(t).min(t)),
+                (None, Some(t)) => (t, low.unwrap_or(t).min(t), t / 2.0),
                 (None, None) => return Err(TrackError::NoThreshold(path.display().to_string())),
             }
         }
@@ -348,6 +367,26 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
         single_area_mm2: None,
         single_length_mm: None,
     };
+    // The floor under animals cut from their heights: every snapshot's bare pixels, those
+    // with no height above the outline level within the reach.
+    let floor = if options.floor && channel == Channel::Height {
+        let reach = (super::floor::REACH_MM / canvas.pixel_mm).round().max(1.0) as usize;
+        let mut learning =
+            super::floor::Learning::new(canvas.width * canvas.height, outline, reach);
+        for &f in &frames {
+            let (rgb, height) = read(f)?;
+            learning.add(&Snapshot {
+                canvas: &canvas,
+                rgb: &rgb,
+                height: &height,
+                views: &store.views,
+                floor: None,
+            });
+        }
+        learning.finish()
+    } else {
+        None
+    };
     // One organism's usual area: the median region of up to five snapshots (most regions
     // are one animal), so that merged regions can be told and split.
     let mut areas: Vec<(f64, f64)> = Vec::new();
@@ -359,6 +398,7 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
             rgb: &rgb,
             height: &height,
             views: &store.views,
+            floor: floor.as_ref(),
         };
         let found = segment::detect(&snap, &config);
         foregrounds.push(found.foreground);
@@ -385,6 +425,7 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
                     rgb: &rgb,
                     height: &height,
                     views: &store.views,
+                    floor: floor.as_ref(),
                 },
                 &config,
             ))
@@ -428,6 +469,11 @@ pub fn track(path: &Path, options: &TrackOptions) -> Result<Tracked, TrackError>
         low_threshold,
         min_area_mm2: config.min_area_mm2,
         single_area_mm2: config.single_area_mm2,
+        floor: floor.as_ref().map(|f| FloorSummary {
+            known: f.known(),
+            spread: f.spread(),
+            gate_mm: outline,
+        }),
         snapshots: frames.len(),
         foreground,
         refused_regions: refused.len(),

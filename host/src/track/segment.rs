@@ -95,6 +95,9 @@ pub struct Snapshot<'a> {
     pub height: &'a [f32],
     /// Cameras seeing each point.
     pub views: &'a [u8],
+    /// The video's bare floor, where learned: the regions cut from the heights are outlined
+    /// by their colour against it ([`super::floor`]).
+    pub floor: Option<&'a super::floor::Floor>,
 }
 
 /// An organism found in one snapshot.
@@ -247,10 +250,15 @@ pub fn detect(s: &Snapshot<'_>, config: &SegmentConfig) -> Segmented {
         .filter(|a| *a > 0.0);
     let mut out = Vec::new();
     let mut refused_mm2 = Vec::new();
-    for region in recon::segment::components(&mask, w, h)
+    let regions: Vec<Vec<usize>> = recon::segment::components(&mask, w, h)
         .into_iter()
         .filter(|r| r.len() >= min_pixels && r.iter().any(|&k| high[k]))
-    {
+        .collect();
+    let regions = match s.floor {
+        Some(floor) => floor.outline(s, regions),
+        None => regions,
+    };
+    for region in regions {
         let ratio = single.map_or(1.0, |a| region.len() as f64 / a);
         if ratio > GROUP_MAX {
             refused_mm2.push(region.len() as f64 * px_mm * px_mm);
@@ -353,13 +361,11 @@ fn measure(s: &Snapshot<'_>, config: &SegmentConfig, region: &[usize]) -> Option
         pose.centroid_mm[1] + mid * hs,
     ];
     let half = (hi - lo) / 2.0;
-    // The body's mean width.
-    let width = region.len() as f64 * c.pixel_mm * c.pixel_mm / (hi - lo).max(c.pixel_mm);
     // The head at the end the heading points to, or at the other.
     let head_at = |heading: f64| {
         let (hs, hc) = heading.sin_cos();
         let eyes = if config.eyes {
-            eyes(s, region, position, (heading, half, width))
+            eyes(s, region, position, heading, half)
         } else {
             None
         };
@@ -381,10 +387,10 @@ fn measure(s: &Snapshot<'_>, config: &SegmentConfig, region: &[usize]) -> Option
         // simulator's larvae, the 90th percentile 0.03 mm). None where much of the head has
         // no height: a head at the rim of what two cameras see, whose few heights are the
         // rim's (on the simulated larvae, errors of 0.2-0.9 mm).
-        let covered = near_head.len() as f64 >= MIN_HEAD_COVER * around.len() as f64;
+        let enough = near_head.len() as f64 >= MIN_HEAD_COVER * around.len() as f64;
         Head {
             mm: head,
-            height_mm: if covered {
+            height_mm: if enough {
                 percentile(near_head, 0.9)
             } else {
                 f64::NAN
@@ -441,12 +447,13 @@ struct Eyes {
 /// length `half`: in its front half, the pixels whose green is darker than a third of the way
 /// from the darkest to the body's median, the two largest such regions, each's major axis by
 /// its second moments (MATLAB's `regionprops` orientation), and the angle between them; none
-/// where the two are not a pair across the axis of a body `width` mm wide.
+/// where the two are not a pair across the axis of the front half.
 fn eyes(
     s: &Snapshot<'_>,
     region: &[usize],
     centre: [f64; 2],
-    (heading, half, width): (f64, f64, f64),
+    heading: f64,
+    half: f64,
 ) -> Option<Eyes> {
     let c = s.canvas;
     let w = c.width;
@@ -462,6 +469,18 @@ fn eyes(
     if front.len() < 8 {
         return None;
     }
+    // The front half's width across the axis (2nd to 98th percentile): the head's, which the
+    // eyes span.
+    let mut across_front: Vec<f64> = front
+        .iter()
+        .map(|&k| {
+            let (x, y) = c.center(k % w, k / w);
+            -(x - centre[0]) * hs + (y - centre[1]) * hc
+        })
+        .collect();
+    across_front.sort_by(f64::total_cmp);
+    let at = |f: f64| across_front[((across_front.len() - 1) as f64 * f).round() as usize];
+    let width = at(0.98) - at(0.02);
     let green = |k: usize| f64::from(s.rgb[3 * k + 1]);
     let mut g: Vec<f64> = front.iter().map(|&k| green(k)).collect();
     g.sort_by(f64::total_cmp);
@@ -603,6 +622,7 @@ mod tests {
                 rgb: &self.rgb,
                 height: &self.height,
                 views: &self.views,
+                floor: None,
             }
         }
     }

@@ -3,10 +3,12 @@
 //! region's pixel positions by expectation-maximization, one elongated component per animal,
 //! each pixel then given to the component most likely to hold it. `k` bodies have `2k` tips
 //! (the region's extreme points); the fit starts from every way of pairing the tips into `k`
-//! bodies, each component laid along the segment between its two tips, and keeps the
-//! likeliest, since only one pairing is the bodies' own. Two larvae lying side by side make a
-//! silhouette that halves as well across as along: given one animal's usual length, fits whose
-//! parts are not about that long (a half of the pair is a short animal) are passed over.
+//! bodies, each component laid along the segment between its two tips, and of the fits keeps
+//! the straightest (the least mean squared distance of the pixels to the components' axes as
+//! segments), since only one pairing is the bodies' own and bodies are straight: the
+//! likelihood would prefer compact pieces, such as the diagonal halves of two bodies crossing
+//! at their middles, or the two ends of a pair side by side. Given one animal's usual length,
+//! fits whose parts are close to that long come first, then those roughly that long.
 
 /// A 2D Gaussian component.
 #[derive(Debug, Clone, Copy)]
@@ -28,6 +30,10 @@ impl Component {
     }
 }
 
+/// The ranges of a part's length, as a share of one animal's, that a split is preferred
+/// within, the first before the second (see [`split`]).
+const TIERS: [(f64, f64); 2] = [(0.8, 1.25), (0.7, 1.4)];
+
 /// Iterations of expectation-maximization per start.
 const ITERATIONS: usize = 40;
 
@@ -44,19 +50,26 @@ pub fn split(
         return None;
     }
     let floor = (pixel_mm * pixel_mm) / 12.0;
-    // The best fit whose parts are each about one animal long, and the best of any.
-    let mut best: Option<(f64, Vec<Component>)> = None;
-    let mut best_any: Option<(f64, Vec<Component>)> = None;
-    let plausible = |comps: &[Component]| {
-        length_mm.is_none_or(|l| {
-            comps.iter().all(|c| {
-                let [a, b, d] = c.cov;
-                let major = 0.5 * (a + d) + (0.25 * (a - d).powi(2) + b * b).sqrt();
-                // A uniform rod of length L has variance L^2 / 12 along it.
-                let len = (12.0 * major).sqrt();
-                (0.7 * l..=1.4 * l).contains(&len)
-            })
-        })
+    // The straightest fit whose parts are each close to one animal's length, else the
+    // straightest whose parts are roughly that long, else the straightest of any. Likelihood
+    // does not tell two bodies crossing at their middles (a plus) from its diagonal halves:
+    // each half, an L of two half-bodies, is as compact as a body (on the simulated flies one
+    // over the other, the halves were the likelier).
+    let mut best: [Option<(f64, Vec<Component>)>; TIERS.len() + 1] = Default::default();
+    let tier = |comps: &[Component]| {
+        let Some(l) = length_mm else {
+            return 0;
+        };
+        let ratio = |c: &Component| {
+            let [a, b, d] = c.cov;
+            let major = 0.5 * (a + d) + (0.25 * (a - d).powi(2) + b * b).sqrt();
+            // A uniform rod of length L has variance L^2 / 12 along it.
+            (12.0 * major).sqrt() / l
+        };
+        TIERS
+            .iter()
+            .position(|&(lo, hi)| comps.iter().all(|c| (lo..=hi).contains(&ratio(c))))
+            .unwrap_or(TIERS.len())
     };
     // Two sets of tips: the extreme points, and for two bodies side by side (heading the same
     // way or passing head to head) the corners of the region's two ends across its axis.
@@ -70,16 +83,15 @@ pub fn split(
                 .iter()
                 .map(|&(a, b)| along(points[tips[a]], points[tips[b]], k, floor))
                 .collect();
-            let (ll, comps) = fit(points, init, floor);
-            if best_any.as_ref().is_none_or(|(b, _)| ll > *b) {
-                best_any = Some((ll, comps.clone()));
-            }
-            if plausible(&comps) && best.as_ref().is_none_or(|(b, _)| ll > *b) {
-                best = Some((ll, comps));
+            let (_, comps) = fit(points, init, floor);
+            let t = tier(&comps);
+            let cost = straightness(points, &comps);
+            if best[t].as_ref().is_none_or(|(b, _)| cost < *b) {
+                best[t] = Some((cost, comps));
             }
         }
     }
-    let (_, comps) = best.or(best_any)?;
+    let (_, comps) = best.into_iter().flatten().next()?;
     let mut parts = vec![Vec::new(); k];
     for (i, p) in points.iter().enumerate() {
         let j = (0..k)
@@ -205,6 +217,36 @@ fn along(a: [f64; 2], b: [f64; 2], k: usize, floor: f64) -> Component {
     }
 }
 
+/// How far the pixels `points` lie from the bodies `comps` stand for: the mean squared
+/// distance of each to the nearest component's segment (its mean, along its major axis, as
+/// long as a uniform rod of its variance). Bodies are straight: this is least for the split
+/// along each body, where the likelihood may prefer compact halves.
+fn straightness(points: &[[f64; 2]], comps: &[Component]) -> f64 {
+    let segments: Vec<([f64; 2], [f64; 2], f64)> = comps
+        .iter()
+        .map(|c| {
+            let [a, b, d] = c.cov;
+            let angle = 0.5 * (2.0 * b).atan2(a - d);
+            let major = 0.5 * (a + d) + (0.25 * (a - d).powi(2) + b * b).sqrt();
+            (c.mean, [angle.cos(), angle.sin()], (3.0 * major).sqrt())
+        })
+        .collect();
+    let total: f64 = points
+        .iter()
+        .map(|p| {
+            segments
+                .iter()
+                .map(|(m, u, half)| {
+                    let (dx, dy) = (p[0] - m[0], p[1] - m[1]);
+                    let t = (dx * u[0] + dy * u[1]).clamp(-half, *half);
+                    (dx - t * u[0]).powi(2) + (dy - t * u[1]).powi(2)
+                })
+                .fold(f64::INFINITY, f64::min)
+        })
+        .sum();
+    total / points.len().max(1) as f64
+}
+
 /// Expectation-maximization from the components `init`: the log-likelihood and the
 /// components. Variances never fall below `floor` (a pixel's own).
 fn fit(points: &[[f64; 2]], init: Vec<Component>, floor: f64) -> (f64, Vec<Component>) {
@@ -263,12 +305,19 @@ mod tests {
 
     /// Pixels of a 4 x 0.8 mm body centred at `c` along `angle`, on a 0.04 mm grid.
     fn body(c: [f64; 2], angle: f64) -> Vec<[f64; 2]> {
+        shape(c, angle, 4.0, 0.8)
+    }
+
+    /// Pixels of a `length` x `width` mm ellipse centred at `c` along `angle`, on a 0.04 mm
+    /// grid.
+    fn shape(c: [f64; 2], angle: f64, length: f64, width: f64) -> Vec<[f64; 2]> {
         let (s, co) = angle.sin_cos();
+        let (a, b) = (length / 2.0, width / 2.0);
         let mut out = Vec::new();
-        for i in -50..=50 {
-            for j in -10..=10 {
+        for i in -60..=60 {
+            for j in -60..=60 {
                 let (u, v) = (f64::from(i) * 0.04, f64::from(j) * 0.04);
-                if (u / 2.0).powi(2) + (v / 0.4).powi(2) <= 1.0 {
+                if (u / a).powi(2) + (v / b).powi(2) <= 1.0 {
                     out.push([c[0] + u * co - v * s, c[1] + u * s + v * co]);
                 }
             }
@@ -282,6 +331,16 @@ mod tests {
     fn misses(a: ([f64; 2], f64), b: ([f64; 2], f64), length_mm: Option<f64>) -> (f64, f64) {
         let mut points = body(a.0, a.1);
         points.extend(body(b.0, b.1));
+        misses_of(points, a.0, b.0, length_mm)
+    }
+
+    /// [`misses`] for the pixels `points` of two bodies centred at `a` and `b`.
+    fn misses_of(
+        points: Vec<[f64; 2]>,
+        a: [f64; 2],
+        b: [f64; 2],
+        length_mm: Option<f64>,
+    ) -> (f64, f64) {
         let mut seen = std::collections::BTreeSet::new();
         let union: Vec<[f64; 2]> = points
             .into_iter()
@@ -296,10 +355,10 @@ mod tests {
         };
         let d = |p: [f64; 2], q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
         let (c0, c1) = (centre(&parts[0]), centre(&parts[1]));
-        if d(c0, a.0) < d(c1, a.0) {
-            (d(c0, a.0), d(c1, b.0))
+        if d(c0, a) < d(c1, a) {
+            (d(c0, a), d(c1, b))
         } else {
-            (d(c1, a.0), d(c0, b.0))
+            (d(c1, a), d(c0, b))
         }
     }
 
@@ -312,10 +371,27 @@ mod tests {
         assert!(da < 0.15 && db < 0.15, "{da} {db}");
     }
 
+    /// Two bodies crossing at their middles, one over the other (a plus, as two simulated
+    /// flies walking across each other's path made): each part is one body. By likelihood
+    /// alone the plus's diagonal halves (each an L of two half-bodies) fit better, a part
+    /// 0.6 mm off both centres.
+    #[test]
+    fn two_bodies_in_a_plus_come_apart() {
+        for (b, angle) in [([0.1, 0.15], 1.5), ([-0.2, 0.1], 1.75), ([0.0, 0.0], 1.57)] {
+            let mut points = shape([0.0, 0.0], -0.2, 2.5, 1.0);
+            points.extend(shape(b, angle, 2.4, 1.0));
+            // One fly's length as tracking measures it: 0.88 of the ellipse's (its extent's
+            // 2nd to 98th percentile).
+            let (da, db) = misses_of(points, [0.0, 0.0], b, Some(2.15));
+            assert!(da < 0.15 && db < 0.15, "{b:?} {angle}: {da} {db}");
+        }
+    }
+
     /// Two larvae passing head to head, almost on top of one another, as the simulated 60fps
     /// reconstruction saw them (`testdata/side-by-side.csv`): the likeliest mixture cut the
     /// pair across into two short halves, a centroid 0.86 mm from either larva's centre (an
-    /// identity swap for both); expecting one animal's length, the split is along.
+    /// identity swap for both); the straightest split, and the one of one animal's length,
+    /// is along.
     #[test]
     fn two_larvae_side_by_side_come_apart() {
         let px = 0.0192;
@@ -345,15 +421,17 @@ mod tests {
             let crossed = d(c[0], truth[1]).max(d(c[1], truth[0]));
             straight.min(crossed)
         };
+        // Chosen by straightness, the split is along with or without the length expected
+        // (by likelihood, without it, it was across: 0.86 mm).
         let along = split(&points, 2, px, Some(3.7)).unwrap();
-        let across = split(&points, 2, px, None).unwrap();
+        let unknown = split(&points, 2, px, None).unwrap();
         // A part's centroid sits toward its larva's head (0.38 mm here): the detection's
         // position is the middle of the part's extent instead.
         assert!(worst(&along) < 0.5, "{}", worst(&along));
         assert!(
-            worst(&across) > 0.7,
+            worst(&unknown) < 0.5,
             "without the length: {}",
-            worst(&across)
+            worst(&unknown)
         );
     }
 

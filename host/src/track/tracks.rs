@@ -194,7 +194,9 @@ pub fn rows(
 /// Which of a track's detections to turn around, so that its heading never reverses between
 /// consecutive detections (the paper's first rule: consecutive axes have a positive dot
 /// product) and, of the two ways the whole track can then point, the one most of its frames'
-/// own signs (the weighted centroid, the paper's second rule) agree with.
+/// own signs (the weighted centroid, the paper's second rule) agree with, where they agree by
+/// more than two to one; where they are split closer than that, the one the track travels
+/// along ([`travel_against`]), if it travels far enough.
 fn consistent_signs(track: &lap::Track, detections: &[Vec<Detection>]) -> Vec<bool> {
     let mut flips = Vec::with_capacity(track.len());
     let mut previous: Option<f64> = None;
@@ -218,7 +220,7 @@ fn consistent_signs(track: &lap::Track, detections: &[Vec<Detection>]) -> Vec<bo
     // they are split (a body alike at both ends, such as a fly cut out of its heights, whose
     // weighted centroid sits at its middle), the direction of travel decides: animals move
     // head first.
-    let backwards = if 3 * (2 * flipped).abs_diff(detected) >= detected || detected == 0 {
+    let backwards = if 3 * (2 * flipped).abs_diff(detected) >= detected {
         2 * flipped > detected
     } else {
         travel_against(track, detections, &flips).unwrap_or(2 * flipped > detected)
@@ -234,16 +236,15 @@ fn consistent_signs(track: &lap::Track, detections: &[Vec<Detection>]) -> Vec<bo
 }
 
 /// Whether the chain's headings (the detections' turned by `flips`) point against the track's
-/// travel: the steps between consecutive detections, each weighted by its length, vote by
-/// the sign of their component along the heading; `None` where the track moves less than
-/// [`MIN_TRAVEL_MM`] in all.
+/// travel: the sum, over the steps between consecutive detections, of each step's component
+/// along the heading, negative; `None` where that sum is under [`MIN_TRAVEL_MM`] either way
+/// (an animal at rest, whose steps are its positions' jitter).
 fn travel_against(
     track: &lap::Track,
     detections: &[Vec<Detection>],
     flips: &[bool],
 ) -> Option<bool> {
     let mut along = 0.0;
-    let mut travel = 0.0;
     let mut last: Option<[f64; 2]> = None;
     for (node, flip) in track.iter().zip(flips) {
         let Some(k) = node.detection else {
@@ -254,14 +255,14 @@ fn travel_against(
         if let Some(p) = last {
             let step = [d.position_mm[0] - p[0], d.position_mm[1] - p[1]];
             along += step[0] * h.cos() + step[1] * h.sin();
-            travel += step[0].hypot(step[1]);
         }
         last = Some(d.position_mm);
     }
-    (travel >= MIN_TRAVEL_MM).then_some(along < 0.0)
+    (along.abs() >= MIN_TRAVEL_MM).then_some(along < 0.0)
 }
 
-/// The least path a track must travel for its direction to set its heading's sign, mm.
+/// The least distance a track must travel along its heading for its direction to set the
+/// heading's sign, mm.
 pub const MIN_TRAVEL_MM: f64 = 0.5;
 
 /// An angle in degrees wrapped into (-180, 180].
