@@ -57,7 +57,7 @@ fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
 type Series = (&'static str, fn(&Row) -> f64, RGBColor);
 
 /// Head height, elevation and vergence of track `track` (its `rows`, in time order) against
-/// time, three panels, into `path`.
+/// time, three panels, into `path` (two where no vergence was measured: flies, ants).
 pub fn track_plot(path: &Path, track: u32, rows: &[&Row]) -> Result<(), FigureError> {
     let font = font();
     let root = BitMapBackend::new(path, (900, 900)).into_drawing_area();
@@ -65,7 +65,8 @@ pub fn track_plot(path: &Path, track: u32, rows: &[&Row]) -> Result<(), FigureEr
     let root = root
         .titled(&format!("track {track}"), (font, 26))
         .map_err(|e| err(path, e))?;
-    let panels = root.split_evenly((3, 1));
+    let eyes = rows.iter().any(|r| r.vergence_deg.is_finite());
+    let panels = root.split_evenly((if eyes { 3 } else { 2 }, 1));
     let t = |r: &Row| {
         if r.time_s.is_finite() {
             r.time_s
@@ -78,7 +79,7 @@ pub fn track_plot(path: &Path, track: u32, rows: &[&Row]) -> Result<(), FigureEr
     } else {
         "snapshot"
     };
-    let series: [Series; 3] = [
+    let mut series: Vec<Series> = vec![
         (
             "head height (mm)",
             |r| r.head_height_mm,
@@ -95,6 +96,7 @@ pub fn track_plot(path: &Path, track: u32, rows: &[&Row]) -> Result<(), FigureEr
             RGBColor(44, 160, 44),
         ),
     ];
+    series.truncate(panels.len());
     let xs = range(rows.iter().map(|r| t(r)));
     for (area, (label, get, colour)) in panels.iter().zip(series) {
         let ys = range(rows.iter().map(|r| get(r)));
