@@ -42,7 +42,8 @@ pub struct Floor {
     reach: usize,
 }
 
-/// The running sums of [`Floor::learn`].
+/// The running sums a [`Floor`] is learned from ([`Learning::add`] each snapshot, then
+/// [`Learning::finish`]).
 #[derive(Debug)]
 pub struct Learning {
     sum: Vec<[f32; 3]>,
