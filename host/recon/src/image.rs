@@ -211,7 +211,7 @@ pub fn erode(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
 }
 
 /// `mask` (row-major, `w x h`) dilated by a `(2r+1)^2` square: a pixel is set if any pixel
-/// of its window is (imageproc's dilation in the L-infinity norm, in steps of at most 255).
+/// of its window is (imageproc's dilation in the L-infinity norm, in steps of at most 254).
 pub fn dilate(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
     if r == 0 || mask.len() != w * h {
         return mask.to_vec();
@@ -228,7 +228,8 @@ pub fn dilate(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
     });
     let mut left = r;
     while left > 0 {
-        let k = left.min(usize::from(u8::MAX));
+        // 254 at most: the distance transform saturates at 255, so a step of 255 sets all.
+        let k = left.min(usize::from(u8::MAX - 1));
         imageproc::morphology::dilate_mut(
             &mut img,
             imageproc::distance_transform::Norm::LInf,
