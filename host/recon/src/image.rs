@@ -189,16 +189,9 @@ pub fn erode(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
         let set = x > 0 && y > 0 && x <= w && y <= h && mask[(y - 1) * w + x - 1];
         image::Luma([if set { 255 } else { 0 }])
     });
-    let mut left = r;
-    while left > 0 {
-        let k = left.min(usize::from(u8::MAX - 1));
-        imageproc::morphology::erode_mut(
-            &mut img,
-            imageproc::distance_transform::Norm::LInf,
-            k as u8,
-        );
-        left -= k;
-    }
+    in_steps(r, |k| {
+        imageproc::morphology::erode_mut(&mut img, imageproc::distance_transform::Norm::LInf, k);
+    });
     let raw = img.as_raw();
     let mut out = vec![false; w * h];
     for (y, row) in out.chunks_exact_mut(w).enumerate() {
@@ -208,6 +201,17 @@ pub fn erode(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
         }
     }
     out
+}
+
+/// A square of radius `r` applied as squares of at most 254 (`step(k)` each; squares add):
+/// imageproc's distance transform saturates at 255, so one step of 255 would reach everything.
+fn in_steps(r: usize, mut step: impl FnMut(u8)) {
+    let mut left = r;
+    while left > 0 {
+        let k = left.min(usize::from(u8::MAX - 1));
+        step(k as u8);
+        left -= k;
+    }
 }
 
 /// `mask` (row-major, `w x h`) dilated by a `(2r+1)^2` square: a pixel is set if any pixel
@@ -226,17 +230,9 @@ pub fn dilate(mask: &[bool], w: usize, h: usize, r: usize) -> Vec<bool> {
             0
         }])
     });
-    let mut left = r;
-    while left > 0 {
-        // 254 at most: the distance transform saturates at 255, so a step of 255 sets all.
-        let k = left.min(usize::from(u8::MAX - 1));
-        imageproc::morphology::dilate_mut(
-            &mut img,
-            imageproc::distance_transform::Norm::LInf,
-            k as u8,
-        );
-        left -= k;
-    }
+    in_steps(r, |k| {
+        imageproc::morphology::dilate_mut(&mut img, imageproc::distance_transform::Norm::LInf, k);
+    });
     img.as_raw().iter().map(|v| *v != 0).collect()
 }
 
