@@ -7,4 +7,5 @@ mod driver_path;
 mod full_array;
 mod grouped_hold;
 mod link_demo;
+mod quiet_stream;
 mod timebase;

@@ -7,6 +7,7 @@
 
 pub mod frame;
 pub mod pipeline;
+pub mod quiet;
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -19,6 +20,7 @@ use fpga_proto::link::clock::{Clock, SystemClock};
 use fpga_proto::link::{LinkError, LinkRx};
 
 use crate::device::{DeviceError, Mcam};
+use crate::plan::PIXEL_RATE_HZ;
 pub use firmware_shim::instrument::FrameSettings;
 pub use frame::{CameraFrame, Defects, Snapshot};
 pub use pipeline::{
@@ -137,7 +139,11 @@ pub fn acquire(
     let clock = clock_or_now(&options.clock);
     let mut probe = || {
         mcam.status()
-            .map(|_| ())
+            .map(|s| {
+                Some(Duration::from_secs_f64(
+                    s.uptime_cycles as f64 / PIXEL_RATE_HZ,
+                ))
+            })
             .map_err(pipeline::ProbeError::from)
     };
     let out = pipeline::run(link, sink, config, stop, clock, Some(&mut probe));

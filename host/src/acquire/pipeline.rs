@@ -8,7 +8,8 @@
 //! marks. Nothing is dropped silently on the host.
 //!
 //! The pipeline ends when the requested number of snapshots has been released, when the link
-//! closes (a replayed file ends), after the link has been quiet for the idle timeout, when the
+//! closes (a replayed file ends), after the link has been quiet for the idle timeout (counted
+//! on the instrument's clock, [`super::quiet`]; an error before the count asked for), when the
 //! instrument does not answer the status request a quiet stream sends it (the watchdog), or
 //! when the stop flag (Ctrl-C) is raised; then whatever is still open is released, marked, and
 //! the sink is finished.
@@ -29,6 +30,7 @@ use serde::Serialize;
 use tokio::sync::mpsc;
 
 use super::frame::{Assembler, AssemblyStats, Snapshot};
+use super::quiet::{Quiet, QuietWatch, Verdict};
 use crate::plan::PIXEL_RATE_HZ;
 
 /// Where snapshots go.
@@ -103,12 +105,14 @@ pub struct PipelineConfig {
     pub size: Option<(u16, u16)>,
     /// Stop after this many snapshots.
     pub snapshots: Option<u64>,
-    /// End when the link has been quiet this long (`None`: wait for it to close).
+    /// End when the link has been quiet this long (`None`: wait for it to close), counted on
+    /// the instrument's clock where the probe reports it (see [`super::quiet`]). Ending so
+    /// before the snapshots asked for is an error ([`AcquireError::Quiet`]).
     pub idle_timeout: Option<Duration>,
     /// When the stream has been quiet this long, ask the instrument (the probe given to
-    /// [`run`]) whether it is still there, and fail at once if it does not answer. A slow
-    /// simulator answers and is waited for up to the idle timeout; a stalled or hung board
-    /// does not, and is reported in seconds.
+    /// [`run`]) whether it is still there, and fail at once if it does not answer; ask again
+    /// each time this passes. A slow simulator answers and is waited for while its clock
+    /// stands still; a stalled or hung board does not answer, and is reported in seconds.
     pub watchdog: Option<Duration>,
     /// Write every byte fed to the decoder here.
     pub record_raw: Option<std::path::PathBuf>,
@@ -283,6 +287,21 @@ pub enum AcquireError {
     /// The pipeline's runtime could not start.
     #[error("pipeline: cannot start its runtime")]
     Runtime(#[source] std::io::Error),
+    /// The stream was quiet for the idle timeout before the snapshots asked for had come, while
+    /// the instrument answered: what came is in the sink.
+    #[error(
+        "the stream was quiet for {:.1} s of the instrument's time ({:.1} s here) after {released} of the {wanted} snapshots asked for: the instrument answers but sends nothing (are its cameras streaming?)",
+        quiet.instrument.as_secs_f64(),
+        quiet.wall.as_secs_f64()
+    )]
+    Quiet {
+        /// How long, by which clock.
+        quiet: Quiet,
+        /// Snapshots released before it.
+        released: u64,
+        /// Snapshots asked for.
+        wanted: u64,
+    },
     /// The stream went quiet and the instrument did not answer on its control link either.
     #[error(
         "the instrument stopped responding: no stream data for {:.1} s and no answer to a status request",
@@ -298,8 +317,9 @@ pub enum AcquireError {
 }
 
 /// Asks the instrument, over its control link, whether it is still there (a status request);
-/// called when the stream has been quiet for [`PipelineConfig::watchdog`].
-pub type Probe<'a> = &'a mut dyn FnMut() -> Result<(), ProbeError>;
+/// called when the stream has been quiet for [`PipelineConfig::watchdog`]. Its answer is the
+/// instrument's clock (time since power-up), where it reports one.
+pub type Probe<'a> = &'a mut dyn FnMut() -> Result<Option<Duration>, ProbeError>;
 
 /// Why a [`Probe`] got no answer (the control link's error).
 pub type ProbeError = Box<dyn std::error::Error + Send + Sync>;
@@ -506,12 +526,15 @@ async fn pipeline(
             }
         });
     }
-    // Stage 1: the link (blocking reads) into the buffer queue.
+    // Stage 1: the link (blocking reads) into the buffer queue. With a watchdog the quiet is
+    // judged in stage 2, on the instrument's clock; without one, here, on the host's.
+    let watchdog = config.watchdog.filter(|_| probe.is_some());
     let reader_stop = stop.clone();
-    let idle = config.idle_timeout;
+    let idle = config.idle_timeout.filter(|_| watchdog.is_none());
     let reader = tokio::task::spawn_blocking(move || {
         let poll = Duration::from_millis(20);
         let mut quiet = Duration::ZERO;
+        let mut gave_up = None;
         let result = loop {
             // Stopped, or the decoder has all it wants (a quiet link never sees a send fail).
             if reader_stop.load(Ordering::Relaxed) || raw_tx.is_closed() {
@@ -527,6 +550,7 @@ async fn pipeline(
                 Err(LinkError::Timeout { .. }) => {
                     quiet += poll;
                     if idle.is_some_and(|i| quiet >= i) {
+                        gave_up = Some(quiet);
                         break Ok(());
                     }
                 }
@@ -534,7 +558,7 @@ async fn pipeline(
                 Err(e) => break Err(e),
             }
         };
-        (link, result)
+        (link, result, gave_up)
     });
     // Stage 3: the sink (blocking writes), with the progress bar.
     let progress = if config.progress {
@@ -577,20 +601,36 @@ async fn pipeline(
     let want = config.snapshots.unwrap_or(u64::MAX);
     let mut record_error = None;
     let mut stalled = None;
-    let watchdog = config.watchdog.filter(|_| probe.is_some());
+    let mut quiet = None;
+    let mut watch = QuietWatch::new(config.idle_timeout, clock.now());
     'feed: loop {
         let next = match watchdog {
             Some(after) => match tokio::time::timeout(after, raw_rx.recv()).await {
                 Ok(next) => next,
                 Err(_quiet) => {
-                    if let Some(p) = probe.as_mut()
-                        && let Err(cause) = tokio::task::block_in_place(p)
-                    {
-                        stalled = Some(AcquireError::Stalled {
-                            quiet: after,
-                            cause,
-                        });
-                        break 'feed;
+                    let Some(p) = probe.as_mut() else {
+                        continue 'feed;
+                    };
+                    match tokio::task::block_in_place(p) {
+                        Err(cause) => {
+                            stalled = Some(AcquireError::Stalled {
+                                quiet: after,
+                                cause,
+                            });
+                            break 'feed;
+                        }
+                        Ok(uptime) => match watch.answered(clock.now(), uptime) {
+                            Verdict::Wait => {}
+                            Verdict::Warn(q) => tracing::warn!(
+                                "no stream data for {:.0} s, but the instrument answers and its clock moved only {:.3} s: waiting for it (a simulator rendering slowly)",
+                                q.wall.as_secs_f64(),
+                                q.instrument.as_secs_f64()
+                            ),
+                            Verdict::GiveUp(q) => {
+                                quiet = Some(q);
+                                break 'feed;
+                            }
+                        },
                     }
                     continue 'feed;
                 }
@@ -598,6 +638,7 @@ async fn pipeline(
             None => raw_rx.recv().await,
         };
         let Some(b) = next else { break };
+        watch.data(clock.now());
         stats.bytes += b.len() as u64;
         if let Some((path, w)) = recorder.as_mut()
             && let Err(e) = tokio::task::block_in_place(|| w.write_all(&b))
@@ -662,10 +703,17 @@ async fn pipeline(
         0.0
     };
     // Neither stage can panic on data; a join error means a bug, and loses the link.
-    let (link, read) = match reader.await {
+    let (link, read, reader_gave_up) = match reader.await {
         Ok(r) => r,
         Err(e) => panic!("the link reader failed: {e}"),
     };
+    let quiet = quiet.or(reader_gave_up.map(|wall| Quiet {
+        wall,
+        instrument: wall,
+    }));
+    // Quiet before the count asked for is an error; with no count it is how the run ends.
+    let short =
+        quiet.filter(|_| config.snapshots.is_some() && released < want && !stats.interrupted);
     let (mut sink, wrote) = match writer.await {
         Ok(r) => r,
         Err(e) => panic!("the sink stage failed: {e}"),
@@ -674,6 +722,11 @@ async fn pipeline(
     // The sink is finished whatever went wrong, so the store is consistent.
     let finished = sink.finish(&stats);
     let result = stalled
+        .or(short.map(|quiet| AcquireError::Quiet {
+            quiet,
+            released,
+            wanted: want,
+        }))
         .map_or(Ok(()), Err)
         .and(wrote.and(finished).map_err(AcquireError::from))
         .and(record_error.map_or(Ok(()), Err))
