@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use fpga_proto::decoder::Decoder;
 use fpga_proto::link::control::ControlClient;
 use fpga_proto::link::{LinkRx, unix};
-use fpga_proto::wire::control::{Request, ResponseBody, Status, Target};
+use fpga_proto::wire::control::{Request, ResponseBody, ResponseFrame, Status, Target};
 use fpga_proto::wire::stream::{FrameEnd, FrameStatus, PacketType};
 
 #[test]
@@ -186,8 +186,23 @@ fn the_hardware_path_runs_over_simulated_buses_and_reports_the_start_spread() {
     assert_eq!(p.present, 0b11_1111);
     let r = client.request(Request::StreamStart(Target::All)).unwrap();
     assert_eq!(r.status, Status::Ok);
+    // Its status carries the board's clock, which runs in real time (the host times a quiet
+    // stream on it).
+    let uptime = |client: &mut ControlClient<_, _>| match client.request(Request::GetStatus) {
+        Ok(ResponseFrame {
+            body: ResponseBody::Status(s),
+            ..
+        }) => s.uptime_cycles as f64 / 230.4e6,
+        other => panic!("{other:?}"),
+    };
+    let first = uptime(&mut client);
     // Give the server a poll to log the spread, then hang up: the firmware exits.
     std::thread::sleep(Duration::from_millis(200));
+    let moved = uptime(&mut client) - first;
+    assert!(
+        (0.1..2.0).contains(&moved),
+        "the clock moved {moved} s in 0.2 s"
+    );
     drop(client);
     let status = child.wait().unwrap();
     let mut err = String::new();

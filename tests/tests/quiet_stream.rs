@@ -4,7 +4,7 @@
 //! case ended an acquisition after 1 of 3 snapshots, with no error and no warning.
 
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use bytes::Bytes;
@@ -78,6 +78,33 @@ fn setup(snapshots: u64, idle: Duration, watchdog: Option<Duration>) -> Setup {
     }
 }
 
+/// A stop flag raised after `limit`, so that a pipeline that never ends fails the test instead
+/// of hanging it; check [`Deadline::passed`] after the run.
+struct Deadline {
+    stop: Arc<AtomicBool>,
+    fired: Arc<AtomicBool>,
+}
+
+impl Deadline {
+    fn after(limit: Duration) -> Self {
+        let (stop, fired) = (
+            Arc::new(AtomicBool::new(false)),
+            Arc::new(AtomicBool::new(false)),
+        );
+        let (s, f) = (stop.clone(), fired.clone());
+        std::thread::spawn(move || {
+            std::thread::sleep(limit);
+            f.store(true, Ordering::SeqCst);
+            s.store(true, Ordering::SeqCst);
+        });
+        Self { stop, fired }
+    }
+
+    fn passed(&self) -> bool {
+        self.fired.load(Ordering::SeqCst)
+    }
+}
+
 fn withheld(link: Box<dyn LinkRx>, pass: usize, hold: Option<Duration>) -> Box<dyn LinkRx> {
     Box::new(Withheld {
         inner: link,
@@ -105,15 +132,17 @@ fn a_stream_quiet_while_the_instruments_clock_stands_still_is_waited_for() {
         Ok(Some(uptime))
     };
     let started = clock.now();
+    let deadline = Deadline::after(Duration::from_secs(60));
     let out = pipeline::run(
         link,
         Box::new(sink.clone()),
         s.config,
-        Arc::new(AtomicBool::new(false)),
+        deadline.stop.clone(),
         clock.clone(),
         Some(&mut probe),
     );
     let took = clock.now() - started;
+    assert!(!deadline.passed(), "the acquisition never ended");
     s.mcam.return_stream(out.link);
     s.mcam.stop().unwrap();
     out.result.unwrap();
@@ -129,10 +158,10 @@ fn a_stream_quiet_while_the_instruments_clock_stands_still_is_waited_for() {
 #[test]
 fn a_stream_quiet_while_the_instruments_clock_runs_is_an_error_and_keeps_what_came() {
     // A board that answers, its clock in step with ours, and sends nothing after about two
-    // snapshots.
+    // snapshots (its 2.5 s timeout leaves time for a loaded machine's first snapshots).
     let s = setup(
         20,
-        Duration::from_millis(800),
+        Duration::from_millis(2500),
         Some(Duration::from_millis(100)),
     );
     let mut mcam = s.mcam;
@@ -141,14 +170,16 @@ fn a_stream_quiet_while_the_instruments_clock_runs_is_an_error_and_keeps_what_ca
     let clock = Arc::new(SystemClock::new(Instant::now()));
     let board = clock.clone();
     let mut probe = || Ok(Some(Duration::from_secs(1000) + board.now()));
+    let deadline = Deadline::after(Duration::from_secs(60));
     let out = pipeline::run(
         link,
         Box::new(sink.clone()),
         s.config,
-        Arc::new(AtomicBool::new(false)),
+        deadline.stop.clone(),
         clock,
         Some(&mut probe),
     );
+    assert!(!deadline.passed(), "the acquisition never gave up");
     mcam.return_stream(out.link);
     mcam.stop().unwrap();
     let err = out.result.unwrap_err();
@@ -162,7 +193,8 @@ fn a_stream_quiet_while_the_instruments_clock_runs_is_an_error_and_keeps_what_ca
     };
     assert_eq!(*wanted, 20);
     assert!((1..20).contains(released), "{err}");
-    assert!(quiet.instrument >= Duration::from_millis(800), "{err}");
+    assert!(quiet.instrument >= Duration::from_millis(2500), "{err}");
+    assert!(quiet.clock_moved.is_some(), "{err}");
     assert_eq!(out.stats.snapshots, *released);
     assert_eq!(sink.take().len() as u64, *released);
     let text = err.to_string();
@@ -174,17 +206,19 @@ fn a_stream_quiet_while_the_instruments_clock_runs_is_an_error_and_keeps_what_ca
 
 #[test]
 fn without_a_watchdog_a_short_quiet_end_is_an_error_too() {
-    let s = setup(20, Duration::from_millis(500), None);
+    let s = setup(20, Duration::from_millis(2500), None);
     let mut mcam = s.mcam;
     let link = withheld(s.link, s.snapshot_bytes * 5 / 2, None);
+    let deadline = Deadline::after(Duration::from_secs(60));
     let out = pipeline::run(
         link,
         Box::new(MemorySink::default()),
         s.config,
-        Arc::new(AtomicBool::new(false)),
+        deadline.stop.clone(),
         Arc::new(SystemClock::new(Instant::now())),
         None,
     );
+    assert!(!deadline.passed(), "the acquisition never gave up");
     mcam.return_stream(out.link);
     mcam.stop().unwrap();
     let err = out.result.unwrap_err();

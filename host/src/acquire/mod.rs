@@ -75,8 +75,8 @@ pub enum RunError {
     },
 }
 
-/// Seconds of link silence after which a running acquisition gives up (the simulator
-/// rendering scene pixels delivers a few snapshots per second on a small array).
+/// Link silence after which a running acquisition gives up, counted on the instrument's clock
+/// (see [`quiet`]: a simulator whose clock stands still in a long step is waited for longer).
 const IDLE_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// Seconds of link silence after which the instrument is asked, on its control link, whether

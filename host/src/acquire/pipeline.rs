@@ -614,7 +614,7 @@ async fn pipeline(
                     match tokio::task::block_in_place(p) {
                         Err(cause) => {
                             stalled = Some(AcquireError::Stalled {
-                                quiet: after,
+                                quiet: watch.quiet_for(clock.now()),
                                 cause,
                             });
                             break 'feed;
@@ -622,9 +622,11 @@ async fn pipeline(
                         Ok(uptime) => match watch.answered(clock.now(), uptime) {
                             Verdict::Wait => {}
                             Verdict::Warn(q) => tracing::warn!(
-                                "no stream data for {:.0} s, but the instrument answers and its clock moved only {:.3} s: waiting for it (a simulator rendering slowly)",
+                                "no stream data for {:.0} s, but the instrument answers and its clock moved only {:.3} s meanwhile: waiting for it (a simulator rendering slowly), at most {} s",
                                 q.wall.as_secs_f64(),
-                                q.instrument.as_secs_f64()
+                                q.clock_moved.unwrap_or_default().as_secs_f64(),
+                                config.idle_timeout.unwrap_or_default().as_secs()
+                                    * u64::from(super::quiet::STILL_CLOCK_LIMIT)
                             ),
                             Verdict::GiveUp(q) => {
                                 quiet = Some(q);
@@ -710,6 +712,7 @@ async fn pipeline(
     let quiet = quiet.or(reader_gave_up.map(|wall| Quiet {
         wall,
         instrument: wall,
+        clock_moved: None,
     }));
     // Quiet before the count asked for is an error; with no count it is how the run ends.
     let short =

@@ -8,8 +8,17 @@
 //! first long step, and the acquisition ended short of its count with no word. Counted on the
 //! instrument's clock it is waited for (with a warning every idle timeout of wall time), and a
 //! board whose clock runs while it sends nothing is given up on, by name, after the timeout.
+//!
+//! A clock reading 0 is no clock (a firmware that does not keep one reports 0, and its
+//! silence is counted on the host's clock), and however still an instrument's clock stands,
+//! [`STILL_CLOCK_LIMIT`] idle timeouts of the host's time end the wait.
 
 use std::time::Duration;
+
+/// How many idle timeouts of the host's time a quiet stream is waited for while the
+/// instrument's clock stands still (5 minutes at the 30 s timeout: one simulator step takes
+/// seconds even at the full array).
+pub const STILL_CLOCK_LIMIT: u32 = 10;
 
 /// The quiet stream's account since data last arrived.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -19,6 +28,8 @@ pub struct Quiet {
     /// Instrument time since data last arrived (the host's time until the instrument was first
     /// asked, then what its clock moved; the host's alone where it reports no clock).
     pub instrument: Duration,
+    /// How far the instrument's clock moved since it was first asked (`None`: no clock).
+    pub clock_moved: Option<Duration>,
 }
 
 /// What to do after an answered status request on a quiet stream.
@@ -28,7 +39,8 @@ pub enum Verdict {
     Wait,
     /// Keep waiting, and say so: the host has waited another idle timeout.
     Warn(Quiet),
-    /// The instrument's clock has run the idle timeout with no data: give up.
+    /// The instrument's clock has run the idle timeout with no data, or the host's has run
+    /// [`STILL_CLOCK_LIMIT`] of them: give up.
     GiveUp(Quiet),
 }
 
@@ -61,22 +73,33 @@ impl QuietWatch {
         self.warnings = 0;
     }
 
-    /// The instrument answered a status request at `now`, its clock reading `uptime` (`None`:
-    /// it reports none).
+    /// Host time since data last arrived, at `now`.
+    pub fn quiet_for(&self, now: Duration) -> Duration {
+        now.saturating_sub(self.last_data)
+    }
+
+    /// The instrument answered a status request at `now`, its clock reading `uptime` (`None`,
+    /// or 0: it keeps none).
     pub fn answered(&mut self, now: Duration, uptime: Option<Duration>) -> Verdict {
-        let wall = now.saturating_sub(self.last_data);
+        let uptime = uptime.filter(|u| !u.is_zero());
+        let wall = self.quiet_for(now);
         let (asked_at, first_uptime) = *self.first.get_or_insert((now, uptime));
         let before_asking = asked_at.saturating_sub(self.last_data);
-        let instrument = match (first_uptime, uptime) {
+        let clock_moved = match (first_uptime, uptime) {
             // A clock that went back (the board restarted) is not one to count on.
-            (Some(u0), Some(u)) if u >= u0 => before_asking + (u - u0),
-            _ => wall,
+            (Some(u0), Some(u)) if u >= u0 => Some(u - u0),
+            _ => None,
         };
-        let quiet = Quiet { wall, instrument };
+        let instrument = clock_moved.map_or(wall, |moved| before_asking + moved);
+        let quiet = Quiet {
+            wall,
+            instrument,
+            clock_moved,
+        };
         let Some(idle) = self.idle else {
             return Verdict::Wait;
         };
-        if instrument >= idle {
+        if instrument >= idle || wall >= idle * STILL_CLOCK_LIMIT {
             return Verdict::GiveUp(quiet);
         }
         if wall >= idle * (self.warnings + 1) {
@@ -113,7 +136,8 @@ mod tests {
             verdicts[14],
             Verdict::GiveUp(Quiet {
                 wall: s(30.0),
-                instrument: s(30.0)
+                instrument: s(30.0),
+                clock_moved: Some(s(28.0)),
             })
         );
     }
@@ -140,6 +164,32 @@ mod tests {
             w.answered(s(133.0), Some(s(7.001))),
             Verdict::Warn(_)
         ));
+    }
+
+    #[test]
+    fn a_clock_standing_still_is_waited_for_ten_timeouts_at_most() {
+        let mut w = QuietWatch::new(Some(s(30.0)), s(0.0));
+        let mut t = 2.0;
+        let gave_up = loop {
+            if let Verdict::GiveUp(q) = w.answered(s(t), Some(s(7.0))) {
+                break q;
+            }
+            t += 2.0;
+            assert!(t < 1000.0);
+        };
+        assert_eq!(gave_up.wall, s(300.0));
+        assert_eq!(gave_up.clock_moved, Some(s(0.0)));
+    }
+
+    #[test]
+    fn a_clock_reading_zero_is_no_clock() {
+        // A firmware that keeps no clock reports 0: its silence counts on the host's clock.
+        let mut w = QuietWatch::new(Some(s(30.0)), s(0.0));
+        assert_eq!(w.answered(s(2.0), Some(s(0.0))), Verdict::Wait);
+        let Verdict::GiveUp(q) = w.answered(s(30.0), Some(s(0.0))) else {
+            panic!("a zero clock was waited for");
+        };
+        assert_eq!(q.clock_moved, None);
     }
 
     #[test]

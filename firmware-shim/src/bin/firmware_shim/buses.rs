@@ -156,12 +156,19 @@ where
     let mut server = CommandServer::new(c.destroy(), ccs::DEFAULT_I2C_ADDRESS, present, failed);
     let (mut tx, mut rx) = link()?;
     let mut reported = None;
+    // The board's free-running clock, which status requests report (the host times a quiet
+    // stream on it): this process's own, from bring-up.
+    let powered = std::time::Instant::now();
     service::serve(
         &mut server,
         &mut tx,
         &mut rx,
         Duration::from_millis(50),
         |s| {
+            let cycles = powered.elapsed().as_nanos()
+                * u128::from(firmware_shim::instrument::FPGA_CLOCK_HZ)
+                / 1_000_000_000;
+            s.set_uptime_cycles(u64::try_from(cycles).unwrap_or(u64::MAX));
             let spread = s.bus().stream_on_spread();
             if spread.is_some() && spread != reported {
                 reported = spread;
